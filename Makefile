@@ -1,0 +1,27 @@
+# The README's two commands: `make run` and `make test`. Both create the virtualenv
+# on first use and reinstall when pyproject.toml changes.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: run test bench lint clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+run: $(STAMP)
+	$(BIN)/fertibench $(ARGS)
+
+test: $(STAMP)
+	$(BIN)/ruff check app devices control tests bench
+	$(BIN)/python -m pytest
+
+bench: $(STAMP)
+	$(BIN)/python bench/tuning.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info

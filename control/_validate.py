@@ -1,0 +1,78 @@
+"""Argument checks shared by the whole ``control`` package.
+
+Every public function of ``control`` validates its inputs with these helpers so that a
+bad value fails with a ``ValueError`` whose message names the argument, the value and
+the allowed range, instead of a NaN propagating or a numpy traceback.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+
+def finite(name: str, value: Any) -> float:
+    """Return ``value`` as a float; reject NaN, infinities and non-numbers."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(x):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return x
+
+
+def positive(name: str, value: Any) -> float:
+    """A finite number > 0 (durations, periods, diameters)."""
+    x = finite(name, value)
+    if x <= 0.0:
+        raise ValueError(f"{name} must be > 0, got {x:g}")
+    return x
+
+
+def non_negative(name: str, value: Any) -> float:
+    """A finite number >= 0."""
+    x = finite(name, value)
+    if x < 0.0:
+        raise ValueError(f"{name} must be >= 0, got {x:g}")
+    return x
+
+
+def in_range(name: str, value: Any, lo: float, hi: float, unit: str = "") -> float:
+    """A finite number inside the closed interval [lo, hi]."""
+    x = finite(name, value)
+    if not lo <= x <= hi:
+        u = f" {unit}" if unit else ""
+        raise ValueError(f"{name} must be within [{lo:g}, {hi:g}]{u}, got {x:g}{u}")
+    return x
+
+
+def count(name: str, value: Any, minimum: int = 0) -> int:
+    """An integer count >= ``minimum`` (pulse counts, population sizes)."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        if isinstance(value, (float, np.floating)) and float(value).is_integer():
+            value = int(value)
+        else:
+            raise ValueError(f"{name} must be a whole number, got {value!r}")
+    v = int(value)
+    if v < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {v}")
+    return v
+
+
+def array(name: str, value: Any, *, ndim: int | None = 1, min_len: int = 1) -> np.ndarray:
+    """A finite float array with at least ``min_len`` elements (along axis 0)."""
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be an array of numbers") from None
+    if ndim is not None and a.ndim != ndim:
+        raise ValueError(f"{name} must be {ndim}-dimensional, got shape {a.shape}")
+    n = a.shape[0] if a.ndim else 1
+    if n < min_len:
+        raise ValueError(f"{name} needs at least {min_len} value(s), got {n}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} contains NaN or infinite values")
+    return a
