@@ -1,0 +1,60 @@
+"""Command-line entry point: ``fertibench [COMMAND] ...``.
+
+Without a command it shows the embedded simulated granular bench (headless: the four
+segment targets of G Table 2 under the default controller, as a table of step metrics).
+Subcommands live in :mod:`app.commands` and are discovered at start-up.
+
+Exit codes: 0 success, 1 a run that failed its own check, 2 bad arguments or input
+(one line on stderr, never a traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+from collections.abc import Sequence
+
+from app import commands
+
+__version__ = "0.1.0"
+
+
+class ArgumentError(Exception):
+    """Bad command-line input found after parsing (exit code 2)."""
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="fertibench",
+        description="Bench-test precision fertilization controllers (granular and liquid rigs).",
+    )
+    parser.add_argument("--version", action="version", version=f"fertibench {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
+        module = importlib.import_module(f"{commands.__name__}.{info.name}")
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    func = getattr(args, "func", None)
+    if func is None:
+        from app.commands.demo import run_demo
+
+        func = run_demo
+    try:
+        return int(func(args) or 0)
+    except (ArgumentError, ValueError) as exc:
+        print(f"fertibench {args.command or ''}: error: {exc}".replace("  ", " "),
+              file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,81 @@
+"""Dependencies point one way: app -> devices -> control (design card).
+
+Two checks: a static scan of every import statement (catches imports inside functions),
+and a fresh interpreter importing each package and listing what got loaded.
+"""
+
+import ast
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+STDLIB = set(sys.stdlib_module_names)
+
+RULES = {
+    # package: (allowed third-party/top-level names, forbidden names)
+    "control": ({"numpy", "numba", "control"}, None),
+    "devices": (None, {"textual", "app"}),
+    "app/engine": (None, {"textual"}),
+}
+
+
+def _imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(), filename=str(path))
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(a.name.split(".")[0] for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module.split(".")[0])
+    return names
+
+
+@pytest.mark.parametrize("package", sorted(RULES))
+def test_static_imports_follow_layering(package):
+    allowed, forbidden = RULES[package]
+    problems = []
+    for path in sorted((ROOT / package).rglob("*.py")):
+        for name in _imports(path) - STDLIB:
+            if allowed is not None and name not in allowed:
+                problems.append(f"{path.relative_to(ROOT)} imports {name}")
+            if forbidden is not None and name in forbidden:
+                problems.append(f"{path.relative_to(ROOT)} imports {name}")
+    assert not problems, "\n".join(problems)
+
+
+def test_pymodbus_is_wrapped_in_one_module():
+    users = [p.relative_to(ROOT).as_posix() for p in (ROOT / "devices").rglob("*.py")
+             if "pymodbus" in _imports(p)]
+    users += [p.relative_to(ROOT).as_posix() for p in (ROOT / "app").rglob("*.py")
+              if "pymodbus" in _imports(p)]
+    assert set(users) <= {"devices/modbus.py"}, users
+
+
+def _all_modules(package: str) -> list[str]:
+    return sorted(
+        ".".join(p.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__")
+        for p in (ROOT / package).rglob("*.py")
+    )
+
+
+def test_runtime_control_loads_only_numpy_family():
+    mods = _all_modules("control")
+    code = "; ".join(f"import {m}" for m in mods)
+    out = subprocess.run([sys.executable, "-c", code + "; import sys, json; "
+                          "print(json.dumps(sorted({m.split('.')[0] for m in sys.modules})))"],
+                         cwd=ROOT, capture_output=True, text=True, check=True)
+    loaded = set(json.loads(out.stdout)) - STDLIB
+    assert not {"textual", "pymodbus", "serial", "app", "devices", "rich"} & loaded, loaded
+
+
+def test_runtime_engine_and_devices_never_load_textual():
+    mods = _all_modules("devices") + _all_modules("app/engine")
+    code = "; ".join(f"import {m}" for m in mods)
+    out = subprocess.run([sys.executable, "-c", code + "; import sys; "
+                          "print('textual' in sys.modules)"],
+                         cwd=ROOT, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
