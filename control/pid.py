@@ -8,8 +8,9 @@ Gain units are explicit everywhere (DOMAIN §4 "sample time versus gains"):
 * The papers write per-sample gains (G7: ``u = Kp e + Ki sum(e) + Kd (e_k - e_{k-1})``);
   :meth:`PIDGains.to_per_sample` / :meth:`PIDGains.from_per_sample` convert with
   ``Ki_sample = Ki * Ts`` and ``Kd_sample = Kd / Ts``.
-* The FX3U PID instruction's parameters (KP in %, TI and TD in 100 ms units, computed
-  on raw counts) come from :func:`to_fx3u` / :func:`from_fx3u`.
+* The FX3U PID instruction's parameters (KP in %, TI in 100 ms units, TD in 10 ms units
+  per the FX3U analog-control manual, computed on raw counts) come from
+  :func:`to_fx3u` / :func:`from_fx3u`.
 
 Discrete conventions (these are what the tuners' population kernel reproduces):
 
@@ -68,7 +69,7 @@ PAPER_START_GAINS = PIDGains(1.0, 0.1, 0.1)
 
 @dataclass(frozen=True)
 class Fx3uPid:
-    """FX3U PID instruction parameters: KP [%], TI and TD [100 ms units], sample [ms].
+    """FX3U PID instruction parameters: KP [%], TI [100 ms], TD [10 ms], sample [ms].
 
     The FX3U computes on raw integers: PV and SV in ``pv_counts_per_unit`` counts per
     measured unit (e.g. 10 counts per r/min when the ladder stores 0.1 r/min), MV in
@@ -78,7 +79,7 @@ class Fx3uPid:
 
     kp_pct: int
     ti_100ms: int
-    td_100ms: int
+    td_10ms: int
     sample_ms: int
 
 
@@ -87,20 +88,30 @@ def to_fx3u(gains: PIDGains, sample_time_s: float, *, pv_counts_per_unit: float,
     """Convert per-second gains to FX3U PID parameters (rounded to the PLC's integers).
 
     ``Kp_raw = kp * mv_counts_per_output / pv_counts_per_unit``, KP% = 100 * Kp_raw,
-    ``Ti = kp / ki``, ``Td = kd / kp``. Raises when a value does not fit the instruction
-    (KP 1..32767 %, TI/TD 0..32767, sample 1..32767 ms).
+    ``Ti = kp / ki`` (TI = 10 Ti), ``Td = kd / kp`` (TD = 100 Td). Raises when a value does
+    not fit the instruction (KP 1..32767 %, TI 1..32767 when there is an integral — TI = 0
+    would silently drop it — TD 0..32767, sample 1..32767 ms).
     """
     ts = v.positive("sample_time_s", sample_time_s)
     pv = v.positive("pv_counts_per_unit", pv_counts_per_unit)
     mv = v.positive("mv_counts_per_output", mv_counts_per_output)
-    kp_pct = round(100.0 * gains.kp * mv / pv)
+    k = mv / pv  # raw MV counts per raw PV count, per unit of kp
+    kp_pct = round(100.0 * gains.kp * k)
+    if not 1 <= kp_pct <= 32767:
+        raise ValueError(f"kp must be within [{0.005 / k:.5g}, {32767.5 / 100 / k:.5g}] to fit "
+                         f"FX3U KP 1..32767 %, got {gains.kp!r}")
     ti = 0 if gains.ki_per_s == 0 else round(10.0 * gains.kp / gains.ki_per_s)
-    td = 0 if gains.kp == 0 else round(10.0 * gains.kd_s / gains.kp)
+    if gains.ki_per_s and not 1 <= ti <= 32767:
+        # TI = 0 would silently switch the integral off: refuse instead.
+        raise ValueError(f"ki_per_s gives Ti = {gains.kp / gains.ki_per_s:.4g} s; FX3U TI fits "
+                         "0.1..3276.7 s")
+    td = round(100.0 * gains.kd_s / gains.kp)
+    if not 0 <= td <= 32767:
+        raise ValueError(f"kd_s gives Td = {gains.kd_s / gains.kp:.4g} s; FX3U TD fits "
+                         "0..327.67 s")
     sample_ms = round(ts * 1000.0)
-    for name, value, lo in (("KP %", kp_pct, 1), ("TI", ti, 0), ("TD", td, 0),
-                            ("sample time ms", sample_ms, 1)):
-        if not lo <= value <= 32767:
-            raise ValueError(f"FX3U PID {name} must be within [{lo}, 32767], got {value}")
+    if not 1 <= sample_ms <= 32767:
+        raise ValueError(f"sample time must be within [1, 32767] ms, got {sample_ms}")
     return Fx3uPid(kp_pct, ti, td, sample_ms)
 
 
@@ -111,7 +122,7 @@ def from_fx3u(params: Fx3uPid, *, pv_counts_per_unit: float,
     mv = v.positive("mv_counts_per_output", mv_counts_per_output)
     kp = params.kp_pct / 100.0 * pv / mv
     ki = 0.0 if params.ti_100ms == 0 else kp / (params.ti_100ms / 10.0)
-    kd = kp * params.td_100ms / 10.0
+    kd = kp * params.td_10ms / 100.0
     return PIDGains(kp, ki, kd), params.sample_ms / 1000.0
 
 

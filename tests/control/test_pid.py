@@ -110,14 +110,14 @@ def test_incremental_pid_hand_computed():
 def test_fx3u_conversion_round_trip():
     g = PIDGains(0.05, 0.25, 0.005)
     p = to_fx3u(g, 0.1, pv_counts_per_unit=10, mv_counts_per_output=400)
-    assert p == Fx3uPid(kp_pct=200, ti_100ms=2, td_100ms=1, sample_ms=100)
+    assert p == Fx3uPid(kp_pct=200, ti_100ms=2, td_10ms=10, sample_ms=100)
     back, ts = from_fx3u(p, pv_counts_per_unit=10, mv_counts_per_output=400)
     assert ts == 0.1 and back.kp == pytest.approx(0.05)
     assert back.ki_per_s == pytest.approx(0.25) and back.kd_s == pytest.approx(0.005)
 
 
 def test_fx3u_conversion_rejects_unrepresentable():
-    with pytest.raises(ValueError, match="KP"):
+    with pytest.raises(ValueError, match="kp must be within"):
         to_fx3u(PIDGains(1000.0), 0.1, pv_counts_per_unit=1, mv_counts_per_output=400)
     with pytest.raises(ValueError, match="sample time"):
         to_fx3u(PIDGains(0.05), 0.0001, pv_counts_per_unit=10, mv_counts_per_output=400)

@@ -1,0 +1,423 @@
+"""Mitsubishi FX3U driver (Modbus RTU via FX3U-485ADP-MB or TCP via FX3U-ENET-P502).
+
+D n is holding register n (0–7999; confirm the 485ADP-MB/P502 device mapping once on
+the bench). Default layout (:class:`Fx3uRegisterMap`; 32-bit values low word first):
+
+====================  ========  =====  ==================================================
+item                  D         words  meaning
+====================  ========  =====  ==================================================
+heartbeat             D100      1      PC increments every cycle (wraps at 65535)
+da_command            D101      1      DA raw for mode 1 (PC-side voltage)
+control_mode          D102      1      0 stop, 1 PC-side voltage, 2 PLC-side PID
+pid_setpoint          D103      1      PID SV, shaft speed in PV counts (0.1 r/min)
+wheel_count_1         D200-201  2      wheel sensor 1 pulses, free running
+wheel_count_2         D202-203  2      wheel sensor 2 pulses, free running
+shaft_count           D204-205  2      shaft pulses, free running
+shaft_period          D206-207  2      last edge-to-edge shaft period, 0.1 ms; 0 = none
+plc_clock_ms          D208-209  2      PLC millisecond clock, free running
+status                D210      1      bit0 watchdog tripped, bit1 DA clamp active
+pid_output            D211      1      PID MV, DA raw
+da_applied            D212      1      DA raw actually written (after mode/clamp/trip)
+pid_block             D300-328  29     PID instruction parameters S3..S3+28
+====================  ========  =====  ==================================================
+
+D200–D212 is contiguous: :meth:`Fx3uPlc.read_inputs` is one FC 03 of 13 registers.
+Counters and clock wrap; take differences with :func:`count_delta` (modulo 2**32).
+
+Ladder the PLC needs (pseudo IL; M8000 = always on; constant scan M8039/D8039 ≥ PID TS;
+D20, D30 and D240–D255 are ladder scratch and must stay outside the map):
+
+1. Heartbeat watchdog, 500 ms (T0 is a 100 ms timer)::
+
+     LD<> D100 D20  OUT M10              ; M10: heartbeat changed this scan
+     LD M8000  MOV D100 D20
+     LDI M10   OUT T0 K5                 ; times out after 500 ms without a change
+     LD T0     SET M11                   ; trip latches (status bit0)
+     LD M10    AND= D102 K0  RST M11     ; re-arm only: live heartbeat AND mode 0
+
+2. Mode switch and clamp (D30 = DA value of this scan)::
+
+     LD M8000  MOV K0 D30
+     LD= D102 K1  ANI M11  MOV D101 D30  ; PC-side voltage
+     LD= D102 K2  ANI M11  MOV D211 D30  ; PLC-side PID
+     LD M8000  ZCP K0 K2000 D30 M20      ; M20 below, M22 above the raw range
+     LD M20  MOV K0 D30
+     LD M22  MOV K2000 D30
+     LD M20  OR M22  OUT M12             ; clamp active (status bit1)
+     LD M8000  MOV D30 D212  MOV D30 D8260   ; DA channel (adapter-specific register)
+     LD M11 OUT M40   LD M12 OUT M41   LD M8000 MOV K4M40 D210
+
+3. Counters, clock and edge period (X0/X1 wheels on C235/C236, X2 shaft on I201)::
+
+     LD M8000  OUT C235 K2147483647  OUT C236 K2147483647
+     LD M8000  DMOV C235 D200  DMOV C236 D202
+     LD M8000  OUT M8099                 ; D8099: 0.1 ms ring counter 0..32767
+     ; each scan: D250 (32-bit, 0.1 ms) += (D8099 - D252) mod 32768; D252 = D8099
+     LD M8000  DDIV D250 K10 D208        ; PLC clock in ms
+     I201 (X2 rising): now = D250 + (D8099 - D252) mod 32768
+                       DINC D204; D206 = now - D254; D254 = now; IRET
+
+4. PLC-side PID (PV in 0.1 r/min: n = 15 / T, T = D206 * 0.1 ms)::
+
+     LD M8000  DDIV K1500000 D206 D240   ; D240 = 0 when D206 = 0 or no edge > 6 s
+     LD= D102 K2  ANI M11
+     PID D103 D240 D300 D211             ; SV, PV, parameters (ACT bit0=1 reverse,
+                                         ; bit5=1 limits in D322/D323), MV
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from enum import IntEnum
+
+from control.pid import Fx3uPid, PIDGains, from_fx3u, to_fx3u
+from devices.errors import DeviceConfigError, DeviceProtocolError
+from devices.modbus import ModbusLink, WordOrder, decode_uint32
+
+PID_BLOCK_WORDS = 29  # S3..S3+28 per the FX3U analog manual's parameter list
+_WIDTHS = {"wheel_count_1": 2, "wheel_count_2": 2, "shaft_count": 2, "shaft_period": 2,
+           "plc_clock_ms": 2, "pid_block": PID_BLOCK_WORDS}
+_READ_FIELDS = ("wheel_count_1", "wheel_count_2", "shaft_count", "shaft_period",
+                "plc_clock_ms", "status", "pid_output", "da_applied")
+STATUS_WATCHDOG_TRIPPED = 1 << 0
+STATUS_CLAMP_ACTIVE = 1 << 1
+_MAX_READ = 125  # Modbus limit of one FC 03
+
+
+class ControlMode(IntEnum):
+    """Value of the control-mode word."""
+
+    STOP = 0
+    PC_VOLTAGE = 1
+    PLC_PID = 2
+
+
+def count_delta(new: int, old: int, bits: int = 32) -> int:
+    """Pulses (or ms) between two readings of a free-running counter, modulo 2**bits."""
+    mod = 1 << bits
+    for name, value in (("new", new), ("old", old)):
+        if not isinstance(value, int) or not 0 <= value < mod:
+            raise ValueError(f"{name} must be an integer in [0, {mod - 1}], got {value!r}")
+    return (new - old) % mod
+
+
+@dataclass(frozen=True)
+class Fx3uRegisterMap:
+    """D-register addresses (see the module table); 32-bit items use two words."""
+
+    heartbeat: int = 100
+    da_command: int = 101
+    control_mode: int = 102
+    pid_setpoint: int = 103
+    wheel_count_1: int = 200
+    wheel_count_2: int = 202
+    shaft_count: int = 204
+    shaft_period: int = 206
+    plc_clock_ms: int = 208
+    status: int = 210
+    pid_output: int = 211
+    da_applied: int = 212
+    pid_block: int = 300
+    word_order: WordOrder = "little"
+
+    def __post_init__(self) -> None:
+        if self.word_order not in ("big", "little"):
+            raise DeviceConfigError("fx3u register map",
+                                    f"word_order must be 'big' or 'little', got {self.word_order!r}")
+        spans = []
+        for f in fields(self):
+            if f.name == "word_order":
+                continue
+            start, width = getattr(self, f.name), _WIDTHS.get(f.name, 1)
+            if isinstance(start, bool) or not isinstance(start, int) or not (
+                    0 <= start <= 8000 - width):
+                raise DeviceConfigError("fx3u register map", f"{f.name} must be a D address in "
+                                        f"[0, {8000 - width}] ({width} words), got {start!r}")
+            spans.append((start, start + width - 1, f.name))
+        spans.sort()
+        for (_, end, name), (start, _, other) in zip(spans, spans[1:], strict=False):
+            if start <= end:
+                raise DeviceConfigError("fx3u register map",
+                                        f"{other} (D{start}) overlaps {name} (ends D{end})")
+
+    def width(self, item: str) -> int:
+        """Words used by ``item`` (1, 2, or PID_BLOCK_WORDS)."""
+        return _WIDTHS.get(item, 1)
+
+
+@dataclass(frozen=True)
+class DaScaling:
+    """DA raw counts ↔ volts, linear: ``raw_min``..``raw_max`` ↔ ``voltage_min_v``..``_max_v``.
+
+    Default 0–2000 counts = 0–5 V (a 0–10 V channel at 0–4000 counts, used up to 5 V).
+    """
+
+    raw_min: int = 0
+    raw_max: int = 2000
+    voltage_min_v: float = 0.0
+    voltage_max_v: float = 5.0
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.raw_min, int) and isinstance(self.raw_max, int)
+                and 0 <= self.raw_min < self.raw_max <= 32767):
+            raise DeviceConfigError("da scaling", "raw_min/raw_max must be integers with "
+                                    f"0 <= raw_min < raw_max <= 32767, got {self.raw_min!r}, "
+                                    f"{self.raw_max!r}")
+        if not (math.isfinite(self.voltage_min_v) and math.isfinite(self.voltage_max_v)
+                and 0.0 <= self.voltage_min_v < self.voltage_max_v <= 10.0):
+            raise DeviceConfigError("da scaling", "voltage_min_v/voltage_max_v must satisfy "
+                                    "0 <= min < max <= 10 V, got "
+                                    f"{self.voltage_min_v!r}, {self.voltage_max_v!r}")
+
+    @property
+    def counts_per_volt(self) -> float:
+        return (self.raw_max - self.raw_min) / (self.voltage_max_v - self.voltage_min_v)
+
+    def to_raw(self, voltage_v: float) -> int:
+        """Nearest raw count; ValueError outside the range (never clipped silently)."""
+        lo, hi = self.voltage_min_v, self.voltage_max_v
+        if isinstance(voltage_v, bool) or not isinstance(voltage_v, int | float) or not (
+                lo <= voltage_v <= hi):
+            raise ValueError(f"voltage_v must be within [{lo:g}, {hi:g}] V, got {voltage_v!r}")
+        return self.raw_min + round((voltage_v - lo) * self.counts_per_volt)
+
+    def to_voltage_v(self, raw: int) -> float:
+        """Volts for a raw count (no range check: reports what the PLC holds)."""
+        return self.voltage_min_v + (raw - self.raw_min) / self.counts_per_volt
+
+
+#: Per-second gains (error r/min, output V); the one definition lives in control.pid.
+PidGains = PIDGains
+
+
+_PID_LIMITS = {"sample_time_ms": (1, 32767), "kp_percent": (1, 32767), "ti_100ms": (0, 32767),
+               "td_10ms": (0, 32767), "input_filter_percent": (0, 99),
+               "derivative_gain_percent": (0, 100), "output_lower_raw": (-32768, 32767),
+               "output_upper_raw": (-32768, 32767)}
+
+
+@dataclass(frozen=True)
+class Fx3uPidParams:
+    """The FX3U PID instruction's parameter words, in the PLC's own units.
+
+    TI is in 100 ms units (0 = no integral), TD in 10 ms units (0 = no derivative) per
+    the FX3U analog-control manual. Output limits (ACT bit5) are in MV raw counts.
+    """
+
+    kp_percent: int
+    ti_100ms: int = 0
+    td_10ms: int = 0
+    sample_time_ms: int = 100
+    reverse_action: bool = True
+    output_lower_raw: int = 0
+    output_upper_raw: int = 2000
+    input_filter_percent: int = 0
+    derivative_gain_percent: int = 0
+
+    def __post_init__(self) -> None:
+        for name, (lo, hi) in _PID_LIMITS.items():
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+                raise ValueError(f"FX3U PID {name} must be an integer in [{lo}, {hi}], "
+                                 f"got {value!r}")
+        if self.output_lower_raw >= self.output_upper_raw:
+            raise ValueError("FX3U PID output_lower_raw must be < output_upper_raw, got "
+                             f"{self.output_lower_raw} >= {self.output_upper_raw}")
+
+    @property
+    def act_word(self) -> int:
+        """S3+1: bit0 reverse (backward) action, bit5 output limits enabled."""
+        return (1 if self.reverse_action else 0) | (1 << 5)
+
+    def block_words(self) -> dict[int, int]:
+        """Offset in the S3 block → 16-bit register value to write."""
+        def u16(v: int) -> int:
+            return v & 0xFFFF
+        return {0: self.sample_time_ms, 1: self.act_word, 2: self.input_filter_percent,
+                3: self.kp_percent, 4: self.ti_100ms, 5: self.derivative_gain_percent,
+                6: self.td_10ms, 22: u16(self.output_upper_raw), 23: u16(self.output_lower_raw)}
+
+
+def to_fx3u_pid(kp: float, ki_per_s: float, kd_s: float, *, scaling: DaScaling = DaScaling(),
+                pv_counts_per_rpm: float = 10.0, sample_time_ms: int = 100,
+                reverse_action: bool = True) -> Fx3uPidParams:
+    """FX3U parameter words for per-second gains (the arithmetic is control.pid.to_fx3u).
+
+    PV and SV are in ``pv_counts_per_rpm`` counts per r/min (default 10: 0.1 r/min), MV
+    in DA counts (``scaling``, 400 counts/V by default). The FX3U is a velocity-form PID
+    with the derivative on the (filtered) PV: equal to these continuous gains apart from
+    rounding to integers. Output limits are the DA raw range. Raises ValueError when a
+    value does not fit the instruction.
+    """
+    p = to_fx3u(PIDGains(kp, ki_per_s, kd_s), sample_time_ms / 1000.0,
+                pv_counts_per_unit=pv_counts_per_rpm,
+                mv_counts_per_output=scaling.counts_per_volt)
+    return Fx3uPidParams(kp_percent=p.kp_pct, ti_100ms=p.ti_100ms, td_10ms=p.td_10ms,
+                         sample_time_ms=p.sample_ms, reverse_action=reverse_action,
+                         output_lower_raw=scaling.raw_min, output_upper_raw=scaling.raw_max)
+
+
+def from_fx3u_pid(params: Fx3uPidParams, *, scaling: DaScaling = DaScaling(),
+                  pv_counts_per_rpm: float = 10.0) -> PIDGains:
+    """Per-second gains the FX3U parameters implement (inverse of :func:`to_fx3u_pid`)."""
+    gains, _ = from_fx3u(Fx3uPid(params.kp_percent, params.ti_100ms, params.td_10ms,
+                                 params.sample_time_ms),
+                         pv_counts_per_unit=pv_counts_per_rpm,
+                         mv_counts_per_output=scaling.counts_per_volt)
+    return gains
+
+
+@dataclass(frozen=True)
+class PlcInputs:
+    """One snapshot of the read block. Counts are raw free-running 32-bit values."""
+
+    wheel_pulses_1: int
+    wheel_pulses_2: int
+    shaft_pulses: int
+    shaft_period_s: float | None  # last edge-to-edge period; None before the first pulse
+    plc_clock_ms: int
+    watchdog_tripped: bool
+    clamp_active: bool
+    status_word: int
+    pid_output_raw: int
+    da_applied_v: float
+
+
+class Fx3uPlc:
+    """Driver for the FX3U ladder documented above, over a :class:`ModbusLink`."""
+
+    def __init__(self, link: ModbusLink, register_map: Fx3uRegisterMap | None = None,
+                 scaling: DaScaling | None = None, name: str = "fx3u", *, device_id: int = 1,
+                 pv_counts_per_rpm: float = 10.0, heartbeat_start: int = 0) -> None:
+        """``heartbeat_start``: last heartbeat value, so a restarted PC can continue
+        the sequence the PLC saw (the next write is ``heartbeat_start + 1``)."""
+        self.link = link
+        self.map = register_map if register_map is not None else Fx3uRegisterMap()
+        self.scaling = scaling if scaling is not None else DaScaling()
+        self.name = name
+        if isinstance(device_id, bool) or not isinstance(device_id, int) or not (
+                1 <= device_id <= 247):
+            raise DeviceConfigError(name, f"device_id must be in [1, 247], got {device_id!r}")
+        self.device_id = device_id
+        if not isinstance(pv_counts_per_rpm, int | float) or not (
+                math.isfinite(pv_counts_per_rpm) and pv_counts_per_rpm > 0):
+            raise DeviceConfigError(name, f"pv_counts_per_rpm must be > 0, got {pv_counts_per_rpm!r}")
+        self.pv_counts_per_rpm = float(pv_counts_per_rpm)
+        if isinstance(heartbeat_start, bool) or not isinstance(heartbeat_start, int) or not (
+                0 <= heartbeat_start <= 0xFFFF):
+            raise DeviceConfigError(name, f"heartbeat_start must be in [0, 65535], "
+                                          f"got {heartbeat_start!r}")
+        self._heartbeat = heartbeat_start
+        self._chunks = self._plan_reads()
+
+    def _plan_reads(self) -> list[tuple[int, int]]:
+        """Fewest (start, count) reads covering the read-side items (gaps are read too:
+        every D register exists)."""
+        items = sorted((getattr(self.map, f), self.map.width(f)) for f in _READ_FIELDS)
+        chunks: list[tuple[int, int]] = []
+        for start, width in items:
+            if chunks and start + width - chunks[-1][0] <= _MAX_READ:
+                first = chunks[-1][0]
+                chunks[-1] = (first, max(chunks[-1][1], start + width - first))
+            else:
+                chunks.append((start, width))
+        return chunks
+
+    def read_inputs(self) -> PlcInputs:
+        """Counters, period, PLC clock and status in one read (default map)."""
+        words: dict[int, int] = {}
+        for start, count in self._chunks:
+            regs = self.link.read_holding(start, count, self.device_id)
+            words.update(zip(range(start, start + count), regs, strict=True))
+        m = self.map
+
+        def u32(address: int) -> int:
+            return decode_uint32([words[address], words[address + 1]], m.word_order)
+
+        period = u32(m.shaft_period)
+        status = words[m.status]
+        return PlcInputs(
+            wheel_pulses_1=u32(m.wheel_count_1), wheel_pulses_2=u32(m.wheel_count_2),
+            shaft_pulses=u32(m.shaft_count), shaft_period_s=period * 1e-4 if period else None,
+            plc_clock_ms=u32(m.plc_clock_ms),
+            watchdog_tripped=bool(status & STATUS_WATCHDOG_TRIPPED),
+            clamp_active=bool(status & STATUS_CLAMP_ACTIVE), status_word=status,
+            pid_output_raw=_signed16(words[m.pid_output]),
+            da_applied_v=self.scaling.to_voltage_v(_signed16(words[m.da_applied])))
+
+    def _next_heartbeat(self) -> int:
+        self._heartbeat = (self._heartbeat + 1) & 0xFFFF
+        return self._heartbeat
+
+    def heartbeat(self) -> int:
+        """Write the next heartbeat value (1, 2, … wrapping at 65535); returns it."""
+        value = self._next_heartbeat()
+        self.link.write_register(self.map.heartbeat, value, self.device_id)
+        return value
+
+    def write_voltage(self, voltage_v: float) -> int:
+        """Command ``voltage_v`` (mode 1). ValueError outside the DA range; returns raw."""
+        raw = self.scaling.to_raw(voltage_v)
+        self.link.write_register(self.map.da_command, raw, self.device_id)
+        return raw
+
+    def write_cycle(self, voltage_v: float) -> int:
+        """Heartbeat + voltage for one control cycle, in one FC 16 when the two words
+        are adjacent (default map); returns the heartbeat value written."""
+        raw = self.scaling.to_raw(voltage_v)
+        value = self._next_heartbeat()
+        hb, da = self.map.heartbeat, self.map.da_command
+        if da == hb + 1:
+            self.link.write_registers(hb, [value, raw], self.device_id)
+        else:
+            self.link.write_register(hb, value, self.device_id)
+            self.link.write_register(da, raw, self.device_id)
+        return value
+
+    def set_mode(self, mode: ControlMode | int) -> None:
+        """Write the control mode (a latched watchdog trip is re-armed by mode STOP with
+        a live heartbeat, see ladder rung 1)."""
+        try:
+            mode = ControlMode(mode)
+        except ValueError:
+            raise ValueError(f"mode must be one of {[int(m) for m in ControlMode]}, "
+                             f"got {mode!r}") from None
+        self.link.write_register(self.map.control_mode, int(mode), self.device_id)
+
+    def read_mode(self) -> ControlMode:
+        """The control-mode word as the PLC holds it."""
+        value = self.link.read_holding(self.map.control_mode, 1, self.device_id)[0]
+        try:
+            return ControlMode(value)
+        except ValueError:
+            raise DeviceProtocolError(self.name, f"control mode D{self.map.control_mode} "
+                                                 f"holds {value}, not a known mode") from None
+
+    def write_pid_setpoint(self, setpoint_rpm: float) -> int:
+        """PID SV in r/min (stored as PV counts, 0..32767); returns the raw value."""
+        hi = 32767 / self.pv_counts_per_rpm
+        if not isinstance(setpoint_rpm, int | float) or not 0 <= setpoint_rpm <= hi:
+            raise ValueError(f"setpoint_rpm must be within [0, {hi:g}] r/min, "
+                             f"got {setpoint_rpm!r}")
+        raw = round(setpoint_rpm * self.pv_counts_per_rpm)
+        self.link.write_register(self.map.pid_setpoint, raw, self.device_id)
+        return raw
+
+    def write_pid(self, setpoint_rpm: float, params: Fx3uPidParams) -> None:
+        """Write the PID parameter block (S3..S3+6, limits S3+22/23) and the setpoint."""
+        words = params.block_words()
+        base = self.map.pid_block
+        self.link.write_registers(base, [words[i] for i in range(7)], self.device_id)
+        self.link.write_registers(base + 22, [words[22], words[23]], self.device_id)
+        self.write_pid_setpoint(setpoint_rpm)
+
+    def read_pid_output_v(self) -> float:
+        """The PID MV register converted to volts through the DA scaling."""
+        raw = self.link.read_holding(self.map.pid_output, 1, self.device_id)[0]
+        return self.scaling.to_voltage_v(_signed16(raw))
+
+
+def _signed16(word: int) -> int:
+    # D registers are signed 16-bit; Modbus carries them as unsigned words.
+    return word - 0x10000 if word & 0x8000 else word

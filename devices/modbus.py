@@ -1,0 +1,532 @@
+"""Modbus for the bench: the only module that imports pymodbus.
+
+* :class:`ModbusLink` — synchronous client (Modbus TCP or RTU on a pyserial URL) for the
+  engine's plain 100 ms loop. Every pymodbus/pyserial failure becomes a
+  :mod:`devices.errors` type: no (valid) reply in ``timeout_s * (1 + retries)`` →
+  :class:`DeviceTimeout` (a bad-CRC frame is dropped by pymodbus and ends here too); a
+  Modbus exception reply → :class:`DeviceProtocolError` (``code`` = exception code, the
+  register and device in the message); link down / refused / closed by the peer →
+  :class:`DeviceDisconnected`. The next request after a disconnect reconnects.
+* Register codecs (:func:`decode_float32`, :func:`encode_uint32` …) on top of pymodbus'
+  ``convert_from_registers`` / ``convert_to_registers`` so drivers decode a block read
+  without touching pymodbus. Byte order inside a register is big-endian (Modbus).
+* :class:`ModbusSimServer` — a pymodbus server (TCP on 127.0.0.1 or RTU on a serial
+  path) on the ``pymodbus.simulator`` datastore, in a background thread with its own
+  event loop, with thread-safe register access and :class:`ModbusFaults` injection.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Literal, TypeVar
+
+from pymodbus import ModbusException
+from pymodbus.client import ModbusSerialClient, ModbusTcpClient
+from pymodbus.exceptions import ConnectionException, ModbusIOException
+from pymodbus.framer import FramerType
+from pymodbus.server import ModbusSerialServer, ModbusTcpServer
+from pymodbus.server.requesthandler import ServerRequestHandler
+from pymodbus.simulator import DataType, SimData, SimDevice
+
+from devices.errors import DeviceConfigError, DeviceDisconnected, DeviceProtocolError, DeviceTimeout
+from devices.sim.faults import ModbusFaults
+
+WordOrder = Literal["big", "little"]
+_DT = ModbusTcpClient.DATATYPE
+_T = TypeVar("_T")
+_BAUDRATES = (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200)
+_EXCEPTION_NAMES = {1: "illegal function", 2: "illegal data address", 3: "illegal data value",
+                    4: "device failure", 5: "acknowledge", 6: "device busy",
+                    10: "gateway path unavailable", 11: "gateway target failed to respond"}
+
+
+def _int_in(name: str, value: object, lo: int, hi: int) -> int:
+    """``value`` if it is an int in [lo, hi], else ValueError naming field and range."""
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise ValueError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
+    return value
+
+
+def _word_order(name: str, value: str) -> WordOrder:
+    if value not in ("big", "little"):
+        raise ValueError(f"{name} must be 'big' or 'little', got {value!r}")
+    return value  # type: ignore[return-value]
+
+
+def decode_float32(registers: Sequence[int], word_order: WordOrder = "big") -> float:
+    """FLOAT32 from two registers; ``word_order='little'`` for word-swapped (CDAB) devices."""
+    _int_in("len(registers)", len(registers), 2, 2)
+    return float(ModbusTcpClient.convert_from_registers(
+        list(registers), _DT.FLOAT32, word_order=_word_order("word_order", word_order)))
+
+
+def encode_float32(value: float, word_order: WordOrder = "big") -> list[int]:
+    """Two registers holding FLOAT32 ``value`` (must be finite)."""
+    if not math.isfinite(value):
+        raise ValueError(f"value must be a finite float, got {value!r}")
+    return ModbusTcpClient.convert_to_registers(
+        float(value), _DT.FLOAT32, word_order=_word_order("word_order", word_order))
+
+
+def decode_uint32(registers: Sequence[int], word_order: WordOrder = "little") -> int:
+    """Unsigned 32-bit from two registers; 'little' = low word first (FX3U 32-bit D)."""
+    _int_in("len(registers)", len(registers), 2, 2)
+    return int(ModbusTcpClient.convert_from_registers(
+        list(registers), _DT.UINT32, word_order=_word_order("word_order", word_order)))
+
+
+def encode_uint32(value: int, word_order: WordOrder = "little") -> list[int]:
+    """Two registers holding ``value`` in [0, 2**32 - 1]."""
+    return ModbusTcpClient.convert_to_registers(
+        _int_in("value", value, 0, 0xFFFFFFFF), _DT.UINT32,
+        word_order=_word_order("word_order", word_order))
+
+
+@dataclass(frozen=True)
+class ModbusSettings:
+    """Where and how to talk Modbus. ``port`` is the TCP port; ``serial_port`` the RTU
+    pyserial URL (``/dev/ttyUSB0``, a pty path, ``socket://host:port``). ``timeout_s``
+    is per try and a request is tried ``1 + retries`` times, so keep both small: the
+    control loop runs at 100 ms."""
+
+    transport: Literal["tcp", "rtu"] = "tcp"
+    host: str = "127.0.0.1"
+    port: int = 502
+    serial_port: str = ""
+    baudrate: int = 9600
+    parity: Literal["N", "E", "O"] = "N"
+    bytesize: int = 8
+    stopbits: int = 1
+    timeout_s: float = 0.2
+    retries: int = 1
+    name: str = "modbus"
+
+    def __post_init__(self) -> None:
+        name = self.name or "modbus"
+        try:
+            if not isinstance(self.name, str) or not self.name:
+                raise ValueError(f"name must be a non-empty string, got {self.name!r}")
+            if self.transport not in ("tcp", "rtu"):
+                raise ValueError(f"transport must be 'tcp' or 'rtu', got {self.transport!r}")
+            if self.transport == "tcp":
+                if not self.host:
+                    raise ValueError("host must be a non-empty host name or address")
+                _int_in("port", self.port, 1, 65535)
+            elif not isinstance(self.serial_port, str) or not self.serial_port:
+                raise ValueError("serial_port must name the serial port (pyserial URL)")
+            if self.baudrate not in _BAUDRATES:
+                raise ValueError(f"baudrate must be one of {_BAUDRATES}, got {self.baudrate!r}")
+            if self.parity not in ("N", "E", "O"):
+                raise ValueError(f"parity must be 'N', 'E' or 'O', got {self.parity!r}")
+            _int_in("bytesize", self.bytesize, 7, 8)
+            _int_in("stopbits", self.stopbits, 1, 2)
+            if not isinstance(self.timeout_s, int | float) or not 0.01 <= self.timeout_s <= 10:
+                raise ValueError(f"timeout_s must be in [0.01, 10] s, got {self.timeout_s!r}")
+            _int_in("retries", self.retries, 0, 5)
+        except ValueError as exc:
+            raise DeviceConfigError(name, str(exc)) from None
+
+    @property
+    def endpoint(self) -> str:
+        """Human-readable address of the other end."""
+        if self.transport == "tcp":
+            return f"tcp://{self.host}:{self.port}"
+        return f"{self.serial_port} ({self.baudrate} {self.bytesize}{self.parity}{self.stopbits})"
+
+
+class ModbusLink:
+    """Synchronous Modbus client; one request at a time (a lock serialises callers).
+
+    Addresses are 0-based protocol addresses (holding register n = FX3U D n). A device
+    that goes away shows as :class:`DeviceDisconnected` on TCP (peer closed, then
+    connection refused) but as :class:`DeviceTimeout` on RTU (the port stays open and
+    nobody answers). After either, the next request reconnects by itself.
+    """
+
+    def __init__(self, settings: ModbusSettings) -> None:
+        self.settings = settings
+        self.name = settings.name
+        self._lock = threading.RLock()
+        s = settings
+        self._client: ModbusTcpClient | ModbusSerialClient
+        if s.transport == "tcp":
+            self._client = ModbusTcpClient(s.host, port=s.port, name=s.name,
+                                           timeout=s.timeout_s, retries=s.retries)
+        else:
+            self._client = ModbusSerialClient(
+                s.serial_port, framer=FramerType.RTU, baudrate=s.baudrate,
+                bytesize=s.bytesize, parity=s.parity, stopbits=s.stopbits, name=s.name,
+                timeout=s.timeout_s, retries=s.retries)
+
+    @property
+    def connected(self) -> bool:
+        """True while the socket / serial port is open (not proof the device answers)."""
+        return bool(self._client.connected)
+
+    def connect(self) -> None:
+        """Open the link; :class:`DeviceDisconnected` if the port or host is unreachable."""
+        with self._lock:
+            try:
+                ok = self._client.connect()
+            except (ModbusException, OSError):
+                ok = False
+            if not ok:
+                raise DeviceDisconnected(self.name, f"cannot connect to {self.settings.endpoint}")
+
+    def close(self) -> None:
+        """Close the link (idempotent); the next request reconnects."""
+        with self._lock:
+            self._client.close()
+
+    def __enter__(self) -> ModbusLink:
+        self.connect()
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    def _request(self, what: str, address: int, device_id: int,
+                 call: Callable[[], _T]) -> _T:
+        where = f"{what} at register {address} (0x{address:04X}), device id {device_id}"
+        with self._lock:
+            if not self._client.connected:
+                self.connect()
+            try:
+                reply = call()
+            except ConnectionException as exc:
+                self._client.close()
+                raise DeviceDisconnected(self.name, f"{where}: link lost ({exc})") from exc
+            except ModbusIOException as exc:
+                s = self.settings
+                raise DeviceTimeout(self.name, f"{where}: no valid reply within {s.timeout_s} s "
+                                               f"({1 + s.retries} attempt(s))") from exc
+            except ModbusException as exc:
+                raise DeviceProtocolError(self.name, f"{where}: {exc}") from exc
+            except OSError as exc:
+                self._client.close()
+                raise DeviceDisconnected(self.name, f"{where}: {exc}") from exc
+        if reply.isError():  # type: ignore[attr-defined]
+            code = getattr(reply, "exception_code", None)
+            text = _EXCEPTION_NAMES.get(code, "unknown") if code is not None else "error reply"
+            raise DeviceProtocolError(self.name, f"{where}: exception reply {code} ({text})",
+                                      code=code)
+        return reply
+
+    def _check_id(self, device_id: int) -> int:
+        if self.settings.transport == "rtu":
+            return _int_in("device_id", device_id, 1, 247)
+        return _int_in("device_id", device_id, 0, 255)
+
+    def _read(self, fc: int, address: int, count: int, device_id: int) -> list[int]:
+        _int_in("address", address, 0, 65535)
+        _int_in("count", count, 1, min(125, 65536 - address))
+        self._check_id(device_id)
+        c = self._client
+        fn = c.read_holding_registers if fc == 3 else c.read_input_registers
+        what = "read holding" if fc == 3 else "read input"
+        reply = self._request(f"{what} x{count}", address, device_id,
+                              lambda: fn(address, count=count, device_id=device_id))
+        regs = list(reply.registers)
+        if len(regs) != count:  # a garbled TCP reply can carry another length
+            raise DeviceProtocolError(self.name, f"{what} at register {address}: asked for "
+                                                 f"{count} registers, got {len(regs)}")
+        return regs
+
+    def read_holding(self, address: int, count: int = 1, device_id: int = 1) -> list[int]:
+        """Read ``count`` (1–125) holding registers (FC 03) as unsigned 16-bit ints."""
+        return self._read(3, address, count, device_id)
+
+    def read_input(self, address: int, count: int = 1, device_id: int = 1) -> list[int]:
+        """Read ``count`` (1–125) input registers (FC 04) as unsigned 16-bit ints."""
+        return self._read(4, address, count, device_id)
+
+    def write_register(self, address: int, value: int, device_id: int = 1) -> None:
+        """Write one holding register (FC 06), ``value`` in [0, 65535]."""
+        _int_in("address", address, 0, 65535)
+        _int_in("value", value, 0, 0xFFFF)
+        self._check_id(device_id)
+        self._request("write register", address, device_id, lambda: self._client.write_register(
+            address, value, device_id=device_id))
+
+    def write_registers(self, address: int, values: Sequence[int], device_id: int = 1) -> None:
+        """Write 1–123 consecutive holding registers (FC 16), each in [0, 65535]."""
+        _int_in("address", address, 0, 65535)
+        vals = list(values)
+        _int_in("len(values)", len(vals), 1, min(123, 65536 - address))
+        for i, v in enumerate(vals):
+            _int_in(f"values[{i}]", v, 0, 0xFFFF)
+        self._check_id(device_id)
+        self._request(f"write registers x{len(vals)}", address, device_id,
+                      lambda: self._client.write_registers(address, vals, device_id=device_id))
+
+    def read_float32(self, address: int, device_id: int = 1, word_order: WordOrder = "big",
+                     input_registers: bool = False) -> float:
+        """FLOAT32 at ``address``/``address+1``; input registers (FC 04) if asked."""
+        read = self.read_input if input_registers else self.read_holding
+        return decode_float32(read(address, 2, device_id), word_order)
+
+    def write_float32(self, address: int, value: float, device_id: int = 1,
+                      word_order: WordOrder = "big") -> None:
+        """Write FLOAT32 ``value`` into two holding registers in one FC 16."""
+        self.write_registers(address, encode_float32(value, word_order), device_id)
+
+    def read_uint32(self, address: int, device_id: int = 1, word_order: WordOrder = "little",
+                    input_registers: bool = False) -> int:
+        """Unsigned 32-bit at ``address``/``address+1`` (default low word first)."""
+        read = self.read_input if input_registers else self.read_holding
+        return decode_uint32(read(address, 2, device_id), word_order)
+
+    def write_uint32(self, address: int, value: int, device_id: int = 1,
+                     word_order: WordOrder = "little") -> None:
+        """Write unsigned 32-bit ``value`` into two holding registers in one FC 16."""
+        self.write_registers(address, encode_uint32(value, word_order), device_id)
+
+
+@dataclass(frozen=True)
+class SimDeviceSpec:
+    """Registers one simulated device serves: (start, count) ranges, all starting at 0.
+    Addresses outside the ranges answer exception 02 (illegal data address)."""
+
+    device_id: int
+    holding: tuple[tuple[int, int], ...] = ((0, 100),)
+    input: tuple[tuple[int, int], ...] = ()
+
+    def __post_init__(self) -> None:
+        try:
+            _int_in("device_id", self.device_id, 1, 247)
+            for kind, ranges in (("holding", self.holding), ("input", self.input)):
+                end = -1
+                for start, count in sorted(ranges):
+                    _int_in(f"{kind} start", start, end + 1, 65535)
+                    _int_in(f"{kind} count", count, 1, 65535 - start)
+                    end = start + count - 1
+        except ValueError as exc:
+            raise DeviceConfigError(f"sim device {self.device_id}", str(exc)) from None
+
+    def build(self) -> SimDevice:
+        def block(ranges: tuple[tuple[int, int], ...]) -> list[SimData]:
+            if not ranges:  # pymodbus needs one entry per block; INVALID answers 02
+                return [SimData(0, datatype=DataType.INVALID)]
+            return [SimData(a, count=n, values=0, datatype=DataType.REGISTERS) for a, n in ranges]
+        bits = [SimData(0, values=[False] * 16, datatype=DataType.BITS)]
+        return SimDevice(id=self.device_id, simdata=(bits, list(bits), block(self.holding),
+                                                     block(self.input)))
+
+
+class _FaultyHandler(ServerRequestHandler):
+    """Per-connection handler: faults on outgoing bytes, silence for unknown stations."""
+
+    def __init__(self, owner: _SimTcpServer | _SimSerialServer) -> None:
+        super().__init__(owner, owner.trace_packet, owner.trace_pdu, owner.trace_connect)
+        self._faults = owner.faults
+        self._ids = owner.device_ids
+
+    async def handle_request(self) -> None:
+        # Why: an absent RS-485 station stays silent; pymodbus would answer exception 04.
+        if self.last_pdu is not None and self.last_pdu.dev_id not in self._ids:
+            return
+        await super().handle_request()
+
+    def send(self, data: bytes, addr: tuple | None = None) -> None:
+        frame, delay_s = self._faults.apply(data)
+        if frame is None:
+            return
+        if delay_s > 0:
+            self.loop.call_later(delay_s, super().send, frame, addr)
+        else:
+            super().send(frame, addr)
+
+
+class _FaultHook:
+    """Server mixin: pymodbus asks ``callback_new_connection`` for each connection's
+    handler (TCP accept, or the serial port opening); we hand out a faulty one."""
+
+    faults: ModbusFaults
+    device_ids: frozenset[int]
+
+    def callback_new_connection(self) -> _FaultyHandler:
+        return _FaultyHandler(self)  # type: ignore[arg-type]
+
+
+class _SimTcpServer(_FaultHook, ModbusTcpServer):
+    pass
+
+
+class _SimSerialServer(_FaultHook, ModbusSerialServer):
+    pass
+
+
+class ModbusSimServer:
+    """A Modbus server in its own thread and event loop, for tests and the simulator.
+
+    TCP listens on ``host`` (127.0.0.1) and ``port`` (0 = a free port, see :attr:`port`;
+    a restart reuses it); RTU serves ``serial_port`` (a pty path). Register values
+    survive :meth:`stop`/:meth:`start`, as a PLC's latched D registers do.
+    """
+
+    def __init__(self, devices: Sequence[SimDeviceSpec], *, transport: str = "tcp",
+                 host: str = "127.0.0.1", port: int = 0, serial_port: str = "",
+                 baudrate: int = 9600, faults: ModbusFaults | None = None,
+                 name: str = "modbus-sim") -> None:
+        self.name = name
+        if not devices or len({d.device_id for d in devices}) != len(devices):
+            raise DeviceConfigError(name, "devices must be non-empty with unique device_id")
+        if transport not in ("tcp", "rtu") or (transport == "rtu" and not serial_port):
+            raise DeviceConfigError(name, "transport must be 'tcp' or 'rtu' (with serial_port)")
+        if transport == "tcp":
+            _int_in("port", port, 0, 65535)
+        self.devices = tuple(devices)
+        self.transport, self.host, self.serial_port, self.baudrate = (
+            transport, host, serial_port, baudrate)
+        self.faults = faults if faults is not None else ModbusFaults()
+        self._port = port
+        self._thread: threading.Thread | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._server: _SimTcpServer | _SimSerialServer | None = None
+        self._stop_event: asyncio.Event | None = None
+        self._ready = threading.Event()
+        self._error: BaseException | None = None
+        self._snapshot: list[tuple[int, int, int, list[int]]] = []
+
+    @property
+    def port(self) -> int:
+        """The TCP port actually listened on (known after :meth:`start`)."""
+        return self._port
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def start(self, timeout_s: float = 5.0) -> None:
+        """Start serving; returns once the server listens (DeviceDisconnected if it cannot)."""
+        if self.running:
+            return
+        self._ready.clear()
+        self._error = None
+        self._thread = threading.Thread(target=self._thread_main, name=f"{self.name}-loop",
+                                        daemon=True)
+        self._thread.start()
+        if not self._ready.wait(timeout_s) or self._error is not None:
+            self.stop()
+            raise DeviceDisconnected(self.name, f"server did not start: {self._error!r}")
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """Stop serving, close every connection and join the thread (idempotent)."""
+        thread, loop, event = self._thread, self._loop, self._stop_event
+        if thread is None:
+            return
+        if loop is not None and event is not None and thread.is_alive():
+            try:
+                loop.call_soon_threadsafe(event.set)
+            except RuntimeError:  # loop already closed: the thread is finishing anyway
+                pass
+        thread.join(timeout_s)
+        if thread.is_alive():
+            raise RuntimeError(f"{self.name}: server thread did not stop in {timeout_s} s")
+        self._thread = None
+
+    def __enter__(self) -> ModbusSimServer:
+        self.start()
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.stop()
+
+    def _thread_main(self) -> None:
+        loop = asyncio.new_event_loop()
+        asyncio.set_event_loop(loop)  # pymodbus and gather() look the loop up
+        self._loop = loop
+        try:
+            loop.run_until_complete(self._serve())
+        except BaseException as exc:  # reported to start(); the thread must end cleanly
+            self._error = exc
+        finally:
+            pending = asyncio.all_tasks(loop)
+            for task in pending:
+                task.cancel()
+            loop.run_until_complete(asyncio.gather(*pending, return_exceptions=True))
+            loop.run_until_complete(asyncio.sleep(0.01))  # close callbacks of cancelled tasks
+            loop.run_until_complete(loop.shutdown_asyncgens())
+            loop.close()
+            asyncio.set_event_loop(None)
+            self._loop = None
+            self._ready.set()
+
+    async def _serve(self) -> None:
+        self._stop_event = asyncio.Event()
+        sim = [d.build() for d in self.devices]
+        server: _SimTcpServer | _SimSerialServer
+        if self.transport == "tcp":
+            server = _SimTcpServer(sim, address=(self.host, self._port))
+        else:
+            server = _SimSerialServer(sim, port=self.serial_port, framer=FramerType.RTU,
+                                      baudrate=self.baudrate)
+        server.faults = self.faults
+        server.device_ids = frozenset(d.device_id for d in self.devices)
+        try:
+            await server.serve_forever(background=True)
+            self._server = server
+            if self.transport == "tcp":
+                self._port = server.transport.sockets[0].getsockname()[1]  # type: ignore[attr-defined]
+            for device_id, fc, address, values in self._snapshot:
+                await server.async_setValues(device_id, fc, address, values)
+            self._ready.set()
+            await self._stop_event.wait()
+            self._snapshot = [
+                (d.device_id, fc, a, list(await server.async_getValues(d.device_id, fc, a, n)))
+                for d in self.devices for fc, ranges in ((3, d.holding), (4, d.input))
+                for a, n in ranges]
+        finally:
+            self._server = None
+            await self._quiesce(server)
+            await server.shutdown()
+            await asyncio.sleep(0.01)  # let the transports run their close callbacks
+
+    @staticmethod
+    async def _quiesce(server: _SimTcpServer | _SimSerialServer) -> None:
+        # Why: asyncio (3.11) leaks the socket of a connection whose accept is still in
+        # flight when the listener closes. Stop accepting first, let in-flight accepts
+        # and requests finish, and only then close the listener and its connections.
+        listener = server.transport
+        if isinstance(listener, asyncio.AbstractServer):
+            for sock in listener.sockets:
+                asyncio.get_running_loop().remove_reader(sock.fileno())
+        others = asyncio.all_tasks() - {asyncio.current_task()}
+        if others:
+            await asyncio.wait(others, timeout=0.5)
+
+    def _run(self, coro_fn: Callable[[_SimTcpServer | _SimSerialServer], object]) -> object:
+        loop, server = self._loop, self._server
+        if loop is None or server is None or not self.running:
+            raise RuntimeError(f"{self.name}: server is not running")
+        return asyncio.run_coroutine_threadsafe(coro_fn(server), loop).result(5.0)  # type: ignore[arg-type]
+
+    def get_registers(self, address: int, count: int = 1, device_id: int = 1, *,
+                      input_registers: bool = False) -> list[int]:
+        """Holding (or input) registers as the device holds them (thread-safe)."""
+        fc = 4 if input_registers else 3
+        _int_in("address", address, 0, 65535)
+        _int_in("count", count, 1, 65536 - address)
+        try:
+            return list(self._run(lambda s: s.async_getValues(device_id, fc, address, count)))
+        except (TypeError, KeyError):
+            raise ValueError(f"registers {address}..{address + count - 1} are not served by "
+                             f"device {device_id}") from None
+
+    def set_registers(self, address: int, values: Sequence[int], device_id: int = 1, *,
+                      input_registers: bool = False) -> None:
+        """Overwrite holding (or input) registers: the simulated device's own update,
+        bypassing the fault injection (thread-safe)."""
+        fc = 4 if input_registers else 3
+        vals = [_int_in("value", v, 0, 0xFFFF) for v in values]
+        _int_in("address", address, 0, 65535)
+        _int_in("len(values)", len(vals), 1, 65536 - address)
+        try:
+            self._run(lambda s: s.async_setValues(device_id, fc, address, vals))
+        except (TypeError, KeyError):
+            raise ValueError(f"registers {address}..{address + len(vals) - 1} are not served "
+                             f"by device {device_id}") from None
