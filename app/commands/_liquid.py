@@ -26,7 +26,6 @@ plus ``j`` = the liquid paper's ITAE (L31, :func:`control.metrics.liquid_itae`).
 
 from __future__ import annotations
 
-import argparse
 from functools import lru_cache
 
 import numpy as np
@@ -53,11 +52,6 @@ METHODS = ("cohen-coon", "ba-bp")
 SETPOINTS_M3_H = (0.3, 0.6, 0.8)
 TUNING_HORIZON_S = 50.0
 PLANT = LiquidLine()
-
-
-def register(sub: argparse._SubParsersAction) -> None:
-    """Helper module: no subcommand of its own (called by app.cli's discovery)."""
-    return None
 
 
 # --------------------------------------------------------------------------- checks

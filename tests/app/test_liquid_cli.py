@@ -13,10 +13,6 @@ METRIC_KEYS = {"rise_time_s", "peak_time_s", "settling_time_s", "overshoot_pct",
 FAST = {"iterations": 40, "population": 20}
 
 
-def test_register_is_a_no_op():
-    assert _liquid.register(object()) is None
-
-
 def test_simulate_pid_defaults_to_cohen_coon_from_the_formula():
     out = _liquid.simulate("pid", 0.6)
     json.dumps(out)

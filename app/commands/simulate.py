@@ -1,0 +1,237 @@
+"""``fertibench simulate``: one closed-loop step test on the simulated rig.
+
+Granular rig (target in r/min): the runtime controller (:class:`GranularController`)
+against the paper's motor at the controller's sample time (default 100 ms), from rest.
+``--controller pid`` uses ``--kp/--ki/--kd`` (per-second gains; defaults: the runtime
+DEFAULT_GAINS, feed-forward + PI); ``--controller segmented`` uses the paper's Table 2
+schedule, or the TOML file written by ``fertibench tune --out`` given with ``--schedule``.
+Feed-forward is on by default (``--no-feedforward`` for the paper's plain PID loop).
+Liquid rig (target in m3/h): dispatched to the liquid simulator (pid, bp-pid, ba-bp-pid).
+
+JSON (``--json``): {"metrics": {rise_time_s, peak_time_s, settling_time_s, overshoot_pct,
+steady_state_error, iae, itae, itse, j}, "bound_s", "rig", "controller", "target",
+"sample_time_s", "horizon_s"}. Settling uses the 2 % band, rise time is 10-90 %, J is the
+granular paper's G8 on this run's horizon; bound_s is the minimum-time bound (granular).
+``--csv FILE`` writes the trajectory: t_s, target, measured, output (V or m3/h command).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from control.granular import (
+    DEFAULT_GAINS,
+    GranularController,
+    minimum_time_bound_s,
+    simulate_granular,
+)
+from control.metrics import granular_fitness_j, step_metrics
+from control.pid import PIDGains
+from control.schedule import PAPER_TABLE2, GainSchedule
+
+RIGS = ("granular", "liquid")
+CONTROLLERS = ("pid", "segmented", "bp-pid", "ba-bp-pid")
+GRANULAR_CONTROLLERS = ("pid", "segmented")
+GRANULAR_HORIZON_S = 10.0
+SAMPLE_TIME_S = 0.1
+METRIC_KEYS = ("rise_time_s", "peak_time_s", "settling_time_s", "overshoot_pct",
+               "steady_state_error", "iae", "itae", "itse", "j")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("simulate", help="simulate one closed-loop step test",
+                       description=__doc__.split("\n\n", 1)[1],
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--rig", default="granular", help="granular (default) or liquid")
+    p.add_argument("--controller", default="pid",
+                   help="pid (default), segmented (granular), bp-pid, ba-bp-pid (liquid)")
+    p.add_argument("--target", type=float, required=True,
+                   help="setpoint: shaft speed r/min (granular) or flow m3/h (liquid)")
+    p.add_argument("--kp", type=float, help="proportional gain (granular: V per r/min)")
+    p.add_argument("--ki", type=float, help="integral gain per second (ki_per_s)")
+    p.add_argument("--kd", type=float, help="derivative gain in seconds (kd_s)")
+    p.add_argument("--feedforward", action=argparse.BooleanOptionalAction, default=None,
+                   help="add the calibration's target voltage (granular default: on)")
+    p.add_argument("--sample-time-s", type=float, default=None,
+                   help=f"controller sample time [s] (granular default {SAMPLE_TIME_S:g})")
+    p.add_argument("--horizon-s", type=float, default=None,
+                   help=f"simulated time [s] (granular default {GRANULAR_HORIZON_S:g})")
+    p.add_argument("--schedule", metavar="FILE",
+                   help="TOML gain schedule from `fertibench tune --out` (segmented)")
+    p.add_argument("--csv", metavar="FILE", help="write the trajectory as CSV")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(func=run)
+
+
+# ----------------------------------------------------------------------------- helpers
+def check_choice(flag: str, value: str, choices: tuple[str, ...]) -> str:
+    if value not in choices:
+        raise ValueError(f"{flag} must be one of {', '.join(choices)}, got {value!r}")
+    return value
+
+
+def positive_option(flag: str, value: float | None, default: float) -> float:
+    if value is None:
+        return default
+    if not value > 0.0:  # NaN fails too
+        raise ValueError(f"{flag} must be > 0, got {value:g}")
+    return float(value)
+
+
+def load_schedule(path: str) -> GainSchedule:
+    """A schedule from a TOML file in the GainSchedule.to_dict layout."""
+    try:
+        with Path(path).open("rb") as f:
+            data = tomllib.load(f)
+    except OSError as exc:
+        raise ValueError(f"--schedule {path}: {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"--schedule {path}: not valid TOML ({exc})") from None
+    try:
+        return GainSchedule.from_dict(data)
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"--schedule {path}: {exc}") from None
+
+
+def granular_metrics(controller: GranularController, target_rpm: float, *,
+                     sample_time_s: float, horizon_s: float) -> tuple[Any, dict]:
+    """Run the loop; return the trajectory and the contract's metrics dict."""
+    res = simulate_granular(controller, target_rpm, sample_time_s=sample_time_s,
+                            horizon_s=horizon_s)
+    m = step_metrics(res.t_s, res.speed_rpm, target_rpm).to_dict()
+    m["j"] = granular_fitness_j(res.t_s, res.speed_rpm, target_rpm)
+    return res, {k: m[k] for k in METRIC_KEYS}
+
+
+def bound_or_none(target_rpm: float, sample_time_s: float) -> float | None:
+    try:
+        return minimum_time_bound_s(target_rpm, sample_time_s=sample_time_s)
+    except ValueError:
+        return None
+
+
+def write_csv(path: str, header: list[str], rows) -> None:
+    try:
+        with Path(path).open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(header)
+            w.writerows(rows)
+    except OSError as exc:
+        raise ValueError(f"--csv {path}: {exc.strerror or exc}") from None
+
+
+def fmt(x: float | None, spec: str = ".3f") -> str:
+    return "never" if x is None else format(x, spec)
+
+
+# ----------------------------------------------------------------------------- command
+def _granular_controller(args: argparse.Namespace, feedforward: bool) -> GranularController:
+    gains_given = [x is not None for x in (args.kp, args.ki, args.kd)]
+    if args.controller == "pid":
+        if args.schedule:
+            raise ValueError("--schedule applies to --controller segmented only")
+        d = DEFAULT_GAINS
+        gains = PIDGains(d.kp if args.kp is None else args.kp,
+                         d.ki_per_s if args.ki is None else args.ki,
+                         d.kd_s if args.kd is None else args.kd)
+        return GranularController(gains, feedforward=feedforward)
+    if any(gains_given):
+        raise ValueError("--kp/--ki/--kd apply to --controller pid only "
+                         "(segmented takes its gains from the schedule)")
+    schedule = load_schedule(args.schedule) if args.schedule else PAPER_TABLE2
+    return GranularController(schedule, feedforward=feedforward)
+
+
+def simulate_granular_args(args: argparse.Namespace) -> tuple[dict, list[list[float]]]:
+    """The JSON contract and the CSV rows for a granular run."""
+    check_choice("--controller", args.controller, CONTROLLERS)
+    if args.controller not in GRANULAR_CONTROLLERS:
+        raise ValueError(f"--controller {args.controller} is a liquid-rig controller; the "
+                         f"granular rig takes {' or '.join(GRANULAR_CONTROLLERS)}")
+    ts = positive_option("--sample-time-s", args.sample_time_s, SAMPLE_TIME_S)
+    horizon = positive_option("--horizon-s", args.horizon_s, GRANULAR_HORIZON_S)
+    feedforward = True if args.feedforward is None else bool(args.feedforward)
+    controller = _granular_controller(args, feedforward)
+    res, metrics = granular_metrics(controller, args.target, sample_time_s=ts,
+                                    horizon_s=horizon)
+    out = {"metrics": metrics, "bound_s": bound_or_none(args.target, ts), "rig": "granular",
+           "controller": args.controller, "target": float(args.target),
+           "sample_time_s": ts, "horizon_s": horizon}
+    rows = [[float(t), float(args.target), float(y), float(u)]
+            for t, y, u in zip(res.t_s, res.speed_rpm, res.voltage_v, strict=True)]
+    return out, rows
+
+
+def call_liquid(name: str, args: argparse.Namespace, *positional, **options) -> dict:
+    """Call ``app.commands._liquid.<name>``, imported lazily (the liquid side is separate).
+
+    The liquid back end takes keyword arguments; options left at None are not passed,
+    so its own defaults apply. (Should it take the parsed namespace instead -- its first
+    parameter named ``args`` -- the namespace is passed.)
+    """
+    import inspect
+
+    from app.commands import _liquid
+
+    fn = getattr(_liquid, name)
+    params = list(inspect.signature(fn).parameters)
+    if params and params[0] == "args":
+        return dict(fn(args))
+    return dict(fn(*positional, **{k: x for k, x in options.items() if x is not None}))
+
+
+def _liquid(args: argparse.Namespace) -> tuple[dict, list | None]:
+    if args.feedforward is not None:
+        raise ValueError("--feedforward/--no-feedforward apply to the granular rig only")
+    if args.schedule:
+        raise ValueError("--schedule applies to the granular rig only")
+    result = call_liquid("simulate", args, args.controller, args.target, kp=args.kp,
+                         ki=args.ki, kd=args.kd, sample_time_s=args.sample_time_s,
+                         horizon_s=args.horizon_s)
+    traj = result.pop("trajectory", None)
+    rows = None
+    if traj is not None:
+        target = traj.get("target", [result.get("target")] * len(traj["t_s"]))
+        rows = [list(r) for r in zip(traj["t_s"], target, traj["measured"], traj["output"],
+                                     strict=True)]
+    return result, rows
+
+
+def run(args: argparse.Namespace) -> int:
+    check_choice("--rig", args.rig, RIGS)
+    if args.horizon_s is not None:
+        positive_option("--horizon-s", args.horizon_s, 0.0)
+    if args.sample_time_s is not None:
+        positive_option("--sample-time-s", args.sample_time_s, 0.0)
+    if args.rig == "granular":
+        out, rows = simulate_granular_args(args)
+    else:
+        out, rows = _liquid(args)
+    if args.csv and rows is not None:
+        write_csv(args.csv, ["t_s", "target", "measured", "output"], rows)
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    _print_table(out)
+    return 0
+
+
+def _print_table(out: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    unit = "r/min" if out.get("rig") == "granular" else "m3/h"
+    table = Table(title=f"{out.get('rig')} rig, {out.get('controller')}, target "
+                        f"{out.get('target'):g} {unit}, Ts = {out.get('sample_time_s')} s")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    for k, val in out["metrics"].items():
+        table.add_row(k, fmt(val, ".4g") if isinstance(val, (float, int)) or val is None
+                      else str(val))
+    table.add_row("minimum-time bound s", fmt(out.get("bound_s"), ".1f"))
+    Console().print(table)
