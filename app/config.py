@@ -26,6 +26,7 @@ from typing import Any, Literal
 
 from control.calibration import PAPER_DISCHARGE_FIT, PAPER_SPEED_FIT
 from devices.errors import DeviceConfigError
+from devices.factory import DevicesSettings
 
 
 class ConfigError(ValueError):
@@ -153,7 +154,7 @@ class SimulatorSection:
 
 @dataclass(frozen=True)
 class Config:
-    """The whole file. Device sections are added by :mod:`devices.factory` settings."""
+    """The whole file; ``[devices]`` uses the drivers' own settings classes."""
 
     bench: BenchSection = field(default_factory=BenchSection)
     machine: MachineSection = field(default_factory=MachineSection)
@@ -161,7 +162,7 @@ class Config:
     calibration: CalibrationSection = field(default_factory=CalibrationSection)
     alarms: AlarmsSection = field(default_factory=AlarmsSection)
     simulator: SimulatorSection = field(default_factory=SimulatorSection)
-    devices: dict[str, Any] = field(default_factory=dict)
+    devices: DevicesSettings = field(default_factory=DevicesSettings)
     source: str = "<embedded default>"
 
     def as_dict(self) -> dict[str, Any]:

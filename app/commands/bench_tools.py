@@ -1,0 +1,95 @@
+"""``fertibench init``, ``probe`` and ``sim-plc``: set up and check a bench."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import threading
+import time
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+from app import config as config_mod
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("init", help="write a commented bench config template",
+                       description="Write a commented TOML config that loads to the "
+                                   "embedded default; edit it for your rig.")
+    p.add_argument("path", nargs="?", default="bench.toml", help="file to write (bench.toml)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    p.set_defaults(func=run_init)
+
+    p = sub.add_parser("probe", help="read every device of the configured rig once",
+                       description="Connect each device of the configured rig, read it once "
+                                   "and report name, kind, transport, ok, reading, latency.")
+    p.add_argument("--config", help="bench config TOML (default: embedded simulated bench)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=run_probe)
+
+    p = sub.add_parser("sim-plc", help="run the simulated FX3U standalone (Modbus TCP)",
+                       description="Serve the simulated granular bench's FX3U on "
+                                   "127.0.0.1:PORT until interrupted.")
+    p.add_argument("--port", type=int, default=5020, help="TCP port on 127.0.0.1 (5020)")
+    p.add_argument("--config", help="bench config TOML ([simulator] and [machine] are used)")
+    p.add_argument("--duration-s", type=float, default=None, help=argparse.SUPPRESS)
+    p.set_defaults(func=run_sim_plc)
+
+
+def run_init(args: argparse.Namespace) -> int:
+    from app.template import template
+
+    path = Path(args.path)
+    if path.exists() and not args.force:
+        raise ValueError(f"path {path} exists; use --force to overwrite")
+    path.write_text(template(), encoding="utf-8")
+    print(f"wrote {path}")
+    return 0
+
+
+def run_probe(args: argparse.Namespace) -> int:
+    from app.engine.bench import open_devices
+
+    cfg = config_mod.load(args.config)
+    with open_devices(cfg, time.monotonic) as devices:
+        results = [r.as_dict() for r in devices.probe()]
+    ok = all(r["ok"] for r in results)
+    if args.json:
+        print(json.dumps({"rig": cfg.bench.rig, "simulated": cfg.bench.simulated, "ok": ok,
+                          "devices": results}, indent=2))
+    else:
+        table = Table(title=f"probe: {cfg.bench.rig} rig"
+                            f"{' (simulated)' if cfg.bench.simulated else ''} - {cfg.source}")
+        for col in ("device", "kind", "transport", "ok", "reading", "latency ms", "error"):
+            table.add_column(col)
+        for r in results:
+            reading = ", ".join(f"{k}={v}" for k, v in (r["reading"] or {}).items())
+            table.add_row(r["name"], r["kind"], r["transport"], "OK" if r["ok"] else "FAIL",
+                          reading, f"{r['latency_ms']:.1f}", r["error"] or "")
+        Console().print(table)
+    return 0 if ok else 1
+
+
+def run_sim_plc(args: argparse.Namespace) -> int:
+    from app.engine.bench import make_simulator
+
+    if not 1 <= args.port <= 65535:
+        raise ValueError(f"--port must be within [1, 65535], got {args.port}")
+    cfg = config_mod.load(args.config)
+    if cfg.bench.rig != "granular":
+        raise ValueError("sim-plc serves the granular rig's FX3U; bench.rig is 'liquid'")
+    sim = make_simulator(cfg, time.monotonic, plc_port=args.port)
+    done = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    with sim:
+        sim.start_ticking()
+        print(f"simulated FX3U on 127.0.0.1:{sim.plc_port} (Modbus TCP, station 1); "
+              "Ctrl-C to stop", flush=True)
+        try:
+            done.wait(args.duration_s)
+        except KeyboardInterrupt:
+            pass
+    return 0

@@ -1,0 +1,65 @@
+"""Argument checks shared by the engine infrastructure modules.
+
+Each helper returns the cleaned value or raises ``ValueError``/``TypeError`` whose message
+names the field, the value and what was expected, so a bad configuration value fails at
+construction time with a message the operator can act on.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from typing import Any
+
+_NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
+
+
+def finite(name: str, value: Any) -> float:
+    """``value`` as a float; rejects booleans, NaN, infinities and non-numbers."""
+    if isinstance(value, (bool, str, bytes)):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(x):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return x
+
+
+def positive(name: str, value: Any) -> float:
+    """A finite number > 0 (periods, intervals, scales)."""
+    x = finite(name, value)
+    if x <= 0.0:
+        raise ValueError(f"{name} must be > 0, got {x:g}")
+    return x
+
+
+def whole(name: str, value: Any, minimum: int = 0) -> int:
+    """An ``int`` (not a bool) >= ``minimum``."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError(f"{name} must be a whole number, got {value!r}")
+    if value < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value}")
+    return value
+
+
+def text(name: str, value: Any, *, allow_empty: bool = False) -> str:
+    """A ``str`` without line breaks (it ends up in one-line headers and messages)."""
+    if not isinstance(value, str):
+        raise ValueError(f"{name} must be a string, got {value!r}")
+    if not allow_empty and not value.strip():
+        raise ValueError(f"{name} must not be empty")
+    if "\n" in value or "\r" in value:
+        raise ValueError(f"{name} must be a single line, got {value!r}")
+    return value
+
+
+def identifier(name: str, value: Any, max_len: int = 64) -> str:
+    """A short name made of letters, digits, '_', '.', '-' (file names, keys, kinds)."""
+    if not isinstance(value, str) or not _NAME_RE.match(value) or len(value) > max_len:
+        raise ValueError(
+            f"{name} must be 1-{max_len} characters of letters, digits, '_', '.', '-' "
+            f"(not starting with '.' or '-'), got {value!r}"
+        )
+    return value

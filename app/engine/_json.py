@@ -1,0 +1,57 @@
+"""JSON encoding shared by the store and the IPC protocol.
+
+Values produced by the control code are often numpy scalars or arrays, which the stdlib
+encoder rejects; anything with ``tolist()`` (numpy arrays and scalars) is converted
+without importing numpy here. Output is strict JSON: NaN and infinities are not JSON, so
+``dumps`` raises on them and ``dumps_lenient`` turns them into ``null``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any
+
+
+def _default(obj: Any) -> Any:
+    tolist = getattr(obj, "tolist", None)
+    if callable(tolist):
+        return tolist()
+    if isinstance(obj, (set, frozenset, tuple)):
+        return list(obj)
+    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
+
+
+def dumps(value: Any, field: str = "value") -> str:
+    """Compact strict JSON text of ``value``; ``ValueError`` naming ``field`` if impossible."""
+    try:
+        return json.dumps(value, default=_default, allow_nan=False, separators=(",", ":"),
+                          ensure_ascii=False)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{field} is not JSON-serialisable: {exc}") from None
+
+
+def _finite_only(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite_only(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_only(v) for v in value]
+    tolist = getattr(value, "tolist", None)
+    if callable(tolist):
+        return _finite_only(tolist())
+    return value
+
+
+def dumps_lenient(value: Any, field: str = "value") -> str:
+    """Like ``dumps`` but NaN/inf become ``null`` (telemetry with a missing sensor reading)."""
+    try:
+        return dumps(value, field)
+    except ValueError:
+        return dumps(_finite_only(value), field)
+
+
+def loads(text: str | None) -> Any:
+    """Parse JSON text; ``None`` (SQL NULL) stays ``None``."""
+    return None if text is None else json.loads(text)

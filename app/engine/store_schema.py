@@ -1,0 +1,167 @@
+"""Schema, record types and errors of the bench database (see ``app.engine.store``).
+
+``MIGRATIONS`` maps each schema version to the statements that bring the previous version
+to it; ``Store`` applies the missing ones on open and records them in
+``schema_migrations``. Record types are frozen dataclasses with JSON columns decoded.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+from dataclasses import dataclass, fields
+from typing import Any, TypeVar
+
+from app.engine import _json
+
+__all__ = ["FROM_RUN", "MIGRATIONS", "RUN_STATUSES", "Alarm", "Calibration",
+           "DuplicatePoint", "NotFound", "Point", "Result", "Run", "StoreError", "record"]
+
+RUN_STATUSES = ("running", "completed", "aborted", "failed", "interrupted")
+
+MIGRATIONS: dict[int, list[str]] = {
+    1: [
+        """CREATE TABLE runs (
+            id TEXT PRIMARY KEY, kind TEXT NOT NULL, rig TEXT NOT NULL,
+            started_at TEXT NOT NULL, ended_at TEXT,
+            status TEXT NOT NULL CHECK (status IN ('running', 'completed', 'aborted',
+                                                   'failed', 'interrupted')),
+            config_hash TEXT NOT NULL, calibration_version INTEGER, seed INTEGER,
+            operator TEXT, material TEXT, meta_json TEXT NOT NULL, log_path TEXT)""",
+        """CREATE TABLE calibrations (
+            version INTEGER PRIMARY KEY AUTOINCREMENT, created_at TEXT NOT NULL,
+            kind TEXT NOT NULL, coefficients_json TEXT NOT NULL, data_json TEXT NOT NULL,
+            r2 REAL, note TEXT NOT NULL, override_reason TEXT,
+            active INTEGER NOT NULL DEFAULT 0 CHECK (active IN (0, 1)))""",
+        # At most one active calibration per kind, enforced by the database itself.
+        "CREATE UNIQUE INDEX calibrations_one_active ON calibrations(kind) WHERE active = 1",
+        """CREATE TABLE procedure_points (
+            id INTEGER PRIMARY KEY AUTOINCREMENT, run_id TEXT NOT NULL REFERENCES runs(id),
+            procedure TEXT NOT NULL, point_key TEXT NOT NULL, repetition INTEGER NOT NULL,
+            data_json TEXT NOT NULL, created_at TEXT NOT NULL, config_hash TEXT,
+            calibration_version INTEGER, seed INTEGER,
+            UNIQUE (run_id, point_key, repetition))""",
+        """CREATE TABLE procedure_results (
+            run_id TEXT PRIMARY KEY REFERENCES runs(id), summary_json TEXT NOT NULL,
+            passed INTEGER NOT NULL CHECK (passed IN (0, 1)), created_at TEXT NOT NULL)""",
+        """CREATE TABLE alarms (
+            id INTEGER PRIMARY KEY AUTOINCREMENT, run_id TEXT REFERENCES runs(id),
+            time_s REAL NOT NULL, wall_time TEXT NOT NULL, code TEXT NOT NULL,
+            message TEXT NOT NULL, acknowledged INTEGER NOT NULL DEFAULT 0, ack_time TEXT,
+            config_hash TEXT, calibration_version INTEGER, seed INTEGER)""",
+        "CREATE INDEX alarms_by_run ON alarms(run_id)",
+    ],
+}
+"""Schema version -> statements bringing the previous version to it."""
+
+
+class StoreError(Exception):
+    """A store operation that cannot be done (unknown id, duplicate, newer schema)."""
+
+
+class NotFound(StoreError, LookupError):
+    """No row with the given id/version."""
+
+
+class DuplicatePoint(StoreError):
+    """A point with the same (run_id, point_key, repetition) is already stored."""
+
+
+class _FromRun:
+    def __repr__(self) -> str:
+        return "FROM_RUN"
+
+
+FROM_RUN: Any = _FromRun()
+"""Default for provenance fields: copy config_hash/calibration_version/seed from the run."""
+
+
+@dataclass(frozen=True, slots=True)
+class Run:
+    """One run (a procedure, a free test, a tuning session). Times ISO UTC."""
+
+    id: str
+    kind: str
+    rig: str
+    started_at: str
+    ended_at: str | None
+    status: str
+    config_hash: str
+    calibration_version: int | None
+    seed: int | None
+    operator: str | None
+    material: str | None
+    meta: dict[str, Any]
+    log_path: str | None
+
+
+@dataclass(frozen=True, slots=True)
+class Calibration:
+    """A stored calibration; ``version`` increases with every save."""
+
+    version: int
+    created_at: str
+    kind: str
+    coefficients: Any
+    data: Any
+    r2: float | None
+    note: str
+    override_reason: str | None
+    active: bool
+
+
+@dataclass(frozen=True, slots=True)
+class Point:
+    """One completed measurement of a procedure (``repetition`` counts from 0 or 1, the
+    procedure's choice)."""
+
+    id: int
+    run_id: str
+    procedure: str
+    point_key: str
+    repetition: int
+    data: Any
+    created_at: str
+    config_hash: str | None
+    calibration_version: int | None
+    seed: int | None
+
+
+@dataclass(frozen=True, slots=True)
+class Result:
+    """A procedure's summary and pass/fail verdict."""
+
+    run_id: str
+    summary: Any
+    passed: bool
+    created_at: str
+
+
+@dataclass(frozen=True, slots=True)
+class Alarm:
+    """An alarm raised at engine time ``time_s`` (seconds) / ``wall_time`` (ISO UTC)."""
+
+    id: int
+    run_id: str | None
+    time_s: float
+    wall_time: str
+    code: str
+    message: str
+    acknowledged: bool
+    ack_time: str | None
+    config_hash: str | None
+    calibration_version: int | None
+    seed: int | None
+
+
+R = TypeVar("R", Run, Calibration, Point, Result, Alarm)
+
+
+def record(cls: type[R], row: sqlite3.Row) -> R:
+    """Build a record from a row: field ``x`` comes from column ``x``, or is decoded from
+    JSON column ``x_json``; ``bool`` fields convert SQLite's 0/1."""
+    keys = set(row.keys())
+    values: dict[str, Any] = {}
+    for f in fields(cls):
+        value = row[f.name] if f.name in keys else _json.loads(row[f.name + "_json"])
+        values[f.name] = bool(value) if f.type == "bool" else value
+    return cls(**values)

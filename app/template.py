@@ -1,0 +1,66 @@
+"""The commented config template ``fertibench init`` writes.
+
+Generated from the dataclass defaults (so it always loads to exactly the embedded
+default; a test checks it), with a comment per section saying what it is for.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from app._toml import _key, _scalar
+from app.config import Config
+
+SECTION_HELP = {
+    "bench": "Which rig, and whether its devices are simulated (the default) or real.",
+    "machine": "Geometry and rate model (G1, G2): motors N, width per motor B [m], gate L\n"
+               "[mm], slip k_v, press-roller diameter D [m], target rate [kg/ha].",
+    "controller": "kind pid | segmented | bp-pid | ba-bp-pid; side pc (we write Vc) | plc\n"
+                  "(we write target and FX3U PID parameters); gains per second: kp\n"
+                  "[V per r/min], ki_per_s [1/s], kd_s [s].",
+    "calibration": "n(Vc) = slope*Vc + intercept (G3); q = c0 + cn*n + cL*L per motor (G4).",
+    "alarms": "Safety thresholds: comms watchdog cycles, stall, wheel disagreement, off-rate.",
+    "simulator": "The embedded simulated bench: seed and the bench's true deviation from\n"
+                 "the calibration (so a calibration run finds something real).",
+    "devices.plc.link": "FX3U over Modbus: transport tcp (FX3U-ENET-P502) or rtu\n"
+                        "(FX3U-485ADP-MB, serial_port a pyserial URL). Ignored when simulated.",
+    "devices.plc.registers": "D registers (= holding registers 0-7999); see devices/fx3u.py.",
+    "devices.plc.da": "DA raw counts <-> volts (0-2000 = 0-5 V on a 0-10 V channel).",
+    "devices.scale": "Weigh scale: port (pyserial URL: /dev/ttyUSB1, socket://host:port,\n"
+                     "rfc2217://...), protocol ohaus | mt-sics, capacity_g.",
+    "devices.bus.link": "Liquid rig RS-485 bus shared by the flowmeter and the VFD.",
+    "devices.bus.flowmeter": "LDG-type flowmeter registers (flow float at 0x1010 = 4112).",
+    "devices.bus.vfd": "VFD registers and frequency scale.",
+}
+
+
+def _emit(obj: Any, path: list[str], out: list[str]) -> None:
+    scalars, tables = [], []
+    for f in dataclasses.fields(obj):
+        if f.name == "source":
+            continue
+        value = getattr(obj, f.name)
+        (tables if dataclasses.is_dataclass(value) else scalars).append((f.name, value))
+    if path and scalars:
+        name = ".".join(path)
+        out.append("")
+        for line in SECTION_HELP.get(name, "").splitlines():
+            out.append(f"# {line}")
+        out.append(f"[{name}]")
+        for k, value in scalars:
+            if value is None:
+                out.append(f"# {_key(k)} = (unset)")
+            else:
+                v = list(value) if isinstance(value, tuple) else value
+                out.append(f"{_key(k)} = {_scalar(v, f'{name}.{k}')}")
+    for k, value in tables:
+        _emit(value, [*path, k], out)
+
+
+def template() -> str:
+    out = ["# fertibench bench configuration (TOML). Every key is optional: a missing key",
+           "# keeps the value shown here. Unknown keys are errors.",
+           "# Use: fertibench --config bench.toml  |  fertibench probe --config bench.toml"]
+    _emit(Config(), [], out)
+    return "\n".join(out) + "\n"

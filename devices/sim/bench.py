@@ -1,0 +1,212 @@
+"""The embedded simulated bench: physics + protocol servers + the scale, on one clock.
+
+:class:`SimulatedBench` starts what the real rig would have on the wire — the FX3U as a
+Modbus TCP server on 127.0.0.1 and the weigh scale on a pty (granular rig), or the RS-485
+flowmeter/VFD bus over a null-modem (liquid rig) — and advances the physics on the
+bench's clock in scans of at most ``scan_s`` simulated seconds:
+
+* with a real or scaled clock, :meth:`start_ticking` runs a thread that advances the
+  physics to ``clock.now_s()`` continuously;
+* with a stepped clock (``--time-scale max``), the engine registers :meth:`advance_to`
+  as the clock's listener, so the physics moves in lockstep with the control loop.
+
+The clock is duck-typed (``now_s()``; the stepped one has no thread), so ``devices``
+does not depend on the engine. Fault injection for the engine's tests and demos is
+reached through :meth:`set_faults`.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from devices.modbus import ModbusFaults
+from devices.sim.liquid import SimulatedLiquidBus
+from devices.sim.physics import (
+    GranularBench,
+    GranularBenchSettings,
+    LiquidBench,
+    LiquidBenchSettings,
+    SensorFaults,
+)
+from devices.sim.plc import SimulatedPlc, ticks
+from devices.sim.scale_sim import ScaleSim
+
+SCAN_S = 0.005  # 5 ms PLC scan: edge times are interpolated inside a scan anyway
+LIQUID_SCAN_S = 0.05  # the line's fastest dynamics are seconds; the meter is polled
+
+
+class SimulatedBench:
+    """Everything the simulated rig puts on the wire (see module docstring)."""
+
+    def __init__(self, rig: str, *, seed: int = 1, now_s: Callable[[], float],
+                 granular: GranularBenchSettings | None = None,
+                 liquid: LiquidBenchSettings | None = None, scale_protocol: str = "mt-sics",
+                 scale_noise_g: float = 0.05, scale_settle_s: float = 1.0,
+                 scale_capacity_g: float = 6200.0, plc_port: int = 0) -> None:
+        if rig not in ("granular", "liquid"):
+            raise ValueError(f"rig must be 'granular' or 'liquid', got {rig!r}")
+        self.rig = rig
+        self.now_s = now_s
+        root = np.random.default_rng(seed)
+        physics_rng, modbus_rng, scale_rng = root.spawn(3)
+        self.modbus_faults = ModbusFaults(modbus_rng)
+        self.sensor_faults = SensorFaults()
+        self._lock = threading.RLock()
+        self._time_s = now_s()
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self.plc: SimulatedPlc | None = None
+        self.scale: ScaleSim | None = None
+        self.bus: SimulatedLiquidBus | None = None
+        if rig == "granular":
+            self.physics: GranularBench | LiquidBench = GranularBench(
+                settings=granular or GranularBenchSettings(), rng=physics_rng,
+                faults=self.sensor_faults)
+            self.plc = SimulatedPlc(self.physics, port=plc_port, faults=self.modbus_faults)
+            self.scale = ScaleSim(scale_protocol, mass_source=self._catch_g, rng=scale_rng,
+                                  clock=now_s, settle_s=scale_settle_s, noise_g=scale_noise_g,
+                                  capacity_g=scale_capacity_g)
+        else:
+            self.physics = LiquidBench(settings=liquid or LiquidBenchSettings(),
+                                       rng=physics_rng)
+            self.bus = SimulatedLiquidBus(self.physics, faults=self.modbus_faults)
+
+    def _catch_g(self) -> float:
+        return float(self.physics.catch_g)
+
+    # lifecycle ----------------------------------------------------------------------
+    def start(self) -> SimulatedBench:
+        """Start the servers (no ticking yet: see start_ticking / advance_to)."""
+        try:
+            if self.plc is not None:
+                self.plc.start()
+            if self.scale is not None:
+                self.scale.start()
+            if self.bus is not None:
+                self.bus.start()
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def stop(self) -> None:
+        """Stop ticking and every server (idempotent)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        for part in (self.plc, self.scale, self.bus):
+            if part is not None:
+                try:
+                    part.stop()
+                except Exception:  # noqa: BLE001 - stopping must reach every part
+                    pass
+
+    def __enter__(self) -> SimulatedBench:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    @property
+    def plc_port(self) -> int:
+        assert self.plc is not None
+        return self.plc.port
+
+    @property
+    def scale_port(self) -> str:
+        assert self.scale is not None
+        return self.scale.port
+
+    @property
+    def bus_port(self) -> str:
+        assert self.bus is not None
+        return self.bus.port
+
+    # time -----------------------------------------------------------------------------
+    def advance_to(self, t_s: float) -> None:
+        """Advance the physics to clock time ``t_s`` in scans of at most SCAN_S
+        (LIQUID_SCAN_S on the liquid rig)."""
+        with self._lock:
+            dt = t_s - self._time_s
+            for step in ticks(dt, SCAN_S if self.plc is not None else LIQUID_SCAN_S):
+                if self.plc is not None:
+                    self.plc.tick(step)
+                else:
+                    assert self.bus is not None
+                    self.bus.tick(step)
+            if dt > 0:
+                self._time_s = t_s
+
+    def start_ticking(self, interval_s: float = SCAN_S) -> None:
+        """Follow a real or scaled clock in a background thread."""
+        if self._thread is not None:
+            return
+        self._stop.clear()
+
+        def run() -> None:
+            while not self._stop.wait(interval_s):
+                try:
+                    self.advance_to(self.now_s())
+                except Exception:  # noqa: BLE001 - a server going down ends the ticker
+                    if self._stop.is_set():
+                        return
+                    raise
+
+        self._thread = threading.Thread(target=run, name="sim-bench-ticker", daemon=True)
+        self._thread.start()
+
+    # simulator controls (sim only; the engine exposes them as sim commands) ------------
+    def set_ground_speed_kmh(self, speed_kmh: float) -> None:
+        with self._lock:
+            if isinstance(self.physics, GranularBench):
+                self.physics.set_ground_speed_kmh(speed_kmh)
+
+    def empty_catch(self) -> float:
+        with self._lock:
+            return self.physics.empty_catch() if isinstance(self.physics, GranularBench) else 0.0
+
+    def set_faults(self, **faults: Any) -> dict[str, Any]:
+        """Inject faults by name; returns what is now active. Names:
+
+        ``drop_probability``, ``delay_s``, ``corrupt_probability``, ``outage_s`` (Modbus);
+        ``wheel_1_stuck``, ``wheel_2_stuck``, ``shaft_stuck``, ``wheel_1_slip`` (sensors);
+        ``hopper_empty`` (bool); ``scale_unstable``, ``scale_no_reply`` (bool),
+        ``scale_error_reply`` ('ES'/'EL'/None).
+        """
+        modbus = {k: faults.pop(k) for k in ("drop_probability", "delay_s",
+                                             "corrupt_probability") if k in faults}
+        with self._lock:
+            if modbus:
+                self.modbus_faults.set(**modbus)
+            if "outage_s" in faults:
+                self.modbus_faults.start_outage(float(faults.pop("outage_s")))
+            for name in ("wheel_1_stuck", "wheel_2_stuck", "shaft_stuck", "wheel_1_slip"):
+                if name in faults:
+                    setattr(self.sensor_faults, name, faults.pop(name))
+            if "hopper_empty" in faults:
+                empty = bool(faults.pop("hopper_empty"))
+                if isinstance(self.physics, GranularBench):
+                    self.physics.refill(0.0 if empty else None)
+            scale = {k.removeprefix("scale_"): faults.pop(k) for k in
+                     ("scale_unstable", "scale_no_reply", "scale_error_reply") if k in faults}
+            if scale and self.scale is not None:
+                self.scale.set_faults(**scale)
+        if faults:
+            raise ValueError(f"unknown fault(s) {sorted(faults)}; see SimulatedBench.set_faults")
+        return self.describe_faults()
+
+    def clear_faults(self) -> None:
+        with self._lock:
+            self.modbus_faults.clear()
+            self.sensor_faults.__init__()  # back to no faults
+            if self.scale is not None:
+                self.scale.set_faults()
+
+    def describe_faults(self) -> dict[str, Any]:
+        f = self.modbus_faults
+        return {"modbus_outage": f.outage_active, "sensors": vars(self.sensor_faults).copy()}

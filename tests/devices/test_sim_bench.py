@@ -1,0 +1,123 @@
+"""The simulated bench through the real drivers: ladder, faults, liquid bus, probe."""
+
+import pytest
+
+from devices.errors import DeviceError
+from devices.factory import DevicesSettings, build_device_set
+from devices.fx3u import ControlMode, to_fx3u_pid
+from devices.sim.bench import SimulatedBench
+from tests.devices.device_fixtures import *  # noqa: F403 - leak check, quiet pymodbus
+
+
+class Clock:
+    """Manual clock: the test advances the simulated bench explicitly."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def run(sim, clock, plc, seconds, voltage=None, step=0.1):
+    """Drive the PLC like the engine would: one write per 100 ms cycle."""
+    for _ in range(round(seconds / step)):
+        if voltage is None:
+            plc.heartbeat()
+        else:
+            plc.write_cycle(voltage)
+        clock.t += step
+        sim.advance_to(clock.t)
+
+
+@pytest.fixture
+def granular():
+    clock = Clock()
+    sim = SimulatedBench("granular", now_s=clock).start()
+    devices = build_device_set(DevicesSettings(), rig="granular", simulated=True, sim=sim)
+    yield sim, clock, devices
+    devices.close()
+
+
+def test_pc_side_voltage_drives_the_motor_through_modbus(granular):
+    sim, clock, dev = granular
+    dev.plc.set_mode(ControlMode.PC_VOLTAGE)
+    run(sim, clock, dev.plc, 5.0, voltage=4.0)
+    r = dev.plc.read_inputs()
+    assert r.da_applied_v == pytest.approx(4.0)
+    expected = sim.physics.motor.static_speed_rpm(4.0)
+    assert 60 / (4 * r.shaft_period_s) == pytest.approx(expected, rel=0.01)
+    assert r.plc_clock_ms == pytest.approx(5000, abs=10)
+    assert r.shaft_pulses > 0 and not r.watchdog_tripped
+
+
+def test_watchdog_trips_without_heartbeat_and_rearms_only_in_stop(granular):
+    sim, clock, dev = granular
+    dev.plc.set_mode(ControlMode.PC_VOLTAGE)
+    run(sim, clock, dev.plc, 1.0, voltage=4.0)
+    clock.t += 0.6  # no heartbeat for 600 ms > 500 ms
+    sim.advance_to(clock.t)
+    r = dev.plc.read_inputs()
+    assert r.watchdog_tripped and r.da_applied_v == 0.0
+    run(sim, clock, dev.plc, 0.5, voltage=4.0)  # heartbeat back, still mode 1
+    assert dev.plc.read_inputs().watchdog_tripped
+    dev.plc.set_mode(ControlMode.STOP)
+    run(sim, clock, dev.plc, 0.2)
+    assert not dev.plc.read_inputs().watchdog_tripped
+
+
+def test_plc_side_pid_reaches_setpoint(granular):
+    sim, clock, dev = granular
+    # PV comes from the last edge period (~0.4 s old at 35 r/min): gentle PI gains.
+    dev.plc.write_pid(35.0, to_fx3u_pid(0.05, 0.1, 0.0))
+    dev.plc.set_mode(ControlMode.PLC_PID)
+    run(sim, clock, dev.plc, 20.0)
+    assert sim.physics.speed_rpm == pytest.approx(35.0, abs=1.0)
+    assert 0 < dev.plc.read_pid_output_v() <= 5.0
+
+
+def test_modbus_outage_gives_device_errors_and_recovers(granular):
+    sim, clock, dev = granular
+    sim.set_faults(outage_s=0.5)
+    with pytest.raises(DeviceError):
+        dev.plc.read_inputs()
+    sim.clear_faults()
+    assert dev.plc.read_inputs().plc_clock_ms >= 0
+
+
+def test_stuck_shaft_sensor_and_catch_on_scale(granular):
+    sim, clock, dev = granular
+    sim.set_faults(shaft_stuck=True)
+    dev.plc.set_mode(ControlMode.PC_VOLTAGE)
+    run(sim, clock, dev.plc, 3.0, voltage=4.0)
+    assert dev.plc.read_inputs().shaft_pulses == 0
+    assert sim.physics.speed_rpm > 30  # the motor turns; only the sensor is dead
+    dev.plc.set_mode(ControlMode.STOP)
+    run(sim, clock, dev.plc, 8.0)  # motor coasts down, the scale settles on the catch
+    reading = dev.scale.read_stable(timeout_s=2.0)
+    assert reading.mass_g == pytest.approx(sim.physics.catch_g, abs=0.5)
+    with pytest.raises(ValueError, match="unknown fault"):
+        sim.set_faults(gremlins=True)
+
+
+def test_probe_reports_every_simulated_device_ok(granular):
+    _, _, dev = granular
+    results = dev.probe()
+    assert [(r.name, r.transport, r.ok) for r in results] == [
+        ("plc", "modbus-tcp", True), ("scale", "serial", True)]
+    assert all(r.latency_ms >= 0 for r in results)
+
+
+def test_liquid_bus_vfd_and_flowmeter_over_rtu():
+    clock = Clock()
+    sim = SimulatedBench("liquid", now_s=clock).start()
+    with build_device_set(DevicesSettings(), rig="liquid", simulated=True, sim=sim) as dev:
+        dev.vfd.set_frequency_hz(240.0)
+        dev.vfd.run()
+        for _ in range(300):
+            clock.t += 0.1
+            sim.advance_to(clock.t)
+        assert dev.vfd.read_output_frequency_hz() == pytest.approx(240.0)
+        assert dev.flowmeter.read_flow_m3_h() == pytest.approx(0.6, abs=0.02)
+        assert dev.flowmeter.read_total_m3() > 0
+        assert [r.ok for r in dev.probe()] == [True, True]
