@@ -75,12 +75,19 @@ class MachineSection:
 
 @dataclass(frozen=True)
 class ControllerSection:
-    """Which controller runs, where (PC or PLC side), its gains and sample time."""
+    """Which controller runs, where (PC or PLC side), its gains and sample time.
+
+    The default gains are gentle on purpose: on the bench the shaft speed comes from the
+    period between Hall edges (4 per revolution, ~0.45 s apart at 33 r/min), a delay
+    that makes the ideal-sensor deadbeat gains (control.granular.DEFAULT_GAINS, kp 0.55)
+    oscillate. Feed-forward supplies the voltage; kp 0.05 and ki 0.1/s trim the bias
+    (measured on the simulated bench: steady within 0.1 r/min, no limit cycle).
+    """
 
     kind: Literal["pid", "segmented", "bp-pid", "ba-bp-pid"] = "pid"
     side: Literal["pc", "plc"] = "pc"
-    kp: float = 0.55
-    ki_per_s: float = 0.3
+    kp: float = 0.05
+    ki_per_s: float = 0.1
     kd_s: float = 0.0
     feedforward: bool = True
     #: TOML schedule written by ``fertibench tune --out``; empty = paper Table 2.

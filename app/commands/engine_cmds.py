@@ -1,0 +1,166 @@
+"""``fertibench engine``, ``status``, ``stop-engine`` and ``run``: the engine process and
+its headless clients."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+from rich.console import Console
+from rich.table import Table
+
+from app import config as config_mod
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", help="bench config TOML (default: embedded simulated bench)")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("engine", help="run the control-loop engine in the foreground",
+                       description="Run the engine: fixed-rate control loop, safety, records, "
+                                   "and the socket the TUI and CLI attach to.")
+    _common(p)
+    p.add_argument("--time-scale", default=None,
+                   help="simulated bench only: run the clock X times real time, or 'max'")
+    p.set_defaults(func=run_engine)
+
+    p = sub.add_parser("status", help="is an engine running, and in which state")
+    _common(p)
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=run_status)
+
+    p = sub.add_parser("stop-engine", help="stop the engine (safe state first)")
+    _common(p)
+    p.set_defaults(func=run_stop_engine)
+
+    p = sub.add_parser("run", help="run a mode for a while on the configured bench",
+                       description="Start or attach to the engine, run manual or auto mode "
+                                   "for DURATION seconds of bench time, stop, print a summary.")
+    _common(p)
+    p.add_argument("--mode", choices=("manual", "auto"), required=True)
+    p.add_argument("--rate-kg-h", type=float, help="manual: total rate [kg/h]")
+    p.add_argument("--voltage-v", type=float, help="manual: constant control voltage [V]")
+    p.add_argument("--rate-kg-ha", type=float, help="auto: target rate [kg/ha]")
+    p.add_argument("--speed-kmh", type=float,
+                   help="auto: fixed ground speed fed to the controller [km/h] "
+                        "(default: the wheel sensors)")
+    p.add_argument("--duration-s", type=float, required=True, help="bench time to run [s]")
+    p.add_argument("--time-scale", default=None,
+                   help="when this command starts the engine (simulated bench): X or 'max'")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=run_run)
+
+
+def run_engine(args: argparse.Namespace) -> int:
+    from app.engine.logs import configure_file_logging
+    from app.engine.service import EngineService
+
+    cfg = config_mod.load(args.config)
+    configure_file_logging("engine.log", console=True)
+    return EngineService(cfg, time_scale=args.time_scale).run_foreground()
+
+
+def run_status(args: argparse.Namespace) -> int:
+    from app.engine.ipc import EngineUnavailable, IpcClient
+    from app.engine.paths import read_running, socket_path
+
+    cfg = config_mod.load(args.config)
+    running = read_running(cfg.bench.name)
+    if running is None:
+        out = {"running": False, "pid": None, "socket": str(socket_path(cfg.bench.name)),
+               "mode": None, "rig": cfg.bench.rig, "alarms": []}
+    else:
+        try:
+            with IpcClient(running.socket, timeout_s=5.0) as client:
+                out = client.call("status")
+        except EngineUnavailable as exc:
+            out = {"running": False, "pid": running.pid, "socket": running.socket,
+                   "mode": None, "rig": cfg.bench.rig, "alarms": [], "error": str(exc)}
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    if not out["running"]:
+        print(f"no engine running for bench {cfg.bench.name!r} (socket {out['socket']})")
+        return 0
+    open_alarms = [a for a in out["alarms"] if not a["acknowledged"]]
+    print(f"engine pid {out['pid']} on {out['socket']}: {out['rig']} rig"
+          f"{' (simulated)' if out['simulated'] else ''}, mode {out['mode']}, "
+          f"run {out['run_id'] or '-'}, {len(open_alarms)} open alarm(s)")
+    for a in open_alarms:
+        print(f"  [{a['code']}] {a['message']}")
+    return 0
+
+
+def run_stop_engine(args: argparse.Namespace) -> int:
+    from app.engine.launcher import stop_engine
+
+    cfg = config_mod.load(args.config)
+    if stop_engine(cfg.bench.name):
+        print("engine stopped (outputs safe)")
+    else:
+        print(f"no engine running for bench {cfg.bench.name!r}")
+    return 0
+
+
+def _mode_args(args: argparse.Namespace) -> dict:
+    if args.duration_s is None or not args.duration_s > 0:
+        raise ValueError(f"--duration-s must be > 0 s, got {args.duration_s}")
+    if args.mode == "manual":
+        given = [a for a in ("rate_kg_h", "voltage_v") if getattr(args, a) is not None]
+        if len(given) != 1:
+            raise ValueError("--mode manual needs exactly one of --rate-kg-h or --voltage-v")
+        return {"mode": "manual", given[0]: getattr(args, given[0])}
+    if args.rate_kg_h is not None or args.voltage_v is not None:
+        raise ValueError("--mode auto takes --rate-kg-ha and optionally --speed-kmh")
+    out: dict = {"mode": "auto"}
+    if args.rate_kg_ha is not None:
+        out["rate_kg_ha"] = args.rate_kg_ha
+    if args.speed_kmh is not None:
+        out.update(speed_source="fixed", speed_kmh=args.speed_kmh)
+    return out
+
+
+def run_run(args: argparse.Namespace) -> int:
+    from app.engine.ipc import IpcClient
+    from app.engine.launcher import ensure_engine
+
+    cfg = config_mod.load(args.config)
+    mode_args = _mode_args(args)
+    sock, _started = ensure_engine(cfg, args.config, args.time_scale)
+    with IpcClient(sock, timeout_s=15.0) as client:
+        client.call("take_control")
+        client.subscribe(telemetry=True, events=False)
+        start = client.call("status")["t_s"]
+        run_id = client.call("set_mode", **mode_args)["run_id"]
+        try:
+            while True:
+                msg = client.poll(1.0)
+                t = msg.data.get("t_s") if msg is not None and msg.type == "telemetry" else None
+                if t is not None and t >= start + args.duration_s:
+                    break
+                if msg is not None and msg.type == "telemetry" and msg.data["mode"] == "stop":
+                    break  # a fault stopped the run: the summary says why
+        finally:
+            client.call("set_mode", mode="stop")
+        summary = client.call("run_summary", run_id=run_id)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        _print_summary(summary)
+    return 0 if summary.get("status") == "completed" else 1
+
+
+def _print_summary(s: dict) -> None:
+    table = Table(title=f"run {s['run_id']} ({s['status']})")
+    table.add_column("quantity")
+    table.add_column("value", justify="right")
+    for key, value in s.items():
+        if key in ("run_id", "status"):
+            continue
+        if isinstance(value, float):
+            value = f"{value:.3f}"
+        table.add_row(key, str(value))
+    Console().print(table)
+    time.sleep(0)

@@ -1,0 +1,89 @@
+"""Alarms: time, code, message, severity, acknowledged flag; every one recorded.
+
+An alarm is raised once per episode: while an unacknowledged alarm of the same code is
+open, the same condition does not raise it again (the list would flood at 10 Hz).
+``severity="stop"`` alarms latch the safe state: the engine refuses to drive again
+until every such alarm is acknowledged (comms lost, stall). ``"warning"`` alarms only
+inform (wheel sensors disagree, off-rate, target limited, scale unstable).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Any
+
+from app.engine.store import Store
+
+CODES = {
+    "COMMS_LOST": "stop",
+    "STALL": "stop",
+    "DEVICE_ERROR": "warning",
+    "WHEEL_DISAGREE": "warning",
+    "OFF_RATE": "warning",
+    "TARGET_LIMITED": "warning",
+    "SCALE_UNSTABLE": "warning",
+    "SPEED_SENSOR": "warning",
+}
+
+
+@dataclass
+class AlarmRecord:
+    id: int
+    code: str
+    message: str
+    time_s: float
+    severity: str
+    acknowledged: bool = False
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class AlarmManager:
+    """Open alarms in memory, every alarm in the store, events to the clients."""
+
+    def __init__(self, store: Store, run_id: Callable[[], str],
+                 publish: Callable[[str, dict[str, Any]], None]) -> None:
+        self.store = store
+        self._run_id = run_id
+        self._publish = publish
+        self.alarms: list[AlarmRecord] = []
+
+    def raise_alarm(self, code: str, message: str, time_s: float) -> AlarmRecord | None:
+        """Raise ``code`` unless an unacknowledged one is open; returns the new alarm."""
+        if code not in CODES:
+            raise ValueError(f"code must be one of {sorted(CODES)}, got {code!r}")
+        if any(a.code == code and not a.acknowledged for a in self.alarms):
+            return None
+        stored = self.store.add_alarm(self._run_id(), time_s, code, message)
+        alarm = AlarmRecord(stored.id, code, message, time_s, CODES[code])
+        self.alarms.append(alarm)
+        del self.alarms[:-200]  # keep the recent ones in memory; all are in the store
+        self._publish("alarm", alarm.as_dict())
+        return alarm
+
+    def acknowledge(self, alarm_id: int | None = None) -> list[int]:
+        """Acknowledge one alarm (or all with ``None``); returns the ids acknowledged."""
+        done = []
+        if alarm_id is not None and not any(a.id == alarm_id for a in self.alarms):
+            raise ValueError(f"id: no open alarm {alarm_id}")
+        for a in self.alarms:
+            if not a.acknowledged and (alarm_id is None or a.id == alarm_id):
+                a.acknowledged = True
+                self.store.ack_alarm(a.id)
+                done.append(a.id)
+                self._publish("alarm_acknowledged", {"id": a.id})
+        return done
+
+    @property
+    def unacknowledged(self) -> list[AlarmRecord]:
+        return [a for a in self.alarms if not a.acknowledged]
+
+    @property
+    def latched(self) -> list[AlarmRecord]:
+        """Unacknowledged stop-severity alarms: driving is refused while any is open."""
+        return [a for a in self.alarms if not a.acknowledged and a.severity == "stop"]
+
+    def snapshot(self) -> list[dict[str, Any]]:
+        return [a.as_dict() for a in self.alarms[-50:]]

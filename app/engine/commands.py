@@ -1,0 +1,278 @@
+"""The engine's command handler (docs/engine-protocol.md): validates arguments on the
+IPC thread, then runs the change on the loop thread via ``Engine.submit``.
+
+Arguments are strict: an unknown argument, a wrong type or a value out of range is an
+error reply naming the argument and the allowed values; nothing is clipped.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from typing import TYPE_CHECKING, Any
+
+from app.config import ConfigError, build
+from app.engine.ipc import CommandError
+from app.engine.rigs import CommandRefused, GranularRig, GranularTarget
+from control.calibration import OutOfRange
+from control.rates import MANUAL_PRESETS_KG_H
+from control.schedule import GainSchedule
+
+if TYPE_CHECKING:
+    from app.engine.core import Engine
+    from app.engine.service import EngineService
+
+PARAM_SECTIONS = ("machine", "controller", "alarms")
+
+
+def _num(args: dict, name: str, lo: float = -math.inf, hi: float = math.inf) -> float:
+    value = args.get(name)
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise CommandError(f"{name} must be a number, got {value!r}")
+    if not lo <= value <= hi:
+        raise CommandError(f"{name} must be within [{lo:g}, {hi:g}], got {value:g}")
+    return float(value)
+
+
+def _only(args: dict, allowed: set[str], cmd: str) -> None:
+    extra = sorted(set(args) - allowed)
+    if extra:
+        raise CommandError(f"{cmd}: unknown argument(s) {extra}; allowed: {sorted(allowed)}")
+
+
+class EngineHandler:
+    """Callable handler for :class:`app.engine.ipc.IpcServer`."""
+
+    CONTROL_COMMANDS = frozenset({"set_params", "set_mode", "bump_rate", "ack_alarm",
+                                  "sim_set", "sim_faults", "procedure_start",
+                                  "procedure_input", "procedure_abort", "shutdown"})
+
+    def __init__(self, service: EngineService) -> None:
+        self.service = service
+        self.engine: Engine | None = None
+
+    def __call__(self, client_id: int, cmd: str, args: dict[str, Any]) -> dict[str, Any]:
+        method = getattr(self, f"cmd_{cmd}", None)
+        if method is None:
+            known = sorted(n[4:] for n in dir(self) if n.startswith("cmd_"))
+            raise CommandError(f"unknown command {cmd!r}; known: {', '.join(known)}")
+        try:
+            return method(args) or {}
+        except (CommandRefused, OutOfRange, ConfigError, ValueError) as exc:
+            raise CommandError(str(exc)) from None
+
+    def _on_loop(self, fn: Any) -> Any:
+        assert self.engine is not None
+        return self.engine.submit(fn)
+
+    # read commands ---------------------------------------------------------------
+    def cmd_status(self, args: dict) -> dict:
+        _only(args, set(), "status")
+        e, s = self.engine, self.service
+        cfg = s.cfg
+        return {"running": True, "pid": os.getpid(), "socket": str(s.socket_path),
+                "bench": cfg.bench.name, "rig": cfg.bench.rig, "simulated": cfg.bench.simulated,
+                "mode": e.mode, "run_id": e.runbook.run_id, "session_id": e.runbook.session_id,
+                "alarms": e.alarms.snapshot(), "time_scale": s.time_scale or 1.0,
+                "config_source": cfg.source, "config_hash": cfg.hash,
+                "calibration_version": e.runbook.calibration_version,
+                "devices": e.device_states(), "t_s": e.now_s}
+
+    def cmd_get_params(self, args: dict) -> dict:
+        _only(args, set(), "get_params")
+        cfg, rig = self.engine.cfg, self.engine.rig
+        out = {k: dataclasses.asdict(getattr(cfg, k)) for k in PARAM_SECTIONS}
+        out["calibration"] = dataclasses.asdict(cfg.calibration)
+        if isinstance(rig, GranularRig):
+            cal = rig.calibration
+            out["calibration"].update(
+                slope_rpm_per_v=cal.speed.slope_rpm_per_v, intercept_rpm=cal.speed.intercept_rpm,
+                c0_g_min=cal.discharge.c0_g_min, cn_g_min_per_rpm=cal.discharge.cn_g_min_per_rpm,
+                cl_g_min_per_mm=cal.discharge.cl_g_min_per_mm, version=cal.version)
+            if rig.schedule is not None:
+                out["schedule"] = rig.schedule.to_dict()
+        return out
+
+    def cmd_check_target(self, args: dict) -> dict:
+        _only(args, {"kind", "value", "speed_kmh"}, "check_target")
+        rig = self.engine.rig
+        kind = args.get("kind")
+        if not isinstance(rig, GranularRig):
+            raise CommandError("check_target: the liquid rig checks flow targets in set_mode")
+        value = _num(args, "value", 0.0)
+        try:
+            if kind in ("preset", "rate_kg_h"):
+                flow = rig.flow_for_rate_kg_h(value)
+            elif kind == "rate_kg_ha":
+                flow = rig.flow_for_rate_kg_ha(value, _num(args, "speed_kmh", 0.0, 30.0))
+            elif kind == "voltage_v":
+                vmax = rig.calibration.max_voltage_v
+                if value > vmax:
+                    raise CommandRefused(f"voltage_v must be within [0, {vmax:g}] V")
+                speed = rig.calibration.speed_for_voltage_rpm(value)
+                return {"reachable": True, "reason": None, "target_speed_rpm": speed,
+                        "target_voltage_v": value, "target_flow_g_min": None}
+            else:
+                raise CommandError("kind must be one of preset, rate_kg_h, rate_kg_ha, "
+                                   f"voltage_v; got {kind!r}")
+            speed, volts = rig.check_flow(flow)
+        except CommandRefused as exc:
+            return {"reachable": False, "reason": str(exc), "target_speed_rpm": None,
+                    "target_voltage_v": None, "target_flow_g_min": flow}
+        return {"reachable": True, "reason": None, "target_speed_rpm": speed,
+                "target_voltage_v": volts, "target_flow_g_min": flow}
+
+    def cmd_run_summary(self, args: dict) -> dict:
+        _only(args, {"run_id"}, "run_summary")
+        run_id = args.get("run_id")
+        summary = self.engine.runbook.summaries.get(run_id)
+        if summary is None:
+            raise CommandError(f"run_id: no finished run {run_id!r} in this engine session")
+        return summary
+
+    # control commands ------------------------------------------------------------
+    def cmd_set_mode(self, args: dict) -> dict:
+        mode = args.get("mode")
+        rig = self.engine.rig
+        if mode == "stop":
+            _only(args, {"mode"}, "set_mode stop")
+            self._on_loop(lambda: self.engine.enter_mode("stop"))
+            return {"mode": "stop", "run_id": None}
+        if mode == "manual":
+            _only(args, {"mode", "preset_kg_h", "rate_kg_h", "voltage_v", "flow_m3_h",
+                         "frequency_hz"}, "set_mode manual")
+            given = [k for k in ("preset_kg_h", "rate_kg_h", "voltage_v", "flow_m3_h",
+                                 "frequency_hz") if k in args]
+            if len(given) != 1:
+                raise CommandError("set_mode manual needs exactly one of preset_kg_h, "
+                                   "rate_kg_h, voltage_v (granular) or flow_m3_h, "
+                                   f"frequency_hz (liquid); got {given}")
+            key = given[0]
+            value = _num(args, key, 0.0)
+            if key == "preset_kg_h" and value not in MANUAL_PRESETS_KG_H:
+                raise CommandError(f"preset_kg_h must be one of {list(MANUAL_PRESETS_KG_H)}, "
+                                   f"got {value:g}")
+            if isinstance(rig, GranularRig):
+                if key in ("flow_m3_h", "frequency_hz"):
+                    raise CommandError(f"{key} is for the liquid rig")
+                kind = "voltage_v" if key == "voltage_v" else "rate_kg_h"
+                target = GranularTarget(kind, value)
+
+                def apply() -> str | None:
+                    rig.set_target(target)
+                    return self.engine.enter_mode("manual")
+            else:
+                if key not in ("flow_m3_h", "frequency_hz"):
+                    raise CommandError(f"{key} is for the granular rig")
+
+                def apply() -> str | None:
+                    rig.set_target(key, value)
+                    return self.engine.enter_mode("manual")
+            return {"mode": "manual", "run_id": self._on_loop(apply)}
+        if mode == "auto":
+            _only(args, {"mode", "rate_kg_ha", "speed_source", "speed_kmh"}, "set_mode auto")
+            if not isinstance(rig, GranularRig):
+                raise CommandError("mode 'auto' follows the ground speed: granular rig only")
+            rate = (_num(args, "rate_kg_ha", 0.0, 5000.0) if "rate_kg_ha" in args
+                    else self.engine.cfg.machine.target_rate_kg_ha)
+            source = args.get("speed_source", "sensors")
+            if source not in ("sensors", "fixed"):
+                raise CommandError(f"speed_source must be 'sensors' or 'fixed', got {source!r}")
+            speed = _num(args, "speed_kmh", 0.0, 30.0) if source == "fixed" else 0.0
+            target = GranularTarget("auto", rate, source, speed)
+
+            def apply_auto() -> str | None:
+                rig.set_target(target)
+                return self.engine.enter_mode("auto")
+            return {"mode": "auto", "run_id": self._on_loop(apply_auto)}
+        raise CommandError(f"mode must be one of 'stop', 'manual', 'auto'; got {mode!r}")
+
+    def cmd_bump_rate(self, args: dict) -> dict:
+        _only(args, {"steps"}, "bump_rate")
+        steps = args.get("steps")
+        if steps not in (1, -1):
+            raise CommandError(f"steps must be +1 or -1, got {steps!r}")
+        rig = self.engine.rig
+        if not isinstance(rig, GranularRig) or rig.target.kind not in ("auto", "rate_kg_h"):
+            raise CommandError("bump_rate needs a rate target (manual rate or auto mode)")
+        pct = self.engine.cfg.machine.rate_step_pct
+
+        def apply() -> float:
+            t = rig.target
+            rig.set_target(dataclasses.replace(t, value=t.value * (1 + steps * pct / 100)))
+            self.engine._target_since_s = self.engine.now_s
+            return rig.target.value
+        return {"target": self._on_loop(apply)}
+
+    def cmd_ack_alarm(self, args: dict) -> dict:
+        _only(args, {"id", "all"}, "ack_alarm")
+        if args.get("all") is True:
+            return {"acknowledged": self._on_loop(lambda: self.engine.alarms.acknowledge())}
+        alarm_id = args.get("id")
+        if isinstance(alarm_id, bool) or not isinstance(alarm_id, int):
+            raise CommandError(f"id must be an alarm id (integer) or all=true, got {alarm_id!r}")
+        return {"acknowledged": self._on_loop(lambda: self.engine.alarms.acknowledge(alarm_id))}
+
+    def cmd_set_params(self, args: dict) -> dict:
+        _only(args, {*PARAM_SECTIONS, "schedule"}, "set_params")
+        e = self.engine
+        cfg = e.cfg
+        changes: dict[str, list] = {}
+        new_sections = {}
+        for section in PARAM_SECTIONS:
+            if section not in args:
+                continue
+            part = args[section]
+            if not isinstance(part, dict):
+                raise CommandError(f"{section} must be a table of keys")
+            old = getattr(cfg, section)
+            merged = {**dataclasses.asdict(old), **part}
+            new = build(type(old), merged, section)
+            new_sections[section] = new
+            for k in part:
+                if getattr(old, k) != getattr(new, k):
+                    changes[f"{section}.{k}"] = [getattr(old, k), getattr(new, k)]
+        schedule = getattr(e.rig, "schedule", None)
+        if "schedule" in args:
+            schedule = GainSchedule.from_dict(args["schedule"])
+            changes["schedule"] = ["(previous)", schedule.to_dict()]
+        new_cfg = dataclasses.replace(cfg, **new_sections)
+        if new_cfg.controller.sample_time_s != cfg.controller.sample_time_s:
+            raise CommandError("controller.sample_time_s: changes need an engine restart "
+                               "(the schedule and the records are set up for the period)")
+
+        def apply() -> None:
+            cal = getattr(e.rig, "calibration", None)
+            e.rig.reconfigure(new_cfg, cal, schedule)
+            e.cfg = new_cfg
+            self.service.cfg = new_cfg
+        self._on_loop(apply)
+        e.publish("event", "params_changed", {"changed": changes})
+        return {"changed": changes}
+
+    def cmd_sim_set(self, args: dict) -> dict:
+        _only(args, {"ground_speed_kmh"}, "sim_set")
+        sim = self._sim()
+        speed = _num(args, "ground_speed_kmh", 0.0, 30.0)
+        self._on_loop(lambda: sim.set_ground_speed_kmh(speed))
+        return {}
+
+    def cmd_sim_faults(self, args: dict) -> dict:
+        sim = self._sim()
+        if args.get("clear") is True:
+            _only(args, {"clear"}, "sim_faults")
+            self._on_loop(sim.clear_faults)
+            return {"faults": sim.describe_faults()}
+        return {"faults": self._on_loop(lambda: sim.set_faults(**args))}
+
+    def _sim(self) -> Any:
+        sim = self.engine.devices.sim
+        if sim is None:
+            raise CommandError("sim commands need the simulated bench (bench.simulated = true)")
+        return sim
+
+    def cmd_shutdown(self, args: dict) -> dict:
+        _only(args, set(), "shutdown")
+        self.engine.request_stop()
+        return {}

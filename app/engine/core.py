@@ -1,0 +1,359 @@
+"""The control loop: fixed-rate cycles of read -> compute -> write -> record -> publish.
+
+One :class:`Engine` owns the rig, the modes, the safety logic and the records. It runs
+on one thread (:meth:`run`); commands from clients arrive on other threads and are
+queued with :meth:`submit`, executed at the start of the next cycle, so the rig is only
+ever touched by the loop thread.
+
+Modes: ``stop`` (outputs safe), ``manual`` (kg/h preset or free rate, a direct voltage
+for calibration; liquid: a flow or a direct frequency), ``auto`` (kg/ha following the
+ground speed), ``procedure`` (a bench procedure drives the targets). Leaving ``stop``
+starts a new run (its own CSV and store record); returning to ``stop`` ends it.
+
+Safety (each decision is recorded):
+
+* comms watchdog: after ``alarms.comms_fail_cycles`` consecutive cycles with a device
+  error (a failed read ends the cycle: no write that would only add another timeout;
+  the PLC ladder's own heartbeat watchdog zeroes the DA after 500 ms) the engine
+  raises COMMS_LOST, goes to ``stop`` and commands the safe state on
+  every cycle until a write succeeds; it keeps cycling (the drivers reconnect) and
+  refuses to drive again until the operator acknowledges;
+* stall: voltage above the stop threshold but no shaft edge for
+  ``max(stall_timeout_s, 3 expected edge periods)`` -> STALL, stop;
+* the PLC's own heartbeat watchdog tripped -> DEVICE_ERROR, stop (re-arms it);
+* warnings: wheel sensors disagreeing, off-rate beyond ``off_rate_pct`` for
+  ``off_rate_time_s``, an auto target held at a calibration limit.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import time
+from collections.abc import Callable
+from concurrent.futures import Future
+from typing import Any
+
+from app.config import Config
+from app.engine.alarms import AlarmManager
+from app.engine.clock import Clock
+from app.engine.records import RunBook
+from app.engine.rigs import CommandRefused, GranularRig, LiquidRig
+from app.engine.scheduler import Scheduler
+from devices.errors import DeviceError
+from devices.factory import DeviceSet
+
+log = logging.getLogger(__name__)
+
+TELEMETRY_PERIOD_S = 0.1  # of real time: ~10 Hz whatever the time scale
+
+
+class Engine:
+    """See the module docstring. ``publish(kind, name, data)`` reaches the clients."""
+
+    def __init__(self, cfg: Config, *, clock: Clock, devices: DeviceSet,
+                 rig: GranularRig | LiquidRig, runbook: RunBook,
+                 publish: Callable[[str, str, dict[str, Any]], None]) -> None:
+        self.cfg = cfg
+        self.clock = clock
+        self.devices = devices
+        self.rig = rig
+        self.runbook = runbook
+        self.publish = publish
+        self.scheduler = Scheduler(clock, cfg.controller.sample_time_s)
+        self.alarms = AlarmManager(runbook.store, lambda: runbook.current_run_id,
+                                   lambda name, data: publish("event", name, data))
+        self.mode = "stop"
+        self.driving = False
+        self.procedure: Any = None
+        self._commands: queue.Queue[tuple[Callable[[], Any], Future]] = queue.Queue()
+        self._stop_requested = False
+        self.fail_cycles = 0
+        self.comms_ok = True
+        self.last_error: str | None = None
+        self._telemetry_due = 0.0
+        self._lateness: dict[str, float | None] = {"p50": None, "p99": None, "max": None}
+        self._lateness_due = 0.0
+        self._drive_since_s = 0.0
+        self._target_since_s = 0.0
+        self._off_rate_since: float | None = None
+        self._disagree_since: float | None = None
+        self.cycle_index = -1
+        self.now_s = clock.now_s()
+        self._in_cycle = False
+        self._ending: str | None = None
+
+    # commands from other threads ----------------------------------------------------
+    def submit(self, fn: Callable[[], Any], timeout_s: float = 10.0) -> Any:
+        """Run ``fn`` on the loop thread at the next cycle; return its result or raise."""
+        fut: Future = Future()
+        self._commands.put((fn, fut))
+        return fut.result(timeout=timeout_s)
+
+    def request_stop(self) -> None:
+        """Ask the loop to end after the current cycle (signal handlers, shutdown)."""
+        self._stop_requested = True
+
+    def _run_commands(self) -> None:
+        while True:
+            try:
+                fn, fut = self._commands.get_nowait()
+            except queue.Empty:
+                return
+            if not fut.set_running_or_notify_cancel():
+                continue
+            try:
+                fut.set_result(fn())
+            except BaseException as exc:  # the caller gets it; the loop goes on
+                fut.set_exception(exc)
+
+    # modes ------------------------------------------------------------------------
+    def enter_mode(self, mode: str, *, kind: str | None = None,
+                   meta: dict[str, Any] | None = None) -> str | None:
+        """Switch mode on the loop thread; leaving stop starts a run. Returns the run id."""
+        if mode != "stop" and self.alarms.latched:
+            codes = ", ".join(sorted({a.code for a in self.alarms.latched}))
+            raise CommandRefused(f"mode: refused until the alarm(s) {codes} are acknowledged")
+        if mode != "stop" and not self.comms_ok:
+            raise CommandRefused(f"mode: devices not reachable ({self.last_error})")
+        if mode == "stop":
+            self._to_stop("completed")
+            return None
+        if self.mode == "stop":
+            self._end_run()  # a run stopped earlier in this cycle is closed first
+            self.rig.controller.reset() if hasattr(self.rig.controller, "reset") else None
+            self.runbook.start_run(kind or mode, self.now_s, meta or {})
+            self._drive_since_s = self.now_s
+        self.mode = mode
+        self.driving = True
+        self._target_since_s = self.now_s
+        self._off_rate_since = None
+        self.publish("event", "mode_changed", {"mode": mode, "run_id": self.runbook.run_id})
+        return self.runbook.run_id
+
+    def _to_stop(self, status: str) -> None:
+        was = self.mode
+        self.mode, self.driving = "stop", False
+        if self.procedure is not None:
+            proc, self.procedure = self.procedure, None
+            try:
+                proc.shutdown(self.procedure_context, status)
+            except Exception:  # noqa: BLE001 - stopping must go on
+                log.exception("procedure shutdown failed")
+        try:
+            self.rig.safe()
+        except DeviceError as exc:
+            self.last_error = str(exc)
+        if was != "stop":
+            self._ending = status
+            self.publish("event", "mode_changed", {"mode": "stop", "run_id": None})
+            if not self._in_cycle:
+                self._end_run()
+
+    def _end_run(self) -> None:
+        """Close the run after the cycle that stopped it was recorded into it."""
+        if self._ending is not None:
+            summary = self.runbook.end_run(self._ending, self.now_s)
+            self._ending = None
+            self.publish("event", "run_ended", summary)
+
+    procedure_context: Any = None
+
+    # the cycle --------------------------------------------------------------------
+    def cycle(self) -> None:
+        timing = self.scheduler.wait_next()
+        self.cycle_index = timing.index
+        self.now_s = timing.start_s
+        self._run_commands()  # a stop commanded here ends its run at once
+        self._in_cycle = True
+        try:
+            self._cycle(timing)
+        finally:
+            self._in_cycle = False
+            self._end_run()
+
+    def _cycle(self, timing: Any) -> None:
+        ok = True
+        try:
+            self.rig.read()
+        except DeviceError as exc:
+            ok, self.last_error = False, str(exc)
+        output = 0.0
+        if ok and self.procedure is not None:
+            self._step_procedure()
+        if ok and self.driving:
+            try:
+                output = self.rig.compute(timing.dt_s)
+            except CommandRefused as exc:
+                self.alarms.raise_alarm("DEVICE_ERROR", str(exc), self.now_s)
+                self._to_stop("failed")
+        if ok:  # after a failed read the cycle is lost: a write would only add a timeout
+            try:
+                self.rig.write(output, self.driving)
+            except DeviceError as exc:
+                ok, self.last_error = False, str(exc)
+        self._watchdog(ok)
+        if ok:
+            self._safety_checks()
+        self.runbook.record(self._row(timing, ok))
+        self._publish_telemetry(timing)
+
+    def _step_procedure(self) -> None:
+        proc = self.procedure
+        try:
+            proc.step(self.procedure_context)
+        except Exception as exc:  # noqa: BLE001 - a failed procedure must stop the motor
+            log.exception("procedure failed")
+            self.publish("event", "procedure", {"run_id": self.runbook.run_id,
+                                                "state": "failed", "message": str(exc)})
+            self._to_stop("failed")
+            return
+        if proc.state in ("done", "aborted", "failed"):
+            self._to_stop({"done": "completed"}.get(proc.state, proc.state))
+
+    def _watchdog(self, ok: bool) -> None:
+        if ok:
+            if not self.comms_ok:
+                self.publish("event", "comms_restored", {"time_s": self.now_s})
+            self.fail_cycles, self.comms_ok = 0, True
+            return
+        self.fail_cycles += 1
+        if self.fail_cycles >= self.cfg.alarms.comms_fail_cycles:
+            if self.comms_ok:
+                self.comms_ok = False
+                self.alarms.raise_alarm(
+                    "COMMS_LOST", f"no device answer for {self.fail_cycles} cycles: "
+                    f"{self.last_error}", self.now_s)
+                self._to_stop("failed")
+            else:
+                try:  # as soon as the link allows: safe state again
+                    self.rig.safe()
+                except DeviceError:
+                    pass
+
+    def _safety_checks(self) -> None:
+        if not isinstance(self.rig, GranularRig):
+            return
+        s, a, now = self.rig.state, self.cfg.alarms, self.now_s
+        if s.plc_watchdog and self.driving:
+            self.alarms.raise_alarm("DEVICE_ERROR", "PLC heartbeat watchdog tripped: the "
+                                    "PLC forced 0 V", now)
+            self._to_stop("failed")
+            return
+        stop_v = self.rig.calibration.stop_voltage_v
+        if self.driving and s.voltage_v > stop_v + 0.2:
+            expected = (60.0 / (4 * max(s.target_speed_rpm, 1.0)))
+            limit = max(a.stall_timeout_s, 3 * expected)
+            since = s.seconds_since_edge if s.seconds_since_edge is not None else 1e9
+            no_edge = min(since, now - self._drive_since_s)
+            if no_edge > limit:
+                self.alarms.raise_alarm("STALL", f"motor commanded {s.voltage_v:.2f} V but no "
+                                        f"shaft pulse for {no_edge:.1f} s (stall or empty "
+                                        "hopper)", now)
+                self._to_stop("failed")
+                return
+        g = s
+        if max(g.speed_1_kmh, g.speed_2_kmh) > 0.5:
+            hi = max(g.speed_1_kmh, g.speed_2_kmh)
+            pct = abs(g.speed_1_kmh - g.speed_2_kmh) / hi * 100
+            if pct > a.wheel_disagree_pct:
+                self._disagree_since = self._disagree_since or now
+                if now - self._disagree_since > 2.0:
+                    self.alarms.raise_alarm("WHEEL_DISAGREE", f"wheel sensors disagree by "
+                                            f"{pct:.0f} % ({g.speed_1_kmh:.2f} vs "
+                                            f"{g.speed_2_kmh:.2f} km/h)", now)
+            else:
+                self._disagree_since = None
+        if s.target_limited and self.driving:
+            self.alarms.raise_alarm("TARGET_LIMITED", s.target_limited, now)
+        if self.driving and s.target_flow_g_min > 0 and now - self._target_since_s > 3.0:
+            err = abs(s.flow_g_min - s.target_flow_g_min) / s.target_flow_g_min * 100
+            if err > a.off_rate_pct:
+                self._off_rate_since = self._off_rate_since or now
+                if now - self._off_rate_since > a.off_rate_time_s:
+                    self.alarms.raise_alarm("OFF_RATE", f"flow {s.flow_g_min:.0f} g/min is "
+                                            f"{err:.0f} % off the target "
+                                            f"{s.target_flow_g_min:.0f} g/min", now)
+            else:
+                self._off_rate_since = None
+
+    # records and telemetry ----------------------------------------------------------
+    def _row(self, timing: Any, ok: bool) -> dict[str, Any]:
+        row = {"t_s": timing.start_s, "cycle": timing.index, "mode": self.mode,
+               "lateness_ms": timing.lateness_s * 1e3, "overrun": timing.overrun,
+               "comms_ok": ok, "faults": ";".join(sorted({x.code for x in
+                                                           self.alarms.unacknowledged}))}
+        t = self.rig.telemetry()
+        for col in self.runbook.columns:
+            if col.name in t:
+                row[col.name] = t[col.name]
+        pid = t.get("pid") or {}
+        for k in ("p", "i", "d", "ff"):
+            row[f"pid_{k}"] = pid.get(k)
+        return row
+
+    def _publish_telemetry(self, timing: Any) -> None:
+        real = time.monotonic()
+        if real < self._telemetry_due:
+            return
+        self._telemetry_due = real + TELEMETRY_PERIOD_S
+        if real >= self._lateness_due:
+            self._lateness_due = real + 1.0
+            s = self.scheduler.stats.summary()
+            self._lateness = {"p50": s.p50_ms, "p99": s.p99_ms, "max": s.max_ms}
+        self.publish("telemetry", "", self.telemetry())
+
+    def telemetry(self) -> dict[str, Any]:
+        data = {
+            "t_s": self.now_s, "cycle": self.cycle_index, "rig": self.rig.rig,
+            "mode": self.mode, "safe": not self.driving, "run_id": self.runbook.run_id,
+            "alarms_active": len(self.alarms.unacknowledged), "lateness_ms": self._lateness,
+            "overruns": self.scheduler.overruns, "comms_ok": self.comms_ok,
+            "devices": self.device_states(),
+        }
+        data.update(self.rig.telemetry())
+        if self.devices.sim is not None and isinstance(self.rig, GranularRig):
+            data["catch_g"] = self.devices.sim.physics.catch_g
+        return data
+
+    def device_states(self) -> dict[str, dict[str, Any]]:
+        names = [d.name for d in (self.devices.plc, self.devices.scale, self.devices.flowmeter,
+                                  self.devices.vfd) if d is not None]
+        out = {}
+        for name in names:
+            bad = (not self.comms_ok and self.last_error and
+                   self.last_error.startswith(name))
+            out[name] = {"ok": not bad, "error": self.last_error if bad else None}
+        return out
+
+    # main loop ----------------------------------------------------------------------
+    def run(self) -> None:
+        """Cycle until :meth:`request_stop`; always ends in the safe state."""
+        errors = 0
+        try:
+            while not self._stop_requested:
+                try:
+                    self.cycle()
+                    errors = 0
+                except Exception as exc:  # noqa: BLE001 - a bug must not leave the motor on
+                    errors += 1
+                    log.exception("engine cycle failed")
+                    self.last_error = f"internal error: {exc}"
+                    self._to_stop("failed")
+                    if errors >= 10:  # the same bug every cycle: give up, outputs safe
+                        raise
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        self._run_commands()
+        try:
+            self._to_stop("aborted" if self.mode != "stop" else "completed")
+        finally:
+            self.runbook.close(self.now_s)
+            while True:  # nobody may wait forever on a command queued at the end
+                try:
+                    _, fut = self._commands.get_nowait()
+                except queue.Empty:
+                    break
+                fut.set_exception(CommandRefused("engine stopped"))

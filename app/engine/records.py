@@ -1,0 +1,173 @@
+"""Runs and their records: the per-cycle CSVs, the store rows and the run summaries.
+
+The engine session is a run of its own (kind ``session``) whose CSV holds every cycle
+of the engine's life; each mode run (manual, auto, a procedure) has its own CSV too,
+holding its cycles, so a run's log stands alone (a report re-renders from it). Every
+record carries the config hash, the calibration version and the seed.
+
+Summary of a run (returned when it ends, kept for ``run_summary``): the last target,
+the mean actual flow over the last half of the run, the error %, the run's lateness
+p99 and overruns, and the alarm codes raised during it.
+"""
+
+from __future__ import annotations
+
+import time
+import uuid
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from app.config import Config
+from app.engine.recorder import Column, CycleRecorder
+from app.engine.store import Store
+
+COMMON = [
+    Column("t_s", "s", "engine clock at the start of the cycle"),
+    Column("cycle", "1", "cycle index since the engine started", "int"),
+    Column("mode", "-", "stop | manual | auto | procedure", "str"),
+    Column("lateness_ms", "ms", "cycle start minus its deadline"),
+    Column("overrun", "-", "cycle started more than one period late", "bool"),
+    Column("comms_ok", "-", "every device answered this cycle", "bool"),
+    Column("faults", "-", "codes of unacknowledged alarms, ';'-separated", "str"),
+]
+GRANULAR = [
+    Column("target_rate_kg_ha", "kg/ha", "auto-mode target rate"),
+    Column("target_rate_kg_h", "kg/h", "manual-mode target (total over all motors)"),
+    Column("speed_1_kmh", "km/h", "ground speed, wheel sensor 1 (1 s window, G1)"),
+    Column("speed_2_kmh", "km/h", "ground speed, wheel sensor 2"),
+    Column("speed_kmh", "km/h", "ground speed used (larger, or the fixed bench speed)"),
+    Column("target_flow_g_min", "g/min", "target discharge per motor (G2)"),
+    Column("target_speed_rpm", "r/min", "target shaft speed (inverse G4)"),
+    Column("target_voltage_v", "V", "feed-forward voltage (inverse G3)"),
+    Column("shaft_pulses", "1", "shaft pulses since the engine started", "int"),
+    Column("shaft_speed_rpm", "r/min", "shaft speed from the Hall edge period (G5)"),
+    Column("flow_g_min", "g/min", "actual discharge per motor from the shaft speed (G4)"),
+    Column("voltage_v", "V", "control voltage commanded (or applied, PLC-side)"),
+    Column("pid_p", "V", "PID proportional term"),
+    Column("pid_i", "V", "PID integral term"),
+    Column("pid_d", "V", "PID derivative term"),
+    Column("pid_ff", "V", "feed-forward term"),
+    Column("target_limited", "-", "auto target held at a calibration limit", "bool"),
+]
+LIQUID = [
+    Column("target_flow_m3_h", "m^3/h", "target flow"),
+    Column("flow_m3_h", "m^3/h", "flowmeter reading"),
+    Column("frequency_hz", "Hz", "VFD frequency commanded"),
+    Column("pid_p", "1", "unused on the liquid rig"),
+    Column("pid_i", "1", "unused on the liquid rig"),
+    Column("pid_d", "1", "unused on the liquid rig"),
+    Column("pid_ff", "1", "unused on the liquid rig"),
+]
+
+
+def utc_now() -> str:
+    return datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+
+
+def new_run_id(kind: str) -> str:
+    return f"{kind}-{datetime.now(UTC):%Y%m%d-%H%M%S}-{uuid.uuid4().hex[:4]}"
+
+
+class RunBook:
+    """The session run, the current mode run, their recorders, and the store."""
+
+    def __init__(self, cfg: Config, store: Store, data_dir: Path, *,
+                 calibration_version: int | None) -> None:
+        self.cfg = cfg
+        self.store = store
+        self.runs_dir = Path(data_dir) / "runs"
+        self.runs_dir.mkdir(parents=True, exist_ok=True)
+        self.calibration_version = calibration_version
+        self.columns = COMMON + (GRANULAR if cfg.bench.rig == "granular" else LIQUID)
+        self.session_id = new_run_id("session")
+        self._session = self._open(self.session_id, "session", {})
+        self.run_id: str | None = None
+        self._run: CycleRecorder | None = None
+        self._stats: dict[str, list] = {}
+        self._run_start_s = 0.0
+        self._alarm_ids_before = 0
+        self.summaries: dict[str, dict[str, Any]] = {}
+
+    @property
+    def current_run_id(self) -> str:
+        return self.run_id or self.session_id
+
+    def _open(self, run_id: str, kind: str, meta: dict[str, Any]) -> CycleRecorder:
+        b = self.cfg.bench
+        path = self.runs_dir / f"{run_id}.csv"
+        self.store.create_run(run_id, kind, rig=b.rig, config_hash=self.cfg.hash,
+                              calibration_version=self.calibration_version,
+                              seed=self.cfg.simulator.seed if b.simulated else None,
+                              operator=b.operator or None, material=b.material or None,
+                              meta=meta, log_path=str(path))
+        header = {"started_at": utc_now(), "config_hash": self.cfg.hash,
+                  "calibration_version": self.calibration_version,
+                  "seed": self.cfg.simulator.seed if b.simulated else None,
+                  "kind": kind, "rig": b.rig, "bench": b.name, "simulated": b.simulated,
+                  "operator": b.operator, "material": b.material,
+                  "gate_mm": self.cfg.machine.gate_mm, **meta}
+        # Flush by real time: at --time-scale max a second of engine time is ~10 ms.
+        return CycleRecorder(path, self.columns, run_id, header, now_s=time.monotonic)
+
+    def start_run(self, kind: str, t_s: float, meta: dict[str, Any]) -> str:
+        if self.run_id is not None:
+            self.end_run("superseded", t_s)
+        self.run_id = new_run_id(kind)
+        self._run = self._open(self.run_id, kind, meta)
+        self._stats = {"t": [], "flow": [], "target": [], "lateness": [], "overrun": []}
+        self._run_start_s = t_s
+        self._alarm_ids_before = max((a.id for a in self.store.alarms()), default=0)
+        return self.run_id
+
+    def record(self, row: dict[str, Any]) -> None:
+        self._session.append(row)
+        self._session.flush_if_due()
+        if self._run is not None:
+            self._run.append(row)
+            self._run.flush_if_due()
+            s = self._stats
+            s["t"].append(row["t_s"])
+            s["flow"].append(row.get("flow_g_min", row.get("flow_m3_h")) or 0.0)
+            s["target"].append(row.get("target_flow_g_min", row.get("target_flow_m3_h")) or 0.0)
+            s["lateness"].append(row["lateness_ms"])
+            s["overrun"].append(bool(row["overrun"]))
+
+    def end_run(self, status: str, t_s: float) -> dict[str, Any]:
+        """Close the current run; returns its summary (empty dict if none was open)."""
+        if self.run_id is None or self._run is None:
+            return {}
+        run_id, s = self.run_id, self._stats
+        self._run.close()
+        self.store.end_run(run_id, status)
+        summary = self._summary(run_id, status, t_s, s)
+        self.summaries[run_id] = summary
+        self.run_id, self._run = None, None
+        return summary
+
+    def _summary(self, run_id: str, status: str, t_s: float, s: dict[str, list]) -> dict:
+        t = np.asarray(s["t"], dtype=float)
+        flow = np.asarray(s["flow"], dtype=float)
+        target = np.asarray(s["target"], dtype=float)
+        unit = "g_min" if self.cfg.bench.rig == "granular" else "m3_h"
+        out: dict[str, Any] = {"run_id": run_id, "status": status,
+                               "duration_s": float(t_s - self._run_start_s),
+                               "cycles": int(t.size)}
+        if t.size:
+            half = t >= t[0] + (t[-1] - t[0]) / 2
+            tgt, mean = float(target[-1]), float(flow[half].mean())
+            out[f"target_flow_{unit}"] = tgt
+            out[f"mean_flow_{unit}"] = mean
+            out["error_pct"] = (mean - tgt) / tgt * 100 if tgt else None
+            out["lateness_p99_ms"] = float(np.percentile(s["lateness"], 99))
+            out["overruns"] = int(sum(s["overrun"]))
+        alarms = [a for a in self.store.alarms(run_id)]
+        out["alarms"] = [a.code for a in alarms]
+        return out
+
+    def close(self, t_s: float) -> None:
+        self.end_run("aborted", t_s)
+        self._session.close()
+        self.store.end_run(self.session_id, "completed")

@@ -1,0 +1,363 @@
+"""Per-cycle I/O and control of each rig: read -> compute -> write.
+
+The engine (app.engine.core) owns timing, modes, safety and records; a rig object
+knows its devices and its controller. ``read`` and ``write`` raise only
+:mod:`devices.errors` types (the engine counts them for the comms watchdog);
+``safe`` commands the safe state (0 V and PLC mode stop / pump stop).
+
+Granular targets (DOMAIN §1): manual kg/h totals and auto kg/ha rates become a
+per-motor flow (G2, interpretation in control.rates), then a shaft speed (inverse G4)
+and a voltage (inverse G3) through the *active calibration*. A target outside the
+calibration's reachable range is refused with the reason when it is set; in auto mode,
+where the ground speed moves the target, an unreachable target is held at the limit
+and flagged (``target_limited``) with a TARGET_LIMITED alarm -- never silently.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from app.config import Config
+from app.engine.estimators import GroundSpeedEstimator, ShaftSpeedEstimator  # noqa: I001
+from control import rates
+from control.bppid import BPPIDController, random_weights
+from control.calibration import Calibration, OutOfRange
+from control.cohen_coon import cohen_coon_for
+from control.granular import GranularController
+from control.pid import IncrementalPID, PIDGains
+from control.plants import LiquidLine
+from control.schedule import GainSchedule
+from devices.factory import DeviceSet
+from devices.fx3u import ControlMode, to_fx3u_pid
+
+
+class CommandRefused(ValueError):
+    """A command the engine will not carry out; the message says why."""
+
+
+@dataclass
+class GranularTarget:
+    """What the operator asked for. ``kind``: voltage_v | rate_kg_h | auto."""
+
+    kind: str = "none"
+    value: float = 0.0
+    speed_source: str = "sensors"
+    fixed_speed_kmh: float = 0.0
+
+
+@dataclass
+class GranularState:
+    speed_1_kmh: float = 0.0
+    speed_2_kmh: float = 0.0
+    speed_kmh: float = 0.0
+    shaft_speed_rpm: float = 0.0
+    shaft_pulses: int = 0
+    seconds_since_edge: float | None = None
+    target_flow_g_min: float = 0.0
+    target_speed_rpm: float = 0.0
+    target_voltage_v: float = 0.0
+    target_rate_kg_ha: float = 0.0
+    target_rate_kg_h: float = 0.0
+    flow_g_min: float = 0.0
+    voltage_v: float = 0.0
+    target_limited: str | None = None
+    plc_watchdog: bool = False
+    pid: dict[str, float] = field(default_factory=dict)
+
+
+class GranularRig:
+    """FX3U + Hall sensors + metering motor, PC-side or PLC-side control."""
+
+    rig = "granular"
+
+    def __init__(self, cfg: Config, devices: DeviceSet, calibration: Calibration,
+                 schedule: GainSchedule | None) -> None:
+        assert devices.plc is not None
+        self.cfg = cfg
+        self.devices = devices
+        self.plc = devices.plc
+        self.calibration = calibration
+        self.schedule = schedule
+        self.shaft = ShaftSpeedEstimator()
+        self.ground = GroundSpeedEstimator(cfg.machine.roller_diameter_m)
+        self.controller = self._make_controller()
+        self.target = GranularTarget()
+        self.state = GranularState()
+        self._plc_mode: ControlMode | None = None
+        self._driving = False
+
+    # configuration ------------------------------------------------------------------
+    def _make_controller(self) -> GranularController:
+        c = self.cfg.controller
+        if c.kind == "segmented":
+            if self.schedule is None:
+                raise CommandRefused("controller.kind: 'segmented' needs a schedule")
+            gains: PIDGains | GainSchedule = self.schedule
+        elif c.kind == "pid":
+            gains = PIDGains(c.kp, c.ki_per_s, c.kd_s)
+        else:
+            raise CommandRefused(f"controller.kind: {c.kind!r} runs on the liquid rig only; "
+                                 "the granular rig takes 'pid' or 'segmented'")
+        return GranularController(gains, calibration=self.calibration,
+                                  feedforward=c.feedforward)
+
+    def reconfigure(self, cfg: Config, calibration: Calibration,
+                    schedule: GainSchedule | None) -> None:
+        """New parameters, applied bumplessly (the PID keeps its integral state)."""
+        old = self.controller
+        self.cfg, self.calibration, self.schedule = cfg, calibration, schedule
+        new = self._make_controller()
+        if old.target_rpm is not None and old.terms is not None:
+            new.set_target_rpm(old.target_rpm)
+            new.bumpless_start(old.terms.output, self.state.shaft_speed_rpm)
+        self.controller = new
+        self.ground.roller_diameter_m = cfg.machine.roller_diameter_m
+
+    # targets -----------------------------------------------------------------------
+    def flow_for_rate_kg_h(self, rate_kg_h: float) -> float:
+        return rates.per_motor_flow_from_kg_h(rate_kg_h, self.cfg.machine.motors)
+
+    def flow_for_rate_kg_ha(self, rate_kg_ha: float, speed_kmh: float) -> float:
+        m = self.cfg.machine
+        return rates.per_motor_flow_g_min(rate_kg_ha, speed_kmh, m.width_per_motor_m,
+                                          motors=m.motors, slip=m.slip)
+
+    def check_flow(self, flow_g_min: float) -> tuple[float, float]:
+        """(speed r/min, voltage V) for a per-motor flow, or CommandRefused (why)."""
+        m = self.cfg.machine
+        try:
+            r = self.calibration.check_reachable_flow(flow_g_min, m.gate_mm, motors=m.motors)
+        except OutOfRange as exc:
+            raise CommandRefused(str(exc)) from None
+        return r.speed_rpm, r.voltage_v
+
+    def set_target(self, target: GranularTarget) -> None:
+        """Validate and take a target; raises CommandRefused with the reason."""
+        if target.kind == "voltage_v":
+            vmax = self.calibration.max_voltage_v
+            if not 0.0 <= target.value <= vmax:
+                raise CommandRefused(f"voltage_v must be within [0, {vmax:g}] V, "
+                                     f"got {target.value:g}")
+        elif target.kind == "rate_kg_h":
+            self.check_flow(self.flow_for_rate_kg_h(target.value))
+        elif target.kind == "auto":
+            if target.speed_source == "fixed" and target.fixed_speed_kmh >= \
+                    self.cfg.machine.min_speed_kmh:
+                self.check_flow(self.flow_for_rate_kg_ha(target.value, target.fixed_speed_kmh))
+        else:
+            raise CommandRefused(f"unknown target kind {target.kind!r}")
+        self.target = target
+
+    # cycle ---------------------------------------------------------------------------
+    def read(self) -> None:
+        r = self.plc.read_inputs()
+        s = self.state
+        s.shaft_speed_rpm = self.shaft.update(r.shaft_pulses, r.shaft_period_s, r.plc_clock_ms)
+        s.shaft_pulses = self.shaft.total_pulses
+        s.seconds_since_edge = self.shaft.seconds_since_edge
+        g = self.ground.update(r.wheel_pulses_1, r.wheel_pulses_2, r.plc_clock_ms)
+        s.speed_1_kmh, s.speed_2_kmh = g.speed_1_kmh, g.speed_2_kmh
+        s.plc_watchdog = r.watchdog_tripped
+        gate = self.cfg.machine.gate_mm
+        s.flow_g_min = (self.calibration.flow_for_speed_g_min(s.shaft_speed_rpm, gate)
+                        if s.shaft_speed_rpm > 0 else 0.0)
+        if self.cfg.controller.side == "plc" and self._plc_mode == ControlMode.PLC_PID:
+            s.voltage_v = r.da_applied_v
+
+    def compute(self, dt_s: float) -> float:
+        """The voltage to output this cycle for the current target (driving modes)."""
+        s, t, m = self.state, self.target, self.cfg.machine
+        s.target_limited = None
+        if t.kind == "voltage_v":
+            s.target_voltage_v = t.value
+            s.target_speed_rpm = self.calibration.speed_for_voltage_rpm(t.value)
+            s.target_flow_g_min = (self.calibration.flow_for_speed_g_min(
+                s.target_speed_rpm, m.gate_mm) if s.target_speed_rpm > 0 else 0.0)
+            s.pid = {}
+            self.controller.reset()
+            return t.value
+        if t.kind == "rate_kg_h":
+            s.target_rate_kg_h = t.value
+            flow = self.flow_for_rate_kg_h(t.value)
+        else:  # auto
+            s.speed_kmh = (t.fixed_speed_kmh if t.speed_source == "fixed"
+                           else max(s.speed_1_kmh, s.speed_2_kmh))
+            s.target_rate_kg_ha = t.value
+            if s.speed_kmh < m.min_speed_kmh:
+                # Below the minimum speed the meter stops (no rate to follow).
+                s.target_flow_g_min = s.target_speed_rpm = s.target_voltage_v = 0.0
+                self.controller.reset()
+                s.pid = {}
+                return 0.0
+            flow = self.flow_for_rate_kg_ha(t.value, s.speed_kmh)
+        s.target_flow_g_min = flow
+        speed = self.calibration.speed_for_flow_rpm(flow, m.gate_mm)
+        lo, hi = self.calibration.min_speed_rpm, self.calibration.max_speed_rpm
+        if not lo <= speed <= hi:
+            try:
+                self.check_flow(flow)
+            except CommandRefused as exc:
+                s.target_limited = str(exc)
+            speed = min(max(speed, lo), hi)
+        if self.controller.target_rpm != speed:
+            self.controller.set_target_rpm(speed)
+        s.target_speed_rpm = speed
+        s.target_voltage_v = self.controller.target_voltage_v
+        u = self.controller.update(s.shaft_speed_rpm, dt_s)
+        terms = self.controller.terms
+        s.pid = {"p": terms.p, "i": terms.i, "d": terms.d, "ff": terms.ff}
+        return u
+
+    def write(self, voltage_v: float, driving: bool) -> None:
+        """Heartbeat + output. PLC-side: setpoint and parameters; PC-side: the voltage."""
+        s = self.state
+        if driving and self.cfg.controller.side == "plc" and self.target.kind != "voltage_v":
+            if self._plc_mode != ControlMode.PLC_PID:
+                g = self.controller.pid.gains
+                self.plc.write_pid(s.target_speed_rpm, to_fx3u_pid(
+                    g.kp, g.ki_per_s, g.kd_s,
+                    sample_time_ms=round(self.cfg.controller.sample_time_s * 1000)))
+                self.plc.set_mode(ControlMode.PLC_PID)
+                self._plc_mode = ControlMode.PLC_PID
+            else:
+                self.plc.write_pid_setpoint(s.target_speed_rpm)
+            self.plc.heartbeat()
+            return
+        wanted = ControlMode.PC_VOLTAGE if driving else ControlMode.STOP
+        if self._plc_mode != wanted:
+            if not driving:
+                self.plc.write_cycle(0.0)
+            self.plc.set_mode(wanted)
+            self._plc_mode = wanted
+        self.plc.write_cycle(voltage_v if driving else 0.0)
+        s.voltage_v = voltage_v if driving else 0.0
+
+    def safe(self) -> None:
+        """0 V and PLC mode stop (the ladder also forces 0 V on a heartbeat timeout)."""
+        self._plc_mode = None
+        self.state.voltage_v = 0.0
+        self.controller.reset()
+        self.plc.write_cycle(0.0)
+        self.plc.set_mode(ControlMode.STOP)
+        self._plc_mode = ControlMode.STOP
+
+    def telemetry(self) -> dict[str, Any]:
+        s = self.state
+        return {
+            "target_rate_kg_ha": s.target_rate_kg_ha, "target_rate_kg_h": s.target_rate_kg_h,
+            "speed_source": self.target.speed_source, "speed_1_kmh": s.speed_1_kmh,
+            "speed_2_kmh": s.speed_2_kmh, "speed_kmh": s.speed_kmh,
+            "target_flow_g_min": s.target_flow_g_min, "target_speed_rpm": s.target_speed_rpm,
+            "target_voltage_v": s.target_voltage_v, "shaft_speed_rpm": s.shaft_speed_rpm,
+            "flow_g_min": s.flow_g_min, "voltage_v": s.voltage_v,
+            "error_rpm": s.target_speed_rpm - s.shaft_speed_rpm, "pid": s.pid,
+            "target_limited": s.target_limited is not None, "shaft_pulses": s.shaft_pulses,
+            "plc_watchdog": s.plc_watchdog,
+        }
+
+
+@dataclass
+class LiquidState:
+    flow_m3_h: float = 0.0
+    target_flow_m3_h: float = 0.0
+    frequency_hz: float = 0.0
+    command_m3_h: float = 0.0
+
+
+class LiquidRig:
+    """Flowmeter + VFD-driven hose pump; PID (Cohen-Coon from L9), BP-PID or BA-BP-PID.
+
+    Controller decisions: ``pid`` uses the Cohen-Coon gains from the formula (the
+    printed ones are unstable, DOMAIN §2) as an incremental PID; ``bp-pid`` starts from
+    random weights drawn with the simulator seed; ``ba-bp-pid`` from the weights the bat
+    algorithm finds for this seed at start-up (a few seconds at paper scale).
+    """
+
+    rig = "liquid"
+
+    def __init__(self, cfg: Config, devices: DeviceSet) -> None:
+        assert devices.flowmeter is not None and devices.vfd is not None
+        self.cfg = cfg
+        self.flowmeter = devices.flowmeter
+        self.vfd = devices.vfd
+        self.line = LiquidLine()
+        self.max_hz = devices.vfd.settings.max_frequency_hz
+        self.target_kind = "none"
+        self.target_value = 0.0
+        self.state = LiquidState()
+        self._running = False
+        self.controller = self._make_controller()
+
+    def _make_controller(self) -> Any:
+        c, ts = self.cfg.controller, self.cfg.controller.sample_time_s
+        limits = (0.0, self.line.pump_max_m3_h)
+        if c.kind == "pid":
+            kp, ki, kd = cohen_coon_for(self.line).gains.to_per_sample(ts)
+            return IncrementalPID(kp, ki, kd, output_limits=limits)
+        if c.kind == "bp-pid":
+            import numpy as np
+
+            weights = random_weights(np.random.default_rng(self.cfg.simulator.seed))
+            return BPPIDController(weights, sample_time_s=ts, output_limits=limits)
+        if c.kind == "ba-bp-pid":
+            from control.bat import tune_ba_bp_pid
+
+            result = tune_ba_bp_pid(self.cfg.simulator.seed, sample_time_s=ts)
+            return BPPIDController(result.weights, sample_time_s=ts, output_limits=limits)
+        raise CommandRefused(f"controller.kind: {c.kind!r} runs on the granular rig only; "
+                             "the liquid rig takes 'pid', 'bp-pid' or 'ba-bp-pid'")
+
+    def reconfigure(self, cfg: Config, calibration: Calibration,
+                    schedule: GainSchedule | None) -> None:
+        self.cfg = cfg
+        self.controller = self._make_controller()
+
+    def set_target(self, kind: str, value: float) -> None:
+        if kind == "flow_m3_h":
+            hi = self.line.pump_max_m3_h
+            if not 0.0 < value < hi:
+                raise CommandRefused(f"flow_m3_h must be within (0, {hi:g}) m^3/h (pump "
+                                     f"limit), got {value:g}")
+        elif kind == "frequency_hz":
+            if not 0.0 <= value <= self.max_hz:
+                raise CommandRefused(f"frequency_hz must be within [0, {self.max_hz:g}] Hz, "
+                                     f"got {value:g}")
+        else:
+            raise CommandRefused(f"unknown target kind {kind!r}")
+        self.target_kind, self.target_value = kind, value
+
+    def read(self) -> None:
+        self.state.flow_m3_h = self.flowmeter.read_flow_m3_h()
+
+    def compute(self, dt_s: float) -> float:
+        """Pump command as a frequency [Hz]."""
+        s = self.state
+        if self.target_kind == "frequency_hz":
+            s.target_flow_m3_h = 0.0
+            return self.target_value
+        s.target_flow_m3_h = self.target_value
+        u = self.controller.update(self.target_value, s.flow_m3_h)
+        s.command_m3_h = u
+        return u / self.line.pump_max_m3_h * self.max_hz
+
+    def write(self, frequency_hz: float, driving: bool) -> None:
+        if driving:
+            self.vfd.set_frequency_hz(min(max(frequency_hz, 0.0), self.max_hz))
+            if not self._running:
+                self.vfd.run()
+                self._running = True
+            self.state.frequency_hz = frequency_hz
+        elif self._running or self.state.frequency_hz:
+            self.safe()
+
+    def safe(self) -> None:
+        self._running = False
+        self.state.frequency_hz = 0.0
+        self.vfd.stop()
+        self.vfd.set_frequency_hz(0.0)
+
+    def telemetry(self) -> dict[str, Any]:
+        s = self.state
+        return {"target_flow_m3_h": s.target_flow_m3_h, "flow_m3_h": s.flow_m3_h,
+                "frequency_hz": s.frequency_hz, "error_m3_h": s.target_flow_m3_h - s.flow_m3_h}

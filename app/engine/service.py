@@ -1,0 +1,185 @@
+"""The engine process: builds the bench from the config and serves clients.
+
+:class:`EngineService` wires clock, lock, store, calibration, devices (the simulated
+bench when configured), rig, run book, IPC server and :class:`app.engine.core.Engine`.
+``run_foreground`` is ``fertibench engine`` (SIGTERM/SIGINT end it cleanly: safe
+state, then records closed, then devices); ``start_background`` runs the same loop in
+a thread of the calling process (tests, benchmarks).
+
+The calibration the controller uses is the store's active one (kind ``granular``);
+when none exists, the config's ``[calibration]`` is saved as the first version, so
+every record names a calibration version. A calibration confirmed later in the
+store takes precedence over the config file (it is what the technician measured).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import threading
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from app.config import Config
+from app.engine.bench import open_devices
+from app.engine.clock import SteppedClock, make_clock
+from app.engine.commands import EngineHandler
+from app.engine.core import Engine
+from app.engine.ipc import IpcServer
+from app.engine.paths import EngineLock, data_dir, socket_path
+from app.engine.records import RunBook
+from app.engine.rigs import GranularRig, LiquidRig
+from app.engine.store import Store
+from control.calibration import Calibration, DischargeFit, SpeedFit
+from control.schedule import PAPER_TABLE2, GainSchedule
+
+log = logging.getLogger(__name__)
+
+CALIBRATION_KIND = "granular"
+
+
+def store_path(base: Path | None = None) -> Path:
+    return (base or data_dir()) / "fertibench.sqlite"
+
+
+def calibration_from_coefficients(c: dict[str, float], version: str | None) -> Calibration:
+    return Calibration(
+        speed=SpeedFit(c["slope_rpm_per_v"], c["intercept_rpm"], c.get("r2_speed", 1.0)),
+        discharge=DischargeFit(c["c0_g_min"], c["cn_g_min_per_rpm"], c["cl_g_min_per_mm"],
+                               c.get("r2_discharge", 1.0)),
+        stop_voltage_v=c["stop_voltage_v"], max_voltage_v=c["max_voltage_v"], version=version)
+
+
+def active_calibration(cfg: Config, store: Store) -> tuple[Calibration, int]:
+    """The store's active calibration, or the config's saved as the first version."""
+    active = store.active_calibration(CALIBRATION_KIND)
+    if active is None:
+        coeffs = {k: getattr(cfg.calibration, k) for k in cfg.calibration.__dataclass_fields__}
+        version = store.save_calibration(CALIBRATION_KIND, coeffs, {"source": cfg.source},
+                                         note="from the bench config", activate=True)
+        return calibration_from_coefficients(coeffs, str(version)), version
+    return calibration_from_coefficients(active.coefficients, str(active.version)), \
+        active.version
+
+
+def load_schedule(path: str) -> GainSchedule:
+    """A schedule TOML written by ``fertibench tune --out`` (empty path: G Table 2)."""
+    if not path:
+        return PAPER_TABLE2
+    try:
+        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ValueError(f"controller.schedule_file: cannot read {path}: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"controller.schedule_file: {path} is not valid TOML: {exc}") from None
+    return GainSchedule.from_dict(data)
+
+
+class EngineService:
+    """Everything one engine process owns (see the module docstring)."""
+
+    def __init__(self, cfg: Config, *, time_scale: float | str | None = None,
+                 socket: str | os.PathLike | None = None,
+                 data: str | os.PathLike | None = None) -> None:
+        self.cfg = cfg
+        self.time_scale = time_scale
+        self.clock = make_clock(time_scale, cfg.bench.simulated)
+        self.socket_path = Path(socket) if socket else socket_path(cfg.bench.name)
+        self.data_dir = Path(data) if data else data_dir()
+        self.lock = EngineLock(cfg.bench.name, socket=self.socket_path)
+        self._thread: threading.Thread | None = None
+        self.engine: Engine | None = None
+        self.server: IpcServer | None = None
+        self._parts: list[Any] = []
+
+    def _build(self) -> Engine:
+        cfg = self.cfg
+        self.lock.acquire()  # EngineAlreadyRunning names the running engine
+        try:
+            self.store = Store(store_path(self.data_dir))
+            self._parts.append(self.store)
+            calibration, version = active_calibration(cfg, self.store)
+            schedule = load_schedule(cfg.controller.schedule_file)
+            stepped = isinstance(self.clock, SteppedClock)
+            self.devices = open_devices(cfg, self.clock.now_s, ticking=not stepped)
+            self._parts.append(self.devices)
+            if stepped and self.devices.sim is not None:
+                self.clock.add_listener(self.devices.sim.advance_to)
+            rig = (GranularRig(cfg, self.devices, calibration, schedule)
+                   if cfg.bench.rig == "granular" else LiquidRig(cfg, self.devices))
+            runbook = RunBook(cfg, self.store, self.data_dir, calibration_version=version)
+            self.handler = EngineHandler(self)
+            self.server = IpcServer(self.socket_path, self.handler)
+            engine = Engine(cfg, clock=self.clock, devices=self.devices, rig=rig,
+                            runbook=runbook, publish=self._publish)
+            self.engine = engine
+            self.handler.engine = engine
+            self.server.start()
+            return engine
+        except BaseException:
+            self._teardown()
+            raise
+
+    def _publish(self, kind: str, name: str, data: dict[str, Any]) -> None:
+        if self.server is None:
+            return
+        if kind == "telemetry":
+            self.server.publish_telemetry(data)
+        else:
+            self.server.publish_event(name, data)
+
+    def _teardown(self) -> None:
+        if self.server is not None:
+            self.server.close()
+            self.server = None
+        for part in reversed(self._parts):
+            try:
+                part.close()
+            except Exception:  # noqa: BLE001 - every part must get its close
+                log.exception("closing %r failed", part)
+        self._parts.clear()
+        if self.lock.held:
+            self.lock.release()
+
+    # foreground / background ----------------------------------------------------
+    def run_foreground(self) -> int:
+        engine = self._build()
+        stop = lambda *_: engine.request_stop()  # noqa: E731
+        old = {s: signal.signal(s, stop) for s in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)}
+        try:
+            engine.run()  # ends in the safe state, records closed
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+            self._teardown()
+        return 0
+
+    def start_background(self) -> EngineService:
+        engine = self._build()
+
+        def loop() -> None:
+            try:
+                engine.run()
+            except Exception:  # noqa: BLE001 - logged; the service tears down below
+                log.exception("engine loop failed")
+            finally:
+                self._teardown()
+
+        self._thread = threading.Thread(target=loop, name="engine-loop", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        if self.engine is not None:
+            self.engine.request_stop()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+            self._thread = None
+
+    def __enter__(self) -> EngineService:
+        return self.start_background()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()

@@ -1,0 +1,242 @@
+"""The engine end to end on the simulated bench, through its socket.
+
+Loop logic runs on the stepped clock (``time_scale="max"``: no sleeps, deterministic
+cycles); one short test runs in real time. Faults come from the simulator's injection.
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+
+import pytest
+
+from app.config import Config, loads
+from app.engine.ipc import EngineError, IpcClient
+from app.engine.paths import EngineAlreadyRunning
+from app.engine.recorder import read_cycle_log
+from app.engine.service import EngineService
+
+
+@pytest.fixture
+def env(short_dir, monkeypatch):
+    monkeypatch.setenv("FERTIBENCH_RUNTIME_DIR", str(short_dir / "run"))
+    monkeypatch.setenv("FERTIBENCH_DATA_DIR", str(short_dir / "data"))
+    return short_dir
+
+
+def start(env, cfg: Config | None = None, time_scale="max") -> EngineService:
+    return EngineService(cfg or Config(), time_scale=time_scale, socket=env / "e.sock",
+                         data=env / "data").start_background()
+
+
+def wait_t(client: IpcClient, t_s: float, timeout_s: float = 30.0) -> dict:
+    """Telemetry until the engine clock passes ``t_s``; returns the last snapshot."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        msg = client.poll(1.0)
+        if msg is not None and msg.type == "telemetry" and msg.data["t_s"] >= t_s:
+            return msg.data
+    raise AssertionError(f"engine clock did not reach {t_s} s")
+
+
+def events(client: IpcClient, name: str, timeout_s: float = 10.0) -> dict:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        msg = client.poll(0.5)
+        if msg is not None and msg.type == "event" and msg.event == name:
+            return msg.data
+    raise AssertionError(f"no {name} event")
+
+
+def test_manual_rate_reaches_target_and_every_cycle_is_recorded(env):
+    svc = start(env)
+    try:
+        with IpcClient(svc.socket_path) as c:
+            c.call("take_control")
+            c.subscribe()
+            t0 = c.call("status")["t_s"]
+            run_id = c.call("set_mode", mode="manual", rate_kg_h=100.0)["run_id"]
+            data = wait_t(c, t0 + 20.0)
+            assert data["mode"] == "manual" and data["run_id"] == run_id
+            assert data["flow_g_min"] == pytest.approx(data["target_flow_g_min"], rel=0.02)
+            c.call("set_mode", mode="stop")
+            summary = c.call("run_summary", run_id=run_id)
+    finally:
+        svc.stop()
+    assert summary["status"] == "completed" and abs(summary["error_pct"]) < 1.0
+    assert summary["overruns"] == 0 and summary["alarms"] == []
+    meta, columns, rows = read_cycle_log(env / "data" / "runs" / f"{run_id}.csv")
+    assert meta["config_hash"] == Config().hash and meta["calibration_version"] == 1
+    cycles = [r["cycle"] for r in rows]
+    assert cycles == list(range(cycles[0], cycles[0] + len(cycles)))  # no cycle missing
+    assert summary["cycles"] == len(rows)
+
+
+def test_unreachable_preset_is_refused_with_the_reason(env):
+    svc = start(env)
+    try:
+        with IpcClient(svc.socket_path) as c:
+            c.call("take_control")
+            with pytest.raises(EngineError, match=r"needs 64.7 r/min .* > 58.2 r/min"):
+                c.call("set_mode", mode="manual", preset_kg_h=200.0)
+            check = c.call("check_target", kind="preset", value=200.0)
+            assert not check["reachable"] and "64.7" in check["reason"]
+            assert c.call("status")["mode"] == "stop"
+            with pytest.raises(EngineError, match="preset_kg_h must be one of"):
+                c.call("set_mode", mode="manual", preset_kg_h=120.0)
+            with pytest.raises(EngineError, match="unknown argument"):
+                c.call("set_mode", mode="manual", rate_kg_h=50, colour="red")
+    finally:
+        svc.stop()
+
+
+def test_auto_mode_follows_fixed_ground_speed_and_stops_below_minimum(env):
+    svc = start(env)
+    try:
+        with IpcClient(svc.socket_path) as c:
+            c.call("take_control")
+            c.subscribe()
+            t0 = c.call("status")["t_s"]
+            c.call("set_mode", mode="auto", rate_kg_ha=300.0, speed_source="fixed",
+                   speed_kmh=3.0)
+            data = wait_t(c, t0 + 20.0)
+            # G2 per motor: Q k_v V B / 0.6 = 300 * 1.05 * 3 * 0.6 / 0.6 = 945 g/min
+            assert data["target_flow_g_min"] == pytest.approx(945.0)
+            assert data["flow_g_min"] == pytest.approx(945.0, rel=0.02)
+            c.call("sim_set", ground_speed_kmh=0.0)
+            c.call("set_mode", mode="auto", rate_kg_ha=300.0)  # sensors: standing still
+            data = wait_t(c, data["t_s"] + 5.0)
+            assert data["target_flow_g_min"] == 0.0 and data["voltage_v"] == 0.0
+    finally:
+        svc.stop()
+
+
+def test_comms_outage_goes_safe_within_three_cycles_and_needs_acknowledge(env):
+    svc = start(env)
+    log = None
+    try:
+        with IpcClient(svc.socket_path, timeout_s=15) as c:
+            c.call("take_control")
+            c.subscribe()
+            t0 = c.call("status")["t_s"]
+            run_id = c.call("set_mode", mode="manual", rate_kg_h=100.0)["run_id"]
+            wait_t(c, t0 + 5.0)
+            c.call("sim_faults", outage_s=3.0)  # real seconds; a failed cycle takes ~0.4 s
+            alarm = events(c, "alarm")
+            assert alarm["code"] == "COMMS_LOST" and alarm["severity"] == "stop"
+            ended = events(c, "run_ended")
+            assert ended["status"] == "failed"
+            time.sleep(3.0)  # the outage ends
+            data = wait_t(c, c.call("status")["t_s"] + 1.0)
+            assert data["comms_ok"] and data["mode"] == "stop" and data["voltage_v"] == 0.0
+            sim = svc.devices.sim
+            assert sim.plc.applied_raw == 0  # the safe state reached the PLC
+            with pytest.raises(EngineError, match="acknowledged"):
+                c.call("set_mode", mode="manual", rate_kg_h=100.0)
+            c.call("ack_alarm", all=True)
+            assert c.call("set_mode", mode="manual", rate_kg_h=100.0)["run_id"]
+            c.call("set_mode", mode="stop")
+            log = env / "data" / "runs" / f"{run_id}.csv"
+    finally:
+        svc.stop()
+    _, _, rows = read_cycle_log(log)
+    failed = [i for i, r in enumerate(rows) if not r["comms_ok"]]
+    assert failed, "failed cycles are recorded"
+    first = failed[0]
+    assert rows[-1]["mode"] == "stop" or len(failed) <= 3
+    assert all(not rows[i]["comms_ok"] for i in failed[:3])
+    assert "COMMS_LOST" in (rows[-1]["faults"] or "")
+    assert len(rows) - first <= 3 + 1  # the run ended within 3 failed cycles
+
+
+def test_stalled_shaft_sensor_raises_stall_and_stops(env):
+    svc = start(env)
+    try:
+        with IpcClient(svc.socket_path) as c:
+            c.call("take_control")
+            c.subscribe()
+            c.call("sim_faults", shaft_stuck=True)
+            c.call("set_mode", mode="manual", rate_kg_h=100.0)
+            alarm = events(c, "alarm", 20)
+            assert alarm["code"] == "STALL"
+            assert c.call("status")["mode"] == "stop"
+    finally:
+        svc.stop()
+
+
+def test_second_engine_on_the_same_bench_refuses(env):
+    svc = start(env)
+    try:
+        with pytest.raises(EngineAlreadyRunning, match="pid"):
+            EngineService(Config(), time_scale="max", socket=env / "e2.sock",
+                          data=env / "data")._build()
+    finally:
+        svc.stop()
+
+
+def test_watchers_cannot_drive_and_params_apply_with_diff(env):
+    svc = start(env)
+    try:
+        with IpcClient(svc.socket_path) as a, IpcClient(svc.socket_path) as b:
+            a.call("take_control")
+            with pytest.raises(EngineError, match="control is held by client"):
+                b.call("set_mode", mode="manual", rate_kg_h=50.0)
+            assert b.call("status")["mode"] == "stop"
+            changed = a.call("set_params", machine={"gate_mm": 20.0})["changed"]
+            assert changed == {"machine.gate_mm": [10.0, 20.0]}
+            assert a.call("get_params")["machine"]["gate_mm"] == 20.0
+            with pytest.raises(EngineError, match=r"machine\.gate_mm: must be within"):
+                a.call("set_params", machine={"gate_mm": 500})
+            with pytest.raises(EngineError, match="unknown command"):
+                a.call("fly")
+    finally:
+        svc.stop()
+
+
+def test_real_time_cycles_are_on_schedule(env):
+    svc = start(env, time_scale=None)
+    try:
+        with IpcClient(svc.socket_path) as c:
+            c.subscribe()
+            time.sleep(2.5)
+            data = wait_t(c, 0.0)
+    finally:
+        svc.stop()
+    assert data["overruns"] == 0
+    assert data["lateness_ms"]["p99"] is not None and data["lateness_ms"]["p99"] < 20.0
+
+
+def test_session_log_records_every_cycle_with_header(env):
+    svc = start(env)
+    try:
+        with IpcClient(svc.socket_path) as c:
+            c.subscribe()
+            wait_t(c, c.call("status")["t_s"] + 3.0)
+            session = c.call("status")["session_id"]
+    finally:
+        svc.stop()
+    path = env / "data" / "runs" / f"{session}.csv"
+    lines = path.read_text().splitlines()
+    assert lines[0].startswith("# fertibench cycle log")
+    header = next(csv.reader([next(x for x in lines if not x.startswith("#"))]))
+    assert header[:3] == ["t_s", "cycle", "mode"]
+    _, _, rows = read_cycle_log(path)
+    assert len(rows) >= 30
+
+
+def test_liquid_rig_manual_flow(env):
+    cfg = loads('[bench]\nrig = "liquid"\n')
+    svc = start(env, cfg)
+    try:
+        with IpcClient(svc.socket_path) as c:
+            c.call("take_control")
+            c.subscribe()
+            t0 = c.call("status")["t_s"]
+            c.call("set_mode", mode="manual", flow_m3_h=0.6)
+            data = wait_t(c, t0 + 90.0, timeout_s=60)
+            assert data["flow_m3_h"] == pytest.approx(0.6, abs=0.03)
+            with pytest.raises(EngineError, match="granular rig only"):
+                c.call("set_mode", mode="auto", rate_kg_ha=100)
+    finally:
+        svc.stop()
