@@ -22,6 +22,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/tuning.py
+	$(BIN)/python bench/loop.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -240,3 +240,37 @@ def test_liquid_rig_manual_flow(env):
                 c.call("set_mode", mode="auto", rate_kg_ha=100)
     finally:
         svc.stop()
+
+
+def test_plc_side_control_writes_target_and_fx3u_parameters(env):
+    cfg = loads('[controller]\nside = "plc"\n')
+    svc = start(env, cfg)
+    try:
+        with IpcClient(svc.socket_path) as c:
+            c.call("take_control")
+            c.subscribe()
+            t0 = c.call("status")["t_s"]
+            c.call("set_mode", mode="manual", rate_kg_h=100.0)
+            data = wait_t(c, t0 + 30.0)
+            plc = svc.devices.sim.plc
+            assert plc._pid is not None  # the ladder's PID runs (mode 2)
+            assert data["shaft_speed_rpm"] == pytest.approx(data["target_speed_rpm"], rel=0.03)
+            assert 0.0 < data["voltage_v"] <= 5.0  # read back from the PLC's DA register
+    finally:
+        svc.stop()
+
+
+def test_liquid_bp_pid_runs_and_refuses_granular_controllers(env):
+    svc = start(env, loads('[bench]\nrig = "liquid"\n[controller]\nkind = "bp-pid"\n'))
+    try:
+        with IpcClient(svc.socket_path) as c:
+            c.call("take_control")
+            c.subscribe()
+            t0 = c.call("status")["t_s"]
+            c.call("set_mode", mode="manual", flow_m3_h=0.3)
+            data = wait_t(c, t0 + 20.0, timeout_s=60)
+            assert 0.0 <= data["frequency_hz"] <= 400.0 and data["flow_m3_h"] >= 0.0
+            with pytest.raises(EngineError, match="granular rig only"):
+                c.call("set_params", controller={"kind": "segmented"})
+    finally:
+        svc.stop()

@@ -1,0 +1,106 @@
+"""Engine loop benchmark: ``python bench/loop.py [--json] [--duration-s 60]``.
+
+Runs the real engine process (``fertibench engine``) at 100 ms in real time for
+``--duration-s`` (default 60 s) against the simulated PLC over Modbus TCP, in manual
+mode at 100 kg/h, while (a) a client subscribes to telemetry and reads it, and (b) a
+CPU-heavy task spins in another process. Prints the engine's own lateness figures
+(p50 / p99 / max over the run, from its per-cycle log) and overruns.
+
+``--json`` prints ``{"lateness_p50_ms", "lateness_p99_ms", "lateness_max_ms",
+"overruns", "cycles"}`` (+ ``machine``). Targets: p99 <= 5 ms, 0 overruns. The machine
+is shared and noisy: the figures are one run's; repeat for a spread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from app.engine.ipc import IpcClient  # noqa: E402
+from app.engine.launcher import wait_for_socket  # noqa: E402
+from app.engine.recorder import read_cycle_log  # noqa: E402
+
+
+def burn(stop_at: float) -> None:
+    """CPU-heavy task: pure-Python arithmetic until ``stop_at`` (monotonic)."""
+    x = 0
+    while time.monotonic() < stop_at:
+        for i in range(10_000):
+            x = (x * 31 + i) % 1_000_003
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--duration-s", type=float, default=60.0)
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args()
+    if args.duration_s <= 0:
+        p.error("--duration-s must be > 0")
+    tmp = Path(tempfile.mkdtemp(prefix="fb-bench-", dir="/tmp"))
+    env = {**os.environ, "FERTIBENCH_RUNTIME_DIR": str(tmp / "run"),
+           "FERTIBENCH_DATA_DIR": str(tmp / "data")}
+    (tmp / "data").mkdir()
+    engine = subprocess.Popen([sys.executable, "-m", "app.cli", "engine"], env=env, cwd=ROOT,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    sock = tmp / "run" / "default.sock"
+    burner = None
+    try:
+        wait_for_socket(sock, 30, engine)
+        with IpcClient(sock, timeout_s=10) as c:
+            c.call("take_control")
+            c.subscribe(telemetry=True, events=True)
+            run_id = c.call("set_mode", mode="manual", rate_kg_h=100.0)["run_id"]
+            burner = mp.Process(target=burn, args=(time.monotonic() + args.duration_s,))
+            burner.start()
+            end = time.monotonic() + args.duration_s
+            received = 0
+            while time.monotonic() < end:
+                if c.poll(0.5) is not None:
+                    received += 1
+            c.call("set_mode", mode="stop")
+            c.call("shutdown")
+        engine.wait(30)
+    finally:
+        if burner is not None:
+            burner.join()
+        if engine.poll() is None:
+            engine.kill()
+            engine.wait()
+    _, _, rows = read_cycle_log(tmp / "data" / "runs" / f"{run_id}.csv")
+    lateness = sorted(r["lateness_ms"] for r in rows)
+
+    def pct(q: float) -> float:
+        return lateness[min(len(lateness) - 1, int(round(q * (len(lateness) - 1))))]
+
+    out = {"lateness_p50_ms": pct(0.50), "lateness_p99_ms": pct(0.99),
+           "lateness_max_ms": lateness[-1], "overruns": sum(r["overrun"] for r in rows),
+           "cycles": len(rows), "telemetry_messages": received,
+           "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
+                       "python": platform.python_version()}}
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        print(f"engine loop, {args.duration_s:g} s at 100 ms with a telemetry client and a "
+              f"CPU burner ({out['machine']['cpus']} CPUs):")
+        print(f"  cycles {out['cycles']}, overruns {out['overruns']}, telemetry received "
+              f"{received}")
+        print(f"  lateness p50 {out['lateness_p50_ms']:.2f} ms, p99 "
+              f"{out['lateness_p99_ms']:.2f} ms (target <= 5), max "
+              f"{out['lateness_max_ms']:.2f} ms")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
