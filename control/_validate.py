@@ -14,7 +14,9 @@ import numpy as np
 
 
 def finite(name: str, value: Any) -> float:
-    """Return ``value`` as a float; reject NaN, infinities and non-numbers."""
+    """Return ``value`` as a float; reject NaN, infinities, booleans, strings, non-numbers."""
+    if isinstance(value, bool | str | bytes):
+        raise ValueError(f"{name} must be a number, got {value!r}")
     try:
         x = float(value)
     except (TypeError, ValueError):

@@ -74,6 +74,7 @@ from control.liquid_loop import (
     check_target,
     discretise,
     horizon_steps,
+    line_step,
 )
 from control.pid import IncrementalPID
 from control.plants import LiquidLine
@@ -289,20 +290,8 @@ def _bp_run(w0, r, n_steps, sp, si, sd, eta, alpha, gain, d, has_frac, decay_fir
         e2 = e1
         e1 = e
         if k < n_steps:
-            # ring buffer: u_k at head, u_{k-d-1} at head + 1, u_{k-d} at head + 2 (mod d+2)
-            buf[head] = u
-            ia = head + 1
-            if ia == length:
-                ia = 0
-            ib = ia + 1
-            if ib == length:
-                ib = 0
-            if has_frac:
-                ua = buf[ia]
-                y = gain * ua + (y - gain * ua) * decay_first
-            ub = buf[ib]
-            y = gain * ub + (y - gain * ub) * decay_rest
-            head = ia
+            y, head = line_step(buf, length, head, u, y, gain, has_frac, decay_first,
+                                decay_rest)
     return acc
 
 

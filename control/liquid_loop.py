@@ -217,6 +217,30 @@ def simulate_pid(gains: PIDGains, target_m3_h: float, *, plant: LiquidLine | Non
 
 
 @njit(cache=True)
+def line_step(buf, length, head, u, y, gain, has_frac, decay_first,
+                                    decay_rest):
+    """One exact ZOH step of the delayed line inside a kernel; returns (y, new head).
+
+    Ring buffer ``buf[:length]``, length d + 2: u_k goes in at ``head``, u_{k-d-1} sits at head + 1 and
+    u_{k-d} at head + 2 (mod d + 2). With a fractional delay the step is split: the
+    older input acts for the first part (``decay_first``), the newer for the rest.
+    """
+    buf[head] = u
+    ia = head + 1
+    if ia == length:
+        ia = 0
+    ib = ia + 1
+    if ib == length:
+        ib = 0
+    if has_frac:
+        ua = buf[ia]
+        y = gain * ua + (y - gain * ua) * decay_first
+    ub = buf[ib]
+    y = gain * ub + (y - gain * ub) * decay_rest
+    return y, ia
+
+
+@njit(cache=True)
 def _pid_kernel(kp, ki, kd, targets, n_steps, gain, d, has_frac, decay_first, decay_rest,
                 u_lo, u_hi, y_out, u_out):
     """Population of incremental-PID loops; row p uses gains/target p (per-sample)."""
@@ -240,20 +264,8 @@ def _pid_kernel(kp, ki, kd, targets, n_steps, gain, d, has_frac, decay_first, de
             e1 = e
             u_out[p, k] = u
             if k < n_steps:
-                # ring buffer: u_k at head, u_{k-d-1} at head+1, u_{k-d} at head+2 (mod d+2)
-                buf[head] = u
-                ia = head + 1
-                if ia == length:
-                    ia = 0
-                ib = ia + 1
-                if ib == length:
-                    ib = 0
-                if has_frac:
-                    ua = buf[ia]
-                    y = gain * ua + (y - gain * ua) * decay_first
-                ub = buf[ib]
-                y = gain * ub + (y - gain * ub) * decay_rest
-                head = ia
+                y, head = line_step(buf, length, head, u, y, gain, has_frac, decay_first,
+                                    decay_rest)
     return y_out, u_out
 
 

@@ -7,32 +7,13 @@ construction time with a message the operator can act on.
 
 from __future__ import annotations
 
-import math
 import re
 from typing import Any
 
+# finite/positive have one definition, in control: re-exported for the engine modules.
+from control._validate import finite, positive  # noqa: F401
+
 _NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
-
-
-def finite(name: str, value: Any) -> float:
-    """``value`` as a float; rejects booleans, NaN, infinities and non-numbers."""
-    if isinstance(value, (bool, str, bytes)):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(x):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return x
-
-
-def positive(name: str, value: Any) -> float:
-    """A finite number > 0 (periods, intervals, scales)."""
-    x = finite(name, value)
-    if x <= 0.0:
-        raise ValueError(f"{name} must be > 0, got {x:g}")
-    return x
 
 
 def whole(name: str, value: Any, minimum: int = 0) -> int:
