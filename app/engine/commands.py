@@ -272,6 +272,52 @@ class EngineHandler:
             raise CommandError("sim commands need the simulated bench (bench.simulated = true)")
         return sim
 
+    def cmd_procedure_start(self, args: dict) -> dict:
+        _only(args, {"procedure", "options", "resume_run_id"}, "procedure_start")
+        name, options = args.get("procedure"), args.get("options")
+        resume = args.get("resume_run_id")
+        if resume is None and not isinstance(name, str):
+            raise CommandError("procedure must name a procedure (calibrate-speed, "
+                               "calibrate-discharge, flowmeter-accuracy, constant-speed)")
+        if options is not None and not isinstance(options, dict):
+            raise CommandError("options must be a table of procedure options")
+        run_id = self._on_loop(lambda: self.engine.start_procedure(name, options, resume))
+        return {"run_id": run_id}
+
+    def _procedure(self, args: dict) -> Any:
+        proc = self.engine.procedure
+        run_id = args.get("run_id")
+        if proc is None or run_id != self.engine.runbook.run_id:
+            raise CommandError(f"run_id: no procedure {run_id!r} is running")
+        return proc
+
+    def cmd_procedure_input(self, args: dict) -> dict:
+        _only(args, {"run_id", "kind", "data"}, "procedure_input")
+        kind, data = args.get("kind"), args.get("data") or {}
+        if not isinstance(kind, str) or not isinstance(data, dict):
+            raise CommandError("procedure_input needs kind (weight, confirm, tachometer, "
+                               "override, activate) and a data table")
+
+        def apply() -> dict:
+            from app.engine.procedures import ConfirmRequired
+
+            proc = self._procedure(args)
+            try:
+                point = proc.submit_input(kind, data)
+            except ConfirmRequired as exc:
+                return {"accepted": False, "confirm_required": str(exc)}
+            return {"accepted": True, "point": point}
+        return self._on_loop(apply)
+
+    def cmd_procedure_abort(self, args: dict) -> dict:
+        _only(args, {"run_id"}, "procedure_abort")
+        self._on_loop(lambda: self._procedure(args).abort())
+        return {}
+
+    def cmd_procedure_status(self, args: dict) -> dict:
+        _only(args, set(), "procedure_status")
+        return {"procedure": self._on_loop(self.engine.procedure_context.describe)}
+
     def cmd_shutdown(self, args: dict) -> dict:
         _only(args, set(), "shutdown")
         self.engine.request_stop()

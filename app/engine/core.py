@@ -38,7 +38,7 @@ from app.config import Config
 from app.engine.alarms import AlarmManager
 from app.engine.clock import Clock
 from app.engine.records import RunBook
-from app.engine.rigs import CommandRefused, GranularRig, LiquidRig
+from app.engine.rigs import CommandRefused, GranularRig, GranularTarget, LiquidRig
 from app.engine.scheduler import Scheduler
 from devices.errors import DeviceError
 from devices.factory import DeviceSet
@@ -82,6 +82,9 @@ class Engine:
         self.now_s = clock.now_s()
         self._in_cycle = False
         self._ending: str | None = None
+        from app.engine.procedure_ctx import EngineProcedureContext
+
+        self.procedure_context = EngineProcedureContext(self)
 
     # commands from other threads ----------------------------------------------------
     def submit(self, fn: Callable[[], Any], timeout_s: float = 10.0) -> Any:
@@ -109,7 +112,8 @@ class Engine:
 
     # modes ------------------------------------------------------------------------
     def enter_mode(self, mode: str, *, kind: str | None = None,
-                   meta: dict[str, Any] | None = None) -> str | None:
+                   meta: dict[str, Any] | None = None,
+                   resume_run_id: str | None = None) -> str | None:
         """Switch mode on the loop thread; leaving stop starts a run. Returns the run id."""
         if mode != "stop" and self.alarms.latched:
             codes = ", ".join(sorted({a.code for a in self.alarms.latched}))
@@ -122,7 +126,8 @@ class Engine:
         if self.mode == "stop":
             self._end_run()  # a run stopped earlier in this cycle is closed first
             self.rig.controller.reset() if hasattr(self.rig.controller, "reset") else None
-            self.runbook.start_run(kind or mode, self.now_s, meta or {})
+            self.runbook.start_run(kind or mode, self.now_s, meta or {},
+                                   resume_run_id=resume_run_id)
             self._drive_since_s = self.now_s
         self.mode = mode
         self.driving = True
@@ -138,6 +143,7 @@ class Engine:
             proc, self.procedure = self.procedure, None
             try:
                 proc.shutdown(self.procedure_context, status)
+                status = proc.run_status
             except Exception:  # noqa: BLE001 - stopping must go on
                 log.exception("procedure shutdown failed")
         try:
@@ -157,7 +163,37 @@ class Engine:
             self._ending = None
             self.publish("event", "run_ended", summary)
 
-    procedure_context: Any = None
+    # procedures -------------------------------------------------------------------
+    def start_procedure(self, name: str, options: dict[str, Any] | None,
+                        resume_run_id: str | None = None) -> str:
+        """Start (or resume) a bench procedure on the loop thread; returns its run id."""
+        from app.engine import procedures
+
+        if self.mode != "stop":
+            raise CommandRefused(f"mode: stop the current {self.mode} run first")
+        if resume_run_id is not None:
+            run = self.runbook.store.run(resume_run_id)
+            if run.kind not in procedures.PROCEDURES:
+                raise CommandRefused(f"resume_run_id: run {resume_run_id!r} is a {run.kind} "
+                                     "run, not a procedure")
+            name, meta = run.kind, {}
+        else:
+            meta = procedures.run_meta(name, procedures.options_for(name, options))
+        if isinstance(self.rig, GranularRig):  # nothing moves until the procedure says so
+            self.rig.set_target(GranularTarget("voltage_v", 0.0))
+        run_id = self.enter_mode("procedure", kind=name, meta=meta,
+                                 resume_run_id=resume_run_id)
+        store = self.runbook.store
+        try:
+            proc = (procedures.resume(store, run_id) if resume_run_id
+                    else procedures.create(name, store, run_id))
+            self.procedure = proc
+            proc.startup(self.procedure_context)
+        except Exception:
+            self.procedure = None
+            self._to_stop("failed")
+            raise
+        return run_id
 
     # the cycle --------------------------------------------------------------------
     def cycle(self) -> None:
@@ -290,6 +326,9 @@ class Engine:
         pid = t.get("pid") or {}
         for k in ("p", "i", "d", "ff"):
             row[f"pid_{k}"] = pid.get(k)
+        from app.engine.procedures import join_log_records
+
+        row["procedure_record"] = join_log_records(self.procedure_context.take_log_records())
         return row
 
     def _publish_telemetry(self, timing: Any) -> None:
@@ -314,6 +353,7 @@ class Engine:
         data.update(self.rig.telemetry())
         if self.devices.sim is not None and isinstance(self.rig, GranularRig):
             data["catch_g"] = self.devices.sim.physics.catch_g
+        data["procedure"] = self.procedure_context.describe()
         return data
 
     def device_states(self) -> dict[str, dict[str, Any]]:
@@ -350,6 +390,7 @@ class Engine:
         try:
             self._to_stop("aborted" if self.mode != "stop" else "completed")
         finally:
+            self.procedure_context.close()
             self.runbook.close(self.now_s)
             while True:  # nobody may wait forever on a command queued at the end
                 try:

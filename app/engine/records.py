@@ -32,6 +32,8 @@ COMMON = [
     Column("overrun", "-", "cycle started more than one period late", "bool"),
     Column("comms_ok", "-", "every device answered this cycle", "bool"),
     Column("faults", "-", "codes of unacknowledged alarms, ';'-separated", "str"),
+    Column("procedure_record", "-", "procedure points/results emitted this cycle (JSON array)",
+           "str"),
 ]
 GRANULAR = [
     Column("target_rate_kg_ha", "kg/ha", "auto-mode target rate"),
@@ -95,14 +97,22 @@ class RunBook:
     def current_run_id(self) -> str:
         return self.run_id or self.session_id
 
-    def _open(self, run_id: str, kind: str, meta: dict[str, Any]) -> CycleRecorder:
+    def _open(self, run_id: str, kind: str, meta: dict[str, Any], *,
+              resume: bool = False) -> CycleRecorder:
         b = self.cfg.bench
         path = self.runs_dir / f"{run_id}.csv"
-        self.store.create_run(run_id, kind, rig=b.rig, config_hash=self.cfg.hash,
-                              calibration_version=self.calibration_version,
-                              seed=self.cfg.simulator.seed if b.simulated else None,
-                              operator=b.operator or None, material=b.material or None,
-                              meta=meta, log_path=str(path))
+        if resume:  # the first segment's log stays as it was; this one gets its own file
+            n = 1
+            while (self.runs_dir / f"{run_id}.resume{n}.csv").exists():
+                n += 1
+            path = self.runs_dir / f"{run_id}.resume{n}.csv"
+            self.store.reopen_run(run_id)
+        else:
+            self.store.create_run(run_id, kind, rig=b.rig, config_hash=self.cfg.hash,
+                                  calibration_version=self.calibration_version,
+                                  seed=self.cfg.simulator.seed if b.simulated else None,
+                                  operator=b.operator or None, material=b.material or None,
+                                  meta=meta, log_path=str(path))
         header = {"started_at": utc_now(), "config_hash": self.cfg.hash,
                   "calibration_version": self.calibration_version,
                   "seed": self.cfg.simulator.seed if b.simulated else None,
@@ -112,11 +122,13 @@ class RunBook:
         # Flush by real time: at --time-scale max a second of engine time is ~10 ms.
         return CycleRecorder(path, self.columns, run_id, header, now_s=time.monotonic)
 
-    def start_run(self, kind: str, t_s: float, meta: dict[str, Any]) -> str:
+    def start_run(self, kind: str, t_s: float, meta: dict[str, Any], *,
+                  resume_run_id: str | None = None) -> str:
+        """A new run (or ``resume_run_id`` reopened); returns its id."""
         if self.run_id is not None:
-            self.end_run("superseded", t_s)
-        self.run_id = new_run_id(kind)
-        self._run = self._open(self.run_id, kind, meta)
+            self.end_run("aborted", t_s)
+        self.run_id = resume_run_id or new_run_id(kind)
+        self._run = self._open(self.run_id, kind, meta, resume=resume_run_id is not None)
         self._stats = {"t": [], "flow": [], "target": [], "lateness": [], "overrun": []}
         self._run_start_s = t_s
         self._alarm_ids_before = max((a.id for a in self.store.alarms()), default=0)
@@ -134,6 +146,9 @@ class RunBook:
             s["target"].append(row.get("target_flow_g_min", row.get("target_flow_m3_h")) or 0.0)
             s["lateness"].append(row["lateness_ms"])
             s["overrun"].append(bool(row["overrun"]))
+
+    def run_meta(self, run_id: str) -> dict[str, Any]:
+        return self.store.run(run_id).meta
 
     def end_run(self, status: str, t_s: float) -> dict[str, Any]:
         """Close the current run; returns its summary (empty dict if none was open)."""

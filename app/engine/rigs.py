@@ -38,7 +38,10 @@ class CommandRefused(ValueError):
 
 @dataclass
 class GranularTarget:
-    """What the operator asked for. ``kind``: voltage_v | rate_kg_h | auto."""
+    """What the operator (or a procedure) asked for. ``kind``: ``voltage_v`` (open loop,
+    0..max V; a procedure may go below the stop voltage to find it), ``rate_kg_h``
+    (manual total), ``auto`` (kg/ha following the ground speed), ``speed_rpm``
+    (closed-loop shaft speed, procedures) or ``flow_g_min`` (closed-loop per-motor flow)."""
 
     kind: str = "none"
     value: float = 0.0
@@ -52,6 +55,7 @@ class GranularState:
     speed_2_kmh: float = 0.0
     speed_kmh: float = 0.0
     shaft_speed_rpm: float = 0.0
+    shaft_period_s: float | None = None
     shaft_pulses: int = 0
     seconds_since_edge: float | None = None
     target_flow_g_min: float = 0.0
@@ -141,6 +145,13 @@ class GranularRig:
                                      f"got {target.value:g}")
         elif target.kind == "rate_kg_h":
             self.check_flow(self.flow_for_rate_kg_h(target.value))
+        elif target.kind == "speed_rpm":
+            try:
+                self.calibration.check_reachable_speed(target.value)
+            except OutOfRange as exc:
+                raise CommandRefused(str(exc)) from None
+        elif target.kind == "flow_g_min":
+            self.check_flow(target.value)
         elif target.kind == "auto":
             if target.speed_source == "fixed" and target.fixed_speed_kmh >= \
                     self.cfg.machine.min_speed_kmh:
@@ -155,6 +166,7 @@ class GranularRig:
         s = self.state
         s.shaft_speed_rpm = self.shaft.update(r.shaft_pulses, r.shaft_period_s, r.plc_clock_ms)
         s.shaft_pulses = self.shaft.total_pulses
+        s.shaft_period_s = r.shaft_period_s
         s.seconds_since_edge = self.shaft.seconds_since_edge
         g = self.ground.update(r.wheel_pulses_1, r.wheel_pulses_2, r.plc_clock_ms)
         s.speed_1_kmh, s.speed_2_kmh = g.speed_1_kmh, g.speed_2_kmh
@@ -177,9 +189,15 @@ class GranularRig:
             s.pid = {}
             self.controller.reset()
             return t.value
+        speed: float | None = None
         if t.kind == "rate_kg_h":
             s.target_rate_kg_h = t.value
             flow = self.flow_for_rate_kg_h(t.value)
+        elif t.kind == "flow_g_min":
+            flow = t.value
+        elif t.kind == "speed_rpm":
+            speed = t.value
+            flow = self.calibration.flow_for_speed_g_min(speed, m.gate_mm)
         else:  # auto
             s.speed_kmh = (t.fixed_speed_kmh if t.speed_source == "fixed"
                            else max(s.speed_1_kmh, s.speed_2_kmh))
@@ -192,7 +210,8 @@ class GranularRig:
                 return 0.0
             flow = self.flow_for_rate_kg_ha(t.value, s.speed_kmh)
         s.target_flow_g_min = flow
-        speed = self.calibration.speed_for_flow_rpm(flow, m.gate_mm)
+        if speed is None:
+            speed = self.calibration.speed_for_flow_rpm(flow, m.gate_mm)
         lo, hi = self.calibration.min_speed_rpm, self.calibration.max_speed_rpm
         if not lo <= speed <= hi:
             try:

@@ -6,14 +6,14 @@ bench when configured), rig, run book, IPC server and :class:`app.engine.core.En
 state, then records closed, then devices); ``start_background`` runs the same loop in
 a thread of the calling process (tests, benchmarks).
 
-The calibration the controller uses is the store's active one (kind ``granular``);
-when none exists, the config's ``[calibration]`` is saved as the first version, so
-every record names a calibration version. A calibration confirmed later in the
-store takes precedence over the config file (it is what the technician measured).
+The calibration the controller uses is the store's active ``speed`` and ``discharge``
+versions (see :func:`active_calibration`); a calibration confirmed later in the store
+takes precedence over the config file (it is what the technician measured).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import signal
@@ -29,6 +29,11 @@ from app.engine.commands import EngineHandler
 from app.engine.core import Engine
 from app.engine.ipc import IpcServer
 from app.engine.paths import EngineLock, data_dir, socket_path
+from app.engine.procedures.calibration_save import (
+    DISCHARGE_KIND,
+    SPEED_KIND,
+    apply_coefficients,
+)
 from app.engine.records import RunBook
 from app.engine.rigs import GranularRig, LiquidRig
 from app.engine.store import Store
@@ -37,31 +42,41 @@ from control.schedule import PAPER_TABLE2, GainSchedule
 
 log = logging.getLogger(__name__)
 
-CALIBRATION_KIND = "granular"
-
 
 def store_path(base: Path | None = None) -> Path:
     return (base or data_dir()) / "fertibench.sqlite"
 
 
-def calibration_from_coefficients(c: dict[str, float], version: str | None) -> Calibration:
-    return Calibration(
-        speed=SpeedFit(c["slope_rpm_per_v"], c["intercept_rpm"], c.get("r2_speed", 1.0)),
-        discharge=DischargeFit(c["c0_g_min"], c["cn_g_min_per_rpm"], c["cl_g_min_per_mm"],
-                               c.get("r2_discharge", 1.0)),
-        stop_voltage_v=c["stop_voltage_v"], max_voltage_v=c["max_voltage_v"], version=version)
-
 
 def active_calibration(cfg: Config, store: Store) -> tuple[Calibration, int]:
-    """The store's active calibration, or the config's saved as the first version."""
-    active = store.active_calibration(CALIBRATION_KIND)
-    if active is None:
-        coeffs = {k: getattr(cfg.calibration, k) for k in cfg.calibration.__dataclass_fields__}
-        version = store.save_calibration(CALIBRATION_KIND, coeffs, {"source": cfg.source},
-                                         note="from the bench config", activate=True)
-        return calibration_from_coefficients(coeffs, str(version)), version
-    return calibration_from_coefficients(active.coefficients, str(active.version)), \
-        active.version
+    """The live calibration: the config's ``[calibration]`` with the store's active
+    ``speed`` (G3 + stop voltage) and ``discharge`` (G4) versions applied. When the store
+    has none, the config's coefficients are saved as the first versions, so every record
+    names a version. Returns the calibration and the newest active version number."""
+    c = cfg.calibration
+    base = Calibration(
+        speed=SpeedFit(c.slope_rpm_per_v, c.intercept_rpm, 1.0),
+        discharge=DischargeFit(c.c0_g_min, c.cn_g_min_per_rpm, c.cl_g_min_per_mm, 1.0),
+        stop_voltage_v=c.stop_voltage_v, max_voltage_v=c.max_voltage_v)
+    seeds = {
+        SPEED_KIND: {"slope_rpm_per_v": c.slope_rpm_per_v, "intercept_rpm": c.intercept_rpm,
+                     "r2": 1.0, "stop_voltage_v": c.stop_voltage_v},
+        DISCHARGE_KIND: {"c0_g_min": c.c0_g_min, "cn_g_min_per_rpm": c.cn_g_min_per_rpm,
+                         "cl_g_min_per_mm": c.cl_g_min_per_mm, "r2": 1.0},
+    }
+    versions = []
+    cal = base
+    for kind, coefficients in seeds.items():
+        active = store.active_calibration(kind)
+        if active is None:
+            version = store.save_calibration(kind, coefficients, {"source": cfg.source},
+                                             note="from the bench config", activate=True)
+        else:
+            version, coefficients = active.version, active.coefficients
+        cal = apply_coefficients(cal, kind, coefficients)
+        versions.append(version)
+    newest = max(versions)
+    return dataclasses.replace(cal, version=str(newest)), newest
 
 
 def load_schedule(path: str) -> GainSchedule:

@@ -207,6 +207,17 @@ class Store:
                        (status, self._stamp("ended_at", ended_at), run_id))
         return self.run(run_id)
 
+    def reopen_run(self, run_id: str) -> Run:
+        """Set an ended run back to ``running`` (a procedure resumed after an abort or a
+        restart); its points stay, ``ended_at`` is cleared."""
+        with self._tx() as db:
+            run = self.run(run_id)
+            if run.status == "running":
+                raise StoreError(f"run {run_id!r} is still running")
+            db.execute("UPDATE runs SET status = 'running', ended_at = NULL WHERE id = ?",
+                       (run_id,))
+        return self.run(run_id)
+
     def run(self, run_id: str) -> Run:
         """The run ``run_id``; ``NotFound`` if there is none."""
         rows = self._q("SELECT * FROM runs WHERE id = ?", (run_id,))

@@ -35,7 +35,7 @@ from devices.sim.physics import (
 from devices.sim.plc import SimulatedPlc, ticks
 from devices.sim.scale_sim import ScaleSim
 
-SCAN_S = 0.005  # 5 ms PLC scan: edge times are interpolated inside a scan anyway
+SCAN_S = 0.02  # physics step; Hall edge times are interpolated inside a step
 LIQUID_SCAN_S = 0.05  # the line's fastest dynamics are seconds; the meter is polled
 
 
@@ -133,14 +133,15 @@ class SimulatedBench:
         (LIQUID_SCAN_S on the liquid rig)."""
         with self._lock:
             dt = t_s - self._time_s
-            for step in ticks(dt, SCAN_S if self.plc is not None else LIQUID_SCAN_S):
-                if self.plc is not None:
-                    self.plc.tick(step)
-                else:
-                    assert self.bus is not None
+            if dt <= 0:
+                return
+            if self.plc is not None:
+                self.plc.tick(dt, SCAN_S)
+            else:
+                assert self.bus is not None
+                for step in ticks(dt, LIQUID_SCAN_S):
                     self.bus.tick(step)
-            if dt > 0:
-                self._time_s = t_s
+            self._time_s = t_s
 
     def start_ticking(self, interval_s: float = SCAN_S) -> None:
         """Follow a real or scaled clock in a background thread."""

@@ -118,6 +118,8 @@ class GranularBench:
     ground_speed_kmh: float = 0.0
     catch_g: float = 0.0
     discharged_g: float = 0.0
+    #: Whether the outlet's discharge lands on the scale pan (a catch is running).
+    catching: bool = True
 
     def __post_init__(self) -> None:
         s = self.settings
@@ -146,7 +148,12 @@ class GranularBench:
         dt = v.positive("dt_s", dt_s)
         self.voltage_v = voltage_v
         n0 = self.speed_rpm
-        n_ss = float(self.motor.static_speed_rpm(voltage_v))
+        m = self.motor
+        if not 0.0 <= voltage_v <= m.max_voltage_v:
+            m.static_speed_rpm(voltage_v)  # raises the plant's range error
+        # Scalar form of GranularMotor.static_speed_rpm (numpy is slow on one value).
+        n_ss = (max(0.0, m.gain_rpm_per_v * voltage_v + m.offset_rpm)
+                if voltage_v >= m.stop_voltage_v else 0.0)
         lag = self.motor.lag_s
         decay = math.exp(-dt / lag)
         # Exact integral of the first-order speed over the tick, in revolutions.
@@ -165,7 +172,8 @@ class GranularBench:
         unit_g = total_g / self.settings.motors
         self.hopper_g -= total_g
         self.discharged_g += unit_g
-        self.catch_g += unit_g
+        if self.catching:
+            self.catch_g += unit_g
         # Press rollers: travel [m] / circumference [m] = revolutions.
         travel_m = self.ground_speed_kmh / 3.6 * dt
         roller_turns = travel_m / (math.pi * self.settings.roller_diameter_m)

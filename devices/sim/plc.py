@@ -83,42 +83,51 @@ class SimulatedPlc:
     def _word(self, words: list[int], base: int, item: str) -> int:
         return words[getattr(self.map, item) - base]
 
-    def tick(self, dt_s: float) -> None:
-        """One PLC scan of ``dt_s`` simulated seconds (see the module docstring)."""
+    def tick(self, dt_s: float, max_scan_s: float | None = None) -> None:
+        """Advance ``dt_s`` simulated seconds (see the module docstring).
+
+        The command words are read once and the result registers written once; the
+        physics (and the PLC-side PID) run in scans of at most ``max_scan_s`` inside. A
+        real FX3U scans every few ms, but what it reads from Modbus can change only
+        between two requests, so one read per call is exact for the engine's traffic.
+        """
         m = self.map
         base = min(m.heartbeat, m.da_command, m.control_mode, m.pid_setpoint)
         top = max(m.heartbeat, m.da_command, m.control_mode, m.pid_setpoint)
         words = self.server.get_registers(base, top - base + 1, self.device_id)
         heartbeat = self._word(words, base, "heartbeat")
         mode = self._word(words, base, "control_mode")
-        now = self.bench.time_s
-        # Rung 1: heartbeat watchdog (simulated time, like the PLC's own timer).
         live = heartbeat != self._last_heartbeat
         if live:
-            self._last_heartbeat, self._heartbeat_seen_s = heartbeat, now
-        if now - self._heartbeat_seen_s > self.watchdog_s:
-            self.tripped = True
-        if live and mode == ControlMode.STOP:
-            self.tripped = False
-        # Rung 4 (runs before the DA selection so mode 2 uses this scan's MV).
-        if mode == ControlMode.PLC_PID and not self.tripped:
-            self._run_pid(now, self._word(words, base, "pid_setpoint"))
-        else:
-            self._pid = None
-        # Rung 2: mode switch and clamp.
-        if self.tripped:
-            raw = 0
-        elif mode == ControlMode.PC_VOLTAGE:
-            raw = _signed16(self._word(words, base, "da_command"))
-        elif mode == ControlMode.PLC_PID:
-            raw = self._pid_output_raw
-        else:
-            raw = 0
-        clamped = min(max(raw, self.scaling.raw_min), self.scaling.raw_max)
-        self.applied_raw = clamped
-        voltage = min(max(self.scaling.to_voltage_v(clamped), 0.0),
-                      self.bench.motor.max_voltage_v)
-        self.bench.tick(dt_s, voltage)
+            self._last_heartbeat, self._heartbeat_seen_s = heartbeat, self.bench.time_s
+        steps = ticks(dt_s, max_scan_s or dt_s)
+        raw = clamped = 0
+        for step in steps:
+            now = self.bench.time_s
+            # Rung 1: heartbeat watchdog (simulated time, like the PLC's own timer).
+            if now - self._heartbeat_seen_s > self.watchdog_s:
+                self.tripped = True
+            if live and mode == ControlMode.STOP:
+                self.tripped = False
+            # Rung 4 (before the DA selection so mode 2 uses this scan's MV).
+            if mode == ControlMode.PLC_PID and not self.tripped:
+                self._run_pid(now, self._word(words, base, "pid_setpoint"))
+            else:
+                self._pid = None
+            # Rung 2: mode switch and clamp.
+            if self.tripped:
+                raw = 0
+            elif mode == ControlMode.PC_VOLTAGE:
+                raw = _signed16(self._word(words, base, "da_command"))
+            elif mode == ControlMode.PLC_PID:
+                raw = self._pid_output_raw
+            else:
+                raw = 0
+            clamped = min(max(raw, self.scaling.raw_min), self.scaling.raw_max)
+            self.applied_raw = clamped
+            voltage = min(max(self.scaling.to_voltage_v(clamped), 0.0),
+                          self.bench.motor.max_voltage_v)
+            self.bench.tick(step, voltage)
         self._publish(clamped, clamped != raw)
 
     def _publish(self, applied_raw: int, clamp: bool) -> None:

@@ -94,7 +94,12 @@ def test_stuck_shaft_sensor_and_catch_on_scale(granular):
     assert sim.physics.speed_rpm > 30  # the motor turns; only the sensor is dead
     dev.plc.set_mode(ControlMode.STOP)
     run(sim, clock, dev.plc, 8.0)  # motor coasts down, the scale settles on the catch
-    reading = dev.scale.read_stable(timeout_s=2.0)
+    for _ in range(20):  # the scale settles on the simulated clock: keep it moving
+        reading = dev.scale.read()
+        if reading.stable:
+            break
+        run(sim, clock, dev.plc, 0.5)
+    assert reading.stable
     assert reading.mass_g == pytest.approx(sim.physics.catch_g, abs=0.5)
     with pytest.raises(ValueError, match="unknown fault"):
         sim.set_faults(gremlins=True)

@@ -67,7 +67,7 @@ def test_manual_rate_reaches_target_and_every_cycle_is_recorded(env):
     assert summary["status"] == "completed" and abs(summary["error_pct"]) < 1.0
     assert summary["overruns"] == 0 and summary["alarms"] == []
     meta, columns, rows = read_cycle_log(env / "data" / "runs" / f"{run_id}.csv")
-    assert meta["config_hash"] == Config().hash and meta["calibration_version"] == 1
+    assert meta["config_hash"] == Config().hash and meta["calibration_version"] == 2  # speed v1, discharge v2
     cycles = [r["cycle"] for r in rows]
     assert cycles == list(range(cycles[0], cycles[0] + len(cycles)))  # no cycle missing
     assert summary["cycles"] == len(rows)

@@ -1,0 +1,234 @@
+"""The engine's implementation of :class:`app.engine.procedures.ProcedureContext`.
+
+Everything here runs on the engine loop thread, except the scale exchange, which runs
+on one worker thread (a serial read takes tens of ms to seconds and must not delay a
+cycle); the procedure polls the request each cycle.
+
+Actuator requests set the granular rig's target; the engine's normal output write of
+the same cycle carries them out, so the effect shows in the next cycle's measurements.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import TYPE_CHECKING, Any
+
+from app.engine.procedures import ProcedureEvent
+from app.engine.procedures.calibration_save import apply_coefficients
+from app.engine.rigs import CommandRefused, GranularRig, GranularTarget
+from control.calibration import Calibration, OutOfRange
+from devices.errors import DeviceError
+from devices.sim.physics import GranularBench
+
+if TYPE_CHECKING:
+    from app.config import MachineSection
+    from app.engine.core import Engine
+    from devices.scale import ScaleReading
+
+SHAFT_MAGNETS = 4
+
+
+class _WeightRequest:
+    """A scale read running on the worker thread (see WeightRequest in .base)."""
+
+    def __init__(self, future: Future) -> None:
+        self._future = future
+
+    @property
+    def done(self) -> bool:
+        return self._future.done()
+
+    @property
+    def result(self) -> ScaleReading | None:
+        if not self._future.done() or self._future.exception() is not None:
+            return None
+        return self._future.result()
+
+    @property
+    def error(self) -> str | None:
+        if not self._future.done():
+            return None
+        exc = self._future.exception()
+        return None if exc is None else " ".join(str(exc).split())
+
+
+class EngineProcedureContext:
+    """One per engine; the procedure sees the current cycle through it."""
+
+    def __init__(self, engine: Engine) -> None:
+        self.engine = engine
+        self._executor: ThreadPoolExecutor | None = None
+        self._pending: _WeightRequest | None = None
+        self.log_records: list[str] = []
+
+    # helpers -------------------------------------------------------------------------
+    @property
+    def _rig(self) -> GranularRig:
+        rig = self.engine.rig
+        if not isinstance(rig, GranularRig):
+            raise CommandRefused("procedures run on the granular rig")
+        return rig
+
+    @property
+    def _sim(self) -> GranularBench | None:
+        sim = self.engine.devices.sim
+        return sim.physics if sim is not None and isinstance(sim.physics, GranularBench) \
+            else None
+
+    def _target(self, target: GranularTarget) -> None:
+        try:
+            self._rig.set_target(target)
+        except CommandRefused as exc:
+            cause = exc.__cause__ or exc.__context__
+            if isinstance(cause, OutOfRange):
+                raise cause from None
+            raise
+
+    # measurements --------------------------------------------------------------------
+    @property
+    def now_s(self) -> float:
+        return self.engine.now_s
+
+    @property
+    def shaft_speed_rpm(self) -> float | None:
+        s = self._rig.state
+        stalled = s.seconds_since_edge is None or s.seconds_since_edge > \
+            self.engine.cfg.alarms.stall_timeout_s + 6.0
+        if s.shaft_pulses == 0 or not s.shaft_period_s or stalled:
+            return None
+        return 60.0 / (SHAFT_MAGNETS * s.shaft_period_s)
+
+    @property
+    def shaft_pulses_total(self) -> int:
+        return self._rig.state.shaft_pulses
+
+    @property
+    def voltage_v(self) -> float:
+        return self._rig.state.voltage_v
+
+    @property
+    def calibration(self) -> Calibration:
+        return self._rig.calibration
+
+    @property
+    def machine(self) -> MachineSection:
+        return self.engine.cfg.machine
+
+    @property
+    def scale_capacity_g(self) -> float | None:
+        scale = self.engine.devices.scale
+        return None if scale is None else scale.settings.capacity_g
+
+    @property
+    def config_hash(self) -> str:
+        return self.engine.cfg.hash
+
+    @property
+    def calibration_version(self) -> int | None:
+        return self.engine.runbook.calibration_version
+
+    @property
+    def seed(self) -> int | None:
+        cfg = self.engine.cfg
+        return cfg.simulator.seed if cfg.bench.simulated else None
+
+    # actuators ------------------------------------------------------------------------
+    def command_voltage(self, voltage_v: float) -> None:
+        self._target(GranularTarget("voltage_v", float(voltage_v)))
+
+    def command_speed_rpm(self, speed_rpm: float) -> None:
+        self._target(GranularTarget("speed_rpm", float(speed_rpm)))
+
+    def command_auto(self, rate_kg_ha: float, fixed_speed_kmh: float) -> None:
+        rig = self._rig
+        flow = rig.flow_for_rate_kg_ha(rate_kg_ha, fixed_speed_kmh)
+        m = self.engine.cfg.machine
+        self.calibration.check_reachable_flow(flow, m.gate_mm, motors=m.motors)
+        rig.set_target(GranularTarget("auto", float(rate_kg_ha), "fixed",
+                                      float(fixed_speed_kmh)))
+
+    def stop_motor(self) -> None:
+        self._rig.set_target(GranularTarget("voltage_v", 0.0))
+
+    def set_gate_mm(self, gate_mm: float) -> bool:
+        e = self.engine
+        machine = dataclasses.replace(e.cfg.machine, gate_mm=float(gate_mm))
+        e.cfg = dataclasses.replace(e.cfg, machine=machine)
+        self._rig.cfg = e.cfg
+        sim = self._sim
+        if sim is not None:
+            sim.settings.gate_mm = float(gate_mm)
+            return True
+        return False
+
+    def begin_catch(self) -> bool:
+        sim = self._sim
+        if sim is None:
+            return False
+        sim.empty_catch()
+        sim.catching = True
+        return True
+
+    def end_catch(self) -> bool:
+        sim = self._sim
+        if sim is None:
+            return False
+        sim.catching = False
+        return True
+
+    def request_weight(self) -> _WeightRequest | None:
+        scale = self.engine.devices.scale
+        if scale is None:
+            return None
+        if self._pending is not None and not self._pending.done:
+            return self._pending
+        if self._executor is None:
+            self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="scale")
+
+        def read() -> ScaleReading:
+            try:
+                return scale.read()
+            except DeviceError:
+                raise
+
+        self._pending = _WeightRequest(self._executor.submit(read))
+        return self._pending
+
+    def activate_calibration(self, version: int) -> None:
+        e = self.engine
+        row = e.runbook.store.activate_calibration(version)
+        cal = apply_coefficients(self._rig.calibration, row.kind, row.coefficients,
+                                 version=str(version))
+        rig = self._rig
+        rig.reconfigure(e.cfg, cal, rig.schedule)
+        rig.calibration = cal
+        e.runbook.calibration_version = max(version, e.runbook.calibration_version or 0)
+        e.publish("event", "calibration_activated", {"version": version, "kind": row.kind})
+
+    def emit(self, event: ProcedureEvent) -> None:
+        self.engine.publish("event", "procedure", event.to_dict())
+        record = event.log_record()
+        if record is not None:
+            self.log_records.append(record)
+
+    def take_log_records(self) -> list[str]:
+        out, self.log_records = self.log_records, []
+        return out
+
+    def close(self) -> None:
+        if self._executor is not None:
+            self._executor.shutdown(wait=True, cancel_futures=True)
+            self._executor = None
+
+    def describe(self) -> dict[str, Any] | None:
+        """Telemetry of the running procedure (state, progress, the input it waits for)."""
+        proc = self.engine.procedure
+        if proc is None:
+            return None
+        p = proc.progress
+        awaiting = proc.awaiting
+        return {"name": proc.name, "run_id": self.engine.runbook.run_id, "state": proc.state,
+                "step": p.step, "fraction": p.fraction, "countdown_s": p.countdown_s,
+                "points_done": p.points_done, "points_total": p.points_total,
+                "awaiting": None if awaiting is None else awaiting.to_dict()}
