@@ -16,9 +16,7 @@ import pkgutil
 import sys
 from collections.abc import Sequence
 
-from app import commands
-
-__version__ = "0.1.0"
+from app import __version__, commands
 
 
 class ArgumentError(Exception):

@@ -277,7 +277,9 @@ class Engine:
             self._to_stop("failed")
             return
         stop_v = self.rig.calibration.stop_voltage_v
-        if self.driving and s.voltage_v > stop_v + 0.2:
+        # Near the stop threshold the motor may rightly not turn (the n(Vc) stop search
+        # probes exactly there): stall is judged only clearly above it.
+        if self.driving and s.voltage_v > stop_v + 0.5:
             expected = (60.0 / (4 * max(s.target_speed_rpm, 1.0)))
             limit = max(a.stall_timeout_s, 3 * expected)
             since = s.seconds_since_edge if s.seconds_since_edge is not None else 1e9

@@ -204,6 +204,7 @@ class EngineProcedureContext:
         rig.reconfigure(e.cfg, cal, rig.schedule)
         rig.calibration = cal
         e.runbook.calibration_version = max(version, e.runbook.calibration_version or 0)
+        e.runbook.calibration_versions[row.kind] = version
         e.publish("event", "calibration_activated", {"version": version, "kind": row.kind})
 
     def emit(self, event: ProcedureEvent) -> None:

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from app import __version__
 from app.config import Config
 from app.engine.recorder import Column, CycleRecorder
 from app.engine.store import Store
@@ -77,12 +78,14 @@ class RunBook:
     """The session run, the current mode run, their recorders, and the store."""
 
     def __init__(self, cfg: Config, store: Store, data_dir: Path, *,
-                 calibration_version: int | None) -> None:
+                 calibration_version: int | None,
+                 calibration_versions: dict[str, int] | None = None) -> None:
         self.cfg = cfg
         self.store = store
         self.runs_dir = Path(data_dir) / "runs"
         self.runs_dir.mkdir(parents=True, exist_ok=True)
         self.calibration_version = calibration_version
+        self.calibration_versions = calibration_versions or {}
         self.columns = COMMON + (GRANULAR if cfg.bench.rig == "granular" else LIQUID)
         self.session_id = new_run_id("session")
         self._session = self._open(self.session_id, "session", {})
@@ -112,13 +115,17 @@ class RunBook:
                                   calibration_version=self.calibration_version,
                                   seed=self.cfg.simulator.seed if b.simulated else None,
                                   operator=b.operator or None, material=b.material or None,
-                                  meta=meta, log_path=str(path))
+                                  meta={"gate_mm": self.cfg.machine.gate_mm,
+                                        "software_version": __version__,
+                                        "calibration_versions": self.calibration_versions,
+                                        **meta}, log_path=str(path))
         header = {"started_at": utc_now(), "config_hash": self.cfg.hash,
                   "calibration_version": self.calibration_version,
                   "seed": self.cfg.simulator.seed if b.simulated else None,
                   "kind": kind, "rig": b.rig, "bench": b.name, "simulated": b.simulated,
                   "operator": b.operator, "material": b.material,
-                  "gate_mm": self.cfg.machine.gate_mm, **meta}
+                  "gate_mm": self.cfg.machine.gate_mm, "software_version": __version__,
+                  "calibration_versions": self.calibration_versions, **meta}
         # Flush by real time: at --time-scale max a second of engine time is ~10 ms.
         return CycleRecorder(path, self.columns, run_id, header, now_s=time.monotonic)
 

@@ -48,11 +48,11 @@ def store_path(base: Path | None = None) -> Path:
 
 
 
-def active_calibration(cfg: Config, store: Store) -> tuple[Calibration, int]:
+def active_calibration(cfg: Config, store: Store) -> tuple[Calibration, dict[str, int]]:
     """The live calibration: the config's ``[calibration]`` with the store's active
     ``speed`` (G3 + stop voltage) and ``discharge`` (G4) versions applied. When the store
     has none, the config's coefficients are saved as the first versions, so every record
-    names a version. Returns the calibration and the newest active version number."""
+    names a version. Returns the calibration and the active version of each kind."""
     c = cfg.calibration
     base = Calibration(
         speed=SpeedFit(c.slope_rpm_per_v, c.intercept_rpm, 1.0),
@@ -64,7 +64,7 @@ def active_calibration(cfg: Config, store: Store) -> tuple[Calibration, int]:
         DISCHARGE_KIND: {"c0_g_min": c.c0_g_min, "cn_g_min_per_rpm": c.cn_g_min_per_rpm,
                          "cl_g_min_per_mm": c.cl_g_min_per_mm, "r2": 1.0},
     }
-    versions = []
+    versions: dict[str, int] = {}
     cal = base
     for kind, coefficients in seeds.items():
         active = store.active_calibration(kind)
@@ -74,9 +74,9 @@ def active_calibration(cfg: Config, store: Store) -> tuple[Calibration, int]:
         else:
             version, coefficients = active.version, active.coefficients
         cal = apply_coefficients(cal, kind, coefficients)
-        versions.append(version)
-    newest = max(versions)
-    return dataclasses.replace(cal, version=str(newest)), newest
+        versions[kind] = version
+    newest = max(versions.values())
+    return dataclasses.replace(cal, version=str(newest)), versions
 
 
 def load_schedule(path: str) -> GainSchedule:
@@ -115,7 +115,7 @@ class EngineService:
         try:
             self.store = Store(store_path(self.data_dir))
             self._parts.append(self.store)
-            calibration, version = active_calibration(cfg, self.store)
+            calibration, versions = active_calibration(cfg, self.store)
             schedule = load_schedule(cfg.controller.schedule_file)
             stepped = isinstance(self.clock, SteppedClock)
             self.devices = open_devices(cfg, self.clock.now_s, ticking=not stepped)
@@ -124,7 +124,10 @@ class EngineService:
                 self.clock.add_listener(self.devices.sim.advance_to)
             rig = (GranularRig(cfg, self.devices, calibration, schedule)
                    if cfg.bench.rig == "granular" else LiquidRig(cfg, self.devices))
-            runbook = RunBook(cfg, self.store, self.data_dir, calibration_version=version)
+            # Records name the newest active version; the run meta holds both kinds'.
+            runbook = RunBook(cfg, self.store, self.data_dir,
+                              calibration_version=max(versions.values()),
+                              calibration_versions=versions)
             self.handler = EngineHandler(self)
             self.server = IpcServer(self.socket_path, self.handler)
             engine = Engine(cfg, clock=self.clock, devices=self.devices, rig=rig,

@@ -54,7 +54,8 @@ class GranularBenchSettings:
     gate_mm: float = 10.0
     motors: int = 2
     roller_diameter_m: float = 0.10
-    hopper_kg: float = 50.0
+    #: A bench hopper is refilled between tests; the empty-hopper fault empties it.
+    hopper_kg: float = 1000.0
 
     def __post_init__(self) -> None:
         v.positive("gain_rpm_per_v", self.gain_rpm_per_v)

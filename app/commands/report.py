@@ -1,0 +1,76 @@
+"""``fertibench report``: render a procedure run's report (html, md, csv, json).
+
+Reads the run, its points and result from the bench database
+(``app.reports.default_store_path()``) and, when the run's cycle log still exists, its
+traces for the flow-vs-time plots. ``--from-log FILE`` renders from a cycle log alone
+(no database needed; RUN_ID may then be omitted, and must match the log if given).
+Output goes to stdout or ``--out FILE``; the report is deterministic.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from app.engine.recorder import read_cycle_log
+from app.engine.store import NotFound, Store
+from app.reports import FORMATS, default_store_path, render, render_from_log
+from app.reports.fromlog import report_inputs_from_log
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("report", help="render a procedure run's report (html/md/csv/json)",
+                       description=__doc__.split("\n\n", 1)[1],
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("run_id", nargs="?", metavar="RUN_ID", help="the run to report on")
+    p.add_argument("--format", default="html", help=f"one of {', '.join(FORMATS)} (html)")
+    p.add_argument("--out", metavar="FILE", help="write to FILE instead of stdout")
+    p.add_argument("--from-log", metavar="FILE", help="render from this cycle log alone")
+    p.set_defaults(func=run)
+
+
+def _from_store(run_id: str, fmt: str) -> str:
+    path = default_store_path()
+    if not path.exists():
+        raise ValueError(f"no bench database at {path}; run a procedure first "
+                         "(or set FERTIBENCH_DATA_DIR)")
+    with Store(path) as store:
+        try:
+            run_rec = store.run(run_id)
+        except NotFound:
+            raise ValueError(f"RUN_ID {run_id!r}: no such run in {path} "
+                             "(see fertibench history)") from None
+        points, result = store.points(run_id), store.result(run_id)
+    log = None
+    if run_rec.log_path and Path(run_rec.log_path).is_file():
+        log = read_cycle_log(run_rec.log_path)
+    return render(run_rec, points, result, log, fmt)
+
+
+def run(args: argparse.Namespace) -> int:
+    fmt = args.format
+    if fmt not in FORMATS:
+        raise ValueError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+    if args.from_log:
+        log = Path(args.from_log)
+        if not log.is_file():
+            raise ValueError(f"--from-log: no such file {log}")
+        if args.run_id is not None:
+            logged = report_inputs_from_log(log)[0]["id"]
+            if logged != args.run_id:
+                raise ValueError(f"--from-log: {log} is the log of run {logged!r}, "
+                                 f"not {args.run_id!r}")
+        text = render_from_log(log, fmt)
+    elif args.run_id is None:
+        raise ValueError("RUN_ID is required (or give --from-log FILE)")
+    else:
+        text = _from_store(args.run_id, fmt)
+    if args.out:
+        try:
+            Path(args.out).write_text(text, encoding="utf-8")
+        except OSError as exc:
+            raise ValueError(f"--out: cannot write {args.out}: {exc.strerror}") from None
+    else:
+        sys.stdout.write(text)
+    return 0

@@ -1,0 +1,110 @@
+"""Option checks shared by the procedures' options dataclasses.
+
+Every check raises ``ValueError`` whose message starts with the option's name, then the
+allowed range and the bad value, e.g. ``catch_s must be within [5, 600] s, got 2``.
+:meth:`ProcedureOptions.from_dict` reads options from JSON/TOML-like dicts strictly (an
+unknown key or a wrong type is an error naming ``options.<key>``), reusing the config
+reader so the messages look the same as for the bench configuration.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any, TypeVar
+
+from app.config import build
+
+__all__ = ["ProcedureOptions", "number", "whole_number", "numbers", "one_of", "set_field",
+           "typed_number"]
+
+T = TypeVar("T", bound="ProcedureOptions")
+
+
+def _unit(unit: str) -> str:
+    return f" {unit}" if unit else ""
+
+
+def number(name: str, value: Any, lo: float, hi: float, unit: str = "") -> float:
+    """A finite number (not a bool) within the closed interval [lo, hi]."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name} must be a number within [{lo:g}, {hi:g}]{_unit(unit)}, "
+                         f"got {value!r}")
+    x = float(value)
+    if not math.isfinite(x) or not lo <= x <= hi:
+        raise ValueError(f"{name} must be within [{lo:g}, {hi:g}]{_unit(unit)}, got {value!r}")
+    return x
+
+
+def whole_number(name: str, value: Any, lo: int, hi: int) -> int:
+    """An ``int`` (not a bool) within [lo, hi]."""
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise ValueError(f"{name} must be a whole number within [{lo}, {hi}], got {value!r}")
+    return value
+
+
+def numbers(name: str, values: Any, lo: float, hi: float, unit: str = "", *,
+            min_len: int = 1, max_len: int = 100, distinct: bool = True) -> tuple[float, ...]:
+    """A list of numbers each within [lo, hi], ``min_len``..``max_len`` long."""
+    if isinstance(values, (str, bytes)) or not isinstance(values, Sequence):
+        raise ValueError(f"{name} must be a list of numbers, got {values!r}")
+    if not min_len <= len(values) <= max_len:
+        raise ValueError(f"{name} must list {min_len} to {max_len} values, got {len(values)}")
+    out = []
+    for i, x in enumerate(values):
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) \
+                or not lo <= x <= hi:
+            raise ValueError(f"{name} values must be within [{lo:g}, {hi:g}]{_unit(unit)}, "
+                             f"got {x!r} at index {i}")
+        out.append(float(x))
+    if distinct and len(set(out)) != len(out):
+        dup = next(x for x in out if out.count(x) > 1)
+        raise ValueError(f"{name} must not repeat a value, got {dup:g}{_unit(unit)} twice")
+    return tuple(out)
+
+
+def one_of(name: str, value: Any, allowed: Sequence[str]) -> str:
+    """One of the ``allowed`` strings."""
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {', '.join(map(repr, allowed))}, got {value!r}")
+    return value
+
+
+def set_field(obj: Any, name: str, value: Any) -> None:
+    """Normalise a field of a frozen dataclass in ``__post_init__`` (lists -> tuples)."""
+    object.__setattr__(obj, name, value)
+
+
+@dataclasses.dataclass(frozen=True)
+class ProcedureOptions:
+    """Base of the procedures' options: strict dict round trip for the run's meta."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """The options as a JSON-ready dict (tuples become lists)."""
+        return {k: (list(v) if isinstance(v, tuple) else v)
+                for k, v in dataclasses.asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls: type[T], data: Mapping[str, Any] | None) -> T:
+        """Options from a dict, strictly; missing keys take their defaults.
+
+        Raises ``ValueError`` naming ``options.<key>`` for an unknown key, a wrong type
+        or a value out of range.
+        """
+        if data is None:
+            return cls()
+        if not isinstance(data, Mapping):
+            raise ValueError(f"options must be a dict, got {data!r}")
+        return build(cls, data, "options")
+
+
+def typed_number(name: str, value: Any, lo: float, hi: float, unit: str = "") -> float:
+    """A number typed by the operator (a number or its text, decimal point) in [lo, hi]."""
+    if isinstance(value, str):
+        try:
+            value = float(value.strip())
+        except ValueError:
+            raise ValueError(f"{name} must be a number within [{lo:g}, {hi:g}]{_unit(unit)}, "
+                             f"got {value!r}") from None
+    return number(name, value, lo, hi, unit)

@@ -1,0 +1,197 @@
+"""``calibrate-discharge``: the q(n, L) regression (G4) from timed catches.
+
+Grid: shaft speeds (default the paper's test points 11, 19, 27, 35, 43, 50 r/min) x gate
+widths (default 10, 20, 30 mm), gate-major so the gate changes as rarely as possible.
+A gate change goes through ``ctx.set_gate_mm``: on the simulator it is immediate; on a
+manual bench the motor is stopped and the operator sets the gate and confirms. Each point
+is a timed catch (default 60 s, edge-aligned, see ``catch``) at the closed-loop speed
+target, then the weight (scale or typed); flow [g/min] = weighed mass / catch minutes.
+
+The regressor is the *measured* mean shaft speed of the catch (G5 count over the
+edge-aligned window), not the target: it is what G4 relates the flow to. The fit
+(``fit_discharge``) reports R², coefficient standard errors and residuals; saving needs
+an override when R² < ``r2_min`` or a point is an outlier (|externally studentised
+residual| > threshold and |residual| > ``outlier_min_g_min``). Saved as a new calibration version,
+activated after a confirmed diff.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from app.engine.procedures import _options as opt
+from app.engine.procedures.base import ProcedureContext, ProcedureFailed, Steps
+from app.engine.procedures.calibration_save import (
+    DISCHARGE_KIND,
+    apply_coefficients,
+    flag_outliers,
+    save_and_activate,
+)
+from app.engine.procedures.catch import CatchOptions, catch_and_weigh
+from app.engine.procedures.procedure import Procedure
+from control.calibration import DischargeFit, OutOfRange, fit_discharge
+
+__all__ = ["CalibrateDischarge", "CalibrateDischargeOptions", "summarize_discharge"]
+
+
+@dataclass(frozen=True)
+class CalibrateDischargeOptions(CatchOptions):
+    """Options of ``calibrate-discharge`` (plus the catch options); units in the names."""
+
+    speeds_rpm: tuple[float, ...] = (11.0, 19.0, 27.0, 35.0, 43.0, 50.0)
+    gates_mm: tuple[float, ...] = (10.0, 20.0, 30.0)
+    r2_min: float = 0.995
+    outlier_threshold: float = 2.5
+    outlier_min_g_min: float = 10.0
+    compare_at_flow_g_min: float = 719.0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        opt.set_field(self, "speeds_rpm",
+                      opt.numbers("speeds_rpm", self.speeds_rpm, 0.1, 1000.0, "r/min",
+                                  min_len=2))
+        opt.set_field(self, "gates_mm",
+                      opt.numbers("gates_mm", self.gates_mm, 1.0, 100.0, "mm", min_len=2))
+        opt.number("r2_min", self.r2_min, 0.0, 1.0)
+        opt.number("outlier_threshold", self.outlier_threshold, 1.0, 10.0)
+        opt.number("outlier_min_g_min", self.outlier_min_g_min, 0.0, 10000.0, "g/min")
+        opt.number("compare_at_flow_g_min", self.compare_at_flow_g_min, 1.0, 100000.0, "g/min")
+
+
+def _key(gate_mm: float, speed_rpm: float) -> str:
+    return f"q:L{gate_mm:g}:n{speed_rpm:g}"
+
+
+def summarize_discharge(points: list[dict[str, Any]], options: CalibrateDischargeOptions
+                        ) -> tuple[dict[str, Any], DischargeFit | None, list[str]]:
+    """Summary dict, fit (None if not computable) and fit problems from stored points.
+
+    Keys: ``intercept`` [g/min], ``coef_n`` [g/min per r/min], ``coef_l`` [g/min per mm],
+    ``r2``, ``std_errors`` {intercept, coef_n, coef_l}, ``points`` (gate_mm, speed_rpm,
+    flow_g_min, fitted_g_min, residual_g_min, outlier), ``residuals``, ``outliers``
+    (their point keys), ``r2_min``, ``problems``.
+    """
+    pts = [p for p in points if p.get("type") == "discharge"]
+    fit, problems = None, []
+    try:
+        fit = fit_discharge([p["speed_rpm"] for p in pts], [p["gate_mm"] for p in pts],
+                            [p["flow_g_min"] for p in pts],
+                            outlier_threshold=options.outlier_threshold)
+    except ValueError as exc:
+        problems.append(f"fit impossible: {exc}")
+    rows, outliers = [], []
+    flags = (flag_outliers(fit.fit, options.outlier_threshold, options.outlier_min_g_min)[1]
+             if fit is not None and fit.fit is not None else [])
+    for i, p in enumerate(pts):
+        row = {"gate_mm": p["gate_mm"], "speed_rpm": p["speed_rpm"],
+               "flow_g_min": p["flow_g_min"], "fitted_g_min": None, "residual_g_min": None,
+               "outlier": False}
+        if fit is not None and fit.fit is not None:
+            resid = fit.fit.residuals[i]
+            flagged = flags[i]
+            row.update(fitted_g_min=p["flow_g_min"] - resid, residual_g_min=resid,
+                       outlier=flagged)
+            if flagged:
+                outliers.append(_key(p["gate_mm"], p["speed_target_rpm"]))
+        rows.append(row)
+    if fit is not None:
+        if fit.r2 < options.r2_min:
+            problems.append(f"R² {fit.r2:.5f} is below the required {options.r2_min:g}")
+        if outliers:
+            problems.append("outlier(s) at " + ", ".join(outliers))
+    se = fit.fit.std_errors if fit is not None and fit.fit is not None else None
+    return ({"intercept": fit.c0_g_min if fit else None,
+             "coef_n": fit.cn_g_min_per_rpm if fit else None,
+             "coef_l": fit.cl_g_min_per_mm if fit else None,
+             "r2": fit.r2 if fit else None,
+             "std_errors": ({"intercept": se[0], "coef_n": se[1], "coef_l": se[2]}
+                            if se else None),
+             "points": rows,
+             "residuals": [r["residual_g_min"] for r in rows if r["residual_g_min"] is not None],
+             "outliers": outliers, "r2_min": options.r2_min, "problems": problems},
+            fit, problems)
+
+
+class CalibrateDischarge(Procedure):
+    """G4 calibration from a speed x gate grid of catches (see the module doc).
+
+    ``CalibrateDischarge(store, run_id, options=None)``; ``None`` resumes the run's options.
+    """
+
+    name = "calibrate-discharge"
+    options_type = CalibrateDischargeOptions
+    options: CalibrateDischargeOptions
+
+    def _grid(self) -> list[tuple[float, float]]:
+        return [(g, n) for g in self.options.gates_mm for n in self.options.speeds_rpm]
+
+    def _expected(self) -> list[tuple[str, int]]:
+        return [(_key(g, n), 1) for g, n in self._grid()]
+
+    def _check(self, ctx: ProcedureContext) -> None:
+        for n in self.options.speeds_rpm:
+            try:
+                ctx.calibration.check_reachable_speed(n, what=f"speeds_rpm value {n:g} r/min")
+            except OutOfRange as exc:
+                raise ValueError(f"speeds_rpm: {exc}") from None
+
+    def summary(self) -> dict[str, Any]:
+        return {**summarize_discharge(self.points, self.options)[0], **self._saved}
+
+    def passed(self) -> bool:
+        _, fit, problems = summarize_discharge(self.points, self.options)
+        return fit is not None and not problems
+
+    def _steps(self) -> Steps:
+        o = self.options
+        last_target: float | None = None
+        gate_set: float | None = None
+        total = len(self._grid())
+        for i, (gate, speed) in enumerate(self._grid()):
+            key = _key(gate, speed)
+            if self._is_done(key):
+                continue
+            if gate != gate_set:
+                yield from self._set_gate(gate)
+                gate_set, last_target = gate, None
+
+            def command(n: float = speed) -> None:
+                self.ctx.command_speed_rpm(n)
+
+            def build(result: Any, check: Any, gate: float = gate, speed: float = speed
+                      ) -> dict[str, Any]:
+                return {"type": "discharge", "gate_mm": gate, "speed_target_rpm": speed,
+                        "flow_g_min": check.mass_g / (result.catch_s / 60.0)}
+
+            def expected(result: Any, gate: float = gate) -> float | None:
+                cal = self.ctx.calibration
+                return cal.flow_for_speed_g_min(result.speed_rpm, gate) * result.catch_s / 60.0
+
+            yield from catch_and_weigh(
+                self, key=key, repetition=1, what=f"point {i + 1}/{total} ({speed:g} r/min, "
+                f"gate {gate:g} mm)", command=command, target_rpm=speed, options=o,
+                settle=speed != last_target, expected_g=expected, build=build)
+            last_target = speed
+        self.ctx.stop_motor()
+        yield from self._save()
+        self._finish()
+
+    def _save(self) -> Steps:
+        summary, fit, problems = summarize_discharge(self.points, self.options)
+        if fit is None:
+            raise ProcedureFailed("; ".join(problems))
+        coefficients = {"c0_g_min": fit.c0_g_min, "cn_g_min_per_rpm": fit.cn_g_min_per_rpm,
+                        "cl_g_min_per_mm": fit.cl_g_min_per_mm, "r2": fit.r2}
+        cal = self.ctx.calibration
+        try:
+            new = apply_coefficients(cal, DISCHARGE_KIND, coefficients)
+        except ValueError as exc:
+            raise ProcedureFailed(f"the new discharge calibration is not usable: {exc}") from None
+        data = {"points": self.points, "residuals": summary["residuals"],
+                "std_errors": summary["std_errors"], "outliers": summary["outliers"],
+                "problems": problems}
+        self._saved = yield from save_and_activate(
+            self, kind=DISCHARGE_KIND, coefficients=coefficients, data=data, r2=fit.r2,
+            problems=problems, new=new, at_flow_g_min=self.options.compare_at_flow_g_min,
+            gate_mm=self._configured_gate_mm())

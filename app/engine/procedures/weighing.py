@@ -1,0 +1,224 @@
+"""Weighing a catch: the shared validation (also for the TUI form) and the scale poller.
+
+:func:`validate_weight` is pure: the TUI's weight form calls it to show the same messages
+the procedure gives. Rules (decisions):
+
+* a positive, finite number in ``g`` or ``kg`` (text such as ``"251.3"`` is accepted; a
+  decimal comma is refused rather than guessed, ``"1,234"`` being ambiguous);
+* at most the scale's capacity when a scale is configured;
+* more than ±``tolerance_pct`` (50 %) away from the expected mass is plausible only as a
+  slip (g vs kg, a spilled catch): it passes with a ``warning`` and the procedure accepts
+  it only when confirmed (``"confirm": true`` on a typed weight, a ``confirm`` input for a
+  scale reading).
+
+:func:`weigh` is the polling step used by every catch procedure: it never takes an
+unstable scale reading as final -- it keeps requesting until one is stable or
+``timeout_s`` passes, then asks for a typed weight.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from app.engine.procedures.base import ConfirmRequired, InputRequest, Steps
+
+if TYPE_CHECKING:
+    from app.engine.procedures.procedure import Procedure
+
+__all__ = ["WeightCheck", "validate_weight", "parse_weight_input", "weigh",
+           "UNIT_G", "DEFAULT_TOLERANCE_PCT", "EMPTY_FRACTION"]
+
+#: Grams per accepted unit of a typed weight.
+UNIT_G = {"g": 1.0, "kg": 1000.0}
+#: Deviation from the expected mass [%] beyond which a weight needs a confirmation.
+DEFAULT_TOLERANCE_PCT = 50.0
+
+
+@dataclass(frozen=True)
+class WeightCheck:
+    """A validated catch mass ``mass_g`` [g]. Against ``expected_g`` (when known):
+    ``theta_pct`` = G17 precision ``(1 - |m - e| / e) * 100`` [%] and ``error_pct`` =
+    ``|e - m| / m * 100`` [%] (G Table 3, expected = Hall-derived); ``warning`` is set
+    when the mass is outside the tolerance and needs a confirmation."""
+
+    mass_g: float
+    expected_g: float | None
+    theta_pct: float | None
+    error_pct: float | None
+    warning: str | None
+
+
+def validate_weight(value: Any, unit: str = "g", expected_g: float | None = None,
+                    capacity_g: float | None = None, *, field: str = "weighed_g",
+                    tolerance_pct: float = DEFAULT_TOLERANCE_PCT) -> WeightCheck:
+    """Check a weight ``value`` in ``unit`` (``g`` | ``kg``); ``ValueError`` naming
+    ``field`` if it is not a positive number within ``capacity_g`` [g]."""
+    if unit not in UNIT_G:
+        raise ValueError(f"unit must be 'g' or 'kg', got {unit!r}")
+    if isinstance(value, str):
+        text = value.strip()
+        if "," in text:
+            raise ValueError(f"{field} must be a number such as 251.3 (decimal point, no "
+                             f"thousands separator), got {value!r}")
+        try:
+            number = float(text)
+        except ValueError:
+            raise ValueError(f"{field} must be a number of {unit}, got {value!r}") from None
+    elif isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{field} must be a number of {unit}, got {value!r}")
+    else:
+        number = float(value)
+    if not math.isfinite(number):
+        raise ValueError(f"{field} must be a finite number of {unit}, got {value!r}")
+    if number <= 0.0:
+        raise ValueError(f"{field} must be > 0 {unit}, got {number:g} {unit}")
+    mass_g = number * UNIT_G[unit]
+    if capacity_g is not None and mass_g > capacity_g:
+        raise ValueError(f"{field} must be within (0, {capacity_g:g}] g (the scale's "
+                         f"capacity), got {mass_g:g} g")
+    if expected_g is None or not expected_g > 0.0:
+        return WeightCheck(mass_g, None, None, None, None)
+    deviation_pct = (mass_g - expected_g) / expected_g * 100.0
+    theta = (1.0 - abs(mass_g - expected_g) / expected_g) * 100.0
+    error = abs(expected_g - mass_g) / mass_g * 100.0
+    warning = None
+    if abs(deviation_pct) > tolerance_pct:
+        warning = (f"{field} {mass_g:.6g} g is {deviation_pct:+.0f} % off the expected "
+                   f"{expected_g:.1f} g (beyond ±{tolerance_pct:g} %): check the unit "
+                   "(g or kg) and the catch, then confirm")
+    return WeightCheck(mass_g, expected_g, theta, error, warning)
+
+
+def parse_weight_input(data: Mapping[str, Any], expected_g: float | None,
+                       capacity_g: float | None) -> WeightCheck:
+    """A ``weight`` input ``{value, unit?, confirm?}`` -> WeightCheck.
+
+    Raises ``ValueError`` for a bad field and ``ConfirmRequired`` for a weight with a
+    warning sent without ``"confirm": true``.
+    """
+    unknown = sorted(set(data) - {"value", "unit", "confirm"})
+    if unknown:
+        raise ValueError(f"weight input has unknown field {unknown[0]!r}; "
+                         "allowed: value, unit, confirm")
+    if "value" not in data:
+        raise ValueError("weight input needs 'value' (the catch mass)")
+    confirm = data.get("confirm", False)
+    if not isinstance(confirm, bool):
+        raise ValueError(f"confirm must be true or false, got {confirm!r}")
+    check = validate_weight(data["value"], data.get("unit", "g"), expected_g, capacity_g)
+    if check.warning and not confirm:
+        raise ConfirmRequired(check.warning + " (send again with confirm)", check)
+    return check
+
+
+Finish = Callable[[WeightCheck, str], dict[str, Any]]
+"""Builds and commits the point from the accepted weight and its source
+(``scale`` | ``typed``); returns the stored point data."""
+
+
+#: On re-weighing a catch taken before an interruption, a stable reading below this
+#: fraction of the expected mass means the catch is no longer on the scale (an emptied
+#: container, a restarted simulator): the catch is repeated instead.
+EMPTY_FRACTION = 0.05
+
+
+def weigh(proc: Procedure, *, key: str, repetition: int, expected_g: float | None,
+          finish: Finish, timeout_s: float, what: str, reweigh: bool = False) -> Steps:
+    """Get the catch mass and commit the point; returns the point data.
+
+    Polls ``ctx.request_weight()`` (a new request as soon as the previous one is done)
+    until a stable, valid reading arrives or ``timeout_s`` [s] passes; a typed weight is
+    accepted at any time meanwhile and wins. Without a scale, or after a timeout, a
+    failed read or an invalid reading, it waits for a typed weight.
+
+    ``reweigh``: the catch was taken before an interruption. A reading below
+    ``EMPTY_FRACTION`` of the expected mass returns ``None`` at once (repeat the catch),
+    and the typed-weight request also accepts ``confirm`` = discard and repeat (``None``).
+    """
+    box: dict[str, Any] = {}
+    capacity = proc.ctx.scale_capacity_g
+
+    def typed(kind: str, data: Mapping[str, Any]) -> dict[str, Any] | None:
+        if kind == "confirm":  # reweigh only: the operator discards the old catch
+            box["data"] = None
+            return None
+        check = parse_weight_input(data, expected_g, capacity)
+        box["data"] = finish(check, "typed")
+        return box["data"]
+
+    def request(prompt: str, required: bool, proposed: dict[str, Any] | None = None,
+                accepts: tuple[str, ...] = ("weight",)) -> InputRequest:
+        return InputRequest(accepts, prompt, required, key, repetition, expected_g, proposed)
+
+    scale = proc.ctx.request_weight()
+    why = "no scale configured"
+    if scale is not None:
+        deadline = proc.ctx.now_s + timeout_s
+        proc._set_step(f"{what}: weighing (waiting for a stable reading)", deadline)
+        proc._offer(request(f"{what}: weighing on the scale; or type the mass", False), typed)
+        last = None
+        while "data" not in box:
+            if scale.done:
+                reading = scale.result
+                if reading is None:
+                    last = f"scale error: {scale.error}"
+                elif reading.stable and reweigh and expected_g \
+                        and reading.mass_g < EMPTY_FRACTION * expected_g:
+                    proc._emit("warning", f"{what}: the scale reads {reading.mass_g:.6g} g, "
+                               "the earlier catch is gone; repeating it")
+                    box["data"] = None
+                    break
+                elif reading.stable:
+                    try:
+                        check = validate_weight(reading.mass_g, "g", expected_g, capacity,
+                                                field="scale reading")
+                    except ValueError as exc:
+                        why = f"{exc}"
+                        break
+                    if check.warning is None:
+                        box["data"] = finish(check, "scale")
+                        break
+                    yield from _confirm_reading(proc, check, request, typed, finish, box)
+                    break
+                else:
+                    last = f"unstable (last {reading.mass_g:.6g} g)"
+                if proc.ctx.now_s >= deadline:
+                    why = f"no stable reading within {timeout_s:g} s ({last})"
+                    break
+                scale = proc.ctx.request_weight() or scale
+            elif proc.ctx.now_s >= deadline + timeout_s:  # the request itself hangs
+                why = f"the scale did not answer within {2 * timeout_s:g} s"
+                break
+            yield
+            if "data" in box:
+                break
+        proc._withdraw()
+    if "data" not in box:
+        proc._emit("warning", f"{what}: {why}; type the weight")
+        proc._set_step(f"{what}: type the catch mass ({why})")
+        prompt = f"{what}: {why}. Type the catch mass"
+        if reweigh:
+            prompt += " (of the catch taken before the interruption), or confirm to repeat it"
+        yield from proc._ask(request(prompt, True, None, ("weight", "confirm") if reweigh
+                                     else ("weight",)), typed)
+    return box["data"]
+
+
+def _confirm_reading(proc: Procedure, check: WeightCheck, request: Callable[..., InputRequest],
+                     typed: Callable[[str, Mapping[str, Any]], dict[str, Any]],
+                     finish: Finish, box: dict[str, Any]) -> Steps:
+    """A stable scale reading outside the tolerance: confirm it or type another."""
+
+    def handle(kind: str, data: Mapping[str, Any]) -> dict[str, Any]:
+        if kind == "weight":
+            return typed(kind, data)
+        box["data"] = finish(check, "scale")
+        return box["data"]
+
+    proc._set_step(f"scale reading {check.mass_g:.6g} g needs a confirmation")
+    yield from proc._ask(request(check.warning, True, {"mass_g": check.mass_g,
+                                                       "warning": check.warning},
+                                 ("confirm", "weight")), handle)

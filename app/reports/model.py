@@ -1,0 +1,148 @@
+"""The report's input, normalised: run header, points, summary, verdict, cycle-log rows.
+
+:func:`build` accepts what the store returns (``Run``, ``Point``, ``Result`` records) or
+plain dicts with the same fields (what :mod:`app.reports.fromlog` reconstructs from a
+cycle log), plus the ``read_cycle_log`` tuple or ``None``. Without a stored result (a run
+in progress or aborted) the summary is recomputed from the points with the procedure's
+own ``summarize_*`` function and the report says it is partial.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from app.engine.procedures import PROCEDURES, options_for
+from app.engine.procedures.constant_speed import summarize_constant_speed
+from app.engine.procedures.discharge_calibration import summarize_discharge
+from app.engine.procedures.flowmeter import summarize_flowmeter
+from app.engine.procedures.speed_calibration import summarize_speed
+
+__all__ = ["Report", "build", "TITLES"]
+
+TITLES = {
+    "calibrate-speed": "Speed calibration n(Vc) (G3) and stop threshold",
+    "calibrate-discharge": "Discharge calibration q(n, L) (G4)",
+    "flowmeter-accuracy": "Flowmeter accuracy test (G Table 3)",
+    "constant-speed": "Constant-speed bench test (G §5.2, precision θ G17)",
+}
+
+_RUN_FIELDS = ("id", "kind", "rig", "started_at", "ended_at", "status", "config_hash",
+               "calibration_version", "seed", "operator", "material", "meta", "log_path")
+
+
+@dataclass(frozen=True)
+class Report:
+    """Everything a renderer needs. ``header`` is an ordered list of (label, text);
+    ``points`` the raw points ``{point_key, repetition, data}`` in stored order;
+    ``summary`` the procedure summary; ``passed``/``reasons`` the verdict; ``partial``
+    True when the summary was recomputed (no stored result); ``log_rows`` the cycle log."""
+
+    kind: str
+    title: str
+    run: dict[str, Any]
+    header: list[tuple[str, str]]
+    points: list[dict[str, Any]]
+    summary: dict[str, Any]
+    passed: bool
+    reasons: list[str]
+    partial: bool
+    options: Any
+    log_rows: list[dict[str, Any]] | None
+
+
+def _get(obj: Any, name: str, default: Any = None) -> Any:
+    if isinstance(obj, dict):
+        return obj.get(name, default)
+    return getattr(obj, name, default)
+
+
+def _text(value: Any) -> str:
+    if value is None or value == "":
+        return "not recorded"
+    return str(value)
+
+
+def _gate_text(kind: str, meta: dict[str, Any], options: Any) -> str:
+    if kind == "calibrate-discharge":
+        return ", ".join(f"{g:g}" for g in options.gates_mm) + " mm (grid)"
+    gate = getattr(options, "gate_mm", None)
+    if gate is None:
+        gate = meta.get("gate_mm")
+    return "not recorded" if gate is None else f"{float(gate):g} mm"
+
+
+def _summarize(kind: str, points: list[dict[str, Any]], options: Any) -> dict[str, Any]:
+    if kind == "calibrate-speed":
+        return summarize_speed(points, options)[0]
+    if kind == "calibrate-discharge":
+        return summarize_discharge(points, options)[0]
+    if kind == "flowmeter-accuracy":
+        return summarize_flowmeter(points, options)
+    return summarize_constant_speed(points, options)
+
+
+def _reasons(kind: str, summary: dict[str, Any], options: Any) -> list[str]:
+    if kind in ("calibrate-speed", "calibrate-discharge"):
+        return list(summary.get("problems") or [])
+    if kind == "constant-speed":
+        return list(summary.get("reasons") or [])
+    limit = summary.get("error_limit_pct", options.error_limit_pct)
+    out = [f"error {p['error_pct']:.2f} % > {limit:g} % at {p['speed']:g} r/min "
+           f"(repetition {p['repetition']})" for p in summary.get("points", [])
+           if p.get("error_pct") is not None and p["error_pct"] > limit]
+    missing = len(options.speeds_rpm) * options.repetitions - len(summary.get("points", []))
+    if missing > 0:
+        out.append(f"{missing} run(s) missing")
+    return out
+
+
+def clean(value: Any) -> Any:
+    """``value`` with NaN/inf replaced by None (strict JSON, stable text)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [clean(v) for v in value]
+    return value
+
+
+def build(run: Any, points: list[Any], result: Any,
+          cycle_log: tuple[dict[str, Any], list[Any], list[dict[str, Any]]] | None) -> Report:
+    """Normalise the inputs of :func:`app.reports.render` (see the module doc)."""
+    info = {f: _get(run, f) for f in _RUN_FIELDS}
+    kind = info["kind"]
+    if kind not in PROCEDURES:
+        raise ValueError(f"run {info['id']!r} is a {kind!r} run; reports exist for "
+                         f"{', '.join(PROCEDURES)}")
+    meta = info["meta"] if isinstance(info["meta"], dict) else {}
+    try:
+        options = options_for(kind, meta.get("procedure_options"))
+    except ValueError:
+        options = options_for(kind, None)  # a report must render even with odd meta
+    pts = [{"point_key": _get(p, "point_key"), "repetition": _get(p, "repetition"),
+            "data": clean(_get(p, "data"))} for p in points]
+    data = [p["data"] for p in pts if isinstance(p["data"], dict)]
+    if result is not None:
+        summary, passed = clean(_get(result, "summary")), bool(_get(result, "passed"))
+        partial = False
+    else:
+        summary = clean(_summarize(kind, data, options))
+        passed, partial = False, True
+    software = meta.get("software_version")
+    if cycle_log is not None and software is None:
+        software = cycle_log[0].get("software_version")
+    header = [("Procedure", TITLES[kind]), ("Run", _text(info["id"])),
+              ("Status", _text(info["status"])), ("Rig", _text(info["rig"])),
+              ("Date (UTC)", _text(info["started_at"])), ("Ended (UTC)", _text(info["ended_at"])),
+              ("Operator", _text(info["operator"])), ("Material", _text(info["material"])),
+              ("Gate width", _gate_text(kind, meta, options)),
+              ("Calibration version", _text(info["calibration_version"])),
+              ("Config hash", _text(info["config_hash"])), ("Seed", _text(info["seed"])),
+              ("Software version", _text(software))]
+    return Report(kind=kind, title=TITLES[kind], run=clean(info), header=header, points=pts,
+                  summary=summary, passed=passed, reasons=_reasons(kind, summary, options),
+                  partial=partial, options=options,
+                  log_rows=None if cycle_log is None else cycle_log[2])

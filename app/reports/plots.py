@@ -1,0 +1,154 @@
+"""The HTML report's plots (inline SVG): calibration scatter with fit and residuals,
+measured vs weighed, θ per run, and flow vs time per catch from the cycle log.
+
+Cycle-log columns used (when present): ``t_s`` [s, engine clock = the points'
+``t_start_s``/``t_end_s``], ``flow_g_min``, ``target_flow_g_min`` [g/min per motor],
+``shaft_speed_rpm``, ``voltage_v``. Long traces are decimated (every k-th row) to at most
+``MAX_TRACE_POINTS`` so the file stays small; decimation is deterministic.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from app.reports.model import Report
+from app.reports.svg import Series, chart
+
+__all__ = ["plots", "MAX_TRACE_POINTS"]
+
+MAX_TRACE_POINTS = 600
+_PER_CATCH_POINTS = 150
+_MARGIN_BEFORE_S, _MARGIN_AFTER_S = 10.0, 5.0
+
+
+def _data(report: Report, kind: str) -> list[dict[str, Any]]:
+    return [p["data"] for p in report.points
+            if isinstance(p["data"], dict) and p["data"].get("type") == kind]
+
+
+def _decimate(rows: list[dict[str, Any]], limit: int) -> list[dict[str, Any]]:
+    step = max(1, math.ceil(len(rows) / limit))
+    return rows[::step]
+
+
+def _column(rows: list[dict[str, Any]], key: str) -> bool:
+    return any(r.get(key) is not None for r in rows)
+
+
+def _speed(report: Report) -> list[str]:
+    s = report.summary
+    pts = [p for p in s.get("points") or [] if p.get("speed_rpm") is not None]
+    series = [Series("measured", [(p["voltage_v"], p["speed_rpm"]) for p in pts], "scatter")]
+    if s.get("slope") is not None and pts:
+        vs = [p["voltage_v"] for p in pts]
+        lo, hi = min(vs), max(vs)
+        series.append(Series(f"fit n = {s['slope']:.3f} Vc {s['intercept']:+.2f}",
+                             [(lo, s["slope"] * lo + s["intercept"]),
+                              (hi, s["slope"] * hi + s["intercept"])], dashed=True))
+    out = [chart("Shaft speed against control voltage", "control voltage Vc [V]",
+                 "shaft speed [r/min]", series)]
+    res = [(p["voltage_v"], p["residual_rpm"]) for p in pts if p.get("residual_rpm") is not None]
+    if res:
+        out.append(chart("Residuals of the n(Vc) fit", "control voltage Vc [V]",
+                         "residual [r/min]", [Series("residual", res, "scatter")],
+                         hlines=[(0.0, "0")], y_zero=True))
+    return out
+
+
+def _discharge(report: Report) -> list[str]:
+    s, pts = report.summary, _data(report, "discharge")
+    gates = sorted({p["gate_mm"] for p in pts})
+    series = [Series(f"gate {g:g} mm", [(p["speed_rpm"], p["flow_g_min"]) for p in pts
+                                        if p["gate_mm"] == g], "scatter") for g in gates]
+    if s.get("coef_n") is not None and pts:
+        ns = [p["speed_rpm"] for p in pts]
+        lo, hi = min(ns), max(ns)
+        for i, g in enumerate(gates):
+            f = [(n, s["intercept"] + s["coef_n"] * n + s["coef_l"] * g) for n in (lo, hi)]
+            series.append(Series(f"fit at {g:g} mm", f, dashed=True,
+                                 color=("#1f77b4", "#d62728", "#2ca02c", "#9467bd")[i % 4]))
+    out = [chart("Discharge against shaft speed", "shaft speed [r/min]", "flow [g/min]", series)]
+    rows = s.get("points") or []
+    res = [(r["speed_rpm"], r["residual_g_min"]) for r in rows
+           if r.get("residual_g_min") is not None]
+    if res:
+        out.append(chart("Residuals of the q(n, L) fit", "shaft speed [r/min]",
+                         "residual [g/min]", [Series("residual", res, "scatter")],
+                         hlines=[(0.0, "0")], y_zero=True))
+    return out
+
+
+def _flowmeter(report: Report) -> list[str]:
+    pts = [p for p in _data(report, "flowmeter") if p.get("measured_g") is not None]
+    if not pts:
+        return []
+    both = [v for p in pts for v in (p["measured_g"], p["weighed_g"])]
+    lo, hi = min(both), max(both)
+    out = [chart("Hall-derived (measured) against weighed mass", "weighed [g]", "measured [g]",
+                 [Series("runs", [(p["weighed_g"], p["measured_g"]) for p in pts], "scatter"),
+                  Series("measured = weighed", [(lo, lo), (hi, hi)], dashed=True)])]
+    limit = report.summary.get("error_limit_pct", report.options.error_limit_pct)
+    out.append(chart("Error against shaft speed", "shaft speed (G5) [r/min]", "error [%]",
+                     [Series("error", [(p["speed_rpm"], p["error_pct"]) for p in pts],
+                             "scatter")], hlines=[(limit, f"limit {limit:g} %")], y_zero=True))
+    return out
+
+
+def _constant(report: Report) -> list[str]:
+    pts = _data(report, "constant_speed")
+    if not pts:
+        return []
+    targets = sorted({p["target_g_min"] for p in pts})
+    series = [Series(f"{q:g} g/min", [(p["speed_kmh"], p["theta_pct"]) for p in pts
+                                      if p["target_g_min"] == q], "scatter") for q in targets]
+    limit = (report.summary.get("limits") or {}).get("theta_min_pct",
+                                                     report.options.theta_min_pct)
+    return [chart("Precision θ of every run", "simulated ground speed [km/h]", "θ [%]", series,
+                  hlines=[(limit, f"limit {limit:g} %")])]
+
+
+def _traces(report: Report) -> list[str]:
+    rows = report.log_rows
+    if not rows or not _column(rows, "t_s"):
+        return []
+    windows = [(p["data"]["t_start_s"], p["data"]["t_end_s"], p) for p in report.points
+               if isinstance(p["data"], dict) and p["data"].get("t_start_s") is not None
+               and p["data"].get("type") not in ("speed", "catch")]
+    out = []
+    if _column(rows, "flow_g_min"):
+        trace = _decimate(rows, MAX_TRACE_POINTS)
+        series = [Series("flow (Hall, G4)", [(r["t_s"], r.get("flow_g_min")) for r in trace])]
+        if _column(rows, "target_flow_g_min"):
+            series.append(Series("target flow", [(r["t_s"], r.get("target_flow_g_min"))
+                                                 for r in trace], dashed=True))
+        out.append(chart("Flow against time (whole run; catches shaded)", "time [s]",
+                         "flow per motor [g/min]", series,
+                         shade=[(a, b) for a, b, _ in windows]))
+    if _column(rows, "shaft_speed_rpm"):
+        trace = _decimate(rows, MAX_TRACE_POINTS)
+        series = [Series("shaft speed", [(r["t_s"], r.get("shaft_speed_rpm")) for r in trace])]
+        out.append(chart("Shaft speed against time (whole run)", "time [s]",
+                         "shaft speed [r/min]", series, shade=[(a, b) for a, b, _ in windows]))
+    if not _column(rows, "flow_g_min"):
+        return out
+    for a, b, p in windows:
+        cut = [r for r in rows if a - _MARGIN_BEFORE_S <= r["t_s"] <= b + _MARGIN_AFTER_S]
+        if not cut:
+            continue
+        cut = _decimate(cut, _PER_CATCH_POINTS)
+        series = [Series("flow", [(r["t_s"], r.get("flow_g_min")) for r in cut])]
+        if _column(cut, "target_flow_g_min"):
+            series.append(Series("target", [(r["t_s"], r.get("target_flow_g_min")) for r in cut],
+                                 dashed=True))
+        out.append(chart(f"{p['point_key']} #{p['repetition']}: flow during the catch",
+                         "time [s]", "flow [g/min]", series, shade=[(a, b)], width=520,
+                         height=220))
+    return out
+
+
+def plots(report: Report) -> list[str]:
+    """The report's SVG charts, procedure plots first, then the cycle-log traces."""
+    own = {"calibrate-speed": _speed, "calibrate-discharge": _discharge,
+           "flowmeter-accuracy": _flowmeter, "constant-speed": _constant}[report.kind](report)
+    return own + _traces(report)
