@@ -17,6 +17,7 @@ import sys
 from collections.abc import Sequence
 
 from app import __version__, commands
+from app.engine.ipc_protocol import IpcError
 
 
 class ArgumentError(Exception):
@@ -48,7 +49,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         func = run_demo
     try:
         return int(func(args) or 0)
-    except (ArgumentError, ValueError) as exc:
+    except (ArgumentError, ValueError, IpcError, RuntimeError, OSError) as exc:
+        # Bad input, an engine that refused or is unreachable: one line, exit code 2.
         print(f"fertibench {args.command or ''}: error: {exc}".replace("  ", " "),
               file=sys.stderr)
         return 2

@@ -41,7 +41,16 @@ class GranularController:
 
     def __init__(self, gains: PIDGains | GainSchedule = DEFAULT_GAINS, *,
                  calibration: Calibration = PAPER_CALIBRATION, feedforward: bool = True,
-                 anti_windup: str = "conditional", derivative_on: str = "measurement") -> None:
+                 anti_windup: str = "conditional", derivative_on: str = "measurement",
+                 delay_scaling_rpm: float | None = None) -> None:
+        """``delay_scaling_rpm``: with a Hall edge-period measurement the feedback is up
+        to one pulse period old (60/(4 n) s), so the loop's dead time grows as the speed
+        falls. When set, the gains are multiplied by ``min(1, target / delay_scaling_rpm)``
+        -- constant loop gain x delay below that speed. ``None``: an ideal sensor (the
+        tuning and the papers' comparisons)."""
+        if delay_scaling_rpm is not None:
+            v.positive("delay_scaling_rpm", delay_scaling_rpm)
+        self.delay_scaling_rpm = delay_scaling_rpm
         self.calibration = calibration
         self.feedforward = bool(feedforward)
         self._source = gains
@@ -58,19 +67,24 @@ class GranularController:
         self.target_rpm = reach.speed_rpm
         self.target_voltage_v = reach.voltage_v
         if isinstance(self._source, GainSchedule):
-            idx = self._source.index_for(reach.voltage_v)
-            if idx != self.segment:
-                self.pid.set_gains(self._source.segments[idx].gains)
-                self.segment = idx
+            self.segment = self._source.index_for(reach.voltage_v)
+            base = self._source.segments[self.segment].gains
+        else:
+            base = self._source
+        if self.delay_scaling_rpm is not None:
+            k = min(1.0, reach.speed_rpm / self.delay_scaling_rpm)
+            base = PIDGains(base.kp * k, base.ki_per_s * k, base.kd_s * k)
+        if base != self.pid.gains:
+            self.pid.set_gains(base)
 
     def set_gains(self, gains: PIDGains | GainSchedule) -> None:
         """Replace the gains or schedule bumplessly (the current target is kept)."""
         self._source = gains
         self.segment = None
-        if isinstance(gains, PIDGains):
-            self.pid.set_gains(gains)
-        elif self.target_rpm is not None:
+        if self.target_rpm is not None:
             self.set_target_rpm(self.target_rpm)
+        elif isinstance(gains, PIDGains):
+            self.pid.set_gains(gains)
 
     def update(self, measured_rpm: float, dt_s: float) -> float:
         """One control step: measured shaft speed [r/min], measured dt [s] -> volts."""

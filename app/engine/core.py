@@ -78,6 +78,8 @@ class Engine:
         self._target_since_s = 0.0
         self._off_rate_since: float | None = None
         self._disagree_since: float | None = None
+        self._motor_on_since: float | None = None
+        self._last_target_flow = 0.0
         self.cycle_index = -1
         self.now_s = clock.now_s()
         self._in_cycle = False
@@ -279,11 +281,16 @@ class Engine:
         stop_v = self.rig.calibration.stop_voltage_v
         # Near the stop threshold the motor may rightly not turn (the n(Vc) stop search
         # probes exactly there): stall is judged only clearly above it.
-        if self.driving and s.voltage_v > stop_v + 0.5:
+        motor_on = self.driving and s.voltage_v > stop_v + 0.5
+        if not motor_on:
+            self._motor_on_since = None
+        else:
+            if self._motor_on_since is None:
+                self._motor_on_since = now  # a (re)start: the first edge takes a while
             expected = (60.0 / (4 * max(s.target_speed_rpm, 1.0)))
-            limit = max(a.stall_timeout_s, 3 * expected)
+            limit = max(a.stall_timeout_s, 3 * expected + 1.0)
             since = s.seconds_since_edge if s.seconds_since_edge is not None else 1e9
-            no_edge = min(since, now - self._drive_since_s)
+            no_edge = min(since, now - self._motor_on_since)
             if no_edge > limit:
                 self.alarms.raise_alarm("STALL", f"motor commanded {s.voltage_v:.2f} V but no "
                                         f"shaft pulse for {no_edge:.1f} s (stall or empty "
@@ -304,7 +311,13 @@ class Engine:
                 self._disagree_since = None
         if s.target_limited and self.driving:
             self.alarms.raise_alarm("TARGET_LIMITED", s.target_limited, now)
-        if self.driving and s.target_flow_g_min > 0 and now - self._target_since_s > 3.0:
+        if abs(s.target_flow_g_min - self._last_target_flow) > 0.01 * max(
+                self._last_target_flow, 1.0):
+            self._target_since_s = now  # a new target: give the loop time to get there
+        self._last_target_flow = s.target_flow_g_min
+        # In a procedure the procedure itself judges steadiness (and flags the point).
+        if self.driving and self.mode != "procedure" and s.target_flow_g_min > 0 and \
+                now - self._target_since_s > 3.0:
             err = abs(s.flow_g_min - s.target_flow_g_min) / s.target_flow_g_min * 100
             if err > a.off_rate_pct:
                 self._off_rate_since = self._off_rate_since or now

@@ -2,7 +2,9 @@
 
 Everything here runs on the engine loop thread, except the scale exchange, which runs
 on one worker thread (a serial read takes tens of ms to seconds and must not delay a
-cycle); the procedure polls the request each cycle.
+cycle); the procedure polls the request each cycle. On the stepped clock (simulator,
+``--time-scale max``) the read is done in the cycle instead, so engine time stands still
+during it.
 
 Actuator requests set the granular rig's target; the engine's normal output write of
 the same cycle carries them out, so the effect shows in the next cycle's measurements.
@@ -14,6 +16,7 @@ import dataclasses
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import TYPE_CHECKING, Any
 
+from app.engine.clock import SteppedClock
 from app.engine.procedures import ProcedureEvent
 from app.engine.procedures.calibration_save import apply_coefficients
 from app.engine.rigs import CommandRefused, GranularRig, GranularTarget
@@ -183,16 +186,21 @@ class EngineProcedureContext:
             return None
         if self._pending is not None and not self._pending.done:
             return self._pending
+        if isinstance(self.engine.clock, SteppedClock):
+            # As fast as possible: engine time waits for nothing, so a serial exchange
+            # of tens of ms would last hundreds of engine seconds and the procedure's
+            # scale timeout would fire. The stepped clock stands still while we read.
+            fut: Future = Future()
+            try:
+                fut.set_result(scale.read())
+            except DeviceError as exc:
+                fut.set_exception(exc)
+            self._pending = _WeightRequest(fut)
+            return self._pending
         if self._executor is None:
             self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="scale")
 
-        def read() -> ScaleReading:
-            try:
-                return scale.read()
-            except DeviceError:
-                raise
-
-        self._pending = _WeightRequest(self._executor.submit(read))
+        self._pending = _WeightRequest(self._executor.submit(scale.read))
         return self._pending
 
     def activate_calibration(self, version: int) -> None:

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from app.config import Config
-from app.engine.estimators import GroundSpeedEstimator, ShaftSpeedEstimator  # noqa: I001
+from app.engine.estimators import GroundSpeedEstimator, ShaftSpeedEstimator
 from control import rates
 from control.bppid import BPPIDController, random_weights
 from control.calibration import Calibration, OutOfRange
@@ -30,6 +30,10 @@ from control.plants import LiquidLine
 from control.schedule import GainSchedule
 from devices.factory import DeviceSet
 from devices.fx3u import ControlMode, to_fx3u_pid
+
+#: Below this target speed the gains shrink with the speed (the Hall edge period, the
+#: feedback, is up to 60/(4 n) s old): see control.granular.GranularController.
+DELAY_SCALING_RPM = 25.0
 
 
 class CommandRefused(ValueError):
@@ -90,6 +94,9 @@ class GranularRig:
         self.state = GranularState()
         self._plc_mode: ControlMode | None = None
         self._driving = False
+        self._since_update_s = 0.0
+        self._pulses_at_update = -1
+        self._last_output: float | None = None
 
     # configuration ------------------------------------------------------------------
     def _make_controller(self) -> GranularController:
@@ -104,7 +111,8 @@ class GranularRig:
             raise CommandRefused(f"controller.kind: {c.kind!r} runs on the liquid rig only; "
                                  "the granular rig takes 'pid' or 'segmented'")
         return GranularController(gains, calibration=self.calibration,
-                                  feedforward=c.feedforward)
+                                  feedforward=c.feedforward,
+                                  delay_scaling_rpm=DELAY_SCALING_RPM)
 
     def reconfigure(self, cfg: Config, calibration: Calibration,
                     schedule: GainSchedule | None) -> None:
@@ -188,6 +196,7 @@ class GranularRig:
                 s.target_speed_rpm, m.gate_mm) if s.target_speed_rpm > 0 else 0.0)
             s.pid = {}
             self.controller.reset()
+            self._last_output = None
             return t.value
         speed: float | None = None
         if t.kind == "rate_kg_h":
@@ -206,6 +215,7 @@ class GranularRig:
                 # Below the minimum speed the meter stops (no rate to follow).
                 s.target_flow_g_min = s.target_speed_rpm = s.target_voltage_v = 0.0
                 self.controller.reset()
+                self._last_output = None
                 s.pid = {}
                 return 0.0
             flow = self.flow_for_rate_kg_ha(t.value, s.speed_kmh)
@@ -219,14 +229,28 @@ class GranularRig:
             except CommandRefused as exc:
                 s.target_limited = str(exc)
             speed = min(max(speed, lo), hi)
-        if self.controller.target_rpm != speed:
+        changed = self.controller.target_rpm != speed
+        if changed:
             self.controller.set_target_rpm(speed)
         s.target_speed_rpm = speed
         s.target_voltage_v = self.controller.target_voltage_v
-        u = self.controller.update(s.shaft_speed_rpm, dt_s)
+        self._since_update_s += dt_s
+        # Event-based PID: the speed is only new when a Hall edge arrives (every
+        # 60/(4 n) s: 1.4 s at 11 r/min); integrating a held value every 100 ms winds
+        # the loop into a limit cycle. Update on a fresh edge, on a target change, and
+        # when an edge is overdue (then the estimate decays as 60/(4 elapsed), so a
+        # motor that has not started yet still gets more voltage).
+        fresh = s.shaft_pulses != self._pulses_at_update
+        expected = 60.0 / (4.0 * max(speed, 1.0))
+        overdue = self._since_update_s >= 1.5 * expected
+        if fresh or changed or overdue or self._last_output is None:
+            u = self.controller.update(s.shaft_speed_rpm, self._since_update_s)
+            self._since_update_s = 0.0
+            self._pulses_at_update = s.shaft_pulses
+            self._last_output = u
         terms = self.controller.terms
         s.pid = {"p": terms.p, "i": terms.i, "d": terms.d, "ff": terms.ff}
-        return u
+        return self._last_output
 
     def write(self, voltage_v: float, driving: bool) -> None:
         """Heartbeat + output. PLC-side: setpoint and parameters; PC-side: the voltage."""
@@ -255,6 +279,7 @@ class GranularRig:
     def safe(self) -> None:
         """0 V and PLC mode stop (the ladder also forces 0 V on a heartbeat timeout)."""
         self._plc_mode = None
+        self._last_output = None
         self.state.voltage_v = 0.0
         self.controller.reset()
         self.plc.write_cycle(0.0)
