@@ -17,7 +17,7 @@ run: $(STAMP)
 	$(BIN)/fertibench $(ARGS)
 
 test: $(STAMP)
-	$(BIN)/ruff check app devices control tests bench
+	$(BIN)/ruff check app devices control tests bench sample_logs
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 
 from rich.console import Console
 from rich.table import Table
@@ -37,7 +36,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("run", help="run a mode for a while on the configured bench",
                        description="Start or attach to the engine, run manual or auto mode "
-                                   "for DURATION seconds of bench time, stop, print a summary.")
+                                   "for DURATION seconds of bench time, stop, print a summary. "
+                                   "An engine this command started is stopped at the end.")
     _common(p)
     p.add_argument("--mode", choices=("manual", "auto"), required=True)
     p.add_argument("--rate-kg-h", type=float, help="manual: total rate [kg/h]")
@@ -123,33 +123,46 @@ def _mode_args(args: argparse.Namespace) -> dict:
 
 
 def run_run(args: argparse.Namespace) -> int:
-    from app.engine.ipc import IpcClient
-    from app.engine.launcher import ensure_engine
+    from app.engine.launcher import ensure_engine, stop_engine
 
     cfg = config_mod.load(args.config)
     mode_args = _mode_args(args)
-    sock, _started = ensure_engine(cfg, args.config, args.time_scale)
-    with IpcClient(sock, timeout_s=15.0) as client:
-        client.call("take_control")
-        client.subscribe(telemetry=True, events=False)
-        start = client.call("status")["t_s"]
-        run_id = client.call("set_mode", **mode_args)["run_id"]
-        try:
-            while True:
-                msg = client.poll(1.0)
-                t = msg.data.get("t_s") if msg is not None and msg.type == "telemetry" else None
-                if t is not None and t >= start + args.duration_s:
-                    break
-                if msg is not None and msg.type == "telemetry" and msg.data["mode"] == "stop":
-                    break  # a fault stopped the run: the summary says why
-        finally:
-            client.call("set_mode", mode="stop")
-        summary = client.call("run_summary", run_id=run_id)
+    sock, started = ensure_engine(cfg, args.config, args.time_scale)
+    try:
+        summary = _run_mode(sock, mode_args, args.duration_s)
+    finally:
+        if started:  # an engine this command started ends with it; an attached one stays
+            stop_engine(cfg.bench.name)
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
         _print_summary(summary)
     return 0 if summary.get("status") == "completed" else 1
+
+
+def _run_mode(sock, mode_args: dict, duration_s: float) -> dict:
+    from app.engine.ipc import IpcClient
+
+    with IpcClient(sock, timeout_s=15.0) as client:
+        client.call("take_control")
+        client.subscribe(telemetry=True, events=False)
+        start = client.call("status")["t_s"]
+        run_id = client.call("set_mode", **mode_args)["run_id"]
+        running = False  # a snapshot from before set_mode may still be queued
+        try:
+            while True:
+                msg = client.poll(1.0)
+                if msg is None or msg.type != "telemetry":
+                    continue
+                if msg.data.get("run_id") == run_id:
+                    running = True
+                if msg.data["t_s"] >= start + duration_s:
+                    break
+                if running and msg.data["mode"] == "stop":
+                    break  # a fault stopped the run: the summary says why
+        finally:
+            client.call("set_mode", mode="stop")
+        return client.call("run_summary", run_id=run_id)
 
 
 def _print_summary(s: dict) -> None:
@@ -163,4 +176,3 @@ def _print_summary(s: dict) -> None:
             value = f"{value:.3f}"
         table.add_row(key, str(value))
     Console().print(table)
-    time.sleep(0)

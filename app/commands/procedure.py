@@ -7,6 +7,8 @@ weights (``--weights FILE``: columns ``point_key,repetition,weighed_g`` or just
 ``weighed_g`` in catch order). Operator steps a headless run cannot do (place a
 container, set a gate by hand) need ``--yes``; a fit that fails its checks is saved only
 with ``--override-reason``; a new calibration becomes live only with ``--activate``.
+An engine this command had to start is stopped again at the end; one it attached to
+keeps running.
 """
 
 from __future__ import annotations
@@ -129,7 +131,7 @@ class Responder:
 
 def run_procedure(args: argparse.Namespace) -> int:
     from app.engine.ipc import IpcClient
-    from app.engine.launcher import ensure_engine
+    from app.engine.launcher import ensure_engine, stop_engine
     from app.engine.store import Store
     from app.reports import default_store_path
 
@@ -141,15 +143,19 @@ def run_procedure(args: argparse.Namespace) -> int:
         options["repetitions"] = args.repetitions
     weights = read_weights(args.weights) if args.weights else None
     scale = args.time_scale or ("max" if cfg.bench.simulated else None)
-    sock, _ = ensure_engine(cfg, args.config, scale)
+    sock, started = ensure_engine(cfg, args.config, scale)
     responder = Responder(args, weights)
-    with IpcClient(sock, timeout_s=30.0) as client:
-        client.call("take_control")
-        client.subscribe()
-        start = {"resume_run_id": args.resume} if args.resume else \
-            {"procedure": args.name, "options": options}
-        run_id = client.call("procedure_start", **start)["run_id"]
-        _follow(client, run_id, responder, quiet=args.json)
+    try:
+        with IpcClient(sock, timeout_s=30.0) as client:
+            client.call("take_control")
+            client.subscribe()
+            start = {"resume_run_id": args.resume} if args.resume else \
+                {"procedure": args.name, "options": options}
+            run_id = client.call("procedure_start", **start)["run_id"]
+            _follow(client, run_id, responder, quiet=args.json)
+    finally:
+        if started:  # an engine this command started (e.g. at max speed) ends with it
+            stop_engine(cfg.bench.name)
     store = Store(default_store_path())
     try:
         result = store.result(run_id)

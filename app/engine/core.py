@@ -36,7 +36,7 @@ from typing import Any
 
 from app.config import Config
 from app.engine.alarms import AlarmManager
-from app.engine.clock import Clock
+from app.engine.clock import Clock, SteppedClock
 from app.engine.records import RunBook
 from app.engine.rigs import CommandRefused, GranularRig, GranularTarget, LiquidRig
 from app.engine.scheduler import Scheduler
@@ -209,6 +209,15 @@ class Engine:
         finally:
             self._in_cycle = False
             self._end_run()
+        self._pace_idle()
+
+    def _pace_idle(self) -> None:
+        """As fast as possible only while there is work: an idle engine on the stepped
+        clock (stop mode, no procedure, no command waiting) waits one period of real
+        time per cycle instead of spinning a core."""
+        if (isinstance(self.clock, SteppedClock) and self.mode == "stop"
+                and self.procedure is None and self._commands.empty()):
+            time.sleep(self.cfg.controller.sample_time_s)
 
     def _cycle(self, timing: Any) -> None:
         ok = True
