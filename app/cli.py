@@ -1,7 +1,8 @@
 """Command-line entry point: ``fertibench [COMMAND] ...``.
 
-Without a command it shows the embedded simulated granular bench (headless: the four
-segment targets of G Table 2 under the default controller, as a table of step metrics).
+Without a command it opens the HMI (Textual) on the bench's engine, starting the engine
+on the embedded simulated bench when none runs; when not on a terminal it prints the
+headless demo instead (the four segment targets under the default controller).
 Subcommands live in :mod:`app.commands` and are discovered at start-up.
 
 Exit codes: 0 success, 1 a run that failed its own check, 2 bad arguments or input
@@ -30,6 +31,11 @@ def _parser() -> argparse.ArgumentParser:
         description="Bench-test precision fertilization controllers (granular and liquid rigs).",
     )
     parser.add_argument("--version", action="version", version=f"fertibench {__version__}")
+    parser.add_argument("--config", dest="tui_config", metavar="FILE",
+                        help="bench config for the HMI (default: embedded simulated bench)")
+    parser.add_argument("--time-scale", dest="tui_time_scale", metavar="X",
+                        help="simulated bench only: clock X times real time when the HMI "
+                             "starts the engine")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
         if info.name.startswith("_"):  # helper modules, no subcommand of their own
@@ -39,14 +45,25 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _default(args: argparse.Namespace) -> int:
+    """Plain ``fertibench``: the HMI on a terminal; the headless demo table otherwise."""
+    if sys.stdin.isatty() and sys.stdout.isatty():
+        from app.tui import run_tui
+
+        return run_tui(args.tui_config, args.tui_time_scale)
+    from app.commands.demo import run_demo
+
+    print("fertibench: not a terminal, showing the headless demo (run it in a terminal "
+          "for the HMI)", file=sys.stderr)
+    return run_demo(args)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
     func = getattr(args, "func", None)
     if func is None:
-        from app.commands.demo import run_demo
-
-        func = run_demo
+        func = _default
     try:
         return int(func(args) or 0)
     except (ArgumentError, ValueError, IpcError, RuntimeError, OSError) as exc:

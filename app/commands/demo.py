@@ -19,7 +19,7 @@ from control.schedule import SEGMENT_REFERENCE_RPM
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="simulate the granular bench headless (default command)",
+    p = sub.add_parser("demo", help="simulate the granular bench headless (the default off a terminal)",
                        description=__doc__.split("\n\n")[1])
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=run_demo)

@@ -142,6 +142,8 @@ def run_procedure(args: argparse.Namespace) -> int:
     if args.repetitions is not None:
         options["repetitions"] = args.repetitions
     weights = read_weights(args.weights) if args.weights else None
+    if weights is not None:
+        options["use_scale"] = False  # the file's weights, not the scale's
     scale = args.time_scale or ("max" if cfg.bench.simulated else None)
     sock, started = ensure_engine(cfg, args.config, scale)
     responder = Responder(args, weights)

@@ -67,6 +67,8 @@ class CatchOptions(opt.ProcedureOptions):
     settle_timeout_s: float = 20.0
     align_to_edges: bool = True
     scale_timeout_s: float = 10.0
+    #: False: ask for typed weights even when a scale is configured.
+    use_scale: bool = True
 
     def __post_init__(self) -> None:
         opt.number("catch_s", self.catch_s, 1.0, 3600.0, "s")
@@ -78,6 +80,8 @@ class CatchOptions(opt.ProcedureOptions):
         if not isinstance(self.align_to_edges, bool):
             raise ValueError(f"align_to_edges must be true or false, got {self.align_to_edges!r}")
         opt.number("scale_timeout_s", self.scale_timeout_s, 0.5, 600.0, "s")
+        if not isinstance(self.use_scale, bool):
+            raise ValueError(f"use_scale must be true or false, got {self.use_scale!r}")
 
     def catch_settings(self) -> CatchSettings:
         return CatchSettings(self.settle_band_pct, self.settle_window_s, self.settle_min_s,
@@ -250,7 +254,7 @@ def catch_and_weigh(proc: Procedure, *, key: str, repetition: int, what: str,
 
         data = yield from weigh(proc, key=key, repetition=repetition, expected_g=expected,
                                 finish=finish, timeout_s=options.scale_timeout_s, what=what,
-                                reweigh=earlier is not None)
+                                reweigh=earlier is not None, use_scale=options.use_scale)
         if data is not None:
             return data
         earlier, settle = None, True  # the old catch is gone: catch again from the start

@@ -126,7 +126,8 @@ EMPTY_FRACTION = 0.05
 
 
 def weigh(proc: Procedure, *, key: str, repetition: int, expected_g: float | None,
-          finish: Finish, timeout_s: float, what: str, reweigh: bool = False) -> Steps:
+          finish: Finish, timeout_s: float, what: str, reweigh: bool = False,
+          use_scale: bool = True) -> Steps:
     """Get the catch mass and commit the point; returns the point data.
 
     Polls ``ctx.request_weight()`` (a new request as soon as the previous one is done)
@@ -137,6 +138,8 @@ def weigh(proc: Procedure, *, key: str, repetition: int, expected_g: float | Non
     ``reweigh``: the catch was taken before an interruption. A reading below
     ``EMPTY_FRACTION`` of the expected mass returns ``None`` at once (repeat the catch),
     and the typed-weight request also accepts ``confirm`` = discard and repeat (``None``).
+    ``use_scale`` False: typed weights only, even with a scale configured (the operator
+    weighs elsewhere, or a headless run supplies a weights file).
     """
     box: dict[str, Any] = {}
     capacity = proc.ctx.scale_capacity_g
@@ -153,8 +156,8 @@ def weigh(proc: Procedure, *, key: str, repetition: int, expected_g: float | Non
                 accepts: tuple[str, ...] = ("weight",)) -> InputRequest:
         return InputRequest(accepts, prompt, required, key, repetition, expected_g, proposed)
 
-    scale = proc.ctx.request_weight()
-    why = "no scale configured"
+    scale = proc.ctx.request_weight() if use_scale else None
+    why = "no scale configured" if use_scale else "typed weights (use_scale = false)"
     if scale is not None:
         deadline = proc.ctx.now_s + timeout_s
         proc._set_step(f"{what}: weighing (waiting for a stable reading)", deadline)

@@ -1,0 +1,197 @@
+"""``FertibenchApp``: the bench HMI, a pure client of the engine.
+
+The engine link is injected (``FertibenchApp(link)``): ``EngineLink`` for a real engine,
+a fake in tests. The app keeps a ``BenchState`` mirror fed by the link's messages and
+redraws the visible page from it (telemetry arrives at most ~10 times a second); all
+state lives in the engine. Pages are Textual modes switched with F1-F4 like the PLC's
+tabs; F10 is STOP from anywhere; Ctrl+Q closes (asking what to do with an active run);
+Ctrl+P opens the command palette with the same actions.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Coroutine
+from pathlib import Path
+from typing import Any, ClassVar
+
+from textual.app import App, ScreenStackError
+from textual.binding import Binding
+
+from app.engine.ipc import EngineError, EngineTimeout, EngineUnavailable
+from app.tui.commands import BenchCommands
+from app.tui.link import (
+    EngineConnectionLost,
+    EngineConnectionRestored,
+    EngineEvent,
+    Link,
+    TelemetryUpdated,
+)
+from app.tui.operations import Operations
+from app.tui.screens.auto import AutoScreen
+from app.tui.screens.base import BenchScreen
+from app.tui.screens.manual import ManualScreen
+from app.tui.screens.monitoring import MonitoringScreen
+from app.tui.screens.parameters import ParametersScreen
+from app.tui.state import BenchState
+
+log = logging.getLogger(__name__)
+
+PAGES = {"auto": "Auto", "manual": "Manual", "parameters": "Parameters",
+         "monitoring": "Monitoring"}
+
+
+class FertibenchApp(Operations, App[None]):
+    """The HMI. ``link``: the engine link (see :class:`app.tui.link.Link`)."""
+
+    CSS_PATH = Path(__file__).with_name("fertibench.tcss")  # absolute: subclasses elsewhere
+    TITLE = "fertibench"
+    MODES: ClassVar[dict[str, Any]] = {
+        "auto": AutoScreen,
+        "manual": ManualScreen,
+        "parameters": ParametersScreen,
+        "monitoring": MonitoringScreen,
+    }
+    DEFAULT_MODE = "auto"
+    COMMANDS = App.COMMANDS | {BenchCommands}
+    BINDINGS = [
+        Binding("f10", "stop_bench", "STOP", priority=True, show=False),
+        Binding("ctrl+q", "quit", "Quit", priority=True),
+        Binding("ctrl+t", "take_control", "Take control", show=False),
+    ]
+
+    def __init__(self, link: Link) -> None:
+        super().__init__()
+        self.link = link
+        self.state = BenchState()
+        self._ever_connected = False
+        self._last_draw_error: str | None = None
+
+    # -- lifecycle -----------------------------------------------------------------------
+
+    def on_mount(self) -> None:
+        self.link.start(self)
+
+    def on_unmount(self) -> None:
+        self.link.stop()
+
+    def refresh_screen(self) -> None:
+        """Redraw the visible page from the state (no-op under a dialog)."""
+        try:
+            screen = self.screen
+        except ScreenStackError:  # closing: the pages are already gone
+            return
+        if isinstance(screen, BenchScreen) and screen.ready:
+            try:
+                screen.show_state(self.state)
+            except Exception as exc:  # a drawing bug must not take the HMI (and STOP) down
+                log.exception("redrawing %s failed", type(screen).__name__)
+                message = f"{type(exc).__name__}: {exc}"
+                if message != self._last_draw_error:
+                    self._last_draw_error = message
+                    self.report_error(f"drawing the {screen.PAGE} page", message, code="UI")
+
+    def _params_changed(self) -> None:
+        for mode in PAGES:
+            for screen in self._screen_stacks.get(mode, []):
+                if isinstance(screen, BenchScreen) and screen.ready:
+                    screen.params_changed(self.state)
+
+    async def refresh_engine_info(self) -> None:
+        """Re-read status, parameters and the session (after (re)connecting)."""
+        try:
+            status = await self.link.call("status")
+            params = await self.link.call("get_params")
+            session = await self.link.call("session")
+        except (EngineError, EngineUnavailable, EngineTimeout) as exc:
+            log.warning("reading the engine's state failed: %s", exc)
+            return
+        self.state.apply_status(status)
+        self.state.params = params
+        self.state.apply_session(session)
+        self._params_changed()
+        self.refresh_screen()
+
+    async def refresh_params(self) -> None:
+        """Re-read the parameters (after ``params_changed``)."""
+        params = await self.command("get_params")
+        if params is not None:
+            self.state.params = params
+            self._params_changed()
+
+    # -- link messages -------------------------------------------------------------------
+
+    def on_telemetry_updated(self, message: TelemetryUpdated) -> None:
+        self.state.update_telemetry(message.data)  # every snapshot feeds the trends
+        if message.seq >= self.link.latest_seq:  # a newer one queued: latest wins, skip
+            self.refresh_screen()
+
+    def on_engine_event(self, message: EngineEvent) -> None:
+        name, data = message.name, message.data
+        self.state.apply_event(name, data)
+        if name == "alarm":
+            self.notify(f"{data.get('code', '?')}: {data.get('message', '')}", title="ALARM",
+                        severity="error" if data.get("severity") == "stop" else "warning",
+                        markup=False, timeout=8)
+        elif name == "params_changed":
+            self.run_flow(self.refresh_params(), "get_params")
+        elif name == "control_changed":
+            me = self.state.client_id
+            if me is not None and data.get("previous") == me and data.get("controller") != me:
+                self.notify(f"control taken over by {self.state.control_text}",
+                            severity="warning")
+        elif name == "comms_restored":
+            self.notify("device communication restored", title="ENGINE")
+        elif name == "run_ended":
+            self.notify(f"run {data.get('run_id')} ended: {data.get('status')}", title="Run")
+        elif name == "events_dropped":
+            self.notify(f"{data.get('count')} engine events were dropped (slow UI)",
+                        severity="warning")
+        self.refresh_screen()
+
+    def on_engine_connection_lost(self, message: EngineConnectionLost) -> None:
+        was_connected = self.state.connected
+        self.state.connected = False
+        self.state.client_id = None
+        self.state.controller = None
+        self.state.connection_note = ("LOST" if message.attempt == 0 else
+                                      f"LOST, retry {message.attempt} in "
+                                      f"{message.retry_in_s:g} s")
+        if was_connected or (message.attempt == 1 and not self._ever_connected):
+            text = f"connection to the engine lost: {message.reason}; retrying"
+            self.state.add_ui_alarm("ENGINE_LINK", text, severity="stop")
+            self.notify(text, title="ENGINE", severity="error", markup=False, timeout=8)
+        self.refresh_screen()
+
+    def on_engine_connection_restored(self, message: EngineConnectionRestored) -> None:
+        self.state.connected = True
+        self.state.connection_note = "ok"
+        if self._ever_connected:
+            self.notify("connection to the engine restored", title="ENGINE")
+        self._ever_connected = True
+        self.run_flow(self.refresh_engine_info(), "status")
+        self.refresh_screen()
+
+    # -- actions (keys and palette) ------------------------------------------------------
+
+    def action_stop_bench(self) -> None:
+        self.run_flow(self.stop_bench(), "STOP")
+
+    async def action_quit(self) -> None:
+        self.run_flow(self.quit_flow(), "quit")
+
+    def action_take_control(self) -> None:
+        self.run_flow(self.take_control(), "take_control")
+
+    def run_flow(self, coro: Coroutine[Any, Any, Any], what: str) -> None:
+        """Run an operation coroutine in a worker (the UI never waits on the engine); an
+        unexpected exception is logged and reported as a ``UI`` alarm, not a traceback."""
+
+        async def guarded() -> None:
+            try:
+                await coro
+            except Exception as exc:
+                log.exception("%s failed", what)
+                self.report_error(what, f"{type(exc).__name__}: {exc}", code="UI")
+
+        self.run_worker(guarded(), group="commands")

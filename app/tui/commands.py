@@ -1,0 +1,57 @@
+"""Command palette (Ctrl+P): every page and operation of the HMI, searchable by name."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from functools import partial
+from typing import TYPE_CHECKING, cast
+
+from textual.command import DiscoveryHit, Hit, Hits, Provider
+
+if TYPE_CHECKING:
+    from app.tui.app import FertibenchApp
+
+PRESETS_KG_H = (200, 150, 100, 50)
+
+
+class BenchCommands(Provider):
+    """The HMI's actions: pages (F1-F4), STOP (F10), runs, alarms, control."""
+
+    def _commands(self) -> Iterator[tuple[str, str, Callable[[], object]]]:
+        app = cast("FertibenchApp", self.app)
+        for mode, key, label in (("auto", "F1", "Auto"), ("manual", "F2", "Manual"),
+                                 ("parameters", "F3", "Parameters"),
+                                 ("monitoring", "F4", "Monitoring")):
+            yield (f"Page: {label} ({key})", f"show the {label} page",
+                   partial(app.switch_mode, mode))
+        yield ("STOP the bench (F10)", "set_mode stop: outputs to the safe state",
+               app.action_stop_bench)
+        for kg_h in PRESETS_KG_H:
+            yield (f"Manual preset {kg_h} kg/h", "start manual at a preset rate (checked first)",
+                   partial(_start_preset, app, kg_h))
+        yield ("Start auto (rate follows ground speed)", "set_mode auto with the wheel sensors",
+               lambda: app.run_flow(app.start_auto(), "auto"))
+        yield ("Rate bump +", "target rate + one machine.rate_step_pct step",
+               lambda: app.run_flow(app.bump_rate(+1), "bump_rate"))
+        yield ("Rate bump -", "target rate - one machine.rate_step_pct step",
+               lambda: app.run_flow(app.bump_rate(-1), "bump_rate"))
+        yield ("Acknowledge all alarms", "ack_alarm all",
+               lambda: app.run_flow(app.acknowledge_all(), "ack_alarm"))
+        yield ("Take control (Ctrl+T)", "control commands need it; offers to take over",
+               app.action_take_control)
+        yield ("Quit (Ctrl+Q)", "close the TUI; asks about an active run", app.action_quit)
+
+    async def discover(self) -> Hits:
+        for name, help_text, callback in self._commands():
+            yield DiscoveryHit(name, callback, help=help_text)
+
+    async def search(self, query: str) -> Hits:
+        matcher = self.matcher(query)
+        for name, help_text, callback in self._commands():
+            score = matcher.match(name)
+            if score > 0:
+                yield Hit(score, matcher.highlight(name), callback, help=help_text)
+
+
+def _start_preset(app: FertibenchApp, kg_h: int) -> None:
+    app.run_flow(app.start_manual("preset", kg_h, f"preset {kg_h} kg/h"), "set_mode")

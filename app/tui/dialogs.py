@@ -1,0 +1,219 @@
+"""Modal dialogs: confirm (with a list of lines, e.g. a parameter diff), quit, prompt,
+and the segment editor of the gain schedule. All are keyboard-first (Enter/Escape and a
+letter per button) and dismiss with their result."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from textual.app import ComposeResult
+from textual.binding import Binding
+from textual.containers import Horizontal, Vertical, VerticalScroll
+from textual.content import Content
+from textual.screen import ModalScreen
+from textual.validation import ValidationResult, Validator
+from textual.widgets import Button, Input, Label, Static
+
+from app.tui.widgets import PlainLabel
+from control.pid import PIDGains
+from control.schedule import GainSegment
+
+
+class ConfirmScreen(ModalScreen[bool]):
+    """Yes/no question; ``lines`` are shown under the question (one per line)."""
+
+    BINDINGS = [
+        Binding("y", "answer(True)", "Yes", show=False),
+        Binding("n,escape", "answer(False)", "No", show=False),
+    ]
+
+    def __init__(self, question: str, lines: Sequence[str] = (), *, yes: str = "Yes",
+                 no: str = "No") -> None:
+        super().__init__(classes="dialog")
+        self.question = question
+        self.lines = list(lines)
+        self.yes = yes
+        self.no = no
+
+    def compose(self) -> ComposeResult:
+        with Vertical(classes="dialog-box"):
+            yield PlainLabel(self.question, classes="dialog-title")
+            if self.lines:
+                with VerticalScroll(classes="dialog-lines"):
+                    yield Static("\n".join(self.lines), id="confirm-lines")
+            with Horizontal(classes="dialog-buttons"):
+                yield Button(Content(f"{self.yes} [y]"), id="yes", variant="warning")
+                yield Button(Content(f"{self.no} [n]"), id="no")
+
+    def on_mount(self) -> None:
+        self.query_one("#no", Button).focus()
+
+    def on_button_pressed(self, event: Button.Pressed) -> None:
+        event.stop()
+        self.dismiss(event.button.id == "yes")
+
+    def action_answer(self, value: bool) -> None:
+        self.dismiss(value)
+
+
+class QuitScreen(ModalScreen[str | None]):
+    """Closing while a run is active: ``"stop"`` the bench, ``"leave"`` it running, or
+    ``None`` to stay."""
+
+    BINDINGS = [
+        Binding("s", "choose('stop')", "Stop bench", show=False),
+        Binding("l", "choose('leave')", "Leave running", show=False),
+        Binding("escape,c", "choose(None)", "Cancel", show=False),
+    ]
+
+    def __init__(self, mode: str, run_id: Any) -> None:
+        super().__init__(classes="dialog")
+        self.mode = mode
+        self.run_id = run_id
+
+    def compose(self) -> ComposeResult:
+        with Vertical(classes="dialog-box"):
+            yield PlainLabel(f"Run {self.run_id} is active (mode {self.mode.upper()}).",
+                        classes="dialog-title")
+            yield Static("Stop the bench (safe state) before closing, or leave the engine "
+                         "running and reattach later with `fertibench attach`?")
+            with Horizontal(classes="dialog-buttons"):
+                yield Button(Content("Stop bench [s]"), id="stop", variant="error")
+                yield Button(Content("Leave running [l]"), id="leave", variant="warning")
+                yield Button(Content("Cancel [c]"), id="cancel")
+
+    def on_mount(self) -> None:
+        self.query_one("#cancel", Button).focus()
+
+    def on_button_pressed(self, event: Button.Pressed) -> None:
+        event.stop()
+        self.dismiss(None if event.button.id == "cancel" else event.button.id)
+
+    def action_choose(self, choice: str | None) -> None:
+        self.dismiss(choice)
+
+
+class PromptScreen(ModalScreen[str | None]):
+    """One line of text (e.g. a file path); ``None`` on Escape."""
+
+    BINDINGS = [Binding("escape", "cancel", "Cancel", show=False)]
+
+    def __init__(self, question: str, value: str = "", placeholder: str = "") -> None:
+        super().__init__(classes="dialog")
+        self.question = question
+        self.value = value
+        self.placeholder = placeholder
+
+    def compose(self) -> ComposeResult:
+        with Vertical(classes="dialog-box"):
+            yield PlainLabel(self.question, classes="dialog-title")
+            yield Input(self.value, placeholder=self.placeholder, id="prompt")
+            yield PlainLabel("Enter to accept, Escape to cancel", classes="hint")
+
+    def on_input_submitted(self, event: Input.Submitted) -> None:
+        event.stop()
+        self.dismiss(event.value.strip() or None)
+
+    def action_cancel(self) -> None:
+        self.dismiss(None)
+
+
+_SEGMENT_FIELDS = (
+    ("low", "Low", "{unit}"),
+    ("high", "High", "{unit}"),
+    ("kp", "Kp", "{kp}"),
+    ("ki_per_s", "Ki", "{ki}"),
+    ("kd_s", "Kd", "{kd}"),
+    ("reference_rpm", "Reference", "r/min (blank: none)"),
+)
+
+
+class _NonNegative(Validator):
+    def __init__(self, name: str, optional: bool = False) -> None:
+        super().__init__()
+        self.name = name
+        self.optional = optional
+
+    def validate(self, value: str) -> ValidationResult:
+        if self.optional and not value.strip():
+            return self.success()
+        try:
+            number = float(value)
+        except ValueError:
+            return self.failure(f"{self.name} must be a number, got {value!r}")
+        if not number >= 0.0 or number == float("inf"):
+            return self.failure(f"{self.name} must be a finite number >= 0, got {value!r}")
+        return self.success()
+
+
+class SegmentEditScreen(ModalScreen[dict[str, Any] | None]):
+    """Edit one schedule row (``low, high, kp, ki_per_s, kd_s, reference_rpm``).
+
+    ``units``: ``{unit, kp, ki, kd}`` texts for the labels. Returns the row, or ``None``.
+    The row is checked as a ``GainSegment`` (low < high, gains >= 0); contiguity with the
+    neighbours is checked with the whole table before Apply.
+    """
+
+    BINDINGS = [Binding("escape", "cancel", "Cancel", show=False)]
+
+    def __init__(self, index: int, row: dict[str, Any], units: dict[str, str]) -> None:
+        super().__init__(classes="dialog")
+        self.index = index
+        self.row = row
+        self.units = units
+
+    def compose(self) -> ComposeResult:
+        with Vertical(classes="dialog-box"):
+            yield PlainLabel(f"Segment {self.index + 1}", classes="dialog-title")
+            for key, label, unit in _SEGMENT_FIELDS:
+                value = self.row.get(key)
+                with Horizontal(classes="seg-row"):
+                    yield PlainLabel(f"{label} [{unit.format(**self.units)}]", classes="seg-label")
+                    yield Input("" if value is None else f"{value:g}", id=f"seg-{key}",
+                                validators=[_NonNegative(key, key == "reference_rpm")],
+                                classes="seg-input")
+            yield PlainLabel("", id="seg-error", classes="error")
+            with Horizontal(classes="dialog-buttons"):
+                yield Button(Content("OK"), id="ok", variant="primary")
+                yield Button(Content("Cancel"), id="cancel")
+
+    def _collect(self) -> dict[str, Any] | str:
+        row: dict[str, Any] = {}
+        for key, _label, _unit in _SEGMENT_FIELDS:
+            widget = self.query_one(f"#seg-{key}", Input)
+            result = widget.validate(widget.value)
+            if result is not None and not result.is_valid:
+                return result.failure_descriptions[0]
+            if widget.value.strip():
+                row[key] = float(widget.value)
+        try:
+            GainSegment(row["low"], row["high"],
+                        PIDGains(row["kp"], row.get("ki_per_s", 0.0), row.get("kd_s", 0.0)),
+                        row.get("reference_rpm"))
+        except KeyError as exc:
+            return f"{exc.args[0]} is required"
+        except ValueError as exc:
+            return str(exc)
+        return row
+
+    def _finish(self) -> None:
+        row = self._collect()
+        if isinstance(row, str):
+            self.query_one("#seg-error", Label).update(row)
+            return
+        self.dismiss(row)
+
+    def on_input_submitted(self, event: Input.Submitted) -> None:
+        event.stop()
+        self._finish()
+
+    def on_button_pressed(self, event: Button.Pressed) -> None:
+        event.stop()
+        if event.button.id == "ok":
+            self._finish()
+        else:
+            self.dismiss(None)
+
+    def action_cancel(self) -> None:
+        self.dismiss(None)

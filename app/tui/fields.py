@@ -1,0 +1,225 @@
+"""Parameter fields of the Parameters screen: labels, units, validation, diffs, schedules.
+
+Ranges are not repeated here: a typed value is checked by building the config section
+(``app.config.MachineSection`` ...) with it, so the TUI accepts exactly what a config
+file accepts and the message is the config's own, prefixed with the section, e.g.
+``machine.gate_mm must be within [1, 100] mm, got 200``. The engine checks again on
+``set_params`` and its reply is shown.
+
+A gain schedule (``fertibench tune --out`` TOML: ``key`` + ``[[segments]]`` rows with
+``low, high, kp, ki_per_s, kd_s, reference_rpm``) is read with ``tomllib`` and checked by
+``control.schedule.GainSchedule.from_dict``.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from textual.validation import ValidationResult, Validator
+
+from app.config import AlarmsSection, ControllerSection, MachineSection
+from control.schedule import GainSchedule
+
+SECTION_CLASSES: dict[str, type] = {
+    "machine": MachineSection,
+    "controller": ControllerSection,
+    "alarms": AlarmsSection,
+}
+
+#: Controllers per rig (``controller.kind``).
+CONTROLLER_KINDS = {
+    "granular": ("pid", "segmented"),
+    "liquid": ("pid", "bp-pid", "ba-bp-pid"),
+}
+
+#: Gain units per rig: error unit -> output unit (PIDGains are per second).
+GAIN_UNITS = {
+    "granular": ("V/(r/min)", "V/(r/min·s)", "V·s/(r/min)"),
+    "liquid": ("Hz/(m³/h)", "Hz/(m³/h·s)", "Hz·s/(m³/h)"),
+}
+
+
+@dataclass(frozen=True)
+class FieldSpec:
+    """A numeric parameter: ``section.key``, what the technician reads (``label``),
+    its ``unit`` ('' for ratios) and whether it is a whole number (``integer``)."""
+
+    section: str
+    key: str
+    label: str
+    unit: str = ""
+    integer: bool = False
+
+    @property
+    def path(self) -> str:
+        """Dotted name as the engine and the config file spell it."""
+        return f"{self.section}.{self.key}"
+
+    @property
+    def dom_id(self) -> str:
+        return f"f-{self.section}-{self.key}"
+
+    @property
+    def allowed(self) -> str:
+        """The allowed range as the config states it, e.g. ``[1, 100] mm``."""
+        message = check_value(self, math.nan) or ""
+        head, _, _ = message.partition(", got")
+        return head.split("must be within ", 1)[-1]
+
+
+MACHINE_FIELDS = (
+    FieldSpec("machine", "target_rate_kg_ha", "Target rate Q", "kg/ha"),
+    FieldSpec("machine", "width_per_motor_m", "Working width B / motor", "m"),
+    FieldSpec("machine", "gate_mm", "Gate width L", "mm"),
+    FieldSpec("machine", "motors", "Motor count N", integer=True),
+    FieldSpec("machine", "slip", "Slip factor k_v"),
+    FieldSpec("machine", "roller_diameter_m", "Roller diameter D", "m"),
+    FieldSpec("machine", "min_speed_kmh", "Auto stops below", "km/h"),
+    FieldSpec("machine", "rate_step_pct", "Rate bump step", "%"),
+)
+CONTROLLER_FIELDS = (
+    FieldSpec("controller", "sample_time_s", "Sample time Ts", "s"),
+    FieldSpec("controller", "kp", "PID Kp"),
+    FieldSpec("controller", "ki_per_s", "PID Ki"),
+    FieldSpec("controller", "kd_s", "PID Kd"),
+)
+ALARM_FIELDS = (
+    FieldSpec("alarms", "comms_fail_cycles", "Comms lost after", "cycles", integer=True),
+    FieldSpec("alarms", "stall_timeout_s", "Stall after", "s"),
+    FieldSpec("alarms", "wheel_disagree_pct", "Wheels disagree by", "%"),
+    FieldSpec("alarms", "off_rate_pct", "Off-rate band", "%"),
+    FieldSpec("alarms", "off_rate_time_s", "Off-rate for", "s"),
+    FieldSpec("alarms", "scale_unstable_s", "Scale unstable for", "s"),
+)
+ALL_FIELDS = MACHINE_FIELDS + CONTROLLER_FIELDS + ALARM_FIELDS
+
+
+def gain_unit(spec: FieldSpec, rig: str) -> str:
+    """The unit of a PID gain field on ``rig`` (``spec.unit`` for other fields)."""
+    index = {"kp": 0, "ki_per_s": 1, "kd_s": 2}.get(spec.key)
+    if spec.section != "controller" or index is None:
+        return spec.unit
+    return GAIN_UNITS.get(rig, GAIN_UNITS["granular"])[index]
+
+
+def check_value(spec: FieldSpec, value: float | int) -> str | None:
+    """``None`` if ``value`` is allowed for ``spec``, else the config's message."""
+    try:
+        SECTION_CLASSES[spec.section](**{spec.key: value})
+    except (ValueError, TypeError) as exc:
+        return f"{spec.section}.{exc}"
+    return None
+
+
+def parse_value(spec: FieldSpec, text: str) -> tuple[float | int | None, str | None]:
+    """``(value, None)`` for valid ``text``, else ``(None, message)`` naming the range."""
+    raw = text.strip()
+    try:
+        value: float | int = int(raw) if spec.integer else float(raw)
+    except ValueError:
+        kind = "a whole number" if spec.integer else "a number"
+        return None, f"{spec.path} must be {kind} within {spec.allowed}, got {raw!r}"
+    if not spec.integer and not math.isfinite(value):
+        return None, f"{spec.path} must be a finite number within {spec.allowed}, got {raw!r}"
+    message = check_value(spec, value)
+    return (None, message) if message else (value, None)
+
+
+class ParamValidator(Validator):
+    """Textual ``Input`` validator for one :class:`FieldSpec` (message = range + unit)."""
+
+    def __init__(self, spec: FieldSpec) -> None:
+        super().__init__()
+        self.spec = spec
+
+    def validate(self, value: str) -> ValidationResult:
+        _, message = parse_value(self.spec, value)
+        return self.failure(message, value) if message else self.success()
+
+
+def format_value(value: Any) -> str:
+    """A parameter value as the input field shows it."""
+    if isinstance(value, float):
+        return f"{value:g}" if abs(value) < 1e6 else repr(value)
+    return str(value)
+
+
+def diff_section(section: str, current: dict[str, Any],
+                 pending: dict[str, Any]) -> list[tuple[str, Any, Any]]:
+    """``(section.key, old, new)`` for every pending value that differs from the engine."""
+    changes = []
+    for key, new in pending.items():
+        old = current.get(key)
+        same = (old == new if not (isinstance(old, float) or isinstance(new, float))
+                else isinstance(old, int | float) and math.isclose(old, new, rel_tol=1e-12,
+                                                                    abs_tol=1e-12))
+        if not same:
+            changes.append((f"{section}.{key}", old, new))
+    return changes
+
+
+def schedule_rows(schedule: dict[str, Any]) -> list[dict[str, Any]]:
+    """The segment rows of a ``{key, segments}`` schedule, sorted by ``low``."""
+    rows = schedule.get("segments") if isinstance(schedule, dict) else None
+    if not isinstance(rows, list):
+        return []
+    return sorted((dict(r) for r in rows if isinstance(r, dict)), key=lambda r: r.get("low", 0))
+
+
+def check_schedule(schedule: dict[str, Any]) -> str | None:
+    """``None`` if ``schedule`` is a valid gain schedule, else why not."""
+    try:
+        GainSchedule.from_dict(schedule)
+    except (ValueError, TypeError) as exc:
+        return f"schedule: {exc}"
+    return None
+
+
+def load_schedule_file(path: str | Path) -> dict[str, Any]:
+    """Read a ``tune --out`` schedule TOML into ``{key, segments}``.
+
+    Raises ``ValueError`` with one line naming the file and the problem.
+    """
+    p = Path(path).expanduser()
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ValueError(f"cannot read {p}: {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{p} is not valid TOML: {exc}") from None
+    try:
+        schedule = GainSchedule.from_dict(data)
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"{p}: {exc}") from None
+    return schedule.to_dict()
+
+
+def same_schedule(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """True if two ``{key, segments}`` schedules hold the same table."""
+    try:
+        return GainSchedule.from_dict(a) == GainSchedule.from_dict(b)
+    except (ValueError, TypeError):
+        return False
+
+
+def describe_schedule_change(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    """Lines for the Apply confirmation: one per changed or new segment row."""
+    unit = {"voltage_v": "V", "speed_rpm": "r/min"}.get(str(new.get("key")), "")
+    old_rows, new_rows = schedule_rows(old), schedule_rows(new)
+    lines = []
+    if old.get("key") != new.get("key"):
+        lines.append(f"schedule.key: {old.get('key')} → {new.get('key')}")
+    for i, row in enumerate(new_rows):
+        before = old_rows[i] if i < len(old_rows) else None
+        if before == row:
+            continue
+        text = (f"[{row.get('low'):g}, {row.get('high'):g}] {unit}: kp {row.get('kp', 0):g}, "
+                f"ki {row.get('ki_per_s', 0):g}/s, kd {row.get('kd_s', 0):g} s")
+        lines.append(f"schedule segment {i + 1}: {text}")
+    if len(old_rows) > len(new_rows):
+        lines.append(f"schedule: {len(old_rows) - len(new_rows)} segment(s) removed")
+    return lines

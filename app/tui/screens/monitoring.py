@@ -1,0 +1,100 @@
+"""F4 Monitoring page: live values, trends, alarms and device states.
+
+Values: ground speed [km/h], target and actual flow [g/min per motor], shaft speed and its
+error [r/min], control voltage [V], loop lateness p50/p99/max [ms] and overruns (liquid
+rig: flows [m³/h] and VFD frequency [Hz]). Trends over the last 60 s of the engine clock:
+target (dashed) vs actual flow, and the drive output. The alarm list acknowledges the
+highlighted alarm (a) or all (A); the last line is the state of every device.
+"""
+
+from __future__ import annotations
+
+from textual.app import ComposeResult
+from textual.binding import Binding
+from textual.containers import Horizontal, Vertical
+from textual.widgets import Static
+
+from app.tui.plot import Series, TrendPlot
+from app.tui.screens.base import BenchScreen
+from app.tui.state import TREND_WINDOW_S, BenchState, fmt
+from app.tui.widgets import AlarmTable, PlainLabel, Readings, device_text
+
+
+def value_rows(state: BenchState) -> list[tuple[str, str]]:
+    """The numeric panel, per rig."""
+    t = state.telemetry
+    late = t.get("lateness_ms") if isinstance(t.get("lateness_ms"), dict) else {}
+    lateness = (f"{fmt(late.get('p50'), '.1f')}/{fmt(late.get('p99'), '.1f')}/"
+                f"{fmt(late.get('max'), '.0f')} ms")
+    if state.rig == "liquid":
+        rows = [("Target flow", fmt(t.get("target_flow_m3_h"), ".3f", "m³/h")),
+                ("Actual flow", fmt(t.get("flow_m3_h"), ".3f", "m³/h")),
+                ("Flow error", fmt(t.get("error_m3_h"), "+.3f", "m³/h")),
+                ("VFD frequency", fmt(t.get("frequency_hz"), ".1f", "Hz"))]
+    else:
+        rows = [("Ground speed", fmt(t.get("speed_kmh"), ".2f", "km/h")),
+                ("Target flow", fmt(t.get("target_flow_g_min"), ".1f", "g/min")),
+                ("Actual flow", fmt(t.get("flow_g_min"), ".1f", "g/min")),
+                ("Shaft speed", fmt(t.get("shaft_speed_rpm"), ".1f", "r/min")),
+                ("Speed error", fmt(t.get("error_rpm"), "+.2f", "r/min")),
+                ("Control voltage", fmt(t.get("voltage_v"), ".2f", "V"))]
+    rows += [("Lateness p50/99/max", lateness),
+             ("Overruns", fmt(t.get("overruns"), "d")),
+             ("Engine clock", fmt(t.get("t_s"), ".1f", "s"))]
+    return rows
+
+
+class MonitoringScreen(BenchScreen):
+    """F4: monitoring (see module doc)."""
+
+    PAGE = "monitoring"
+    BINDINGS = [
+        Binding("a", "ack", "Ack"),
+        Binding("A", "ack_all", "Ack all", show=False),
+    ]
+
+    def compose_body(self) -> ComposeResult:
+        with Vertical(classes="page"):
+            with Horizontal(id="monitor-top"):
+                yield Readings(19, id="monitor-values", classes="panel")
+                with Vertical(id="monitor-plots"):
+                    yield TrendPlot(window_s=TREND_WINDOW_S, id="flow-plot")
+                    yield TrendPlot(window_s=TREND_WINDOW_S, y_range=(0.0, 5.0),
+                                    id="drive-plot")
+            yield PlainLabel("", id="monitor-run", classes="hint")
+            yield AlarmTable(id="alarm-table")
+            yield Static("", id="devices")
+
+    def show_body(self, state: BenchState) -> None:
+        self.query_one("#monitor-values", Readings).show(value_rows(state))
+        times, target, actual, drive = state.trend()
+        flow_plot = self.query_one("#flow-plot", TrendPlot)
+        drive_plot = self.query_one("#drive-plot", TrendPlot)
+        if state.rig == "liquid":
+            flow_plot.unit, drive_plot.unit = "m³/h", "Hz"
+            drive_plot.y_range = (0.0, 400.0)
+            drive_label = "VFD"
+        else:
+            flow_plot.unit, drive_plot.unit = "g/min", "V"
+            max_v = state.param("calibration", "max_voltage_v", 5.0)
+            drive_plot.y_range = (0.0, float(max_v or 5.0))
+            drive_label = "voltage"
+        flow_plot.set_data(times, [Series(target, "target", "yellow", dashed=True),
+                                   Series(actual, "actual", "bold cyan")])
+        drive_plot.set_data(times, [Series(drive, drive_label, "magenta")])
+        run_id = state.get("run_id")
+        self.query_one("#monitor-run", PlainLabel).update(
+            f"run {run_id if run_id is not None else '— (stopped)'} · alarms: a acknowledges "
+            "the highlighted row, A all")
+        self.query_one(AlarmTable).show(state)
+        self.query_one("#devices", Static).update(device_text(state))
+
+    def action_ack(self) -> None:
+        key = self.query_one(AlarmTable).selected_key
+        if key is None:
+            self.bench.notify("no alarm to acknowledge")
+            return
+        self.bench.run_flow(self.bench.acknowledge(key), "ack_alarm")
+
+    def action_ack_all(self) -> None:
+        self.bench.run_flow(self.bench.acknowledge_all(), "ack_alarm")

@@ -1,0 +1,155 @@
+"""Unit tests of the TUI's pure parts: field validation, schedule files, the braille
+plot, the state mirror and the status line (frozen telemetry dicts, no app)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from app._toml import dumps
+from app.tui.fields import (
+    ALL_FIELDS,
+    MACHINE_FIELDS,
+    ParamValidator,
+    check_schedule,
+    describe_schedule_change,
+    diff_section,
+    load_schedule_file,
+    parse_value,
+)
+from app.tui.plot import Series, nice_range, render_plot
+from app.tui.state import TREND_WINDOW_S, BenchState, fmt
+from app.tui.widgets import short_run_id, status_text
+from control.schedule import PAPER_TABLE2
+from tests.app.tui.fakes import frozen_telemetry
+
+GATE = next(f for f in MACHINE_FIELDS if f.key == "gate_mm")
+MOTORS = next(f for f in MACHINE_FIELDS if f.key == "motors")
+
+
+def test_every_field_states_its_range_from_the_config():
+    for spec in ALL_FIELDS:
+        assert spec.allowed.startswith("["), spec.path
+    assert GATE.allowed == "[1, 100] mm"
+
+
+@pytest.mark.parametrize(("spec", "text", "value", "message"), [
+    (GATE, "12", 12.0, None),
+    (GATE, " 12.5 ", 12.5, None),
+    (GATE, "200", None, "machine.gate_mm must be within [1, 100] mm, got 200.0"),
+    (GATE, "abc", None, "machine.gate_mm must be a number within [1, 100] mm, got 'abc'"),
+    (GATE, "nan", None, "machine.gate_mm must be a finite number within [1, 100] mm"),
+    (MOTORS, "2.5", None, "machine.motors must be a whole number within [1, 16], got '2.5'"),
+    (MOTORS, "3", 3, None),
+])
+def test_parse_value_accepts_the_range_and_names_it_when_not(spec, text, value, message):
+    got, error = parse_value(spec, text)
+    assert got == value
+    if message is None:
+        assert error is None
+    else:
+        assert error.startswith(message)
+        result = ParamValidator(spec).validate(text)
+        assert not result.is_valid and result.failure_descriptions[0] == error
+
+
+def test_diff_section_ignores_float_noise_and_lists_real_changes():
+    assert diff_section("machine", {"gate_mm": 10.0, "motors": 2},
+                        {"gate_mm": 10.0 + 1e-15, "motors": 2}) == []
+    assert diff_section("machine", {"gate_mm": 10.0}, {"gate_mm": 12.0}) == [
+        ("machine.gate_mm", 10.0, 12.0)]
+
+
+def test_schedule_file_from_tune_out_loads_and_bad_ones_name_the_problem(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text(dumps(PAPER_TABLE2.to_dict(), header="tune --out"))
+    assert load_schedule_file(path) == PAPER_TABLE2.to_dict()
+    gap = {"key": "voltage_v", "segments": [{"low": 1.5, "high": 2.0, "kp": 1.0},
+                                            {"low": 2.5, "high": 5.0, "kp": 1.0}]}
+    assert "gap between 2 and 2.5 V" in check_schedule(gap)
+    path.write_text("segments = 3\n")
+    with pytest.raises(ValueError, match="segments must be a non-empty list"):
+        load_schedule_file(path)
+    with pytest.raises(ValueError, match="cannot read"):
+        load_schedule_file(tmp_path / "missing.toml")
+    path.write_text("key = \n")
+    with pytest.raises(ValueError, match="not valid TOML"):
+        load_schedule_file(path)
+
+
+def test_schedule_change_lines_name_the_changed_rows():
+    old = PAPER_TABLE2.to_dict()
+    new = {"key": "voltage_v", "segments": [dict(r) for r in old["segments"]]}
+    new["segments"][0]["kp"] = 0.5
+    lines = describe_schedule_change(old, new)
+    assert lines == ["schedule segment 1: [1.5, 2] V: kp 0.5, ki 0.93/s, kd 0.1 s"]
+
+
+def test_plot_has_the_requested_size_axis_labels_and_legend():
+    times = [float(t) for t in range(61)]
+    target = [100.0] * 61
+    actual = [100.0 * (1 - math.exp(-t / 5)) for t in times]
+    text = render_plot(times, [Series(target, "target", "yellow", dashed=True),
+                               Series(actual, "actual", "cyan")], 40, 7, 60.0, unit="g/min")
+    lines = text.plain.split("\n")
+    assert len(lines) == 7 and all(len(line) == 40 for line in lines)
+    assert lines[0].startswith("   108│") and lines[5].startswith("     0│")
+    assert "┄target" in lines[-1] and "━actual" in lines[-1] and "now" in lines[-1]
+    assert any(0x2800 < ord(c) <= 0x28FF for c in lines[0])  # the target line is drawn
+
+
+def test_plot_without_data_and_flat_data_keep_a_range():
+    assert nice_range(5.0, 5.0) == (4.0, 6.0)
+    assert nice_range(0.0, 10.0) == (0.0, 10.8)
+    text = render_plot([], [Series([], "v", "red")], 20, 4, 60.0)
+    assert len(text.plain.split("\n")) == 4
+
+
+def test_state_keeps_60_s_of_history_and_restarts_with_the_engine_clock():
+    state = BenchState()
+    frames = frozen_telemetry(frames=200)  # 100 s at 0.5 s
+    for frame in frames:
+        state.update_telemetry(frame)
+    t, target, actual, drive = state.trend()
+    assert t[-1] - t[0] <= TREND_WINDOW_S and len(t) == 121
+    assert target[-1] == frames[-1]["target_flow_g_min"] and len(drive) == len(actual)
+    state.update_telemetry({**frames[0], "t_s": 1.0})
+    assert len(state.history) == 1  # a restarted engine: the old trend is dropped
+
+
+def test_state_alarm_events_acknowledgement_and_ui_entries():
+    state = BenchState()
+    state.apply_status({"alarms": [{"id": 1, "code": "STALL", "message": "no pulse",
+                                    "severity": "stop", "acknowledged": False}]})
+    state.apply_event("alarm", {"id": 2, "code": "OFF_RATE", "message": "12 % low",
+                                "severity": "warning", "acknowledged": False})
+    assert [a.code for a in state.sorted_alarms()] == ["OFF_RATE", "STALL"]
+    state.apply_event("alarm_acknowledged", {"id": 2})
+    assert [a.code for a in state.sorted_alarms()] == ["STALL", "OFF_RATE"]
+    ui = state.add_ui_alarm("REFUSED", "set_mode: nope")
+    assert ui.key == "ui:1" and state.alarms_active == 1  # UI entries are not engine alarms
+    state.apply_event("mode_changed", {"mode": "manual", "run_id": "manual-x"})
+    assert state.mode == "manual" and state.running and state.get("run_id") == "manual-x"
+
+
+def test_status_line_fits_80_columns_and_reads_without_colour():
+    state = BenchState(connected=True, client_id=3, controller=12)
+    frame = frozen_telemetry(frames=1)[0]
+    state.update_telemetry({**frame, "mode": "procedure", "alarms_active": 12,
+                            "run_id": "procedure-20261212-081500-ab12"})
+    state.status = {"simulated": True}
+    text = status_text(state, 80).plain
+    assert len(text) <= 80
+    for word in ("PROCEDURE", "ALARMS 12", "run 081500-ab12", "ctl #12"):
+        assert word in text
+    state.connected = False
+    state.connection_note = "LOST, retry 3 in 1 s"
+    assert "eng LOST, retry 3 in 1 s" in status_text(state, 80).plain
+
+
+def test_short_run_id_and_fmt():
+    assert short_run_id("manual-20261212-081500-ab12") == "081500-ab12"
+    assert short_run_id(12) == "12" and short_run_id(None) == "—"
+    assert fmt(None) == "—" and fmt(float("nan")) == "—" and fmt(True) == "—"
+    assert fmt(3.14159, ".2f", "V") == "3.14 V"
