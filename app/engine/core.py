@@ -38,7 +38,9 @@ from app.config import Config
 from app.engine.alarms import AlarmManager
 from app.engine.clock import Clock, SteppedClock
 from app.engine.records import RunBook
-from app.engine.rigs import CommandRefused, GranularRig, GranularTarget, LiquidRig
+from app.engine.rig_liquid import LiquidRig
+from app.engine.rigs import CommandRefused, GranularRig, GranularTarget
+from app.engine.safety import check_granular_safety
 from app.engine.scheduler import Scheduler
 from devices.errors import DeviceError
 from devices.factory import DeviceSet
@@ -268,10 +270,10 @@ class Engine:
         if self.fail_cycles >= self.cfg.alarms.comms_fail_cycles:
             if self.comms_ok:
                 self.comms_ok = False
+                self._to_stop("failed")  # stop first: whoever sees the alarm sees it stopped
                 self.alarms.raise_alarm(
                     "COMMS_LOST", f"no device answer for {self.fail_cycles} cycles: "
                     f"{self.last_error}", self.now_s)
-                self._to_stop("failed")
             else:
                 try:  # as soon as the link allows: safe state again
                     self.rig.safe()
@@ -279,63 +281,7 @@ class Engine:
                     pass
 
     def _safety_checks(self) -> None:
-        if not isinstance(self.rig, GranularRig):
-            return
-        s, a, now = self.rig.state, self.cfg.alarms, self.now_s
-        if s.plc_watchdog and self.driving:
-            self.alarms.raise_alarm("DEVICE_ERROR", "PLC heartbeat watchdog tripped: the "
-                                    "PLC forced 0 V", now)
-            self._to_stop("failed")
-            return
-        stop_v = self.rig.calibration.stop_voltage_v
-        # Near the stop threshold the motor may rightly not turn (the n(Vc) stop search
-        # probes exactly there): stall is judged only clearly above it.
-        motor_on = self.driving and s.voltage_v > stop_v + 0.5
-        if not motor_on:
-            self._motor_on_since = None
-        else:
-            if self._motor_on_since is None:
-                self._motor_on_since = now  # a (re)start: the first edge takes a while
-            expected = (60.0 / (4 * max(s.target_speed_rpm, 1.0)))
-            limit = max(a.stall_timeout_s, 3 * expected + 1.0)
-            since = s.seconds_since_edge if s.seconds_since_edge is not None else 1e9
-            no_edge = min(since, now - self._motor_on_since)
-            if no_edge > limit:
-                self.alarms.raise_alarm("STALL", f"motor commanded {s.voltage_v:.2f} V but no "
-                                        f"shaft pulse for {no_edge:.1f} s (stall or empty "
-                                        "hopper)", now)
-                self._to_stop("failed")
-                return
-        g = s
-        if max(g.speed_1_kmh, g.speed_2_kmh) > 0.5:
-            hi = max(g.speed_1_kmh, g.speed_2_kmh)
-            pct = abs(g.speed_1_kmh - g.speed_2_kmh) / hi * 100
-            if pct > a.wheel_disagree_pct:
-                self._disagree_since = self._disagree_since or now
-                if now - self._disagree_since > 2.0:
-                    self.alarms.raise_alarm("WHEEL_DISAGREE", f"wheel sensors disagree by "
-                                            f"{pct:.0f} % ({g.speed_1_kmh:.2f} vs "
-                                            f"{g.speed_2_kmh:.2f} km/h)", now)
-            else:
-                self._disagree_since = None
-        if s.target_limited and self.driving:
-            self.alarms.raise_alarm("TARGET_LIMITED", s.target_limited, now)
-        if abs(s.target_flow_g_min - self._last_target_flow) > 0.01 * max(
-                self._last_target_flow, 1.0):
-            self._target_since_s = now  # a new target: give the loop time to get there
-        self._last_target_flow = s.target_flow_g_min
-        # In a procedure the procedure itself judges steadiness (and flags the point).
-        if self.driving and self.mode != "procedure" and s.target_flow_g_min > 0 and \
-                now - self._target_since_s > 3.0:
-            err = abs(s.flow_g_min - s.target_flow_g_min) / s.target_flow_g_min * 100
-            if err > a.off_rate_pct:
-                self._off_rate_since = self._off_rate_since or now
-                if now - self._off_rate_since > a.off_rate_time_s:
-                    self.alarms.raise_alarm("OFF_RATE", f"flow {s.flow_g_min:.0f} g/min is "
-                                            f"{err:.0f} % off the target "
-                                            f"{s.target_flow_g_min:.0f} g/min", now)
-            else:
-                self._off_rate_since = None
+        check_granular_safety(self)
 
     # records and telemetry ----------------------------------------------------------
     def _row(self, timing: Any, ok: bool) -> dict[str, Any]:

@@ -35,7 +35,8 @@ from app.engine.procedures.calibration_save import (
     apply_coefficients,
 )
 from app.engine.records import RunBook
-from app.engine.rigs import GranularRig, LiquidRig
+from app.engine.rig_liquid import LiquidRig
+from app.engine.rigs import GranularRig
 from app.engine.store import Store
 from control.calibration import Calibration, DischargeFit, SpeedFit
 from control.schedule import PAPER_TABLE2, GainSchedule

@@ -1,0 +1,126 @@
+"""The liquid rig's per-cycle I/O and control: flowmeter in, VFD frequency out.
+
+Same contract as :class:`app.engine.rigs.GranularRig` (read / compute / write / safe /
+telemetry); targets are a flow [m^3/h] below the pump limit or a direct frequency.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from app.config import Config
+from app.engine.rigs import CommandRefused
+from control.bppid import BPPIDController, random_weights
+from control.calibration import Calibration
+from control.cohen_coon import cohen_coon_for
+from control.pid import IncrementalPID
+from control.plants import LiquidLine
+from control.schedule import GainSchedule
+from devices.factory import DeviceSet
+
+
+@dataclass
+class LiquidState:
+    flow_m3_h: float = 0.0
+    target_flow_m3_h: float = 0.0
+    frequency_hz: float = 0.0
+    command_m3_h: float = 0.0
+
+
+class LiquidRig:
+    """Flowmeter + VFD-driven hose pump; PID (Cohen-Coon from L9), BP-PID or BA-BP-PID.
+
+    Controller decisions: ``pid`` uses the Cohen-Coon gains from the formula (the
+    printed ones are unstable, DOMAIN §2) as an incremental PID; ``bp-pid`` starts from
+    random weights drawn with the simulator seed; ``ba-bp-pid`` from the weights the bat
+    algorithm finds for this seed at start-up (a few seconds at paper scale).
+    """
+
+    rig = "liquid"
+
+    def __init__(self, cfg: Config, devices: DeviceSet) -> None:
+        assert devices.flowmeter is not None and devices.vfd is not None
+        self.cfg = cfg
+        self.flowmeter = devices.flowmeter
+        self.vfd = devices.vfd
+        self.line = LiquidLine()
+        self.max_hz = devices.vfd.settings.max_frequency_hz
+        self.target_kind = "none"
+        self.target_value = 0.0
+        self.state = LiquidState()
+        self._running = False
+        self.controller = self._make_controller()
+
+    def _make_controller(self) -> Any:
+        c, ts = self.cfg.controller, self.cfg.controller.sample_time_s
+        limits = (0.0, self.line.pump_max_m3_h)
+        if c.kind == "pid":
+            kp, ki, kd = cohen_coon_for(self.line).gains.to_per_sample(ts)
+            return IncrementalPID(kp, ki, kd, output_limits=limits)
+        if c.kind == "bp-pid":
+            weights = random_weights(np.random.default_rng(self.cfg.simulator.seed))
+            return BPPIDController(weights, sample_time_s=ts, output_limits=limits)
+        if c.kind == "ba-bp-pid":
+            from control.bat import tune_ba_bp_pid
+
+            result = tune_ba_bp_pid(self.cfg.simulator.seed, sample_time_s=ts)
+            return BPPIDController(result.weights, sample_time_s=ts, output_limits=limits)
+        raise CommandRefused(f"controller.kind: {c.kind!r} runs on the granular rig only; "
+                             "the liquid rig takes 'pid', 'bp-pid' or 'ba-bp-pid'")
+
+    def reconfigure(self, cfg: Config, calibration: Calibration,
+                    schedule: GainSchedule | None) -> None:
+        self.cfg = cfg
+        self.controller = self._make_controller()
+
+    def set_target(self, kind: str, value: float) -> None:
+        if kind == "flow_m3_h":
+            hi = self.line.pump_max_m3_h
+            if not 0.0 < value < hi:
+                raise CommandRefused(f"flow_m3_h must be within (0, {hi:g}) m^3/h (pump "
+                                     f"limit), got {value:g}")
+        elif kind == "frequency_hz":
+            if not 0.0 <= value <= self.max_hz:
+                raise CommandRefused(f"frequency_hz must be within [0, {self.max_hz:g}] Hz, "
+                                     f"got {value:g}")
+        else:
+            raise CommandRefused(f"unknown target kind {kind!r}")
+        self.target_kind, self.target_value = kind, value
+
+    def read(self) -> None:
+        self.state.flow_m3_h = self.flowmeter.read_flow_m3_h()
+
+    def compute(self, dt_s: float) -> float:
+        """Pump command as a frequency [Hz]."""
+        s = self.state
+        if self.target_kind == "frequency_hz":
+            s.target_flow_m3_h = 0.0
+            return self.target_value
+        s.target_flow_m3_h = self.target_value
+        u = self.controller.update(self.target_value, s.flow_m3_h)
+        s.command_m3_h = u
+        return u / self.line.pump_max_m3_h * self.max_hz
+
+    def write(self, frequency_hz: float, driving: bool) -> None:
+        if driving:
+            self.vfd.set_frequency_hz(min(max(frequency_hz, 0.0), self.max_hz))
+            if not self._running:
+                self.vfd.run()
+                self._running = True
+            self.state.frequency_hz = frequency_hz
+        elif self._running or self.state.frequency_hz:
+            self.safe()
+
+    def safe(self) -> None:
+        self._running = False
+        self.state.frequency_hz = 0.0
+        self.vfd.stop()
+        self.vfd.set_frequency_hz(0.0)
+
+    def telemetry(self) -> dict[str, Any]:
+        s = self.state
+        return {"target_flow_m3_h": s.target_flow_m3_h, "flow_m3_h": s.flow_m3_h,
+                "frequency_hz": s.frequency_hz, "error_m3_h": s.target_flow_m3_h - s.flow_m3_h}

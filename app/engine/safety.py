@@ -1,0 +1,101 @@
+"""Per-cycle safety checks of the granular rig (see app.engine.core for the policy).
+
+* the PLC's own heartbeat watchdog tripped while driving -> DEVICE_ERROR, stop;
+* stall: voltage clearly above the stop threshold (> stop + 0.5 V; near the threshold
+  the motor may rightly not turn, and the n(Vc) stop search probes exactly there) but no
+  shaft edge for ``max(stall_timeout_s, 3 expected edge periods + 1 s)`` since the
+  motor's (re)start or its last edge -> STALL, stop;
+* warnings: the wheel sensors disagree by more than ``wheel_disagree_pct`` for 2 s; an
+  auto target held at a calibration limit; the flow off its target by more than
+  ``off_rate_pct`` for ``off_rate_time_s`` (not in procedures, which judge steadiness
+  themselves), timed from the last target change.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from app.engine.rigs import GranularRig
+
+if TYPE_CHECKING:
+    from app.engine.core import Engine
+
+
+def check_granular_safety(engine: Engine) -> None:
+    """Run the checks for this cycle; raises alarms and stops the engine as needed."""
+    if not isinstance(engine.rig, GranularRig):
+        return
+    s, a, now = engine.rig.state, engine.cfg.alarms, engine.now_s
+    if s.plc_watchdog and engine.driving:
+        # Stop first, then tell: a client that sees the alarm sees the engine stopped.
+        engine._to_stop("failed")
+        engine.alarms.raise_alarm(
+            "DEVICE_ERROR", "PLC heartbeat watchdog tripped: the PLC forced 0 V", now
+        )
+        return
+    stop_v = engine.rig.calibration.stop_voltage_v
+    # Near the stop threshold the motor may rightly not turn (the n(Vc) stop search
+    # probes exactly there): stall is judged only clearly above it.
+    motor_on = engine.driving and s.voltage_v > stop_v + 0.5
+    if not motor_on:
+        engine._motor_on_since = None
+    else:
+        if engine._motor_on_since is None:
+            engine._motor_on_since = now  # a (re)start: the first edge takes a while
+        expected = 60.0 / (4 * max(s.target_speed_rpm, 1.0))
+        limit = max(a.stall_timeout_s, 3 * expected + 1.0)
+        since = s.seconds_since_edge if s.seconds_since_edge is not None else 1e9
+        no_edge = min(since, now - engine._motor_on_since)
+        if no_edge > limit:
+            engine._to_stop("failed")
+            engine.alarms.raise_alarm(
+                "STALL",
+                f"motor commanded {s.voltage_v:.2f} V but no "
+                f"shaft pulse for {no_edge:.1f} s (stall or empty "
+                "hopper)",
+                now,
+            )
+            return
+    g = s
+    if max(g.speed_1_kmh, g.speed_2_kmh) > 0.5:
+        hi = max(g.speed_1_kmh, g.speed_2_kmh)
+        pct = abs(g.speed_1_kmh - g.speed_2_kmh) / hi * 100
+        if pct > a.wheel_disagree_pct:
+            engine._disagree_since = engine._disagree_since or now
+            if now - engine._disagree_since > 2.0:
+                engine.alarms.raise_alarm(
+                    "WHEEL_DISAGREE",
+                    f"wheel sensors disagree by "
+                    f"{pct:.0f} % ({g.speed_1_kmh:.2f} vs "
+                    f"{g.speed_2_kmh:.2f} km/h)",
+                    now,
+                )
+        else:
+            engine._disagree_since = None
+    if s.target_limited and engine.driving:
+        engine.alarms.raise_alarm("TARGET_LIMITED", s.target_limited, now)
+    if abs(s.target_flow_g_min - engine._last_target_flow) > 0.01 * max(
+        engine._last_target_flow, 1.0
+    ):
+        engine._target_since_s = now  # a new target: give the loop time to get there
+    engine._last_target_flow = s.target_flow_g_min
+    # In a procedure the procedure itself judges steadiness (and flags the point).
+    if (
+        engine.driving
+        and engine.mode != "procedure"
+        and s.target_flow_g_min > 0
+        and now - engine._target_since_s > 3.0
+    ):
+        err = abs(s.flow_g_min - s.target_flow_g_min) / s.target_flow_g_min * 100
+        if err > a.off_rate_pct:
+            engine._off_rate_since = engine._off_rate_since or now
+            if now - engine._off_rate_since > a.off_rate_time_s:
+                engine.alarms.raise_alarm(
+                    "OFF_RATE",
+                    f"flow {s.flow_g_min:.0f} g/min is "
+                    f"{err:.0f} % off the target "
+                    f"{s.target_flow_g_min:.0f} g/min",
+                    now,
+                )
+        else:
+            engine._off_rate_since = None
