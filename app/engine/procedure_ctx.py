@@ -63,6 +63,7 @@ class EngineProcedureContext:
         self.engine = engine
         self._executor: ThreadPoolExecutor | None = None
         self._pending: _WeightRequest | None = None
+        self._unstable_since: float | None = None
         self.log_records: list[str] = []
 
     # helpers -------------------------------------------------------------------------
@@ -186,6 +187,7 @@ class EngineProcedureContext:
             return None
         if self._pending is not None and not self._pending.done:
             return self._pending
+        self._watch_stability(self._pending)
         if isinstance(self.engine.clock, SteppedClock):
             # As fast as possible: engine time waits for nothing, so a serial exchange
             # of tens of ms would last hundreds of engine seconds and the procedure's
@@ -202,6 +204,22 @@ class EngineProcedureContext:
 
         self._pending = _WeightRequest(self._executor.submit(scale.read))
         return self._pending
+
+    def _watch_stability(self, done: _WeightRequest | None) -> None:
+        """SCALE_UNSTABLE when the readings stay unstable for ``alarms.scale_unstable_s``."""
+        if done is None:
+            return
+        reading = done.result
+        now = self.engine.now_s
+        if reading is None or reading.stable:
+            self._unstable_since = None
+            return
+        if self._unstable_since is None:
+            self._unstable_since = now
+        elif now - self._unstable_since > self.engine.cfg.alarms.scale_unstable_s:
+            self.engine.alarms.raise_alarm(
+                "SCALE_UNSTABLE", f"scale unstable for {now - self._unstable_since:.0f} s "
+                f"(last {reading.mass_g:.2f} g): check for draught or contact", now)
 
     def activate_calibration(self, version: int) -> None:
         e = self.engine

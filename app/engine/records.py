@@ -115,7 +115,7 @@ class RunBook:
                                   calibration_version=self.calibration_version,
                                   seed=self.cfg.simulator.seed if b.simulated else None,
                                   operator=b.operator or None, material=b.material or None,
-                                  meta={"gate_mm": self.cfg.machine.gate_mm,
+                                  meta={"bench": b.name, "gate_mm": self.cfg.machine.gate_mm,
                                         "software_version": __version__,
                                         "calibration_versions": self.calibration_versions,
                                         **meta}, log_path=str(path))

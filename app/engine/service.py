@@ -80,6 +80,17 @@ def active_calibration(cfg: Config, store: Store) -> tuple[Calibration, dict[str
     return dataclasses.replace(cal, version=str(newest)), versions
 
 
+def mark_interrupted(store: Store, bench: str) -> list[str]:
+    """Runs of this bench still ``running`` belong to an engine that died (we hold the
+    bench's lock now): mark them ``interrupted``, so a procedure run can be resumed."""
+    stale = [r.id for r in store.runs(limit=1000)
+             if r.status == "running" and r.meta.get("bench", bench) == bench]
+    for run_id in stale:
+        store.end_run(run_id, "interrupted")
+        log.warning("run %s was left running by a dead engine: marked interrupted", run_id)
+    return stale
+
+
 def load_schedule(path: str) -> GainSchedule:
     """A schedule TOML written by ``fertibench tune --out`` (empty path: G Table 2)."""
     if not path:
@@ -116,6 +127,7 @@ class EngineService:
         try:
             self.store = Store(store_path(self.data_dir))
             self._parts.append(self.store)
+            mark_interrupted(self.store, cfg.bench.name)
             calibration, versions = active_calibration(cfg, self.store)
             schedule = load_schedule(cfg.controller.schedule_file)
             stepped = isinstance(self.clock, SteppedClock)
