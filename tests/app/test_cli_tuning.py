@@ -1,7 +1,6 @@
 """simulate / tune / compare: JSON contracts, files they write, and one-line errors."""
 
 import csv
-import importlib.util
 import json
 import tomllib
 
@@ -18,7 +17,6 @@ SIMULATE_KEYS = {"metrics", "bound_s", "rig", "controller", "target", "sample_ti
                  "horizon_s"}
 FAST = ["--generations", "10", "--population", "12", "--iterations", "5",
         "--particles", "4"]
-HAS_LIQUID = importlib.util.find_spec("app.commands._liquid") is not None
 
 
 def run_json(capsys, *argv):
@@ -180,7 +178,6 @@ def test_bad_schedule_file_is_one_line(capsys, tmp_path):
 
 
 # ----------------------------------------------------------------------------- liquid
-@pytest.mark.skipif(not HAS_LIQUID, reason="liquid back end not present")
 def test_simulate_liquid_dispatch_contract(capsys, tmp_path):
     path = tmp_path / "liquid.csv"
     data = run_json(capsys, "simulate", "--rig", "liquid", "--target", "0.6", "--csv",
@@ -191,7 +188,6 @@ def test_simulate_liquid_dispatch_contract(capsys, tmp_path):
     assert rows[0] == ["t_s", "target", "measured", "output"] and float(rows[1][1]) == 0.6
 
 
-@pytest.mark.skipif(not HAS_LIQUID, reason="liquid back end not present")
 def test_tune_liquid_cohen_coon_dispatch(capsys):
     data = run_json(capsys, "tune", "--rig", "liquid", "--method", "cohen-coon", "--seed", "0")
     assert data["rig"] == "liquid" and data["method"] == "cohen-coon"
