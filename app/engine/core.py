@@ -129,7 +129,7 @@ class Engine:
             return None
         if self.mode == "stop":
             self._end_run()  # a run stopped earlier in this cycle is closed first
-            self.rig.controller.reset() if hasattr(self.rig.controller, "reset") else None
+            self.rig.reset()
             self.runbook.start_run(kind or mode, self.now_s, meta or {},
                                    resume_run_id=resume_run_id)
             self._drive_since_s = self.now_s

@@ -52,6 +52,8 @@ class LiquidRig:
         self.target_value = 0.0
         self.state = LiquidState()
         self._running = False
+        self._weights: np.ndarray | None = None  # initial BP weights (BA-tuned once)
+        self._weights_kind: str | None = None
         self.controller = self._make_controller()
 
     def _make_controller(self) -> Any:
@@ -60,20 +62,28 @@ class LiquidRig:
         if c.kind == "pid":
             kp, ki, kd = cohen_coon_for(self.line).gains.to_per_sample(ts)
             return IncrementalPID(kp, ki, kd, output_limits=limits)
-        if c.kind == "bp-pid":
-            weights = random_weights(np.random.default_rng(self.cfg.simulator.seed))
-            return BPPIDController(weights, sample_time_s=ts, output_limits=limits)
-        if c.kind == "ba-bp-pid":
-            from control.bat import tune_ba_bp_pid
+        if c.kind in ("bp-pid", "ba-bp-pid"):
+            if self._weights is None or self._weights_kind != c.kind:
+                if c.kind == "bp-pid":
+                    self._weights = random_weights(np.random.default_rng(self.cfg.simulator.seed))
+                else:
+                    from control.bat import tune_ba_bp_pid
 
-            result = tune_ba_bp_pid(self.cfg.simulator.seed, sample_time_s=ts)
-            return BPPIDController(result.weights, sample_time_s=ts, output_limits=limits)
+                    self._weights = tune_ba_bp_pid(self.cfg.simulator.seed,
+                                                   sample_time_s=ts).weights
+                self._weights_kind = c.kind
+            return BPPIDController(self._weights, sample_time_s=ts, output_limits=limits)
         raise CommandRefused(f"controller.kind: {c.kind!r} runs on the granular rig only; "
                              "the liquid rig takes 'pid', 'bp-pid' or 'ba-bp-pid'")
 
     def reconfigure(self, cfg: Config, calibration: Calibration,
                     schedule: GainSchedule | None) -> None:
         self.cfg = cfg
+        self.controller = self._make_controller()
+
+    def reset(self) -> None:
+        """A fresh controller for a new run (BP networks restart from their initial
+        weights; the bat algorithm is not run again)."""
         self.controller = self._make_controller()
 
     def set_target(self, kind: str, value: float) -> None:

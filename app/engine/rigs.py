@@ -123,6 +123,11 @@ class GranularRig:
         self.controller = new
         self.ground.roller_diameter_m = cfg.machine.roller_diameter_m
 
+    def reset(self) -> None:
+        """Forget the controller's history (a new run starts from its feed-forward)."""
+        self.controller.reset()
+        self._last_output = None
+
     # targets -----------------------------------------------------------------------
     def flow_for_rate_kg_h(self, rate_kg_h: float) -> float:
         return rates.per_motor_flow_from_kg_h(rate_kg_h, self.cfg.machine.motors)
