@@ -253,8 +253,10 @@ class Engine:
             proc.step(self.procedure_context)
         except Exception as exc:  # noqa: BLE001 - a failed procedure must stop the motor
             log.exception("procedure failed")
-            self.publish("event", "procedure", {"run_id": self.runbook.run_id,
-                                                "state": "failed", "message": str(exc)})
+            self.publish("event", "procedure", {
+                "run_id": self.runbook.run_id, "procedure": getattr(proc, "name", None),
+                "kind": "state", "state": "failed", "step": "", "progress": 0.0,
+                "message": str(exc), "data": None})
             self._to_stop("failed")
             return
         if proc.state in ("done", "aborted", "failed"):

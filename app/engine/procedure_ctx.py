@@ -255,7 +255,14 @@ class EngineProcedureContext:
             return None
         p = proc.progress
         awaiting = proc.awaiting
+        request = None if awaiting is None else awaiting.to_dict()
+        if request is not None and "weight" in request["accepts"]:
+            # The weigh form shows the live reading (unstable ones as not final).
+            last = self._pending.result if self._pending is not None else None
+            if request["proposed"] is None and last is not None:
+                request["proposed"] = {"mass_g": last.mass_g, "stable": last.stable}
+            request["capacity_g"] = self.scale_capacity_g
         return {"name": proc.name, "run_id": self.engine.runbook.run_id, "state": proc.state,
                 "step": p.step, "fraction": p.fraction, "countdown_s": p.countdown_s,
                 "points_done": p.points_done, "points_total": p.points_total,
-                "awaiting": None if awaiting is None else awaiting.to_dict()}
+                "awaiting": request}

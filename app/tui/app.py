@@ -4,7 +4,7 @@ The engine link is injected (``FertibenchApp(link)``): ``EngineLink`` for a real
 a fake in tests. The app keeps a ``BenchState`` mirror fed by the link's messages and
 redraws the visible page from it (telemetry arrives at most ~10 times a second); all
 state lives in the engine. Pages are Textual modes switched with F1-F4 like the PLC's
-tabs; F10 is STOP from anywhere; Ctrl+Q closes (asking what to do with an active run);
+tabs, F5 the bench procedures (bound here, on the app); F10 is STOP from anywhere; Ctrl+Q closes (asking what to do with an active run);
 Ctrl+P opens the command palette with the same actions.
 """
 
@@ -17,6 +17,7 @@ from typing import Any, ClassVar
 
 from textual.app import App, ScreenStackError
 from textual.binding import Binding
+from textual.screen import ModalScreen
 
 from app.engine.ipc import EngineError, EngineTimeout, EngineUnavailable
 from app.tui.commands import BenchCommands
@@ -28,17 +29,19 @@ from app.tui.link import (
     TelemetryUpdated,
 )
 from app.tui.operations import Operations
+from app.tui.procedures import ProcedureTracker
 from app.tui.screens.auto import AutoScreen
 from app.tui.screens.base import BenchScreen
 from app.tui.screens.manual import ManualScreen
 from app.tui.screens.monitoring import MonitoringScreen
 from app.tui.screens.parameters import ParametersScreen
+from app.tui.screens.procedures import ProceduresScreen
 from app.tui.state import BenchState
 
 log = logging.getLogger(__name__)
 
 PAGES = {"auto": "Auto", "manual": "Manual", "parameters": "Parameters",
-         "monitoring": "Monitoring"}
+         "monitoring": "Monitoring", "procedures": "Procedures"}
 
 
 class FertibenchApp(Operations, App[None]):
@@ -51,11 +54,16 @@ class FertibenchApp(Operations, App[None]):
         "manual": ManualScreen,
         "parameters": ParametersScreen,
         "monitoring": MonitoringScreen,
+        "procedures": ProceduresScreen,
     }
     DEFAULT_MODE = "auto"
     COMMANDS = App.COMMANDS | {BenchCommands}
     BINDINGS = [
         Binding("f10", "stop_bench", "STOP", priority=True, show=False),
+        Binding("f5", "show_procedures", "Proc", key_display="F5", priority=True),
+        # the palette key, described shortly so the footer fits F1-F5 in 80 columns
+        Binding("ctrl+p", "command_palette", "cmds", show=False, priority=True,
+                tooltip="Open the command palette"),
         Binding("ctrl+q", "quit", "Quit", priority=True),
         Binding("ctrl+t", "take_control", "Take control", show=False),
     ]
@@ -64,6 +72,7 @@ class FertibenchApp(Operations, App[None]):
         super().__init__()
         self.link = link
         self.state = BenchState()
+        self.procedures = ProcedureTracker()
         self._ever_connected = False
         self._last_draw_error: str | None = None
 
@@ -123,12 +132,16 @@ class FertibenchApp(Operations, App[None]):
 
     def on_telemetry_updated(self, message: TelemetryUpdated) -> None:
         self.state.update_telemetry(message.data)  # every snapshot feeds the trends
+        self.procedures.update_telemetry(message.data.get("procedure"))
         if message.seq >= self.link.latest_seq:  # a newer one queued: latest wins, skip
             self.refresh_screen()
 
     def on_engine_event(self, message: EngineEvent) -> None:
         name, data = message.name, message.data
         self.state.apply_event(name, data)
+        notice = self.procedures.apply_event(name, data)
+        if notice is not None:
+            self.notify(notice[0], title="Procedure", severity=notice[1], markup=False)
         if name == "alarm":
             self.notify(f"{data.get('code', '?')}: {data.get('message', '')}", title="ALARM",
                         severity="error" if data.get("severity") == "stop" else "warning",
@@ -179,6 +192,11 @@ class FertibenchApp(Operations, App[None]):
 
     async def action_quit(self) -> None:
         self.run_flow(self.quit_flow(), "quit")
+
+    def action_show_procedures(self) -> None:
+        """F5 (on the app, so every page has it; not under a dialog)."""
+        if not isinstance(self.screen, ModalScreen):
+            self.switch_mode("procedures")
 
     def action_take_control(self) -> None:
         self.run_flow(self.take_control(), "take_control")

@@ -15,13 +15,14 @@ PRESETS_KG_H = (200, 150, 100, 50)
 
 
 class BenchCommands(Provider):
-    """The HMI's actions: pages (F1-F4), STOP (F10), runs, alarms, control."""
+    """The HMI's actions: pages (F1-F5), STOP (F10), runs, alarms, control."""
 
     def _commands(self) -> Iterator[tuple[str, str, Callable[[], object]]]:
         app = cast("FertibenchApp", self.app)
         for mode, key, label in (("auto", "F1", "Auto"), ("manual", "F2", "Manual"),
                                  ("parameters", "F3", "Parameters"),
-                                 ("monitoring", "F4", "Monitoring")):
+                                 ("monitoring", "F4", "Monitoring"),
+                                 ("procedures", "F5", "Procedures")):
             yield (f"Page: {label} ({key})", f"show the {label} page",
                    partial(app.switch_mode, mode))
         yield ("STOP the bench (F10)", "set_mode stop: outputs to the safe state",
@@ -35,6 +36,16 @@ class BenchCommands(Provider):
                lambda: app.run_flow(app.bump_rate(+1), "bump_rate"))
         yield ("Rate bump -", "target rate - one machine.rate_step_pct step",
                lambda: app.run_flow(app.bump_rate(-1), "bump_rate"))
+        yield ("Procedure: start the chosen procedure", "Procedures page (F5), then ^s",
+               partial(_on_procedures, app, "start"))
+        yield ("Procedure: abort", "procedure_abort: the motor stops, points are kept",
+               partial(_on_procedures, app, "abort"))
+        yield ("Procedure: resume a run", "continue an aborted run at its first missing point",
+               partial(_on_procedures, app, "resume"))
+        yield ("Procedure: answer the awaited input", "weigh form / step confirmation",
+               partial(_on_procedures, app, "answer"))
+        yield ("Procedure: report (HTML)", "report of the current/last procedure run",
+               partial(_on_procedures, app, "report"))
         yield ("Acknowledge all alarms", "ack_alarm all",
                lambda: app.run_flow(app.acknowledge_all(), "ack_alarm"))
         yield ("Take control (Ctrl+T)", "control commands need it; offers to take over",
@@ -55,3 +66,17 @@ class BenchCommands(Provider):
 
 def _start_preset(app: FertibenchApp, kg_h: int) -> None:
     app.run_flow(app.start_manual("preset", kg_h, f"preset {kg_h} kg/h"), "set_mode")
+
+
+def _on_procedures(app: FertibenchApp, action: str) -> None:
+    """Show the Procedures page and run one of its actions there."""
+    from app.tui.screens.procedures import ProceduresScreen
+
+    app.switch_mode("procedures")
+
+    def run() -> None:
+        screen = app.screen
+        if isinstance(screen, ProceduresScreen):
+            getattr(screen, f"action_{action}")()
+
+    app.call_after_refresh(run)

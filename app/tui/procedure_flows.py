@@ -1,0 +1,236 @@
+"""What the operator makes a procedure do, as coroutines run in the app's workers.
+
+Like :mod:`app.tui.operations`: every engine refusal becomes a notification and an
+alarm-list entry with the engine's one-line message (never a traceback), control is taken
+first, and only leaving STOP asks for a confirmation. ``app`` is the ``FertibenchApp``
+(``app.procedures`` is its :class:`app.tui.procedures.ProcedureTracker`).
+
+Inputs: :func:`answer_input` opens the dialog for what the procedure awaits (the weigh
+form for ``weight``, a yes/no for ``confirm``, ...) and sends the answer with
+``procedure_input``; a weight the engine wants confirmed (``confirm_required``) reopens
+the form at its confirmation step with the engine's message.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import Mapping
+from functools import lru_cache
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from textual.screen import ModalScreen
+
+from app.config import load
+from app.engine.ipc import EngineError, EngineTimeout, EngineUnavailable
+from app.tui import procedures as model
+from app.tui.dialogs import ConfirmScreen
+from app.tui.procedure_dialogs import (
+    ActivateScreen,
+    OverrideScreen,
+    ResumeScreen,
+    TachometerScreen,
+)
+from app.tui.state import fmt
+from app.tui.weigh_form import WeighFormScreen
+
+if TYPE_CHECKING:
+    from app.tui.app import FertibenchApp
+
+log = logging.getLogger(__name__)
+
+def say(app: FertibenchApp, text: str) -> None:
+    """A line for the Procedures page's message line."""
+    app.procedures.last_message = text
+    app.refresh_screen()
+
+
+@lru_cache(maxsize=8)
+def _config_capacity_g(source: str) -> float | None:
+    try:
+        return float(load(None if source.startswith("<") else source)
+                     .devices.scale.capacity_g)
+    except Exception as exc:  # an unreadable config: the engine checks the capacity itself
+        log.warning("reading the scale capacity from %s failed: %s", source, exc)
+        return None
+
+
+def scale_capacity_g(app: FertibenchApp, awaiting: Mapping[str, Any]) -> float | None:
+    """The scale's capacity [g] for the form: the request's own ``capacity_g`` if the
+    engine sends one, else the engine's config (``status.config_source``) when the bench
+    has a scale device; ``None`` (no check) otherwise."""
+    for holder in (awaiting, awaiting.get("proposed") or {}):
+        value = holder.get("capacity_g") if isinstance(holder, Mapping) else None
+        if isinstance(value, int | float) and value > 0:
+            return float(value)
+    if "scale" not in app.state.devices():
+        return None
+    return _config_capacity_g(str(app.state.status.get("config_source") or "<embedded>"))
+
+
+def dialog_for(app: FertibenchApp, awaiting: Mapping[str, Any], *, value: str = "",
+               unit: str = "g", engine_message: str | None = None) -> ModalScreen | None:
+    """The dialog answering ``awaiting`` (``None``: no dialog for what it accepts)."""
+    accepts = tuple(awaiting.get("accepts") or ())
+    if "weight" in accepts:
+        return WeighFormScreen(awaiting, scale_capacity_g(app, awaiting),
+                               lambda: app.procedures.awaiting, value=value, unit=unit,
+                               engine_message=engine_message)
+    if "activate" in accepts:
+        return ActivateScreen(awaiting)
+    if "override" in accepts:
+        return OverrideScreen(awaiting)
+    if "tachometer" in accepts:
+        return TachometerScreen(awaiting)
+    if "confirm" in accepts:
+        return ConfirmScreen(str(awaiting.get("prompt") or "Confirm the step?"),
+                             ["The procedure waits for this step to be done.",
+                              "No: it keeps waiting (Abort stops it)."],
+                             yes="Done", no="Not yet")
+    return None
+
+
+async def answer_input(app: FertibenchApp, awaiting: Mapping[str, Any]) -> bool:
+    """Ask the operator for the awaited input and send it; True when accepted."""
+    run_id = app.procedures.run_id
+    value, unit, engine_message = "", "g", None
+    while True:
+        dialog = dialog_for(app, awaiting, value=value, unit=unit,
+                            engine_message=engine_message)
+        if dialog is None:
+            say(app, f"no dialog for input {', '.join(awaiting.get('accepts') or ())}")
+            return False
+        answer = await app.push_screen_wait(dialog)
+        if answer is None or answer is False:
+            say(app, "input not sent; the procedure is still waiting (^n to answer)")
+            return False
+        if answer is True:
+            answer = {"kind": "confirm", "data": {}}
+        kind, data = answer["kind"], dict(answer["data"])
+        if not await app.ensure_control():
+            return False
+        try:
+            reply = await app.link.call("procedure_input", run_id=run_id, kind=kind, data=data)
+        except EngineError as exc:
+            app.report_error("procedure_input", str(exc))
+            return False
+        except (EngineUnavailable, EngineTimeout) as exc:
+            app.report_error("procedure_input", str(exc), code="LINK")
+            return False
+        if reply.get("accepted") is False and kind == "weight":
+            engine_message = str(reply.get("confirm_required") or "the engine asks to confirm")
+            value, unit = f"{data.get('value'):g}", str(data.get("unit", "g"))
+            continue
+        point = reply.get("point")
+        if isinstance(point, dict):
+            key, rep = str(awaiting.get("point_key")), int(awaiting.get("repetition") or 1)
+            app.procedures.add_point(key, rep, point)
+            theta = point.get("theta_pct")
+            text = (f"point {key} #{rep} accepted: {fmt(point.get('weighed_g'), '.6g', 'g')}"
+                    + (f", θ {theta:.2f} %" if isinstance(theta, int | float) else ""))
+            say(app, text)
+            app.notify(text, title="Procedure")
+        else:
+            say(app, f"{kind} sent")
+        return True
+
+
+async def confirm_start(app: FertibenchApp, description: str) -> bool:
+    """Ask before a procedure starts. Always: a procedure starts only from STOP (the
+    engine refuses otherwise), so the mirror's idea of the mode is not consulted."""
+    return bool(await app.push_screen_wait(ConfirmScreen(
+        f"Start {description}?",
+        ["The bench leaves STOP: the metering motors will turn.",
+         "The engine starts the procedure's run; F10 stops it at any time."],
+        yes="Start", no="Cancel")))
+
+
+async def start_procedure(app: FertibenchApp, name: str, options: dict[str, Any]) -> str | None:
+    """Start procedure ``name`` with ``options`` (asks first: the bench leaves STOP)."""
+    if not await confirm_start(app, f"procedure {name}"):
+        say(app, f"{name} not started")
+        return None
+    result = await app.command("procedure_start", control=True, procedure=name,
+                               options=options)
+    if result is None:
+        say(app, f"{name} not started: {app.last_error}")
+        return None
+    run_id = str(result.get("run_id"))
+    app.procedures.started(run_id, name)
+    say(app, f"{name} started, run {run_id}")
+    app.notify(f"{name}, run {run_id}", title="Procedure")
+    return run_id
+
+
+async def resume_procedure(app: FertibenchApp) -> str | None:
+    """Choose an aborted run (or type its id) and resume it at its first missing point."""
+    note = ""
+    try:
+        runs = await asyncio.to_thread(model.procedure_runs)
+    except Exception as exc:  # noqa: BLE001 - the database is optional here: typed id
+        runs, note = [], f"the run list is unavailable ({exc}); type the run id"
+    run_id = await app.push_screen_wait(ResumeScreen(runs, note))
+    if not run_id:
+        return None
+    if not await confirm_start(app, f"resuming run {run_id}"):
+        return None
+    result = await app.command("procedure_start", control=True, resume_run_id=run_id)
+    if result is None:
+        say(app, f"run {run_id} not resumed: {app.last_error}")
+        return None
+    resumed = str(result.get("run_id"))
+    kind = next((r.kind for r in runs if r.id == run_id), None)
+    app.procedures.started(resumed, kind or app.procedures.name or "procedure")
+    await load_points(app, resumed)
+    say(app, f"run {resumed} resumed")
+    app.notify(f"run {resumed} resumed", title="Procedure")
+    return resumed
+
+
+async def abort_procedure(app: FertibenchApp) -> bool:
+    """Abort the running procedure: the motor stops, completed points stay stored."""
+    tracker = app.procedures
+    if not tracker.active or tracker.run_id is None:
+        say(app, "no procedure is running")
+        return False
+    if await app.command("procedure_abort", control=True, run_id=tracker.run_id) is None:
+        return False
+    say(app, f"run {tracker.run_id} aborted; completed points are kept (Resume continues it)")
+    return True
+
+
+async def load_points(app: FertibenchApp, run_id: str) -> None:
+    """Read the stored points of ``run_id`` (a run this TUI attached to mid-way)."""
+    tracker = app.procedures
+    tracker.loaded.add(run_id)
+    try:
+        rows = await asyncio.to_thread(model.stored_points, run_id)
+    except Exception as exc:  # noqa: BLE001 - only the table misses the earlier points
+        log.warning("reading the points of %s failed: %s", run_id, exc)
+        return
+    if tracker.run_id == run_id:
+        for key, rep, data in rows:
+            tracker.add_point(key, rep, data)
+        app.refresh_screen()
+
+
+async def make_report(app: FertibenchApp) -> Path | None:
+    """HTML report of the current/last procedure run into ``<data dir>/reports``."""
+    run_id = app.procedures.run_id
+    try:
+        if run_id is None:
+            run_id = await asyncio.to_thread(model.latest_procedure_run)
+        if run_id is None:
+            raise ValueError("no procedure run yet: start one first")
+        path = await asyncio.to_thread(model.write_report, run_id)
+    except Exception as exc:  # noqa: BLE001 - never a traceback: the reason is shown
+        message = " ".join(str(exc).split()) or type(exc).__name__
+        app.report_error("report", message, code="REPORT")
+        say(app, f"report failed: {message}")
+        return None
+    if app.procedures.run_id == run_id:
+        app.procedures.report_path = path
+    say(app, f"report written: {path}")
+    app.notify(str(path), title=f"Report of {run_id}", timeout=10)
+    return path

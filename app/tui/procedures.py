@@ -1,0 +1,386 @@
+"""What the Procedures page knows: option fields, the running procedure, the store.
+
+No Textual here. ``OPTION_FIELDS`` are the options the page shows per procedure (the
+rest keep the procedure's defaults); a typed value is parsed (:func:`parse_option`) and
+checked with the engine's own options class (``app.engine.procedures.options_for``), so
+the page gives the messages the engine gives, e.g. ``options.catch_s must be within [1,
+3600] s, got 0.5``; the engine checks again on ``procedure_start``.
+
+:class:`ProcedureTracker` mirrors the engine's procedure: the telemetry's
+``procedure`` dict (state, step, fraction, countdown, points, the input it awaits) and
+the ``procedure`` events (completed points, result, warnings). After a TUI restart the
+points of a run already in progress are read from the bench database
+(:func:`stored_points`), the same one ``fertibench history`` reads.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from app.engine.paths import data_dir
+from app.engine.procedures import PROCEDURES, options_for
+from app.engine.procedures.catch import CATCH_SUFFIX
+from app.engine.recorder import read_cycle_log
+from app.engine.store import NotFound, Store
+from app.reports import default_store_path, render
+
+PROCEDURE_NAMES = tuple(PROCEDURES)
+"""calibrate-speed, calibrate-discharge, flowmeter-accuracy, constant-speed."""
+
+#: Run statuses a procedure run can be resumed from.
+RESUMABLE = ("aborted", "failed")
+
+
+@dataclass(frozen=True)
+class OptionSpec:
+    """One option field: ``key`` (the option's name), the ``label`` the operator reads,
+    its ``unit`` and ``kind``: ``number`` | ``int`` | ``list`` (comma list of numbers) |
+    ``bool`` | ``choice`` (one of ``choices``)."""
+
+    key: str
+    label: str
+    unit: str = ""
+    kind: str = "number"
+    choices: tuple[str, ...] = ()
+
+    @property
+    def title(self) -> str:
+        return f"{self.label} [{self.unit}]" if self.unit else self.label
+
+
+OPTION_FIELDS: dict[str, tuple[OptionSpec, ...]] = {
+    "calibrate-speed": (
+        OptionSpec("voltages_v", "Voltages", "V", "list"),
+        OptionSpec("measure_s", "Measure for", "s"),
+        OptionSpec("speed_source", "Speed from", kind="choice",
+                   choices=("hall", "tachometer")),
+        OptionSpec("stop_search", "Stop search", kind="bool"),
+    ),
+    "calibrate-discharge": (
+        OptionSpec("speeds_rpm", "Shaft speeds", "r/min", "list"),
+        OptionSpec("gates_mm", "Gates", "mm", "list"),
+        OptionSpec("catch_s", "Catch", "s"),
+        OptionSpec("use_scale", "Use the scale", kind="bool"),
+    ),
+    "flowmeter-accuracy": (
+        OptionSpec("speeds_rpm", "Shaft speeds", "r/min", "list"),
+        OptionSpec("gate_mm", "Gate", "mm"),
+        OptionSpec("repetitions", "Repetitions", kind="int"),
+        OptionSpec("catch_s", "Catch", "s"),
+        OptionSpec("use_scale", "Use the scale", kind="bool"),
+    ),
+    "constant-speed": (
+        OptionSpec("speeds_kmh", "Speeds", "km/h", "list"),
+        OptionSpec("targets_g_min", "Targets", "g/min", "list"),
+        OptionSpec("gate_mm", "Gate", "mm"),
+        OptionSpec("repetitions", "Repetitions", kind="int"),
+        OptionSpec("catch_s", "Catch", "s"),
+        OptionSpec("use_scale", "Use the scale", kind="bool"),
+    ),
+}
+
+
+def default_options(name: str) -> dict[str, Any]:
+    """The procedure's default options (as the engine would use them)."""
+    return options_for(name).to_dict()
+
+
+def format_option(value: Any) -> str:
+    """An option value as its field shows it (lists as ``1, 2, 3``)."""
+    if isinstance(value, list | tuple):
+        return ", ".join(format_option(v) for v in value)
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)
+
+
+def _number(spec: OptionSpec, text: str, what: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError(f"options.{spec.key} must be {what}{_unit(spec)}, got {text!r}") \
+            from None
+    if not math.isfinite(value):
+        raise ValueError(f"options.{spec.key} must be a finite number{_unit(spec)}, got {text!r}")
+    return value
+
+
+def _unit(spec: OptionSpec) -> str:
+    return f" [{spec.unit}]" if spec.unit else ""
+
+
+def parse_option(spec: OptionSpec, value: Any) -> Any:
+    """A field's text (or a checkbox's bool) as the option's value; ``ValueError``
+    naming ``options.<key>`` when it is not of the right form (ranges: :func:`check_option`)."""
+    if spec.kind == "bool":
+        if not isinstance(value, bool):
+            raise ValueError(f"options.{spec.key} must be on or off, got {value!r}")
+        return value
+    text = str(value).strip()
+    if spec.kind == "choice":
+        if text not in spec.choices:
+            raise ValueError(f"options.{spec.key} must be one of {', '.join(spec.choices)}, "
+                             f"got {text!r}")
+        return text
+    if spec.kind == "int":
+        try:
+            return int(text)
+        except ValueError:
+            raise ValueError(f"options.{spec.key} must be a whole number, got {text!r}") \
+                from None
+    if spec.kind == "list":
+        parts = [p.strip() for p in text.split(",")]
+        if not text or any(not p for p in parts):
+            raise ValueError(f"options.{spec.key} must be a comma list of numbers"
+                             f"{_unit(spec)} such as 3, 5, got {text!r}")
+        values = []
+        for i, part in enumerate(parts):
+            try:
+                values.append(_number(spec, part, "a comma list of numbers"))
+            except ValueError:
+                raise ValueError(f"options.{spec.key} must be a comma list of numbers"
+                                 f"{_unit(spec)}, got {part!r} at position {i + 1}") from None
+        return values
+    return _number(spec, text, "a number")
+
+
+def allowed_range(name: str, spec: OptionSpec) -> str | None:
+    """The range the engine allows for a numeric option, e.g. ``[1, 3600] s``."""
+    probe: Any = {"number": math.nan, "int": -(10 ** 9), "list": [math.nan]}.get(spec.kind)
+    if probe is None:
+        return None
+    try:
+        options_for(name, {spec.key: probe})
+    except ValueError as exc:
+        match = re.search(r"within (\[[^\]]*\][^,]*)", str(exc))
+        return match.group(1) if match else None
+    return None
+
+
+def _parse(name: str, spec: OptionSpec, value: Any) -> Any:
+    try:
+        return parse_option(spec, value)
+    except ValueError as exc:
+        allowed = allowed_range(name, spec)
+        raise ValueError(f"{exc} (allowed: {allowed})" if allowed else str(exc)) from None
+
+
+def check_option(name: str, spec: OptionSpec, value: Any) -> str | None:
+    """``None`` if the typed ``value`` is a valid ``spec`` option of procedure ``name``
+    (the other options at their defaults), else the message naming the field and range."""
+    try:
+        options_for(name, {spec.key: _parse(name, spec, value)})
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
+def build_options(name: str, values: Mapping[str, Any]) -> dict[str, Any]:
+    """The ``procedure_start`` options from the fields' raw ``values`` (key -> text or
+    bool), checked together; ``ValueError`` with the first problem."""
+    options = {spec.key: _parse(name, spec, values[spec.key])
+               for spec in OPTION_FIELDS[name] if spec.key in values}
+    options_for(name, options)
+    return options
+
+
+# -- the running procedure ----------------------------------------------------------------
+
+def point_row_key(point_key: str, repetition: int) -> tuple[str, int]:
+    """Table key of a point: a catch record and its weighed point share one row."""
+    base = point_key[:-len(CATCH_SUFFIX)] if point_key.endswith(CATCH_SUFFIX) else point_key
+    return base, int(repetition)
+
+
+def awaiting_signature(awaiting: Mapping[str, Any] | None) -> tuple | None:
+    """What identifies one input request (a new one opens its dialog once)."""
+    if not awaiting:
+        return None
+    return (tuple(awaiting.get("accepts") or ()), awaiting.get("point_key"),
+            awaiting.get("repetition"), awaiting.get("prompt"), awaiting.get("required"))
+
+
+@dataclass
+class ProcedureTracker:
+    """Mirror of the engine's procedure (see module doc)."""
+
+    info: dict[str, Any] | None = None
+    run_id: str | None = None
+    name: str | None = None
+    points: dict[tuple[str, int], dict[str, Any]] = field(default_factory=dict)
+    result: dict[str, Any] | None = None
+    ended: str | None = None
+    last_message: str = ""
+    loaded: set[str] = field(default_factory=set)
+    seen_start: set[str] = field(default_factory=set)
+    report_path: Path | None = None
+
+    @property
+    def active(self) -> bool:
+        return self.info is not None and self.info.get("state") in ("running", "waiting_input")
+
+    @property
+    def awaiting(self) -> dict[str, Any] | None:
+        awaiting = self.info.get("awaiting") if self.info else None
+        return awaiting if isinstance(awaiting, dict) else None
+
+    def _switch_run(self, run_id: str | None, name: str | None) -> None:
+        if run_id is not None and run_id != self.run_id:
+            self.run_id, self.name = run_id, name
+            self.points.clear()
+            self.result, self.ended, self.report_path = None, None, None
+
+    def update_telemetry(self, info: Any) -> None:
+        """The telemetry's ``procedure`` entry (``None``: no procedure)."""
+        if not isinstance(info, dict):
+            self.info = None
+            return
+        self._switch_run(info.get("run_id"), info.get("name"))
+        self.info = info
+
+    @property
+    def needs_points(self) -> bool:
+        """A run shown whose earlier points this TUI never saw (attached mid-run)."""
+        return (self.run_id is not None and self.run_id not in self.loaded
+                and self.run_id not in self.seen_start)
+
+    def started(self, run_id: str, name: str) -> None:
+        """This TUI started (or resumed) ``run_id``."""
+        self._switch_run(run_id, name)
+        self.seen_start.add(run_id)
+
+    def add_point(self, point_key: str, repetition: int, data: Mapping[str, Any]) -> None:
+        key = point_row_key(point_key, repetition)
+        if point_key.endswith(CATCH_SUFFIX) and key in self.points:
+            return  # the weighed point supersedes its catch record
+        self.points[key] = dict(data)
+
+    def apply_event(self, name: str, data: Mapping[str, Any]) -> tuple[str, str] | None:
+        """Update from an engine event; returns ``(text, severity)`` to notify, if any."""
+        if name == "run_ended" and data.get("run_id") == self.run_id:
+            self.ended = str(data.get("status"))
+            return None
+        if name != "procedure":
+            return None
+        run_id = data.get("run_id")
+        self._switch_run(run_id, data.get("procedure") or self.name)
+        kind, message = data.get("kind"), str(data.get("message") or "")
+        body = data.get("data") if isinstance(data.get("data"), dict) else {}
+        if self.info is not None and run_id == self.info.get("run_id"):
+            for key in ("state", "step"):
+                if data.get(key) is not None:
+                    self.info[key] = data[key]
+        if message:
+            self.last_message = message
+        if kind == "point" and isinstance(body.get("data"), dict):
+            self.add_point(str(body.get("point_key")), int(body.get("repetition") or 1),
+                           body["data"])
+        elif kind == "result":
+            self.result = dict(body)
+            return (f"{self.name}: {message}", "information" if body.get("passed")
+                    else "warning")
+        elif kind == "warning":
+            return message, "warning"
+        elif data.get("state") in ("aborted", "failed") and kind in ("state", None):
+            return (f"{self.name or 'procedure'} {data.get('state')}: {message}",
+                    "warning" if data.get("state") == "aborted" else "error")
+        return None
+
+
+def point_cells(data: Mapping[str, Any]) -> dict[str, Any]:
+    """The table's values of one point: weighed and expected mass [g], θ and error [%],
+    and what else identifies it (speed, voltage, gate, source)."""
+    notes = []
+    for key, unit in (("speed_kmh", "km/h"), ("target_g_min", "g/min"), ("voltage_v", "V"),
+                      ("speed_rpm", "r/min"), ("gate_mm", "mm")):
+        value = data.get(key)
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            notes.append(f"{value:g} {unit}")
+    source = data.get("weight_source") or data.get("source")
+    if data.get("type") == "catch":
+        source = "caught, weighing…"
+    if source:
+        notes.append(str(source))
+    expected, weighed = data.get("expected_g"), data.get("weighed_g")
+    error = data.get("error_pct")
+    if error is None and isinstance(expected, int | float) and isinstance(weighed, int | float) \
+            and weighed > 0:
+        error = abs(expected - weighed) / weighed * 100.0
+    return {"weighed_g": weighed, "expected_g": expected, "theta_pct": data.get("theta_pct"),
+            "error_pct": error, "notes": ", ".join(notes)}
+
+
+# -- the bench database --------------------------------------------------------------------
+
+def _store() -> Store:
+    path = default_store_path()
+    if not path.exists():
+        raise ValueError(f"no bench database at {path}; run a procedure first")
+    return Store(path)
+
+
+def stored_points(run_id: str) -> list[tuple[str, int, dict[str, Any]]]:
+    """``(point_key, repetition, data)`` of the points stored for ``run_id``."""
+    with _store() as store:
+        return [(p.point_key, p.repetition, p.data) for p in store.points(run_id)]
+
+
+@dataclass(frozen=True)
+class RunRow:
+    """A procedure run for the resume list."""
+
+    id: str
+    kind: str
+    status: str
+    started_at: str
+    points: int
+
+
+def procedure_runs(limit: int = 30, statuses: tuple[str, ...] = RESUMABLE) -> list[RunRow]:
+    """Recent procedure runs with one of ``statuses``, newest first (``[]`` without a
+    database)."""
+    if not default_store_path().exists():
+        return []
+    with _store() as store:
+        return [RunRow(r.id, r.kind, r.status, r.started_at,
+                       sum(1 for p in store.points(r.id) if not p.point_key.endswith(CATCH_SUFFIX)))
+                for r in store.runs(limit)
+                if r.kind in PROCEDURES and (not statuses or r.status in statuses)]
+
+
+def latest_procedure_run() -> str | None:
+    """The newest procedure run's id (any status), or ``None``."""
+    runs = procedure_runs(limit=50, statuses=())
+    return runs[0].id if runs else None
+
+
+def report_path(run_id: str) -> Path:
+    """Where the HTML report of ``run_id`` goes: ``<data dir>/reports/<run_id>.html``."""
+    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in run_id)
+    return data_dir() / "reports" / f"{safe}.html"
+
+
+def write_report(run_id: str) -> Path:
+    """Render the HTML report of ``run_id`` (store records + its cycle log when it still
+    exists) into :func:`report_path`; ``ValueError``/``OSError`` with one line."""
+    with _store() as store:
+        try:
+            run = store.run(run_id)
+        except NotFound:
+            raise ValueError(f"run {run_id!r}: no such run in {store.path}") from None
+        if run.kind not in PROCEDURES:
+            raise ValueError(f"run {run_id!r} is a {run.kind} run, not a procedure")
+        points, result = store.points(run_id), store.result(run_id)
+    log = None
+    if run.log_path and Path(run.log_path).is_file():
+        log = read_cycle_log(run.log_path)
+    text = render(run, points, result, log, "html")
+    out = report_path(run_id)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text, encoding="utf-8")
+    return out

@@ -1,0 +1,81 @@
+"""A fake link whose frozen telemetry shows a procedure awaiting an input.
+
+``ProcedureFakeLink(awaiting=...)``: the frozen manual-run frames of ``FakeLink`` turned
+into a ``constant-speed`` procedure run (mode ``procedure``, the telemetry's
+``procedure`` entry as ``EngineProcedureContext.describe`` gives it) waiting for
+``awaiting``; ``procedure_input`` answers like the engine's command handler (a weight
+outside ±50 % without ``confirm`` -> ``confirm_required``; an accepted weight -> the
+point, with θ from ``validate_weight``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from app.engine.ipc import EngineError
+from app.engine.procedures.weighing import parse_weight_input
+from tests.app.tui.fakes import CLIENT_ID, FakeLink, frozen_telemetry
+
+RUN_ID = "constant-speed-20250101-101500-ab12"
+POINT_KEY = "cs:v3:q719"
+EXPECTED_G = 119.83333333333333  # 719 g/min for a 10 s catch
+
+WEIGHT_AWAITED = {
+    "accepts": ["weight"], "prompt": "run 1/1 (3 km/h, 719 g/min, #1): typed weights "
+    "(use_scale = false). Type the catch mass", "required": True, "point_key": POINT_KEY,
+    "repetition": 1, "expected_g": EXPECTED_G, "proposed": None}
+
+SCALE_POLLING = {
+    "accepts": ["weight"], "prompt": "run 1/1 (3 km/h, 719 g/min, #1): weighing on the "
+    "scale; or type the mass", "required": False, "point_key": POINT_KEY, "repetition": 1,
+    "expected_g": EXPECTED_G, "proposed": {"mass_g": 87.4, "stable": False}}
+
+
+def procedure_info(awaiting: dict[str, Any] | None, **over: Any) -> dict[str, Any]:
+    info = {"name": "constant-speed", "run_id": RUN_ID,
+            "state": "waiting_input" if awaiting and awaiting.get("required") else "running",
+            "step": "run 1/1 (3 km/h, 719 g/min, #1): type the catch mass",
+            "fraction": 0.5, "countdown_s": None, "points_done": 0, "points_total": 1,
+            "awaiting": awaiting}
+    info.update(over)
+    return info
+
+
+class ProcedureFakeLink(FakeLink):
+    """``FakeLink`` with a procedure in its telemetry (see module doc)."""
+
+    def __init__(self, awaiting: dict[str, Any] | None = None, *,
+                 info: dict[str, Any] | None = None, **kwargs: Any) -> None:
+        frames = frozen_telemetry()
+        proc = info if info is not None else procedure_info(awaiting)
+        for frame in frames:
+            frame["run_id"] = RUN_ID
+            frame["procedure"] = proc
+        kwargs.setdefault("controller", CLIENT_ID)
+        super().__init__(frames, mode="procedure", **kwargs)
+        self.awaiting = awaiting
+        self.started: list[dict[str, Any]] = []
+
+    def _procedure_start(self, **args: Any) -> dict[str, Any]:
+        self.started.append(args)
+        return {"run_id": RUN_ID}
+
+    def _procedure_abort(self, run_id: str) -> dict[str, Any]:
+        return {}
+
+    def _procedure_input(self, run_id: str, kind: str, data: dict[str, Any]) -> dict[str, Any]:
+        if run_id != RUN_ID:
+            raise EngineError(f"run_id: no procedure {run_id!r} is running")
+        if kind != "weight":
+            return {"accepted": True, "point": None}
+        body = {k: v for k, v in data.items() if k not in ("point_key", "repetition")}
+        try:
+            check = parse_weight_input(body, EXPECTED_G, 6200.0)
+        except ValueError as exc:
+            if type(exc).__name__ == "ConfirmRequired":
+                return {"accepted": False, "confirm_required": str(exc)}
+            raise EngineError(str(exc)) from None
+        return {"accepted": True, "point": {
+            "type": "constant_speed", "speed_kmh": 3.0, "target_g_min": 719.0,
+            "weighed_g": check.mass_g, "expected_g": EXPECTED_G, "theta_pct": check.theta_pct,
+            "weight_source": "typed"}}

@@ -1,0 +1,229 @@
+"""Pilot tests of the Procedures page (F5) and the weigh form with frozen telemetry:
+``ProcedureFakeLink`` shows a constant-speed run awaiting a catch mass (expected G2 =
+119.83 g, scale capacity 6200 g from the default config)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from textual.widgets import Input, Select, Static
+
+from app.tui.app import FertibenchApp
+from app.tui.dialogs import ConfirmScreen
+from app.tui.procedures import OPTION_FIELDS
+from app.tui.screens.procedures import ProceduresScreen, field_id
+from app.tui.weigh_form import POLLING_TEXT, WeighFormScreen
+from tests.app.tui.conftest import wait_for
+from tests.app.tui.fakes import FakeLink, flat_text
+from tests.app.tui.procedure_fakes import (
+    RUN_ID,
+    SCALE_POLLING,
+    WEIGHT_AWAITED,
+    ProcedureFakeLink,
+)
+
+SIZE = (80, 24)
+
+
+async def open_form(pilot, app) -> WeighFormScreen:
+    await wait_for(pilot, lambda: app.state.connected and app.procedures.info, what="telemetry")
+    await pilot.press("f5")
+    await wait_for(pilot, lambda: isinstance(app.screen, WeighFormScreen)
+                   and bool(app.screen.query("#weigh-feedback")), what="weigh form")
+    await pilot.pause()
+    return app.screen
+
+
+async def type_mass(pilot, form: WeighFormScreen, text: str) -> str:
+    form.query_one("#weigh-value", Input).value = text
+    await pilot.pause()
+    return str(form.query_one("#weigh-feedback", Static).render())
+
+
+def sent_inputs(link) -> list[dict[str, Any]]:
+    return link.sent("procedure_input")
+
+
+async def test_weigh_form_refuses_bad_masses_with_the_engines_messages():
+    link = ProcedureFakeLink(WEIGHT_AWAITED)
+    app = FertibenchApp(link)
+    async with app.run_test(size=SIZE) as pilot:
+        form = await open_form(pilot, app)
+        text = flat_text(app)
+        assert "Catch mass [g]" in text and "expected G2 119.8 g" in text
+        assert "scale capacity 6200 g" in text
+        cases = {
+            "abc": "catch mass must be a number of g, got 'abc'",
+            "0": "catch mass must be > 0 g, got 0 g",
+            "-5": "catch mass must be > 0 g, got -5 g",
+            "7000": "catch mass must be within (0, 6200] g (the scale's capacity), got 7000 g",
+            "1,5": "catch mass must be a number such as 251.3 (decimal point",
+            "nan": "catch mass must be a finite number of g",
+        }
+        for typed, message in cases.items():
+            feedback = await type_mass(pilot, form, typed)
+            assert message in feedback, (typed, feedback)
+            await pilot.press("enter")
+            await pilot.pause()
+            assert app.screen is form and not sent_inputs(link), typed
+        await pilot.press("escape")
+        await wait_for(pilot, lambda: isinstance(app.screen, ProceduresScreen), what="page")
+        assert not sent_inputs(link)
+
+
+async def test_weigh_form_preview_theta_then_the_engines_point():
+    link = ProcedureFakeLink(WEIGHT_AWAITED)
+    app = FertibenchApp(link)
+    async with app.run_test(size=SIZE) as pilot:
+        form = await open_form(pilot, app)
+        feedback = await type_mass(pilot, form, "118")
+        # θ = 100·(1 − |118 − 119.83| / 119.83) = 98.47 %, error |119.83 − 118| / 118 = 1.55 %
+        assert "θ 98.47 %" in feedback and "error 1.55 %" in feedback
+        assert "expected G2 119.8 g" in feedback
+        await pilot.press("enter")
+        await wait_for(pilot, lambda: sent_inputs(link), what="procedure_input")
+        assert sent_inputs(link) == [{"run_id": RUN_ID, "kind": "weight", "data": {
+            "value": 118.0, "unit": "g", "point_key": "cs:v3:q719", "repetition": 1}}]
+        await wait_for(pilot, lambda: isinstance(app.screen, ProceduresScreen)
+                       and "98.47" in flat_text(app), what="point with θ in the table")
+        text = flat_text(app)
+        assert "cs:v3:q719 1 118.0 119.8 98.47" in text
+        assert "point cs:v3:q719 #1 accepted: 118 g, θ 98.47 %" in text
+
+
+async def test_weigh_form_outside_50_pct_needs_an_explicit_confirm():
+    link = ProcedureFakeLink(WEIGHT_AWAITED)
+    app = FertibenchApp(link)
+    async with app.run_test(size=SIZE) as pilot:
+        form = await open_form(pilot, app)
+        feedback = await type_mass(pilot, form, "300")
+        assert "catch mass 300 g is +150 % off the expected 119.8 g (beyond ±50 %)" in feedback
+        assert "Send to review it, then confirm" in feedback
+        await pilot.press("enter")  # first step: the warning, asking again
+        await pilot.pause()
+        assert app.screen is form and not sent_inputs(link)
+        assert "Send again to confirm this mass" in str(form.query_one("#weigh-feedback",
+                                                                       Static).render())
+        assert "Confirm & send" in flat_text(app)
+        await pilot.press("enter")  # second step: sent with confirm
+        await wait_for(pilot, lambda: sent_inputs(link), what="procedure_input")
+        assert sent_inputs(link)[0]["data"] == {"value": 300.0, "unit": "g", "confirm": True,
+                                                "point_key": "cs:v3:q719", "repetition": 1}
+
+
+async def test_weigh_form_changing_the_mass_after_the_warning_asks_again():
+    link = ProcedureFakeLink(WEIGHT_AWAITED)
+    app = FertibenchApp(link)
+    async with app.run_test(size=SIZE) as pilot:
+        form = await open_form(pilot, app)
+        await type_mass(pilot, form, "300")
+        await pilot.press("enter")
+        await pilot.pause()
+        assert form.confirming
+        await type_mass(pilot, form, "310")
+        assert not form.confirming
+        await pilot.press("enter")
+        await pilot.pause()
+        assert app.screen is form and not sent_inputs(link)
+
+
+async def test_weigh_form_kg_unit_converts_and_checks_the_capacity_in_grams():
+    link = ProcedureFakeLink(WEIGHT_AWAITED)
+    app = FertibenchApp(link)
+    async with app.run_test(size=SIZE) as pilot:
+        form = await open_form(pilot, app)
+        form.query_one("#weigh-unit", Select).value = "kg"
+        await pilot.pause()
+        assert "Catch mass [kg]" in flat_text(app)
+        feedback = await type_mass(pilot, form, "7")
+        assert "within (0, 6200] g (the scale's capacity), got 7000 g" in feedback
+        feedback = await type_mass(pilot, form, "0")
+        assert "catch mass must be > 0 kg, got 0 kg" in feedback
+        feedback = await type_mass(pilot, form, "0.118")
+        assert "θ 98.47 %" in feedback and "G1 118 g" in feedback
+        await pilot.press("enter")
+        await wait_for(pilot, lambda: sent_inputs(link), what="procedure_input")
+        data = sent_inputs(link)[0]["data"]
+        assert data["value"] == 0.118 and data["unit"] == "kg" and "confirm" not in data
+
+
+async def test_scale_being_polled_shows_the_unstable_reading_as_not_final():
+    link = ProcedureFakeLink(SCALE_POLLING)
+    app = FertibenchApp(link)
+    async with app.run_test(size=SIZE) as pilot:
+        await wait_for(pilot, lambda: app.state.connected and app.procedures.info,
+                       what="telemetry")
+        await pilot.press("f5")
+        await pilot.pause(0.2)
+        # not required: the form does not pop up, the page offers it
+        assert isinstance(app.screen, ProceduresScreen)
+        assert "INPUT weight (optional, reading the scale…): ^n types it" in flat_text(app)
+        await pilot.press("ctrl+n")
+        await wait_for(pilot, lambda: isinstance(app.screen, WeighFormScreen), what="form")
+        text = flat_text(app)
+        assert POLLING_TEXT in text
+        assert "scale reads 87.4 g (UNSTABLE, not final)" in text
+        feedback = await type_mass(pilot, app.screen, "121")
+        assert "θ 99.03 %" in feedback  # typing is still allowed while polling
+        await pilot.press("enter")
+        await wait_for(pilot, lambda: sent_inputs(link), what="procedure_input")
+        assert sent_inputs(link)[0]["data"]["value"] == 121.0
+
+
+async def test_page_validates_options_as_typed_and_starts_after_confirmation():
+    link = FakeLink(mode="stop", controller=3)
+    link._procedure_start = lambda **args: {"run_id": "constant-speed-20250101-1-ab12"}
+    app = FertibenchApp(link)
+    async with app.run_test(size=SIZE) as pilot:
+        await wait_for(pilot, lambda: app.state.connected, what="connected")
+        await pilot.press("f5")
+        await pilot.pause()
+        page = app.screen
+        assert isinstance(page, ProceduresScreen)
+        specs = {s.key: s for s in OPTION_FIELDS["constant-speed"]}
+
+        def field(key: str) -> Input:
+            return page.query_one(f"#{field_id('constant-speed', specs[key])}", Input)
+
+        field("speeds_kmh").value = "3, x"
+        await pilot.pause()
+        assert ("options.speeds_kmh must be a comma list of numbers [km/h], got 'x' at "
+                "position 2 (allowed: [0.1, 30] km/h)") in flat_text(app)
+        field("catch_s").value = "0.5"
+        await pilot.pause()
+        assert "options.catch_s: must be within [1, 3600] s, got 0.5" in flat_text(app)
+        await pilot.press("ctrl+s")
+        await pilot.pause()
+        assert not link.sent("procedure_start")  # refused before anything is sent
+        field("speeds_kmh").value = "3"
+        field("targets_g_min").value = "719"
+        field("repetitions").value = "1"
+        field("catch_s").value = "10"
+        await pilot.pause()
+        await pilot.press("ctrl+s")
+        await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="confirm")
+        assert "The bench leaves STOP" in flat_text(app)
+        await pilot.press("y")
+        await wait_for(pilot, lambda: link.sent("procedure_start"), what="procedure_start")
+        assert link.sent("procedure_start") == [{"procedure": "constant-speed", "options": {
+            "speeds_kmh": [3.0], "targets_g_min": [719.0], "gate_mm": 10.0,
+            "repetitions": 1, "catch_s": 10.0, "use_scale": True}}]
+        await wait_for(pilot, lambda: "constant-speed started" in flat_text(app),
+                       what="started message")
+
+
+async def test_palette_and_f5_show_the_procedures_page(fake_link):
+    app = FertibenchApp(fake_link)
+    async with app.run_test(size=SIZE) as pilot:
+        await wait_for(pilot, lambda: app.state.connected, what="connected")
+        assert "F5 Proc" in flat_text(app)
+        await pilot.press("f5")
+        await pilot.pause()
+        assert isinstance(app.screen, ProceduresScreen)
+        assert "F5 PROCEDURES" in flat_text(app)
+        await pilot.press("f1")
+        await pilot.press("ctrl+p")
+        await pilot.pause()
+        await pilot.press(*"Procedure: report")
+        await pilot.pause(0.3)
+        assert "Procedure: report (HTML)" in flat_text(app)
