@@ -97,12 +97,13 @@ async def test_live_constant_speed_typed_weight_point_theta_and_report(start_eng
         await wait_for(pilot, lambda: engine_mode(svc) == "stop", timeout_s=20, what="stop")
         await pilot.press("ctrl+o")
         report = data_dir() / "reports" / f"{run_id}.html"
-        await wait_for(pilot, lambda: report.is_file(), timeout_s=20,
+        # The file appears before the worker records its path: wait for both.
+        await wait_for(pilot, lambda: report.is_file() and
+                       app.procedures.report_path == report, timeout_s=20,
                        what=lambda: f"report; last {app.procedures.last_message}")
-        assert app.procedures.report_path == report
+        await wait_for(pilot, lambda: "report written" in flat_text(app), what="message")
         html = Path(report).read_text(encoding="utf-8")
         assert run_id in html and "<html" in html.lower()
-        assert "report written" in flat_text(app)
 
 
 async def test_live_abort_keeps_the_point_and_resume_continues(start_engine):
