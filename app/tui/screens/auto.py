@@ -32,7 +32,9 @@ def _speed_validator() -> Number:
 
 def settings_rows(state: BenchState) -> list[tuple[str, str]]:
     """The rate model's settings: live target when running, else the parameters."""
-    rate = state.telemetry.get("target_rate_kg_ha", state.param("machine", "target_rate_kg_ha"))
+    running = state.telemetry.get("mode") == "auto"
+    rate = (state.telemetry.get("target_rate_kg_ha") if running
+            else state.param("machine", "target_rate_kg_ha"))
     width = state.param("machine", "width_per_motor_m")
     motors = state.param("machine", "motors")
     swath = width * motors if isinstance(width, int | float) and isinstance(motors, int) else None
