@@ -77,28 +77,56 @@ class MachineSection:
 class ControllerSection:
     """Which controller runs, where (PC or PLC side), its gains and sample time.
 
-    The default gains are gentle on purpose: on the bench the shaft speed comes from the
-    period between Hall edges (4 per revolution, ~0.45 s apart at 33 r/min), a delay
-    that makes the ideal-sensor deadbeat gains (control.granular.DEFAULT_GAINS, kp 0.55)
-    oscillate. Feed-forward supplies the voltage; kp 0.05 and ki 0.1/s trim the bias
-    (measured on the simulated bench: steady within 0.1 r/min, no limit cycle).
+    ``kind``:
+
+    * ``"default"``: the rig's recommended controller -- ``"predictive"`` on the granular
+      rig PC-side, ``"pid"`` PLC-side (the FX3U PID instruction) and on the liquid rig
+      (Cohen-Coon) (:func:`controller_kind`).
+    * ``"predictive"`` (granular): the segmented Hall-predictive PID of
+      :mod:`control.hall_control` -- the motor model predicts the shaft speed between
+      Hall edges and every edge corrects it; each segment's gains and correction gain
+      come from the store's active schedule version (``tune --save``), else from
+      ``schedule_file``, else the built-in tuned schedule ``HALL_DEFAULT``. ``model_lag_s``
+      is the motor lag the model assumes.
+    * ``"pid"``: one PID on the edge-period speed, updated on fresh edges (phase 1's
+      controller; ``kp``/``ki_per_s``/``kd_s``; kept for comparison).
+    * ``"segmented"``: a PID schedule on the edge-period speed; it needs a schedule:
+      ``schedule_file`` or ``schedule_preset = "paper-table2"`` (G Table 2 as printed,
+      which does not settle at 100 ms -- a reference you pick on purpose).
+    * ``"bp-pid"``, ``"ba-bp-pid"``: the liquid rig's controllers.
     """
 
-    kind: Literal["pid", "segmented", "bp-pid", "ba-bp-pid"] = "pid"
+    kind: Literal["default", "predictive", "pid", "segmented", "bp-pid", "ba-bp-pid"] = "default"
     side: Literal["pc", "plc"] = "pc"
     kp: float = 0.05
     ki_per_s: float = 0.1
     kd_s: float = 0.0
     feedforward: bool = True
-    #: TOML schedule written by ``fertibench tune --out``; empty = paper Table 2.
+    #: TOML schedule written by ``fertibench tune --out``.
     schedule_file: str = ""
+    #: A named schedule: "" (none) or "paper-table2".
+    schedule_preset: Literal["", "paper-table2"] = ""
+    #: Motor lag [s] the predictive controller's model assumes (G6: 1 s).
+    model_lag_s: float = 1.0
     sample_time_s: float = 0.1
 
     def __post_init__(self) -> None:
         _rng("kp", self.kp, 0.0, 100.0)
         _rng("ki_per_s", self.ki_per_s, 0.0, 100.0, "1/s")
         _rng("kd_s", self.kd_s, 0.0, 100.0, "s")
+        _rng("model_lag_s", self.model_lag_s, 0.05, 20.0, "s")
         _rng("sample_time_s", self.sample_time_s, 0.01, 10.0, "s")
+        if self.schedule_file and self.schedule_preset:
+            raise ValueError("schedule_preset must be empty when schedule_file is set "
+                             f"(got both {self.schedule_file!r} and {self.schedule_preset!r})")
+        if self.kind == "predictive" and self.side == "plc":
+            raise ValueError("side must be 'pc' for kind 'predictive' (it runs PC-side only: "
+                             "the FX3U's PID instruction works on the edge period); or use "
+                             "kind = 'pid' / 'segmented'")
+        if self.kind == "segmented" and not (self.schedule_file or self.schedule_preset):
+            raise ValueError("schedule_file must name a schedule for kind 'segmented' (a file "
+                             "from 'fertibench tune --out'), or set schedule_preset = "
+                             "'paper-table2'")
 
 
 @dataclass(frozen=True)
@@ -141,12 +169,25 @@ class AlarmsSection:
 
 @dataclass(frozen=True)
 class SimulatorSection:
-    """The embedded simulated bench: seed, true-vs-calibration bias, noise."""
+    """The embedded simulated bench: its *true* plant, apart from the calibration the
+    controller uses, plus seed and noise.
+
+    The true n(Vc) is the calibration's scaled about its zero-speed voltage
+    ``u0 = -intercept/slope`` and shifted by ``dead_zone_v``:
+    ``n = speed_gain_factor * slope * (Vc - u0 - dead_zone_v)`` above
+    ``stop_voltage_v + dead_zone_v`` (else 0); ``lag_s`` the true motor lag;
+    ``edge_jitter`` the standard deviation of the 4 shaft magnets' spacing errors (a
+    fraction of one spacing, drawn once from ``seed``: the periodic edge-time error of a
+    real magnet ring).
+    """
 
     seed: int = 1
     discharge_bias: float = 0.02
     discharge_noise: float = 0.01
     speed_gain_factor: float = 0.985
+    dead_zone_v: float = 0.0
+    lag_s: float = 1.0
+    edge_jitter: float = 0.005
     scale_noise_g: float = 0.05
     scale_settle_s: float = 1.0
 
@@ -155,6 +196,9 @@ class SimulatorSection:
         _rng("discharge_bias", self.discharge_bias, -0.5, 0.5)
         _rng("discharge_noise", self.discharge_noise, 0.0, 0.5)
         _rng("speed_gain_factor", self.speed_gain_factor, 0.5, 1.5)
+        _rng("dead_zone_v", self.dead_zone_v, -1.0, 1.0, "V")
+        _rng("lag_s", self.lag_s, 0.05, 20.0, "s")
+        _rng("edge_jitter", self.edge_jitter, 0.0, 0.1)
         _rng("scale_noise_g", self.scale_noise_g, 0.0, 100.0, "g")
         _rng("scale_settle_s", self.scale_settle_s, 0.0, 30.0, "s")
 
@@ -182,6 +226,16 @@ class Config:
         """Short SHA-256 of the canonical content: recorded with every run and point."""
         blob = json.dumps(self.as_dict(), sort_keys=True, default=str).encode()
         return hashlib.sha256(blob).hexdigest()[:12]
+
+
+def controller_kind(cfg: Config) -> str:
+    """The controller that runs: ``controller.kind``, with ``"default"`` resolved for the
+    rig (granular: ``"predictive"``, PLC-side or liquid: ``"pid"``)."""
+    kind = cfg.controller.kind
+    if kind != "default":
+        return kind
+    return "predictive" if cfg.bench.rig == "granular" and cfg.controller.side == "pc" \
+        else "pid"
 
 
 def _rng(name: str, value: Any, lo: float, hi: float, unit: str = "") -> None:

@@ -16,13 +16,16 @@ SECTION_HELP = {
     "bench": "Which rig, and whether its devices are simulated (the default) or real.",
     "machine": "Geometry and rate model (G1, G2): motors N, width per motor B [m], gate L\n"
                "[mm], slip k_v, press-roller diameter D [m], target rate [kg/ha].",
-    "controller": "kind pid | segmented | bp-pid | ba-bp-pid; side pc (we write Vc) | plc\n"
-                  "(we write target and FX3U PID parameters); gains per second: kp\n"
-                  "[V per r/min], ki_per_s [1/s], kd_s [s].",
+    "controller": "kind predictive (Hall-predictive segmented PID, the tuned default) |\n"
+                  "pid | segmented (needs schedule_file or schedule_preset = \"paper-table2\")\n"
+                  "| bp-pid | ba-bp-pid; side pc (we write Vc) | plc (we write target and\n"
+                  "FX3U PID parameters); pid gains per second: kp [V per r/min], ki_per_s\n"
+                  "[1/s], kd_s [s]; model_lag_s: the motor lag the predictive model assumes.",
     "calibration": "n(Vc) = slope*Vc + intercept (G3); q = c0 + cn*n + cL*L per motor (G4).",
     "alarms": "Safety thresholds: comms watchdog cycles, stall, wheel disagreement, off-rate.",
-    "simulator": "The embedded simulated bench: seed and the bench's true deviation from\n"
-                 "the calibration (so a calibration run finds something real).",
+    "simulator": "The embedded simulated bench: seed and its true plant apart from the\n"
+                 "calibration: n = speed_gain_factor*slope*(Vc - u0 - dead_zone_v), lag_s,\n"
+                 "edge_jitter (magnet spacing error, fraction of a spacing).",
     "devices.plc.link": "FX3U over Modbus: transport tcp (FX3U-ENET-P502) or rtu\n"
                         "(FX3U-485ADP-MB, serial_port a pyserial URL). Ignored when simulated.",
     "devices.plc.registers": "D registers (= holding registers 0-7999); see devices/fx3u.py.",

@@ -27,12 +27,15 @@ KEYS = {"voltage_v": "V", "speed_rpm": "r/min"}
 @dataclass(frozen=True)
 class GainSegment:
     """One row: the target range ``[low, high)`` in the schedule's key unit, the gains,
-    and the reference target it was tuned at (same unit as ``reference`` says)."""
+    the reference target it was tuned at [r/min] and, for the Hall-predictive controller
+    (:mod:`control.hall_control`), the edge ``correction`` gain kappa in (0, 1] (None: a
+    plain PID schedule, run on the edge-period speed)."""
 
     low: float
     high: float
     gains: PIDGains
     reference_rpm: float | None = None
+    correction: float | None = None
 
     def __post_init__(self) -> None:
         v.finite("low", self.low)
@@ -41,6 +44,8 @@ class GainSegment:
             raise ValueError(f"segment low must be < high, got [{self.low:g}, {self.high:g}]")
         if self.reference_rpm is not None:
             v.non_negative("reference_rpm", self.reference_rpm)
+        if self.correction is not None:
+            v.in_range("correction", self.correction, 0.01, 1.0)
 
 
 class GainSchedule:
@@ -93,7 +98,8 @@ class GainSchedule:
             "key": self.key,
             "segments": [
                 {"low": s.low, "high": s.high, **s.gains.as_dict(),
-                 **({} if s.reference_rpm is None else {"reference_rpm": s.reference_rpm})}
+                 **({} if s.reference_rpm is None else {"reference_rpm": s.reference_rpm}),
+                 **({} if s.correction is None else {"correction": s.correction})}
                 for s in self.segments
             ],
         }
@@ -108,7 +114,7 @@ class GainSchedule:
         rows = data.get("segments")
         if not isinstance(rows, list) or not rows:
             raise ValueError("segments must be a non-empty list of tables")
-        row_keys = {"low", "high", "kp", "ki_per_s", "kd_s", "reference_rpm"}
+        row_keys = {"low", "high", "kp", "ki_per_s", "kd_s", "reference_rpm", "correction"}
         segs = []
         for i, row in enumerate(rows):
             if not isinstance(row, Mapping):
@@ -121,12 +127,18 @@ class GainSchedule:
             if missing:
                 raise ValueError(f"segments[{i}] is missing {sorted(missing)}")
             gains = PIDGains(row["kp"], row.get("ki_per_s", 0.0), row.get("kd_s", 0.0))
-            segs.append(GainSegment(row["low"], row["high"], gains, row.get("reference_rpm")))
+            segs.append(GainSegment(row["low"], row["high"], gains, row.get("reference_rpm"),
+                                    row.get("correction")))
         return cls(segs, key=data.get("key", "voltage_v"))
 
     def __eq__(self, other: object) -> bool:
         return (isinstance(other, GainSchedule) and self.key == other.key
                 and self.segments == other.segments)
+
+    @property
+    def predictive(self) -> bool:
+        """True when every segment carries a correction gain (a Hall-predictive schedule)."""
+        return all(s.correction is not None for s in self.segments)
 
     def __repr__(self) -> str:
         return f"GainSchedule(key={self.key!r}, segments={list(self.segments)!r})"

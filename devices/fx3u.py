@@ -18,10 +18,14 @@ plc_clock_ms          D208-209  2      PLC millisecond clock, free running
 status                D210      1      bit0 watchdog tripped, bit1 DA clamp active
 pid_output            D211      1      PID MV, DA raw
 da_applied            D212      1      DA raw actually written (after mode/clamp/trip)
+shaft_edge_time       D213-214  2      time of the last shaft edge, 0.1 ms ticks (D254)
 pid_block             D300-328  29     PID instruction parameters S3..S3+28
 ====================  ========  =====  ==================================================
 
-D200–D212 is contiguous: :meth:`Fx3uPlc.read_inputs` is one FC 03 of 13 registers.
+D200–D214 is contiguous: :meth:`Fx3uPlc.read_inputs` is one FC 03 of 15 registers.
+The edge time and the period come from the same interrupt, so the controller knows the
+exact interval ``[edge - period, edge]`` the measured mean speed covers
+(control.hall_kernel).
 Counters and clock wrap; take differences with :func:`count_delta` (modulo 2**32).
 
 Ladder the PLC needs (pseudo IL; M8000 = always on; constant scan M8039/D8039 ≥ PID TS;
@@ -54,6 +58,7 @@ D20, D30 and D240–D255 are ladder scratch and must stay outside the map):
      LD M8000  OUT M8099                 ; D8099: 0.1 ms ring counter 0..32767
      ; each scan: D250 (32-bit, 0.1 ms) += (D8099 - D252) mod 32768; D252 = D8099
      LD M8000  DDIV D250 K10 D208        ; PLC clock in ms
+     LD M8000  DMOV D254 D213            ; last edge time, 0.1 ms ticks
      I201 (X2 rising): now = D250 + (D8099 - D252) mod 32768
                        DINC D204; D206 = now - D254; D254 = now; IRET
 
@@ -72,14 +77,15 @@ from dataclasses import dataclass, fields
 from enum import IntEnum
 
 from control.pid import Fx3uPid, PIDGains, from_fx3u, to_fx3u
+from control.sensors import count_delta  # noqa: F401 - re-exported
 from devices.errors import DeviceConfigError, DeviceProtocolError
 from devices.modbus import ModbusLink, WordOrder, decode_uint32
 
 PID_BLOCK_WORDS = 29  # S3..S3+28 per the FX3U analog manual's parameter list
 _WIDTHS = {"wheel_count_1": 2, "wheel_count_2": 2, "shaft_count": 2, "shaft_period": 2,
-           "plc_clock_ms": 2, "pid_block": PID_BLOCK_WORDS}
+           "plc_clock_ms": 2, "shaft_edge_time": 2, "pid_block": PID_BLOCK_WORDS}
 _READ_FIELDS = ("wheel_count_1", "wheel_count_2", "shaft_count", "shaft_period",
-                "plc_clock_ms", "status", "pid_output", "da_applied")
+                "plc_clock_ms", "status", "pid_output", "da_applied", "shaft_edge_time")
 STATUS_WATCHDOG_TRIPPED = 1 << 0
 STATUS_CLAMP_ACTIVE = 1 << 1
 _MAX_READ = 125  # Modbus limit of one FC 03
@@ -91,15 +97,6 @@ class ControlMode(IntEnum):
     STOP = 0
     PC_VOLTAGE = 1
     PLC_PID = 2
-
-
-def count_delta(new: int, old: int, bits: int = 32) -> int:
-    """Pulses (or ms) between two readings of a free-running counter, modulo 2**bits."""
-    mod = 1 << bits
-    for name, value in (("new", new), ("old", old)):
-        if not isinstance(value, int) or not 0 <= value < mod:
-            raise ValueError(f"{name} must be an integer in [0, {mod - 1}], got {value!r}")
-    return (new - old) % mod
 
 
 @dataclass(frozen=True)
@@ -118,6 +115,7 @@ class Fx3uRegisterMap:
     status: int = 210
     pid_output: int = 211
     da_applied: int = 212
+    shaft_edge_time: int = 213
     pid_block: int = 300
     word_order: WordOrder = "little"
 
@@ -282,6 +280,8 @@ class PlcInputs:
     status_word: int
     pid_output_raw: int
     da_applied_v: float
+    shaft_period_raw: int = 0  # the period register in 0.1 ms (0 = none)
+    shaft_edge_raw: int = 0  # time of the last edge, 0.1 ms ticks (wraps at 2**32)
 
 
 class Fx3uPlc:
@@ -344,7 +344,8 @@ class Fx3uPlc:
             watchdog_tripped=bool(status & STATUS_WATCHDOG_TRIPPED),
             clamp_active=bool(status & STATUS_CLAMP_ACTIVE), status_word=status,
             pid_output_raw=_signed16(words[m.pid_output]),
-            da_applied_v=self.scaling.to_voltage_v(_signed16(words[m.da_applied])))
+            da_applied_v=self.scaling.to_voltage_v(_signed16(words[m.da_applied])),
+            shaft_period_raw=period, shaft_edge_raw=u32(m.shaft_edge_time))
 
     def _next_heartbeat(self) -> int:
         self._heartbeat = (self._heartbeat + 1) & 0xFFFF

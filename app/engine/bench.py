@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import numpy as np
+
 from app.config import Config
 from devices.factory import DeviceSet, build_device_set
 from devices.sim.bench import SimulatedBench
@@ -18,9 +20,15 @@ def make_simulator(cfg: Config, now_s: Callable[[], float], *,
                    plc_port: int = 0) -> SimulatedBench:
     """The simulated bench described by ``[simulator]`` and ``[machine]`` (not started)."""
     s, m, cal = cfg.simulator, cfg.machine, cfg.calibration
+    gain = cal.slope_rpm_per_v * s.speed_gain_factor
+    # Scaled about the calibration's zero-speed voltage, then shifted by the dead zone
+    # (config.SimulatorSection).
+    zero_v = -cal.intercept_rpm / cal.slope_rpm_per_v + s.dead_zone_v
+    jitter = np.random.default_rng([s.seed, 4]).normal(0.0, s.edge_jitter, 4)
     granular = GranularBenchSettings(
-        gain_rpm_per_v=cal.slope_rpm_per_v * s.speed_gain_factor,
-        offset_rpm=cal.intercept_rpm, stop_voltage_v=cal.stop_voltage_v,
+        gain_rpm_per_v=gain, offset_rpm=-gain * zero_v, lag_s=s.lag_s,
+        stop_voltage_v=max(0.0, cal.stop_voltage_v + s.dead_zone_v),
+        magnet_offsets=tuple(float(x) for x in np.clip(jitter, -0.3, 0.3)),
         discharge_bias=s.discharge_bias, discharge_noise=s.discharge_noise,
         gate_mm=m.gate_mm, motors=m.motors, roller_diameter_m=m.roller_diameter_m)
     return SimulatedBench(cfg.bench.rig, seed=s.seed, now_s=now_s, granular=granular,

@@ -92,6 +92,8 @@ class EngineHandler:
                 cl_g_min_per_mm=cal.discharge.cl_g_min_per_mm, version=cal.version)
             if rig.schedule is not None:
                 out["schedule"] = rig.schedule.to_dict()
+        # What actually runs ("default" resolved) and where its schedule came from.
+        out["controller_running"] = dict(self.engine.runbook.controller)
         return out
 
     def cmd_check_target(self, args: dict) -> dict:
@@ -140,13 +142,13 @@ class EngineHandler:
             self._on_loop(lambda: self.engine.enter_mode("stop"))
             return {"mode": "stop", "run_id": None}
         if mode == "manual":
-            _only(args, {"mode", "preset_kg_h", "rate_kg_h", "voltage_v", "flow_m3_h",
-                         "frequency_hz"}, "set_mode manual")
-            given = [k for k in ("preset_kg_h", "rate_kg_h", "voltage_v", "flow_m3_h",
-                                 "frequency_hz") if k in args]
+            _only(args, {"mode", "preset_kg_h", "rate_kg_h", "voltage_v", "speed_rpm",
+                         "flow_m3_h", "frequency_hz"}, "set_mode manual")
+            given = [k for k in ("preset_kg_h", "rate_kg_h", "voltage_v", "speed_rpm",
+                                 "flow_m3_h", "frequency_hz") if k in args]
             if len(given) != 1:
                 raise CommandError("set_mode manual needs exactly one of preset_kg_h, "
-                                   "rate_kg_h, voltage_v (granular) or flow_m3_h, "
+                                   "rate_kg_h, voltage_v, speed_rpm (granular) or flow_m3_h, "
                                    f"frequency_hz (liquid); got {given}")
             key = given[0]
             value = _num(args, key, 0.0)
@@ -156,7 +158,7 @@ class EngineHandler:
             if isinstance(rig, GranularRig):
                 if key in ("flow_m3_h", "frequency_hz"):
                     raise CommandError(f"{key} is for the liquid rig")
-                kind = "voltage_v" if key == "voltage_v" else "rate_kg_h"
+                kind = key if key in ("voltage_v", "speed_rpm") else "rate_kg_h"
                 target = GranularTarget(kind, value)
 
                 def apply() -> str | None:

@@ -54,6 +54,19 @@ GRANULAR = [
     Column("pid_d", "V", "PID derivative term"),
     Column("pid_ff", "V", "feed-forward term"),
     Column("target_limited", "-", "auto target held at a calibration limit", "bool"),
+    Column("predicted_speed_rpm", "r/min", "predictive controller: model speed now"),
+    Column("bias_rpm", "r/min", "predictive controller: estimated n(Vc) bias"),
+    Column("model_lag_s", "s", "predictive controller: estimated motor lag"),
+    Column("segment", "1", "schedule segment in use (closed loop)", "int"),
+    Column("control_mode", "1", "controller cycle: 0 off, 1 open loop, 2 closed loop", "int"),
+    Column("plc_clock_ms", "ms", "PLC clock register (raw, wraps at 2^32)", "int"),
+    Column("shaft_count_raw", "1", "shaft pulse counter register (raw)", "int"),
+    Column("shaft_period_raw", "0.1 ms", "last shaft edge period register (0 = none)", "int"),
+    Column("shaft_edge_raw", "0.1 ms", "time of the last shaft edge register (raw)", "int"),
+    Column("true_shaft_speed_rpm", "r/min", "simulator truth: shaft speed (empty on real "
+           "devices)"),
+    Column("true_flow_g_min", "g/min", "simulator truth: discharge per motor (empty on "
+           "real devices)"),
 ]
 LIQUID = [
     Column("target_flow_m3_h", "m^3/h", "target flow"),
@@ -79,13 +92,16 @@ class RunBook:
 
     def __init__(self, cfg: Config, store: Store, data_dir: Path, *,
                  calibration_version: int | None,
-                 calibration_versions: dict[str, int] | None = None) -> None:
+                 calibration_versions: dict[str, int] | None = None,
+                 controller: dict[str, Any] | None = None) -> None:
         self.cfg = cfg
         self.store = store
         self.runs_dir = Path(data_dir) / "runs"
         self.runs_dir.mkdir(parents=True, exist_ok=True)
         self.calibration_version = calibration_version
         self.calibration_versions = calibration_versions or {}
+        #: The controller every run records: kind, schedule source and version, gains.
+        self.controller = controller or {}
         self.columns = COMMON + (GRANULAR if cfg.bench.rig == "granular" else LIQUID)
         self.session_id = new_run_id("session")
         self._session = self._open(self.session_id, "session", {})
@@ -118,6 +134,7 @@ class RunBook:
                                   meta={"bench": b.name, "gate_mm": self.cfg.machine.gate_mm,
                                         "software_version": __version__,
                                         "calibration_versions": self.calibration_versions,
+                                        "controller": self.controller,
                                         **meta}, log_path=str(path))
         header = {"started_at": utc_now(), "config_hash": self.cfg.hash,
                   "calibration_version": self.calibration_version,
@@ -125,7 +142,8 @@ class RunBook:
                   "kind": kind, "rig": b.rig, "bench": b.name, "simulated": b.simulated,
                   "operator": b.operator, "material": b.material,
                   "gate_mm": self.cfg.machine.gate_mm, "software_version": __version__,
-                  "calibration_versions": self.calibration_versions, **meta}
+                  "calibration_versions": self.calibration_versions,
+                  "controller": self.controller, **meta}
         # Flush by real time: at --time-scale max a second of engine time is ~10 ms.
         return CycleRecorder(path, self.columns, run_id, header, now_s=time.monotonic)
 

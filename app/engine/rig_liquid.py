@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from app.config import Config
+from app.config import Config, controller_kind
 from app.engine.rigs import CommandRefused
 from control.bppid import BPPIDController, random_weights
 from control.calibration import Calibration
@@ -57,23 +57,24 @@ class LiquidRig:
         self.controller = self._make_controller()
 
     def _make_controller(self) -> Any:
-        c, ts = self.cfg.controller, self.cfg.controller.sample_time_s
+        ts = self.cfg.controller.sample_time_s
+        kind = controller_kind(self.cfg)
         limits = (0.0, self.line.pump_max_m3_h)
-        if c.kind == "pid":
+        if kind == "pid":
             kp, ki, kd = cohen_coon_for(self.line).gains.to_per_sample(ts)
             return IncrementalPID(kp, ki, kd, output_limits=limits)
-        if c.kind in ("bp-pid", "ba-bp-pid"):
-            if self._weights is None or self._weights_kind != c.kind:
-                if c.kind == "bp-pid":
+        if kind in ("bp-pid", "ba-bp-pid"):
+            if self._weights is None or self._weights_kind != kind:
+                if kind == "bp-pid":
                     self._weights = random_weights(np.random.default_rng(self.cfg.simulator.seed))
                 else:
                     from control.bat import tune_ba_bp_pid
 
                     self._weights = tune_ba_bp_pid(self.cfg.simulator.seed,
                                                    sample_time_s=ts).weights
-                self._weights_kind = c.kind
+                self._weights_kind = kind
             return BPPIDController(self._weights, sample_time_s=ts, output_limits=limits)
-        raise CommandRefused(f"controller.kind: {c.kind!r} runs on the granular rig only; "
+        raise CommandRefused(f"controller.kind: {kind!r} runs on the granular rig only; "
                              "the liquid rig takes 'pid', 'bp-pid' or 'ba-bp-pid'")
 
     def reconfigure(self, cfg: Config, calibration: Calibration,

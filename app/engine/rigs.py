@@ -18,18 +18,23 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from app.config import Config
-from app.engine.estimators import GroundSpeedEstimator, ShaftSpeedEstimator
+import numpy as np
+
+from app.config import Config, controller_kind
+from control import hall_kernel as hk
 from control import rates
 from control.calibration import Calibration, OutOfRange
 from control.granular import GranularController
+from control.hall_control import HallController, HallReading
 from control.pid import PIDGains
 from control.schedule import GainSchedule
+from control.sensors import GroundSpeedEstimator, ShaftSpeedEstimator
 from devices.factory import DeviceSet
-from devices.fx3u import ControlMode, to_fx3u_pid
+from devices.fx3u import ControlMode, PlcInputs, to_fx3u_pid
 
 #: Below this target speed the gains shrink with the speed (the Hall edge period, the
-#: feedback, is up to 60/(4 n) s old): see control.granular.GranularController.
+#: feedback, is up to 60/(4 n) s old): see control.granular.GranularController. Only the
+#: edge-period controllers (kind "pid" / "segmented") use it.
 DELAY_SCALING_RPM = 25.0
 
 
@@ -69,6 +74,13 @@ class GranularState:
     target_limited: str | None = None
     plc_watchdog: bool = False
     pid: dict[str, float] = field(default_factory=dict)
+    predicted_speed_rpm: float | None = None
+    bias_rpm: float | None = None
+    lag_s: float | None = None
+    segment: int | None = None
+    control_mode: int = 0  # hall_kernel MODE_* of the last cycle
+    true_shaft_speed_rpm: float | None = None
+    true_flow_g_min: float | None = None
 
 
 class GranularRig:
@@ -94,39 +106,65 @@ class GranularRig:
         self._since_update_s = 0.0
         self._pulses_at_update = -1
         self._last_output: float | None = None
+        self._reading: HallReading | None = None
+        self._applied_v = 0.0
+        self._observed = False  # the predictive controller saw this cycle's reading
 
     # configuration ------------------------------------------------------------------
-    def _make_controller(self) -> GranularController:
+    @property
+    def predictive(self) -> bool:
+        return isinstance(self.controller, HallController)
+
+    def _make_controller(self) -> GranularController | HallController:
         c = self.cfg.controller
-        if c.kind == "segmented":
+        kind = controller_kind(self.cfg)
+        if kind == "predictive":
+            if self.schedule is None or not self.schedule.predictive:
+                raise CommandRefused("controller.kind: 'predictive' needs a schedule whose "
+                                     "segments carry a correction gain")
+            return HallController(self.schedule, calibration=self.calibration,
+                                  model_lag_s=c.model_lag_s, feedforward=c.feedforward)
+        if kind == "segmented":
             if self.schedule is None:
-                raise CommandRefused("controller.kind: 'segmented' needs a schedule")
+                raise CommandRefused("controller.schedule_file: kind 'segmented' needs a "
+                                     "schedule (a file or schedule_preset)")
             gains: PIDGains | GainSchedule = self.schedule
-        elif c.kind == "pid":
+        elif kind == "pid":
             gains = PIDGains(c.kp, c.ki_per_s, c.kd_s)
         else:
-            raise CommandRefused(f"controller.kind: {c.kind!r} runs on the liquid rig only; "
-                                 "the granular rig takes 'pid' or 'segmented'")
+            raise CommandRefused(f"controller.kind: {kind!r} runs on the liquid rig only; "
+                                 "the granular rig takes 'predictive', 'pid' or 'segmented'")
         return GranularController(gains, calibration=self.calibration,
                                   feedforward=c.feedforward,
                                   delay_scaling_rpm=DELAY_SCALING_RPM)
 
     def reconfigure(self, cfg: Config, calibration: Calibration,
                     schedule: GainSchedule | None) -> None:
-        """New parameters, applied bumplessly (the PID keeps its integral state)."""
+        """New parameters, applied bumplessly (the PID keeps its integral state; the
+        predictive observer keeps its trajectory when its model is unchanged)."""
         old = self.controller
         self.cfg, self.calibration, self.schedule = cfg, calibration, schedule
         new = self._make_controller()
-        if old.target_rpm is not None and old.terms is not None:
+        if isinstance(new, HallController):
+            if isinstance(old, HallController) and np.array_equal(old.model, new.model):
+                new.state, new.istate, new.hist = old.state, old.istate, old.hist
+            if old.target_rpm is not None:
+                new.set_target_rpm(old.target_rpm)
+        elif isinstance(old, GranularController) and old.target_rpm is not None \
+                and old.terms is not None:
             new.set_target_rpm(old.target_rpm)
             new.bumpless_start(old.terms.output, self.state.shaft_speed_rpm)
         self.controller = new
         self.ground.roller_diameter_m = cfg.machine.roller_diameter_m
 
     def reset(self) -> None:
-        """Forget the controller's history (a new run starts from its feed-forward)."""
+        """Forget the controller's history (a new run starts from its feed-forward); the
+        edge-update timer starts again too, so a run's first update integrates one
+        cycle, not the time since the last run."""
         self.controller.reset()
         self._last_output = None
+        self._since_update_s = 0.0
+        self._pulses_at_update = -1
 
     # targets -----------------------------------------------------------------------
     def flow_for_rate_kg_h(self, rate_kg_h: float) -> float:
@@ -173,6 +211,7 @@ class GranularRig:
     # cycle ---------------------------------------------------------------------------
     def read(self) -> None:
         r = self.plc.read_inputs()
+        self._take_reading(r)
         s = self.state
         s.shaft_speed_rpm = self.shaft.update(r.shaft_pulses, r.shaft_period_s, r.plc_clock_ms)
         s.shaft_pulses = self.shaft.total_pulses
@@ -186,6 +225,37 @@ class GranularRig:
                         if s.shaft_speed_rpm > 0 else 0.0)
         if self.cfg.controller.side == "plc" and self._plc_mode == ControlMode.PLC_PID:
             s.voltage_v = r.da_applied_v
+        self._read_truth()
+
+    def _take_reading(self, r: PlcInputs) -> None:
+        self._reading = HallReading(r.plc_clock_ms, r.shaft_pulses, r.shaft_period_raw,
+                                    r.shaft_edge_raw)
+        self._observed = False
+        self._applied_v = r.da_applied_v
+
+    def _read_truth(self) -> None:
+        """On the simulated bench: the true shaft speed and per-motor discharge now."""
+        sim = self.devices.sim
+        s = self.state
+        if sim is None:
+            s.true_shaft_speed_rpm = s.true_flow_g_min = None
+            return
+        physics = sim.physics
+        s.true_shaft_speed_rpm = float(physics.speed_rpm)
+        s.true_flow_g_min = float(physics.true_flow_g_min(physics.speed_rpm))
+
+    def _observe(self, mode: int, voltage_v: float = 0.0) -> float:
+        """One cycle of the predictive controller (once per reading)."""
+        assert isinstance(self.controller, HallController)
+        if self._reading is None or self._observed:
+            return voltage_v
+        self._observed = True
+        u = self.controller.cycle(self._reading, mode, open_voltage_v=voltage_v)
+        c, s = self.controller, self.state
+        s.control_mode = mode
+        s.predicted_speed_rpm, s.bias_rpm, s.lag_s = c.predicted_rpm, c.bias_rpm, c.lag_s
+        s.segment = c.segment if mode == hk.MODE_CLOSED else None
+        return u
 
     def compute(self, dt_s: float) -> float:
         """The voltage to output this cycle for the current target (driving modes)."""
@@ -199,6 +269,8 @@ class GranularRig:
             s.pid = {}
             self.controller.reset()
             self._last_output = None
+            if self.predictive:
+                self._observe(hk.MODE_OPEN, t.value)
             return t.value
         speed: float | None = None
         if t.kind == "rate_kg_h":
@@ -219,6 +291,8 @@ class GranularRig:
                 self.controller.reset()
                 self._last_output = None
                 s.pid = {}
+                if self.predictive:
+                    self._observe(hk.MODE_OFF)
                 return 0.0
             flow = self.flow_for_rate_kg_ha(t.value, s.speed_kmh)
         s.target_flow_g_min = flow
@@ -236,6 +310,11 @@ class GranularRig:
             self.controller.set_target_rpm(speed)
         s.target_speed_rpm = speed
         s.target_voltage_v = self.controller.target_voltage_v
+        if isinstance(self.controller, HallController):
+            u = self._observe(hk.MODE_CLOSED)
+            h = self.controller.terms
+            s.pid = {"p": h.p, "i": h.i, "d": h.d, "ff": h.ff}
+            return u
         self._since_update_s += dt_s
         # Event-based PID: the speed is only new when a Hall edge arrives (every
         # 60/(4 n) s: 1.4 s at 11 r/min); integrating a held value every 100 ms winds
@@ -256,7 +335,20 @@ class GranularRig:
 
     def write(self, voltage_v: float, driving: bool) -> None:
         """Heartbeat + output. PLC-side: setpoint and parameters; PC-side: the voltage."""
+        try:
+            self._write(voltage_v, driving)
+        finally:
+            # The cycle's output is out: a stop commanded before the next read holds 0 V
+            # from *then*, which the next observation records (no override of this one).
+            self._observed = False
+
+    def _write(self, voltage_v: float, driving: bool) -> None:
         s = self.state
+        if self.predictive and not self._observed:
+            # Not driving (or PLC-side): the observer still follows what the DA holds.
+            plc_side = driving and self.cfg.controller.side == "plc"
+            self._observe(hk.MODE_OPEN if plc_side else hk.MODE_OFF,
+                          self._applied_v if plc_side else 0.0)
         if driving and self.cfg.controller.side == "plc" and self.target.kind != "voltage_v":
             if self._plc_mode != ControlMode.PLC_PID:
                 g = self.controller.pid.gains
@@ -284,6 +376,9 @@ class GranularRig:
         self._last_output = None
         self.state.voltage_v = 0.0
         self.controller.reset()
+        if isinstance(self.controller, HallController) and self._observed:
+            # Stopped inside a cycle, after this reading was observed with another output.
+            self.controller.override_output(0.0)
         self.plc.write_cycle(0.0)
         self.plc.set_mode(ControlMode.STOP)
         self._plc_mode = ControlMode.STOP
@@ -300,4 +395,18 @@ class GranularRig:
             "error_rpm": s.target_speed_rpm - s.shaft_speed_rpm, "pid": s.pid,
             "target_limited": s.target_limited is not None, "shaft_pulses": s.shaft_pulses,
             "plc_watchdog": s.plc_watchdog,
+            "predicted_speed_rpm": s.predicted_speed_rpm, "bias_rpm": s.bias_rpm,
+            "model_lag_s": s.lag_s,
+            "segment": s.segment, "control_mode": s.control_mode,
+            "true_shaft_speed_rpm": s.true_shaft_speed_rpm,
+            "true_flow_g_min": s.true_flow_g_min,
+            **self._raw_registers(),
         }
+
+    def _raw_registers(self) -> dict[str, int | None]:
+        r = self._reading
+        if r is None:
+            return {"plc_clock_ms": None, "shaft_count_raw": None, "shaft_period_raw": None,
+                    "shaft_edge_raw": None}
+        return {"plc_clock_ms": r.clock_ms, "shaft_count_raw": r.count,
+                "shaft_period_raw": r.period_raw, "shaft_edge_raw": r.edge_raw}

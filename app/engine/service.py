@@ -22,7 +22,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from app.config import Config
+from app.config import Config, controller_kind
 from app.engine.bench import open_devices
 from app.engine.clock import SteppedClock, make_clock
 from app.engine.commands import EngineHandler
@@ -39,6 +39,8 @@ from app.engine.rig_liquid import LiquidRig
 from app.engine.rigs import GranularRig
 from app.engine.store import Store
 from control.calibration import Calibration, DischargeFit, SpeedFit
+from control.hall_control import HALL_DEFAULT
+from control.hall_control import warm_up as warm_up_hall
 from control.schedule import PAPER_TABLE2, GainSchedule
 
 log = logging.getLogger(__name__)
@@ -91,17 +93,67 @@ def mark_interrupted(store: Store, bench: str) -> list[str]:
     return stale
 
 
+SCHEDULE_KIND = "schedule"
+
+
 def load_schedule(path: str) -> GainSchedule:
-    """A schedule TOML written by ``fertibench tune --out`` (empty path: G Table 2)."""
+    """A schedule TOML written by ``fertibench tune --out``."""
     if not path:
-        return PAPER_TABLE2
+        raise ValueError("controller.schedule_file: no schedule file given")
     try:
         data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
         raise ValueError(f"controller.schedule_file: cannot read {path}: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"controller.schedule_file: {path} is not valid TOML: {exc}") from None
-    return GainSchedule.from_dict(data)
+    try:
+        return GainSchedule.from_dict(data)
+    except ValueError as exc:
+        raise ValueError(f"controller.schedule_file: {path}: {exc}") from None
+
+
+def resolve_schedule(cfg: Config, store: Store) -> tuple[GainSchedule | None, dict[str, Any]]:
+    """The schedule the configured controller runs and what to record about it.
+
+    ``predictive``: the store's active schedule version (``tune --save``, confirmed), else
+    ``schedule_file``, else the built-in :data:`control.hall_control.HALL_DEFAULT`.
+    ``segmented``: ``schedule_file`` or ``schedule_preset`` (G Table 2), never a silent
+    default. ``pid``: no schedule. The returned meta (kind, source, version, segments)
+    goes into every run's record.
+    """
+    c = cfg.controller
+    kind = controller_kind(cfg)
+    meta: dict[str, Any] = {"kind": kind, "side": c.side}
+    if kind == "pid":
+        meta["gains"] = {"kp": c.kp, "ki_per_s": c.ki_per_s, "kd_s": c.kd_s}
+        return None, meta
+    if kind not in ("predictive", "segmented"):
+        return None, meta
+    schedule: GainSchedule | None = None
+    if kind == "predictive":
+        active = store.active_calibration(SCHEDULE_KIND)
+        if active is not None:
+            schedule = GainSchedule.from_dict(active.coefficients)
+            meta.update(schedule_source=f"store version {active.version}",
+                        schedule_version=active.version)
+    if schedule is None and c.schedule_file:
+        schedule = load_schedule(c.schedule_file)
+        meta.update(schedule_source=f"file {c.schedule_file}", schedule_version=None)
+    if schedule is None and c.schedule_preset == "paper-table2":
+        schedule = PAPER_TABLE2
+        meta.update(schedule_source="preset paper-table2", schedule_version=None)
+    if schedule is None and kind == "predictive":
+        schedule = HALL_DEFAULT
+        meta.update(schedule_source="built-in HALL_DEFAULT", schedule_version=None)
+    if schedule is None:
+        raise ValueError("controller.schedule_file: kind 'segmented' needs a schedule "
+                         "(schedule_file or schedule_preset = 'paper-table2')")
+    if kind == "predictive" and not schedule.predictive:
+        raise ValueError(f"controller.schedule_file: {meta['schedule_source']} has segments "
+                         "without a correction gain; kind 'predictive' needs a schedule from "
+                         "'fertibench tune --method robust'")
+    meta["schedule"] = schedule.to_dict()
+    return schedule, meta
 
 
 class EngineService:
@@ -129,7 +181,9 @@ class EngineService:
             self._parts.append(self.store)
             mark_interrupted(self.store, cfg.bench.name)
             calibration, versions = active_calibration(cfg, self.store)
-            schedule = load_schedule(cfg.controller.schedule_file)
+            schedule, controller_meta = resolve_schedule(cfg, self.store)
+            if controller_kind(cfg) == "predictive":
+                warm_up_hall()  # compiled (or loaded) before the first cycle depends on it
             stepped = isinstance(self.clock, SteppedClock)
             self.devices = open_devices(cfg, self.clock.now_s, ticking=not stepped)
             self._parts.append(self.devices)
@@ -140,7 +194,8 @@ class EngineService:
             # Records name the newest active version; the run meta holds both kinds'.
             runbook = RunBook(cfg, self.store, self.data_dir,
                               calibration_version=max(versions.values()),
-                              calibration_versions=versions)
+                              calibration_versions=versions,
+                              controller=controller_meta)
             self.handler = EngineHandler(self)
             self.server = IpcServer(self.socket_path, self.handler)
             engine = Engine(cfg, clock=self.clock, devices=self.devices, rig=rig,

@@ -126,7 +126,9 @@ _SEGMENT_FIELDS = (
     ("ki_per_s", "Ki", "{ki}"),
     ("kd_s", "Kd", "{kd}"),
     ("reference_rpm", "Reference", "r/min (blank: none)"),
+    ("correction", "Correction", "0.01-1, predictive (blank: none)"),
 )
+_OPTIONAL = {"reference_rpm", "correction"}
 
 
 class _NonNegative(Validator):
@@ -148,7 +150,8 @@ class _NonNegative(Validator):
 
 
 class SegmentEditScreen(ModalScreen[dict[str, Any] | None]):
-    """Edit one schedule row (``low, high, kp, ki_per_s, kd_s, reference_rpm``).
+    """Edit one schedule row (``low, high, kp, ki_per_s, kd_s, reference_rpm`` and the
+    predictive controller's ``correction``).
 
     ``units``: ``{unit, kp, ki, kd}`` texts for the labels. Returns the row, or ``None``.
     The row is checked as a ``GainSegment`` (low < high, gains >= 0); contiguity with the
@@ -171,7 +174,7 @@ class SegmentEditScreen(ModalScreen[dict[str, Any] | None]):
                 with Horizontal(classes="seg-row"):
                     yield PlainLabel(f"{label} [{unit.format(**self.units)}]", classes="seg-label")
                     yield Input("" if value is None else f"{value:g}", id=f"seg-{key}",
-                                validators=[_NonNegative(key, key == "reference_rpm")],
+                                validators=[_NonNegative(key, key in _OPTIONAL)],
                                 classes="seg-input")
             yield PlainLabel("", id="seg-error", classes="error")
             with Horizontal(classes="dialog-buttons"):
@@ -190,7 +193,7 @@ class SegmentEditScreen(ModalScreen[dict[str, Any] | None]):
         try:
             GainSegment(row["low"], row["high"],
                         PIDGains(row["kp"], row.get("ki_per_s", 0.0), row.get("kd_s", 0.0)),
-                        row.get("reference_rpm"))
+                        row.get("reference_rpm"), row.get("correction"))
         except KeyError as exc:
             return f"{exc.args[0]} is required"
         except ValueError as exc:

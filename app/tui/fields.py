@@ -32,8 +32,8 @@ SECTION_CLASSES: dict[str, type] = {
 
 #: Controllers per rig (``controller.kind``).
 CONTROLLER_KINDS = {
-    "granular": ("pid", "segmented"),
-    "liquid": ("pid", "bp-pid", "ba-bp-pid"),
+    "granular": ("default", "predictive", "pid", "segmented"),
+    "liquid": ("default", "pid", "bp-pid", "ba-bp-pid"),
 }
 
 #: Gain units per rig: error unit -> output unit (PIDGains are per second).

@@ -29,11 +29,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from control import _validate as v
+from control import rates
 from control.calibration import PAPER_DISCHARGE_FIT, PAPER_SPEED_FIT
 from control.plants import GranularMotor, LiquidLine
 
-SHAFT_MAGNETS = 4
-WHEEL_MAGNETS = 16
+SHAFT_MAGNETS = rates.SHAFT_MAGNETS
+WHEEL_MAGNETS = rates.ROLLER_MAGNETS
 
 
 @dataclass
@@ -56,6 +57,8 @@ class GranularBenchSettings:
     roller_diameter_m: float = 0.10
     #: A bench hopper is refilled between tests; the empty-hopper fault empties it.
     hopper_kg: float = 1000.0
+    #: Spacing errors of the 4 shaft magnets, fractions of one spacing (edge jitter).
+    magnet_offsets: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         v.positive("gain_rpm_per_v", self.gain_rpm_per_v)
@@ -67,6 +70,11 @@ class GranularBenchSettings:
         v.count("motors", self.motors, 1)
         v.positive("roller_diameter_m", self.roller_diameter_m)
         v.non_negative("hopper_kg", self.hopper_kg)
+        if self.magnet_offsets and len(self.magnet_offsets) != SHAFT_MAGNETS:
+            raise ValueError(f"magnet_offsets must hold {SHAFT_MAGNETS} values, "
+                             f"got {len(self.magnet_offsets)}")
+        for i, x in enumerate(self.magnet_offsets):
+            v.in_range(f"magnet_offsets[{i}]", x, -0.3, 0.3)
 
 
 @dataclass
@@ -82,29 +90,45 @@ class SensorFaults:
 
 @dataclass
 class _Counter:
-    """A free-running pulse counter with edge timing (as the FX3U HSC + period capture)."""
+    """A free-running pulse counter with edge timing (as the FX3U HSC + period capture).
+
+    Positions are in pulse spacings: magnet ``m`` passes at ``m + offsets[m % magnets]``
+    (spacing errors of the magnet ring, a fraction of one spacing; none = evenly spaced).
+    Edge times are stamped as the ladder's interrupt does, in 0.1 ms ticks (``edge_raw``,
+    wrapping at 2**32), and the period is the difference of two stamps (``period_raw``).
+    """
 
     magnets: int
-    phase: float = 0.0  # fraction of the distance to the next magnet, [0, 1)
+    offsets: tuple[float, ...] = ()
+    angle: float = 0.0  # position in pulse spacings since the start
+    next_index: int = 1
     count: int = 0
     last_edge_s: float | None = None
     period_s: float | None = None  # time between the last two edges
+    edge_raw: int = 0
+    period_raw: int = 0
 
     def advance(self, turns: float, t0_s: float, dt_s: float) -> None:
         """Advance by ``turns`` revolutions over [t0, t0 + dt] (uniform within the tick)."""
         ticks = turns * self.magnets
         if ticks <= 0.0:
             return
-        pos = self.phase + ticks
-        edges = int(math.floor(pos))
-        for j in range(edges):
-            # Edge j happens when the accumulated phase crosses j + 1.
-            t_edge = t0_s + dt_s * ((j + 1) - self.phase) / ticks
+        end = self.angle + ticks
+        while True:
+            off = self.offsets[self.next_index % self.magnets] if self.offsets else 0.0
+            at = self.next_index + off
+            if at > end:
+                break
+            t_edge = t0_s + dt_s * (at - self.angle) / ticks
+            raw = round(t_edge * 1e4) % 2**32
             if self.last_edge_s is not None:
-                self.period_s = t_edge - self.last_edge_s
+                self.period_raw = (raw - self.edge_raw) % 2**32
+                self.period_s = self.period_raw * 1e-4
+            self.edge_raw = raw
             self.last_edge_s = t_edge
-        self.count += edges
-        self.phase = pos - edges
+            self.count += 1
+            self.next_index += 1
+        self.angle = end
 
 
 @dataclass
@@ -127,7 +151,7 @@ class GranularBench:
         self.motor = GranularMotor(gain_rpm_per_v=s.gain_rpm_per_v, offset_rpm=s.offset_rpm,
                                    lag_s=s.lag_s, stop_voltage_v=s.stop_voltage_v)
         self.hopper_g = s.hopper_kg * 1000.0
-        self.shaft = _Counter(SHAFT_MAGNETS)
+        self.shaft = _Counter(SHAFT_MAGNETS, tuple(s.magnet_offsets))
         self.wheel_1 = _Counter(WHEEL_MAGNETS)
         self.wheel_2 = _Counter(WHEEL_MAGNETS)
         self.voltage_v = 0.0

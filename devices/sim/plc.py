@@ -8,8 +8,9 @@ Each :meth:`SimulatedPlc.tick` is one PLC scan of ``dt_s`` simulated seconds:
    *and* mode 0 (stop), exactly as ladder rung 1;
 2. mode switch and clamp: mode 1 outputs the PC's DA command, mode 2 the PLC-side PID,
    anything else (or a trip) 0; the value is clamped to the DA raw range (status bit1);
-3. physics advance with the applied voltage; counters, edge period and the PLC clock
-   are copied into their D registers (32-bit, low word first, wrapping);
+3. physics advance with the applied voltage; counters, edge period, last edge time and
+   the PLC clock (rounded to the ms) are copied into their D registers (32-bit, low word
+   first, wrapping);
 4. PLC-side PID: every PID sample time a PID runs on PV = 1 500 000 / D206 in
    0.1 r/min (0 after 6 s without an edge), with the parameters read from the PID block
    and converted by :func:`devices.fx3u.from_fx3u_pid`. The FX3U's own velocity-form
@@ -53,7 +54,7 @@ class SimulatedPlc:
         self.watchdog_s = watchdog_ms / 1000.0
         self.pv_counts_per_rpm = pv_counts_per_rpm
         self.faults = faults or ModbusFaults()
-        top = max(getattr(self.map, f) for f in ("pid_block", "da_applied")) + PID_BLOCK_WORDS
+        top = max(getattr(self.map, f) for f in ("pid_block", "shaft_edge_time")) + PID_BLOCK_WORDS
         self.server = ModbusSimServer(
             [SimDeviceSpec(device_id, holding=((0, min(8000, top + 1)),))],
             transport="tcp", host="127.0.0.1", port=port, faults=self.faults, name="sim-plc")
@@ -142,9 +143,9 @@ class SimulatedPlc:
         put32(m.wheel_count_1, b.wheel_1.count)
         put32(m.wheel_count_2, b.wheel_2.count)
         put32(m.shaft_count, b.shaft.count)
-        period = b.shaft.period_s
-        put32(m.shaft_period, 0 if period is None else max(1, round(period * 1e4)))
-        put32(m.plc_clock_ms, int(b.time_s * 1000.0))
+        put32(m.shaft_period, b.shaft.period_raw)
+        put32(m.shaft_edge_time, b.shaft.edge_raw)
+        put32(m.plc_clock_ms, round(b.time_s * 1000.0))
         values[m.status] = ((STATUS_WATCHDOG_TRIPPED if self.tripped else 0)
                             | (STATUS_CLAMP_ACTIVE if clamp else 0))
         values[m.pid_output] = self._pid_output_raw & 0xFFFF
@@ -159,7 +160,7 @@ class SimulatedPlc:
             return 0.0
         if now - b.shaft.last_edge_s > STALL_AFTER_S:
             return 0.0
-        raw_period = max(1, round(b.shaft.period_s * 1e4))
+        raw_period = max(1, b.shaft.period_raw)
         pv_counts = 1_500_000 // raw_period  # 0.1 r/min, integer division as DDIV
         return pv_counts / self.pv_counts_per_rpm
 

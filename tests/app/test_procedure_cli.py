@@ -36,7 +36,9 @@ def test_calibrate_speed_finds_the_simulators_slope(env, capsys):
     code, out = run_json(capsys, "calibrate-speed")
     assert code == 0 and out["status"] == "completed"
     assert out["slope"] == pytest.approx(15.71 * 0.985, rel=0.003)
-    assert out["intercept"] == pytest.approx(-20.32, abs=0.3)
+    # The simulator's gain factor scales n(Vc) about its zero-speed voltage (the
+    # intercept scales too: config.SimulatorSection).
+    assert out["intercept"] == pytest.approx(-20.32 * 0.985, abs=0.3)
     assert out["r2"] > 0.999 and out["stop_voltage_v"] == pytest.approx(1.5, abs=0.06)
 
 

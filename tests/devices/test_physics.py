@@ -20,8 +20,11 @@ def test_shaft_pulses_and_edge_period_match_speed():
         b.tick(0.1, 3.5)
     n = b.speed_rpm
     assert n == pytest.approx(b.motor.static_speed_rpm(3.5), rel=1e-6)
-    # The last edge period gives the speed exactly at steady state: 60 / (4 * period).
-    assert 60.0 / (4 * b.shaft.period_s) == pytest.approx(n, rel=1e-6)
+    # The last edge period gives the speed at steady state, 60 / (4 * period), to the
+    # 0.1 ms the PLC stamps edges with (period = difference of two rounded stamps).
+    period = 60.0 / (4 * n)
+    assert b.shaft.period_s == pytest.approx(period, abs=1.0e-4)
+    assert b.shaft.period_raw == round(b.shaft.period_s * 1e4)
     # Integer count ~ revolutions * 4 (the first second is the lag's transient).
     assert isinstance(b.shaft.count, int)
     expected = (n * 60 - n * 1.0 * (1 - math.exp(-60))) / 60 * 4

@@ -48,7 +48,8 @@ def settings_rows(state: BenchState) -> list[tuple[str, str]]:
         ("Gate width L", fmt(state.param("machine", "gate_mm"), ".1f", "mm")),
         ("Slip k_v", fmt(state.param("machine", "slip"), ".2f")),
         ("Rate bump step", "±" + fmt(step, "g", "%")),
-        ("Controller", str(state.param("controller", "kind") or "—")),
+        ("Controller", str(state.param("controller_running", "kind")
+                           or state.param("controller", "kind") or "—")),
     ]
 
 

@@ -1,8 +1,9 @@
 """The gain-schedule part of the Parameters page: an editable segment table.
 
 Rows are ``[low, high]`` in the schedule's key unit (V or r/min), ``kp`` and the
-per-second ``ki_per_s`` [1/s] and ``kd_s`` [s] gains (PIDGains), and the reference speed
-[r/min] a row was tuned at. Enter on a row edits it; Ctrl+O loads a ``fertibench tune
+per-second ``ki_per_s`` [1/s] and ``kd_s`` [s] gains (PIDGains), the reference speed
+[r/min] a row was tuned at ("ref") and the predictive controller's edge correction gain
+("corr"). Enter on a row edits it; Ctrl+O loads a ``fertibench tune
 --out`` TOML. Edits stay here until the page's Apply sends them.
 """
 
@@ -52,8 +53,8 @@ class ScheduleEditor(Vertical):
 
     def on_mount(self) -> None:
         table = self.query_one(DataTable)
-        for label, width in (("#", 2), ("low", 6), ("high", 6), ("kp", 7), ("ki 1/s", 7),
-                             ("kd s", 7), ("ref r/min", 9), ("", 7)):
+        for label, width in (("#", 2), ("low", 5), ("high", 5), ("kp", 7), ("ki 1/s", 7),
+                             ("kd s", 7), ("ref", 5), ("corr", 6), ("", 7)):
             table.add_column(label, width=width)
 
     @property
@@ -87,10 +88,11 @@ class ScheduleEditor(Vertical):
         engine_rows = schedule_rows(self.engine)
         for i, row in enumerate(schedule_rows(self.pending)):
             changed = i >= len(engine_rows) or engine_rows[i] != row
-            ref = row.get("reference_rpm")
+            ref, corr = row.get("reference_rpm"), row.get("correction")
             table.add_row(str(i + 1), f"{row.get('low', 0):g}", f"{row.get('high', 0):g}",
-                          f"{row.get('kp', 0):g}", f"{row.get('ki_per_s', 0):g}",
-                          f"{row.get('kd_s', 0):g}", "—" if ref is None else f"{ref:g}",
+                          f"{row.get('kp', 0):.4g}", f"{row.get('ki_per_s', 0):.4g}",
+                          f"{row.get('kd_s', 0):.4g}", "—" if ref is None else f"{ref:g}",
+                          "—" if corr is None else f"{corr:.3g}",
                           Text("edited", style="bold") if changed else "")
         if table.row_count:
             table.move_cursor(row=min(cursor, table.row_count - 1))

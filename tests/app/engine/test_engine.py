@@ -271,6 +271,6 @@ def test_liquid_bp_pid_runs_and_refuses_granular_controllers(env):
             data = wait_t(c, t0 + 20.0, timeout_s=60)
             assert 0.0 <= data["frequency_hz"] <= 400.0 and data["flow_m3_h"] >= 0.0
             with pytest.raises(EngineError, match="granular rig only"):
-                c.call("set_params", controller={"kind": "segmented"})
+                c.call("set_params", controller={"kind": "predictive"})
     finally:
         svc.stop()

@@ -17,10 +17,11 @@ from typing import Any
 
 from rich.console import Console
 
-from app.config import Config
+from app.config import Config, controller_kind
 from app.engine.ipc import EngineError, EngineUnavailable
 from app.tui.link import EngineConnectionRestored, EngineEvent, TelemetryUpdated
 from control.calibration import PAPER_CALIBRATION, OutOfRange
+from control.hall_control import HALL_DEFAULT
 from control.schedule import PAPER_TABLE2
 
 SEED = 7
@@ -60,13 +61,16 @@ def frozen_telemetry(seed: int = SEED, frames: int = FRAMES) -> list[dict[str, A
 
 
 def engine_params(cfg: Config | None = None) -> dict[str, Any]:
-    """``get_params`` of an engine on ``cfg`` (default config, paper Table 2 schedule)."""
+    """``get_params`` of an engine on ``cfg`` (default config: the built-in predictive
+    schedule)."""
     cfg = cfg or Config()
+    kind = controller_kind(cfg)
     return {"machine": dataclasses.asdict(cfg.machine),
             "controller": dataclasses.asdict(cfg.controller),
             "alarms": dataclasses.asdict(cfg.alarms),
             "calibration": dataclasses.asdict(cfg.calibration),
-            "schedule": PAPER_TABLE2.to_dict()}
+            "schedule": (HALL_DEFAULT if kind == "predictive" else PAPER_TABLE2).to_dict(),
+            "controller_running": {"kind": kind, "side": cfg.controller.side}}
 
 
 ALARM = {"id": 5, "code": "OFF_RATE", "message": "actual flow 12 % below target for 5 s",

@@ -1,4 +1,9 @@
-"""Speed estimates from the PLC's raw counters (DOMAIN §3).
+"""The measurement chain of the granular rig: raw PLC counters -> speeds (DOMAIN §3).
+
+One home for the sensor formulas the engine, the simulator checks and the tuners' kernel
+share: :func:`count_delta` (free-running 32-bit counters and clocks wrap), the shaft
+estimate from the Hall edge period (G5) and the ground speed from the two press rollers
+(G1). Pure: the caller passes every reading and the PLC clock.
 
 Shaft speed: 4 pulses per revolution make counting inside a 100 ms cycle useless
 (15/t r/min per pulse). The PLC times the edges; the estimate is the speed from the
@@ -19,10 +24,18 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-from devices.fx3u import count_delta
+from control.rates import ROLLER_MAGNETS, SHAFT_MAGNETS
 
-SHAFT_MAGNETS = 4
-WHEEL_MAGNETS = 16
+WHEEL_MAGNETS = ROLLER_MAGNETS
+
+
+def count_delta(new: int, old: int, bits: int = 32) -> int:
+    """Pulses (or ms) between two readings of a free-running counter, modulo 2**bits."""
+    mod = 1 << bits
+    for name, value in (("new", new), ("old", old)):
+        if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < mod:
+            raise ValueError(f"{name} must be an integer in [0, {mod - 1}], got {value!r}")
+    return (new - old) % mod
 
 
 class ShaftSpeedEstimator:

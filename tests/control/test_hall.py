@@ -1,0 +1,134 @@
+"""The Hall-predictive controller: observer, control law and the sensor-faithful loop.
+
+Golden values are hand-derived where a formula is checked (the boost mismatch, the
+step bound); closed-loop checks run the compiled kernel on plants of the narrow grid and
+assert the issue's criteria on the true speed.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from control import hall_kernel as hk
+from control import hall_sim as hs
+from control.calibration import PAPER_CALIBRATION as CAL
+from control.calibration import OutOfRange
+from control.hall_control import (
+    HALL_DEFAULT,
+    HallController,
+    HallReading,
+    model_vector,
+    segment_params,
+)
+from control.robust_tuning import (
+    RobustSpec,
+    boost_mismatch_pct,
+    ff_mismatch_pct,
+    step_bound_s,
+    tune_robust_segmented,
+)
+from control.schedule import PAPER_TABLE2
+
+MODEL = model_vector(CAL)
+
+
+def gains_for(target_rpm: float) -> np.ndarray:
+    seg = HALL_DEFAULT.segments[HALL_DEFAULT.index_for(
+        CAL.check_reachable_speed(target_rpm).voltage_v)]
+    return np.array(segment_params(seg))
+
+
+def test_controller_refuses_unreachable_targets_and_plain_schedules():
+    c = HallController(HALL_DEFAULT)
+    with pytest.raises(OutOfRange, match="r/min"):
+        c.set_target_rpm(70.0)
+    with pytest.raises(ValueError, match="correction gain"):
+        HallController(PAPER_TABLE2)
+    with pytest.raises(ValueError, match="target_rpm must be set"):
+        c.cycle(HallReading(0, 0, 0, 0), hk.MODE_CLOSED)
+
+
+def test_prediction_follows_the_model_exactly_between_edges():
+    """No edge yet: the prediction is the calibration's first-order lag under the held
+    voltage (exact ZOH), 5 V from rest -> n_max (1 - e^-t)."""
+    c = HallController(HALL_DEFAULT)
+    c.cycle(HallReading(0, 0, 0, 0), hk.MODE_OPEN, open_voltage_v=5.0)
+    for k in range(1, 6):
+        c.cycle(HallReading(100 * k, 0, 0, 0), hk.MODE_OPEN, open_voltage_v=5.0)
+    n_max = 15.71 * 5.0 - 20.32
+    assert c.predicted_rpm == pytest.approx(n_max * (1 - math.exp(-0.5)), rel=1e-12)
+
+
+def test_a_missing_edge_slows_a_model_that_runs_ahead():
+    """The model says 58 r/min, the shaft gives no edge for 1 s: it turned less than a
+    quarter turn, so the mean speed is below 15 r/min and the bias goes negative."""
+    c = HallController(HALL_DEFAULT)
+    for k in range(40):
+        c.cycle(HallReading(100 * k, 0, 0, 0), hk.MODE_OPEN, open_voltage_v=5.0)
+    assert c.bias_rpm < -10.0
+    assert c.predicted_rpm < 0.6 * (15.71 * 5.0 - 20.32)
+
+
+def test_edge_corrections_remove_a_gain_error():
+    """Plant gain -5 %, dead zone +0.05 V: the feed-forward is 6.5 % short at 19 r/min;
+    the edges bring the true speed within 0.5 % (mean of the last 30 % of the window)."""
+    plant = hs.HallPlant(0.95, 0.05, 1.0, phase=0.3)
+    _, n, _, m = hs.simulate_hall(MODEL, plant, gains_for(19.0), hs.HallCase(19.0, 20.0))
+    assert abs(m[2]) <= 0.5  # steady error %
+    assert m[3] <= 1.0  # tail peak-to-peak %
+    assert n[-1] == pytest.approx(19.0, rel=0.01)
+
+
+@pytest.mark.parametrize("target", [50.0, 35.0, 19.0, 6.5])
+def test_nominal_plant_settles_at_the_minimum_time_bound(target):
+    """With the calibration right the prediction is the truth: settling (2 %) within
+    bound + 0.3 s, overshoot <= 2 %, steady error <= 0.5 % on the true speed."""
+    case = RobustSpec().case(target, CAL)
+    _, _, _, m = hs.simulate_hall(MODEL, hs.HallPlant(phase=0.25), gains_for(target), case)
+    assert m[0] <= step_bound_s(0.0, target, CAL) + 0.3
+    assert m[1] <= 2.0 and abs(m[2]) <= 0.5
+
+
+def test_kernel_population_equals_single_runs():
+    plants = hs.plant_grid(5, 0.05, 20)[:3]
+    x = np.array([gains_for(19.0), [0.3, 0.1, 0.0, 0.5]])
+    case = hs.HallCase(19.0, 8.0)
+    pop = hs.population_metrics(MODEL, plants, x, case)
+    for i in range(2):
+        for p, plant in enumerate(plants):
+            _, _, _, m = hs.simulate_hall(MODEL, plant, x[i], case)
+            np.testing.assert_array_equal(pop[i, p], m)
+
+
+def test_open_loop_allowances_by_hand():
+    """Gain +5 %, dead zone -0.05 V at 6.5 r/min: u_ff = 26.82/15.71 = 1.7072 V; the plant
+    gives 1.05 * 15.71 * (1.7072 - 1.2935 + 0.05) = 7.649 -> 17.7 % (the issue's 17.6)."""
+    p = hs.HallPlant(1.05, -0.05, 1.0)
+    assert ff_mismatch_pct(p, 6.5, CAL) == pytest.approx(17.68, abs=0.02)
+    # Lag -20 % at 35 r/min from rest: the model reaches 35 at t = -ln(1 - 35/58.23) =
+    # 0.9188 s; the plant (n_max 61.97 r/min, T 0.8 s) is at 61.97 (1 - e^-1.1485) =
+    # 42.31 -> 20.9 % past.
+    fast = hs.HallPlant(1.05, -0.05, 0.8)
+    assert boost_mismatch_pct(fast, 35.0, CAL) == pytest.approx(20.9, abs=0.1)
+
+
+def test_step_bound_by_hand():
+    # 50 -> 19 r/min at 0 V: 50 e^-t = 19 + 0.02 * 31 -> t = ln(50 / 19.62) = 0.935 -> 1.0 s.
+    assert step_bound_s(50.0, 19.0, CAL) == pytest.approx(1.0)
+    # 19 -> 35 at 5 V (n_max 58.23): t = ln((58.23 - 19) / (58.23 - 34.68)) = 0.510 -> 0.6.
+    assert step_bound_s(19.0, 35.0, CAL) == pytest.approx(0.6)
+
+
+def test_builtin_schedule_is_what_the_robust_tuner_gives_with_seed_1():
+    """HALL_DEFAULT is reproducible: the robust PSO-GA with seed 1 gives it (4 decimals)."""
+    tuned = tune_robust_segmented(1)
+    for got, want in zip(tuned.schedule.segments, HALL_DEFAULT.segments, strict=True):
+        assert (got.low, got.high, got.reference_rpm) == (want.low, want.high,
+                                                          want.reference_rpm)
+        np.testing.assert_allclose(
+            [got.gains.kp, got.gains.ki_per_s, got.gains.kd_s, got.correction],
+            [want.gains.kp, want.gains.ki_per_s, want.gains.kd_s, want.correction],
+            atol=5e-5)
