@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench lint clean
+.PHONY: run test bench bench-control lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -23,6 +23,9 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python bench/tuning.py
 	$(BIN)/python bench/loop.py
+
+bench-control: $(STAMP)
+	$(BIN)/python bench/control.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -214,7 +214,7 @@ def _session_rows(data: Path) -> list[dict[str, Any]]:
     sessions = sorted((data / "runs").glob("session-*.csv"), key=lambda p: p.stat().st_mtime)
     _, _, rows = read_cycle_log(sessions[-1])
     return [{"t_s": r["t_s"], "target": r["target_speed_rpm"], "mode": r["control_mode"],
-             "true": r["true_shaft_speed_rpm"]} for r in rows]
+             "true": r["true_shaft_speed_rpm"], "segment": r["segment"]} for r in rows]
 
 
 # ----------------------------------------------------------------------------- metrics
@@ -297,16 +297,22 @@ def predicted_itae(result: dict[str, Any], plant: Plant) -> list[dict[str, Any]]
     rows = result["session"]
     targets = np.array([r["target"] if (r["mode"] == 2 and r["target"]) else 0.0
                         for r in rows])
+    # Per cycle the segment of the target; while stopped the last one (its correction
+    # still weighs a spin-down's edges; before any target the top segment).
+    current = segment_params(HALL_DEFAULT.segments[-1])
+    gains = []
+    for r in rows:
+        if r["mode"] == 2 and r["segment"] is not None:
+            current = segment_params(HALL_DEFAULT.segments[r["segment"]])
+        gains.append(current)
+    gains_seq = np.array(gains)
     t_axis = np.array([r["t_s"] for r in rows])
     model = model_vector(cal, 1.0)
     out = []
+    n_kernel, _ = hs.simulate_sequence(model, hall, gains_seq, targets)
     for case in result["cases"]:
         if "run_id" not in case or case["n0"] != 0.0:
             continue
-        seg = HALL_DEFAULT.segments[HALL_DEFAULT.index_for(cal.check_reachable_speed(
-            case["n1"]).voltage_v)]
-        n_kernel, _ = hs.simulate_sequence(model, hall, np.array(segment_params(seg)),
-                                           targets)
         run_rows = result["logs"][case["run_id"]]
         t_first = next(r["t_s"] for r in run_rows
                        if r["target_speed_rpm"] is not None

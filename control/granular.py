@@ -1,7 +1,10 @@
-"""The granular rig's runtime speed controller and its reference closed loop.
+"""The granular rig's plain PID speed controller and its ideal-sensor closed loop.
 
-:class:`GranularController` is what the engine runs every cycle and what the tuners'
-population kernel must reproduce step for step:
+:class:`GranularController` is the papers' controller: the engine runs it for
+``controller.kind = "pid"`` / ``"segmented"`` on the Hall edge period (phase 1's law, kept
+for comparison), and the ideal-sensor tuners' population kernel (control.popsim)
+reproduces it step for step. What the engine runs by default is the Hall-predictive
+controller of :mod:`control.hall_control`.
 
 1. the target shaft speed [r/min] is checked against the calibration (a target the
    drive cannot hold raises :class:`control.calibration.OutOfRange`, never clipped);
@@ -28,7 +31,9 @@ from control.pid import PID, PIDGains, PIDTerms
 from control.plants import GranularMotor
 from control.schedule import GainSchedule
 
-#: Default runtime gains (V per r/min, 1/s, s): feed-forward + near-deadbeat PI at 100 ms.
+#: Ideal-sensor gains (V per r/min, 1/s, s): feed-forward + near-deadbeat PI at 100 ms --
+#: the papers' setting (exact speed every sample), *not* what the engine runs on Hall
+#: edges (those limit-cycle there: see control.hall_kernel).
 #: kp ~ a/(K1 (1 - a)) with a = exp(-Ts/T) is the one-step deadbeat gain of the sampled
 #: first-order plant (0.605 here); 0.55 keeps margin for an error in K1. The small
 #: integral removes the calibration bias that the feed-forward leaves. With the paper's
@@ -104,6 +109,44 @@ class GranularController:
     @property
     def terms(self) -> PIDTerms | None:
         return self.pid.last_terms
+
+
+class EdgeTriggeredUpdate:
+    """When a :class:`GranularController` on the Hall edge-period speed updates (phase 1's
+    engine law, kept for ``controller.kind = "pid" / "segmented"``).
+
+    The speed is only new when a Hall edge arrives (every 60/(4 n) s: 1.4 s at 11 r/min);
+    integrating a held value every 100 ms winds the loop into a limit cycle. So the PID
+    runs on a fresh edge, on a target change, and when an edge is overdue (1.5 expected
+    periods: the estimate then decays as 60/(4 elapsed), so a motor that has not started
+    still gets more voltage), over the time since its last update; between updates the
+    last output is held.
+    """
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the timer and the held output (a new run: its first update covers one
+        cycle, not the time since the last run)."""
+        self.since_update_s = 0.0
+        self.pulses_at_update = -1
+        self.output_v: float | None = None
+
+    def step(self, controller: GranularController, measured_rpm: float, pulses: int,
+             dt_s: float, target_changed: bool) -> float:
+        """The voltage [V] for this cycle; ``pulses`` the unwrapped shaft pulse count."""
+        if controller.target_rpm is None:
+            raise ValueError("target_rpm must be set before an update")
+        self.since_update_s += v.non_negative("dt_s", dt_s)
+        fresh = pulses != self.pulses_at_update
+        expected = 60.0 / (4.0 * max(controller.target_rpm, 1.0))
+        overdue = self.since_update_s >= 1.5 * expected
+        if fresh or target_changed or overdue or self.output_v is None:
+            self.output_v = controller.update(measured_rpm, self.since_update_s)
+            self.since_update_s = 0.0
+            self.pulses_at_update = pulses
+        return self.output_v
 
 
 @dataclass(frozen=True)

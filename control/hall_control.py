@@ -201,8 +201,8 @@ def _segments(rows: list[tuple[float, float, float, float, float, float, float]]
 #: stores another version, which then runs instead. Columns: low V, high V, reference
 #: r/min, kp [V per r/min], ki_per_s, kd_s, correction.
 HALL_DEFAULT = _segments([
-    (4.0, 5.0, 50.0, 0.2920, 0.3428, 0.0000, 0.6095),
-    (3.0, 4.0, 35.0, 0.3609, 0.0011, 0.0000, 0.7110),
-    (2.0, 3.0, 19.0, 0.6028, 0.0000, 0.0000, 0.4820),
-    (1.5, 2.0, 6.5, 0.6317, 0.0056, 0.0000, 0.4629),
+    (4.0, 5.0, 50.0, 0.3016, 0.6211, 0.0000, 0.6239),
+    (3.0, 4.0, 35.0, 0.3336, 0.0000, 0.0000, 0.8988),
+    (2.0, 3.0, 19.0, 0.5689, 0.0000, 0.0000, 0.4852),
+    (1.5, 2.0, 6.5, 0.6218, 0.0107, 0.0000, 0.4985),
 ])

@@ -375,6 +375,8 @@ def sim_run(model, plant, gains, targets, ts, scan, n_out, u_out):
                        gains[k, 1], gains[k, 2], gains[k, 3], 1)
         n_out[k] = n
         u_out[k] = u
+        if plant[9] > 0.0:  # the PLC's DA holds whole counts (DaScaling)
+            u = round(u * plant[9]) / plant[9]
         lin = g_true * (u - u0 - dz)
         n_ss = lin if (u >= stop_true and lin > 0.0) else 0.0
         for sc in range(n_scan):

@@ -19,7 +19,8 @@ controller's calibration* ``n = a Vc + b`` (zero-speed voltage ``u0 = -b/a``):
 ``n_ss = gain_factor * a * (Vc - u0 - dead_zone_v)`` for
 ``Vc >= stop_voltage_v + dead_zone_v`` (else 0), lag ``lag_factor * T``, magnets at
 ``(m + offset_m)/4`` of a revolution (spacing errors, a fraction of one spacing), the
-shaft starting at rest at angle ``phase/4``. With ``gain_factor`` 1.05 and
+shaft starting at rest at angle ``phase/4``, the DA holding whole counts (400 per volt,
+as the FX3U's 0-2000 = 0-5 V). With ``gain_factor`` 1.05 and
 ``dead_zone_v`` -0.05 the feed-forward of 6.5 r/min gives 7.65 r/min (+17.6 %), as the
 issue's figure says.
 
@@ -57,6 +58,9 @@ class HallPlant:
     phase: float = 0.5
     #: Shift of the true stop voltage against the calibration's [V] (None: the dead zone).
     stop_shift_v: float | None = None
+    #: DA resolution: the PLC holds whole counts (devices.fx3u.DaScaling: 400 per volt);
+    #: 0 = a continuous output.
+    da_counts_per_volt: float = 400.0
 
     def __post_init__(self) -> None:
         v.in_range("gain_factor", self.gain_factor, 0.5, 1.5)
@@ -69,14 +73,15 @@ class HallPlant:
         v.in_range("phase", self.phase, 0.0, 0.999999)
         if self.stop_shift_v is not None:
             v.in_range("stop_shift_v", self.stop_shift_v, -1.0, 1.0, "V")
+        v.in_range("da_counts_per_volt", self.da_counts_per_volt, 0.0, 1e6)
 
     def row(self) -> np.ndarray:
         shift = self.dead_zone_v if self.stop_shift_v is None else self.stop_shift_v
         return np.array([self.gain_factor, self.dead_zone_v, self.lag_factor,
-                         *self.magnet_offsets, self.phase, shift])
+                         *self.magnet_offsets, self.phase, shift, self.da_counts_per_volt])
 
 
-PLANT_COLUMNS = 9
+PLANT_COLUMNS = 10
 
 
 def plant_grid(gain_pct: float, dead_zone_v: float, lag_pct: float, *,

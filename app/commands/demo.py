@@ -1,8 +1,10 @@
 """``fertibench demo``: the embedded simulated granular bench, headless.
 
-Runs the four segment targets of G Table 2 (50, 35, 19, 6.5 r/min) under the default
-controller (feed-forward + PI at the PLC's 100 ms) on the paper's plant and prints the
-step metrics beside the minimum-time bound.
+Runs the four segment targets of G Table 2 (50, 35, 19, 6.5 r/min) under the controller
+the engine runs by default -- the Hall-predictive segmented PID with the built-in
+schedule -- on the sensor-faithful loop (simulated Hall edges and PLC registers, the
+paper's plant) and prints the step metrics of the true speed beside the minimum-time
+bound.
 """
 
 from __future__ import annotations
@@ -10,12 +12,19 @@ from __future__ import annotations
 import argparse
 import json
 
+import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from control.granular import GranularController, minimum_time_bound_s, simulate_granular
+from control import hall_sim as hs
+from control.calibration import PAPER_CALIBRATION
+from control.granular import minimum_time_bound_s
+from control.hall_control import HALL_DEFAULT, model_vector, segment_params
 from control.metrics import step_metrics
 from control.schedule import SEGMENT_REFERENCE_RPM
+
+CONTROLLER_NAME = ("predictive segmented PID, built-in schedule (what the engine runs), "
+                   "Hall sensor model")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,12 +36,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def demo_rows() -> list[dict]:
     rows = []
+    model = model_vector(PAPER_CALIBRATION)
     for target in SEGMENT_REFERENCE_RPM:
-        ctl = GranularController()
-        res = simulate_granular(ctl, target, horizon_s=6.0)
-        m = step_metrics(res.t_s, res.speed_rpm, target)
-        rows.append({"target_rpm": target, "target_voltage_v": ctl.target_voltage_v,
-                     "bound_s": minimum_time_bound_s(target), "metrics": m.to_dict()})
+        volts = PAPER_CALIBRATION.check_reachable_speed(target).voltage_v
+        seg = HALL_DEFAULT.segments[HALL_DEFAULT.index_for(volts)]
+        t, n, _, _ = hs.simulate_hall(model, hs.HallPlant(), np.array(segment_params(seg)),
+                                      hs.HallCase(target, horizon_s=12.0))
+        m = step_metrics(t, n, target)
+        rows.append({"target_rpm": target, "target_voltage_v": volts,
+                     "bound_s": minimum_time_bound_s(target), "metrics": m.to_dict(),
+                     "controller": CONTROLLER_NAME})
     return rows
 
 
@@ -45,7 +58,7 @@ def run_demo(args: argparse.Namespace) -> int:
     if getattr(args, "json", False):
         print(json.dumps({"rows": rows}, indent=2))
         return 0
-    table = Table(title="Simulated granular bench: default controller (FF + PI, Ts = 100 ms)")
+    table = Table(title=f"Simulated granular bench: {CONTROLLER_NAME}, Ts = 100 ms")
     for col in ("target r/min", "target V", "bound s", "rise 10-90 % s", "settling 2 % s",
                 "overshoot %", "ss error r/min", "IAE"):
         table.add_column(col, justify="right")

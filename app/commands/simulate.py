@@ -1,16 +1,24 @@
 """``fertibench simulate``: one closed-loop step test on the simulated rig.
 
-Granular rig (target in r/min): the runtime controller (:class:`GranularController`)
-against the paper's motor at the controller's sample time (default 100 ms), from rest.
-``--controller pid`` uses ``--kp/--ki/--kd`` (per-second gains; defaults: the runtime
-DEFAULT_GAINS, feed-forward + PI); ``--controller segmented`` uses the paper's Table 2
-schedule, or the TOML file written by ``fertibench tune --out`` given with ``--schedule``.
-Feed-forward is on by default (``--no-feedforward`` for the paper's plain PID loop).
+Granular rig (target in r/min), from rest, at the controller's sample time (100 ms):
+
+* ``--controller predictive`` (the default, what the engine runs): the Hall-predictive
+  segmented PID with the built-in schedule (or ``--schedule`` FILE with correction gains)
+  on the *sensor-faithful* loop -- simulated Hall edges and PLC registers
+  (control.hall_sim) -- on the paper's plant scaled by ``--plant-gain``,
+  ``--plant-dead-zone-v``, ``--plant-lag`` (relative to the calibration); the metrics are
+  on the true speed. This predicts what the engine does on the simulated bench.
+* ``--controller pid`` / ``segmented``: a plain PID (``--kp/--ki/--kd``, per-second gains;
+  defaults: the ideal-sensor deadbeat gains ``control.granular.DEFAULT_GAINS``) or the
+  paper's Table 2 (or ``--schedule``) on an *ideal* sensor (the exact speed every
+  100 ms) -- the papers' setting, not what the engine can run on Hall edges. Feed-forward
+  is on by default (``--no-feedforward`` for the paper's plain PID loop).
+
 Liquid rig (target in m3/h): dispatched to the liquid simulator (pid, bp-pid, ba-bp-pid).
 
 JSON (``--json``): {"metrics": {rise_time_s, peak_time_s, settling_time_s, overshoot_pct,
-steady_state_error, iae, itae, itse, j}, "bound_s", "rig", "controller", "target",
-"sample_time_s", "horizon_s"}. Settling uses the 2 % band, rise time is 10-90 %, J is the
+steady_state_error, iae, itae, itse, j}, "bound_s", "rig", "controller",
+"controller_name", "sensor" (hall | ideal), "target", "sample_time_s", "horizon_s"}. Settling uses the 2 % band, rise time is 10-90 %, J is the
 granular paper's G8 on this run's horizon; bound_s is the minimum-time bound (granular).
 ``--csv FILE`` writes the trajectory: t_s, target, measured, output (V or m3/h command).
 """
@@ -24,19 +32,25 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from control import _validate as v
+from control import hall_sim as hs
+from control.calibration import PAPER_CALIBRATION
 from control.granular import (
     DEFAULT_GAINS,
     GranularController,
     minimum_time_bound_s,
     simulate_granular,
 )
+from control.hall_control import HALL_DEFAULT, model_vector, segment_params
 from control.metrics import granular_fitness_j, step_metrics
 from control.pid import PIDGains
 from control.schedule import PAPER_TABLE2, GainSchedule
 
 RIGS = ("granular", "liquid")
-CONTROLLERS = ("pid", "segmented", "bp-pid", "ba-bp-pid")
-GRANULAR_CONTROLLERS = ("pid", "segmented")
+CONTROLLERS = ("predictive", "pid", "segmented", "bp-pid", "ba-bp-pid")
+GRANULAR_CONTROLLERS = ("predictive", "pid", "segmented")
 GRANULAR_HORIZON_S = 10.0
 SAMPLE_TIME_S = 0.1
 METRIC_KEYS = ("rise_time_s", "peak_time_s", "settling_time_s", "overshoot_pct",
@@ -48,8 +62,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description=__doc__.split("\n\n", 1)[1],
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--rig", default="granular", help="granular (default) or liquid")
-    p.add_argument("--controller", default="pid",
-                   help="pid (default), segmented (granular), bp-pid, ba-bp-pid (liquid)")
+    p.add_argument("--controller", default=None,
+                   help="granular: predictive (default, what the engine runs), pid, "
+                        "segmented (ideal sensor); liquid: pid (default), bp-pid, ba-bp-pid")
     p.add_argument("--target", type=float, required=True,
                    help="setpoint: shaft speed r/min (granular) or flow m3/h (liquid)")
     p.add_argument("--kp", type=float, help="proportional gain (granular: V per r/min)")
@@ -63,6 +78,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"simulated time [s] (granular default {GRANULAR_HORIZON_S:g})")
     p.add_argument("--schedule", metavar="FILE",
                    help="TOML gain schedule from `fertibench tune --out` (segmented)")
+    p.add_argument("--plant-gain", type=float, default=None,
+                   help="predictive: true n(Vc) gain / the calibration's (default 1)")
+    p.add_argument("--plant-dead-zone-v", type=float, default=None,
+                   help="predictive: true dead-zone shift [V] (default 0)")
+    p.add_argument("--plant-lag", type=float, default=None,
+                   help="predictive: true lag / the model's (default 1)")
     p.add_argument("--csv", metavar="FILE", help="write the trajectory as CSV")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=run)
@@ -147,21 +168,81 @@ def _granular_controller(args: argparse.Namespace, feedforward: bool) -> Granula
     return GranularController(schedule, feedforward=feedforward)
 
 
+def _predictive(args: argparse.Namespace, ts: float,
+                horizon: float) -> tuple[dict, list[list[float]]]:
+    """The engine's controller on the sensor-faithful loop (module docstring)."""
+    if any(x is not None for x in (args.kp, args.ki, args.kd)):
+        raise ValueError("--kp/--ki/--kd apply to --controller pid; the predictive "
+                         "controller takes its gains from the schedule (--schedule)")
+    if args.feedforward is False:
+        raise ValueError("--no-feedforward does not apply to --controller predictive "
+                         "(its feed-forward is the model it predicts with)")
+    if ts != SAMPLE_TIME_S:
+        raise ValueError("--sample-time-s: the predictive controller runs at the PLC's "
+                         f"{SAMPLE_TIME_S:g} s")
+    schedule = load_schedule(args.schedule) if args.schedule else HALL_DEFAULT
+    if not schedule.predictive:
+        raise ValueError("--schedule: every segment needs a correction gain for the "
+                         "predictive controller (a schedule from tune --method robust)")
+    plant = hs.HallPlant(
+        v.in_range("--plant-gain", 1.0 if args.plant_gain is None else args.plant_gain,
+                   0.5, 1.5),
+        v.in_range("--plant-dead-zone-v", args.plant_dead_zone_v or 0.0, -1.0, 1.0, "V"),
+        v.in_range("--plant-lag", 1.0 if args.plant_lag is None else args.plant_lag,
+                   0.2, 5.0))
+    cal = PAPER_CALIBRATION
+    reach = cal.check_reachable_speed(args.target)
+    seg = schedule.segments[schedule.index_for(reach.voltage_v)]
+    if horizon > 3600.0:
+        raise ValueError(f"--horizon-s must be within (0, 3600] s, got {horizon:g}")
+    case = hs.HallCase(reach.speed_rpm, horizon_s=horizon)
+    t, n, u, _ = hs.simulate_hall(model_vector(cal), plant, np.array(segment_params(seg)),
+                                  case)
+    m = step_metrics(t, n, args.target).to_dict()
+    m["j"] = granular_fitness_j(t, n, args.target)
+    source = args.schedule or "built-in HALL_DEFAULT"
+    out = {"metrics": {k: m[k] for k in METRIC_KEYS},
+           "bound_s": bound_or_none(args.target, ts), "rig": "granular",
+           "controller": "predictive", "sensor": "hall",
+           "controller_name": f"predictive segmented PID ({source}, segment "
+                              f"{seg.low:g}-{seg.high:g} V: kp {seg.gains.kp:g}, ki "
+                              f"{seg.gains.ki_per_s:g}/s, kd {seg.gains.kd_s:g} s, "
+                              f"correction {seg.correction:g}), Hall sensor model",
+           "target": float(args.target), "sample_time_s": ts, "horizon_s": horizon}
+    rows = [[float(a), float(args.target), float(b), float(c)]
+            for a, b, c in zip(t, n, u, strict=True)]
+    return out, rows
+
+
 def simulate_granular_args(args: argparse.Namespace) -> tuple[dict, list[list[float]]]:
     """The JSON contract and the CSV rows for a granular run."""
+    args.controller = args.controller or "predictive"
     check_choice("--controller", args.controller, CONTROLLERS)
     if args.controller not in GRANULAR_CONTROLLERS:
         raise ValueError(f"--controller {args.controller} is a liquid-rig controller; the "
                          f"granular rig takes {' or '.join(GRANULAR_CONTROLLERS)}")
     ts = positive_option("--sample-time-s", args.sample_time_s, SAMPLE_TIME_S)
     horizon = positive_option("--horizon-s", args.horizon_s, GRANULAR_HORIZON_S)
+    if args.controller == "predictive":
+        return _predictive(args, ts, horizon)
+    for flag, given in (("--plant-gain", args.plant_gain),
+                        ("--plant-dead-zone-v", args.plant_dead_zone_v),
+                        ("--plant-lag", args.plant_lag)):
+        if given is not None:
+            raise ValueError(f"{flag} applies to --controller predictive (the Hall loop)")
     feedforward = True if args.feedforward is None else bool(args.feedforward)
     controller = _granular_controller(args, feedforward)
     res, metrics = granular_metrics(controller, args.target, sample_time_s=ts,
                                     horizon_s=horizon)
+    if args.controller == "pid":
+        g = controller.pid.gains
+        name = f"pid kp {g.kp:g}, ki {g.ki_per_s:g}/s, kd {g.kd_s:g} s"
+    else:
+        name = f"segmented ({args.schedule or 'paper Table 2'})"
+    name += f"{', feed-forward' if feedforward else ''}, ideal sensor"
     out = {"metrics": metrics, "bound_s": bound_or_none(args.target, ts), "rig": "granular",
-           "controller": args.controller, "target": float(args.target),
-           "sample_time_s": ts, "horizon_s": horizon}
+           "controller": args.controller, "controller_name": name, "sensor": "ideal",
+           "target": float(args.target), "sample_time_s": ts, "horizon_s": horizon}
     rows = [[float(t), float(args.target), float(y), float(u)]
             for t, y, u in zip(res.t_s, res.speed_rpm, res.voltage_v, strict=True)]
     return out, rows
@@ -186,6 +267,15 @@ def call_liquid(name: str, args: argparse.Namespace, *positional, **options) -> 
 
 
 def _liquid(args: argparse.Namespace) -> tuple[dict, list | None]:
+    args.controller = args.controller or "pid"
+    if args.controller == "predictive":
+        raise ValueError("--controller predictive is the granular rig's; the liquid rig "
+                         "takes pid, bp-pid, ba-bp-pid")
+    for flag, given in (("--plant-gain", args.plant_gain),
+                        ("--plant-dead-zone-v", args.plant_dead_zone_v),
+                        ("--plant-lag", args.plant_lag)):
+        if given is not None:
+            raise ValueError(f"{flag} applies to the granular rig only")
     if args.feedforward is not None:
         raise ValueError("--feedforward/--no-feedforward apply to the granular rig only")
     if args.schedule:
@@ -194,6 +284,11 @@ def _liquid(args: argparse.Namespace) -> tuple[dict, list | None]:
                          ki=args.ki, kd=args.kd, sample_time_s=args.sample_time_s,
                          horizon_s=args.horizon_s)
     traj = result.pop("trajectory", None)
+    result.setdefault("controller_name", {"pid": "incremental PID, Cohen-Coon gains (L9)",
+                                          "bp-pid": "BP-neural-network PID",
+                                          "ba-bp-pid": "BA-optimised BP-neural-network PID"}
+                      .get(str(result.get("controller")), str(result.get("controller"))))
+    result.setdefault("sensor", "ideal")
     rows = None
     if traj is not None:
         target = traj.get("target", [result.get("target")] * len(traj["t_s"]))
@@ -226,7 +321,8 @@ def _print_table(out: dict) -> None:
     from rich.table import Table
 
     unit = "r/min" if out.get("rig") == "granular" else "m3/h"
-    table = Table(title=f"{out.get('rig')} rig, {out.get('controller')}, target "
+    table = Table(title=f"{out.get('rig')} rig, "
+                        f"{out.get('controller_name') or out.get('controller')}, target "
                         f"{out.get('target'):g} {unit}, Ts = {out.get('sample_time_s')} s")
     table.add_column("metric")
     table.add_column("value", justify="right")

@@ -13,6 +13,14 @@ Granular rig (``--rig granular``, the default), at the PLC's 100 ms on the paper
   ``--fitness time-optimal`` ranks settling time first (ITAE breaks ties, overshoot
   above 2 % penalised) and reaches the same bound. ``--out FILE`` writes the schedule as
   TOML for ``simulate --schedule`` and the parameters screen.
+* ``--method robust`` tunes the schedule the engine runs (the Hall-predictive segmented
+  PID, control.robust_tuning): PSO-GA per segment on the sensor-faithful kernel (Hall
+  edges, PLC registers, the compiled controller) over the narrow plant grid (gain
+  +-5 %, dead zone +-0.05 V, lag +-20 %), from rest and from the neighbouring segments;
+  the paper's J is reported beside the robust fitness. ``--save`` stores it as a
+  schedule version of the bench's store and prints the diff against the one that runs;
+  ``--activate`` makes it live (a running engine switches at once). ``--calibration-from
+  -store`` tunes on the bench's active calibration instead of the paper's.
 * ``--rastrigin``: GA vs PSO vs PSO-GA on the 2-D Rastrigin function (G16), population
   50, 100 iterations: final error and first iteration below 1e-6.
 
@@ -23,13 +31,17 @@ Fitness names: j (paper's G8, default), time-optimal, itae.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import math
 import sys
+import time
 from collections.abc import Callable
 from contextlib import contextmanager
 from pathlib import Path
 
 from app import _toml
+from app import config as config_mod
 from app.commands.simulate import (
     RIGS,
     call_liquid,
@@ -41,6 +53,8 @@ from app.commands.simulate import (
 from control.calibration import PAPER_CALIBRATION
 from control.granular import GranularController, minimum_time_bound_s
 from control.popsim import FITNESS_NAMES
+from control.robust_tuning import ROBUST_SEARCH, tune_robust_segmented
+from control.schedule import GainSchedule
 from control.tuning import (
     METHODS,
     TUNING_HORIZON_S,
@@ -50,7 +64,7 @@ from control.tuning import (
     tune_segmented,
 )
 
-GRANULAR_METHODS = (*METHODS, "segmented")
+GRANULAR_METHODS = (*METHODS, "segmented", "robust")
 LIQUID_METHODS = ("cohen-coon", "ba-bp")
 EVAL_HORIZON_S = 10.0
 PAPER = SearchSettings()
@@ -72,6 +86,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="feed-forward while tuning (default: off for ga/pso/pso-ga, "
                         "on for segmented)")
     p.add_argument("--out", metavar="FILE", help="write the tuned schedule/gains as TOML")
+    p.add_argument("--save", action="store_true",
+                   help="robust: store the schedule as a new version of the bench's store")
+    p.add_argument("--activate", action="store_true",
+                   help="robust: with --save, make the new version live")
+    p.add_argument("--config", help="bench config TOML (for --save: which bench)")
     p.add_argument("--rastrigin", action="store_true",
                    help="run the Rastrigin check of GA, PSO and PSO-GA instead")
     p.add_argument("--json", action="store_true", help="print JSON instead of tables")
@@ -132,6 +151,8 @@ def tune_granular(args: argparse.Namespace,
     fitness = check_choice("--fitness", args.fitness or "j", FITNESS_NAMES)
     horizon = positive_option("--horizon-s", args.horizon_s, TUNING_HORIZON_S)
     ts = positive_option("--sample-time-s", args.sample_time_s, 0.1)
+    if method == "robust":
+        return tune_robust(args, progress)
     settings = _settings(args)
     if method == "segmented":
         if args.target is not None:
@@ -166,6 +187,79 @@ def tune_granular(args: argparse.Namespace,
             "evaluations": t.evaluations, "gains": t.gains.as_dict(),
             "fitness_value": t.fitness_value, "metrics": _metrics(t.gains, target, ff, ts),
             "bound_s": minimum_time_bound_s(target, sample_time_s=ts)}
+
+
+def tune_robust(args: argparse.Namespace,
+                progress: Callable[[int, int], None] | None = None) -> dict:
+    """The robust segmented tuning of the predictive controller (module docstring)."""
+    for flag, given in (("--fitness", args.fitness), ("--target", args.target),
+                        ("--feedforward", args.feedforward), ("--runs", args.runs),
+                        ("--horizon-s", args.horizon_s),
+                        ("--sample-time-s", args.sample_time_s)):
+        if given is not None:
+            raise ValueError(f"{flag} does not apply to --method robust (the robust "
+                             "fitness and its windows are fixed: control.robust_tuning)")
+    d = ROBUST_SEARCH
+    settings = SearchSettings(
+        population=d.population if args.population is None else args.population,
+        generations=d.generations if args.generations is None else args.generations,
+        particles=d.particles if args.particles is None else args.particles,
+        iterations=d.iterations if args.iterations is None else args.iterations)
+    t0 = time.perf_counter()
+    r = tune_robust_segmented(args.seed, settings=settings, progress=progress)
+    wall = time.perf_counter() - t0
+    cal = PAPER_CALIBRATION
+    segments = [{"low_v": sg.low_v, "high_v": sg.high_v,
+                 "speed_low_rpm": cal.speed_for_voltage_rpm(sg.low_v),
+                 "speed_high_rpm": cal.speed_for_voltage_rpm(sg.high_v),
+                 "reference_rpm": sg.reference_rpm, **sg.gains.as_dict(),
+                 "correction": sg.correction, "fitness_value": sg.fitness_value,
+                 "paper_j": sg.paper_j,
+                 # NaN (never settled) as null: JSON and the store take no NaN.
+                 "worst": {k: (x if math.isfinite(x) else None) for k, x in sg.worst.items()}}
+                for sg in r.segments]
+    return {"rig": "granular", "method": "robust", "seed": r.seed, "fitness": "robust",
+            "feedforward": True, "sample_time_s": 0.1, "evaluations": r.evaluations,
+            "robust_tuning_s": wall, "grid": dataclasses.asdict(r.spec),
+            "schedule": r.schedule.to_dict(), "segments": segments}
+
+
+def save_robust(args: argparse.Namespace, result: dict) -> None:
+    """--save (and --activate): a new schedule version, the diff, live if asked."""
+    from app.engine.ipc import EngineUnavailable, IpcClient
+    from app.engine.paths import data_dir, read_running
+    from app.engine.schedules import active_schedule, save_schedule, schedule_diff
+    from app.engine.service import store_path
+    from app.engine.store import Store
+
+    cfg = config_mod.load(args.config)
+    new = GainSchedule.from_dict(result["schedule"])
+    with Store(store_path(data_dir())) as store:
+        live_version, live = active_schedule(store)
+        version = save_schedule(store, new, {
+            "method": "robust", "seed": result["seed"], "grid": result["grid"],
+            "segments": result["segments"]}, note=f"tune --method robust --seed "
+            f"{result['seed']}")
+    result["saved_version"] = version
+    result["diff"] = schedule_diff(live, new)
+    result["diff_against"] = live_version if live_version is not None else "built-in"
+    result["active"] = False
+    if not args.activate:
+        result["activate_with"] = f"fertibench schedule activate {version}"
+        return
+    running = read_running(cfg.bench.name)
+    if running is not None:
+        try:
+            with IpcClient(running.socket, timeout_s=15.0) as client:
+                client.call("take_control")
+                client.call("schedule_activate", version=version)
+            result["active"] = True
+            return
+        except EngineUnavailable:
+            pass
+    with Store(store_path(data_dir())) as store:
+        store.activate_calibration(version)
+    result["active"] = True
 
 
 def rastrigin_summary(seed: int) -> dict:
@@ -221,10 +315,18 @@ def run(args: argparse.Namespace) -> int:
                                  iterations=args.iterations, population=args.population,
                                  sample_time_s=args.sample_time_s)
         else:
+            if (args.save or args.activate) and args.method != "robust":
+                raise ValueError("--save/--activate apply to --method robust (the schedule "
+                                 "the engine runs); other methods write --out files")
+            if args.activate and not args.save:
+                raise ValueError("--activate needs --save (or: fertibench schedule "
+                                 "activate VERSION)")
             with progress_bar(not args.json, f"tuning ({args.method})") as tick:
                 result = tune_granular(args, tick)
             if args.out:
                 _write_out(args.out, result)
+            if args.save:
+                save_robust(args, result)
     if args.json:
         print(json.dumps(result, indent=2))
     else:
@@ -247,6 +349,27 @@ def _print(result: dict) -> None:
             it = m["iterations_to_threshold"]
             table.add_row(name, f"{m['final_error']:.3g}", "never" if it is None else str(it))
         console.print(table)
+        return
+    if result.get("method") == "robust":
+        table = Table(box=box.SIMPLE_HEAD, title=f"Robust Hall-predictive schedule (seed "
+                      f"{result['seed']}, {result['robust_tuning_s']:.1f} s; fitness 1 = at "
+                      "the allowance on the worst plant)")
+        for col in ("V", "ref", "kp", "ki /s", "kd s", "corr", "fitness", "J"):
+            table.add_column(col, justify="right", no_wrap=True)
+        for sg in result["segments"]:
+            table.add_row(f"{sg['low_v']:g}-{sg['high_v']:g}", f"{sg['reference_rpm']:g}",
+                          f"{sg['kp']:.4f}", f"{sg['ki_per_s']:.4f}", f"{sg['kd_s']:.4f}",
+                          f"{sg['correction']:.4f}", f"{sg['fitness_value']:.3f}",
+                          f"{sg['paper_j']:.2f}")
+        console.print(table)
+        if "saved_version" in result:
+            console.print(f"saved as schedule version {result['saved_version']}; against "
+                          f"{result['diff_against']}:", markup=False)
+            for row in result["diff"]:
+                console.print(f"  {row['segment']:>9} {row['field']:<10} {row['old']} -> "
+                              f"{row['new']}", markup=False)
+            console.print("live now" if result["active"] else
+                          f"not live yet: {result['activate_with']}", markup=False)
         return
     if "segments" in result:
         table = Table(box=box.SIMPLE_HEAD, title=f"Segmented schedule (seed {result['seed']}, fitness "

@@ -12,9 +12,11 @@ import math
 import os
 from typing import TYPE_CHECKING, Any
 
-from app.config import ConfigError, build
+from app.config import ConfigError, build, controller_kind
 from app.engine.ipc import CommandError
 from app.engine.rigs import CommandRefused, GranularRig, GranularTarget
+from app.engine.schedules import describe_versions, schedule_diff, schedule_version
+from app.engine.store import NotFound
 from control.calibration import OutOfRange
 from control.rates import MANUAL_PRESETS_KG_H
 from control.schedule import GainSchedule
@@ -46,7 +48,8 @@ class EngineHandler:
 
     CONTROL_COMMANDS = frozenset({"set_params", "set_mode", "bump_rate", "ack_alarm",
                                   "sim_set", "sim_faults", "procedure_start",
-                                  "procedure_input", "procedure_abort", "shutdown"})
+                                  "procedure_input", "procedure_abort", "shutdown",
+                                  "schedule_activate"})
 
     def __init__(self, service: EngineService) -> None:
         self.service = service
@@ -244,14 +247,78 @@ class EngineHandler:
             raise CommandError("controller.sample_time_s: changes need an engine restart "
                                "(the schedule and the records are set up for the period)")
 
+        meta = None
+        if "schedule" not in args and controller_kind(new_cfg) != controller_kind(cfg):
+            # Another kind of controller: its own schedule (built-in / stored / preset).
+            from app.engine.service import resolve_schedule
+
+            try:
+                schedule, meta = resolve_schedule(new_cfg, e.runbook.store)
+            except ValueError as exc:
+                raise CommandError(str(exc)) from None
+
         def apply() -> None:
             cal = getattr(e.rig, "calibration", None)
             e.rig.reconfigure(new_cfg, cal, schedule)
             e.cfg = new_cfg
             self.service.cfg = new_cfg
+            if meta is not None:
+                e.runbook.controller = meta
         self._on_loop(apply)
         e.publish("event", "params_changed", {"changed": changes})
         return {"changed": changes}
+
+    def cmd_schedule_versions(self, args: dict) -> dict:
+        """Stored schedule versions, newest first, each with its diff against the one
+        that runs (the parameters page lists them; the TUI never opens the store)."""
+        _only(args, set(), "schedule_versions")
+        e = self.engine
+        store = e.runbook.store
+        running = getattr(e.rig, "schedule", None)
+        out = []
+        for row in describe_versions(store):
+            try:
+                schedule = schedule_version(store, row["version"])
+            except ValueError:
+                continue
+            diff = schedule_diff(running, schedule) if running is not None else []
+            out.append({**{k: row[k] for k in ("version", "created_at", "note", "active")},
+                        "diff": diff})
+        return {"live": e.runbook.controller.get("schedule_version"), "versions": out,
+                "kind": e.runbook.controller.get("kind")}
+
+    def cmd_schedule_activate(self, args: dict) -> dict:
+        """Make a stored schedule version live (store + the running predictive controller)."""
+        _only(args, {"version"}, "schedule_activate")
+        version = args.get("version")
+        if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+            raise CommandError(f"version must be a schedule version (integer >= 1), "
+                               f"got {version!r}")
+        e = self.engine
+        store = e.runbook.store
+        try:
+            schedule = schedule_version(store, version)
+        except (NotFound, ValueError) as exc:
+            raise CommandError(f"version: {exc}") from None
+        if not schedule.predictive:
+            raise CommandError(f"version: {version} has segments without a correction gain")
+        rig = e.rig
+        if not (isinstance(rig, GranularRig) and rig.predictive):
+            raise CommandError("schedule_activate: the running controller is not the "
+                               "predictive one (controller.kind)")
+
+        def apply() -> dict:
+            store.activate_calibration(version)
+            rig.reconfigure(e.cfg, rig.calibration, schedule)
+            meta = dict(e.runbook.controller)
+            meta.update(schedule_source=f"store version {version}", schedule_version=version,
+                        schedule=schedule.to_dict())
+            e.runbook.controller = meta
+            return meta
+        meta = self._on_loop(apply)
+        e.publish("event", "params_changed", {"changed": {"schedule_version": [
+            None, version]}})
+        return {"controller_running": meta}
 
     def cmd_sim_set(self, args: dict) -> dict:
         _only(args, {"ground_speed_kmh"}, "sim_set")

@@ -24,7 +24,7 @@ from app.config import Config, controller_kind
 from control import hall_kernel as hk
 from control import rates
 from control.calibration import Calibration, OutOfRange
-from control.granular import GranularController
+from control.granular import EdgeTriggeredUpdate, GranularController
 from control.hall_control import HallController, HallReading
 from control.pid import PIDGains
 from control.schedule import GainSchedule
@@ -103,9 +103,7 @@ class GranularRig:
         self.state = GranularState()
         self._plc_mode: ControlMode | None = None
         self._driving = False
-        self._since_update_s = 0.0
-        self._pulses_at_update = -1
-        self._last_output: float | None = None
+        self._edges = EdgeTriggeredUpdate()
         self._reading: HallReading | None = None
         self._applied_v = 0.0
         self._observed = False  # the predictive controller saw this cycle's reading
@@ -162,9 +160,7 @@ class GranularRig:
         edge-update timer starts again too, so a run's first update integrates one
         cycle, not the time since the last run."""
         self.controller.reset()
-        self._last_output = None
-        self._since_update_s = 0.0
-        self._pulses_at_update = -1
+        self._edges.reset()
 
     # targets -----------------------------------------------------------------------
     def flow_for_rate_kg_h(self, rate_kg_h: float) -> float:
@@ -268,7 +264,7 @@ class GranularRig:
                 s.target_speed_rpm, m.gate_mm) if s.target_speed_rpm > 0 else 0.0)
             s.pid = {}
             self.controller.reset()
-            self._last_output = None
+            self._edges.reset()
             if self.predictive:
                 self._observe(hk.MODE_OPEN, t.value)
             return t.value
@@ -289,7 +285,7 @@ class GranularRig:
                 # Below the minimum speed the meter stops (no rate to follow).
                 s.target_flow_g_min = s.target_speed_rpm = s.target_voltage_v = 0.0
                 self.controller.reset()
-                self._last_output = None
+                self._edges.reset()
                 s.pid = {}
                 if self.predictive:
                     self._observe(hk.MODE_OFF)
@@ -315,23 +311,11 @@ class GranularRig:
             h = self.controller.terms
             s.pid = {"p": h.p, "i": h.i, "d": h.d, "ff": h.ff}
             return u
-        self._since_update_s += dt_s
-        # Event-based PID: the speed is only new when a Hall edge arrives (every
-        # 60/(4 n) s: 1.4 s at 11 r/min); integrating a held value every 100 ms winds
-        # the loop into a limit cycle. Update on a fresh edge, on a target change, and
-        # when an edge is overdue (then the estimate decays as 60/(4 elapsed), so a
-        # motor that has not started yet still gets more voltage).
-        fresh = s.shaft_pulses != self._pulses_at_update
-        expected = 60.0 / (4.0 * max(speed, 1.0))
-        overdue = self._since_update_s >= 1.5 * expected
-        if fresh or changed or overdue or self._last_output is None:
-            u = self.controller.update(s.shaft_speed_rpm, self._since_update_s)
-            self._since_update_s = 0.0
-            self._pulses_at_update = s.shaft_pulses
-            self._last_output = u
+        u = self._edges.step(self.controller, s.shaft_speed_rpm, s.shaft_pulses, dt_s,
+                             changed)
         terms = self.controller.terms
         s.pid = {"p": terms.p, "i": terms.i, "d": terms.d, "ff": terms.ff}
-        return self._last_output
+        return u
 
     def write(self, voltage_v: float, driving: bool) -> None:
         """Heartbeat + output. PLC-side: setpoint and parameters; PC-side: the voltage."""
@@ -373,7 +357,7 @@ class GranularRig:
     def safe(self) -> None:
         """0 V and PLC mode stop (the ladder also forces 0 V on a heartbeat timeout)."""
         self._plc_mode = None
-        self._last_output = None
+        self._edges.reset()
         self.state.voltage_v = 0.0
         self.controller.reset()
         if isinstance(self.controller, HallController) and self._observed:

@@ -37,6 +37,7 @@ from app.engine.procedures.calibration_save import (
 from app.engine.records import RunBook
 from app.engine.rig_liquid import LiquidRig
 from app.engine.rigs import GranularRig
+from app.engine.schedules import active_schedule
 from app.engine.store import Store
 from control.calibration import Calibration, DischargeFit, SpeedFit
 from control.hall_control import HALL_DEFAULT
@@ -93,9 +94,6 @@ def mark_interrupted(store: Store, bench: str) -> list[str]:
     return stale
 
 
-SCHEDULE_KIND = "schedule"
-
-
 def load_schedule(path: str) -> GainSchedule:
     """A schedule TOML written by ``fertibench tune --out``."""
     if not path:
@@ -131,11 +129,10 @@ def resolve_schedule(cfg: Config, store: Store) -> tuple[GainSchedule | None, di
         return None, meta
     schedule: GainSchedule | None = None
     if kind == "predictive":
-        active = store.active_calibration(SCHEDULE_KIND)
-        if active is not None:
-            schedule = GainSchedule.from_dict(active.coefficients)
-            meta.update(schedule_source=f"store version {active.version}",
-                        schedule_version=active.version)
+        version, stored = active_schedule(store)
+        if version is not None:
+            schedule = stored
+            meta.update(schedule_source=f"store version {version}", schedule_version=version)
     if schedule is None and c.schedule_file:
         schedule = load_schedule(c.schedule_file)
         meta.update(schedule_source=f"file {c.schedule_file}", schedule_version=None)

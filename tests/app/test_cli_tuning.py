@@ -13,8 +13,8 @@ from control.schedule import GainSchedule
 
 METRIC_KEYS = {"rise_time_s", "peak_time_s", "settling_time_s", "overshoot_pct",
                "steady_state_error", "iae", "itae", "itse", "j"}
-SIMULATE_KEYS = {"metrics", "bound_s", "rig", "controller", "target", "sample_time_s",
-                 "horizon_s"}
+SIMULATE_KEYS = {"metrics", "bound_s", "rig", "controller", "controller_name", "sensor",
+                 "target", "sample_time_s", "horizon_s"}
 FAST = ["--generations", "10", "--population", "12", "--iterations", "5",
         "--particles", "4"]
 
@@ -36,19 +36,41 @@ def run_error(capsys, *argv) -> str:
 
 
 # ----------------------------------------------------------------------------- simulate
-def test_simulate_granular_pid_json_contract(capsys):
+def test_simulate_defaults_to_what_the_engine_runs(capsys):
+    """No --controller: the predictive controller on the Hall sensor model, named."""
     data = run_json(capsys, "simulate", "--target", "35")
     assert set(data) == SIMULATE_KEYS
     assert set(data["metrics"]) == METRIC_KEYS
-    assert data["rig"] == "granular" and data["controller"] == "pid"
+    assert data["rig"] == "granular" and data["controller"] == "predictive"
+    assert data["sensor"] == "hall" and "HALL_DEFAULT" in data["controller_name"]
     assert data["target"] == 35.0 and data["sample_time_s"] == 0.1
     assert data["bound_s"] == pytest.approx(0.9)
+    assert data["metrics"]["settling_time_s"] <= 0.9 + 0.3 + 1e-9
+
+
+def test_simulate_predictive_on_another_plant_and_bad_plants(capsys):
+    slow = run_json(capsys, "simulate", "--target", "19", "--plant-gain", "0.95",
+                    "--plant-lag", "1.2", "--horizon-s", "20")
+    assert abs(slow["metrics"]["steady_state_error"]) < 0.1
+    line = run_error(capsys, "simulate", "--target", "19", "--plant-gain", "3")
+    assert "--plant-gain must be within [0.5, 1.5]" in line
+    line = run_error(capsys, "simulate", "--target", "19", "--controller", "pid",
+                      "--plant-lag", "2")
+    assert "--plant-lag applies to --controller predictive" in line
+
+
+def test_simulate_granular_pid_is_named_ideal_sensor(capsys):
+    data = run_json(capsys, "simulate", "--target", "35", "--controller", "pid")
+    assert data["controller"] == "pid" and data["sensor"] == "ideal"
+    assert data["controller_name"] == "pid kp 0.55, ki 0.3/s, kd 0 s, feed-forward, " \
+        "ideal sensor"
     assert data["metrics"]["settling_time_s"] <= 0.9 + 0.2 + 1e-9  # DEFAULT_GAINS, FF on
 
 
 def test_simulate_pid_gains_feedforward_and_csv(capsys, tmp_path):
     path = tmp_path / "traj.csv"
-    data = run_json(capsys, "simulate", "--target", "19", "--kp", "1", "--ki", "0.1",
+    data = run_json(capsys, "simulate", "--target", "19", "--controller", "pid",
+                    "--kp", "1", "--ki", "0.1",
                     "--kd", "0.1", "--no-feedforward", "--horizon-s", "3",
                     "--sample-time-s", "0.05", "--csv", str(path))
     assert data["horizon_s"] == 3.0 and data["sample_time_s"] == 0.05
@@ -193,3 +215,35 @@ def test_tune_liquid_cohen_coon_dispatch(capsys):
     assert data["rig"] == "liquid" and data["method"] == "cohen-coon"
     assert "granular rig only" in run_error(capsys, "tune", "--rig", "liquid", "--method",
                                             "cohen-coon", "--seed", "0", "--fitness", "j")
+
+
+# ------------------------------------------------------------------ robust tuning, versions
+def test_tune_robust_save_shows_the_diff_and_activates_only_when_asked(capsys, tmp_path,
+                                                                        monkeypatch):
+    from app.engine.schedules import active_schedule
+    from app.engine.store import Store
+    from control.hall_control import HALL_DEFAULT
+
+    monkeypatch.setenv("FERTIBENCH_DATA_DIR", str(tmp_path / "data"))
+    monkeypatch.setenv("FERTIBENCH_RUNTIME_DIR", str(tmp_path / "run"))
+    saved = run_json(capsys, "tune", "--method", "robust", "--seed", "3", "--save", *FAST)
+    assert saved["method"] == "robust" and saved["active"] is False
+    assert saved["diff_against"] == "built-in" and saved["diff"]
+    assert all(set(r) == {"segment", "field", "old", "new"} for r in saved["diff"])
+    assert {sg["paper_j"] > 0 for sg in saved["segments"]} == {True}
+    version = saved["saved_version"]
+    with Store(tmp_path / "data" / "fertibench.sqlite") as store:
+        assert active_schedule(store) == (None, HALL_DEFAULT)  # saved, not live
+    listed = run_json(capsys, "schedule", "list")
+    assert listed["live"] == "built-in" and listed["versions"][0]["version"] == version
+    msg = run_error(capsys, "schedule", "activate", str(version))
+    assert "--yes" in msg  # never live without a confirmation
+    done = run_json(capsys, "schedule", "activate", str(version), "--yes")
+    assert done["active"] is True
+    with Store(tmp_path / "data" / "fertibench.sqlite") as store:
+        live_version, live = active_schedule(store)
+    assert live_version == version
+    assert live == GainSchedule.from_dict(saved["schedule"])
+    assert "no schedule version 99" in run_error(capsys, "schedule", "show", "99")
+    assert "--save/--activate apply to --method robust" in run_error(
+        capsys, "tune", "--method", "pso", "--seed", "1", "--save", *FAST)

@@ -66,3 +66,27 @@ def test_simulate_rejects_bad_horizon():
         simulate_granular(GranularController(), 35, horizon_s=-1)
     with pytest.raises(ValueError, match="sample_time_s"):
         simulate_granular(GranularController(), 35, sample_time_s=0)
+
+
+def test_edge_triggered_update_holds_between_edges_and_restarts_its_timer():
+    """Phase 1's event-based law: the PID runs on a fresh edge only (or overdue), over the
+    time since its last update; a reset starts the timer again, so a new run's first
+    update integrates one cycle, not the pause since the previous run."""
+    from control.granular import EdgeTriggeredUpdate
+    from control.pid import PIDGains
+
+    ctl = GranularController(PIDGains(0.0, 1.0, 0.0), feedforward=False)
+    ctl.set_target_rpm(35.0)
+    edges = EdgeTriggeredUpdate()
+    first = edges.step(ctl, 30.0, pulses=0, dt_s=0.1, target_changed=True)
+    assert first == pytest.approx(5.0 * 0.1)  # ki * e * dt of one cycle
+    held = edges.step(ctl, 30.0, pulses=0, dt_s=0.1, target_changed=False)
+    assert held == first  # no new edge: output held, time accumulates
+    edges.step(ctl, 30.0, pulses=1, dt_s=0.1, target_changed=False)
+    assert ctl.pid.last_terms.i == pytest.approx(0.5 + 5.0 * 0.2)  # 0.2 s since update
+    for _ in range(30):  # a long pause with the timer running
+        edges.step(ctl, 30.0, pulses=1, dt_s=0.1, target_changed=False)
+    ctl.reset()
+    edges.reset()
+    again = edges.step(ctl, 30.0, pulses=1, dt_s=0.1, target_changed=False)
+    assert again == pytest.approx(0.5)

@@ -35,6 +35,7 @@ from app.tui.fields import (
 )
 from app.tui.screens.base import BenchScreen
 from app.tui.screens.schedule_editor import ScheduleEditor
+from app.tui.screens.schedule_versions import VersionPickScreen, diff_lines
 from app.tui.state import BenchState
 from app.tui.widgets import PlainLabel
 
@@ -55,6 +56,7 @@ class ParametersScreen(BenchScreen):
         Binding("ctrl+s", "apply", "Apply", priority=True),
         Binding("ctrl+r", "revert", "Revert", priority=True, show=False),
         Binding("ctrl+o", "load_schedule", "Load sched", show=False),
+        Binding("ctrl+v", "schedule_versions", "Sched versions", show=False),
     ]
 
     def __init__(self) -> None:
@@ -235,6 +237,34 @@ class ParametersScreen(BenchScreen):
 
     def action_apply(self) -> None:
         self.bench.run_flow(self._apply(), "set_params")
+
+    def action_schedule_versions(self) -> None:
+        self.bench.run_flow(self._versions(), "schedule_activate")
+
+    async def _versions(self) -> None:
+        """Pick a stored version, confirm its diff, make it live (module doc)."""
+        listing = await self.bench.command("schedule_versions")
+        if listing is None:
+            self._result(Text(f"no versions: {self.bench.last_error}", style="bold"))
+            return
+        version = await self.bench.push_screen_wait(VersionPickScreen(listing))
+        if version is None:
+            return
+        row = next(v for v in listing["versions"] if v["version"] == version)
+        ok = await self.bench.push_screen_wait(ConfirmScreen(
+            f"Make schedule version {version} live?", diff_lines(row["diff"]),
+            yes="Activate", no="Cancel"))
+        if not ok:
+            self._result(f"schedule version {version} not activated (cancelled)")
+            return
+        result = await self.bench.command("schedule_activate", control=True,
+                                          version=version)
+        if result is None:
+            self._result(Text(f"engine refused: {self.bench.last_error}", style="bold"))
+            return
+        self._result(f"schedule version {version} is live")
+        self._loaded = False
+        await self.bench.refresh_params()
 
     async def _apply(self) -> None:
         errors = self._errors()

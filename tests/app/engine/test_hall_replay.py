@@ -60,6 +60,19 @@ def session(tmp_path_factory):
     return rows, offsets
 
 
+def segment_sequence(rows: list[dict]) -> np.ndarray:
+    """The controller's parameters per cycle: the segment of the closed-loop target, and
+    while stopped the last one it had (its correction still weighs the edges of a
+    spin-down; before any target, the top segment)."""
+    current = segment_params(HALL_DEFAULT.segments[-1])
+    out = []
+    for r in rows:
+        if r["control_mode"] == hk.MODE_CLOSED:
+            current = segment_params(HALL_DEFAULT.segments[r["segment"]])
+        out.append(current)
+    return np.array(out)
+
+
 def test_replaying_the_cycle_log_reproduces_every_voltage(session):
     rows, _ = session
     c = HallController(HALL_DEFAULT)
@@ -89,9 +102,7 @@ def test_rows_carry_the_truth_and_the_kernel_predicts_it(session):
     truth = np.array([r["true_shaft_speed_rpm"] for r in rows])
     # The default simulator: gain 0.985 about the calibration's zero-speed voltage.
     plant = hs.HallPlant(0.985, 0.0, 1.0, tuple(offsets), phase=0.0)
-    gains = np.array([segment_params(HALL_DEFAULT.segments[r["segment"]])
-                      if r["control_mode"] == hk.MODE_CLOSED else (0.0, 0.0, 0.0, 1.0)
-                      for r in rows])
+    gains = segment_sequence(rows)
     n_kernel, _ = hs.simulate_sequence(model_vector(PAPER_CALIBRATION), plant, gains,
                                        targets)
     first = int(np.flatnonzero(targets == 19.0)[0])
@@ -100,6 +111,7 @@ def test_rows_carry_the_truth_and_the_kernel_predicts_it(session):
     itae_engine = np.trapezoid(t * np.abs(19.0 - truth[window]), t)
     itae_kernel = np.trapezoid(t * np.abs(19.0 - n_kernel[window]), t)
     assert itae_kernel == pytest.approx(itae_engine, rel=0.05)
-    np.testing.assert_allclose(n_kernel[window], truth[window], atol=0.1)
+    # The whole session: same registers, same controller, same truth.
+    np.testing.assert_allclose(n_kernel, truth, atol=1e-6)
 
 

@@ -182,6 +182,18 @@ class FakeLink:
         self.mode = mode
         return {"mode": mode, "run_id": None if mode == "stop" else 13}
 
+    #: What ``schedule_versions`` answers (tests set it).
+    schedule_listing: dict[str, Any] = {"live": None, "kind": "predictive", "versions": []}
+
+    def _schedule_versions(self) -> dict[str, Any]:
+        return self.schedule_listing
+
+    def _schedule_activate(self, version: int) -> dict[str, Any]:
+        for v in self.schedule_listing["versions"]:
+            v["active"] = v["version"] == version
+        self.schedule_listing["live"] = version
+        return {"controller_running": {"kind": "predictive", "schedule_version": version}}
+
     def _set_params(self, **sections: Any) -> dict[str, Any]:
         changed = {}
         for section, values in sections.items():

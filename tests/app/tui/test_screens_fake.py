@@ -325,3 +325,29 @@ async def test_schedule_row_is_edited_in_a_dialog_and_checked(fake_link):
         await pilot.press("ctrl+s")
         await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="confirm")
         assert "schedule segment 1: [1.5, 2] V: kp 0.7" in screen_text(app)
+
+
+async def test_schedule_versions_show_the_diff_and_activate_after_confirmation(fake_link):
+    from app.tui.screens.schedule_versions import VersionPickScreen
+
+    fake_link.schedule_listing = {"live": None, "kind": "predictive", "versions": [
+        {"version": 7, "created_at": "2026-12-15T21:00:00.000+00:00", "active": False,
+         "note": "tune --method robust --seed 2",
+         "diff": [{"segment": "4-5 V", "field": "kp", "old": 0.292, "new": 0.2115}]}]}
+    app = FertibenchApp(fake_link)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.press("f3")
+        await wait_for(pilot, lambda: app.screen.query_one("#f-machine-gate_mm").value == "10",
+                       what="params")
+        await pilot.press("ctrl+v")
+        await wait_for(pilot, lambda: isinstance(app.screen, VersionPickScreen), what="list")
+        assert "v7" in screen_text(app) and "tune --method robust --seed 2" in screen_text(app)
+        await pilot.press("enter")
+        await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="confirm")
+        assert "4-5 V kp 0.292 -> 0.2115" in screen_text(app)
+        assert not fake_link.sent("schedule_activate")  # nothing before confirming
+        await pilot.press("y")
+        await wait_for(pilot, lambda: fake_link.sent("schedule_activate"), what="activate")
+        assert fake_link.sent("schedule_activate") == [{"version": 7}]
+        await wait_for(pilot, lambda: "version 7 is live" in str(
+            app.screen.query_one("#param-result").render()), what="reply")
