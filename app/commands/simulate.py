@@ -52,6 +52,7 @@ RIGS = ("granular", "liquid")
 CONTROLLERS = ("predictive", "pid", "segmented", "bp-pid", "ba-bp-pid")
 GRANULAR_CONTROLLERS = ("predictive", "pid", "segmented")
 GRANULAR_HORIZON_S = 10.0
+MAX_HORIZON_S = 3600.0
 SAMPLE_TIME_S = 0.1
 METRIC_KEYS = ("rise_time_s", "peak_time_s", "settling_time_s", "overshoot_pct",
                "steady_state_error", "iae", "itae", "itse", "j")
@@ -193,8 +194,6 @@ def _predictive(args: argparse.Namespace, ts: float,
     cal = PAPER_CALIBRATION
     reach = cal.check_reachable_speed(args.target)
     seg = schedule.segments[schedule.index_for(reach.voltage_v)]
-    if horizon > 3600.0:
-        raise ValueError(f"--horizon-s must be within (0, 3600] s, got {horizon:g}")
     case = hs.HallCase(reach.speed_rpm, horizon_s=horizon)
     t, n, u, _ = hs.simulate_hall(model_vector(cal), plant, np.array(segment_params(seg)),
                                   case)
@@ -223,6 +222,11 @@ def simulate_granular_args(args: argparse.Namespace) -> tuple[dict, list[list[fl
                          f"granular rig takes {' or '.join(GRANULAR_CONTROLLERS)}")
     ts = positive_option("--sample-time-s", args.sample_time_s, SAMPLE_TIME_S)
     horizon = positive_option("--horizon-s", args.horizon_s, GRANULAR_HORIZON_S)
+    if horizon > MAX_HORIZON_S:
+        raise ValueError(f"--horizon-s must be within (0, {MAX_HORIZON_S:g}] s, "
+                         f"got {horizon:g}")
+    if not 0.01 <= ts <= 1.0:
+        raise ValueError(f"--sample-time-s must be within [0.01, 1] s, got {ts:g}")
     if args.controller == "predictive":
         return _predictive(args, ts, horizon)
     for flag, given in (("--plant-gain", args.plant_gain),
