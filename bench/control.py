@@ -63,7 +63,11 @@ from control.calibration import Calibration, DischargeFit, SpeedFit  # noqa: E40
 from control.hall_control import HALL_DEFAULT, model_vector, segment_params  # noqa: E402
 from control.metrics import step_metrics  # noqa: E402
 from control.rates import per_motor_flow_from_kg_h  # noqa: E402
-from control.robust_tuning import overshoot_allowance_pct, tune_robust_segmented  # noqa: E402
+from control.robust_tuning import (  # noqa: E402
+    overshoot_allowance_pct,
+    step_bound_s,
+    tune_robust_segmented,
+)
 from control.tuning import tune_segmented  # noqa: E402
 
 CONTROLLERS = ("predictive", "pid-phase1", "paper-table2", "ideal-tuned")
@@ -118,16 +122,9 @@ def target_rpm(cal: Calibration, cfg: Config, target: tuple[str, float]) -> floa
     return cal.speed_for_flow_rpm(flow, cfg.machine.gate_mm)
 
 
-def bound_s(cal: Calibration, n0: float, n1: float, lag_s: float = 1.0,
-            ts: float = 0.1) -> float:
+def bound_s(cal: Calibration, n0: float, n1: float) -> float:
     """Minimum time (2 % of the step) from n0 to n1 with 0-5 V on the calibration's plant."""
-    band = 0.02 * abs(n1 - n0)
-    n_max = cal.speed.slope_rpm_per_v * cal.max_voltage_v + cal.speed.intercept_rpm
-    if n1 > n0:
-        t = -lag_s * np.log((n_max - (n1 - band)) / (n_max - n0))
-    else:
-        t = -lag_s * np.log((n1 + band) / n0)
-    return float(np.ceil(max(t, 0.0) / ts - 1e-9) * ts)
+    return step_bound_s(n0, n1, cal)
 
 
 def edge_period_s(n: float) -> float:
@@ -255,9 +252,7 @@ def judge(m: dict[str, Any], plant: Plant, cal: Calibration, n0: float, n1: floa
         return (ts is not None and ts <= b + 0.3 and tr["overshoot_pct"] <= 2.0 and steady), b
     hall = hs.HallPlant(plant.gain, plant.dead_zone_v, plant.lag_factor)
     if plant.grid == "narrow":
-        allow = overshoot_allowance_pct(hall, n1, cal) if n0 == 0 else \
-            2.0 + abs(plant.gain * (n1 - cal.speed.slope_rpm_per_v * plant.dead_zone_v)
-                      - n1) / n1 * 100.0
+        allow = overshoot_allowance_pct(hall, n1, cal, speed0_rpm=n0)
         return (ts is not None and ts <= b + 4 * pe + 1.0 and tr["overshoot_pct"] <= allow
                 and no_cycle and steady), b
     if not reachable(plant, cal, n1):
@@ -401,7 +396,8 @@ def main() -> int:
                 continue
             m = case_metrics(res["logs"][case["run_id"]], case, plant, cal)
             ok, b = judge(m, plant, cal, case["n0"], case["n1"])
-            rows.append({**base, "settling_s": m["truth"]["settling_s"],
+            rows.append({**base, "n0_rpm": case["n0"], "n1_rpm": case["n1"],
+                         "settling_s": m["truth"]["settling_s"],
                          "overshoot_pct": m["truth"]["overshoot_pct"],
                          "steady_error_pct": m["truth"]["steady_error_pct"],
                          "tail_pp_pct": m["truth"]["tail_pp_pct"], "bound_s": b,
