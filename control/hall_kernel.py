@@ -55,7 +55,10 @@ The functions work on three arrays the caller owns (``state`` float64[:data:`N_F
 ``istate`` int64[:data:`N_I`], ``hist`` float64[:data:`HISTORY`, :data:`N_H`]) and a model
 vector (:data:`M_*`), so the engine (one controller) and the tuners' population kernel
 (N controllers) run the *same compiled code*; a test replays an engine cycle log through
-:func:`hall_cycle` and reproduces every commanded voltage.
+:func:`hall_cycle` and reproduces every commanded voltage. The file also holds the
+simulated closed loop (:func:`sim_run`, :func:`sim_population`) and is longer than the
+house's ~400 lines for that reason: numba's on-disk cache tracks the file a function
+lives in, not the files it calls, so the loop and the controller it runs must share one.
 """
 
 from __future__ import annotations
