@@ -59,7 +59,7 @@ from app.engine.ipc import IpcClient  # noqa: E402
 from app.engine.recorder import read_cycle_log  # noqa: E402
 from app.engine.service import EngineService  # noqa: E402
 from control import hall_sim as hs  # noqa: E402
-from control.calibration import Calibration, DischargeFit, SpeedFit  # noqa: E402
+from control.calibration import PAPER_DISCHARGE_FIT, Calibration, SpeedFit  # noqa: E402
 from control.hall_control import HALL_DEFAULT, model_vector, segment_params  # noqa: E402
 from control.metrics import step_metrics  # noqa: E402
 from control.rates import per_motor_flow_from_kg_h  # noqa: E402
@@ -122,11 +122,6 @@ def target_rpm(cal: Calibration, cfg: Config, target: tuple[str, float]) -> floa
     return cal.speed_for_flow_rpm(flow, cfg.machine.gate_mm)
 
 
-def bound_s(cal: Calibration, n0: float, n1: float) -> float:
-    """Minimum time (2 % of the step) from n0 to n1 with 0-5 V on the calibration's plant."""
-    return step_bound_s(n0, n1, cal)
-
-
 def edge_period_s(n: float) -> float:
     return 60.0 / (4.0 * n)
 
@@ -168,7 +163,7 @@ def run_session(job: dict[str, Any]) -> dict[str, Any]:
             for case in cases():
                 n1 = target_rpm(cal, cfg, case["to"])
                 n0 = target_rpm(cal, cfg, case["from"]) if case["from"] else 0.0
-                window = bound_s(cal, n0, n1) + 20 * edge_period_s(n1)
+                window = step_bound_s(n0, n1, cal) + 20 * edge_period_s(n1)
                 if plant.grid == "wide":
                     window = max(window, 10 * edge_period_s(n1) + 7.0)
                 window = min(window, 60.0)
@@ -242,7 +237,7 @@ def case_metrics(rows: list[dict[str, Any]], case: dict[str, Any], plant: Plant,
 def judge(m: dict[str, Any], plant: Plant, cal: Calibration, n0: float, n1: float
           ) -> tuple[bool | None, float]:
     """(pass or None when not applicable, bound)."""
-    b = bound_s(cal, n0, n1)
+    b = step_bound_s(n0, n1, cal)
     pe = edge_period_s(n1)
     tr = m["truth"]
     ts = tr["settling_s"]
@@ -273,20 +268,28 @@ def reachable(plant: Plant, cal: Calibration, n: float) -> bool:
     return true_n(cal.stop_voltage_v) <= n <= true_n(cal.max_voltage_v)
 
 
+def session_calibration(result: dict[str, Any]) -> Calibration:
+    """The calibration the session's controller ran with (n(Vc) as recorded; the
+    discharge fit does not enter the speed loop)."""
+    c = result["calibration"]
+    return Calibration(speed=SpeedFit(c["slope"], c["intercept"], 1.0),
+                       discharge=PAPER_DISCHARGE_FIT, stop_voltage_v=c["stop"])
+
+
 def predicted_itae(result: dict[str, Any], plant: Plant) -> list[dict[str, Any]]:
     """Replay the session's targets in the kernel; compare the truth ITAE of each step
     from rest with the engine's."""
     c = result["calibration"]
-    cal = Calibration(speed=SpeedFit(c["slope"], c["intercept"], 1.0),
-                      discharge=DischargeFit(-28.909, 26.0226, 1.1075, 1.0),
-                      stop_voltage_v=c["stop"])
-    # The true plant relative to this calibration (nominal: the procedure's fit).
-    a_true = 15.71 * (0.985 if plant.grid == "nominal" else plant.gain)
-    u0_cal_cfg = 20.32 / 15.71
-    u0_true = u0_cal_cfg + plant.dead_zone_v
+    cal = session_calibration(result)
+    # The true plant relative to this calibration (nominal: the procedure's fit); the
+    # simulator's is set against the config's calibration (config.SimulatorSection).
+    cfg = Config().calibration
+    sim = _config(plant, "predictive", "").simulator
+    a_true = cfg.slope_rpm_per_v * sim.speed_gain_factor
+    u0_true = -cfg.intercept_rpm / cfg.slope_rpm_per_v + sim.dead_zone_v
     g = a_true / c["slope"]
     dz = u0_true - (-c["intercept"] / c["slope"])
-    stop_shift = (1.5 + plant.dead_zone_v) - c["stop"]
+    stop_shift = (cfg.stop_voltage_v + sim.dead_zone_v) - c["stop"]
     hall = hs.HallPlant(g, dz, plant.lag_factor, tuple(result["magnet_offsets"]), phase=0.0,
                         stop_shift_v=stop_shift)
     rows = result["session"]
@@ -384,10 +387,7 @@ def main() -> int:
     rows, predictions = [], []
     for res in results:
         plant = Plant(**res["plant"])
-        c = res["calibration"]
-        cal = Calibration(speed=SpeedFit(c["slope"], c["intercept"], 1.0),
-                          discharge=DischargeFit(-28.909, 26.0226, 1.1075, 1.0),
-                          stop_voltage_v=c["stop"])
+        cal = session_calibration(res)
         for case in res["cases"]:
             base = {"controller": res["controller"], "plant": plant.name, "grid": plant.grid,
                     "case": case["case"]}

@@ -111,7 +111,6 @@ class HallController:
         self.target_voltage_v = 0.0
         self.segment: int | None = None
         self._params = segment_params(schedule.segments[-1])
-        self.last_mode = hk.MODE_OFF
 
     def set_target_rpm(self, target_rpm: float) -> None:
         """Target shaft speed [r/min]; raises OutOfRange when the drive cannot hold it."""
@@ -122,15 +121,6 @@ class HallController:
             reach.voltage_v if self.schedule.key == "voltage_v" else reach.speed_rpm)
         self._params = segment_params(self.schedule.segments[self.segment])
 
-    @property
-    def gains(self) -> PIDGains:
-        kp, ki, kd, _ = self._params
-        return PIDGains(kp, ki, kd)
-
-    @property
-    def correction(self) -> float:
-        return self._params[3]
-
     def cycle(self, reading: HallReading, mode: int, *, open_voltage_v: float = 0.0) -> float:
         """Observe ``reading`` and return the voltage [V] to hold until the next read.
 
@@ -140,7 +130,6 @@ class HallController:
         if mode == hk.MODE_CLOSED and self.target_rpm is None:
             raise ValueError("target_rpm must be set before a closed-loop cycle")
         kp, ki, kd, kappa = self._params
-        self.last_mode = mode
         return float(hk.hall_cycle(
             self.state, self.istate, self.hist, self.model, int(reading.clock_ms),
             int(reading.count), int(reading.period_raw), int(reading.edge_raw), int(mode),

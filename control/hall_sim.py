@@ -39,7 +39,6 @@ import numpy as np
 
 from control import _validate as v
 from control import hall_kernel as hk
-from control.hall_control import model_vector  # noqa: F401 - the model of these loops
 
 SCAN_S = 0.02
 METRIC_NAMES = ("settling_s", "overshoot_pct", "steady_error_pct", "tail_pp_pct", "itae",
@@ -80,8 +79,6 @@ class HallPlant:
         return np.array([self.gain_factor, self.dead_zone_v, self.lag_factor,
                          *self.magnet_offsets, self.phase, shift, self.da_counts_per_volt])
 
-
-PLANT_COLUMNS = 10
 
 
 def plant_grid(gain_pct: float, dead_zone_v: float, lag_pct: float, *,
