@@ -59,7 +59,7 @@ class HallTerms:
 
 def model_vector(calibration: Calibration, lag_s: float = 1.0, *, d_max_rpm: float = 20.0,
                  margin: float = 0.05, h_min: float = 0.2, sigma_bias_rpm: float = 3.0,
-                 sigma_lag: float = 0.3) -> np.ndarray:
+                 sigma_lag: float = 0.2) -> np.ndarray:
     """The kernel's model vector from a calibration and the assumed motor lag [s].
 
     ``d_max_rpm``: largest bias the observer may estimate (20 r/min covers a gain 20 %
@@ -160,6 +160,13 @@ class HallController:
         return float(self.state[hk.F_LAG]) or self.model_lag_s
 
     @property
+    def spacing_errors(self) -> tuple[float, ...]:
+        """Learnt spacing error of each gap between magnets (fraction of a spacing),
+        indexed by the pulse count of the edge that ends the gap, mod the pulses."""
+        n = int(self.model[hk.M_PULSES])
+        return tuple(float(x) for x in self.state[hk.F_EPS:hk.F_EPS + n])
+
+    @property
     def terms(self) -> HallTerms:
         s = self.state
         return HallTerms(output=float(s[hk.F_U]), p=float(s[hk.F_P]), i=float(s[hk.F_I]),
@@ -190,8 +197,8 @@ def _segments(rows: list[tuple[float, float, float, float, float, float, float]]
 #: stores another version, which then runs instead. Columns: low V, high V, reference
 #: r/min, kp [V per r/min], ki_per_s, kd_s, correction.
 HALL_DEFAULT = _segments([
-    (4.0, 5.0, 50.0, 0.3016, 0.6211, 0.0000, 0.6239),
-    (3.0, 4.0, 35.0, 0.3336, 0.0000, 0.0000, 0.8988),
-    (2.0, 3.0, 19.0, 0.5689, 0.0000, 0.0000, 0.4852),
-    (1.5, 2.0, 6.5, 0.6218, 0.0107, 0.0000, 0.4985),
+    (4.0, 5.0, 50.0, 0.2597, 0.3003, 0.0000, 0.8666),
+    (3.0, 4.0, 35.0, 0.5187, 0.1085, 0.0000, 0.8578),
+    (2.0, 3.0, 19.0, 0.5657, 0.0000, 0.0000, 0.6641),
+    (1.5, 2.0, 6.5, 0.5997, 0.4058, 0.0000, 0.7590),
 ])

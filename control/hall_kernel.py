@@ -15,10 +15,21 @@ uses every edge to correct it:
   per cycle in a ring of :data:`HISTORY` entries.
 * **correction on an edge** -- the PLC gives the edge-to-edge period ``P`` and the time
   of the last edge (0.1 ms ticks), so the measured speed is *exactly* the mean over
-  ``[t_e - P, t_e]``: ``m = 60 / (4 P)`` (a magnet ring's spacing errors, +-0.5 % of a
-  spacing is +-0.5 % of speed on that edge, are noise the correction gain averages; a
-  learnt per-gap spacing was tried and dropped: accelerating revolutions bias it). The
-  model's mean over the same interval is
+  ``[t_e - P, t_e]``: ``m = 60 (1 + eps_k) / (4 P)``, where ``eps_k`` is the learnt
+  spacing error of the gap that ended at this edge (``k`` = counter mod 4).
+* **the magnet ring** -- real magnets sit a fraction of a spacing off their quarter
+  turns (+-0.5 % of a spacing is +-0.5 % of speed on that edge, repeating every
+  revolution). Fed to the correction, that periodic error moved the voltage once a
+  revolution (1.0-1.3 % peak to peak of speed on the wide grid). Over a whole revolution
+  the errors sum to zero, so when two consecutive revolutions took the same time
+  (within :data:`REV_STEADY`) and no period of them is more than :data:`SPACING_MAX` off
+  the others, the shaft is steady and the newest gap's share of the revolution *is* its
+  spacing: ``eps_k`` moves towards ``4 P / P_rev - 1`` at :data:`SPACING_RATE`. The ring is
+  a property of the shaft, so what is learnt persists across runs (a stop, a new
+  target). (Learning from any revolution was tried first: accelerating revolutions bias
+  it. Replacing the quarter-turn innovation by the revolution's was tried too: it mixes
+  the rise at full voltage into the bias at the holding voltage.)
+* The model's mean over the same interval is
   ``p = 60 (theta(t_e) - theta(t_e - P)) / P`` and its sensitivities
   ``h = 60 (S(t_e) - S(t_e - P)) / P`` (to the bias) and ``g`` (to the lag, from ``Z``).
   One innovation ``e = m - p``, two unknowns: the update of least norm in the prior
@@ -47,7 +58,11 @@ uses every edge to correct it:
   the corrected model (``(n* - b - d)/a``), conditional anti-windup, derivative on the
   prediction, output clamped to ``[v_stop, v_max]`` while a speed is asked for, and to
   ``[0, v_max]`` only while the prediction is more than 10 % above the target (braking
-  between presets). Holding a speed below the stop voltage is refused: there the motor's
+  between presets). When the output saturates towards the target and one more cycle at
+  that voltage would take the model past it, :func:`_land` holds the voltage that lands
+  the model on the target at the end of the cycle instead (a minimum-time move switches
+  inside a cycle; switching at the next read overshot by up to 0.1 s of full voltage).
+  Holding a speed below the stop voltage is refused: there the motor's
   behaviour is the least known part of the plant (static friction), and the model's
   "off" state would hide the shaft from the bias estimate.
 
@@ -73,13 +88,17 @@ from numba import njit, prange
 HISTORY = 256
 
 # float state
+#: Edge periods kept for the revolution innovation (>= the pulses per revolution).
+MAX_PULSES = 8
 (F_T, F_N, F_D, F_TH, F_S, F_SI, F_U, F_NSS, F_ON, F_I, F_PREV, F_REF, F_INNOV, F_P, F_DT,
  F_FF, F_DD, F_LAG, F_Z, F_ZI) = range(20)
-N_F = 20
+F_PER = 20  # MAX_PULSES edge periods [s], a ring
+F_EPS = F_PER + MAX_PULSES  # learnt spacing error of each gap (relative), by count % pulses
+N_F = F_EPS + MAX_PULSES
 # int state: initialised, last clock [ms], last count, ring head, ring length, PID running,
-# edges seen
-I_INIT, I_CLOCK, I_COUNT, I_HEAD, I_LEN, I_PID, I_EDGES = range(7)
-N_I = 7
+# edges seen, consecutive periods in the period ring and its head
+I_INIT, I_CLOCK, I_COUNT, I_HEAD, I_LEN, I_PID, I_EDGES, I_NPER, I_PHEAD = range(9)
+N_I = 9
 # history columns: time, theta, n, n_ss, S, s, on, z = dn/dT, Z = dtheta/dT
 H_T, H_TH, H_N, H_NSS, H_SI, H_S, H_ON, H_Z, H_ZI = range(9)
 N_H = 9
@@ -216,15 +235,54 @@ def _hold(state, istate, hist, model, u, push):
     hist[j, H_ZI] = state[F_ZI]
 
 
+#: Largest relative difference of two consecutive revolution periods for the newest to
+#: teach the magnets' spacing (a steady shaft), and the learning rate per such edge.
+REV_STEADY = 0.003
+SPACING_RATE = 0.2
+#: Largest spacing error learnt (fraction of a spacing): beyond it a period is not a
+#: steady gap (a restart after a standstill, a missed edge).
+SPACING_MAX = 0.1
+
+
 @njit(cache=True)
-def _on_edge(state, istate, hist, model, t_e, new, period_raw, kappa):
-    """A read with ``new`` fresh edges, the last at model time ``t_e``."""
+def _on_edge(state, istate, hist, model, t_e, new, period_raw, count, kappa):
+    """A read with ``new`` fresh edges, the last (counter value ``count``) at model time
+    ``t_e``."""
     pulses = model[M_PULSES]
+    n_rev = int(pulses)
     edges = istate[I_EDGES] + new
     if period_raw > 0 and istate[I_EDGES] > 0:
         period = period_raw / 1e4
-        _innovate(state, istate, hist, model, t_e - period, t_e, 60.0 / (pulses * period),
-                  kappa, False)
+        # The ring of consecutive periods: an edge missed between two reads breaks it.
+        if new != 1:
+            istate[I_NPER] = 0
+        istate[I_PHEAD] = (istate[I_PHEAD] + 1) % MAX_PULSES
+        state[F_PER + istate[I_PHEAD]] = period
+        if istate[I_NPER] < MAX_PULSES:
+            istate[I_NPER] += 1
+        gap = count % n_rev if n_rev <= MAX_PULSES else 0
+        if n_rev <= MAX_PULSES // 2 and new == 1 and istate[I_NPER] >= 2 * n_rev:
+            rev1 = 0.0
+            rev0 = 0.0
+            lo = 1e300
+            hi = 0.0
+            for k in range(2 * n_rev):
+                pk = state[F_PER + (istate[I_PHEAD] - k) % MAX_PULSES]
+                lo = pk if pk < lo else lo
+                hi = pk if pk > hi else hi
+                if k < n_rev:
+                    rev1 += pk
+                else:
+                    rev0 += pk
+            share = pulses * period / rev1 - 1.0
+            if (abs(rev1 - rev0) < REV_STEADY * rev1 and hi < (1.0 + SPACING_MAX) * lo
+                    and abs(share) < SPACING_MAX):
+                # Two revolutions alike, every gap within SPACING_MAX of the others: the
+                # speed is steady, so this gap's share of the revolution is its spacing.
+                state[F_EPS + gap] += SPACING_RATE * (share - state[F_EPS + gap])
+        eps = state[F_EPS + gap] if n_rev <= MAX_PULSES else 0.0
+        _innovate(state, istate, hist, model, t_e - period, t_e,
+                  60.0 * (1.0 + eps) / (pulses * period), kappa, False)
     istate[I_EDGES] = edges
     state[F_REF] = t_e
 
@@ -267,7 +325,7 @@ def _observe(state, istate, hist, model, clock_ms, count, period_raw, edge_raw, 
         age_raw = (clock_ms * 10 - edge_raw) % _WRAP
         age = age_raw / 1e4 if age_raw < _HALF else 0.0
         age = dt if age > dt else age
-        _on_edge(state, istate, hist, model, t_now - age, new, period_raw, kappa)
+        _on_edge(state, istate, hist, model, t_now - age, new, period_raw, count, kappa)
         return
     # No edge: the shaft turned less than one pulse spacing since the last edge.
     t_ref = state[F_REF]
@@ -281,6 +339,27 @@ def _observe(state, istate, hist, model, clock_ms, count, period_raw, edge_raw, 
     if ok and (state[F_TH] - th_ref) * pulses > 1.0 + model[M_MARGIN]:
         bound = 60.0 * (1.0 + model[M_MARGIN]) / (pulses * span)
         _innovate(state, istate, hist, model, t_ref, t_now, bound, kappa, True)
+
+
+@njit(cache=True)
+def _land(state, model, u, target_rpm, dt):
+    """The last cycle of a saturated move: if holding ``u`` for one more cycle (``dt`` s)
+    takes the model past the target, the voltage that lands it on the target instead (a
+    sampled minimum-time move switches inside the cycle, not at its end)."""
+    lag = state[F_LAG]
+    e = math.exp(-dt / lag)
+    n = state[F_N]
+    a, b, d = model[M_A], model[M_B], state[F_D]
+    lin = a * u + b + d
+    n_ss = lin if (u >= model[M_STOP] and lin > 0.0) else 0.0
+    n_next = n_ss + (n - n_ss) * e
+    if (n_next - target_rpm) * (n - target_rpm) >= 0.0:
+        return u  # the move does not reach the target within this cycle
+    need = (target_rpm - n * e) / (1.0 - e)
+    u_land = (need - b - d) / a
+    if u_land < model[M_STOP] or u_land > model[M_VMAX]:
+        return u
+    return u_land
 
 
 @njit(cache=True)
@@ -314,6 +393,8 @@ def hall_cycle(state, istate, hist, model, clock_ms, count, period_raw, edge_raw
         lo = model[M_STOP] if (target_rpm > 0.0 and err > -0.1 * target_rpm) else 0.0
         u = lo if raw < lo else (v_max if raw > v_max else raw)
         pushing_out = (raw > v_max and err > 0.0) or (raw < lo and err < 0.0)
+        if pushing_out and dt > 0.0:
+            u = _land(state, model, u, target_rpm, dt)
         if not pushing_out:
             state[F_I] = candidate
         state[F_PREV] = n_hat

@@ -132,3 +132,83 @@ def test_builtin_schedule_is_what_the_robust_tuner_gives_with_seed_1():
             [got.gains.kp, got.gains.ki_per_s, got.gains.kd_s, got.correction],
             [want.gains.kp, want.gains.ki_per_s, want.gains.kd_s, want.correction],
             atol=5e-5)
+
+
+# ------------------------------------------------------------------ the magnet ring
+OFFSETS = (0.004, -0.006, 0.002, -0.001)  # magnet m sits at (m + OFFSETS[m % 4]) / 4 rev
+
+
+def _edges(speed_rpm: float, t0_s: float, t1_s: float, first: int) -> list[tuple[int, float]]:
+    """(count, time) of every edge of a shaft turning at ``speed_rpm`` from ``t0_s`` (at
+    magnet ``first - 1``) until ``t1_s``."""
+    out, m = [], first
+    rev_s = 60.0 / speed_rpm
+    while True:
+        t = t0_s + (m - first + 1 + OFFSETS[m % 4] - OFFSETS[(first - 1) % 4]) / 4 * rev_s
+        if t > t1_s:
+            return out
+        out.append((m, t))
+        m += 1
+
+
+def _feed(c: HallController, edges: list[tuple[int, float]], t_end_s: float
+          ) -> list[tuple[float, ...]]:
+    """Read the registers every 100 ms (open loop, the edges' times in 0.1 ms ticks as
+    the PLC stamps them) up to ``t_end_s``; the learnt spacing after every read."""
+    raw, last, count, k, seen = [], 0, 0, 0, []
+    while 100 * k <= t_end_s * 1000:
+        clock = 100 * k
+        while last < len(edges) and edges[last][1] * 1000 <= clock:
+            count, t = edges[last]
+            raw.append(int(round(t * 1e4)))
+            last += 1
+        period = raw[-1] - raw[-2] if len(raw) >= 2 else 0
+        c.cycle(HallReading(clock, count, period, raw[-1] if raw else 0), hk.MODE_OPEN,
+                open_voltage_v=3.0)
+        seen.append(c.spacing_errors)
+        k += 1
+    return seen
+
+
+def test_spacing_errors_are_learnt_on_a_steady_shaft_and_survive_a_standstill():
+    """Gap ending at magnet m: (1 + off_m - off_{m-1}) / 4 of a turn -> its error is
+    off_m - off_{m-1}; a steady shaft teaches it to the PLC's 0.1 ms stamps (3e-4 of a
+    spacing at 30 r/min). After a 5 s standstill the first period spans the stop: it must
+    teach nothing."""
+    want = [OFFSETS[k] - OFFSETS[(k - 1) % 4] for k in range(4)]
+    run1 = _edges(30.0, 0.0, 40.0, 1)
+    stop_s = run1[-1][1]
+    run2 = _edges(30.0, stop_s + 5.0, stop_s + 45.0, run1[-1][0] + 1)
+    c = HallController(HALL_DEFAULT)
+    _feed(c, run1, stop_s + 4.9)
+    np.testing.assert_allclose(c.spacing_errors, want, atol=3e-4)
+    c = HallController(HALL_DEFAULT)
+    seen = np.array(_feed(c, run1 + run2, stop_s + 45.0))
+    after = seen[int((stop_s + 4.9) * 10):]
+    assert np.max(np.abs(after - want)) < 5e-4
+    np.testing.assert_allclose(c.spacing_errors, want, atol=3e-4)
+
+
+def test_the_ring_no_longer_moves_the_voltage_on_the_wide_grid():
+    """Gain +20 %, dead zone -0.2 V, lag -20 %, the ring's errors of the simulated bench's
+    seed: phase 1 passed the ring's +-0.5 % per edge on to the voltage (1.2 % peak to peak
+    of speed at 35 r/min); with the learnt spacing the tail is under 1 %."""
+    rng = np.random.default_rng([1, 4])
+    offsets = tuple(float(x) for x in rng.normal(0.0, 0.005, 4))
+    plant = hs.HallPlant(1.2, -0.2, 0.8, offsets)
+    _, n, _, m = hs.simulate_hall(MODEL, plant, gains_for(35.0),
+                                  hs.HallCase(35.0, horizon_s=30.0))
+    assert m[3] <= 1.0, m
+    assert abs(m[2]) <= 0.5, m
+
+
+def test_a_saturated_rise_lands_the_model_on_the_target():
+    """Rest -> 35 r/min on the nominal plant: full voltage, then one cycle at a voltage
+    between the feed-forward and 5 V that lands the model on the target, then holding;
+    the overshoot of the truth stays within the DA's and the ring's resolution."""
+    _, n, u, m = hs.simulate_hall(MODEL, hs.HallPlant(), gains_for(35.0),
+                                  hs.HallCase(35.0, horizon_s=10.0))
+    ff = CAL.voltage_for_speed_v(35.0)
+    boost = int(np.argmax(u < 5.0))
+    assert boost > 0 and ff + 0.05 < u[boost] < 5.0
+    assert m[1] <= 0.5, m
