@@ -48,11 +48,14 @@ def test_static_imports_follow_layering(package):
 
 
 def test_pymodbus_is_wrapped_in_one_module():
+    """The client in devices/modbus.py; the simulated server (and its workarounds of the
+    library's replies) in devices/sim/."""
     users = [p.relative_to(ROOT).as_posix() for p in (ROOT / "devices").rglob("*.py")
              if "pymodbus" in _imports(p)]
     users += [p.relative_to(ROOT).as_posix() for p in (ROOT / "app").rglob("*.py")
               if "pymodbus" in _imports(p)]
-    assert set(users) <= {"devices/modbus.py"}, users
+    assert set(users) <= {"devices/modbus.py", "devices/sim/modbus_server.py",
+                          "devices/sim/modbus_handler.py"}, users
 
 
 def _all_modules(package: str) -> list[str]:

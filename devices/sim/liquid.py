@@ -9,13 +9,9 @@ register decoding as the rig.
 from __future__ import annotations
 
 from devices.flowmeter import FlowmeterSettings
-from devices.modbus import (
-    ModbusFaults,
-    ModbusSimServer,
-    SimDeviceSpec,
-    encode_float32,
-    encode_uint32,
-)
+from devices.modbus import encode_float32, encode_uint32
+from devices.sim.faults import ModbusFaults
+from devices.sim.modbus_server import ModbusSimServer, SimDeviceSpec
 from devices.sim.nullmodem import NullModem
 from devices.sim.physics import LiquidBench
 from devices.vfd import VfdSettings

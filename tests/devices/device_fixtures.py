@@ -1,4 +1,5 @@
-"""Fixtures shared by the Modbus device tests: leak checks, a null-modem, quiet pymodbus.
+"""Fixtures shared by the Modbus device tests: leak checks, a null-modem, quiet pymodbus;
+and the RTU frame helpers (:func:`adu`, :func:`crc16_modbus`) written from the spec.
 
 Not a conftest on purpose: a test module opts in with
 ``from tests.devices.device_fixtures import *``, so the autouse leak check applies to
@@ -34,6 +35,23 @@ def _describe(fds: set[int]) -> list[str]:
         except OSError:
             names.append(f"{fd} (closed meanwhile)")
     return names
+
+
+def crc16_modbus(frame: bytes) -> bytes:
+    """CRC-16/MODBUS (poly 0xA001 reflected, init 0xFFFF), low byte first on the wire —
+    written from the spec, independent of pymodbus' table implementation."""
+    crc = 0xFFFF
+    for byte in frame:
+        crc ^= byte
+        for _ in range(8):
+            crc = (crc >> 1) ^ 0xA001 if crc & 1 else crc >> 1
+    return bytes([crc & 0xFF, crc >> 8])
+
+
+def adu(*pdu: int) -> bytes:
+    """An RTU frame: ``pdu`` (unit id, function code, data) followed by its CRC."""
+    body = bytes(pdu)
+    return body + crc16_modbus(body)
 
 
 @pytest.fixture(autouse=True)

@@ -8,14 +8,8 @@ import pytest
 
 from devices.errors import DeviceConfigError, DeviceProtocolError, DeviceTimeout
 from devices.flowmeter import Flowmeter, FlowmeterSettings
-from devices.modbus import (
-    ModbusLink,
-    ModbusSettings,
-    ModbusSimServer,
-    SimDeviceSpec,
-    encode_float32,
-    encode_uint32,
-)
+from devices.modbus import ModbusLink, ModbusSettings, encode_float32, encode_uint32
+from devices.sim.modbus_server import ModbusSimServer, SimDeviceSpec
 from devices.sim.nullmodem import NullModem
 from tests.devices.device_fixtures import *  # noqa: F403 (fixtures, leak check)
 

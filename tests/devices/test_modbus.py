@@ -22,34 +22,18 @@ from devices.errors import (
 from devices.modbus import (
     ModbusLink,
     ModbusSettings,
-    ModbusSimServer,
-    SimDeviceSpec,
     decode_float32,
     decode_uint32,
     encode_float32,
     encode_uint32,
 )
 from devices.sim.faults import ModbusFaults
+from devices.sim.modbus_server import ModbusSimServer, SimDeviceSpec
 from devices.sim.nullmodem import NullModem
 from tests.devices.device_fixtures import *  # noqa: F403 (fixtures, leak check)
+from tests.devices.device_fixtures import adu, crc16_modbus
 
 FAST = {"timeout_s": 0.1, "retries": 0}
-
-
-def crc16_modbus(frame: bytes) -> bytes:
-    """CRC-16/MODBUS (poly 0xA001 reflected, init 0xFFFF), low byte first on the wire —
-    written from the spec, independent of pymodbus' table implementation."""
-    crc = 0xFFFF
-    for byte in frame:
-        crc ^= byte
-        for _ in range(8):
-            crc = (crc >> 1) ^ 0xA001 if crc & 1 else crc >> 1
-    return bytes([crc & 0xFF, crc >> 8])
-
-
-def adu(*pdu: int) -> bytes:
-    body = bytes(pdu)
-    return body + crc16_modbus(body)
 
 
 def test_crc_matches_spec_example() -> None:

@@ -9,13 +9,8 @@ import pytest
 
 from devices.errors import DeviceConfigError, DeviceProtocolError
 from devices.flowmeter import Flowmeter
-from devices.modbus import (
-    ModbusLink,
-    ModbusSettings,
-    ModbusSimServer,
-    SimDeviceSpec,
-    encode_float32,
-)
+from devices.modbus import ModbusLink, ModbusSettings, encode_float32
+from devices.sim.modbus_server import ModbusSimServer, SimDeviceSpec
 from devices.sim.nullmodem import NullModem
 from devices.vfd import Vfd, VfdSettings
 from tests.devices.device_fixtures import *  # noqa: F403 (fixtures, leak check)
