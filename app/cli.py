@@ -25,17 +25,32 @@ class ArgumentError(Exception):
     """Bad command-line input found after parsing (exit code 2)."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line (no usage block), exit code 2; the
+    subcommands' parsers are of this class too (``add_subparsers`` uses it)."""
+
+    def error(self, message: str):  # type: ignore[override]
+        # "argument --x: must be ..." (app.commands._args) -> "--x must be ...", the
+        # commands' own wording
+        flag, sep, rest = message.removeprefix("argument ").partition(": ")
+        if message.startswith("argument ") and sep and rest.startswith("must "):
+            message = f"{flag} {rest}"
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    from app.commands._args import time_scale
+
+    parser = _Parser(
         prog="fertibench",
         description="Bench-test precision fertilization controllers (granular and liquid rigs).",
     )
     parser.add_argument("--version", action="version", version=f"fertibench {__version__}")
     parser.add_argument("--config", dest="tui_config", metavar="FILE",
                         help="bench config for the HMI (default: embedded simulated bench)")
-    parser.add_argument("--time-scale", dest="tui_time_scale", metavar="X",
-                        help="simulated bench only: clock X times real time when the HMI "
-                             "starts the engine")
+    parser.add_argument("--time-scale", dest="tui_time_scale", metavar="X", type=time_scale,
+                        help="simulated bench only: clock X times real time (0.1-100) or "
+                             "'max' when the HMI starts the engine")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
         if info.name.startswith("_"):  # helper modules, no subcommand of their own
@@ -60,7 +75,10 @@ def _default(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = _parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help / --version (0) or a bad argument (2, one line)
+        return exc.code if isinstance(exc.code, int) else 2
     func = getattr(args, "func", None)
     if func is None:
         func = _default

@@ -13,6 +13,7 @@ from rich.console import Console
 from rich.table import Table
 
 from app import config as config_mod
+from app.commands._args import DURATION_MAX_S, number, whole
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -33,9 +34,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sim-plc", help="run the simulated FX3U standalone (Modbus TCP)",
                        description="Serve the simulated granular bench's FX3U on "
                                    "127.0.0.1:PORT until interrupted.")
-    p.add_argument("--port", type=int, default=5020, help="TCP port on 127.0.0.1 (5020)")
+    p.add_argument("--port", type=whole(1, 65535), default=5020,
+                   help="TCP port on 127.0.0.1 (5020)")
     p.add_argument("--config", help="bench config TOML ([simulator] and [machine] are used)")
-    p.add_argument("--duration-s", type=float, default=None, help=argparse.SUPPRESS)
+    p.add_argument("--duration-s", type=number(0.0, DURATION_MAX_S, "s", lo_open=True),
+                   default=None, help=argparse.SUPPRESS)
     p.set_defaults(func=run_sim_plc)
 
 

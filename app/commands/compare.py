@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 
+from app.commands._args import whole
 from app.commands.simulate import (
     METRIC_KEYS,
     RIGS,
@@ -49,7 +50,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description=__doc__.split("\n\n", 1)[1],
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--rig", default="granular", help="granular (default) or liquid")
-    p.add_argument("--seed", type=int, default=0, help="seed of the tuned rows (default 0)")
+    p.add_argument("--seed", type=whole(0, 2**32 - 1), default=0,
+                   help="seed of the tuned rows (default 0)")
     p.add_argument("--csv", metavar="FILE", help="write the rows as CSV")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=run)

@@ -45,8 +45,8 @@ def _limit(text: str) -> int:
         n = int(text)
     except ValueError:
         raise ValueError(f"--limit must be a whole number >= 1, got {text!r}") from None
-    if n < 1:
-        raise ValueError(f"--limit must be a whole number >= 1, got {n}")
+    if not 1 <= n <= 100_000:
+        raise ValueError(f"--limit must be a whole number within [1, 100000], got {n}")
     return n
 
 

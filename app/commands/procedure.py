@@ -4,8 +4,11 @@ On the simulated bench the engine this command starts runs as fast as possible
 (``--time-scale max`` unless given), and the simulated scale supplies the weights. On
 a real bench the weights come from the configured scale (``--scale``) or a CSV of typed
 weights (``--weights FILE``: columns ``point_key,repetition,weighed_g`` or just
-``weighed_g`` in catch order). Operator steps a headless run cannot do (place a
-container, set a gate by hand) need ``--yes``; a fit that fails its checks is saved only
+``weighed_g`` in catch order; UTF-8, a BOM allowed; a decimal point, never a comma).
+A file weight above 5 x the catch's expected mass (a g/kg slip, a wrong line) is
+refused, and the run aborted, unless ``--allow-implausible`` is given; one within that
+bound but beyond the procedure's ±50 % still needs ``--yes``. Operator steps a headless
+run cannot do (place a container, set a gate by hand) need ``--yes``; a fit that fails its checks is saved only
 with ``--override-reason``; a new calibration becomes live only with ``--activate``.
 An engine this command had to start is stopped again at the end; one it attached to
 keeps running.
@@ -16,6 +19,8 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -23,8 +28,16 @@ from rich.console import Console
 from rich.table import Table
 
 from app import config as config_mod
+from app.commands._args import time_scale, whole
 
 NAMES = ("calibrate-speed", "calibrate-discharge", "flowmeter-accuracy", "constant-speed")
+WEIGHT_COLUMNS = ("point_key", "repetition", "weighed_g")
+#: Heaviest weight a weights file may hold [g]: 100 kg, more than any catch container.
+MAX_WEIGHT_G = 100_000.0
+#: A file weight above this multiple of the expected catch mass is refused
+#: (unless --allow-implausible): 3000 g for a 240 g catch is a slip, not a measurement.
+PLAUSIBLE_FACTOR = 5.0
+_DECIMAL_COMMA = re.compile(r"^\s*[-+]?\d*,\d+\s*$")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -36,41 +49,80 @@ def register(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--weights", help="CSV of typed weights (point_key,repetition,weighed_g)")
     src.add_argument("--scale", action="store_true", help="weigh on the configured scale "
                      "(the default when one is configured)")
-    p.add_argument("--repetitions", type=int, help="repetitions per point (constant-speed, "
-                   "flowmeter-accuracy)")
+    p.add_argument("--repetitions", type=whole(1, 100), help="repetitions per point "
+                   "(constant-speed, flowmeter-accuracy), 1-100")
     p.add_argument("--options", help="JSON object of further procedure options")
     p.add_argument("--resume", metavar="RUN_ID", help="continue an aborted run")
-    p.add_argument("--time-scale", default=None, help="when this command starts the engine "
-                   "on the simulated bench (default there: max)")
+    p.add_argument("--time-scale", default=None, type=time_scale,
+                   help="when this command starts the engine on the simulated bench: X "
+                        "(0.1-100) or 'max' (default there: max)")
     p.add_argument("--yes", action="store_true", help="confirm operator prompts")
+    p.add_argument("--allow-implausible", action="store_true",
+                   help=f"--weights: accept a weight above {PLAUSIBLE_FACTOR:g} x the "
+                        "expected catch mass (still to be confirmed with --yes)")
     p.add_argument("--override-reason", help="save a calibration that fails its checks")
     p.add_argument("--activate", action="store_true", help="make a new calibration live")
     p.add_argument("--json", action="store_true", help="print run_id and the summary as JSON")
     p.set_defaults(func=run_procedure)
 
 
-def read_weights(path: str) -> list[dict[str, Any]]:
-    """Typed weights from a CSV; errors name the row and the column."""
+def _weight(text: str, where: str) -> float:
+    """``weighed_g`` of one line: a finite number in (0, MAX_WEIGHT_G] g."""
+    if "," in text:  # quoted "60,5": a decimal comma, or 1,234 -- refused, not guessed
+        raise ValueError(f"{where}: {text.strip()!r} is not a number (use a decimal point)")
+    allowed = f"weighed_g must be a number within (0, {MAX_WEIGHT_G:g}] g"
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ValueError(f"--weights: cannot read {path}: {exc.strerror}") from None
-    rows = list(csv.DictReader(line for line in text.splitlines() if line.strip()))
-    if not rows or "weighed_g" not in rows[0]:
-        raise ValueError(f"--weights: {path} needs a header with a weighed_g column")
+        mass = float(text)
+    except ValueError:
+        raise ValueError(f"{where}: {allowed}, got {text!r}") from None
+    if not (math.isfinite(mass) and 0.0 < mass <= MAX_WEIGHT_G):
+        raise ValueError(f"{where}: {allowed}, got {text.strip()!r}")
+    return mass
+
+
+def parse_weights(text: str, source: str = "--weights") -> list[dict[str, Any]]:
+    """Typed weights from CSV text (module docstring); ``ValueError`` naming ``source``,
+    the line number (blank lines count) and the column."""
+    lines = [(n, line) for n, line in enumerate(text.removeprefix("\ufeff").splitlines(),
+                                                start=1) if line.strip()]
+    if not lines:
+        raise ValueError(f"{source}: empty; it needs a header with a weighed_g column")
+    header = [h.strip() for h in next(csv.reader([lines[0][1]]))]
+    if "weighed_g" not in header:
+        raise ValueError(f"{source}: line {lines[0][0]}: needs a header with a weighed_g "
+                         f"column, got {lines[0][1].strip()!r}")
+    for name in header:
+        if name not in WEIGHT_COLUMNS or header.count(name) > 1:
+            raise ValueError(f"{source}: line {lines[0][0]}: column {name!r} is unknown or "
+                             f"repeated; allowed once each: {', '.join(WEIGHT_COLUMNS)}")
+    col = header.index("weighed_g")
     out = []
-    for i, row in enumerate(rows, start=2):
-        try:
-            mass = float(row["weighed_g"])
-        except (TypeError, ValueError):
-            raise ValueError(f"--weights: row {i}: weighed_g must be a number, "
-                             f"got {row['weighed_g']!r}") from None
-        if not mass > 0:
-            raise ValueError(f"--weights: row {i}: weighed_g must be > 0 g, got {mass:g}")
-        key = row.get("point_key") or None
-        rep = int(row["repetition"]) if row.get("repetition") else None
-        out.append({"point_key": key, "repetition": rep, "weighed_g": mass})
+    for n, line in lines[1:]:
+        where = f"{source}: line {n}"
+        fields = next(csv.reader([line]))
+        if len(fields) != len(header):
+            # 60,5 under a weighed_g header: a decimal comma split the number in two
+            joined = ",".join(fields[col:col + 1 + len(fields) - len(header)])
+            if len(fields) > len(header) and _DECIMAL_COMMA.match(joined):
+                raise ValueError(f"{where}: {joined.strip()!r} is not a number "
+                                 "(use a decimal point)")
+            raise ValueError(f"{where}: {len(fields)} field(s), the header has "
+                             f"{len(header)} ({','.join(header)})")
+        row = dict(zip(header, (f.strip() for f in fields), strict=True))
+        rep = row.get("repetition") or None
+        if rep is not None:
+            if not (rep.isdigit() and 1 <= int(rep) <= 100):
+                raise ValueError(f"{where}: repetition must be a whole number within "
+                                 f"[1, 100], got {rep!r}")
+            rep = int(rep)
+        out.append({"point_key": row.get("point_key") or None, "repetition": rep,
+                    "weighed_g": _weight(fields[col], where), "line": n})
     return out
+
+
+def read_weights(path: str) -> list[dict[str, Any]]:
+    """Typed weights from the CSV file ``path`` (:func:`parse_weights`)."""
+    return parse_weights(config_mod.read_input_file(path, "--weights"), f"--weights {path}")
 
 
 class Responder:
@@ -81,19 +133,34 @@ class Responder:
         self.weights = weights
         self.answered: set[tuple] = set()
         self.problem: str | None = None
+        #: The problem is bad input (exit code 2), not an operator step left undone.
+        self.refused = False
 
-    def _weight_for(self, req: dict) -> float | None:
+    def _weight_for(self, req: dict) -> dict[str, Any] | None:
         assert self.weights is not None
         for w in self.weights:
             if w["point_key"] == req["point_key"] and w["repetition"] in (None,
                                                                           req["repetition"]):
                 self.weights.remove(w)
-                return w["weighed_g"]
+                return w
         for w in self.weights:
             if w["point_key"] is None:
                 self.weights.remove(w)
-                return w["weighed_g"]
+                return w
         return None
+
+    def _implausible(self, w: dict[str, Any], req: dict) -> str | None:
+        """Why the file weight ``w`` cannot be this catch's (module docstring), or None."""
+        expected = req.get("expected_g")
+        if self.args.allow_implausible or not expected or not expected > 0:
+            return None
+        top = PLAUSIBLE_FACTOR * expected
+        if w["weighed_g"] <= top:
+            return None
+        return (f"--weights line {w['line']}: point {req['point_key']} repetition "
+                f"{req['repetition']}: weighed_g {w['weighed_g']:g} g is outside [0, {top:.6g}] "
+                f"g ({PLAUSIBLE_FACTOR:g} x the expected {expected:.6g} g); correct the file "
+                "or give --allow-implausible")
 
     def answer(self, req: dict) -> tuple[str, dict] | None:
         """The input to send for request ``req``, or None (nothing to do / wait)."""
@@ -104,11 +171,15 @@ class Responder:
         guard = {k: req[k] for k in ("point_key", "repetition") if req.get(k) is not None}
         reply: tuple[str, dict] | None = None
         if "weight" in accepts and self.weights is not None:
-            mass = self._weight_for(req)
-            if mass is None:
+            w = self._weight_for(req)
+            if w is None:
                 self.problem = f"--weights has no weight for {req['point_key']}"
                 return None
-            reply = ("weight", {"value": mass, "unit": "g", **guard})
+            self.problem = self._implausible(w, req)
+            if self.problem is not None:
+                self.refused = True
+                return None
+            reply = ("weight", {"value": w["weighed_g"], "unit": "g", **guard})
         elif "override" in accepts and req["required"]:
             if not a.override_reason:
                 self.problem = f"{req['prompt']} (re-run with --override-reason TEXT)"
@@ -136,14 +207,19 @@ def run_procedure(args: argparse.Namespace) -> int:
     from app.reports import default_store_path
 
     cfg = config_mod.load(args.config)
-    options: dict[str, Any] = json.loads(args.options) if args.options else {}
-    if not isinstance(options, dict):
-        raise ValueError("--options must be a JSON object")
+    options = parse_options(args.options)
     if args.repetitions is not None:
         options["repetitions"] = args.repetitions
     weights = read_weights(args.weights) if args.weights else None
     if weights is not None:
         options["use_scale"] = False  # the file's weights, not the scale's
+    # Bad options or run id are refused here, before an engine is started for nothing.
+    if args.resume:
+        _check_resume(args, default_store_path())
+    else:
+        from app.engine.procedures import options_for
+
+        options_for(args.name, options)
     scale = args.time_scale or ("max" if cfg.bench.simulated else None)
     sock, started = ensure_engine(cfg, args.config, scale)
     responder = Responder(args, weights)
@@ -158,6 +234,8 @@ def run_procedure(args: argparse.Namespace) -> int:
     finally:
         if started:  # an engine this command started (e.g. at max speed) ends with it
             stop_engine(cfg.bench.name)
+    if responder.refused:  # the run was aborted before the bad weight was sent
+        raise ValueError(f"{responder.problem} (run {run_id} aborted)")
     store = Store(default_store_path())
     try:
         result = store.result(run_id)
@@ -173,6 +251,40 @@ def run_procedure(args: argparse.Namespace) -> int:
     else:
         _print(out)
     return 0 if run.status == "completed" and summary.get("passed", True) else 1
+
+
+def parse_options(text: str | None) -> dict[str, Any]:
+    """``--options``: a JSON object whose numbers are finite."""
+    from app.engine.ipc_protocol import non_finite_arg
+
+    if not text:
+        return {}
+    try:
+        options = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"--options: not valid JSON ({exc.msg} at column {exc.colno})") \
+            from None
+    if not isinstance(options, dict):
+        raise ValueError("--options must be a JSON object")
+    found = non_finite_arg(options)
+    if found is not None:
+        raise ValueError(f"--options: {found[0]} must be a finite number, got {found[1]!r}")
+    return options
+
+
+def _check_resume(args: argparse.Namespace, store_path: Path) -> None:
+    """``--resume RUN_ID`` names a run of procedure ``args.name`` in the bench's store."""
+    from app.engine.store import NotFound, Store
+
+    with Store(store_path) as store:
+        try:
+            run = store.run(args.resume)
+        except NotFound:
+            raise ValueError(f"--resume: unknown run id {args.resume!r} (fertibench history "
+                             "lists the runs)") from None
+    if run.kind != args.name:
+        raise ValueError(f"--resume: run {args.resume!r} is a {run.kind} run, not "
+                         f"{args.name}")
 
 
 def _follow(client: Any, run_id: str, responder: Responder, *, quiet: bool) -> str:

@@ -14,6 +14,7 @@ import json
 import sys
 
 from app import config as config_mod
+from app.commands._args import whole
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -21,7 +22,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description=__doc__.split("\n\n", 1)[1],
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("action", choices=("list", "show", "activate"))
-    p.add_argument("version", nargs="?", type=int, help="schedule version (show, activate)")
+    p.add_argument("version", nargs="?", type=whole(1, 2**31 - 1),
+                   help="schedule version (show, activate)")
     p.add_argument("--config", help="bench config TOML (which bench)")
     p.add_argument("--yes", action="store_true", help="activate without asking")
     p.add_argument("--json", action="store_true", help="print JSON")

@@ -34,6 +34,8 @@ from typing import Any
 
 import numpy as np
 
+from app.commands._args import number
+from app.config import read_input_file
 from control import _validate as v
 from control import hall_sim as hs
 from control.calibration import PAPER_CALIBRATION
@@ -54,6 +56,14 @@ GRANULAR_CONTROLLERS = ("predictive", "pid", "segmented")
 GRANULAR_HORIZON_S = 10.0
 MAX_HORIZON_S = 3600.0
 SAMPLE_TIME_S = 0.1
+#: Ranges of the numeric options (argparse types; the predictive plant's are checked
+#: again where the plant is built).
+TARGET_MAX = 1e4  # r/min or m3/h: the rig's own check then says what is reachable
+GAIN_RANGE = (0.0, 100.0)  # kp, ki, kd (as [controller] in the bench config)
+SAMPLE_TIME_RANGE_S = (0.01, 1.0)
+PLANT_GAIN_RANGE = (0.5, 1.5)
+PLANT_DEAD_ZONE_RANGE_V = (-1.0, 1.0)
+PLANT_LAG_RANGE = (0.2, 5.0)
 METRIC_KEYS = ("rise_time_s", "peak_time_s", "settling_time_s", "overshoot_pct",
                "steady_state_error", "iae", "itae", "itse", "j")
 
@@ -66,25 +76,30 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--controller", default=None,
                    help="granular: predictive (default, what the engine runs), pid, "
                         "segmented (ideal sensor); liquid: pid (default), bp-pid, ba-bp-pid")
-    p.add_argument("--target", type=float, required=True,
+    p.add_argument("--target", type=number(0.0, TARGET_MAX, lo_open=True), required=True,
                    help="setpoint: shaft speed r/min (granular) or flow m3/h (liquid)")
-    p.add_argument("--kp", type=float, help="proportional gain (granular: V per r/min)")
-    p.add_argument("--ki", type=float, help="integral gain per second (ki_per_s)")
-    p.add_argument("--kd", type=float, help="derivative gain in seconds (kd_s)")
+    p.add_argument("--kp", type=number(*GAIN_RANGE),
+                   help="proportional gain (granular: V per r/min), 0-100")
+    p.add_argument("--ki", type=number(*GAIN_RANGE, "1/s"),
+                   help="integral gain per second (ki_per_s), 0-100")
+    p.add_argument("--kd", type=number(*GAIN_RANGE, "s"),
+                   help="derivative gain in seconds (kd_s), 0-100")
     p.add_argument("--feedforward", action=argparse.BooleanOptionalAction, default=None,
                    help="add the calibration's target voltage (granular default: on)")
-    p.add_argument("--sample-time-s", type=float, default=None,
-                   help=f"controller sample time [s] (granular default {SAMPLE_TIME_S:g})")
-    p.add_argument("--horizon-s", type=float, default=None,
-                   help=f"simulated time [s] (granular default {GRANULAR_HORIZON_S:g})")
+    p.add_argument("--sample-time-s", type=number(*SAMPLE_TIME_RANGE_S, "s"), default=None,
+                   help=f"controller sample time [s], 0.01-1 (granular default "
+                        f"{SAMPLE_TIME_S:g})")
+    p.add_argument("--horizon-s", type=number(0.0, MAX_HORIZON_S, "s", lo_open=True),
+                   default=None, help=f"simulated time [s], up to {MAX_HORIZON_S:g} "
+                                      f"(granular default {GRANULAR_HORIZON_S:g})")
     p.add_argument("--schedule", metavar="FILE",
                    help="TOML gain schedule from `fertibench tune --out` (segmented)")
-    p.add_argument("--plant-gain", type=float, default=None,
-                   help="predictive: true n(Vc) gain / the calibration's (default 1)")
-    p.add_argument("--plant-dead-zone-v", type=float, default=None,
-                   help="predictive: true dead-zone shift [V] (default 0)")
-    p.add_argument("--plant-lag", type=float, default=None,
-                   help="predictive: true lag / the model's (default 1)")
+    p.add_argument("--plant-gain", type=number(*PLANT_GAIN_RANGE), default=None,
+                   help="predictive: true n(Vc) gain / the calibration's, 0.5-1.5 (default 1)")
+    p.add_argument("--plant-dead-zone-v", type=number(*PLANT_DEAD_ZONE_RANGE_V, "V"),
+                   default=None, help="predictive: true dead-zone shift [V], -1-1 (default 0)")
+    p.add_argument("--plant-lag", type=number(*PLANT_LAG_RANGE), default=None,
+                   help="predictive: true lag / the model's, 0.2-5 (default 1)")
     p.add_argument("--csv", metavar="FILE", help="write the trajectory as CSV")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=run)
@@ -108,10 +123,7 @@ def positive_option(flag: str, value: float | None, default: float) -> float:
 def load_schedule(path: str) -> GainSchedule:
     """A schedule from a TOML file in the GainSchedule.to_dict layout."""
     try:
-        with Path(path).open("rb") as f:
-            data = tomllib.load(f)
-    except OSError as exc:
-        raise ValueError(f"--schedule {path}: {exc.strerror or exc}") from None
+        data = tomllib.loads(read_input_file(path, "--schedule"))
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"--schedule {path}: not valid TOML ({exc})") from None
     try:
@@ -187,10 +199,11 @@ def _predictive(args: argparse.Namespace, ts: float,
                          "predictive controller (a schedule from tune --method robust)")
     plant = hs.HallPlant(
         v.in_range("--plant-gain", 1.0 if args.plant_gain is None else args.plant_gain,
-                   0.5, 1.5),
-        v.in_range("--plant-dead-zone-v", args.plant_dead_zone_v or 0.0, -1.0, 1.0, "V"),
+                   *PLANT_GAIN_RANGE),
+        v.in_range("--plant-dead-zone-v", args.plant_dead_zone_v or 0.0,
+                   *PLANT_DEAD_ZONE_RANGE_V, "V"),
         v.in_range("--plant-lag", 1.0 if args.plant_lag is None else args.plant_lag,
-                   0.2, 5.0))
+                   *PLANT_LAG_RANGE))
     cal = PAPER_CALIBRATION
     reach = cal.check_reachable_speed(args.target)
     seg = schedule.segments[schedule.index_for(reach.voltage_v)]
@@ -225,8 +238,9 @@ def simulate_granular_args(args: argparse.Namespace) -> tuple[dict, list[list[fl
     if horizon > MAX_HORIZON_S:
         raise ValueError(f"--horizon-s must be within (0, {MAX_HORIZON_S:g}] s, "
                          f"got {horizon:g}")
-    if not 0.01 <= ts <= 1.0:
-        raise ValueError(f"--sample-time-s must be within [0.01, 1] s, got {ts:g}")
+    if not SAMPLE_TIME_RANGE_S[0] <= ts <= SAMPLE_TIME_RANGE_S[1]:
+        raise ValueError("--sample-time-s must be within [{:g}, {:g}] s, got {:g}".format(
+            *SAMPLE_TIME_RANGE_S, ts))
     if args.controller == "predictive":
         return _predictive(args, ts, horizon)
     for flag, given in (("--plant-gain", args.plant_gain),

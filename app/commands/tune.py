@@ -42,8 +42,12 @@ from pathlib import Path
 
 from app import _toml
 from app import config as config_mod
+from app.commands._args import number, whole
 from app.commands.simulate import (
+    MAX_HORIZON_S,
     RIGS,
+    SAMPLE_TIME_RANGE_S,
+    TARGET_MAX,
     call_liquid,
     check_choice,
     fmt,
@@ -68,6 +72,8 @@ GRANULAR_METHODS = (*METHODS, "segmented", "robust")
 LIQUID_METHODS = ("cohen-coon", "ba-bp")
 EVAL_HORIZON_S = 10.0
 PAPER = SearchSettings()
+SEED_MAX = 2**32 - 1  # as simulator.seed in the bench config
+SEARCH_MAX = 100_000  # population, generations, particles, iterations
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -77,10 +83,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rig", default="granular", help="granular (default) or liquid")
     p.add_argument("--method", help="granular: ga, pso, pso-ga, segmented; "
                                     "liquid: cohen-coon, ba-bp")
-    p.add_argument("--seed", type=int, required=True, help="seed of every random draw")
+    p.add_argument("--seed", type=whole(0, SEED_MAX), required=True,
+                   help="seed of every random draw (0 to 2**32-1)")
     p.add_argument("--fitness", default=None,
                    help=f"fitness to minimise: {', '.join(FITNESS_NAMES)} (default j)")
-    p.add_argument("--target", type=float, default=None,
+    p.add_argument("--target", type=number(0.0, TARGET_MAX, lo_open=True), default=None,
                    help="tuning target r/min for ga/pso/pso-ga (default 50)")
     p.add_argument("--feedforward", action=argparse.BooleanOptionalAction, default=None,
                    help="feed-forward while tuning (default: off for ga/pso/pso-ga, "
@@ -95,19 +102,20 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="run the Rastrigin check of GA, PSO and PSO-GA instead")
     p.add_argument("--json", action="store_true", help="print JSON instead of tables")
     adv = p.add_argument_group("advanced (defaults are the paper's settings)")
-    adv.add_argument("--population", type=int, default=None,
+    adv.add_argument("--population", type=whole(2, SEARCH_MAX), default=None,
                      help=f"GA population (default {PAPER.population}); liquid: bats (50)")
-    adv.add_argument("--generations", type=int, default=None,
+    adv.add_argument("--generations", type=whole(0, SEARCH_MAX), default=None,
                      help=f"GA generations (default {PAPER.generations})")
-    adv.add_argument("--particles", type=int, default=None,
+    adv.add_argument("--particles", type=whole(1, SEARCH_MAX), default=None,
                      help=f"PSO particles / PSO-GA seeds (default {PAPER.particles})")
-    adv.add_argument("--iterations", type=int, default=None,
+    adv.add_argument("--iterations", type=whole(0, SEARCH_MAX), default=None,
                      help=f"PSO iterations (default {PAPER.iterations}); liquid: BA (1000)")
-    adv.add_argument("--runs", type=int, default=None,
+    adv.add_argument("--runs", type=whole(1, 100), default=None,
                      help="seeded runs per segment (default 5)")
-    adv.add_argument("--horizon-s", type=float, default=None,
+    adv.add_argument("--horizon-s", type=number(0.0, MAX_HORIZON_S, "s", lo_open=True),
+                     default=None,
                      help=f"tuning step horizon [s] (default {TUNING_HORIZON_S:g})")
-    adv.add_argument("--sample-time-s", type=float, default=None,
+    adv.add_argument("--sample-time-s", type=number(*SAMPLE_TIME_RANGE_S, "s"), default=None,
                      help="controller sample time [s] (granular default 0.1)")
     p.set_defaults(func=run)
 

@@ -36,8 +36,15 @@ __all__ = [
     "RealClock",
     "ScaledClock",
     "SteppedClock",
+    "TIME_SCALE_RANGE",
     "make_clock",
+    "parse_time_scale",
 ]
+
+#: Allowed numeric ``time_scale`` (times real time), besides ``"max"``. Above 100 a
+#: 100 ms cycle is shorter than a Modbus round trip to the simulator, so every cycle
+#: overruns (``"max"`` is the fast mode); below 0.1 a 20 s catch takes over 3 minutes.
+TIME_SCALE_RANGE = (0.1, 100.0)
 
 
 @runtime_checkable
@@ -185,30 +192,14 @@ FakeClock = SteppedClock
 def make_clock(time_scale: float | Literal["max"] | None, simulated: bool) -> Clock:
     """The clock for a bench session.
 
-    ``time_scale``: ``None`` or 1 -> real time; a positive number -> ``ScaledClock``;
-    ``"max"`` -> ``SteppedClock`` (as fast as the loop can compute). Numeric strings from a
+    ``time_scale`` (:func:`parse_time_scale`): ``None`` or 1 -> real time; a number in
+    :data:`TIME_SCALE_RANGE` -> ``ScaledClock``; ``"max"`` -> ``SteppedClock`` (as fast as the loop can compute). Numeric strings from a
     command line (``"2"``, ``"0.5"``) are accepted. Any ``time_scale`` other than 1 needs
     ``simulated=True``: real devices always run in real time.
     """
     if not isinstance(simulated, bool):
         raise ValueError(f"simulated must be True or False, got {simulated!r}")
-    if time_scale is None:
-        scale: float | str = 1.0
-    elif isinstance(time_scale, str):
-        word = time_scale.strip().lower()
-        if word == "max":
-            scale = "max"
-        else:
-            try:
-                scale = float(word)
-            except ValueError:
-                raise ValueError(
-                    f"time_scale must be a positive number or 'max', got {time_scale!r}"
-                ) from None
-    else:
-        scale = finite("time_scale", time_scale)
-    if scale != "max" and (not math.isfinite(scale) or scale <= 0.0):
-        raise ValueError(f"time_scale must be a positive number or 'max', got {time_scale!r}")
+    scale = parse_time_scale(time_scale)
     if scale == 1.0:
         return RealClock()
     if not simulated:
@@ -219,3 +210,28 @@ def make_clock(time_scale: float | Literal["max"] | None, simulated: bool) -> Cl
     if scale == "max":
         return SteppedClock()
     return ScaledClock(float(scale))
+
+
+def parse_time_scale(time_scale: float | str | None, name: str = "time_scale") -> float | str:
+    """``time_scale`` as ``1.0`` (``None``: real time), a float within
+    :data:`TIME_SCALE_RANGE` or ``"max"``; numeric strings (``"2"``, ``" MAX "``) are
+    accepted. ``ValueError`` naming ``name`` and the allowed values otherwise."""
+    lo, hi = TIME_SCALE_RANGE
+    allowed = f"{name} must be 'max' or a number within [{lo:g}, {hi:g}] (times real time)"
+    if time_scale is None:
+        return 1.0
+    if isinstance(time_scale, str):
+        word = time_scale.strip().lower()
+        if word == "max":
+            return "max"
+        try:
+            scale = float(word)
+        except ValueError:
+            raise ValueError(f"{allowed}, got {time_scale!r}") from None
+    elif isinstance(time_scale, bool) or not isinstance(time_scale, int | float):
+        raise ValueError(f"{allowed}, got {time_scale!r}")
+    else:
+        scale = float(time_scale)
+    if not (math.isfinite(scale) and lo <= scale <= hi):
+        raise ValueError(f"{allowed}, got {time_scale!r}")
+    return scale

@@ -9,7 +9,10 @@ One JSON object per line (UTF-8, terminated by ``\\n``), every message carries `
                        {"v": 1, "type": "event", "event": "alarm", "data": {...}}
 
 ``id`` is a client-chosen integer echoed in the reply (``null`` in the reply to a request
-whose id could not be read); ``args`` may be omitted (``{}``). Any other top-level field is
+whose id could not be read); ``args`` may be omitted (``{}``). Numbers in ``args`` must be
+finite: NaN and infinities are not JSON, so a client refuses to send them (a
+``ValueError`` naming the argument) and the server refuses ``NaN``/``Infinity`` literals or
+an overflowing ``1e999`` the same way, before any handler sees them. Any other top-level field is
 an error, so a client written against a newer protocol fails loudly, not silently.
 Requests longer than ``MAX_LINE_BYTES`` are answered with an error and discarded up to the
 next line end; the connection stays open.
@@ -25,6 +28,7 @@ unsubscribed) and ``session`` (who am I, who holds control). Server-generated ev
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -122,8 +126,38 @@ def encode(message: dict[str, Any], *, lenient: bool = False) -> bytes:
     return (dump(message, "message") + "\n").encode("utf-8")
 
 
+def non_finite_arg(value: Any, path: str = "") -> tuple[str, float] | None:
+    """(dotted path such as ``options.catch_s`` or ``speeds[2]``, value) of the first NaN
+    or infinite float in ``value``, or ``None`` if every number is finite."""
+    if isinstance(value, float):
+        return None if math.isfinite(value) else (path, value)
+    if isinstance(value, dict):
+        items = ((f"{path}.{k}" if path else str(k), v) for k, v in value.items())
+    elif isinstance(value, list | tuple):
+        items = ((f"{path}[{i}]", v) for i, v in enumerate(value))
+    else:
+        return None
+    for where, item in items:
+        found = non_finite_arg(item, where)
+        if found is not None:
+            return found
+    return None
+
+
+def _finite_args_message(cmd: str, args: dict[str, Any]) -> str | None:
+    found = non_finite_arg(args)
+    if found is None:
+        return None
+    return (f"{cmd}: argument {found[0]} must be a finite number, got {found[1]!r} (NaN and "
+            "infinities are not JSON)")
+
+
 def request_message(request_id: int, cmd: str, args: dict[str, Any]) -> bytes:
-    """Encoded client request."""
+    """Encoded client request; ``ValueError`` naming the argument if a number in ``args``
+    is not finite."""
+    problem = _finite_args_message(cmd, args) if isinstance(args, dict) else None
+    if problem is not None:
+        raise ValueError(problem)
     return encode({"v": PROTOCOL_VERSION, "id": request_id, "cmd": cmd, "args": args})
 
 
@@ -188,4 +222,7 @@ def parse_request(line: bytes) -> Request:
     if not isinstance(args, dict):
         raise ProtocolError(f"field 'args' must be an object, got {type(args).__name__}",
                             request_id)
+    problem = _finite_args_message(cmd, args)
+    if problem is not None:
+        raise ProtocolError(problem, request_id)
     return Request(request_id, cmd, args)

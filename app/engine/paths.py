@@ -7,7 +7,9 @@
   that base exists and is writable, else ``/tmp/fertibench-<uid>``. The ``/tmp`` fallback
   is shared ground, so it must be ours and private (0700) or we refuse to use it.
 
-Both are created mode 0700 on first use. ``EngineLock`` is an ``fcntl.flock`` on
+Both are created mode 0700 on first use. An existing runtime directory (wherever it comes
+from) must be owned by us and not writable by group or others, or we refuse it: whoever
+can write there can replace the engine's socket and lock file. ``EngineLock`` is an ``fcntl.flock`` on
 ``<runtime>/<bench>.lock``: the kernel drops it when the holder dies, so a lock file left
 by a killed engine never blocks a new one. The file holds JSON ``{pid, socket,
 started_at, bench}`` for the "already running" message and for ``read_running``. The file
@@ -86,15 +88,32 @@ def _platform_runtime_dir() -> Path | None:
     return None
 
 
+def _runtime_private(path: Path) -> Path:
+    """``path`` (an existing directory) if only we can write to it; else RuntimeError
+    naming it and what to do (module docstring)."""
+    st = os.stat(path)
+    if st.st_uid != os.getuid():
+        raise RuntimeError(f"runtime dir {path} is owned by user {st.st_uid}, not by you "
+                           f"({os.getuid()}): its owner could replace the engine's socket; "
+                           f"set {RUNTIME_DIR_ENV} to a directory of your own")
+    if st.st_mode & 0o022:
+        raise RuntimeError(f"runtime dir {path} is writable by group or others (mode "
+                           f"{stat.S_IMODE(st.st_mode):o}): they could replace the engine's "
+                           f"socket; run 'chmod go-w {path}' or set {RUNTIME_DIR_ENV} to a "
+                           "private directory")
+    return path
+
+
 def runtime_dir(create: bool = True) -> Path:
-    """Directory for the socket and the lock file (created 0700 unless ``create=False``)."""
+    """Directory for the socket and the lock file (created 0700 unless ``create=False``;
+    an existing one must be ours and closed to writes by others)."""
     override = os.environ.get(RUNTIME_DIR_ENV)
     if override:
         path = Path(override)
-        return _private_dir(path) if create else path
+        return _runtime_private(_private_dir(path)) if create else path
     path = _platform_runtime_dir()
     if path is not None:
-        return _private_dir(path) if create else path
+        return _runtime_private(_private_dir(path)) if create else path
     path = Path("/tmp") / f"{APP_NAME}-{os.getuid()}"
     return _private_dir(path, must_be_private=True) if create else path
 

@@ -21,7 +21,7 @@ from typing import Any
 
 from textual.validation import ValidationResult, Validator
 
-from app.config import AlarmsSection, ControllerSection, MachineSection
+from app.config import AlarmsSection, ControllerSection, MachineSection, read_input_file
 from control.schedule import GainSchedule
 
 SECTION_CLASSES: dict[str, type] = {
@@ -186,9 +186,7 @@ def load_schedule_file(path: str | Path) -> dict[str, Any]:
     """
     p = Path(path).expanduser()
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ValueError(f"cannot read {p}: {exc.strerror or exc}") from None
+        data = tomllib.loads(read_input_file(p, "schedule file"))
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{p} is not valid TOML: {exc}") from None
     try:

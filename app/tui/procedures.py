@@ -151,7 +151,8 @@ def parse_option(spec: OptionSpec, value: Any) -> Any:
 
 def allowed_range(name: str, spec: OptionSpec) -> str | None:
     """The range the engine allows for a numeric option, e.g. ``[1, 3600] s``."""
-    probe: Any = {"number": math.nan, "int": -(10 ** 9), "list": [math.nan]}.get(spec.kind)
+    # A value below every range: the refusal names the range ("within [lo, hi] unit").
+    probe: Any = {"number": -1e12, "int": -(10 ** 9), "list": [-1e12]}.get(spec.kind)
     if probe is None:
         return None
     try:

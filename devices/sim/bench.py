@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from devices.modbus import ModbusFaults
+from devices.sim.faults import ModbusFaults, check_faults
 from devices.sim.liquid import SimulatedLiquidBus
 from devices.sim.physics import (
     GranularBench,
@@ -177,15 +177,22 @@ class SimulatedBench:
         ``drop_probability``, ``delay_s``, ``corrupt_probability``, ``outage_s`` (Modbus);
         ``wheel_1_stuck``, ``wheel_2_stuck``, ``shaft_stuck``, ``wheel_1_slip`` (sensors);
         ``hopper_empty`` (bool); ``scale_unstable``, ``scale_no_reply`` (bool),
-        ``scale_error_reply`` ('ES'/'EL'/None).
+        ``scale_error_reply`` ('ES'/'EL'/None). Every one is checked first
+        (:func:`devices.sim.faults.check_faults`: a bad name, type or range is a
+        ``ValueError`` naming it) and none is applied unless all are valid.
         """
+        faults = check_faults(faults)
         modbus = {k: faults.pop(k) for k in ("drop_probability", "delay_s",
                                              "corrupt_probability") if k in faults}
         with self._lock:
+            scale = {k.removeprefix("scale_"): faults.pop(k) for k in
+                     ("scale_unstable", "scale_no_reply", "scale_error_reply") if k in faults}
+            if scale and self.scale is not None:  # first: it may refuse the error code
+                self.scale.set_faults(**scale)
             if modbus:
                 self.modbus_faults.set(**modbus)
             if "outage_s" in faults:
-                self.modbus_faults.start_outage(float(faults.pop("outage_s")))
+                self.modbus_faults.start_outage(faults.pop("outage_s"))
             for name in ("wheel_1_stuck", "wheel_2_stuck", "shaft_stuck", "wheel_1_slip"):
                 if name in faults:
                     setattr(self.sensor_faults, name, faults.pop(name))
@@ -193,12 +200,6 @@ class SimulatedBench:
                 empty = bool(faults.pop("hopper_empty"))
                 if isinstance(self.physics, GranularBench):
                     self.physics.refill(0.0 if empty else None)
-            scale = {k.removeprefix("scale_"): faults.pop(k) for k in
-                     ("scale_unstable", "scale_no_reply", "scale_error_reply") if k in faults}
-            if scale and self.scale is not None:
-                self.scale.set_faults(**scale)
-        if faults:
-            raise ValueError(f"unknown fault(s) {sorted(faults)}; see SimulatedBench.set_faults")
         return self.describe_faults()
 
     def clear_faults(self) -> None:

@@ -1,16 +1,67 @@
 """Fault injection for the simulated Modbus devices (pure Python, no pymodbus).
 
-:class:`devices.modbus.ModbusSimServer` passes every reply frame it is about to send
+:class:`devices.sim.modbus_server.ModbusSimServer` passes every reply frame it is about to send
 through :meth:`ModbusFaults.apply`; tests and the bench simulator tune the faults live
 from another thread. Reproducible: all randomness comes from one seeded numpy Generator.
 """
 
 from __future__ import annotations
 
+import math
 import threading
 import time
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
+
+#: Numeric faults: (lowest, highest, unit). ``wheel_1_slip`` is the fraction of the true
+#: travel the wheel-1 roller sees (1 = no slip).
+FAULT_RANGES: dict[str, tuple[float, float, str]] = {
+    "drop_probability": (0.0, 1.0, ""),
+    "corrupt_probability": (0.0, 1.0, ""),
+    "delay_s": (0.0, 10.0, " s"),
+    "outage_s": (0.0, 3600.0, " s"),
+    "wheel_1_slip": (0.0, 1.0, ""),
+}
+#: On/off faults (true or false).
+FLAG_FAULTS = ("wheel_1_stuck", "wheel_2_stuck", "shaft_stuck", "hopper_empty",
+               "scale_unstable", "scale_no_reply")
+#: ``scale_error_reply``: the scale's error code answered to every command, or null
+#: (the scale simulator checks the code against its protocol).
+TEXT_FAULTS = ("scale_error_reply",)
+
+
+def fault_number(name: str, value: Any) -> float:
+    """Numeric fault ``name`` as a float; ``ValueError`` naming it and its range."""
+    lo, hi, unit = FAULT_RANGES[name]
+    if isinstance(value, bool) or not isinstance(value, int | float) \
+            or not (math.isfinite(value) and lo <= value <= hi):
+        raise ValueError(f"{name} must be in [{lo:g}, {hi:g}]{unit}, got {value!r}")
+    return float(value)
+
+
+def check_faults(faults: Mapping[str, Any]) -> dict[str, Any]:
+    """Every fault of a ``sim_faults`` request checked (names, types, ranges) before any
+    is applied; ``ValueError`` naming the first bad one and what it allows."""
+    known = (*FAULT_RANGES, *FLAG_FAULTS, *TEXT_FAULTS)
+    out: dict[str, Any] = {}
+    for name, value in faults.items():
+        if name in FAULT_RANGES:
+            out[name] = fault_number(name, value)
+        elif name in FLAG_FAULTS:
+            if not isinstance(value, bool):
+                raise ValueError(f"{name} must be true or false, got {value!r}")
+            out[name] = value
+        elif name in TEXT_FAULTS:
+            if value is not None and not (isinstance(value, str) and value.isalpha()
+                                          and len(value) == 2):
+                raise ValueError(f"{name} must be a scale error code such as 'ES', or "
+                                 f"null, got {value!r}")
+            out[name] = value
+        else:
+            raise ValueError(f"unknown fault {name!r}; known: {', '.join(known)}")
+    return out
 
 
 class ModbusFaults:
@@ -34,26 +85,20 @@ class ModbusFaults:
         self.set(drop_probability=drop_probability, delay_s=delay_s,
                  corrupt_probability=corrupt_probability)
 
-    @staticmethod
-    def _check(name: str, value: float, hi: float, unit: str = "") -> float:
-        if not isinstance(value, int | float) or not 0.0 <= value <= hi:
-            raise ValueError(f"{name} must be in [0, {hi:g}]{unit}, got {value!r}")
-        return float(value)
-
     def set(self, *, drop_probability: float | None = None, delay_s: float | None = None,
             corrupt_probability: float | None = None) -> None:
         """Change any of the settings; the others keep their values."""
         with self._lock:
             if drop_probability is not None:
-                self._drop = self._check("drop_probability", drop_probability, 1.0)
+                self._drop = fault_number("drop_probability", drop_probability)
             if delay_s is not None:
-                self._delay = self._check("delay_s", delay_s, 10.0, " s")
+                self._delay = fault_number("delay_s", delay_s)
             if corrupt_probability is not None:
-                self._corrupt = self._check("corrupt_probability", corrupt_probability, 1.0)
+                self._corrupt = fault_number("corrupt_probability", corrupt_probability)
 
     def start_outage(self, outage_s: float) -> None:
         """No replies at all for ``outage_s`` seconds (0–3600) from now."""
-        duration = self._check("outage_s", outage_s, 3600.0, " s")
+        duration = fault_number("outage_s", outage_s)
         with self._lock:
             self._outage_until = time.monotonic() + duration
 

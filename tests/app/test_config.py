@@ -1,7 +1,14 @@
 """Config files are read strictly: unknown keys, wrong types, out-of-range values."""
 
-import pytest
+import dataclasses
+import math
+import typing
 
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from app import _toml
 from app.config import Config, ConfigError, load, loads
 
 
@@ -44,3 +51,48 @@ def test_errors_name_the_key_and_the_allowed_values(text, message):
 def test_missing_file_is_a_clear_error(tmp_path):
     with pytest.raises(ConfigError, match="cannot read"):
         load(tmp_path / "nope.toml")
+
+
+# ------------------------------------------------------------------ numbers (issue 11)
+def _numeric_fields() -> list[tuple[str, str, type]]:
+    sections = typing.get_type_hints(Config)
+    out = []
+    for section in ("machine", "controller", "calibration", "alarms", "simulator"):
+        hints = typing.get_type_hints(sections[section])
+        out += [(section, f.name, hints[f.name]) for f in dataclasses.fields(sections[section])
+                if hints[f.name] in (int, float)]
+    return out
+
+
+NUMERIC_FIELDS = _numeric_fields()
+
+
+def test_every_numeric_field_is_covered():
+    # machine 8, controller 6, calibration 7, alarms 6, simulator 9
+    assert len(NUMERIC_FIELDS) == 36
+    assert ("calibration", "intercept_rpm", float) in NUMERIC_FIELDS
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.sampled_from(NUMERIC_FIELDS),
+       st.floats(allow_nan=True, allow_infinity=True) | st.integers(-10**12, 10**12))
+def test_config_numbers_are_finite_and_in_range_or_refused_by_name(field, value):
+    section, key, tp = field
+    try:
+        cfg = loads(_toml.dumps({section: {key: value}}))
+    except ConfigError as exc:
+        message = str(exc)
+        assert message.startswith(f"{section}.{key}: must be ") and "\n" not in message
+        return
+    got = getattr(getattr(cfg, section), key)
+    assert math.isfinite(got) and got == value and type(got) is tp
+
+
+@pytest.mark.parametrize(("key", "value"), [
+    ("calibration.intercept_rpm", "nan"), ("calibration.c0_g_min", "inf"),
+    ("machine.gate_mm", "-inf"), ("calibration.cn_g_min_per_rpm", "1e308")])
+def test_non_finite_and_huge_numbers_name_the_key(key, value):
+    section, name = key.split(".")
+    with pytest.raises(ConfigError, match=rf"^{section}\.{name}: must be (a finite number|"
+                                          r"within \[)"):
+        loads(f"[{section}]\n{name} = {value}\n")

@@ -89,8 +89,8 @@ def test_typed_weights_from_csv(env, capsys, tmp_path):
 
 @pytest.mark.parametrize(("text", "message"), [
     ("mass\n3\n", "needs a header with a weighed_g column"),
-    ("weighed_g\nabc\n", "row 2: weighed_g must be a number"),
-    ("weighed_g\n-5\n", "row 2: weighed_g must be > 0 g"),
+    ("weighed_g\nabc\n", r"line 2: weighed_g must be a number within \(0, 100000\] g"),
+    ("weighed_g\n-5\n", r"line 2: weighed_g must be a number within \(0, 100000\] g, got '-5'"),
 ])
 def test_bad_weights_file(tmp_path, text, message):
     path = tmp_path / "w.csv"

@@ -28,6 +28,8 @@ from app.tui.widgets import PlainLabel, Readings
 PRESETS_KG_H = (200, 150, 100, 50)
 
 #: Free and constant-output fields per rig: (check_target kind, label, unit, max value).
+#: The constant voltage's maximum is the engine's ``calibration.max_voltage_v`` once
+#: its parameters are known (:meth:`ManualScreen._limit`); 10 V is the D/A's range.
 FREE_KINDS = {
     "granular": (("rate_kg_h", "Free rate", "kg/h", 1000.0),
                  ("voltage_v", "Constant voltage", "V", 10.0)),
@@ -93,6 +95,7 @@ class ManualScreen(BenchScreen):
     def _configure_free_fields(self, rig: str) -> None:
         self._rig = rig if rig in FREE_KINDS else "granular"
         for index, (kind, label, unit, limit) in enumerate(FREE_KINDS[self._rig]):
+            limit = self._limit(kind, limit)
             self.query_one(f"#free-label-{index}", Label).update(f"{label} [{unit}]")
             field = self.query_one(f"#free-{index}", Input)
             field.validators = [Number(minimum=0.0, maximum=limit, failure_description=(
@@ -101,6 +104,14 @@ class ManualScreen(BenchScreen):
             self._kinds[index] = kind
         for kg in PRESETS_KG_H:
             self.query_one(f"#preset-{kg}", Button).disabled = self._rig != "granular"
+
+    def _limit(self, kind: str, default: float) -> float:
+        """The field's maximum: the calibration's top voltage for ``voltage_v``."""
+        if kind != "voltage_v":
+            return default
+        vmax = self.bench.state.param("calibration", "max_voltage_v", default)
+        return float(vmax) if isinstance(vmax, int | float) and 0 < vmax <= default \
+            else default
 
     # -- rendering -----------------------------------------------------------------------
 
@@ -135,6 +146,7 @@ class ManualScreen(BenchScreen):
         """Gate width or calibration may have changed: check every target again."""
         if not state.connected:
             return
+        self._configure_free_fields(self._rig)  # calibration.max_voltage_v may have changed
         if self._rig == "granular":
             for kg in PRESETS_KG_H:
                 self.bench.run_flow(self._check("preset", kg, f"check-preset-{kg}"),

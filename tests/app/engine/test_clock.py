@@ -94,7 +94,8 @@ def test_make_clock_refuses_time_scale_on_real_devices(scale):
         make_clock(scale, simulated=False)
 
 
-@pytest.mark.parametrize("bad", [0, -2, math.nan, math.inf, "fast", True, [1]])
+@pytest.mark.parametrize("bad", [0, -2, math.nan, math.inf, "fast", True, [1], 1e9, "1e9", 0.05,
+                                 100.5, "0"])
 def test_make_clock_rejects_bad_time_scale(bad):
     with pytest.raises(ValueError, match="time_scale"):
         make_clock(bad, simulated=True)

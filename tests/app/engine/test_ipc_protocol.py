@@ -1,7 +1,7 @@
 import json
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from app.engine.ipc_protocol import (
@@ -59,3 +59,65 @@ def test_parse_request_never_fails_with_anything_but_protocol_error(line):
         assert "\n" not in str(exc)
     else:
         assert isinstance(req.id, int) and req.cmd and isinstance(req.args, dict)
+
+
+# ------------------------------------------------------- non-finite arguments (issue 11)
+@pytest.mark.parametrize(("args", "where", "shown"), [
+    ({"mode": "manual", "rate_kg_h": float("nan")}, "rate_kg_h", "nan"),
+    ({"mode": "manual", "voltage_v": float("inf")}, "voltage_v", "inf"),
+    ({"procedure": "constant-speed", "options": {"catch_s": float("-inf")}},
+     "options.catch_s", "-inf"),
+    ({"options": {"speeds_rpm": [3.0, float("nan")]}}, "options.speeds_rpm[1]", "nan"),
+])
+def test_client_refuses_a_non_finite_argument_by_name(args, where, shown):
+    with pytest.raises(ValueError) as info:
+        request_message(3, "set_mode", args)
+    assert str(info.value) == (f"set_mode: argument {where} must be a finite number, got "
+                               f"{shown} (NaN and infinities are not JSON)")
+
+
+@pytest.mark.parametrize(("literal", "shown"), [
+    ("NaN", "nan"), ("Infinity", "inf"), ("-Infinity", "-inf"), ("1e999", "inf")])
+def test_engine_refuses_non_finite_literals_before_any_handler(literal, shown):
+    line = ('{"v": 1, "id": 9, "cmd": "procedure_start", "args": {"options": '
+            f'{{"catch_s": {literal}}}}}}}').encode()
+    with pytest.raises(ProtocolError) as info:
+        parse_request(line)
+    assert info.value.request_id == 9
+    assert str(info.value) == (f"procedure_start: argument options.catch_s must be a finite "
+                               f"number, got {shown} (NaN and infinities are not JSON)")
+
+
+_json_values = st.recursive(
+    st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.text(max_size=5)
+    | st.floats(allow_nan=True, allow_infinity=True),
+    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=4), inner,
+                                                               max_size=3),
+    max_leaves=8)
+
+
+def _has_non_finite(value) -> bool:
+    if isinstance(value, float):
+        return value != value or value in (float("inf"), float("-inf"))
+    if isinstance(value, dict):
+        return any(_has_non_finite(v) for v in value.values())
+    if isinstance(value, list):
+        return any(_has_non_finite(v) for v in value)
+    return False
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.dictionaries(st.text(min_size=1, max_size=6), _json_values, max_size=4))
+def test_arguments_are_sent_and_parsed_iff_every_number_is_finite(args):
+    bad = _has_non_finite(args)
+    try:
+        line = request_message(1, "cmd", args)
+    except ValueError as exc:
+        assert bad and str(exc).startswith("cmd: argument ") and "must be a finite" in str(exc)
+    else:
+        assert not bad and parse_request(line.rstrip(b"\n")).args == args
+    raw = json.dumps({"v": 1, "id": 1, "cmd": "cmd", "args": args}).encode()  # NaN literals
+    try:
+        assert parse_request(raw).args == args and not bad
+    except ProtocolError as exc:
+        assert bad and "must be a finite number" in str(exc)

@@ -134,3 +134,38 @@ def test_engine_lock_across_processes(env_dirs):
         proc.kill()
         proc.wait()
         proc.stdout.close()
+
+
+def test_runtime_dir_writable_by_others_is_refused_with_what_to_do(env_dirs):
+    run = env_dirs / "run"
+    run.mkdir()
+    os.chmod(run, 0o777)
+    with pytest.raises(RuntimeError) as info:
+        runtime_dir()
+    assert str(info.value) == (
+        f"runtime dir {run} is writable by group or others (mode 777): they could replace "
+        f"the engine's socket; run 'chmod go-w {run}' or set FERTIBENCH_RUNTIME_DIR to a "
+        "private directory")
+    with pytest.raises(RuntimeError, match="writable by group or others"):
+        socket_path()  # the CLI's first use: status, run, the TUI
+    os.chmod(run, 0o755)  # readable by others is fine: only writers can swap the socket
+    assert runtime_dir() == run
+
+
+def test_runtime_dir_of_another_user_is_refused(env_dirs, monkeypatch):
+    run = env_dirs / "run"
+    run.mkdir(mode=0o700)
+    me = os.getuid()
+    monkeypatch.setattr(os, "getuid", lambda: me + 1)
+    with pytest.raises(RuntimeError, match=rf"runtime dir {run} is owned by user {me}, not "
+                                           rf"by you \({me + 1}\)"):
+        runtime_dir()
+
+
+def test_runtime_dir_we_create_is_private_despite_the_umask(env_dirs):
+    old = os.umask(0)
+    try:
+        assert runtime_dir() == env_dirs / "run"
+    finally:
+        os.umask(old)
+    assert _mode(env_dirs / "run") == 0o700

@@ -44,7 +44,7 @@ def test_report_to_stdout_and_file(bench_db, capsys, tmp_path):
     (["report"], "RUN_ID is required"),
     (["report", "--from-log", "/nonexistent.csv"], "--from-log: no such file"),
     (["report", "M-1"], "reports exist for"),
-    (["history", "--limit", "0"], "--limit must be a whole number >= 1"),
+    (["history", "--limit", "0"], "--limit must be a whole number within [1, 100000]"),
     (["history", "--limit", "many"], "--limit must be a whole number"),
 ])
 def test_errors_are_one_line_with_exit_2(bench_db, capsys, argv, message):

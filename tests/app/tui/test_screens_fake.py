@@ -351,3 +351,23 @@ async def test_schedule_versions_show_the_diff_and_activate_after_confirmation(f
         assert fake_link.sent("schedule_activate") == [{"version": 7}]
         await wait_for(pilot, lambda: "version 7 is live" in str(
             app.screen.query_one("#param-result").render()), what="reply")
+
+
+async def test_constant_voltage_hint_and_check_follow_the_calibration(fake_link):
+    """The field allows what the engine does: [0, calibration.max_voltage_v] (5 V here),
+    not the D/A's 10 V; 7 V is refused as typed and never sent."""
+    from textual.widgets import Input
+
+    app = FertibenchApp(fake_link)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.press("f2")
+        field = app.screen.query_one("#free-1", Input)
+        await wait_for(pilot, lambda: field.placeholder == "0-5 V", what="the 0-5 V hint")
+        field.focus()
+        await pilot.press("7")
+        await pilot.pause(0.4)  # the 0.3 s debounce
+        assert "constant voltage must be a number within [0, 5] V" in flat_text(app)
+        await pilot.press("enter")
+        await pilot.pause()
+        assert not fake_link.sent("set_mode")
+        assert {"kind": "voltage_v", "value": 7.0} not in fake_link.sent("check_target")
