@@ -16,6 +16,9 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
+import os
+import stat
 import tomllib
 import types
 import typing
@@ -109,8 +112,13 @@ class ControllerSection:
     #: Motor lag [s] the predictive controller's model assumes (G6: 1 s).
     model_lag_s: float = 1.0
     sample_time_s: float = 0.1
+    #: SCHED_FIFO priority the engine process asks for its loop thread (1-99; 0: do not
+    #: ask). Where it is not permitted the loop asks for nice -10, else runs normally;
+    #: ``status`` says what was granted (app.engine.realtime).
+    realtime_priority: int = 10
 
     def __post_init__(self) -> None:
+        _rng("realtime_priority", self.realtime_priority, 0, 99)
         _rng("kp", self.kp, 0.0, 100.0)
         _rng("ki_per_s", self.ki_per_s, 0.0, 100.0, "1/s")
         _rng("kd_s", self.kd_s, 0.0, 100.0, "s")
@@ -143,6 +151,11 @@ class CalibrationSection:
 
     def __post_init__(self) -> None:
         _rng("slope_rpm_per_v", self.slope_rpm_per_v, 0.01, 1000.0, "r/min/V")
+        # Generous bounds (the paper's: -20.32, -28.9, 26.02, 1.11): a typo, not a rig.
+        _rng("intercept_rpm", self.intercept_rpm, -1000.0, 1000.0, "r/min")
+        _rng("c0_g_min", self.c0_g_min, -10000.0, 10000.0, "g/min")
+        _rng("cn_g_min_per_rpm", self.cn_g_min_per_rpm, 0.0, 10000.0, "g/min per r/min")
+        _rng("cl_g_min_per_mm", self.cl_g_min_per_mm, -1000.0, 1000.0, "g/min per mm")
         _rng("stop_voltage_v", self.stop_voltage_v, 0.0, 10.0, "V")
         _rng("max_voltage_v", self.max_voltage_v, 0.1, 10.0, "V")
 
@@ -280,6 +293,8 @@ def _coerce(tp: Any, value: Any, key: str) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{key}: must be a number, got {value!r}")
+        if not math.isfinite(value):  # TOML's nan / inf: never a setting
+            raise ConfigError(f"{key}: must be a finite number, got {value!r}")
         return float(value)
     if tp is str:
         if not isinstance(value, str):
@@ -313,16 +328,55 @@ def build(cls: type, data: Mapping[str, Any], path: str = "") -> Any:
         raise ConfigError(f"{where}: {rest}") from None
 
 
+#: Largest input file (bench config, schedule, weights) read [bytes]: a real one is a
+#: few kB; the bound keeps ``--config /dev/zero`` or a wrong big file from eating memory.
+MAX_INPUT_BYTES = 1024 * 1024
+
+
+def read_input_file(path: str | Path, what: str, max_bytes: int = MAX_INPUT_BYTES) -> str:
+    """The UTF-8 text of the small input file ``path`` (a leading BOM dropped).
+
+    Refused with a ``ValueError`` starting with ``what`` (e.g. ``config``,
+    ``--weights``) and naming the file: not a regular file (a device, a FIFO, a
+    directory), larger than ``max_bytes``, unreadable, or not UTF-8. The file is opened
+    non-blocking, so a FIFO without a writer cannot hang the read.
+    """
+    p = Path(path)
+    limit = f"{max_bytes // 1024} KiB" if max_bytes % 1024 == 0 else f"{max_bytes} bytes"
+    try:
+        fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError as exc:
+        raise ValueError(f"{what}: cannot read {p}: {exc.strerror}") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise ValueError(f"{what}: {p} is not a regular file")
+        if st.st_size > max_bytes:
+            raise ValueError(f"{what}: {p} is larger than {limit} ({st.st_size} bytes)")
+        with os.fdopen(os.dup(fd), "rb") as f:
+            data = f.read(max_bytes + 1)
+    except OSError as exc:
+        raise ValueError(f"{what}: cannot read {p}: {exc.strerror}") from None
+    finally:
+        os.close(fd)
+    if len(data) > max_bytes:  # grew while we looked
+        raise ValueError(f"{what}: {p} is larger than {limit}")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{what}: {p} is not UTF-8 text (byte 0x{data[exc.start]:02x} at "
+                         f"offset {exc.start})") from None
+
+
 def load(path: str | Path | None) -> Config:
-    """Read a config file (``None`` = the embedded default)."""
+    """Read a config file (``None`` = the embedded default; :func:`read_input_file`)."""
     if path is None:
         return Config()
-    p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"config: cannot read {p}: {exc.strerror}") from None
-    return loads(text, source=str(p))
+        text = read_input_file(path, "config")
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    return loads(text, source=str(path))
 
 
 def loads(text: str, source: str = "<string>") -> Config:

@@ -1,14 +1,16 @@
-"""Engine loop benchmark: ``python bench/loop.py [--json] [--duration-s 60]``.
+"""Engine loop benchmark: ``python bench/loop.py [--json] [--duration-s 60] [--hogs N]``.
 
 Runs the real engine process (``fertibench engine``) at 100 ms in real time for
 ``--duration-s`` (default 60 s) against the simulated PLC over Modbus TCP, in manual
-mode at 100 kg/h, while (a) a client subscribes to telemetry and reads it, and (b) a
-CPU-heavy task spins in another process. Prints the engine's own lateness figures
-(p50 / p99 / max over the run, from its per-cycle log) and overruns.
+mode at 100 kg/h, while (a) a client subscribes to telemetry and reads it, and (b)
+``--hogs`` CPU-heavy processes (default 1) spin -- started by this script, never
+real-time. Prints the engine's own lateness figures (p50 / p99 / max over the run, from
+its per-cycle log), overruns and the scheduling its loop was granted (``status``).
 
 ``--json`` prints ``{"lateness_p50_ms", "lateness_p99_ms", "lateness_max_ms",
-"overruns", "cycles"}`` (+ ``machine``). Targets: p99 <= 5 ms, 0 overruns. The machine
-is shared and noisy: the figures are one run's; repeat for a spread.
+"overruns", "cycles", "scheduling", "hogs"}`` (+ ``machine``). Targets: p99 <= 1 ms
+where real-time scheduling is granted (<= 5 ms where not), 0 overruns. The machine is
+shared and noisy: the figures are one run's; repeat for a spread.
 """
 
 from __future__ import annotations
@@ -45,9 +47,12 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--duration-s", type=float, default=60.0)
     p.add_argument("--json", action="store_true")
+    p.add_argument("--hogs", type=int, default=1, help="CPU hog processes beside the loop")
     args = p.parse_args()
-    if args.duration_s <= 0:
-        p.error("--duration-s must be > 0")
+    if not 0 < args.duration_s <= 3600:
+        p.error("--duration-s must be within (0, 3600] s")
+    if not 0 <= args.hogs <= 16:
+        p.error("--hogs must be within [0, 16]")
     tmp = Path(tempfile.mkdtemp(prefix="fb-bench-", dir="/tmp"))
     env = {**os.environ, "FERTIBENCH_RUNTIME_DIR": str(tmp / "run"),
            "FERTIBENCH_DATA_DIR": str(tmp / "data")}
@@ -55,15 +60,18 @@ def main() -> int:
     engine = subprocess.Popen([sys.executable, "-m", "app.cli", "engine"], env=env, cwd=ROOT,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     sock = tmp / "run" / "default.sock"
-    burner = None
+    burners: list[mp.Process] = []
     try:
         wait_for_socket(sock, 30, engine)
         with IpcClient(sock, timeout_s=10) as c:
             c.call("take_control")
             c.subscribe(telemetry=True, events=True)
             run_id = c.call("set_mode", mode="manual", rate_kg_h=100.0)["run_id"]
-            burner = mp.Process(target=burn, args=(time.monotonic() + args.duration_s,))
-            burner.start()
+            scheduling = c.call("status").get("scheduling")
+            for _ in range(args.hogs):
+                burner = mp.Process(target=burn, args=(time.monotonic() + args.duration_s,))
+                burner.start()
+                burners.append(burner)
             end = time.monotonic() + args.duration_s
             received = 0
             while time.monotonic() < end:
@@ -73,7 +81,7 @@ def main() -> int:
             c.call("shutdown")
         engine.wait(30)
     finally:
-        if burner is not None:
+        for burner in burners:
             burner.join()
         if engine.poll() is None:
             engine.kill()
@@ -87,17 +95,19 @@ def main() -> int:
     out = {"lateness_p50_ms": pct(0.50), "lateness_p99_ms": pct(0.99),
            "lateness_max_ms": lateness[-1], "overruns": sum(r["overrun"] for r in rows),
            "cycles": len(rows), "telemetry_messages": received,
+           "scheduling": scheduling, "hogs": args.hogs,
            "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                        "python": platform.python_version()}}
     if args.json:
         print(json.dumps(out, indent=2))
     else:
-        print(f"engine loop, {args.duration_s:g} s at 100 ms with a telemetry client and a "
-              f"CPU burner ({out['machine']['cpus']} CPUs):")
+        print(f"engine loop, {args.duration_s:g} s at 100 ms with a telemetry client and "
+              f"{args.hogs} CPU hog(s) ({out['machine']['cpus']} CPUs), scheduling "
+              f"{scheduling}:")
         print(f"  cycles {out['cycles']}, overruns {out['overruns']}, telemetry received "
               f"{received}")
         print(f"  lateness p50 {out['lateness_p50_ms']:.2f} ms, p99 "
-              f"{out['lateness_p99_ms']:.2f} ms (target <= 5), max "
+              f"{out['lateness_p99_ms']:.2f} ms (target <= 1 real-time, <= 5 not), max "
               f"{out['lateness_max_ms']:.2f} ms")
     return 0
 

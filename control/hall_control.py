@@ -146,6 +146,14 @@ class HallController:
         self.state[hk.F_I] = 0.0
         self.istate[hk.I_PID] = 0
 
+    def rebase(self, clock_ms: int, count: int) -> None:
+        """The PLC's counter and clock restarted: continue from these raw values (the
+        model keeps its state; no time and no pulse passed for it)."""
+        if self.istate[hk.I_INIT]:
+            self.istate[hk.I_CLOCK] = int(clock_ms)
+            self.istate[hk.I_COUNT] = int(count)
+            self.istate[hk.I_NPER] = 0
+
     @property
     def predicted_rpm(self) -> float:
         return float(self.state[hk.F_N])

@@ -50,6 +50,11 @@ class ShaftSpeedEstimator:
         self.speed_rpm = 0.0
         self.seconds_since_edge: float | None = None
 
+    def rebase(self) -> None:
+        """The counter was reset: the next read is the new baseline (the pulse total
+        carries on; the pulses across the reset are unknown)."""
+        self._count = None
+
     def update(self, count: int, period_s: float | None, plc_clock_ms: int) -> float:
         """Feed one read; returns the speed estimate [r/min]."""
         if self._count is None:
@@ -104,6 +109,11 @@ class GroundSpeedEstimator:
         self._total = [0, 0]
         self._last: tuple[int, int] | None = None
         self.current = GroundSpeed(0.0, 0.0)
+
+    def rebase(self) -> None:
+        """The counters (or the clock) were reset: start the window again."""
+        self._last = None
+        self._samples.clear()
 
     def update(self, count_1: int, count_2: int, plc_clock_ms: int) -> GroundSpeed:
         if self._last is not None:

@@ -19,9 +19,16 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from devices.errors import DeviceError
+from devices.errors import DeviceConfigError, DeviceError
 from devices.flowmeter import Flowmeter, FlowmeterSettings
-from devices.fx3u import DaScaling, Fx3uPlc, Fx3uRegisterMap
+from devices.fx3u import (
+    WATCHDOG_DEFAULT_MS,
+    WATCHDOG_MAX_MS,
+    WATCHDOG_MIN_MS,
+    DaScaling,
+    Fx3uPlc,
+    Fx3uRegisterMap,
+)
 from devices.modbus import ModbusLink, ModbusSettings
 from devices.scale import Scale, ScaleSettings
 from devices.sim.bench import SimulatedBench
@@ -32,11 +39,25 @@ from devices.vfd import Vfd, VfdSettings
 class PlcSettings:
     """``[devices.plc]``: the FX3U link, register map and DA scaling."""
 
-    link: ModbusSettings = field(default_factory=lambda: ModbusSettings(name="plc"))
+    #: 50 ms per try, one retry: a cycle's three exchanges (heartbeat, read, write)
+    #: fail within one 100 ms period when the link is gone (the heartbeat's failure ends
+    #: the cycle) and a dropped reply costs one retry, not the cycle.
+    link: ModbusSettings = field(default_factory=lambda: ModbusSettings(
+        name="plc", timeout_s=0.05, retries=1))
     registers: Fx3uRegisterMap = field(default_factory=Fx3uRegisterMap)
     da: DaScaling = field(default_factory=DaScaling)
     device_id: int = 1
     pv_counts_per_rpm: float = 10.0
+    #: The ladder's heartbeat watchdog [ms] (D104): with no heartbeat for this long the
+    #: PLC forces 0 V by itself (a pulled cable, a hung PC). 50-2000.
+    watchdog_ms: int = WATCHDOG_DEFAULT_MS
+
+    def __post_init__(self) -> None:
+        w = self.watchdog_ms
+        if isinstance(w, bool) or not isinstance(w, int) or not (
+                WATCHDOG_MIN_MS <= w <= WATCHDOG_MAX_MS):
+            raise DeviceConfigError("devices.plc", f"watchdog_ms must be an integer in "
+                                    f"[{WATCHDOG_MIN_MS}, {WATCHDOG_MAX_MS}] ms, got {w!r}")
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,7 @@ heartbeat             D100      1      PC increments every cycle (wraps at 65535
 da_command            D101      1      DA raw for mode 1 (PC-side voltage)
 control_mode          D102      1      0 stop, 1 PC-side voltage, 2 PLC-side PID
 pid_setpoint          D103      1      PID SV, shaft speed in PV counts (0.1 r/min)
+watchdog_ms           D104      1      heartbeat watchdog time [ms] (PC writes; 0 = 250)
 wheel_count_1         D200-201  2      wheel sensor 1 pulses, free running
 wheel_count_2         D202-203  2      wheel sensor 2 pulses, free running
 shaft_count           D204-205  2      shaft pulses, free running
@@ -29,15 +30,21 @@ exact interval ``[edge - period, edge]`` the measured mean speed covers
 Counters and clock wrap; take differences with :func:`count_delta` (modulo 2**32).
 
 Ladder the PLC needs (pseudo IL; M8000 = always on; constant scan M8039/D8039 ≥ PID TS;
-D20, D30 and D240–D255 are ladder scratch and must stay outside the map):
+D20, D22, D30 and D240–D255 are ladder scratch and must stay outside the map):
 
-1. Heartbeat watchdog, 500 ms (T0 is a 100 ms timer)::
+1. Heartbeat watchdog, D104 ms (default 250 ms; T200 is a 10 ms timer)::
 
+     LD M8000  DIV D104 K10 D22          ; preset in 10 ms units
+     LD<= D22 K4  MOV K25 D22            ; unset (a PLC just powered up) or < 50 ms: 250
      LD<> D100 D20  OUT M10              ; M10: heartbeat changed this scan
      LD M8000  MOV D100 D20
-     LDI M10   OUT T0 K5                 ; times out after 500 ms without a change
-     LD T0     SET M11                   ; trip latches (status bit0)
+     LDI M10   OUT T200 D22              ; times out after D104 ms without a change
+     LD T200   SET M11                   ; trip latches (status bit0)
      LD M10    AND= D102 K0  RST M11     ; re-arm only: live heartbeat AND mode 0
+
+   The PC writes D104 (``[devices.plc] watchdog_ms``, 50-2000) when it takes the PLC
+   to a mode, and writes the heartbeat first in every cycle, so a cable pulled at any
+   moment leaves the DA driven for at most D104 ms + one scan.
 
 2. Mode switch and clamp (D30 = DA value of this scan)::
 
@@ -86,6 +93,10 @@ _WIDTHS = {"wheel_count_1": 2, "wheel_count_2": 2, "shaft_count": 2, "shaft_peri
            "plc_clock_ms": 2, "shaft_edge_time": 2, "pid_block": PID_BLOCK_WORDS}
 _READ_FIELDS = ("wheel_count_1", "wheel_count_2", "shaft_count", "shaft_period",
                 "plc_clock_ms", "status", "pid_output", "da_applied", "shaft_edge_time")
+#: The ladder's heartbeat watchdog time [ms]: default (also when D104 is 0) and range.
+WATCHDOG_DEFAULT_MS = 250
+WATCHDOG_MIN_MS = 50
+WATCHDOG_MAX_MS = 2000
 STATUS_WATCHDOG_TRIPPED = 1 << 0
 STATUS_CLAMP_ACTIVE = 1 << 1
 _MAX_READ = 125  # Modbus limit of one FC 03
@@ -107,6 +118,7 @@ class Fx3uRegisterMap:
     da_command: int = 101
     control_mode: int = 102
     pid_setpoint: int = 103
+    watchdog_ms: int = 104
     wheel_count_1: int = 200
     wheel_count_2: int = 202
     shaft_count: int = 204
@@ -356,6 +368,19 @@ class Fx3uPlc:
         value = self._next_heartbeat()
         self.link.write_register(self.map.heartbeat, value, self.device_id)
         return value
+
+    def write_watchdog_ms(self, watchdog_ms: int) -> None:
+        """Set the ladder's heartbeat watchdog time [ms] (D104; 50-2000)."""
+        if isinstance(watchdog_ms, bool) or not isinstance(watchdog_ms, int) or not (
+                WATCHDOG_MIN_MS <= watchdog_ms <= WATCHDOG_MAX_MS):
+            raise ValueError(f"watchdog_ms must be an integer in [{WATCHDOG_MIN_MS}, "
+                             f"{WATCHDOG_MAX_MS}] ms, got {watchdog_ms!r}")
+        self.link.write_register(self.map.watchdog_ms, watchdog_ms, self.device_id)
+
+    def read_watchdog_ms(self) -> int:
+        """The watchdog time the ladder runs [ms] (0 in D104 means its default, 250)."""
+        raw = self.link.read_holding(self.map.watchdog_ms, 1, self.device_id)[0]
+        return raw if raw >= WATCHDOG_MIN_MS else WATCHDOG_DEFAULT_MS
 
     def write_voltage(self, voltage_v: float) -> int:
         """Command ``voltage_v`` (mode 1). ValueError outside the DA range; returns raw."""

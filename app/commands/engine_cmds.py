@@ -10,6 +10,13 @@ from rich.console import Console
 from rich.table import Table
 
 from app import config as config_mod
+from app.commands._args import DURATION_MAX_S, number, time_scale
+
+#: Ranges of ``run``'s targets (the engine checks what the calibration can reach).
+RATE_KG_H_MAX = 10_000.0
+VOLTAGE_MAX_V = 10.0  # the D/A's range; calibration.max_voltage_v may be lower
+RATE_KG_HA_MAX = 5000.0  # as set_mode auto and machine.target_rate_kg_ha
+SPEED_KMH_MAX = 30.0  # as set_mode auto and sim_set
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -21,8 +28,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Run the engine: fixed-rate control loop, safety, records, "
                                    "and the socket the TUI and CLI attach to.")
     _common(p)
-    p.add_argument("--time-scale", default=None,
-                   help="simulated bench only: run the clock X times real time, or 'max'")
+    p.add_argument("--time-scale", default=None, type=time_scale,
+                   help="simulated bench only: run the clock X times real time (0.1-100), "
+                        "or 'max'")
     p.set_defaults(func=run_engine)
 
     p = sub.add_parser("status", help="is an engine running, and in which state")
@@ -40,15 +48,24 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "An engine this command started is stopped at the end.")
     _common(p)
     p.add_argument("--mode", choices=("manual", "auto"), required=True)
-    p.add_argument("--rate-kg-h", type=float, help="manual: total rate [kg/h]")
-    p.add_argument("--voltage-v", type=float, help="manual: constant control voltage [V]")
-    p.add_argument("--rate-kg-ha", type=float, help="auto: target rate [kg/ha]")
-    p.add_argument("--speed-kmh", type=float,
+    p.add_argument("--rate-kg-h", type=number(0.0, RATE_KG_H_MAX, "kg/h"),
+                   help="manual: total rate [kg/h]")
+    p.add_argument("--voltage-v", type=number(0.0, VOLTAGE_MAX_V, "V"),
+                   help="manual: constant control voltage [V]")
+    p.add_argument("--rate-kg-ha", type=number(0.0, RATE_KG_HA_MAX, "kg/ha"),
+                   help="auto: target rate [kg/ha]")
+    p.add_argument("--speed-kmh", type=number(0.0, SPEED_KMH_MAX, "km/h"),
                    help="auto: fixed ground speed fed to the controller [km/h] "
                         "(default: the wheel sensors)")
-    p.add_argument("--duration-s", type=float, required=True, help="bench time to run [s]")
-    p.add_argument("--time-scale", default=None,
-                   help="when this command starts the engine (simulated bench): X or 'max'")
+    p.add_argument("--duration-s", type=number(0.0, DURATION_MAX_S, "s", lo_open=True),
+                   required=True, help="bench time to run [s], at most 7 days; the engine "
+                   "ends the run at this time even if this command dies")
+    p.add_argument("--stop-on-disconnect", action="store_true",
+                   help="stop the run within 1 s if this command dies or loses the engine "
+                        "(default: the run goes on to its duration, like a TUI run)")
+    p.add_argument("--time-scale", default=None, type=time_scale,
+                   help="when this command starts the engine (simulated bench): X (0.1-100) "
+                        "or 'max'")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run_run)
 
@@ -88,6 +105,8 @@ def run_status(args: argparse.Namespace) -> int:
     print(f"engine pid {out['pid']} on {out['socket']}: {out['rig']} rig"
           f"{' (simulated)' if out['simulated'] else ''}, mode {out['mode']}, "
           f"run {out['run_id'] or '-'}, {len(open_alarms)} open alarm(s)")
+    if out.get("scheduling"):
+        print(f"  loop scheduling: {out['scheduling']}")
     for a in open_alarms:
         print(f"  [{a['code']}] {a['message']}")
     return 0
@@ -129,7 +148,7 @@ def run_run(args: argparse.Namespace) -> int:
     mode_args = _mode_args(args)
     sock, started = ensure_engine(cfg, args.config, args.time_scale)
     try:
-        summary = _run_mode(sock, mode_args, args.duration_s)
+        summary = _run_mode(sock, mode_args, args.duration_s, args.stop_on_disconnect)
     finally:
         if started:  # an engine this command started ends with it; an attached one stays
             stop_engine(cfg.bench.name)
@@ -140,28 +159,31 @@ def run_run(args: argparse.Namespace) -> int:
     return 0 if summary.get("status") == "completed" else 1
 
 
-def _run_mode(sock, mode_args: dict, duration_s: float) -> dict:
+def _run_mode(sock, mode_args: dict, duration_s: float, stop_on_disconnect: bool = False
+              ) -> dict:
+    """Start the run with an engine-side duration (and lease), follow it until the
+    engine ends it; Ctrl-C stops it."""
     from app.engine.ipc import IpcClient
 
     with IpcClient(sock, timeout_s=15.0) as client:
         client.call("take_control")
         client.subscribe(telemetry=True, events=False)
-        start = client.call("status")["t_s"]
-        run_id = client.call("set_mode", **mode_args)["run_id"]
-        running = False  # a snapshot from before set_mode may still be queued
+        run_id = client.call("set_mode", **mode_args, duration_s=duration_s,
+                             stop_on_disconnect=stop_on_disconnect)["run_id"]
         try:
             while True:
-                msg = client.poll(1.0)
-                if msg is None or msg.type != "telemetry":
+                msg = client.poll(0.5)
+                if msg is not None and msg.type == "telemetry" \
+                        and msg.data.get("run_id") == run_id:
                     continue
-                if msg.data.get("run_id") == run_id:
-                    running = True
-                if msg.data["t_s"] >= start + duration_s:
-                    break
-                if running and msg.data["mode"] == "stop":
-                    break  # a fault stopped the run: the summary says why
+                # No news, or a snapshot without our run (maybe one from before it
+                # started): ask.
+                if client.call("status").get("run_id") != run_id:
+                    break  # the engine ended the run (its duration, or a fault)
         finally:
-            client.call("set_mode", mode="stop")
+            status = client.call("status")
+            if status.get("run_id") == run_id:
+                client.call("set_mode", mode="stop")
         return client.call("run_summary", run_id=run_id)
 
 

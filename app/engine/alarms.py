@@ -3,7 +3,9 @@
 An alarm is raised once per episode: while an unacknowledged alarm of the same code is
 open, the same condition does not raise it again (the list would flood at 10 Hz).
 ``severity="stop"`` alarms latch the safe state: the engine refuses to drive again
-until every such alarm is acknowledged (comms lost, stall). ``"warning"`` alarms only
+until every such alarm is acknowledged (comms lost, stall, the PLC's watchdog, a run of
+implausible reads). Every such *trip* is its own alarm row, even while an earlier one
+of the same code waits for acknowledgement. ``"warning"`` alarms only
 inform (wheel sensors disagree, off-rate, target limited, scale unstable).
 """
 
@@ -24,6 +26,7 @@ CODES = {
     "TARGET_LIMITED": "warning",
     "SCALE_UNSTABLE": "warning",
     "SPEED_SENSOR": "warning",
+    "SENSOR_FAULT": "warning",
 }
 
 
@@ -50,14 +53,23 @@ class AlarmManager:
         self._publish = publish
         self.alarms: list[AlarmRecord] = []
 
-    def raise_alarm(self, code: str, message: str, time_s: float) -> AlarmRecord | None:
-        """Raise ``code`` unless an unacknowledged one is open; returns the new alarm."""
+    def raise_alarm(self, code: str, message: str, time_s: float, *,
+                    severity: str | None = None, repeat: bool = False) -> AlarmRecord | None:
+        """Raise ``code`` unless an unacknowledged one is open; returns the new alarm.
+
+        ``severity`` overrides the code's (a trip of a warning-class device is a stop);
+        ``repeat``: a *trip* (the engine stopped because of it) is recorded every time,
+        even while one of the same code waits for acknowledgement -- the once-per-episode
+        rule is for conditions that persist cycle after cycle."""
         if code not in CODES:
             raise ValueError(f"code must be one of {sorted(CODES)}, got {code!r}")
-        if any(a.code == code and not a.acknowledged for a in self.alarms):
+        severity = severity or CODES[code]
+        if severity not in ("stop", "warning"):
+            raise ValueError(f"severity must be 'stop' or 'warning', got {severity!r}")
+        if not repeat and any(a.code == code and not a.acknowledged for a in self.alarms):
             return None
         stored = self.store.add_alarm(self._run_id(), time_s, code, message)
-        alarm = AlarmRecord(stored.id, code, message, time_s, CODES[code])
+        alarm = AlarmRecord(stored.id, code, message, time_s, severity)
         self.alarms.append(alarm)
         del self.alarms[:-200]  # keep the recent ones in memory; all are in the store
         self._publish("alarm", alarm.as_dict())

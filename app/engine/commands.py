@@ -30,10 +30,12 @@ PARAM_SECTIONS = ("machine", "controller", "alarms")
 
 def _num(args: dict, name: str, lo: float = -math.inf, hi: float = math.inf) -> float:
     value = args.get(name)
+    allowed = f"a finite number within [{lo:g}, {hi:g}]" if math.isfinite(hi) \
+        else f"a finite number >= {lo:g}"
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise CommandError(f"{name} must be a number, got {value!r}")
+        raise CommandError(f"{name} must be {allowed}, got {value!r}")
     if not lo <= value <= hi:
-        raise CommandError(f"{name} must be within [{lo:g}, {hi:g}], got {value:g}")
+        raise CommandError(f"{name} must be {allowed}, got {value:g}")
     return float(value)
 
 
@@ -41,6 +43,30 @@ def _only(args: dict, allowed: set[str], cmd: str) -> None:
     extra = sorted(set(args) - allowed)
     if extra:
         raise CommandError(f"{cmd}: unknown argument(s) {extra}; allowed: {sorted(allowed)}")
+
+
+#: Longest engine-side run duration [s of bench time] (a week).
+MAX_RUN_DURATION_S = 7 * 24 * 3600.0
+
+
+def _run_limits(args: dict, caller: int | None) -> tuple[float | None, int | None] | None:
+    """Pop ``duration_s`` and ``stop_on_disconnect`` off a set_mode's arguments:
+    (duration, leasing client) or None when neither was given."""
+    if "duration_s" not in args and "stop_on_disconnect" not in args:
+        return None
+    if args.get("mode") == "stop":
+        raise CommandError("set_mode stop: duration_s and stop_on_disconnect limit a run")
+    duration = args.pop("duration_s", None)
+    if duration is not None:
+        if isinstance(duration, bool) or not isinstance(duration, int | float) or not (
+                math.isfinite(duration) and 0.0 < duration <= MAX_RUN_DURATION_S):
+            raise CommandError(f"duration_s must be a number in (0, {MAX_RUN_DURATION_S:g}] "
+                               f"s, got {duration!r}")
+        duration = float(duration)
+    lease = args.pop("stop_on_disconnect", False)
+    if not isinstance(lease, bool):
+        raise CommandError(f"stop_on_disconnect must be true or false, got {lease!r}")
+    return duration, (caller if lease else None)
 
 
 class EngineHandler:
@@ -54,8 +80,16 @@ class EngineHandler:
     def __init__(self, service: EngineService) -> None:
         self.service = service
         self.engine: Engine | None = None
+        self._caller: int | None = None
+
+    def on_client_closed(self, client_id: int) -> None:
+        """A client disconnected: a run it leased (``stop_on_disconnect``) stops."""
+        engine = self.engine
+        if engine is not None and engine.lease_client == client_id:
+            engine.submit(lambda: engine.client_gone(client_id))
 
     def __call__(self, client_id: int, cmd: str, args: dict[str, Any]) -> dict[str, Any]:
+        self._caller = client_id  # commands run one at a time on the IPC command thread
         method = getattr(self, f"cmd_{cmd}", None)
         if method is None:
             known = sorted(n[4:] for n in dir(self) if n.startswith("cmd_"))
@@ -80,7 +114,8 @@ class EngineHandler:
                 "alarms": e.alarms.snapshot(), "time_scale": s.time_scale or 1.0,
                 "config_source": cfg.source, "config_hash": cfg.hash,
                 "calibration_version": e.runbook.calibration_version,
-                "devices": e.device_states(), "t_s": e.now_s}
+                "devices": e.device_states(), "t_s": e.now_s,
+                "scheduling": e.scheduling}
 
     def cmd_get_params(self, args: dict) -> dict:
         _only(args, set(), "get_params")
@@ -106,6 +141,7 @@ class EngineHandler:
         if not isinstance(rig, GranularRig):
             raise CommandError("check_target: the liquid rig checks flow targets in set_mode")
         value = _num(args, "value", 0.0)
+        flow = None  # a voltage target has no flow to report, reachable or not
         try:
             if kind in ("preset", "rate_kg_h"):
                 flow = rig.flow_for_rate_kg_h(value)
@@ -114,7 +150,8 @@ class EngineHandler:
             elif kind == "voltage_v":
                 vmax = rig.calibration.max_voltage_v
                 if value > vmax:
-                    raise CommandRefused(f"voltage_v must be within [0, {vmax:g}] V")
+                    raise CommandRefused(f"voltage_v must be within [0, {vmax:g}] V "
+                                         f"(calibration.max_voltage_v), got {value:g} V")
                 speed = rig.calibration.speed_for_voltage_rpm(value)
                 return {"reachable": True, "reason": None, "target_speed_rpm": speed,
                         "target_voltage_v": value, "target_flow_g_min": None}
@@ -138,6 +175,16 @@ class EngineHandler:
 
     # control commands ------------------------------------------------------------
     def cmd_set_mode(self, args: dict) -> dict:
+        args = dict(args)
+        limits = _run_limits(args, self._caller)
+        result = self._set_mode(args)
+        if result.get("run_id") is not None and limits is not None:
+            duration, lease = limits
+            self._on_loop(lambda: self.engine.limit_run(duration_s=duration,
+                                                        lease_client=lease))
+        return result
+
+    def _set_mode(self, args: dict) -> dict:
         mode = args.get("mode")
         rig = self.engine.rig
         if mode == "stop":
@@ -350,7 +397,11 @@ class EngineHandler:
                                "calibrate-discharge, flowmeter-accuracy, constant-speed)")
         if options is not None and not isinstance(options, dict):
             raise CommandError("options must be a table of procedure options")
-        run_id = self._on_loop(lambda: self.engine.start_procedure(name, options, resume))
+        try:
+            run_id = self._on_loop(lambda: self.engine.start_procedure(name, options, resume))
+        except NotFound:
+            raise CommandError(f"resume_run_id: unknown run id {resume!r} (not in this "
+                               "bench's store)") from None
         return {"run_id": run_id}
 
     def _procedure(self, args: dict) -> Any:

@@ -13,8 +13,9 @@ starts a new run (its own CSV and store record); returning to ``stop`` ends it.
 Safety (each decision is recorded):
 
 * comms watchdog: after ``alarms.comms_fail_cycles`` consecutive cycles with a device
-  error (a failed read ends the cycle: no write that would only add another timeout;
-  the PLC ladder's own heartbeat watchdog zeroes the DA after 500 ms) the engine
+  error (the heartbeat is the first exchange of each cycle; a failed exchange ends the
+  cycle: more would only add their timeouts; the PLC ladder's own heartbeat watchdog
+  zeroes the DA after ``devices.plc.watchdog_ms``, 250 ms by default) the engine
   raises COMMS_LOST, goes to ``stop`` and commands the safe state on
   every cycle until a write succeeds; it keeps cycling (the drivers reconnect) and
   refuses to drive again until the operator acknowledges;
@@ -37,9 +38,10 @@ from typing import Any
 from app.config import Config
 from app.engine.alarms import AlarmManager
 from app.engine.clock import Clock, SteppedClock
+from app.engine.realtime import GcPacer, acquire_realtime
 from app.engine.records import RunBook
 from app.engine.rig_liquid import LiquidRig
-from app.engine.rigs import CommandRefused, GranularRig, GranularTarget
+from app.engine.rigs import CommandRefused, GranularRig, GranularTarget, ReadingRejected
 from app.engine.safety import check_granular_safety
 from app.engine.scheduler import Scheduler
 from devices.errors import DeviceError
@@ -79,6 +81,9 @@ class Engine:
         self._drive_since_s = 0.0
         self._target_since_s = 0.0
         self._off_rate_since: float | None = None
+        self._rejected_cycles = 0
+        self._off_since: float | None = None  # Hall health: motor off since
+        self._off_pulses0 = 0
         self._disagree_since: float | None = None
         self._motor_on_since: float | None = None
         self._last_target_flow = 0.0
@@ -86,6 +91,10 @@ class Engine:
         self.now_s = clock.now_s()
         self._in_cycle = False
         self._ending: str | None = None
+        self._ended_by: str | None = None  # why the run ended, for its summary
+        self.deadline_s: float | None = None  # engine time the run ends by itself
+        self.lease_client: int | None = None  # the run stops when this client is gone
+        self.scheduling = "normal (embedded engine)"  # what run() was granted
         from app.engine.procedure_ctx import EngineProcedureContext
 
         self.procedure_context = EngineProcedureContext(self)
@@ -129,6 +138,7 @@ class Engine:
             return None
         if self.mode == "stop":
             self._end_run()  # a run stopped earlier in this cycle is closed first
+            self.deadline_s = self.lease_client = None
             self.rig.reset()
             self.runbook.start_run(kind or mode, self.now_s, meta or {},
                                    resume_run_id=resume_run_id)
@@ -140,8 +150,33 @@ class Engine:
         self.publish("event", "mode_changed", {"mode": mode, "run_id": self.runbook.run_id})
         return self.runbook.run_id
 
+    def limit_run(self, *, duration_s: float | None = None,
+                  lease_client: int | None = None) -> None:
+        """The current run ends in the engine after ``duration_s`` [s of bench time], and
+        (``lease_client``) when that IPC client disconnects -- whatever happens to the
+        client that started it. Replaces earlier limits of the run."""
+        if self.mode == "stop":
+            raise CommandRefused("mode: no run to limit")
+        self.deadline_s = None if duration_s is None else self.now_s + duration_s
+        self.lease_client = lease_client
+
+    def client_gone(self, client_id: int) -> None:
+        """An IPC client disconnected (loop thread): end the run it leased."""
+        if self.lease_client is not None and self.lease_client == client_id \
+                and self.mode != "stop":
+            log.warning("client %d holding the run's lease is gone: stopping", client_id)
+            self._ended_by = f"client {client_id} disconnected (--stop-on-disconnect)"
+            self._to_stop("aborted")
+
+    def _check_deadline(self) -> None:
+        if self.deadline_s is not None and self.mode != "stop" \
+                and self.now_s >= self.deadline_s - 1e-9:
+            self._ended_by = "duration reached"
+            self._to_stop("completed")
+
     def _to_stop(self, status: str) -> None:
         was = self.mode
+        self.deadline_s = self.lease_client = None
         self.mode, self.driving = "stop", False
         if self.procedure is not None:
             proc, self.procedure = self.procedure, None
@@ -164,7 +199,9 @@ class Engine:
         """Close the run after the cycle that stopped it was recorded into it."""
         if self._ending is not None:
             summary = self.runbook.end_run(self._ending, self.now_s)
-            self._ending = None
+            if self._ended_by:
+                summary["ended_by"] = self._ended_by
+            self._ending = self._ended_by = None
             self.publish("event", "run_ended", summary)
 
     # procedures -------------------------------------------------------------------
@@ -205,6 +242,7 @@ class Engine:
         self.cycle_index = timing.index
         self.now_s = timing.start_s
         self._run_commands()  # a stop commanded here ends its run at once
+        self._check_deadline()
         self._in_cycle = True
         try:
             self._cycle(timing)
@@ -223,14 +261,24 @@ class Engine:
 
     def _cycle(self, timing: Any) -> None:
         ok = True
+        rejected: str | None = None
         try:
-            self.rig.read()
+            # Heartbeat first: the PLC's watchdog must see a live loop even in a cycle
+            # whose read fails. If even that fails the link is down: the cycle is lost
+            # (more exchanges would only add their timeouts).
+            self.rig.keepalive()
+            self.rig.read(self.now_s)
         except DeviceError as exc:
             ok, self.last_error = False, str(exc)
+        except ReadingRejected as exc:
+            rejected = str(exc)
         output = 0.0
-        if ok and self.procedure is not None:
+        if rejected is not None:
+            # Nothing of this read is used: hold the output (and the heartbeat) as it is.
+            output = self.rig.held_output()
+        elif ok and self.procedure is not None:
             self._step_procedure()
-        if ok and self.driving:
+        if ok and self.driving and rejected is None:
             try:
                 output = self.rig.compute(timing.dt_s)
             except CommandRefused as exc:
@@ -242,9 +290,10 @@ class Engine:
             except DeviceError as exc:
                 ok, self.last_error = False, str(exc)
         self._watchdog(ok)
-        if ok:
+        self._sensor_sanity(rejected)
+        if ok and rejected is None:
             self._safety_checks()
-        self.runbook.record(self._row(timing, ok))
+        self.runbook.record(self._row(timing, ok, rejected))
         self._publish_telemetry(timing)
 
     def _step_procedure(self) -> None:
@@ -275,7 +324,7 @@ class Engine:
                 self._to_stop("failed")  # stop first: whoever sees the alarm sees it stopped
                 self.alarms.raise_alarm(
                     "COMMS_LOST", f"no device answer for {self.fail_cycles} cycles: "
-                    f"{self.last_error}", self.now_s)
+                    f"{self.last_error}", self.now_s, repeat=True)
             else:
                 try:  # as soon as the link allows: safe state again
                     self.rig.safe()
@@ -285,12 +334,34 @@ class Engine:
     def _safety_checks(self) -> None:
         check_granular_safety(self)
 
+    def _sensor_sanity(self, rejected: str | None) -> None:
+        """A rejected read is a SENSOR_FAULT (one alarm per episode, every cycle
+        flagged in its row); so is a counter re-base. Many in a row stop the run: the
+        loop is blind."""
+        rebased = getattr(self.rig, "rebased", False)
+        if rejected is None:
+            self._rejected_cycles = 0
+            if rebased:
+                self.alarms.raise_alarm("SENSOR_FAULT", "PLC counters re-based after "
+                                        "implausible reads (a reset counter)", self.now_s)
+            return
+        message = rejected
+        self.alarms.raise_alarm("SENSOR_FAULT", message, self.now_s)
+        self._rejected_cycles += 1
+        if self._rejected_cycles >= self.cfg.alarms.comms_fail_cycles and self.driving:
+            self._to_stop("failed")
+            self.alarms.raise_alarm(
+                "SENSOR_FAULT", f"{self._rejected_cycles} implausible reads in a row, "
+                f"run stopped; the last: {message}", self.now_s, severity="stop",
+                repeat=True)
+
     # records and telemetry ----------------------------------------------------------
-    def _row(self, timing: Any, ok: bool) -> dict[str, Any]:
+    def _row(self, timing: Any, ok: bool, rejected: str | None = None) -> dict[str, Any]:
         row = {"t_s": timing.start_s, "cycle": timing.index, "mode": self.mode,
                "lateness_ms": timing.lateness_s * 1e3, "overrun": timing.overrun,
                "comms_ok": ok, "faults": ";".join(sorted({x.code for x in
-                                                           self.alarms.unacknowledged}))}
+                                                           self.alarms.unacknowledged})),
+               "rejected": rejected or ""}
         t = self.rig.telemetry()
         for col in self.runbook.columns:
             if col.name in t:
@@ -339,13 +410,26 @@ class Engine:
         return out
 
     # main loop ----------------------------------------------------------------------
-    def run(self) -> None:
-        """Cycle until :meth:`request_stop`; always ends in the safe state."""
+    def run(self, *, own_process: bool = False) -> None:
+        """Cycle until :meth:`request_stop`; always ends in the safe state.
+
+        ``own_process``: this is the engine's own process (``fertibench engine``): ask
+        for real-time scheduling of this thread (not on the stepped clock) and keep the
+        garbage collector out of the cycles (app.engine.realtime)."""
         errors = 0
+        gc_pacer = GcPacer()
+        if own_process:
+            if not isinstance(self.clock, SteppedClock):
+                self.scheduling = acquire_realtime(self.cfg.controller.realtime_priority)
+            else:
+                self.scheduling = "normal (stepped clock: never real-time)"
+            log.info("engine loop scheduling: %s", self.scheduling)
+            gc_pacer.start()
         try:
             while not self._stop_requested:
                 try:
                     self.cycle()
+                    gc_pacer.after_cycle()
                     errors = 0
                 except Exception as exc:  # noqa: BLE001 - a bug must not leave the motor on
                     errors += 1
@@ -355,6 +439,7 @@ class Engine:
                     if errors >= 10:  # the same bug every cycle: give up, outputs safe
                         raise
         finally:
+            gc_pacer.stop()
             self.close()
 
     def close(self) -> None:

@@ -33,6 +33,8 @@ COMMON = [
     Column("overrun", "-", "cycle started more than one period late", "bool"),
     Column("comms_ok", "-", "every device answered this cycle", "bool"),
     Column("faults", "-", "codes of unacknowledged alarms, ';'-separated", "str"),
+    Column("rejected", "-", "why this cycle's read was not used (implausible register; "
+           "empty: it was used)", "str"),
     Column("procedure_record", "-", "procedure points/results emitted this cycle (JSON array)",
            "str"),
 ]

@@ -101,8 +101,17 @@ class LiquidRig:
             raise CommandRefused(f"unknown target kind {kind!r}")
         self.target_kind, self.target_value = kind, value
 
-    def read(self) -> None:
+    def read(self, now_s: float = 0.0) -> None:
+        """Read the flowmeter (``now_s``: engine time, unused here)."""
         self.state.flow_m3_h = self.flowmeter.read_flow_m3_h()
+
+    def keepalive(self) -> None:
+        """First exchange of every cycle (the flowmeter read and the VFD writes follow;
+        the VFD's own comms-loss stop watches them)."""
+
+    def held_output(self) -> float:
+        """The frequency the VFD was last commanded [Hz]."""
+        return self.state.frequency_hz
 
     def compute(self, dt_s: float) -> float:
         """Pump command as a frequency [Hz]."""

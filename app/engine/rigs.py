@@ -27,6 +27,7 @@ from control.calibration import Calibration, OutOfRange
 from control.granular import EdgeTriggeredUpdate, GranularController
 from control.hall_control import HallController, HallReading
 from control.pid import PIDGains
+from control.sanity import RawRead, ReadingSanity, SanityLimits
 from control.schedule import GainSchedule
 from control.sensors import GroundSpeedEstimator, ShaftSpeedEstimator
 from devices.factory import DeviceSet
@@ -40,6 +41,11 @@ DELAY_SCALING_RPM = 25.0
 
 class CommandRefused(ValueError):
     """A command the engine will not carry out; the message says why."""
+
+
+class ReadingRejected(Exception):
+    """This cycle's register values are not measurements (control.sanity): nothing of
+    the read was used; the message says which register and which limit."""
 
 
 @dataclass
@@ -107,6 +113,11 @@ class GranularRig:
         self._reading: HallReading | None = None
         self._applied_v = 0.0
         self._observed = False  # the predictive controller saw this cycle's reading
+        self.sanity = ReadingSanity(SanityLimits(
+            roller_diameter_m=cfg.machine.roller_diameter_m,
+            max_da_v=calibration.max_voltage_v + 0.5))
+        self.rebased = False  # the last read re-based the counters (control.sanity)
+        self._rejected = False  # this cycle's read was rejected (not observed)
 
     # configuration ------------------------------------------------------------------
     @property
@@ -205,8 +216,22 @@ class GranularRig:
         self.target = target
 
     # cycle ---------------------------------------------------------------------------
-    def read(self) -> None:
+    def read(self, now_s: float = 0.0) -> None:
+        """Read the PLC; raises ReadingRejected (nothing used) when a register is not
+        plausible against the last accepted read (control.sanity), at engine time
+        ``now_s``."""
         r = self.plc.read_inputs()
+        verdict = self.sanity.check(RawRead(
+            r.plc_clock_ms, r.shaft_pulses, r.shaft_period_raw, r.shaft_edge_raw,
+            r.wheel_pulses_1, r.wheel_pulses_2, r.da_applied_v), now_s)
+        if not verdict.ok:
+            # The controller does not see this read; the engine writes the output it
+            # already has (heartbeat and DA held).
+            self._rejected = True
+            raise ReadingRejected(f"{self.plc.name}: {verdict.reason}")
+        self.rebased = verdict.rebased
+        if verdict.rebased:
+            self._rebase(r)
         self._take_reading(r)
         s = self.state
         s.shaft_speed_rpm = self.shaft.update(r.shaft_pulses, r.shaft_period_s, r.plc_clock_ms)
@@ -222,6 +247,23 @@ class GranularRig:
         if self.cfg.controller.side == "plc" and self._plc_mode == ControlMode.PLC_PID:
             s.voltage_v = r.da_applied_v
         self._read_truth()
+
+    def keepalive(self) -> None:
+        """First exchange of every cycle: the heartbeat, so the PLC's watchdog sees the
+        loop alive even when the rest of the cycle's exchanges fail."""
+        self.plc.heartbeat()
+
+    def held_output(self) -> float:
+        """The voltage the DA was last commanded [V] (held through a rejected read)."""
+        return self.state.voltage_v
+
+    def _rebase(self, r: PlcInputs) -> None:
+        """Counters were reset under us: start the estimators and the observer's counter
+        and clock from this read (the pulses across the reset are unknown)."""
+        self.shaft.rebase()
+        self.ground.rebase()
+        if isinstance(self.controller, HallController):
+            self.controller.rebase(r.plc_clock_ms, r.shaft_pulses)
 
     def _take_reading(self, r: PlcInputs) -> None:
         self._reading = HallReading(r.plc_clock_ms, r.shaft_pulses, r.shaft_period_raw,
@@ -325,16 +367,18 @@ class GranularRig:
             # The cycle's output is out: a stop commanded before the next read holds 0 V
             # from *then*, which the next observation records (no override of this one).
             self._observed = False
+            self._rejected = False
 
     def _write(self, voltage_v: float, driving: bool) -> None:
         s = self.state
-        if self.predictive and not self._observed:
+        if self.predictive and not self._observed and not self._rejected:
             # Not driving (or PLC-side): the observer still follows what the DA holds.
             plc_side = driving and self.cfg.controller.side == "plc"
             self._observe(hk.MODE_OPEN if plc_side else hk.MODE_OFF,
                           self._applied_v if plc_side else 0.0)
         if driving and self.cfg.controller.side == "plc" and self.target.kind != "voltage_v":
             if self._plc_mode != ControlMode.PLC_PID:
+                self.plc.write_watchdog_ms(self.cfg.devices.plc.watchdog_ms)
                 g = self.controller.pid.gains
                 self.plc.write_pid(s.target_speed_rpm, to_fx3u_pid(
                     g.kp, g.ki_per_s, g.kd_s,
@@ -349,6 +393,9 @@ class GranularRig:
         if self._plc_mode != wanted:
             if not driving:
                 self.plc.write_cycle(0.0)
+            # The ladder's watchdog time, whenever the PLC is taken to a mode (a restarted
+            # PLC holds 0 there and runs its 250 ms default until then).
+            self.plc.write_watchdog_ms(self.cfg.devices.plc.watchdog_ms)
             self.plc.set_mode(wanted)
             self._plc_mode = wanted
         self.plc.write_cycle(voltage_v if driving else 0.0)

@@ -5,6 +5,10 @@
   the motor may rightly not turn, and the n(Vc) stop search probes exactly there) but no
   shaft edge for ``max(stall_timeout_s, 3 expected edge periods + 1 s)`` since the
   motor's (re)start or its last edge -> STALL, stop;
+* Hall health: shaft pulses keep arriving more than :data:`SPIN_DOWN_S` after the
+  motor's voltage went to 0 -> SENSOR_FAULT (a loose magnet, a noisy sensor line, or a
+  shaft turned by hand); implausible periods and counter jumps are rejected before
+  they get here (control.sanity), no pulses above the stall voltage is STALL;
 * warnings: the wheel sensors disagree by more than ``wheel_disagree_pct`` for 2 s; an
   auto target held at a calibration limit; the flow off its target by more than
   ``off_rate_pct`` for ``off_rate_time_s`` (not in procedures, which judge steadiness
@@ -21,6 +25,33 @@ if TYPE_CHECKING:
     from app.engine.core import Engine
 
 
+#: Time a coasting shaft may still give edges after the motor's voltage went to 0 [s]
+#: (the drive's lag is ~1 s: 58 -> 0.4 r/min, below one edge per 30 s, in 5 lags).
+SPIN_DOWN_S = 5.0
+#: Edges after the spin-down that make a SENSOR_FAULT (one may be a shaft settling).
+OFF_PULSES = 2
+
+
+def _hall_while_off(engine: Engine) -> None:
+    s, now = engine.rig.state, engine.now_s
+    if engine.driving and s.voltage_v > 0.0:
+        engine._off_since = None
+        return
+    if engine._off_since is None:
+        engine._off_since, engine._off_pulses0 = now, s.shaft_pulses
+        return
+    if now - engine._off_since < SPIN_DOWN_S:
+        engine._off_pulses0 = s.shaft_pulses
+        return
+    extra = s.shaft_pulses - engine._off_pulses0
+    if extra >= OFF_PULSES:
+        engine.alarms.raise_alarm(
+            "SENSOR_FAULT", f"{extra} shaft pulses with the motor off for "
+            f"{now - engine._off_since:.0f} s (Hall sensor or magnet fault, or the shaft "
+            "turned by hand)", now)
+        engine._off_pulses0 = s.shaft_pulses
+
+
 def check_granular_safety(engine: Engine) -> None:
     """Run the checks for this cycle; raises alarms and stops the engine as needed."""
     if not isinstance(engine.rig, GranularRig):
@@ -29,10 +60,13 @@ def check_granular_safety(engine: Engine) -> None:
     if s.plc_watchdog and engine.driving:
         # Stop first, then tell: a client that sees the alarm sees the engine stopped.
         engine._to_stop("failed")
+        # A trip is a stop-class alarm whatever DEVICE_ERROR usually is: the next start
+        # waits for its acknowledgement, and each trip is its own row.
         engine.alarms.raise_alarm(
-            "DEVICE_ERROR", "PLC heartbeat watchdog tripped: the PLC forced 0 V", now
-        )
+            "DEVICE_ERROR", "PLC heartbeat watchdog tripped: the PLC forced 0 V", now,
+            severity="stop", repeat=True)
         return
+    _hall_while_off(engine)
     stop_v = engine.rig.calibration.stop_voltage_v
     # Near the stop threshold the motor may rightly not turn (the n(Vc) stop search
     # probes exactly there): stall is judged only clearly above it.
@@ -54,6 +88,7 @@ def check_granular_safety(engine: Engine) -> None:
                 f"shaft pulse for {no_edge:.1f} s (stall or empty "
                 "hopper)",
                 now,
+                repeat=True,
             )
             return
     g = s

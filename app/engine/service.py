@@ -22,7 +22,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from app.config import Config, controller_kind
+from app.config import Config, controller_kind, read_input_file
 from app.engine.bench import open_devices
 from app.engine.clock import SteppedClock, make_clock
 from app.engine.commands import EngineHandler
@@ -99,9 +99,7 @@ def load_schedule(path: str) -> GainSchedule:
     if not path:
         raise ValueError("controller.schedule_file: no schedule file given")
     try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ValueError(f"controller.schedule_file: cannot read {path}: {exc.strerror}") from None
+        data = tomllib.loads(read_input_file(path, "controller.schedule_file"))
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"controller.schedule_file: {path} is not valid TOML: {exc}") from None
     try:
@@ -232,7 +230,7 @@ class EngineService:
         stop = lambda *_: engine.request_stop()  # noqa: E731
         old = {s: signal.signal(s, stop) for s in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)}
         try:
-            engine.run()  # ends in the safe state, records closed
+            engine.run(own_process=True)  # ends in the safe state, records closed
         finally:
             for s, h in old.items():
                 signal.signal(s, h)

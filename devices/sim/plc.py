@@ -27,13 +27,16 @@ from devices.fx3u import (
     PID_BLOCK_WORDS,
     STATUS_CLAMP_ACTIVE,
     STATUS_WATCHDOG_TRIPPED,
+    WATCHDOG_DEFAULT_MS,
     ControlMode,
     DaScaling,
     Fx3uPidParams,
     Fx3uRegisterMap,
     from_fx3u_pid,
 )
-from devices.modbus import ModbusFaults, ModbusSimServer, SimDeviceSpec, encode_uint32
+from devices.modbus import encode_uint32
+from devices.sim.faults import ModbusFaults
+from devices.sim.modbus_server import ModbusSimServer, SimDeviceSpec
 from devices.sim.physics import GranularBench
 
 #: A shaft edge older than this [s] means the shaft stands still (PV = 0), rung 4.
@@ -45,7 +48,8 @@ class SimulatedPlc:
 
     def __init__(self, bench: GranularBench, *, register_map: Fx3uRegisterMap | None = None,
                  scaling: DaScaling | None = None, port: int = 0, device_id: int = 1,
-                 faults: ModbusFaults | None = None, watchdog_ms: float = 500.0,
+                 faults: ModbusFaults | None = None,
+                 watchdog_ms: float = WATCHDOG_DEFAULT_MS,
                  pv_counts_per_rpm: float = 10.0) -> None:
         self.bench = bench
         self.map = register_map or Fx3uRegisterMap()
@@ -93,10 +97,13 @@ class SimulatedPlc:
         between two requests, so one read per call is exact for the engine's traffic.
         """
         m = self.map
-        base = min(m.heartbeat, m.da_command, m.control_mode, m.pid_setpoint)
-        top = max(m.heartbeat, m.da_command, m.control_mode, m.pid_setpoint)
+        base = min(m.heartbeat, m.da_command, m.control_mode, m.pid_setpoint, m.watchdog_ms)
+        top = max(m.heartbeat, m.da_command, m.control_mode, m.pid_setpoint, m.watchdog_ms)
         words = self.server.get_registers(base, top - base + 1, self.device_id)
         heartbeat = self._word(words, base, "heartbeat")
+        # D104 as the ladder reads it: 10 ms timer units, unset or < 50 ms -> the default.
+        preset = self._word(words, base, "watchdog_ms") // 10
+        watchdog_s = preset / 100.0 if preset > 4 else self.watchdog_s
         mode = self._word(words, base, "control_mode")
         live = heartbeat != self._last_heartbeat
         if live:
@@ -106,7 +113,7 @@ class SimulatedPlc:
         for step in steps:
             now = self.bench.time_s
             # Rung 1: heartbeat watchdog (simulated time, like the PLC's own timer).
-            if now - self._heartbeat_seen_s > self.watchdog_s:
+            if now - self._heartbeat_seen_s > watchdog_s:
                 self.tripped = True
             if live and mode == ControlMode.STOP:
                 self.tripped = False

@@ -20,7 +20,8 @@ from devices.fx3u import (
     from_fx3u_pid,
     to_fx3u_pid,
 )
-from devices.modbus import ModbusLink, ModbusSettings, ModbusSimServer, SimDeviceSpec
+from devices.modbus import ModbusLink, ModbusSettings
+from devices.sim.modbus_server import ModbusSimServer, SimDeviceSpec
 from tests.devices.device_fixtures import *  # noqa: F403 (fixtures, leak check)
 
 

@@ -55,7 +55,7 @@ def test_watchdog_trips_without_heartbeat_and_rearms_only_in_stop(granular):
     sim, clock, dev = granular
     dev.plc.set_mode(ControlMode.PC_VOLTAGE)
     run(sim, clock, dev.plc, 1.0, voltage=4.0)
-    clock.t += 0.6  # no heartbeat for 600 ms > 500 ms
+    clock.t += 0.3  # no heartbeat for 300 ms > the ladder's default 250 ms
     sim.advance_to(clock.t)
     r = dev.plc.read_inputs()
     assert r.watchdog_tripped and r.da_applied_v == 0.0
@@ -64,6 +64,29 @@ def test_watchdog_trips_without_heartbeat_and_rearms_only_in_stop(granular):
     dev.plc.set_mode(ControlMode.STOP)
     run(sim, clock, dev.plc, 0.2)
     assert not dev.plc.read_inputs().watchdog_tripped
+
+
+@pytest.mark.parametrize(("watchdog_ms", "silent_s", "trips"), [
+    (150, 0.1, True), (150, 0.0, False), (1000, 0.6, False), (1000, 1.0, True)])
+def test_the_watchdog_time_is_the_one_the_pc_wrote(granular, watchdog_ms, silent_s, trips):
+    """D104 sets the ladder's watchdog (10 ms timer); the driver reads it back. The last
+    heartbeat of run() is 0.1 s old when it returns, plus ``silent_s``."""
+    sim, clock, dev = granular
+    dev.plc.write_watchdog_ms(watchdog_ms)
+    assert dev.plc.read_watchdog_ms() == watchdog_ms
+    dev.plc.set_mode(ControlMode.PC_VOLTAGE)
+    run(sim, clock, dev.plc, 0.5, voltage=3.0)
+    clock.t += silent_s
+    sim.advance_to(clock.t)
+    assert dev.plc.read_inputs().watchdog_tripped is trips
+
+
+def test_watchdog_time_is_validated(granular):
+    _, _, dev = granular
+    for bad in (0, 49, 2001, 250.0, True):
+        with pytest.raises(ValueError, match=r"watchdog_ms must be an integer in \[50, 2000\]"):
+            dev.plc.write_watchdog_ms(bad)
+    assert dev.plc.read_watchdog_ms() == 250  # D104 unset: the ladder's default
 
 
 def test_plc_side_pid_reaches_setpoint(granular):

@@ -7,6 +7,8 @@ cycles); one short test runs in real time. Faults come from the simulator's inje
 from __future__ import annotations
 
 import csv
+import re
+import socket
 import time
 
 import pytest
@@ -272,5 +274,130 @@ def test_liquid_bp_pid_runs_and_refuses_granular_controllers(env):
             assert 0.0 <= data["frequency_hz"] <= 400.0 and data["flow_m3_h"] >= 0.0
             with pytest.raises(EngineError, match="granular rig only"):
                 c.call("set_params", controller={"kind": "predictive"})
+    finally:
+        svc.stop()
+
+
+def test_corrupted_replies_never_reach_the_estimators_and_are_flagged(env):
+    """5 % of the PLC's TCP replies with one flipped bit (no CRC on TCP): no ground or
+    shaft speed beyond the bench's physics, the shaft counter never jumps, every rejected
+    read is a flagged row, SENSOR_FAULT is raised; the run goes on."""
+    svc = start(env)
+    try:
+        with IpcClient(svc.socket_path) as c:
+            c.call("take_control")
+            c.subscribe()
+            t0 = c.call("status")["t_s"]
+            run_id = c.call("set_mode", mode="manual", rate_kg_h=100.0)["run_id"]
+            c.call("sim_faults", corrupt_probability=0.05)
+            wait_t(c, t0 + 40.0, timeout_s=120.0)
+            c.call("sim_faults", clear=True)
+            status = c.call("status")
+            alarms = status["alarms"]
+            c.call("set_mode", mode="stop")
+    finally:
+        svc.stop()
+    _, _, rows = read_cycle_log(env / "data" / "runs" / f"{run_id}.csv")
+    flagged = [r for r in rows if r["rejected"]]
+    assert flagged, "some corrupted reads decoded as numbers and were rejected"
+    assert all("SENSOR_FAULT" in (r["faults"] or "") for r in flagged)
+    assert any(a["code"] == "SENSOR_FAULT" for a in alarms)
+    assert max(max(r["speed_1_kmh"] or 0, r["speed_2_kmh"] or 0) for r in rows) < 40.0
+    assert max(r["shaft_speed_rpm"] or 0 for r in rows) < 150.0
+    pulses = [r["shaft_pulses"] for r in rows if r["shaft_pulses"] is not None]
+    assert all(0 <= b - a <= 8 for a, b in zip(pulses, pulses[1:], strict=False))
+    assert status["mode"] == "manual", ("the run survived the faults", alarms)
+
+
+def test_every_plc_watchdog_trip_is_an_alarm_row_and_needs_acknowledgement(env):
+    """The PLC's own heartbeat watchdog forced 0 V: the run stops, DEVICE_ERROR is a
+    stop-class alarm (the next start is refused until it is acknowledged), and a second
+    trip is a second row."""
+    svc = start(env)
+    try:
+        driver = svc.engine.rig.plc
+        beat = driver._next_heartbeat
+        with IpcClient(svc.socket_path) as c:
+            c.call("take_control")
+            c.subscribe()
+            for _trip in range(2):
+                c.call("set_mode", mode="manual", rate_kg_h=100.0)
+                wait_t(c, c.call("status")["t_s"] + 2.0)
+                frozen = beat()
+                driver._next_heartbeat = lambda frozen=frozen: frozen  # the PC hangs
+                alarm = events(c, "alarm", 20)
+                driver._next_heartbeat = beat
+                assert alarm["code"] == "DEVICE_ERROR" and alarm["severity"] == "stop"
+                assert "watchdog" in alarm["message"]
+                wait_t(c, c.call("status")["t_s"] + 0.5)
+                assert c.call("status")["mode"] == "stop"
+                with pytest.raises(EngineError, match="acknowledged"):
+                    c.call("set_mode", mode="manual", rate_kg_h=100.0)
+                c.call("ack_alarm", all=True)
+        trips = [a for a in svc.store.alarms() if a.code == "DEVICE_ERROR"]
+    finally:
+        svc.stop()
+    assert len(trips) == 2
+
+
+def test_a_run_ends_in_the_engine_at_its_duration_without_its_client(env):
+    """The client that started a 3 s run dies at once: the engine still ends the run at
+    3 s of bench time, status completed, and says why."""
+    svc = start(env)
+    try:
+        c = IpcClient(svc.socket_path).__enter__()
+        c.call("take_control")
+        t0 = c.call("status")["t_s"]
+        run_id = c.call("set_mode", mode="manual", rate_kg_h=100.0, duration_s=3.0)["run_id"]
+        c._sock.shutdown(socket.SHUT_RDWR)  # the client dies without a word
+        with IpcClient(svc.socket_path) as w:
+            w.subscribe()
+            ended = events(w, "run_ended", 30)
+            status = w.call("status")
+            wait_t(w, status["t_s"] + 0.3)  # the PLC applies the 0 V on its next scan
+        assert ended["run_id"] == run_id and ended["status"] == "completed"
+        assert ended["ended_by"] == "duration reached"
+        assert status["mode"] == "stop" and status["t_s"] - t0 < 3.0 + 2.0
+        assert svc.devices.sim.plc.applied_raw == 0
+    finally:
+        svc.stop()
+
+
+def test_a_leased_run_stops_within_a_second_of_its_clients_death(env):
+    svc = start(env, time_scale=1.0)
+    try:
+        c = IpcClient(svc.socket_path).__enter__()
+        c.call("take_control")
+        c.call("set_mode", mode="manual", rate_kg_h=100.0, duration_s=600.0,
+               stop_on_disconnect=True)
+        with IpcClient(svc.socket_path) as w:
+            w.subscribe()
+            time.sleep(0.5)
+            t_kill = time.monotonic()
+            c._sock.shutdown(socket.SHUT_RDWR)  # as a killed process: FIN at once
+            ended = events(w, "run_ended", 5)
+            stopped_s = time.monotonic() - t_kill
+            wait_t(w, w.call("status")["t_s"] + 0.3)
+        assert ended["status"] == "aborted" and "disconnected" in ended["ended_by"]
+        assert stopped_s < 1.0
+        assert svc.devices.sim.plc.applied_raw == 0
+    finally:
+        svc.stop()
+
+
+@pytest.mark.parametrize(("extra", "words"), [
+    ({"duration_s": 1e308}, "duration_s must be a number in (0, 604800]"),
+    ({"duration_s": -1}, "duration_s"),
+    ({"duration_s": "abc"}, "duration_s"),
+    ({"stop_on_disconnect": "yes"}, "stop_on_disconnect must be true or false"),
+])
+def test_run_limits_are_validated_and_named(env, extra, words):
+    svc = start(env)
+    try:
+        with IpcClient(svc.socket_path) as c:
+            c.call("take_control")
+            with pytest.raises(EngineError, match=re.escape(words)):
+                c.call("set_mode", mode="manual", rate_kg_h=100.0, **extra)
+            assert c.call("status")["mode"] == "stop"
     finally:
         svc.stop()
