@@ -39,11 +39,11 @@ from devices.vfd import Vfd, VfdSettings
 class PlcSettings:
     """``[devices.plc]``: the FX3U link, register map and DA scaling."""
 
-    #: 50 ms per try, one retry: a cycle's three exchanges (heartbeat, read, write)
+    #: 40 ms per try, one retry: a cycle's three exchanges (heartbeat, read, write)
     #: fail within one 100 ms period when the link is gone (the heartbeat's failure ends
     #: the cycle) and a dropped reply costs one retry, not the cycle.
     link: ModbusSettings = field(default_factory=lambda: ModbusSettings(
-        name="plc", timeout_s=0.05, retries=1))
+        name="plc", timeout_s=0.04, retries=1))
     registers: Fx3uRegisterMap = field(default_factory=Fx3uRegisterMap)
     da: DaScaling = field(default_factory=DaScaling)
     device_id: int = 1

@@ -174,7 +174,9 @@ class Engine:
             self._ended_by = "duration reached"
             self._to_stop("completed")
 
-    def _to_stop(self, status: str) -> None:
+    def _to_stop(self, status: str, *, device_io: bool = True) -> None:
+        """Leave the driving modes; ``device_io=False``: the caller commands the safe
+        state itself right after (the link is down: tell the clients first)."""
         was = self.mode
         self.deadline_s = self.lease_client = None
         self.mode, self.driving = "stop", False
@@ -185,10 +187,11 @@ class Engine:
                 status = proc.run_status
             except Exception:  # noqa: BLE001 - stopping must go on
                 log.exception("procedure shutdown failed")
-        try:
-            self.rig.safe()
-        except DeviceError as exc:
-            self.last_error = str(exc)
+        if device_io:
+            try:
+                self.rig.safe()
+            except DeviceError as exc:
+                self.last_error = str(exc)
         if was != "stop":
             self._ending = status
             self.publish("event", "mode_changed", {"mode": "stop", "run_id": None})
@@ -293,6 +296,7 @@ class Engine:
         self._sensor_sanity(rejected)
         if ok and rejected is None:
             self._safety_checks()
+        self._record_skipped(timing)
         self.runbook.record(self._row(timing, ok, rejected))
         self._publish_telemetry(timing)
 
@@ -321,10 +325,17 @@ class Engine:
         if self.fail_cycles >= self.cfg.alarms.comms_fail_cycles:
             if self.comms_ok:
                 self.comms_ok = False
-                self._to_stop("failed")  # stop first: whoever sees the alarm sees it stopped
+                # Stopped first (whoever sees the alarm sees the engine stopped), told
+                # next, and only then the safe write, which over a dead link waits for
+                # its timeouts (the PLC's watchdog has zeroed the DA by then anyway).
+                self._to_stop("failed", device_io=False)
                 self.alarms.raise_alarm(
                     "COMMS_LOST", f"no device answer for {self.fail_cycles} cycles: "
                     f"{self.last_error}", self.now_s, repeat=True)
+                try:
+                    self.rig.safe()
+                except DeviceError:
+                    pass
             else:
                 try:  # as soon as the link allows: safe state again
                     self.rig.safe()
@@ -356,6 +367,19 @@ class Engine:
                 repeat=True)
 
     # records and telemetry ----------------------------------------------------------
+    def _record_skipped(self, timing: Any) -> None:
+        """Every period has a row: the grid slots an overrun skipped get one each, at
+        their scheduled time, flagged (no cycle ran in them). The late cycle itself
+        runs in the slot after them (its start is past their deadlines)."""
+        period = self.cfg.controller.sample_time_s
+        for i in range(getattr(timing, "skipped", 0)):
+            self.runbook.record({
+                "t_s": timing.deadline_s + i * period, "cycle": timing.index,
+                "mode": self.mode, "lateness_ms": None, "overrun": True, "comms_ok": False,
+                "faults": ";".join(sorted({x.code for x in self.alarms.unacknowledged})),
+                "rejected": "no cycle in this period: the previous one overran"},
+                measured=False)
+
     def _row(self, timing: Any, ok: bool, rejected: str | None = None) -> dict[str, Any]:
         row = {"t_s": timing.start_s, "cycle": timing.index, "mode": self.mode,
                "lateness_ms": timing.lateness_s * 1e3, "overrun": timing.overrun,

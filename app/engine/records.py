@@ -161,12 +161,16 @@ class RunBook:
         self._alarm_ids_before = max((a.id for a in self.store.alarms()), default=0)
         return self.run_id
 
-    def record(self, row: dict[str, Any]) -> None:
+    def record(self, row: dict[str, Any], *, measured: bool = True) -> None:
+        """Append a cycle's row to the session (and run) log; ``measured=False``: a
+        period that had no cycle (the loop overran), logged but not in the statistics."""
         self._session.append(row)
         self._session.flush_if_due()
         if self._run is not None:
             self._run.append(row)
             self._run.flush_if_due()
+            if not measured:
+                return
             s = self._stats
             s["t"].append(row["t_s"])
             s["flow"].append(row.get("flow_g_min", row.get("flow_m3_h")) or 0.0)

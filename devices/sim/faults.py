@@ -67,12 +67,15 @@ def check_faults(faults: Mapping[str, Any]) -> dict[str, Any]:
 class ModbusFaults:
     """Fault injection for :class:`ModbusSimServer`'s replies (thread-safe, live-tunable).
 
-    Per reply, in this order: during an outage nothing is sent; with
+    An outage (:meth:`start_outage`) is a pulled cable: requests are lost too (a write
+    sent during it never reaches the device -- the safe write included) and nothing is
+    answered. Per reply, in this order: during an outage nothing is sent; with
     ``drop_probability`` the reply is swallowed; with ``corrupt_probability`` one random
     bit of one random byte is flipped (RTU: bad CRC, the client drops it; TCP has no CRC,
     so it may decode as a wrong value or a malformed frame); every reply that is sent
     goes out ``delay_s`` late. Randomness only from ``rng`` (default seeded 0). Counters:
-    ``replies`` (every reply the server produced), ``dropped``, ``corrupted``, ``delayed``.
+    ``replies`` (every reply the server produced), ``dropped``, ``corrupted``, ``delayed``,
+    ``requests_lost`` (request bytes that never reached the device).
     """
 
     def __init__(self, rng: np.random.Generator | None = None, *, drop_probability: float = 0.0,
@@ -82,6 +85,7 @@ class ModbusFaults:
         self._drop = self._corrupt = self._delay = 0.0
         self._outage_until = 0.0
         self.replies = self.dropped = self.corrupted = self.delayed = 0
+        self.requests_lost = 0
         self.set(drop_probability=drop_probability, delay_s=delay_s,
                  corrupt_probability=corrupt_probability)
 
@@ -97,7 +101,7 @@ class ModbusFaults:
                 self._corrupt = fault_number("corrupt_probability", corrupt_probability)
 
     def start_outage(self, outage_s: float) -> None:
-        """No replies at all for ``outage_s`` seconds (0–3600) from now."""
+        """The link is cut both ways for ``outage_s`` seconds (0–3600) from now."""
         duration = fault_number("outage_s", outage_s)
         with self._lock:
             self._outage_until = time.monotonic() + duration
@@ -111,6 +115,14 @@ class ModbusFaults:
     @property
     def outage_active(self) -> bool:
         return time.monotonic() < self._outage_until
+
+    def request_lost(self, data: bytes) -> bool:
+        """True when incoming request bytes are lost (an outage cuts both directions)."""
+        with self._lock:
+            if time.monotonic() < self._outage_until:
+                self.requests_lost += len(data)
+                return True
+            return False
 
     def apply(self, frame: bytes) -> tuple[bytes | None, float]:
         """(frame to send or None to stay silent, delay in s) for one outgoing reply."""

@@ -120,6 +120,8 @@ class _SimHandler(ServerRequestHandler):
         self._tasks: set[asyncio.Task[None]] = set()
 
     def callback_data(self, data: bytes, addr: tuple | None = None) -> int:
+        if self._faults.request_lost(data):
+            return len(data)  # a cut cable: the device never sees these bytes
         self._cancel_partial()
         used = self._noise_before_silence(data) if self._rtu else 0
         while used < len(data):

@@ -141,6 +141,24 @@ def test_outage_times_out_then_recovers(server: ModbusSimServer, link: ModbusLin
     assert link.read_holding(0, 1) == [77]
 
 
+def test_an_outage_is_a_cut_cable_writes_never_arrive(server: ModbusSimServer,
+                                                     link: ModbusLink) -> None:
+    """Both directions: a write sent during the outage (a safe write, say) is not
+    executed; dropped replies (drop_probability) are the other fault, where it is."""
+    server.set_registers(0, [5])
+    server.faults.start_outage(0.3)
+    with pytest.raises(DeviceTimeout):
+        link.write_register(0, 99)
+    assert server.faults.requests_lost > 0
+    time.sleep(0.35)
+    assert link.read_holding(0, 1) == [5]
+    server.faults.set(drop_probability=1.0)
+    with pytest.raises(DeviceTimeout):
+        link.write_register(0, 42)
+    server.faults.clear()
+    assert link.read_holding(0, 1) == [42]  # the request arrived, only its reply was lost
+
+
 def test_drop_all_then_clear(server: ModbusSimServer, link: ModbusLink) -> None:
     server.faults.set(drop_probability=1.0)
     for _ in range(3):

@@ -401,3 +401,65 @@ def test_run_limits_are_validated_and_named(env, extra, words):
             assert c.call("status")["mode"] == "stop"
     finally:
         svc.stop()
+
+
+def test_a_cut_cable_leaves_the_motor_driven_for_at_most_300_ms(env):
+    """Real time: the link is cut both ways (the engine's safe write cannot arrive either);
+    the PLC's own watchdog (250 ms) zeroes the DA; the alarm reaches a client soon after;
+    the link comes back and the engine reconnects."""
+    svc = start(env, time_scale=1.0)
+    try:
+        plc = svc.devices.sim.plc
+        with IpcClient(svc.socket_path) as c:
+            c.call("take_control")
+            c.subscribe()
+            c.call("set_mode", mode="manual", rate_kg_h=100.0)
+            time.sleep(2.0)
+            assert plc.applied_raw > 0
+            t_cut = time.monotonic()
+            svc.devices.sim.modbus_faults.start_outage(1.5)
+            while plc.applied_raw != 0:
+                assert time.monotonic() - t_cut < 2.0, "DA still driven"
+                time.sleep(0.002)
+            safe_ms = (time.monotonic() - t_cut) * 1000
+            alarm = events(c, "alarm", 5)
+            alarm_ms = (time.monotonic() - t_cut) * 1000
+            time.sleep(1.6)
+            data = wait_t(c, c.call("status")["t_s"] + 0.5)
+    finally:
+        svc.stop()
+    print(f"safe output {safe_ms:.0f} ms, alarm {alarm_ms:.0f} ms")
+    assert safe_ms <= 300, safe_ms
+    assert alarm["code"] == "COMMS_LOST" and alarm_ms <= 1000, alarm_ms
+    assert data["comms_ok"]
+
+
+def test_every_period_has_a_row_even_when_a_cycle_overruns(env):
+    """One read stalls 350 ms (a slow device): the three periods without a cycle still get
+    their rows at their scheduled times, flagged; the run's statistics skip them."""
+    svc = start(env, time_scale=1.0)
+    try:
+        rig = svc.engine.rig
+        real_read, stalls = rig.read, []
+
+        def slow_read(now_s=0.0):
+            if not stalls and svc.engine.mode == "manual" and now_s > t_stall:
+                stalls.append(now_s)
+                time.sleep(0.35)
+            return real_read(now_s)
+
+        with IpcClient(svc.socket_path) as c:
+            c.call("take_control")
+            t_stall = c.call("status")["t_s"] + 1.0
+            rig.read = slow_read
+            run_id = c.call("set_mode", mode="manual", rate_kg_h=100.0)["run_id"]
+            time.sleep(2.5)
+            c.call("set_mode", mode="stop")
+    finally:
+        svc.stop()
+    _, _, rows = read_cycle_log(env / "data" / "runs" / f"{run_id}.csv")
+    t = [r["t_s"] for r in rows]
+    gaps = [b - a for a, b in zip(t, t[1:], strict=False)]
+    assert stalls and max(gaps) < 0.1 + 0.06, max(gaps)
+    filler = [r for r in rows if (r["rejected"] or "").startswith("no cycle")]
+    assert len(filler) >= 2 and all(r["overrun"] and not r["comms_ok"] for r in filler)
