@@ -162,8 +162,7 @@ class DeviceSet:
         if self.vfd is not None:
             results.append(_probe(self.vfd.name, "vfd" + sim,
                                   f"modbus-{self.vfd.link.settings.transport}",
-                                  lambda: {"output_frequency_hz":
-                                           self.vfd.read_output_frequency_hz()}))
+                                  lambda: _vfd_reading(self.vfd)))
         return results
 
 
@@ -172,6 +171,18 @@ def _plc_reading(plc: Fx3uPlc) -> dict[str, Any]:
     return {"shaft_pulses": r.shaft_pulses, "wheel_pulses_1": r.wheel_pulses_1,
             "wheel_pulses_2": r.wheel_pulses_2, "plc_clock_ms": r.plc_clock_ms,
             "watchdog_tripped": r.watchdog_tripped}
+
+
+def _vfd_reading(vfd: Vfd) -> dict[str, Any]:
+    """Output frequency and the drive's comms-loss stop; ``warning`` where it is off
+    (a pulled cable would leave the pump running)."""
+    stop = vfd.read_comms_loss_stop()
+    out: dict[str, Any] = {"output_frequency_hz": vfd.read_output_frequency_hz(),
+                           "comms_loss_stop": stop.describe()}
+    if not stop.stops:
+        out["warning"] = ("set the drive's comms-loss stop (fertibench sets it when a run "
+                          "starts; check its parameters are not locked)")
+    return out
 
 
 def _scale_reading(scale: Scale) -> dict[str, Any]:

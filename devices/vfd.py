@@ -5,6 +5,15 @@ Delta VFD-E/EL layout (0x2000 command word: 0x0012 run forward, 0x0001 stop; 0x2
 frequency command in 0.01 Hz; 0x2103 output frequency in 0.01 Hz) at station 2, so it
 can share the RS-485 line with the flowmeter at station 1 — check the drive's manual and
 parameters (communication source for command and frequency) on the bench.
+
+Comms-loss stop: the drive's own watchdog stops the pump when the RS-485 master goes
+quiet, whatever the PC does (a pulled cable stops a pump only this way). Delta VFD-E:
+parameter 09-02 "transmission fault treatment" (register 0x0902; 1 = warn and ramp to
+stop, 2 = warn and coast to stop) and 09-03 "time-out detection" (0x0903, 0.1 s units,
+0 = off). :meth:`Vfd.configure_comms_loss_stop` writes and reads both back; the engine
+talks to the drive every cycle (:meth:`Vfd.read_output_frequency_hz`), so the time-out
+only runs out when the link is gone. Drives without the parameters: set both registers
+to none; ``probe`` and the engine then warn that only the PC can stop the pump.
 """
 
 from __future__ import annotations
@@ -33,6 +42,13 @@ class VfdSettings:
     output_frequency_scale_hz: float = 0.01
     output_frequency_kind: Literal["holding", "input"] = "holding"
     max_frequency_hz: float = 50.0
+    comms_fault_register: int | None = 0x0902
+    comms_fault_stop_values: tuple[int, ...] = (1, 2)
+    comms_fault_value: int = 1
+    comms_timeout_register: int | None = 0x0903
+    comms_timeout_scale_s: float = 0.1
+    #: The drive stops this long after the last request it received [s].
+    comms_timeout_s: float = 0.2
 
     def __post_init__(self) -> None:
         def bad(message: str) -> DeviceConfigError:
@@ -48,6 +64,22 @@ class VfdSettings:
             check_int(name, getattr(self, name), 0, 0xFFFF)
         if self.output_frequency_register is not None:
             check_int("output_frequency_register", self.output_frequency_register, 0, 0xFFFF)
+        for name in ("comms_fault_register", "comms_timeout_register"):
+            if getattr(self, name) is not None:
+                check_int(name, getattr(self, name), 0, 0xFFFF)
+        if (self.comms_fault_register is None) != (self.comms_timeout_register is None):
+            raise bad("comms_fault_register and comms_timeout_register are set together "
+                      "(both, or neither for a drive without a comms-loss stop)")
+        check_int("comms_fault_value", self.comms_fault_value, 0, 0xFFFF)
+        if self.comms_fault_value not in self.comms_fault_stop_values:
+            raise bad(f"comms_fault_value must be one of the stop treatments "
+                      f"{list(self.comms_fault_stop_values)}, got {self.comms_fault_value!r}")
+        t, sc = self.comms_timeout_s, self.comms_timeout_scale_s
+        if not isinstance(sc, int | float) or not math.isfinite(sc) or not 0 < sc <= 10:
+            raise bad(f"comms_timeout_scale_s must be within (0, 10] s per count, got {sc!r}")
+        if isinstance(t, bool) or not isinstance(t, int | float) or not (
+                math.isfinite(t) and sc <= t <= 60.0):
+            raise bad(f"comms_timeout_s must be within [{sc:g}, 60] s, got {t!r}")
         if self.frequency_register == self.command_register:
             raise bad("frequency_register and command_register must differ")
         if self.run_forward_value == self.stop_value:
@@ -66,6 +98,24 @@ class VfdSettings:
         if round(m / self.frequency_scale_hz) > 0xFFFF:
             raise bad(f"max_frequency_hz {m:g} Hz does not fit one register at "
                       f"{self.frequency_scale_hz:g} Hz per count")
+
+
+@dataclass(frozen=True)
+class CommsLossStop:
+    """What the drive does when its master goes quiet (read back from the drive)."""
+
+    supported: bool
+    treatment: int | None = None
+    timeout_s: float | None = None
+    stops: bool = False  # the treatment stops the pump and the time-out is on
+
+    def describe(self) -> str:
+        if not self.supported:
+            return "no comms-loss stop on this drive: only the PC can stop the pump"
+        if not self.stops:
+            return (f"comms-loss stop OFF (treatment {self.treatment}, time-out "
+                    f"{self.timeout_s:g} s): a pulled cable leaves the pump running")
+        return f"comms-loss stop on: stops {self.timeout_s:g} s after the link goes quiet"
 
 
 class Vfd:
@@ -98,6 +148,35 @@ class Vfd:
         """Ramp to stop (per the drive's stop mode)."""
         s = self.settings
         self.link.write_register(s.command_register, s.stop_value, s.device_id)
+
+    def read_comms_loss_stop(self) -> CommsLossStop:
+        """The drive's comms-loss treatment and time-out as it holds them."""
+        s = self.settings
+        if s.comms_fault_register is None or s.comms_timeout_register is None:
+            return CommsLossStop(False)
+        treatment = self.link.read_holding(s.comms_fault_register, 1, s.device_id)[0]
+        timeout = self.link.read_holding(s.comms_timeout_register, 1, s.device_id)[0] \
+            * s.comms_timeout_scale_s
+        return CommsLossStop(True, treatment, timeout,
+                             treatment in s.comms_fault_stop_values and timeout > 0)
+
+    def configure_comms_loss_stop(self) -> CommsLossStop:
+        """Write the configured treatment and time-out, read them back; the read-back
+        state, or DeviceConfigError when the drive does not hold what was written."""
+        s = self.settings
+        if s.comms_fault_register is None or s.comms_timeout_register is None:
+            return CommsLossStop(False)
+        raw = round(s.comms_timeout_s / s.comms_timeout_scale_s)
+        self.link.write_register(s.comms_fault_register, s.comms_fault_value, s.device_id)
+        self.link.write_register(s.comms_timeout_register, raw, s.device_id)
+        got = self.read_comms_loss_stop()
+        if got.treatment != s.comms_fault_value or round(
+                (got.timeout_s or 0.0) / s.comms_timeout_scale_s) != raw:
+            raise DeviceConfigError(self.name, f"comms-loss stop not taken: wrote treatment "
+                                    f"{s.comms_fault_value} and time-out {s.comms_timeout_s:g}"
+                                    f" s, the drive holds {got.treatment} and "
+                                    f"{got.timeout_s:g} s (parameters locked?)")
+        return got
 
     def read_output_frequency_hz(self) -> float:
         """Output frequency in Hz; DeviceConfigError when no read-back register is set."""

@@ -292,6 +292,10 @@ class Engine:
                 self.rig.write(output, self.driving)
             except DeviceError as exc:
                 ok, self.last_error = False, str(exc)
+            except CommandRefused as exc:  # the rig will not drive these devices
+                self._to_stop("failed")
+                self.alarms.raise_alarm("DEVICE_ERROR", str(exc), self.now_s,
+                                        severity="stop", repeat=True)
         self._watchdog(ok)
         self._sensor_sanity(rejected)
         if ok and rejected is None:

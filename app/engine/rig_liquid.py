@@ -2,6 +2,12 @@
 
 Same contract as :class:`app.engine.rigs.GranularRig` (read / compute / write / safe /
 telemetry); targets are a flow [m^3/h] below the pump limit or a direct frequency.
+
+The VFD's own comms-loss stop (devices.vfd) is written and read back before each run
+starts: a drive that does not take it refuses the run (the pump would keep running on a
+pulled cable); a drive without the parameter runs with a warning in the telemetry. The
+first exchange of every cycle reads the drive's output frequency, so its time-out only
+runs out when the link is gone.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ from control.cohen_coon import cohen_coon_for
 from control.pid import IncrementalPID
 from control.plants import LiquidLine
 from control.schedule import GainSchedule
+from devices.errors import DeviceConfigError
 from devices.factory import DeviceSet
 
 
@@ -28,6 +35,8 @@ class LiquidState:
     target_flow_m3_h: float = 0.0
     frequency_hz: float = 0.0
     command_m3_h: float = 0.0
+    vfd_output_hz: float | None = None
+    comms_loss_stop: str = "not checked yet"
 
 
 class LiquidRig:
@@ -106,8 +115,10 @@ class LiquidRig:
         self.state.flow_m3_h = self.flowmeter.read_flow_m3_h()
 
     def keepalive(self) -> None:
-        """First exchange of every cycle (the flowmeter read and the VFD writes follow;
-        the VFD's own comms-loss stop watches them)."""
+        """First exchange of every cycle: the drive's output frequency (the VFD's
+        comms-loss stop sees its master alive; the telemetry its real state)."""
+        if self.vfd.settings.output_frequency_register is not None:
+            self.state.vfd_output_hz = self.vfd.read_output_frequency_hz()
 
     def held_output(self) -> float:
         """The frequency the VFD was last commanded [Hz]."""
@@ -128,11 +139,21 @@ class LiquidRig:
         if driving:
             self.vfd.set_frequency_hz(min(max(frequency_hz, 0.0), self.max_hz))
             if not self._running:
+                self._arm_comms_loss_stop()
                 self.vfd.run()
                 self._running = True
             self.state.frequency_hz = frequency_hz
         elif self._running or self.state.frequency_hz:
             self.safe()
+
+    def _arm_comms_loss_stop(self) -> None:
+        try:
+            got = self.vfd.configure_comms_loss_stop()
+        except DeviceConfigError as exc:
+            self.state.comms_loss_stop = str(exc)
+            raise CommandRefused(f"{exc}; the run is refused (a pulled cable would leave "
+                                 "the pump running)") from None
+        self.state.comms_loss_stop = got.describe()
 
     def safe(self) -> None:
         self._running = False
@@ -143,4 +164,5 @@ class LiquidRig:
     def telemetry(self) -> dict[str, Any]:
         s = self.state
         return {"target_flow_m3_h": s.target_flow_m3_h, "flow_m3_h": s.flow_m3_h,
-                "frequency_hz": s.frequency_hz, "error_m3_h": s.target_flow_m3_h - s.flow_m3_h}
+                "frequency_hz": s.frequency_hz, "error_m3_h": s.target_flow_m3_h - s.flow_m3_h,
+                "vfd_output_hz": s.vfd_output_hz, "comms_loss_stop": s.comms_loss_stop}

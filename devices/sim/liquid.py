@@ -31,6 +31,8 @@ class SimulatedLiquidBus:
         fm_lo = min(f.flow_register, f.total_int_register, f.total_frac_register)
         fm_hi = max(f.flow_register, f.total_int_register, f.total_frac_register) + 2
         vfd_regs = [d.frequency_register, d.command_register]
+        if d.comms_fault_register is not None and d.comms_timeout_register is not None:
+            vfd_regs += [d.comms_fault_register, d.comms_timeout_register]
         if d.output_frequency_register is not None:
             vfd_regs.append(d.output_frequency_register)
         self._specs = [
@@ -39,6 +41,21 @@ class SimulatedLiquidBus:
             SimDeviceSpec(d.device_id, holding=tuple((r, 1) for r in sorted(set(vfd_regs)))),
         ]
         self.server: ModbusSimServer | None = None
+        self.comms_loss_stops = 0
+
+    def _comms_lost(self) -> bool:
+        """The drive's comms watchdog (09-02 / 09-03) ran out."""
+        d = self.vfd
+        if self.server is None or d.comms_fault_register is None \
+                or d.comms_timeout_register is None:
+            return False
+        treatment = self.server.get_registers(d.comms_fault_register, 1, d.device_id)[0]
+        raw = self.server.get_registers(d.comms_timeout_register, 1, d.device_id)[0]
+        if treatment not in d.comms_fault_stop_values or raw == 0:
+            return False
+        last = self.server.last_request_s.get(d.device_id)
+        return last is not None and self.server.request_clock() - last \
+            > raw * d.comms_timeout_scale_s
 
     @property
     def port(self) -> str:
@@ -50,6 +67,7 @@ class SimulatedLiquidBus:
         self.server = ModbusSimServer(self._specs, transport="rtu",
                                       serial_port=self.modem.port_a, faults=self.faults,
                                       name="sim-rs485")
+        self.server.request_clock = lambda: self.bench.time_s  # bench seconds
         self.server.start()
         self.tick(0.0)
         return self
@@ -66,6 +84,12 @@ class SimulatedLiquidBus:
         d, f, b = self.vfd, self.flowmeter, self.bench
         command = self.server.get_registers(d.command_register, 1, d.device_id)[0]
         freq_raw = self.server.get_registers(d.frequency_register, 1, d.device_id)[0]
+        if command == d.run_forward_value and self._comms_lost():
+            # The drive's time-out detection: warn and stop; it stays stopped until it
+            # is commanded to run again (the stale run command is cleared).
+            command = d.stop_value
+            self.server.set_registers(d.command_register, [command], d.device_id)
+            self.comms_loss_stops += 1
         if command == d.run_forward_value:
             b.running = True
         elif command == d.stop_value:

@@ -163,6 +163,10 @@ class _SimHandler(ServerRequestHandler):
 
     async def _answer(self, pdu: ModbusPDU, addr: tuple | None) -> None:
         unit = pdu.dev_id
+        seen = getattr(self.server, "request_seen", None)
+        if seen is not None:
+            for device_id in (self._ids if unit == 0 else (unit,)):
+                seen(device_id)
         if unit == 0:
             for device_id in sorted(self._ids):
                 await self._execute(pdu, device_id)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import threading
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -77,6 +78,11 @@ class ModbusSimServer:
         self.transport, self.host, self.serial_port, self.baudrate = (
             transport, host, serial_port, baudrate)
         self.faults = faults if faults is not None else ModbusFaults()
+        #: Time [s, on ``request_clock``] of the last request each station received (its
+        #: own comms watchdog, e.g. a VFD's time-out detection, watches it). The
+        #: simulated bench sets its own clock, so a stepped bench times in bench seconds.
+        self.last_request_s: dict[int, float] = {}
+        self.request_clock: Callable[[], float] = time.monotonic
         self._port = port
         self._thread: threading.Thread | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -85,6 +91,9 @@ class ModbusSimServer:
         self._ready = threading.Event()
         self._error: BaseException | None = None
         self._snapshot: list[tuple[int, int, int, list[int]]] = []
+
+    def _request_seen(self, device_id: int) -> None:
+        self.last_request_s[device_id] = self.request_clock()
 
     @property
     def port(self) -> int:
@@ -161,6 +170,7 @@ class ModbusSimServer:
                                       baudrate=self.baudrate)
         server.decoder = SpecDecoder()  # read by each connection's framer
         server.faults = self.faults
+        server.request_seen = self._request_seen
         server.device_ids = frozenset(d.device_id for d in self.devices)
         server.own_id = self.devices[0].device_id if self.transport == "tcp" else None
         try:

@@ -148,4 +148,35 @@ def test_liquid_bus_vfd_and_flowmeter_over_rtu():
         assert dev.vfd.read_output_frequency_hz() == pytest.approx(240.0)
         assert dev.flowmeter.read_flow_m3_h() == pytest.approx(0.6, abs=0.02)
         assert dev.flowmeter.read_total_m3() > 0
-        assert [r.ok for r in dev.probe()] == [True, True]
+        results = dev.probe()
+        assert [r.ok for r in results] == [True, True]
+        assert "warning" in results[1].reading  # the comms-loss stop was never set
+        dev.vfd.configure_comms_loss_stop()
+        assert "warning" not in dev.probe()[1].reading
+
+
+def test_the_simulated_vfd_stops_on_comms_loss_in_bench_seconds():
+    """09-03 = 0.2 s: with no request to the drive for 0.3 bench seconds it stops and
+    stays stopped (the run command is cleared) until commanded again."""
+    clock = Clock()
+    sim = SimulatedBench("liquid", now_s=clock).start()
+    with build_device_set(DevicesSettings(), rig="liquid", simulated=True, sim=sim) as dev:
+        dev.vfd.configure_comms_loss_stop()
+        dev.vfd.set_frequency_hz(100.0)
+        dev.vfd.run()
+        for _ in range(10):  # talked to every 100 ms: keeps running
+            dev.vfd.read_output_frequency_hz()
+            clock.t += 0.1
+            sim.advance_to(clock.t)
+        assert sim.physics.running
+        clock.t += 0.3
+        sim.advance_to(clock.t)
+        assert not sim.physics.running and sim.bus.comms_loss_stops == 1
+        dev.vfd.read_output_frequency_hz()
+        clock.t += 0.1
+        sim.advance_to(clock.t)
+        assert not sim.physics.running
+        dev.vfd.run()
+        clock.t += 0.1
+        sim.advance_to(clock.t)
+        assert sim.physics.running

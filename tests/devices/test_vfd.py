@@ -20,7 +20,7 @@ from tests.devices.device_fixtures import *  # noqa: F403 (fixtures, leak check)
 def bus(nullmodem: NullModem) -> Iterator[ModbusSimServer]:
     """One RS-485 line: flowmeter at 1, VFD at 2 (0x2000-0x2001 command, 0x2103 output)."""
     devices = [SimDeviceSpec(1, holding=((0x1010, 12),)),
-               SimDeviceSpec(2, holding=((0x2000, 2), (0x2103, 1)))]
+               SimDeviceSpec(2, holding=((0x2000, 2), (0x2103, 1), (0x0902, 2)))]
     with ModbusSimServer(devices, transport="rtu", serial_port=nullmodem.port_a) as srv:
         yield srv
 
@@ -93,3 +93,41 @@ def test_unmapped_register_is_protocol_error(link: ModbusLink) -> None:
 def test_settings_validation(kwargs: dict, match: str) -> None:
     with pytest.raises(DeviceConfigError, match=match):
         VfdSettings(**kwargs)
+
+
+def test_comms_loss_stop_is_written_and_read_back(bus: ModbusSimServer,
+                                                  link: ModbusLink) -> None:
+    """Delta 09-02 = 1 (warn, ramp to stop), 09-03 = 2 (0.2 s in 0.1 s units)."""
+    vfd = Vfd(link)
+    assert not vfd.read_comms_loss_stop().stops  # a fresh drive: time-out 0 = off
+    got = vfd.configure_comms_loss_stop()
+    assert bus.get_registers(0x0902, 2, device_id=2) == [1, 2]
+    assert got.supported and got.stops and got.timeout_s == pytest.approx(0.2)
+    assert "stops 0.2 s after" in got.describe()
+
+
+def test_a_drive_that_does_not_take_the_stop_is_named(bus: ModbusSimServer,
+                                                      link: ModbusLink) -> None:
+    vfd = Vfd(link, VfdSettings(comms_fault_register=0x2103, comms_timeout_register=0x0903))
+    bus.set_registers(0x2103, [7], device_id=2)  # "locked": a register that reads back 7
+    original = link.write_register
+
+    def locked(address: int, value: int, device_id: int = 1) -> None:
+        if address != 0x2103:
+            original(address, value, device_id)
+
+    link.write_register = locked  # type: ignore[method-assign]
+    with pytest.raises(DeviceConfigError, match="comms-loss stop not taken"):
+        vfd.configure_comms_loss_stop()
+
+
+def test_comms_loss_settings_are_validated() -> None:
+    with pytest.raises(DeviceConfigError, match="set together"):
+        VfdSettings(comms_timeout_register=None)
+    with pytest.raises(DeviceConfigError, match="comms_timeout_s must be within"):
+        VfdSettings(comms_timeout_s=0.0)
+    with pytest.raises(DeviceConfigError, match="comms_fault_value"):
+        VfdSettings(comms_fault_value=0)
+    assert not Vfd(None, VfdSettings(comms_fault_register=None,  # type: ignore[arg-type]
+                                     comms_timeout_register=None)).read_comms_loss_stop(
+    ).supported

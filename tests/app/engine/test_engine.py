@@ -463,3 +463,31 @@ def test_every_period_has_a_row_even_when_a_cycle_overruns(env):
     assert stalls and max(gaps) < 0.1 + 0.06, max(gaps)
     filler = [r for r in rows if (r["rejected"] or "").startswith("no cycle")]
     assert len(filler) >= 2 and all(r["overrun"] and not r["comms_ok"] for r in filler)
+
+
+def test_the_vfd_stops_the_pump_by_itself_when_the_line_is_cut(env):
+    """Liquid rig, real time: the drive's own comms-loss stop (set and read back when the
+    run started) stops the pump within 300 ms of a cut; the engine's stop cannot arrive."""
+    svc = start(env, loads('[bench]\nrig = "liquid"\n'), time_scale=1.0)
+    try:
+        physics = svc.devices.sim.physics
+        with IpcClient(svc.socket_path) as c:
+            c.call("take_control")
+            c.subscribe()
+            c.call("set_mode", mode="manual", flow_m3_h=0.6)
+            time.sleep(1.5)
+            assert physics.running
+            data = wait_t(c, c.call("status")["t_s"] + 0.2)
+            assert data["comms_loss_stop"].startswith("comms-loss stop on")
+            t_cut = time.monotonic()
+            svc.devices.sim.modbus_faults.start_outage(1.5)
+            while physics.running:
+                assert time.monotonic() - t_cut < 2.0, "pump still running"
+                time.sleep(0.002)
+            stop_ms = (time.monotonic() - t_cut) * 1000
+            alarm = events(c, "alarm", 5)
+    finally:
+        svc.stop()
+    print(f"VFD stopped {stop_ms:.0f} ms after the cut")
+    assert stop_ms <= 300, stop_ms
+    assert alarm["code"] == "COMMS_LOST"
