@@ -20,7 +20,8 @@ engine clock's; limits in :class:`SanityLimits`):
   + 1; wheel pulses likewise at ``max_ground_kmh`` on the roller (16 per revolution);
 * a new shaft edge: its period at least the edge period at ``max_shaft_rpm`` times
   ``min_period_share`` (the magnets' spacing may make one gap shorter), and its
-  time-stamp at most ``elapsed`` + 1 ms old; no new edge: period and time-stamp
+  time-stamp at most ``elapsed`` + 1 ms old and at most one scan (20 ms) ahead of the
+  clock register (which holds the ms of its scan); no new edge: period and time-stamp
   unchanged;
 * the applied DA voltage within [0, ``max_da_v``].
 
@@ -39,6 +40,7 @@ from control import _validate as v
 from control.rates import ROLLER_MAGNETS, SHAFT_MAGNETS
 
 _WRAP = 1 << 32
+_STAMP_AHEAD_TICKS = 200  # 20 ms: one PLC scan
 
 
 @dataclass(frozen=True)
@@ -168,7 +170,11 @@ class ReadingSanity:
             return (f"shaft edge period {r.shaft_period_raw / 10:.1f} ms below "
                     f"{min_period * 1000:.0f} ms ({lim.max_shaft_rpm:g} r/min)")
         age = (r.clock_ms * 10 - r.shaft_edge_raw) % _WRAP
-        if age > d_clock * 10 + 10:
-            return (f"shaft edge time-stamp {age / 10:.1f} ms old, older than the "
-                    f"{d_clock} ms since the last read")
+        if age >= _WRAP // 2:
+            # A stamp up to a scan *after* the clock register: the clock is rounded to
+            # the ms of its scan, the stamp taken in the edge's interrupt.
+            age -= _WRAP
+        if not -_STAMP_AHEAD_TICKS <= age <= d_clock * 10 + 10:
+            return (f"shaft edge time-stamp {age / 10:.1f} ms old, outside [-20, "
+                    f"{d_clock}] ms (the time since the last read)")
         return None

@@ -86,8 +86,12 @@ class ScaleSection:
 class LiquidBusSettings:
     """``[devices.bus]`` + meter/VFD maps: both stations share one RS-485 line."""
 
+    #: 50 ms per try, one retry (as the PLC's): a cycle's exchanges (VFD read-back,
+    #: flowmeter, VFD write) fit one 100 ms period at 19200 baud and up; a lost line is
+    #: COMMS_LOST within ~0.4 s.
     link: ModbusSettings = field(default_factory=lambda: ModbusSettings(
-        name="rs485", transport="rtu", serial_port="/dev/ttyUSB0"))
+        name="rs485", transport="rtu", serial_port="/dev/ttyUSB0", timeout_s=0.05,
+        retries=1))
     flowmeter: FlowmeterSettings = field(default_factory=FlowmeterSettings)
     vfd: VfdSettings = field(default_factory=lambda: VfdSettings(max_frequency_hz=400.0))
 

@@ -40,6 +40,7 @@ def test_a_steady_run_with_wrapping_counters_is_accepted():
     ({"clock_ms": 500}, "PLC clock"),  # backwards
     ({"shaft": 101, "period": 20}, "period"),  # 2 ms: 7500 r/min
     ({"shaft": 101, "period": 4000, "edge": 9000}, "time-stamp"),  # stamp older than read
+    ({"shaft": 101, "period": 4000, "edge": 11_300}, "time-stamp"),  # 30 ms in the future
     ({"period": 4000}, "without a pulse"),
     ({"da": 1e9}, "DA applied"),
     ({"da": float("nan")}, "DA applied"),
@@ -62,6 +63,13 @@ def test_a_reset_counter_is_rebased_after_three_consistent_reads():
     assert [v.ok for v in out] == [False, False, True, True]
     assert out[2].rebased and "re-based" in out[2].reason
     assert not out[3].rebased
+
+
+def test_a_stamp_within_a_scan_ahead_of_the_clock_register_is_accepted():
+    """The clock register holds its scan's ms; an edge later in the scan is stamped up to
+    a scan ahead of it (seen with dropped replies)."""
+    s = started()
+    assert s.check(read(clock_ms=1100, shaft=101, period=4000, edge=11_001), 1.1).ok
 
 
 def test_limits_are_validated_with_their_names():

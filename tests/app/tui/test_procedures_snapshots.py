@@ -21,8 +21,11 @@ SIZE = (80, 24)
 
 
 async def _settle(pilot) -> None:
+    # Generous: under a loaded machine (the full suite on 2 CPUs) the form's preview and
+    # the telemetry-driven panels took longer than 0.1 s to repaint.
     await pilot.pause()
-    await pilot.pause(0.1)
+    await pilot.pause(0.4)
+    await pilot.wait_for_scheduled_animations()
     await pilot.pause()
 
 
