@@ -21,12 +21,13 @@ SIZE = (80, 24)
 
 
 async def _settle(pilot) -> None:
-    # Generous: under a loaded machine (the full suite on 2 CPUs) the form's preview and
-    # the telemetry-driven panels took longer than 0.1 s to repaint.
     await pilot.pause()
-    await pilot.pause(0.4)
-    await pilot.wait_for_scheduled_animations()
+    await pilot.pause(0.1)
     await pilot.pause()
+    # The input cursor blinks every 0.5 s: on a loaded machine the snapshot caught it
+    # off. A steady cursor (shown, as in the committed snapshots) makes it deterministic.
+    for field in pilot.app.screen.query(Input):
+        field.cursor_blink = False
 
 
 def _point(weighed_g: float) -> dict:

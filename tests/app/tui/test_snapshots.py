@@ -4,6 +4,8 @@ SVG diffs. Update after an intended change with ``pytest --snapshot-update``."""
 
 from __future__ import annotations
 
+from textual.widgets import Input
+
 from app.tui.app import FertibenchApp
 from tests.app.tui.fakes import FakeLink
 
@@ -14,6 +16,9 @@ async def _settle(pilot) -> None:
     await pilot.pause()
     await pilot.pause(0.1)  # check_target workers and the debounce of the manual page
     await pilot.pause()
+    # A steady input cursor: its 0.5 s blink made snapshots depend on the machine's load.
+    for field in pilot.app.screen.query(Input):
+        field.cursor_blink = False
 
 
 def page(*keys: str):
