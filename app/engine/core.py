@@ -82,6 +82,7 @@ class Engine:
         self._target_since_s = 0.0
         self._off_rate_since: float | None = None
         self._rejected_cycles = 0
+        self._sim_failure_seen = False
         self._off_since: float | None = None  # Hall health: motor off since
         self._off_pulses0 = 0
         self._disagree_since: float | None = None
@@ -131,6 +132,10 @@ class Engine:
         if mode != "stop" and self.alarms.latched:
             codes = ", ".join(sorted({a.code for a in self.alarms.latched}))
             raise CommandRefused(f"mode: refused until the alarm(s) {codes} are acknowledged")
+        sim = self.devices.sim
+        if mode != "stop" and sim is not None and sim.failure is not None:
+            raise CommandRefused(f"mode: the simulated bench is down ({sim.failure}); "
+                                 "restart the engine")
         if mode != "stop" and not self.comms_ok:
             raise CommandRefused(f"mode: devices not reachable ({self.last_error})")
         if mode == "stop":
@@ -263,6 +268,7 @@ class Engine:
             time.sleep(self.cfg.controller.sample_time_s)
 
     def _cycle(self, timing: Any) -> None:
+        self._supervise_simulator()
         ok = True
         rejected: str | None = None
         try:
@@ -345,6 +351,21 @@ class Engine:
                     self.rig.safe()
                 except DeviceError:
                     pass
+
+    def _supervise_simulator(self) -> None:
+        """A dead simulator thread takes the bench to the safe state, latched: its devices
+        have gone silent (devices.sim.bench), and DEVICE_ERROR says why."""
+        sim = self.devices.sim
+        if sim is None or sim.failure is None or self._sim_failure_seen:
+            return
+        self._sim_failure_seen = True
+        self._to_stop("failed", device_io=False)
+        self.alarms.raise_alarm("DEVICE_ERROR", sim.failure, self.now_s, severity="stop",
+                                repeat=True)
+        try:
+            self.rig.safe()
+        except DeviceError:
+            pass
 
     def _safety_checks(self) -> None:
         check_granular_safety(self)

@@ -17,6 +17,7 @@ reached through :meth:`set_faults`.
 
 from __future__ import annotations
 
+import logging
 import threading
 from collections.abc import Callable
 from typing import Any
@@ -38,6 +39,8 @@ from devices.sim.scale_sim import ScaleSim
 SCAN_S = 0.02  # physics step; Hall edge times are interpolated inside a step
 LIQUID_SCAN_S = 0.05  # the line's fastest dynamics are seconds; the meter is polled
 
+_log = logging.getLogger(__name__)
+
 
 class SimulatedBench:
     """Everything the simulated rig puts on the wire (see module docstring)."""
@@ -58,6 +61,7 @@ class SimulatedBench:
         self._lock = threading.RLock()
         self._time_s = now_s()
         self._thread: threading.Thread | None = None
+        self.failure: str | None = None  # why the simulator stopped (supervision)
         self._stop = threading.Event()
         self.plc: SimulatedPlc | None = None
         self.scale: ScaleSim | None = None
@@ -128,9 +132,33 @@ class SimulatedBench:
         return self.bus.port
 
     # time -----------------------------------------------------------------------------
+    def _failed(self, exc: BaseException) -> None:
+        """The simulator's physics died: never a frozen device that still answers. Every
+        simulated device goes silent (the engine sees the link lost and goes safe) and
+        ``failure`` says why (the engine raises DEVICE_ERROR with it)."""
+        _log.exception("simulated bench failed; its devices go silent")
+        self.failure = f"simulator stopped: {type(exc).__name__}: {exc}"
+        self.modbus_faults.start_outage(3600.0)
+        if self.scale is not None:
+            try:
+                self.scale.set_faults(no_reply=True)
+            except Exception:  # noqa: BLE001 - going silent must not fail
+                pass
+
     def advance_to(self, t_s: float) -> None:
         """Advance the physics to clock time ``t_s`` in scans of at most SCAN_S
-        (LIQUID_SCAN_S on the liquid rig)."""
+        (LIQUID_SCAN_S on the liquid rig). A failure of the physics is supervised
+        (:meth:`_failed`); afterwards time no longer advances."""
+        if self.failure is not None:
+            return
+        try:
+            self._advance_to(t_s)
+        except Exception as exc:  # noqa: BLE001 - supervised
+            if self._stop.is_set():
+                return
+            self._failed(exc)
+
+    def _advance_to(self, t_s: float) -> None:
         with self._lock:
             dt = t_s - self._time_s
             if dt <= 0:
@@ -153,10 +181,10 @@ class SimulatedBench:
             while not self._stop.wait(interval_s):
                 try:
                     self.advance_to(self.now_s())
-                except Exception:  # noqa: BLE001 - a server going down ends the ticker
-                    if self._stop.is_set():
-                        return
-                    raise
+                except Exception as exc:  # noqa: BLE001 - supervised: see _failed
+                    if not self._stop.is_set():
+                        self._failed(exc)
+                    return
 
         self._thread = threading.Thread(target=run, name="sim-bench-ticker", daemon=True)
         self._thread.start()

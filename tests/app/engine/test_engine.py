@@ -491,3 +491,35 @@ def test_the_vfd_stops_the_pump_by_itself_when_the_line_is_cut(env):
     print(f"VFD stopped {stop_ms:.0f} ms after the cut")
     assert stop_ms <= 300, stop_ms
     assert alarm["code"] == "COMMS_LOST"
+
+
+@pytest.mark.parametrize("time_scale", [1.0, "max"])
+def test_a_dead_simulator_thread_takes_the_bench_to_the_safe_state(env, time_scale):
+    """The physics raises (a simulator bug): its devices go silent instead of answering
+    frozen values, the run stops, DEVICE_ERROR (stop) says why, no restart."""
+    svc = start(env, time_scale=time_scale)
+    try:
+        sim = svc.devices.sim
+        with IpcClient(svc.socket_path) as c:
+            c.call("take_control")
+            c.subscribe()
+            c.call("set_mode", mode="manual", rate_kg_h=100.0)
+            wait_t(c, c.call("status")["t_s"] + 1.0)
+
+            def broken(*_a, **_k):
+                raise RuntimeError("physics exploded")
+
+            sim.plc.tick = broken
+            alarm = events(c, "alarm", 10)
+            assert alarm["code"] == "DEVICE_ERROR" and "physics exploded" in alarm["message"]
+            assert alarm["severity"] == "stop"
+            deadline = time.monotonic() + 5
+            while c.call("status")["mode"] != "stop":
+                assert time.monotonic() < deadline
+                time.sleep(0.05)
+            c.call("ack_alarm", all=True)
+            with pytest.raises(EngineError):
+                c.call("set_mode", mode="manual", rate_kg_h=100.0)
+    finally:
+        svc.stop()
+    assert sim.failure and sim.modbus_faults.outage_active
