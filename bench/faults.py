@@ -14,9 +14,11 @@ devices behind Modbus TCP / RTU) and is measured where it matters:
   shaft speed is beyond the bench's physics, or whose pulse count jumps;
 * ``client_death_stop_ms_max`` -- a client holding a run's lease (``stop_on_disconnect``)
   dies; time until the run has ended and the PLC applies 0 V;
-* ``bad_inputs`` -- the CLI inputs of issue 11 run as subprocesses: ``clean`` (exit 2,
-  one line, no traceback), ``tracebacks``, ``hangs`` (no answer in 60 s), ``wrong_data``
-  (accepted: exit 0).
+* ``bad_inputs`` -- the CLI inputs of issue 11 run as subprocesses (numbers, a weights
+  file with a decimal comma, a 0777 runtime dir, ...): ``clean`` (exit 2, one line, no
+  traceback), ``tracebacks``, ``hangs`` (no answer in 60 s), ``wrong_data`` (accepted:
+  exit 0); and bad arguments over the engine's socket (``clean``: refused naming the
+  argument, the engine stopped and its simulator still ticking).
 
 Targets: safe output <= 300 ms, alarm <= 400 ms, reconnect <= 1000 ms, periods missing
 0, watchdog trips 0, failed runs 0, implausible values 0, client death <= 1000 ms, and
@@ -200,16 +202,79 @@ BAD_INPUTS = [
 ]
 
 
-def bad_inputs(work: Path) -> dict[str, Any]:
-    env = {**os.environ, "FERTIBENCH_DATA_DIR": str(work / "bad-data"),
-           "FERTIBENCH_RUNTIME_DIR": str(work / "bad-run")}
+#: Bad arguments over the engine's socket: (command, arguments, the name the refusal
+#: must give).
+BAD_IPC = [
+    ("sim_faults", {"wheel_1_slip": "abc"}, "wheel_1_slip"),
+    ("sim_faults", {"outage_s": -1}, "outage_s"),
+    ("sim_faults", {"delay_s": 1e308}, "delay_s"),
+    ("set_mode", {"mode": "manual", "rate_kg_h": 1e308}, "rate_kg_h"),
+    ("set_mode", {"mode": "manual", "voltage_v": 7.0}, "voltage_v"),
+    ("set_mode", {"mode": "manual", "rate_kg_h": 100.0, "duration_s": 1e308}, "duration_s"),
+    ("procedure_start", {"procedure": "constant-speed", "resume_run_id": "no-such-run"},
+     "resume_run_id"),
+]
+
+
+def ipc_bad_inputs(work: Path) -> dict[str, Any]:
+    """Each must be refused naming the argument, leave the engine in stop, and the
+    simulator ticking."""
+    from app.engine.ipc import EngineError
+
+    svc = _engine(work, "bad-ipc", Config(), 1.0)
     counts = {"tried": 0, "clean": 0, "tracebacks": 0, "hangs": 0, "wrong_data": 0,
               "unclear": 0}
     details = []
-    for argv in BAD_INPUTS:
+    try:
+        with IpcClient(svc.socket_path, timeout_s=10.0) as c:
+            c.call("take_control")
+            for cmd, args, name in BAD_IPC:
+                counts["tried"] += 1
+                try:
+                    c.call(cmd, **args)
+                    verdict = "wrong_data"
+                except EngineError as exc:
+                    verdict = "clean" if name in str(exc) and "internal error" not in \
+                        str(exc) else ("tracebacks" if "internal error" in str(exc)
+                                       else "unclear")
+                except TimeoutError:
+                    verdict = "hangs"
+                status = c.call("status")
+                if status["mode"] != "stop":
+                    verdict = "wrong_data"
+                    c.call("set_mode", mode="stop")
+                counts[verdict] += 1
+                details.append({"cmd": cmd, "args": repr(args), "verdict": verdict})
+            t0 = c.call("status")["t_s"]
+            time.sleep(0.5)
+            if c.call("status")["t_s"] <= t0 or svc.devices.sim.failure:
+                counts["wrong_data"] += 1
+                details.append({"cmd": "-", "args": "", "verdict": "simulator stopped"})
+    finally:
+        svc.stop()
+    return {**counts, "details": details}
+
+
+def bad_inputs(work: Path) -> dict[str, Any]:
+    env = {**os.environ, "FERTIBENCH_DATA_DIR": str(work / "bad-data"),
+           "FERTIBENCH_RUNTIME_DIR": str(work / "bad-run")}
+    weights = work / "weights.csv"
+    weights.write_text("point_key,repetition,weighed_g\ncs:v2:q251,1,60,5\n")
+    open_dir = work / "open-run"
+    open_dir.mkdir(mode=0o777)
+    open_dir.chmod(0o777)
+    counts = {"tried": 0, "clean": 0, "tracebacks": 0, "hangs": 0, "wrong_data": 0,
+              "unclear": 0}
+    details = []
+    cases = [(argv, env) for argv in BAD_INPUTS] + [
+        (["procedure", "constant-speed", "--weights", str(weights), "--yes"], env),
+        (["status"], {**env, "FERTIBENCH_RUNTIME_DIR": str(open_dir)}),
+    ]
+    for argv, case_env in cases:
         counts["tried"] += 1
         try:
-            p = subprocess.run([sys.executable, "-m", "app.cli", *argv], env=env, cwd=ROOT,
+            p = subprocess.run([sys.executable, "-m", "app.cli", *argv], env=case_env,
+                               cwd=ROOT,
                                capture_output=True, text=True, timeout=60)
         except subprocess.TimeoutExpired:
             counts["hangs"] += 1
@@ -250,6 +315,10 @@ def main() -> int:
     corrupt = noisy_link(work, "corrupt_probability", 0.05, noisy_s, "max")
     death = client_death(work, trials)
     bad = bad_inputs(work)
+    ipc = ipc_bad_inputs(work)
+    for k in ("tried", "clean", "tracebacks", "hangs", "wrong_data", "unclear"):
+        bad[k] += ipc[k]
+    bad["details"] += ipc["details"]
     safe = granular["safe_ms"] + liquid["safe_ms"]
     alarm = granular["alarm_ms"] + liquid["alarm_ms"]
     reconnect = granular["reconnect_ms"] + liquid["reconnect_ms"]

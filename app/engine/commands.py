@@ -45,6 +45,11 @@ def _only(args: dict, allowed: set[str], cmd: str) -> None:
         raise CommandError(f"{cmd}: unknown argument(s) {extra}; allowed: {sorted(allowed)}")
 
 
+#: Upper bounds of the manual targets before the rig's own (calibration, pump) checks:
+#: beyond these a number is a typing error, and the rate formulas would overflow.
+MANUAL_LIMITS = {"preset_kg_h": 200.0, "rate_kg_h": 10_000.0, "voltage_v": 10.0,
+                 "speed_rpm": 1000.0, "flow_m3_h": 100.0, "frequency_hz": 400.0}
+
 #: Longest engine-side run duration [s of bench time] (a week).
 MAX_RUN_DURATION_S = 7 * 24 * 3600.0
 
@@ -201,7 +206,7 @@ class EngineHandler:
                                    "rate_kg_h, voltage_v, speed_rpm (granular) or flow_m3_h, "
                                    f"frequency_hz (liquid); got {given}")
             key = given[0]
-            value = _num(args, key, 0.0)
+            value = _num(args, key, 0.0, MANUAL_LIMITS[key])
             if key == "preset_kg_h" and value not in MANUAL_PRESETS_KG_H:
                 raise CommandError(f"preset_kg_h must be one of {list(MANUAL_PRESETS_KG_H)}, "
                                    f"got {value:g}")

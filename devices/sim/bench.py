@@ -202,7 +202,8 @@ class SimulatedBench:
     def set_faults(self, **faults: Any) -> dict[str, Any]:
         """Inject faults by name; returns what is now active. Names:
 
-        ``drop_probability``, ``delay_s``, ``corrupt_probability``, ``outage_s`` (Modbus);
+        ``drop_probability``, ``delay_s``, ``corrupt_probability``, ``slow_byte_s``,
+        ``outage_s`` (Modbus; an outage cuts both directions);
         ``wheel_1_stuck``, ``wheel_2_stuck``, ``shaft_stuck``, ``wheel_1_slip`` (sensors);
         ``hopper_empty`` (bool); ``scale_unstable``, ``scale_no_reply`` (bool),
         ``scale_error_reply`` ('ES'/'EL'/None). Every one is checked first
@@ -211,7 +212,8 @@ class SimulatedBench:
         """
         faults = check_faults(faults)
         modbus = {k: faults.pop(k) for k in ("drop_probability", "delay_s",
-                                             "corrupt_probability") if k in faults}
+                                             "corrupt_probability", "slow_byte_s")
+                  if k in faults}
         with self._lock:
             scale = {k.removeprefix("scale_"): faults.pop(k) for k in
                      ("scale_unstable", "scale_no_reply", "scale_error_reply") if k in faults}

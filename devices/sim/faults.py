@@ -21,6 +21,7 @@ FAULT_RANGES: dict[str, tuple[float, float, str]] = {
     "drop_probability": (0.0, 1.0, ""),
     "corrupt_probability": (0.0, 1.0, ""),
     "delay_s": (0.0, 10.0, " s"),
+    "slow_byte_s": (0.0, 0.1, " s"),
     "outage_s": (0.0, 3600.0, " s"),
     "wheel_1_slip": (0.0, 1.0, ""),
 }
@@ -73,7 +74,8 @@ class ModbusFaults:
     ``drop_probability`` the reply is swallowed; with ``corrupt_probability`` one random
     bit of one random byte is flipped (RTU: bad CRC, the client drops it; TCP has no CRC,
     so it may decode as a wrong value or a malformed frame); every reply that is sent
-    goes out ``delay_s`` late. Randomness only from ``rng`` (default seeded 0). Counters:
+    goes out ``delay_s`` late, and with ``slow_byte_s`` each of its bytes that much after
+    the previous one (a slow device: the reply trickles in). Randomness only from ``rng`` (default seeded 0). Counters:
     ``replies`` (every reply the server produced), ``dropped``, ``corrupted``, ``delayed``,
     ``requests_lost`` (request bytes that never reached the device).
     """
@@ -83,6 +85,7 @@ class ModbusFaults:
         self._lock = threading.Lock()
         self._rng = rng if rng is not None else np.random.default_rng(0)
         self._drop = self._corrupt = self._delay = 0.0
+        self.slow_byte_s = 0.0
         self._outage_until = 0.0
         self.replies = self.dropped = self.corrupted = self.delayed = 0
         self.requests_lost = 0
@@ -90,9 +93,12 @@ class ModbusFaults:
                  corrupt_probability=corrupt_probability)
 
     def set(self, *, drop_probability: float | None = None, delay_s: float | None = None,
-            corrupt_probability: float | None = None) -> None:
+            corrupt_probability: float | None = None,
+            slow_byte_s: float | None = None) -> None:
         """Change any of the settings; the others keep their values."""
         with self._lock:
+            if slow_byte_s is not None:
+                self.slow_byte_s = fault_number("slow_byte_s", slow_byte_s)
             if drop_probability is not None:
                 self._drop = fault_number("drop_probability", drop_probability)
             if delay_s is not None:
@@ -109,7 +115,7 @@ class ModbusFaults:
     def clear(self) -> None:
         """Back to a perfect device (counters are kept)."""
         with self._lock:
-            self._drop = self._corrupt = self._delay = 0.0
+            self._drop = self._corrupt = self._delay = self.slow_byte_s = 0.0
             self._outage_until = 0.0
 
     @property

@@ -189,7 +189,11 @@ class _SimHandler(ServerRequestHandler):
         frame, delay_s = self._faults.apply(data)
         if frame is None:
             return
-        if delay_s > 0:
+        slow = self._faults.slow_byte_s
+        if slow > 0:  # a slow device: one byte at a time
+            for i in range(len(frame)):
+                self.loop.call_later(delay_s + i * slow, self._send_now, frame[i:i + 1], addr)
+        elif delay_s > 0:
             self.loop.call_later(delay_s, self._send_now, frame, addr)
         else:
             self._send_now(frame, addr)

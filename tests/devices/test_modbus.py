@@ -424,3 +424,20 @@ def test_client_exception_reply_is_protocol_error(responder: Responder) -> None:
     with pytest.raises(DeviceProtocolError, match="register 256") as info:
         link.read_holding(0x100, 1)
     assert info.value.code == 2
+
+
+def test_a_slow_device_trickles_its_reply(server: ModbusSimServer, link: ModbusLink) -> None:
+    """slow_byte_s: each reply byte that much after the previous one. 11 bytes at 5 ms
+    arrive within the link's 100 ms; at 20 ms per byte they do not."""
+    server.set_registers(0, [321])
+    server.faults.set(slow_byte_s=0.005)
+    t0 = time.monotonic()
+    assert link.read_holding(0, 1) == [321]
+    assert time.monotonic() - t0 >= 0.04
+    server.faults.set(slow_byte_s=0.02)
+    with pytest.raises(DeviceTimeout):
+        link.read_holding(0, 1)
+    server.faults.clear()
+    time.sleep(0.3)  # the trickle of the timed-out reply ends
+    link.close()
+    assert link.read_holding(0, 1) == [321]

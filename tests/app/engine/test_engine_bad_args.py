@@ -54,7 +54,12 @@ def test_resume_of_an_unknown_run_is_named(engine):
 
 def test_out_of_range_targets_name_the_argument_and_range(engine):
     assert refused(engine, "set_mode", mode="manual", rate_kg_h=-1) == \
-        "rate_kg_h must be a finite number >= 0, got -1"
+        "rate_kg_h must be a finite number within [0, 10000], got -1"
+    # 1e308 kg/h overflowed the rate formula and named an internal field.
+    assert refused(engine, "set_mode", mode="manual", rate_kg_h=1e308) == \
+        "rate_kg_h must be a finite number within [0, 10000], got 1e+308"
+    assert refused(engine, "set_mode", mode="manual", speed_rpm=1e9).startswith(
+        "speed_rpm must be a finite number within [0, 1000]")
     assert refused(engine, "sim_set", ground_speed_kmh=31) == \
         "ground_speed_kmh must be a finite number within [0, 30], got 31"
 
@@ -86,3 +91,4 @@ def test_every_fault_argument_is_checked_and_nothing_is_applied(engine, faults, 
     while engine.call("status")["t_s"] <= before + 0.2:
         assert time.monotonic() < deadline, "the engine clock stopped"
         time.sleep(0.05)
+

@@ -152,8 +152,8 @@ async def test_live_comms_outage_alarm_is_listed_and_acknowledged(start_engine):
         await connected(pilot, app)
         await start_preset_100(pilot, app)
         await pilot.press("f4")
-        # 3 s of real time: a failed cycle takes ~0.4 s, COMMS_LOST needs 3 in a row (a
-        # 1 s outage trips the PLC's heartbeat watchdog first: DEVICE_ERROR)
+        # A cut cable for 3 s: the PLC's watchdog zeroes the DA at 250 ms, COMMS_LOST
+        # after 3 failed cycles (~0.4 s), and the alarm is told before the safe write.
         assert await app.command("sim_faults", control=True, outage_s=3.0) is not None
 
         def comms_lost():
@@ -165,8 +165,10 @@ async def test_live_comms_outage_alarm_is_listed_and_acknowledged(start_engine):
                        what="safe state")
         table = app.screen.query_one(AlarmTable)
         await wait_for(pilot, lambda: table.row_count >= 1, what="alarm row")
-        text = screen_text(app)
-        assert "COMMS_LOST" in text and "NEW" in text and "ALARMS" in text
+        # The status bar follows the telemetry, which comes after the alarm event.
+        await wait_for(pilot, lambda: all(w in screen_text(app) for w in
+                                          ("COMMS_LOST", "NEW", "ALARMS")),
+                       what="alarm on screen")
         table.focus()
         table.move_cursor(row=table.get_row_index(comms_lost().key))
         await pilot.press("a")
