@@ -194,6 +194,20 @@ async def abort_procedure(app: FertibenchApp) -> bool:
     if not tracker.active or tracker.run_id is None:
         say(app, "no procedure is running")
         return False
+    info = tracker.info or {}
+    done, total = info.get("points_done"), info.get("points_total")
+    lines = [f"{tracker.name or 'procedure'} run {tracker.run_id}"]
+    if done is not None and total:
+        lines.append(f"{done} of {total} points done; they stay stored and Resume "
+                     "continues at the first missing one.")
+    lines.append("The motor stops now.")
+    if not await app.push_screen_wait(ConfirmScreen("Abort the running procedure?", lines,
+                                                    yes="Abort", no="Keep running")):
+        say(app, "not aborted: the procedure goes on")
+        return False
+    if tracker.run_id is None or not tracker.active:
+        say(app, "the procedure ended meanwhile")
+        return False
     if await app.command("procedure_abort", control=True, run_id=tracker.run_id) is None:
         return False
     say(app, f"run {tracker.run_id} aborted; completed points are kept (Resume continues it)")

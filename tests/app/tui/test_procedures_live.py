@@ -117,7 +117,15 @@ async def test_live_abort_keeps_the_point_and_resume_continues(start_engine):
                        what="the second weigh form")
         await pilot.press("escape")  # not now: abort instead
         await wait_for(pilot, lambda: isinstance(app.screen, ProceduresScreen), what="page")
+        await pilot.press("ctrl+b")  # one key does not end a test: it asks first
+        await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="ask")
+        assert "1 of 2 points done" in flat_text(app)
+        await pilot.press("n")
+        await pilot.pause(0.3)
+        assert engine_mode(svc) == "procedure" and app.procedures.active
         await pilot.press("ctrl+b")
+        await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="ask")
+        await pilot.press("y")
         await wait_for(pilot, lambda: engine_mode(svc) == "stop", timeout_s=20, what="stop")
         await wait_for(pilot, lambda: app.procedures.ended == "aborted"
                        and app.state.mode == "stop", what="run ended, TUI sees STOP")
