@@ -6,8 +6,11 @@ unit shown (g or kg, decimal point), at most the scale's capacity; a mass more t
 ±50 % off the expected one is plausible only as a slip (g vs kg, a spilled catch), so
 the form shows the warning and sends it only after a second, explicit confirmation
 (``confirm: true``). Once a mass is acceptable the form previews the precision
-θ = 100·(1 − |G1 − G2| / G2) (G1 the typed mass, G2 the expected one) and the error
-|G2 − G1| / G1 · 100 [%].
+θ = 100·(1 − |G1 − G2| / G2) (G1 the typed mass, G2 the expected one) and the
+deviation |G1 − G2| / G2 · 100 [%] -- against G2 like θ, as G17 does (the earlier
+"error" divided by G1, so 2409 g against 240.9 g read θ −800 % beside "error 90 %").
+G Table 3's error (flowmeter test, against the weighed mass) stays in that test's
+report, where the paper defines it.
 
 While the scale is being polled (``required`` False) the form says so, shows the live
 reading when the engine offers one (``proposed.mass_g``/``stable``; an unstable reading
@@ -60,10 +63,11 @@ def check_weight(text: str, unit: str, expected_g: float | None,
 
 
 def preview_text(check: WeightCheck) -> str:
-    """``θ 98.73 %  error 1.29 %  (G1 118.3 g, expected G2 119.8 g)``."""
-    if check.theta_pct is None:
+    """``θ 98.73 %  off G2 1.27 %  (G1 118.3 g, expected G2 119.8 g)``."""
+    if check.theta_pct is None or check.expected_g is None:
         return f"{FIELD} {check.mass_g:.6g} g (no expected mass to compare with)"
-    return (f"θ {check.theta_pct:.2f} %  error {check.error_pct:.2f} %  "
+    off = abs(check.mass_g - check.expected_g) / check.expected_g * 100.0
+    return (f"θ {check.theta_pct:.2f} %  off G2 {off:.2f} %  "
             f"(G1 {check.mass_g:.6g} g, expected G2 {check.expected_g:.1f} g)")
 
 

@@ -77,8 +77,9 @@ async def test_weigh_form_preview_theta_then_the_engines_point():
     async with app.run_test(size=SIZE) as pilot:
         form = await open_form(pilot, app)
         feedback = await type_mass(pilot, form, "118")
-        # θ = 100·(1 − |118 − 119.83| / 119.83) = 98.47 %, error |119.83 − 118| / 118 = 1.55 %
-        assert "θ 98.47 %" in feedback and "error 1.55 %" in feedback
+        # θ = 100·(1 − |118 − 119.83| / 119.83) = 98.47 %; off G2 |118 − 119.83| / 119.83
+        # = 1.53 % (both against G2, as G17)
+        assert "θ 98.47 %" in feedback and "off G2 1.53 %" in feedback
         assert "expected G2 119.8 g" in feedback
         await pilot.press("enter")
         await wait_for(pilot, lambda: sent_inputs(link), what="procedure_input")
@@ -227,3 +228,15 @@ async def test_palette_and_f5_show_the_procedures_page(fake_link):
         await pilot.press(*"Procedure: report")
         await pilot.pause(0.3)
         assert "Procedure: report (HTML)" in flat_text(app)
+
+
+def test_theta_and_the_deviation_agree_on_a_gram_kilogram_slip():
+    """2409 g typed against 240.9 g expected: θ −800 % and 900 % off G2 -- both against
+    G2 (the old "error" divided by G1 and said 90 %)."""
+    from app.tui.weigh_form import check_weight
+
+    check, text = check_weight("2409", "g", 240.9, 6200.0)
+    assert check is not None and check.warning  # ±50 %: needs a confirmation first
+    from app.tui.weigh_form import preview_text
+
+    assert preview_text(check).startswith("θ -800.00 %  off G2 900.00 %")
