@@ -253,6 +253,10 @@ class GranularRig:
         loop alive even when the rest of the cycle's exchanges fail."""
         self.plc.heartbeat()
 
+    def _total_kg_h(self, flow_g_min: float) -> float:
+        """Total rate over all motors [kg/h] of a per-motor flow [g/min]."""
+        return rates.g_min_to_kg_h(flow_g_min) * self.cfg.machine.motors
+
     def held_output(self) -> float:
         """The voltage the DA was last commanded [V] (held through a rejected read)."""
         return self.state.voltage_v
@@ -304,6 +308,7 @@ class GranularRig:
             s.target_speed_rpm = self.calibration.speed_for_voltage_rpm(t.value)
             s.target_flow_g_min = (self.calibration.flow_for_speed_g_min(
                 s.target_speed_rpm, m.gate_mm) if s.target_speed_rpm > 0 else 0.0)
+            s.target_rate_kg_h = self._total_kg_h(s.target_flow_g_min)
             s.pid = {}
             self.controller.reset()
             self._edges.reset()
@@ -326,6 +331,7 @@ class GranularRig:
             if s.speed_kmh < m.min_speed_kmh:
                 # Below the minimum speed the meter stops (no rate to follow).
                 s.target_flow_g_min = s.target_speed_rpm = s.target_voltage_v = 0.0
+                s.target_rate_kg_h = 0.0
                 self.controller.reset()
                 self._edges.reset()
                 s.pid = {}
@@ -334,6 +340,8 @@ class GranularRig:
                 return 0.0
             flow = self.flow_for_rate_kg_ha(t.value, s.speed_kmh)
         s.target_flow_g_min = flow
+        # The total the target amounts to, whatever set it (auto: at this ground speed).
+        s.target_rate_kg_h = self._total_kg_h(flow)
         if speed is None:
             speed = self.calibration.speed_for_flow_rpm(flow, m.gate_mm)
         lo, hi = self.calibration.min_speed_rpm, self.calibration.max_speed_rpm
@@ -402,10 +410,16 @@ class GranularRig:
         s.voltage_v = voltage_v if driving else 0.0
 
     def safe(self) -> None:
-        """0 V and PLC mode stop (the ladder also forces 0 V on a heartbeat timeout)."""
+        """0 V and PLC mode stop (the ladder also forces 0 V on a heartbeat timeout); the
+        targets are cleared, so no screen shows a target (or its error) after a stop."""
         self._plc_mode = None
         self._edges.reset()
-        self.state.voltage_v = 0.0
+        s = self.state
+        s.voltage_v = 0.0
+        s.target_flow_g_min = s.target_speed_rpm = s.target_voltage_v = 0.0
+        s.target_rate_kg_h = s.target_rate_kg_ha = 0.0
+        s.target_limited = None
+        s.pid = {}
         self.controller.reset()
         if isinstance(self.controller, HallController) and self._observed:
             # Stopped inside a cycle, after this reading was observed with another output.
@@ -423,7 +437,8 @@ class GranularRig:
             "target_flow_g_min": s.target_flow_g_min, "target_speed_rpm": s.target_speed_rpm,
             "target_voltage_v": s.target_voltage_v, "shaft_speed_rpm": s.shaft_speed_rpm,
             "flow_g_min": s.flow_g_min, "voltage_v": s.voltage_v,
-            "error_rpm": s.target_speed_rpm - s.shaft_speed_rpm, "pid": s.pid,
+            "error_rpm": (s.target_speed_rpm - s.shaft_speed_rpm if s.target_speed_rpm > 0
+                          else None), "pid": s.pid,
             "target_limited": s.target_limited is not None, "shaft_pulses": s.shaft_pulses,
             "plc_watchdog": s.plc_watchdog,
             "predicted_speed_rpm": s.predicted_speed_rpm, "bias_rpm": s.bias_rpm,

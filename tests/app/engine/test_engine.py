@@ -106,6 +106,19 @@ def test_auto_mode_follows_fixed_ground_speed_and_stops_below_minimum(env):
             # G2 per motor: Q k_v V B / 0.6 = 300 * 1.05 * 3 * 0.6 / 0.6 = 945 g/min
             assert data["target_flow_g_min"] == pytest.approx(945.0)
             assert data["flow_g_min"] == pytest.approx(945.0, rel=0.02)
+            # The total the auto target amounts to (it read 0.0, or a stale manual one):
+            # 945 g/min x 2 motors x 60 / 1000 = 113.4 kg/h.
+            assert data["target_rate_kg_h"] == pytest.approx(113.4)
+            c.call("set_mode", mode="stop")
+            data = wait_t(c, data["t_s"] + 0.5)
+            assert (data["target_rate_kg_h"], data["target_speed_rpm"], data["error_rpm"]) \
+                == (0.0, 0.0, None), "no target (or its error) shown after a stop"
+            c.call("set_mode", mode="manual", voltage_v=3.0)
+            data = wait_t(c, data["t_s"] + 0.5)
+            cal = svc.engine.rig.calibration
+            flow = cal.flow_for_speed_g_min(cal.speed_for_voltage_rpm(3.0), 10.0)
+            assert data["target_rate_kg_h"] == pytest.approx(flow * 2 * 0.06)
+            c.call("set_mode", mode="stop")
             c.call("sim_set", ground_speed_kmh=0.0)
             c.call("set_mode", mode="auto", rate_kg_ha=300.0)  # sensors: standing still
             data = wait_t(c, data["t_s"] + 5.0)
