@@ -83,8 +83,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rig", default="granular", help="granular (default) or liquid")
     p.add_argument("--method", help="granular: ga, pso, pso-ga, segmented; "
                                     "liquid: cohen-coon, ba-bp")
-    p.add_argument("--seed", type=whole(0, SEED_MAX), required=True,
-                   help="seed of every random draw (0 to 2**32-1)")
+    p.add_argument("--seed", type=whole(0, SEED_MAX), default=None,
+                   help="seed of every random draw (0 to 2**32-1); needed by every method "
+                        "but cohen-coon, a formula")
     p.add_argument("--fitness", default=None,
                    help=f"fitness to minimise: {', '.join(FITNESS_NAMES)} (default j)")
     p.add_argument("--target", type=number(0.0, TARGET_MAX, lo_open=True), default=None,
@@ -300,6 +301,14 @@ def _write_out(path: str, result: dict) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    formula = (not args.rastrigin and args.rig == "liquid"
+               and args.method == "cohen-coon")
+    if args.seed is None:
+        if not formula:
+            raise ValueError("--seed is required (0 to 2**32-1): the search draws random "
+                             "numbers; only --rig liquid --method cohen-coon, a formula, "
+                             "takes none")
+        args.seed = 0  # unused by the formula
     if args.seed < 0:
         raise ValueError(f"--seed must be >= 0, got {args.seed}")
     if args.rastrigin:

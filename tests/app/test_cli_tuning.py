@@ -252,3 +252,10 @@ def test_tune_robust_save_shows_the_diff_and_activates_only_when_asked(capsys, t
     assert "no schedule version 99" in run_error(capsys, "schedule", "show", "99")
     assert "--save/--activate apply to --method robust" in run_error(
         capsys, "tune", "--method", "pso", "--seed", "1", "--save", *FAST)
+
+
+def test_seed_is_needed_by_searches_not_by_the_cohen_coon_formula(capsys):
+    out = run_json(capsys, "tune", "--rig", "liquid", "--method", "cohen-coon")
+    assert out["method"] == "cohen-coon" and out["formula"]["kp"] > 0
+    message = run_error(capsys, "tune", "--method", "segmented")
+    assert "--seed is required" in message and "cohen-coon" in message
