@@ -89,9 +89,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"no runs yet in {path}")
         return 0
     table = Table(title=f"Runs in {path}")
-    for col in ("run", "procedure", "started (UTC)", "status", "operator", "material",
-                "result", "headline"):
-        table.add_column(col)
+    # The run id is never cut (it is what `fertibench report` takes); the other columns
+    # wrap into the width that is left (80 columns over SSH).
+    table.add_column("run", no_wrap=True, min_width=max(len(r["id"]) for r in rows))
+    for col in ("procedure", "started (UTC)", "status", "operator", "material", "result",
+                "headline"):
+        table.add_column(col, overflow="fold")
     for r in rows:
         verdict = "–" if r["passed"] is None else ("passed" if r["passed"] else "not passed")
         # Text cells: a material such as "[bold]" is shown as typed, not as rich markup

@@ -77,3 +77,17 @@ def test_history_table_and_json(bench_db, capsys, monkeypatch):
     assert main(["history"]) == 0
     out = capsys.readouterr().out
     assert "F-1" in out and "passed" in out and "[bold]x[/bold]" in out
+
+
+def test_history_never_cuts_a_run_id_at_80_columns(tmp_path, monkeypatch, capsys):
+    """The id is what `report` takes: at 80 columns the other columns wrap, not the id."""
+    from app.engine.store import Store
+
+    monkeypatch.setenv(DATA_DIR_ENV, str(tmp_path))
+    monkeypatch.setenv("COLUMNS", "80")
+    run_id = "constant-speed-20261217-140054-13a8"
+    with Store(default_store_path()) as store:
+        store.create_run(run_id, "constant-speed", rig="granular", config_hash="c",
+                         operator="a" * 30, material="fertiliser 46 % N urea granules")
+    assert main(["history"]) == 0
+    assert run_id in capsys.readouterr().out
