@@ -136,19 +136,33 @@ async def answer_input(app: FertibenchApp, awaiting: Mapping[str, Any]) -> bool:
         return True
 
 
-async def confirm_start(app: FertibenchApp, description: str) -> bool:
+def start_warnings(name: str, options: Mapping[str, Any]) -> list[str]:
+    """What the technician should know before starting: a constant-speed test with fewer
+    repetitions than the CV needs cannot pass (said now, not as "not passed" at the end)."""
+    if name != "constant-speed":
+        return []
+    reps = options.get("repetitions", 3)
+    need = options.get("min_repetitions", 2)
+    if isinstance(reps, int) and isinstance(need, int) and reps < need:
+        return [f"Only {reps} repetition(s): the CV of the total discharge needs "
+                f"{need} per setting, so this test cannot pass (a quick check only)."]
+    return []
+
+
+async def confirm_start(app: FertibenchApp, description: str,
+                        warnings: list[str] | None = None) -> bool:
     """Ask before a procedure starts. Always: a procedure starts only from STOP (the
     engine refuses otherwise), so the mirror's idea of the mode is not consulted."""
     return bool(await app.push_screen_wait(ConfirmScreen(
         f"Start {description}?",
-        ["The bench leaves STOP: the metering motors will turn.",
+        [*(warnings or []), "The bench leaves STOP: the metering motors will turn.",
          "The engine starts the procedure's run; F10 stops it at any time."],
         yes="Start", no="Cancel")))
 
 
 async def start_procedure(app: FertibenchApp, name: str, options: dict[str, Any]) -> str | None:
     """Start procedure ``name`` with ``options`` (asks first: the bench leaves STOP)."""
-    if not await confirm_start(app, f"procedure {name}"):
+    if not await confirm_start(app, f"procedure {name}", start_warnings(name, options)):
         say(app, f"{name} not started")
         return None
     result = await app.command("procedure_start", control=True, procedure=name,

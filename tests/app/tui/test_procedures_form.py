@@ -204,6 +204,8 @@ async def test_page_validates_options_as_typed_and_starts_after_confirmation():
         await pilot.press("ctrl+s")
         await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="confirm")
         assert "The bench leaves STOP" in flat_text(app)
+        # 1 repetition: said before the start, not as "not passed" at the end
+        assert "cannot pass" in flat_text(app)
         await pilot.press("y")
         await wait_for(pilot, lambda: link.sent("procedure_start"), what="procedure_start")
         assert link.sent("procedure_start") == [{"procedure": "constant-speed", "options": {
@@ -240,3 +242,12 @@ def test_theta_and_the_deviation_agree_on_a_gram_kilogram_slip():
     from app.tui.weigh_form import preview_text
 
     assert preview_text(check).startswith("θ -800.00 %  off G2 900.00 %")
+
+
+def test_start_warnings_name_a_test_that_cannot_pass():
+    from app.tui.procedure_flows import start_warnings
+
+    assert "cannot pass" in start_warnings("constant-speed", {"repetitions": 1})[0]
+    assert start_warnings("constant-speed", {"repetitions": 1, "min_repetitions": 1}) == []
+    assert start_warnings("constant-speed", {}) == []  # the default 3 >= 2
+    assert start_warnings("flowmeter-accuracy", {"repetitions": 1}) == []
