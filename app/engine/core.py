@@ -42,7 +42,7 @@ from app.engine.realtime import GcPacer, acquire_realtime
 from app.engine.records import RunBook
 from app.engine.rig_liquid import LiquidRig
 from app.engine.rigs import CommandRefused, GranularRig, GranularTarget, ReadingRejected
-from app.engine.safety import check_granular_safety
+from app.engine.safety import check_granular_safety, sensor_sanity, supervise_simulator
 from app.engine.scheduler import Scheduler
 from devices.errors import DeviceError
 from devices.factory import DeviceSet
@@ -179,6 +179,18 @@ class Engine:
             self._ended_by = "duration reached"
             self._to_stop("completed")
 
+    def trip(self, code: str, message: str) -> None:
+        """Stop because of ``code``: the run ends ``failed``, a stop-class alarm (its own
+        row, acknowledged before the next start) is told, and only then is the safe
+        state commanded -- over a dead link that write waits for its timeouts, and
+        whoever sees the alarm must not wait for them (nor see the engine driving)."""
+        self._to_stop("failed", device_io=False)
+        self.alarms.raise_alarm(code, message, self.now_s, severity="stop", repeat=True)
+        try:
+            self.rig.safe()
+        except DeviceError as exc:
+            self.last_error = str(exc)
+
     def _to_stop(self, status: str, *, device_io: bool = True) -> None:
         """Leave the driving modes; ``device_io=False``: the caller commands the safe
         state itself right after (the link is down: tell the clients first)."""
@@ -268,7 +280,7 @@ class Engine:
             time.sleep(self.cfg.controller.sample_time_s)
 
     def _cycle(self, timing: Any) -> None:
-        self._supervise_simulator()
+        supervise_simulator(self)
         ok = True
         rejected: str | None = None
         try:
@@ -299,11 +311,9 @@ class Engine:
             except DeviceError as exc:
                 ok, self.last_error = False, str(exc)
             except CommandRefused as exc:  # the rig will not drive these devices
-                self._to_stop("failed")
-                self.alarms.raise_alarm("DEVICE_ERROR", str(exc), self.now_s,
-                                        severity="stop", repeat=True)
+                self.trip("DEVICE_ERROR", str(exc))
         self._watchdog(ok)
-        self._sensor_sanity(rejected)
+        sensor_sanity(self, rejected)
         if ok and rejected is None:
             self._safety_checks()
         self._record_skipped(timing)
@@ -335,61 +345,16 @@ class Engine:
         if self.fail_cycles >= self.cfg.alarms.comms_fail_cycles:
             if self.comms_ok:
                 self.comms_ok = False
-                # Stopped first (whoever sees the alarm sees the engine stopped), told
-                # next, and only then the safe write, which over a dead link waits for
-                # its timeouts (the PLC's watchdog has zeroed the DA by then anyway).
-                self._to_stop("failed", device_io=False)
-                self.alarms.raise_alarm(
-                    "COMMS_LOST", f"no device answer for {self.fail_cycles} cycles: "
-                    f"{self.last_error}", self.now_s, repeat=True)
-                try:
-                    self.rig.safe()
-                except DeviceError:
-                    pass
+                self.trip("COMMS_LOST", f"no device answer for {self.fail_cycles} cycles: "
+                          f"{self.last_error}")
             else:
                 try:  # as soon as the link allows: safe state again
                     self.rig.safe()
                 except DeviceError:
                     pass
 
-    def _supervise_simulator(self) -> None:
-        """A dead simulator thread takes the bench to the safe state, latched: its devices
-        have gone silent (devices.sim.bench), and DEVICE_ERROR says why."""
-        sim = self.devices.sim
-        if sim is None or sim.failure is None or self._sim_failure_seen:
-            return
-        self._sim_failure_seen = True
-        self._to_stop("failed", device_io=False)
-        self.alarms.raise_alarm("DEVICE_ERROR", sim.failure, self.now_s, severity="stop",
-                                repeat=True)
-        try:
-            self.rig.safe()
-        except DeviceError:
-            pass
-
     def _safety_checks(self) -> None:
         check_granular_safety(self)
-
-    def _sensor_sanity(self, rejected: str | None) -> None:
-        """A rejected read is a SENSOR_FAULT (one alarm per episode, every cycle
-        flagged in its row); so is a counter re-base. Many in a row stop the run: the
-        loop is blind."""
-        rebased = getattr(self.rig, "rebased", False)
-        if rejected is None:
-            self._rejected_cycles = 0
-            if rebased:
-                self.alarms.raise_alarm("SENSOR_FAULT", "PLC counters re-based after "
-                                        "implausible reads (a reset counter)", self.now_s)
-            return
-        message = rejected
-        self.alarms.raise_alarm("SENSOR_FAULT", message, self.now_s)
-        self._rejected_cycles += 1
-        if self._rejected_cycles >= self.cfg.alarms.comms_fail_cycles and self.driving:
-            self._to_stop("failed")
-            self.alarms.raise_alarm(
-                "SENSOR_FAULT", f"{self._rejected_cycles} implausible reads in a row, "
-                f"run stopped; the last: {message}", self.now_s, severity="stop",
-                repeat=True)
 
     # records and telemetry ----------------------------------------------------------
     def _record_skipped(self, timing: Any) -> None:
@@ -397,20 +362,22 @@ class Engine:
         their scheduled time, flagged (no cycle ran in them). The late cycle itself
         runs in the slot after them (its start is past their deadlines)."""
         period = self.cfg.controller.sample_time_s
-        for i in range(getattr(timing, "skipped", 0)):
+        for i in range(timing.skipped):
             self.runbook.record({
                 "t_s": timing.deadline_s + i * period, "cycle": timing.index,
                 "mode": self.mode, "lateness_ms": None, "overrun": True, "comms_ok": False,
-                "faults": ";".join(sorted({x.code for x in self.alarms.unacknowledged})),
+                "faults": self._faults(),
                 "rejected": "no cycle in this period: the previous one overran"},
                 measured=False)
+
+    def _faults(self) -> str:
+        """The row's ``faults``: codes of the unacknowledged alarms."""
+        return ";".join(sorted({x.code for x in self.alarms.unacknowledged}))
 
     def _row(self, timing: Any, ok: bool, rejected: str | None = None) -> dict[str, Any]:
         row = {"t_s": timing.start_s, "cycle": timing.index, "mode": self.mode,
                "lateness_ms": timing.lateness_s * 1e3, "overrun": timing.overrun,
-               "comms_ok": ok, "faults": ";".join(sorted({x.code for x in
-                                                           self.alarms.unacknowledged})),
-               "rejected": rejected or ""}
+               "comms_ok": ok, "faults": self._faults(), "rejected": rejected or ""}
         t = self.rig.telemetry()
         for col in self.runbook.columns:
             if col.name in t:

@@ -49,6 +49,7 @@ class LiquidRig:
     """
 
     rig = "liquid"
+    rebased = False  # no counters to re-base (the granular rig's control.sanity)
 
     def __init__(self, cfg: Config, devices: DeviceSet) -> None:
         assert devices.flowmeter is not None and devices.vfd is not None

@@ -113,9 +113,7 @@ class GranularRig:
         self._reading: HallReading | None = None
         self._applied_v = 0.0
         self._observed = False  # the predictive controller saw this cycle's reading
-        self.sanity = ReadingSanity(SanityLimits(
-            roller_diameter_m=cfg.machine.roller_diameter_m,
-            max_da_v=calibration.max_voltage_v + 0.5))
+        self.sanity = ReadingSanity(self._sanity_limits())
         self.rebased = False  # the last read re-based the counters (control.sanity)
         self._rejected = False  # this cycle's read was rejected (not observed)
 
@@ -165,6 +163,12 @@ class GranularRig:
             new.bumpless_start(old.terms.output, self.state.shaft_speed_rpm)
         self.controller = new
         self.ground.roller_diameter_m = cfg.machine.roller_diameter_m
+        self.sanity.limits = self._sanity_limits()
+
+    def _sanity_limits(self) -> SanityLimits:
+        """The bench's physics for control.sanity, from the machine and calibration."""
+        return SanityLimits(roller_diameter_m=self.cfg.machine.roller_diameter_m,
+                            max_da_v=self.calibration.max_voltage_v + 0.5)
 
     def reset(self) -> None:
         """Forget the controller's history (a new run starts from its feed-forward); the

@@ -1,4 +1,6 @@
-"""Per-cycle safety checks of the granular rig (see app.engine.core for the policy).
+"""Per-cycle safety checks (see app.engine.core for the policy): the granular rig's,
+and for both rigs the implausible reads and the simulator's supervision. A trip goes
+through :meth:`app.engine.core.Engine.trip`.
 
 * the PLC's own heartbeat watchdog tripped while driving -> DEVICE_ERROR, stop;
 * stall: voltage clearly above the stop threshold (> stop + 0.5 V; near the threshold
@@ -58,13 +60,8 @@ def check_granular_safety(engine: Engine) -> None:
         return
     s, a, now = engine.rig.state, engine.cfg.alarms, engine.now_s
     if s.plc_watchdog and engine.driving:
-        # Stop first, then tell: a client that sees the alarm sees the engine stopped.
-        engine._to_stop("failed")
-        # A trip is a stop-class alarm whatever DEVICE_ERROR usually is: the next start
-        # waits for its acknowledgement, and each trip is its own row.
-        engine.alarms.raise_alarm(
-            "DEVICE_ERROR", "PLC heartbeat watchdog tripped: the PLC forced 0 V", now,
-            severity="stop", repeat=True)
+        # A trip is stop-class whatever DEVICE_ERROR usually is (Engine.trip).
+        engine.trip("DEVICE_ERROR", "PLC heartbeat watchdog tripped: the PLC forced 0 V")
         return
     _hall_while_off(engine)
     stop_v = engine.rig.calibration.stop_voltage_v
@@ -81,15 +78,8 @@ def check_granular_safety(engine: Engine) -> None:
         since = s.seconds_since_edge if s.seconds_since_edge is not None else 1e9
         no_edge = min(since, now - engine._motor_on_since)
         if no_edge > limit:
-            engine._to_stop("failed")
-            engine.alarms.raise_alarm(
-                "STALL",
-                f"motor commanded {s.voltage_v:.2f} V but no "
-                f"shaft pulse for {no_edge:.1f} s (stall or empty "
-                "hopper)",
-                now,
-                repeat=True,
-            )
+            engine.trip("STALL", f"motor commanded {s.voltage_v:.2f} V but no shaft pulse for "
+                        f"{no_edge:.1f} s (stall or empty hopper)")
             return
     g = s
     if max(g.speed_1_kmh, g.speed_2_kmh) > 0.5:
@@ -134,3 +124,30 @@ def check_granular_safety(engine: Engine) -> None:
                 )
         else:
             engine._off_rate_since = None
+
+
+def sensor_sanity(engine: Engine, rejected: str | None) -> None:
+    """A rejected read (``rejected``: why) is a SENSOR_FAULT (one alarm per episode, every
+    cycle flagged in its row); so is a counter re-base. ``alarms.comms_fail_cycles`` in a
+    row trip the run: the loop is blind."""
+    if rejected is None:
+        engine._rejected_cycles = 0
+        if engine.rig.rebased:
+            engine.alarms.raise_alarm("SENSOR_FAULT", "PLC counters re-based after "
+                                      "implausible reads (a reset counter)", engine.now_s)
+        return
+    engine.alarms.raise_alarm("SENSOR_FAULT", rejected, engine.now_s)
+    engine._rejected_cycles += 1
+    if engine._rejected_cycles >= engine.cfg.alarms.comms_fail_cycles and engine.driving:
+        engine.trip("SENSOR_FAULT", f"{engine._rejected_cycles} implausible reads in a row, "
+                    f"run stopped; the last: {rejected}")
+
+
+def supervise_simulator(engine: Engine) -> None:
+    """A dead simulator thread takes the bench to the safe state, latched: its devices
+    have gone silent (devices.sim.bench), and DEVICE_ERROR says why (once)."""
+    sim = engine.devices.sim
+    if sim is None or sim.failure is None or engine._sim_failure_seen:
+        return
+    engine._sim_failure_seen = True
+    engine.trip("DEVICE_ERROR", sim.failure)
