@@ -27,9 +27,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from app.engine._checks import person_text
 from control.calibration import PAPER_DISCHARGE_FIT, PAPER_SPEED_FIT
 from devices.errors import DeviceConfigError
 from devices.factory import DevicesSettings
+from devices.sim import noise
 
 
 class ConfigError(ValueError):
@@ -49,6 +51,9 @@ class BenchSection:
     def __post_init__(self) -> None:
         if not self.name or not all(c.isalnum() or c in "-_" for c in self.name):
             raise ValueError(f"name must be letters, digits, '-' or '_', got {self.name!r}")
+        # the defaults a procedure start offers (the last values used win over them)
+        object.__setattr__(self, "operator", person_text("operator", self.operator))
+        object.__setattr__(self, "material", person_text("material", self.material))
 
 
 @dataclass(frozen=True)
@@ -192,6 +197,15 @@ class SimulatorSection:
     ``edge_jitter`` the standard deviation of the 4 shaft magnets' spacing errors (a
     fraction of one spacing, drawn once from ``seed``: the periodic edge-time error of a
     real magnet ring).
+
+    Noise (:mod:`devices.sim.noise`, docs/simulator.md; 0 turns a term off):
+    ``speed_noise`` rms speed ripple (fraction of the speed) with correlation time
+    ``speed_noise_tau_s``, ``speed_drift`` rms slow speed drift with ``speed_drift_tau_s``
+    (both a load-torque disturbance through the motor lag), ``edge_noise_ms`` the
+    standard deviation of each shaft edge's random timing error, ``pulsation`` the
+    fluted roller's discharge pulsation (amplitude, fraction of the flow) at ``flutes``
+    pulses per revolution, ``scale_stable_noise_g`` the flicker of a stable scale reading
+    (standard deviation) beside ``scale_noise_g`` while unstable.
     """
 
     seed: int = 1
@@ -203,6 +217,14 @@ class SimulatorSection:
     edge_jitter: float = 0.005
     scale_noise_g: float = 0.05
     scale_settle_s: float = 1.0
+    speed_noise: float = noise.default("speed_noise")
+    speed_noise_tau_s: float = noise.default("speed_noise_tau_s")
+    speed_drift: float = noise.default("speed_drift")
+    speed_drift_tau_s: float = noise.default("speed_drift_tau_s")
+    edge_noise_ms: float = noise.default("edge_noise_ms")
+    pulsation: float = noise.default("pulsation")
+    flutes: int = int(noise.default("flutes"))
+    scale_stable_noise_g: float = 0.005
 
     def __post_init__(self) -> None:
         _rng("seed", self.seed, 0, 2**32 - 1)
@@ -214,6 +236,9 @@ class SimulatorSection:
         _rng("edge_jitter", self.edge_jitter, 0.0, 0.1)
         _rng("scale_noise_g", self.scale_noise_g, 0.0, 100.0, "g")
         _rng("scale_settle_s", self.scale_settle_s, 0.0, 30.0, "s")
+        for name, (_, lo, hi, unit) in noise.NOISE_SETTINGS.items():
+            _rng(name, getattr(self, name), lo, hi, unit)
+        _rng("scale_stable_noise_g", self.scale_stable_noise_g, 0.0, 100.0, "g")
 
 
 @dataclass(frozen=True)

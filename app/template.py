@@ -25,7 +25,11 @@ SECTION_HELP = {
     "alarms": "Safety thresholds: comms watchdog cycles, stall, wheel disagreement, off-rate.",
     "simulator": "The embedded simulated bench: seed and its true plant apart from the\n"
                  "calibration: n = speed_gain_factor*slope*(Vc - u0 - dead_zone_v), lag_s,\n"
-                 "edge_jitter (magnet spacing error, fraction of a spacing).",
+                 "edge_jitter (magnet spacing error, fraction of a spacing). Noise (0 = off;\n"
+                 "docs/simulator.md): speed_noise / speed_drift rms speed ripple / drift\n"
+                 "(fraction of the speed) with correlation times *_tau_s [s], edge_noise_ms\n"
+                 "(std of each shaft edge's timing), pulsation (discharge, fraction of the\n"
+                 "flow) at flutes per rev, scale_stable_noise_g (stable reading, std [g]).",
     "devices.plc.link": "FX3U over Modbus: transport tcp (FX3U-ENET-P502) or rtu\n"
                         "(FX3U-485ADP-MB, serial_port a pyserial URL). Ignored when simulated.",
     "devices.plc.registers": "D registers (= holding registers 0-7999); see devices/fx3u.py.",

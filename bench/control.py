@@ -30,6 +30,13 @@ truth ITAE of each step from rest; ``robust_tuning_s`` -- wall time of the robus
 segmented tuning (both cores). ``--json`` prints everything; ``--grid`` and
 ``--controllers`` narrow the run. Medians of nothing: each figure is one deterministic run
 (seeded simulator, stepped clock).
+
+Simulator noise (``--noise off|on``, default ``off``; docs/simulator.md): the grids judge
+the control law on the simulator's plant without its random terms (speed ripple and
+drift, Hall edge jitter, flute pulsation), as the criteria above were set: a 2 % band of
+a 100 -> 150 kg/h step is 0.7 % of the speed, about the size of the bench's own 0.5 % rms
+ripple, which no controller removes. ``--noise on`` runs the same grids on the default,
+noisy bench (the figures a technician sees); ``simulator_noise`` in the output says which.
 """
 
 from __future__ import annotations
@@ -50,8 +57,10 @@ from typing import Any
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+# The repository first: run as a script, sys.path[0] is bench/, whose control.py would
+# shadow the control package (and a PYTHONPATH holding the root would come after it).
+sys.path[:] = [p for p in sys.path if p and Path(p).resolve() != ROOT / "bench"]
+sys.path.insert(0, str(ROOT))
 
 from app import _toml  # noqa: E402
 from app.config import Config, ControllerSection, SimulatorSection  # noqa: E402
@@ -69,6 +78,7 @@ from control.robust_tuning import (  # noqa: E402
     tune_robust_segmented,
 )
 from control.tuning import tune_segmented  # noqa: E402
+from devices.sim import noise as sim_noise  # noqa: E402
 
 CONTROLLERS = ("predictive", "pid-phase1", "paper-table2", "ideal-tuned")
 SPEEDS_RPM = (50.0, 35.0, 19.0, 6.5)
@@ -127,9 +137,10 @@ def edge_period_s(n: float) -> float:
 
 
 # ------------------------------------------------------------------------ one session
-def _config(plant: Plant, controller: str, schedule_file: str) -> Config:
+def _config(plant: Plant, controller: str, schedule_file: str, noise: bool = False) -> Config:
     sim = SimulatorSection(speed_gain_factor=0.985 if plant.grid == "nominal" else plant.gain,
-                           dead_zone_v=plant.dead_zone_v, lag_s=plant.lag_factor)
+                           dead_zone_v=plant.dead_zone_v, lag_s=plant.lag_factor,
+                           **({} if noise else sim_noise.OFF))
     ctl = {"predictive": lambda: ControllerSection(kind="predictive"),
            "pid-phase1": lambda: ControllerSection(kind="pid", kp=0.05, ki_per_s=0.1),
            "paper-table2": lambda: ControllerSection(kind="segmented",
@@ -150,7 +161,7 @@ def run_session(job: dict[str, Any]) -> dict[str, Any]:
     plant, controller = Plant(**job["plant"]), job["controller"]
     work = Path(job["work"])
     os.environ["FERTIBENCH_RUNTIME_DIR"] = str(work / "run")  # one engine lock per job
-    cfg = _config(plant, controller, job["schedule_file"])
+    cfg = _config(plant, controller, job["schedule_file"], job.get("noise", False))
     data = Path(job["data"]) if job.get("data") else work / "data"
     svc = EngineService(cfg, time_scale="max", socket=work / "e.sock", data=data)
     svc.start_background()
@@ -203,7 +214,7 @@ def run_session(job: dict[str, Any]) -> dict[str, Any]:
 
 
 def _session_rows(data: Path) -> list[dict[str, Any]]:
-    sessions = sorted((data / "runs").glob("session-*.csv"), key=lambda p: p.stat().st_mtime)
+    sessions = sorted((data / "runs").glob("session-*.csv.gz"), key=lambda p: p.stat().st_mtime)
     _, _, rows = read_cycle_log(sessions[-1])
     return [{"t_s": r["t_s"], "target": r["target_speed_rpm"], "mode": r["control_mode"],
              "true": r["true_shaft_speed_rpm"], "segment": r["segment"]} for r in rows]
@@ -329,14 +340,20 @@ def predicted_itae(result: dict[str, Any], plant: Plant) -> list[dict[str, Any]]
 
 
 # ------------------------------------------------------------------------------- main
-def calibrate_nominal(work: Path) -> Path:
-    """Run calibrate-speed on the default simulated bench and make it active."""
+def calibrate_nominal(work: Path, noise: bool) -> Path:
+    """Run calibrate-speed on the default simulated bench (its random terms off unless
+    ``noise``) and make it active."""
     data = work / "nominal-data"
     env = {**os.environ, "FERTIBENCH_DATA_DIR": str(data),
            "FERTIBENCH_RUNTIME_DIR": str(work / "nominal-run")}
-    subprocess.run([sys.executable, "-m", "app.cli", "procedure", "calibrate-speed", "--yes",
-                    "--activate", "--json"], env=env, cwd=ROOT, check=True,
-                   stdout=subprocess.DEVNULL)
+    args = [sys.executable, "-m", "app.cli", "procedure", "calibrate-speed", "--yes",
+            "--activate", "--json"]
+    if not noise:
+        quiet = work / "noise-off.toml"
+        quiet.write_text("[simulator]\n" + "".join(f"{k} = {v!r}\n"
+                                                   for k, v in sim_noise.OFF.items()))
+        args += ["--config", str(quiet)]
+    subprocess.run(args, env=env, cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
     return data
 
 
@@ -347,7 +364,11 @@ def main() -> int:
                    help="comma list of nominal, narrow, wide")
     p.add_argument("--controllers", default=",".join(CONTROLLERS))
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--noise", choices=("off", "on"), default="off",
+                   help="the simulator's random terms in every session (default off: the "
+                        "control law on its plant; see the module doc)")
     args = p.parse_args()
+    noise = args.noise == "on"
     grids = [g.strip() for g in args.grid.split(",") if g.strip()]
     ctls = [c.strip() for c in args.controllers.split(",") if c.strip()]
     bad = [g for g in grids if g not in ("nominal", "narrow", "wide")] + \
@@ -364,7 +385,7 @@ def main() -> int:
     ideal = tune_segmented(1)
     schedule_file = work / "ideal-tuned.toml"
     schedule_file.write_text(_toml.dumps(ideal.schedule.to_dict()))
-    nominal_data = calibrate_nominal(work) if "nominal" in grids else None
+    nominal_data = calibrate_nominal(work, noise) if "nominal" in grids else None
     jobs = []
     for i, plant in enumerate(plants(grids)):
         for controller in ctls:
@@ -376,7 +397,7 @@ def main() -> int:
                 subprocess.run(["cp", "-r", str(nominal_data), str(data)], check=True)
             jobs.append({"plant": dataclasses.asdict(plant), "controller": controller,
                          "work": str(job_dir), "data": str(data) if data else None,
-                         "schedule_file": str(schedule_file)})
+                         "schedule_file": str(schedule_file), "noise": noise})
     if args.workers == 0:
         results = [run_session(job) for job in jobs]
     else:
@@ -410,6 +431,7 @@ def main() -> int:
               "prediction_itae_err_pct_max": max((x["err_pct"] for x in predictions),
                                                  default=None),
               "predictions": predictions, "robust_tuning_s": robust_s,
+              "simulator_noise": args.noise,
               "robust_schedule": robust.schedule.to_dict(),
               "wall_s": time.perf_counter() - t0}
     if args.json:

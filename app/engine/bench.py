@@ -30,10 +30,14 @@ def make_simulator(cfg: Config, now_s: Callable[[], float], *,
         stop_voltage_v=max(0.0, cal.stop_voltage_v + s.dead_zone_v),
         magnet_offsets=tuple(float(x) for x in np.clip(jitter, -0.3, 0.3)),
         discharge_bias=s.discharge_bias, discharge_noise=s.discharge_noise,
+        speed_noise=s.speed_noise, speed_noise_tau_s=s.speed_noise_tau_s,
+        speed_drift=s.speed_drift, speed_drift_tau_s=s.speed_drift_tau_s,
+        edge_noise_ms=s.edge_noise_ms, pulsation=s.pulsation, flutes=s.flutes,
         gate_mm=m.gate_mm, motors=m.motors, roller_diameter_m=m.roller_diameter_m)
     return SimulatedBench(cfg.bench.rig, seed=s.seed, now_s=now_s, granular=granular,
                           scale_protocol=cfg.devices.scale.protocol,
                           scale_noise_g=s.scale_noise_g, scale_settle_s=s.scale_settle_s,
+                          scale_stable_noise_g=s.scale_stable_noise_g,
                           scale_capacity_g=cfg.devices.scale.capacity_g, plc_port=plc_port)
 
 

@@ -12,13 +12,17 @@ something real. What the PLC would see is produced as on the rig (DOMAIN §3):
   procedure, 0-6 km/h typical); a sensor can be made stuck (no pulses) or slipping;
 * discharge per metering unit is G4 ``q = c0 + cn*n + cL*L`` with the bench's true
   coefficients (``discharge_bias`` relative) and Gaussian noise, only while the hopper
-  holds fertilizer; the scale under one outlet accumulates that unit's catch.
+  holds fertilizer; the scale under one outlet accumulates that unit's catch;
+* realistic noise (:mod:`devices.sim.noise`, docs/simulator.md): a speed ripple and a
+  slow drift of the motor (load-torque disturbance, through the lag), a random timing
+  error of each shaft edge, and the fluted roller's per-flute discharge pulsation.
 
 Liquid bench (:class:`LiquidBench`): the FOPDT line of ``control.plants`` fed by a VFD
 whose frequency maps linearly to the pump command (0..max_frequency_hz ->
 0..pump_max_m3_h), and a flowmeter reading with noise.
 
-Randomness comes from a numpy Generator passed in; time only from ``tick``.
+Randomness comes from a numpy Generator passed in (each noise term from its own child
+of it, so a given seed repeats exactly); time only from ``tick``.
 """
 
 from __future__ import annotations
@@ -32,6 +36,13 @@ from control import _validate as v
 from control import rates
 from control.calibration import PAPER_DISCHARGE_FIT, PAPER_SPEED_FIT
 from control.plants import GranularMotor, LiquidLine
+from devices.sim.noise import (
+    NOISE_SETTINGS,
+    EdgeJitter,
+    FlutePulsation,
+    SpeedDisturbance,
+    default,
+)
 
 SHAFT_MAGNETS = rates.SHAFT_MAGNETS
 WHEEL_MAGNETS = rates.ROLLER_MAGNETS
@@ -59,6 +70,17 @@ class GranularBenchSettings:
     hopper_kg: float = 1000.0
     #: Spacing errors of the 4 shaft magnets, fractions of one spacing (edge jitter).
     magnet_offsets: tuple[float, ...] = ()
+    #: rms speed ripple (fraction of the speed) and its correlation time [s].
+    speed_noise: float = default("speed_noise")
+    speed_noise_tau_s: float = default("speed_noise_tau_s")
+    #: rms slow speed drift (fraction of the speed) and its correlation time [s].
+    speed_drift: float = default("speed_drift")
+    speed_drift_tau_s: float = default("speed_drift_tau_s")
+    #: Standard deviation of each shaft edge's random timing error [ms].
+    edge_noise_ms: float = default("edge_noise_ms")
+    #: Flute pulsation of the discharge: amplitude (fraction of the flow), flutes per rev.
+    pulsation: float = default("pulsation")
+    flutes: int = int(default("flutes"))
 
     def __post_init__(self) -> None:
         v.positive("gain_rpm_per_v", self.gain_rpm_per_v)
@@ -75,6 +97,9 @@ class GranularBenchSettings:
                              f"got {len(self.magnet_offsets)}")
         for i, x in enumerate(self.magnet_offsets):
             v.in_range(f"magnet_offsets[{i}]", x, -0.3, 0.3)
+        for name, (_, lo, hi, unit) in NOISE_SETTINGS.items():
+            v.in_range(name, getattr(self, name), lo, hi, unit)
+        v.count("flutes", self.flutes, 1)
 
 
 @dataclass
@@ -96,10 +121,13 @@ class _Counter:
     (spacing errors of the magnet ring, a fraction of one spacing; none = evenly spaced).
     Edge times are stamped as the ladder's interrupt does, in 0.1 ms ticks (``edge_raw``,
     wrapping at 2**32), and the period is the difference of two stamps (``period_raw``).
+    ``jitter`` adds a random timing error [s] to each edge before it is stamped (never
+    before the previous stamp); ``last_edge_s`` is the stamped time.
     """
 
     magnets: int
     offsets: tuple[float, ...] = ()
+    jitter: EdgeJitter | None = None
     angle: float = 0.0  # position in pulse spacings since the start
     next_index: int = 1
     count: int = 0
@@ -120,6 +148,10 @@ class _Counter:
             if at > end:
                 break
             t_edge = t0_s + dt_s * (at - self.angle) / ticks
+            if self.jitter is not None:
+                t_edge += self.jitter()
+                if self.last_edge_s is not None:
+                    t_edge = max(t_edge, self.last_edge_s)
             raw = round(t_edge * 1e4) % 2**32
             if self.last_edge_s is not None:
                 self.period_raw = (raw - self.edge_raw) % 2**32
@@ -151,7 +183,14 @@ class GranularBench:
         self.motor = GranularMotor(gain_rpm_per_v=s.gain_rpm_per_v, offset_rpm=s.offset_rpm,
                                    lag_s=s.lag_s, stop_voltage_v=s.stop_voltage_v)
         self.hopper_g = s.hopper_kg * 1000.0
-        self.shaft = _Counter(SHAFT_MAGNETS, tuple(s.magnet_offsets))
+        # One child Generator per noise term; ``rng`` itself draws the discharge noise.
+        speed_rng, edge_rng, flute_rng = self.rng.spawn(3)
+        self.disturbance = SpeedDisturbance(s.speed_noise, s.speed_noise_tau_s,
+                                            s.speed_drift, s.speed_drift_tau_s, s.lag_s,
+                                            speed_rng)
+        self.pulsation = FlutePulsation(s.pulsation, s.flutes, flute_rng)
+        jitter = EdgeJitter(s.edge_noise_ms, edge_rng) if s.edge_noise_ms > 0.0 else None
+        self.shaft = _Counter(SHAFT_MAGNETS, tuple(s.magnet_offsets), jitter)
         self.wheel_1 = _Counter(WHEEL_MAGNETS)
         self.wheel_2 = _Counter(WHEEL_MAGNETS)
         self.voltage_v = 0.0
@@ -179,6 +218,8 @@ class GranularBench:
         # Scalar form of GranularMotor.static_speed_rpm (numpy is slow on one value).
         n_ss = (max(0.0, m.gain_rpm_per_v * voltage_v + m.offset_rpm)
                 if voltage_v >= m.stop_voltage_v else 0.0)
+        # Load-torque disturbance (held over the tick), through the lag below.
+        n_ss *= max(0.0, 1.0 + self.disturbance.step(dt))
         lag = self.motor.lag_s
         decay = math.exp(-dt / lag)
         # Exact integral of the first-order speed over the tick, in revolutions.
@@ -189,7 +230,7 @@ class GranularBench:
             self.shaft.advance(turns, t0, dt)
         # Discharge over the tick from the mean speed, while the hopper holds material.
         mean_rpm = turns * 60.0 / dt
-        flow = self.true_flow_g_min(mean_rpm)
+        flow = self.true_flow_g_min(mean_rpm) * self.pulsation.factor(turns)
         if flow > 0.0 and self.settings.discharge_noise > 0.0:
             flow = max(0.0, flow * (1.0 + self.settings.discharge_noise * self.rng.normal()))
         unit_g = flow * dt / 60.0

@@ -8,9 +8,11 @@ path is exercised. With ``transport="tcp"`` the same protocol is served on 127.0
 Physics: the gross mass in grams comes from ``mass_source()`` (the simulated bench feeds
 the accumulated catch); zero and tare offsets give the displayed net. A change of more
 than half a display step makes the reading unstable for ``settle_s`` seconds of ``clock()``
-time, during which Gaussian noise of ``noise_g`` grams (from the seeded ``rng``) is added.
-The display is rounded to ``resolution_g``. Gross above ``capacity_g`` is overload, more
-than 20 display steps below the empty pan is underload (pan lifted).
+time, during which Gaussian noise of ``noise_g`` grams (from the seeded ``rng``) is added;
+a stable reading still flickers by ``stable_noise_g`` (standard deviation, grams: a real
+0.01 g balance's repeatability is about one digit). The display is rounded to
+``resolution_g``. Gross above ``capacity_g`` is overload, more than 20 display steps
+below the empty pan is underload (pan lifted).
 
 Commands. MT-SICS: ``S`` ``SI`` ``Z`` ``T`` ``TAC``; OHAUS: ``IP`` ``P`` ``SP`` ``Z`` ``T``
 (OHAUS answers nothing to ``Z``/``T``, as documented). ``S``, ``SP``, ``Z`` and ``T`` wait
@@ -68,7 +70,8 @@ class ScaleSim:
                  mass_source: Callable[[], float] = lambda: 0.0,
                  rng: np.random.Generator | None = None,
                  clock: Callable[[], float] = time.monotonic,
-                 settle_s: float = 1.0, noise_g: float = 0.05, resolution_g: float = 0.01,
+                 settle_s: float = 1.0, noise_g: float = 0.05, stable_noise_g: float = 0.0,
+                 resolution_g: float = 0.01,
                  capacity_g: float = 6200.0, unit: str = "g", stable_wait_s: float = 1.0,
                  transport: str = "pty", link_path: str | os.PathLike[str] | None = None,
                  tcp_port: int = 0) -> None:
@@ -93,6 +96,7 @@ class ScaleSim:
         # validated once here: read-only afterwards (public for inspection only)
         self.settle_s = _number("settle_s", settle_s)
         self.noise_g = _number("noise_g", noise_g)
+        self.stable_noise_g = _number("stable_noise_g", stable_noise_g)
         self.resolution_g = _number("resolution_g", resolution_g, positive=True)
         self.capacity_g = _number("capacity_g", capacity_g, positive=True)
         self.stable_wait_s = _number("stable_wait_s", stable_wait_s)
@@ -391,8 +395,9 @@ class ScaleSim:
 
     def _display(self, gross: float, stable: bool) -> str:
         net = gross - self._zero_g - self._tare_g
-        if not stable and self.noise_g > 0.0:
-            net += float(self._rng.normal(0.0, self.noise_g))
+        sigma = self.stable_noise_g if stable else self.noise_g
+        if sigma > 0.0:
+            net += float(self._rng.normal(0.0, sigma))
         return self._format(net)
 
     def _format(self, mass_g: float) -> str:

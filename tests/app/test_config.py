@@ -68,8 +68,8 @@ NUMERIC_FIELDS = _numeric_fields()
 
 
 def test_every_numeric_field_is_covered():
-    # machine 8, controller 6, calibration 7, alarms 6, simulator 9
-    assert len(NUMERIC_FIELDS) == 36
+    # machine 8, controller 6, calibration 7, alarms 6, simulator 17
+    assert len(NUMERIC_FIELDS) == 44
     assert ("calibration", "intercept_rpm", float) in NUMERIC_FIELDS
 
 

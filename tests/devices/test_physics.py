@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from control.calibration import fit_speed_voltage
+from devices.sim import noise
 from devices.sim.physics import (
     GranularBench,
     GranularBenchSettings,
@@ -15,7 +16,7 @@ from devices.sim.physics import (
 
 
 def test_shaft_pulses_and_edge_period_match_speed():
-    b = GranularBench()
+    b = GranularBench(settings=GranularBenchSettings(**noise.OFF))  # exact relations
     for _ in range(600):  # 60 s at 3.5 V
         b.tick(0.1, 3.5)
     n = b.speed_rpm
@@ -59,13 +60,18 @@ def test_discharge_has_the_configured_bias_and_hopper_empties():
 
 
 def test_calibration_on_the_simulator_finds_its_true_slope():
+    """On the noisy bench (devices/sim/noise.py) a calibration averages: the mean speed
+    from the Hall edges over 20 s after 5 s at each voltage."""
     b = GranularBench()
     volts, speeds = [], []
     for vc in (5.0, 4.5, 4.0, 3.5, 3.0, 2.5, 2.0):
         for _ in range(50):
             b.tick(0.1, vc)
+        c0, t0 = b.shaft.count, b.shaft.last_edge_s
+        for _ in range(200):
+            b.tick(0.1, vc)
         volts.append(vc)
-        speeds.append(60.0 / (4 * b.shaft.period_s))
+        speeds.append(15.0 * (b.shaft.count - c0) / (b.shaft.last_edge_s - t0))
     fit = fit_speed_voltage(volts, speeds)
     assert fit.slope_rpm_per_v == pytest.approx(b.settings.gain_rpm_per_v, rel=0.01)
     assert fit.slope_rpm_per_v != pytest.approx(15.71, rel=0.005)  # the bias is visible

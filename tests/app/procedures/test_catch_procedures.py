@@ -13,6 +13,8 @@ import pytest
 
 from app.engine.procedures import ProcedureContext, WeightRequest
 from control.calibration import PAPER_DISCHARGE_FIT as G4
+from devices.sim import noise
+from devices.sim.physics import GranularBenchSettings
 from tests.app.procedures.fake_ctx import run
 
 BIAS = 1.02
@@ -33,7 +35,9 @@ def test_discharge_calibration_finds_the_bias(make, store):
     assert {p["gate_mm"] for p in s["points"]} == {10.0, 20.0, 30.0}
     for p in proc.points:
         assert p["flow_g_min"] == pytest.approx(p["weighed_g"] * 60.0 / p["catch_s"])
-        assert 60.0 <= p["catch_s"] <= 60.0 + 15.0 / p["speed_rpm"] + 0.2  # edge-aligned
+        # edge-aligned; the catch ends on the cycle at ``end - 1e-9`` or later (run_catch),
+        # and the 0.1 s cycle times are sums of floats
+        assert 60.0 - 1e-9 <= p["catch_s"] <= 60.0 + 15.0 / p["speed_rpm"] + 0.2
         assert p["weight_source"] == "scale"
     cal = store.calibration(s["calibration_version"])
     assert cal.kind == "discharge" and cal.active
@@ -43,7 +47,9 @@ def test_discharge_calibration_finds_the_bias(make, store):
 
 
 def test_flowmeter_accuracy_shows_the_two_percent(make, store):
-    proc, ctx = make("flowmeter-accuracy")
+    # noise-free: the saturated point's speed is the bench's static speed at 5 V
+    proc, ctx = make("flowmeter-accuracy",
+                     settings=GranularBenchSettings(hopper_kg=5000.0, **noise.OFF))
     run(proc, ctx)
     assert proc.state == "done", proc.message
     s = proc.summary()

@@ -8,6 +8,8 @@ import pytest
 
 from app.engine.procedures import ConfirmRequired, validate_weight
 from app.engine.procedures.weighing import parse_weight_input
+from devices.sim import noise
+from devices.sim.physics import GranularBenchSettings
 from tests.app.procedures.fake_ctx import auto_operator, run
 
 ONE_RUN = {"speeds_rpm": [11], "catch_s": 10}
@@ -132,7 +134,10 @@ def test_a_typed_weight_during_polling_wins(make):
 
 
 def test_manual_bench_confirms_gate_and_container(make):
-    proc, ctx = make("flowmeter-accuracy", {**ONE_RUN, "gate_mm": 20}, manual=True)
+    # Noise-free: the catch's length (confirmed by hand, whole 0.1 s cycles) and its
+    # 8 pulses are what the 0.6 % below was set on.
+    proc, ctx = make("flowmeter-accuracy", {**ONE_RUN, "gate_mm": 20}, manual=True,
+                     settings=GranularBenchSettings(hopper_kg=5000.0, **noise.OFF))
     prompts = []
 
     def operator(p, c):

@@ -13,6 +13,8 @@ import pytest
 from app.engine.procedures import create, options_for, run_meta
 from app.engine.recorder import Column, CycleRecorder
 from app.engine.store import Store
+from devices.sim import noise
+from devices.sim.physics import GranularBenchSettings
 from tests.app.procedures.fake_ctx import FakeContext, run
 
 MATERIAL = "<script>alert(1)</script> & \"urea\" | 46 %"
@@ -56,7 +58,10 @@ def make_sample(store: Store, directory: Path, kind: str, run_id: str) -> Sample
                      calibration_version=None, seed=1, operator=OPERATOR, material=MATERIAL,
                      meta=meta, log_path=directory / f"{run_id}.csv")
     proc = create(kind, store, run_id)
-    ctx = FakeContext(store, record=True)
+    # Noise-free bench (devices.sim.noise.OFF): the samples test the rendering, byte for
+    # byte; they need not change whenever the simulator's noise does.
+    ctx = FakeContext(store, record=True,
+                      settings=GranularBenchSettings(hopper_kg=5000.0, **noise.OFF))
     run(proc, ctx)
     assert proc.state == "done", proc.message
     store.end_run(run_id, proc.run_status)
