@@ -49,7 +49,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--config", dest="tui_config", metavar="FILE",
                         help="bench config for the HMI (default: embedded simulated bench)")
     parser.add_argument("--time-scale", dest="tui_time_scale", metavar="X", type=time_scale,
-                        help="simulated bench only: clock X times real time (0.1-100) or "
+                        help="simulated bench only: clock X times real time (0.1-10) or "
                              "'max' when the HMI starts the engine")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):

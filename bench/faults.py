@@ -41,8 +41,10 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+# The repository first: run as a script, sys.path[0] is bench/, whose control.py would
+# shadow the control package (and a PYTHONPATH holding the root would come after it).
+sys.path[:] = [p for p in sys.path if p and Path(p).resolve() != ROOT / "bench"]
+sys.path.insert(0, str(ROOT))
 
 from app.config import Config, loads  # noqa: E402
 from app.engine.ipc import IpcClient  # noqa: E402

@@ -13,6 +13,12 @@ and measures:
     10 Hz), from the engine's own run summary; ``baseline_p99_ms`` is the same run with
     no TUI attached. Target p99 <= 5 ms.
 
+(c) ``tui_rss_peak_mb``: the TUI's resident memory (``VmRSS``) over a full constant-speed
+    test (6 speeds x 3 targets x 3 repetitions = 54 catches, the simulated scale
+    weighing) on an engine at ``--time-scale max`` while the TUI shows the Procedures
+    page, sampled every 0.5 s; ``logs_mb`` the run's and the session's cycle logs
+    together. Targets: RSS <= 150 MB, logs <= 20 MB (``--no-procedure`` skips it).
+
 Process start and first frame are compared on ``time.monotonic`` (CLOCK_MONOTONIC,
 shared by all processes on Linux).
 """
@@ -33,11 +39,15 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+# The repository first: run as a script, sys.path[0] is bench/, whose control.py would
+# shadow the control package (and a PYTHONPATH holding the root would come after it).
+sys.path[:] = [p for p in sys.path if p and Path(p).resolve() != ROOT / "bench"]
+sys.path.insert(0, str(ROOT))
 
 TARGET_START_S = 1.5
 TARGET_P99_MS = 5.0
+TARGET_RSS_MB = 150.0
+TARGET_LOGS_MB = 20.0
 
 
 # -- child: the TUI, headless --------------------------------------------------------------
@@ -92,12 +102,16 @@ def _env(root: Path) -> dict[str, str]:
             "FERTIBENCH_DATA_DIR": str(root / "data"), "PYTHONPATH": str(ROOT)}
 
 
-def _start_engine(root: Path) -> tuple[subprocess.Popen, Path]:
+def _start_engine(root: Path, time_scale: str | None = None
+                  ) -> tuple[subprocess.Popen, Path]:
     from app.engine.launcher import wait_for_socket
 
     env = _env(root)
     log = open(root / "engine.log", "ab")  # noqa: SIM115 - closed when the engine is stopped
-    proc = subprocess.Popen([sys.executable, "-m", "app.cli", "engine"], cwd=ROOT, env=env,
+    args = [sys.executable, "-m", "app.cli", "engine"]
+    if time_scale:
+        args += ["--time-scale", time_scale]
+    proc = subprocess.Popen(args, cwd=ROOT, env=env,
                             stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT)
     log.close()
     os.environ.update(env)  # socket_path() and IpcClient in this process use the same dirs
@@ -128,6 +142,17 @@ def _spawn_tui(sock: Path, root: Path, page: str, hold: bool) -> tuple[subproces
     proc = subprocess.Popen(args, cwd=ROOT, env=_env(root), stdin=subprocess.PIPE,
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     return proc, t0
+
+
+def _close_tui(tui: subprocess.Popen) -> None:
+    """End a ``--hold`` TUI child (its stdin closes; killed if it does not exit)."""
+    assert tui.stdin is not None
+    tui.stdin.close()
+    try:
+        tui.wait(20)
+    except subprocess.TimeoutExpired:
+        tui.kill()
+        tui.wait()
 
 
 def _read_marks(proc: subprocess.Popen, until: str, timeout_s: float = 60.0) -> dict[str, float]:
@@ -170,11 +195,79 @@ def run_p99(sock: Path, run_s: float) -> dict:
     return summary
 
 
+def _rss_mb(pid: int) -> float | None:
+    """Resident memory of process ``pid`` [MB] (Linux ``/proc``), ``None`` if gone."""
+    try:
+        text = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return None
+    for line in text.splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return None
+
+
+def procedure_memory() -> dict:
+    """(c): a 54-catch constant-speed test at --time-scale max with the TUI on F5."""
+    from app.engine.ipc import IpcClient
+
+    root = Path(tempfile.mkdtemp(prefix="fbm-", dir="/tmp"))
+    engine, sock = _start_engine(root, "max")
+    samples: list[float] = []
+    try:
+        tui, _ = _spawn_tui(sock, root, "procedures", hold=True)
+        try:
+            if "TELEMETRY" not in _read_marks(tui, "PAGE"):
+                _read_marks(tui, "TELEMETRY")
+            t0 = time.monotonic()
+            with IpcClient(sock, timeout_s=30.0) as client:
+                client.call("take_control", force=True)
+                client.subscribe()
+                run_id = client.call("procedure_start", procedure="constant-speed",
+                                     options={})["run_id"]
+                next_sample = 0.0
+                while True:
+                    msg = client.poll(0.2)
+                    if time.monotonic() >= next_sample:
+                        next_sample = time.monotonic() + 0.5
+                        rss = _rss_mb(tui.pid)
+                        if rss is not None:
+                            samples.append(rss)
+                    if msg is not None and msg.type == "event" and msg.event == "run_ended" \
+                            and msg.data.get("run_id") == run_id:
+                        ended = msg.data
+                        break
+                    if time.monotonic() - t0 > 1800:
+                        raise RuntimeError("the constant-speed test took over 30 minutes")
+                status = client.call("status")
+                client.call("release_control")
+            real_s = time.monotonic() - t0
+        finally:
+            _close_tui(tui)
+    finally:
+        _stop(engine)
+    runs = root / "data" / "runs"
+    run_log = runs / f"{run_id}.csv"
+    session_log = runs / f"{status['session_id']}.csv.gz"
+    logs_mb = (run_log.stat().st_size + session_log.stat().st_size) / 1e6
+    peak = max(samples) if samples else None
+    return {"tui_rss_start_mb": _round(samples[0] if samples else None),
+            "tui_rss_peak_mb": _round(peak), "tui_rss_end_mb": _round(samples[-1]
+                                                                     if samples else None),
+            "target_rss_mb": TARGET_RSS_MB,
+            "rss_ok": peak is not None and peak <= TARGET_RSS_MB,
+            "logs_mb": round(logs_mb, 2), "run_log_mb": round(run_log.stat().st_size / 1e6, 2),
+            "session_log_mb": round(session_log.stat().st_size / 1e6, 2),
+            "target_logs_mb": TARGET_LOGS_MB, "logs_ok": logs_mb <= TARGET_LOGS_MB,
+            "procedure_status": ended.get("status"), "bench_s": _round(ended.get("duration_s")),
+            "procedure_real_s": round(real_s, 1)}
+
+
 def _round(value: float | None) -> float | None:
     return None if value is None else round(value, 3)
 
 
-def measure(repeats: int, run_s: float) -> dict:
+def measure(repeats: int, run_s: float, procedure: bool = True) -> dict:
     root = Path(tempfile.mkdtemp(prefix="fbb-", dir="/tmp"))
     engine, sock = _start_engine(root)
     try:
@@ -186,18 +279,13 @@ def measure(repeats: int, run_s: float) -> dict:
             _read_marks(tui, "TELEMETRY")
             with_tui = run_p99(sock, run_s)
         finally:
-            assert tui.stdin is not None
-            tui.stdin.close()
-            try:
-                tui.wait(20)
-            except subprocess.TimeoutExpired:
-                tui.kill()
-                tui.wait()
+            _close_tui(tui)
     finally:
         _stop(engine)
+    memory = procedure_memory() if procedure else {}
     frame = statistics.median(s[0] for s in starts)
     first = statistics.median(s[1] for s in starts)
-    return {
+    return {**memory,
         "cold_start_s": round(frame, 3),
         "first_telemetry_s": round(first, 3),
         "cold_start_runs_s": [round(s[0], 3) for s in starts],
@@ -222,13 +310,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--repeats", type=int, default=5, help="cold starts to take the median of")
     p.add_argument("--run-s", type=float, default=20.0, help="length of each timed run [s]")
+    p.add_argument("--no-procedure", action="store_true",
+                   help="skip (c), the TUI's memory over a 54-catch test")
     p.add_argument("--tui-child", metavar="SOCKET", help=argparse.SUPPRESS)
     p.add_argument("--page", default="", help=argparse.SUPPRESS)
     p.add_argument("--hold", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.tui_child:
         return tui_child(args.tui_child, args.page, args.hold)
-    result = measure(max(1, args.repeats), args.run_s)
+    result = measure(max(1, args.repeats), args.run_s, not args.no_procedure)
     if args.json:
         print(json.dumps(result, indent=2))
     else:
@@ -241,6 +331,14 @@ def main(argv: list[str] | None = None) -> int:
               f"without TUI {result['baseline_p99_ms']} ms; overruns {result['overruns']} "
               f"in {result['cycles']} cycles; load avg {result['load_avg_1min']} on "
               f"{result['cpus']} CPUs")
+        if "tui_rss_peak_mb" in result:
+            print(f"TUI memory over a 54-catch test at --time-scale max  peak "
+                  f"{result['tui_rss_peak_mb']} MB (start {result['tui_rss_start_mb']}, end "
+                  f"{result['tui_rss_end_mb']}; target <= {TARGET_RSS_MB:g} MB: "
+                  f"{'ok' if result['rss_ok'] else 'MISSED'}); run + session logs "
+                  f"{result['logs_mb']} MB (target <= {TARGET_LOGS_MB:g} MB: "
+                  f"{'ok' if result['logs_ok'] else 'MISSED'}); {result['bench_s']} s of "
+                  f"bench in {result['procedure_real_s']} s")
     return 0
 
 

@@ -49,9 +49,10 @@ def record() -> None:
     from app.engine.ipc import IpcClient
     from app.engine.service import EngineService
 
-    # Headless answers: no operator steps on the simulator; new calibrations are saved
-    # but not activated, so every sample run uses the same (paper) calibration.
-    answers = argparse.Namespace(yes=False, override_reason=None, activate=False)
+    # Headless answers: the operator steps (the hand-set gate of calibrate-discharge)
+    # confirmed; new calibrations are saved but not activated, so every sample run uses
+    # the same (paper) calibration.
+    answers = argparse.Namespace(yes=True, override_reason=None, activate=False)
 
     cfg = loads('[bench]\noperator = "sample run"\nmaterial = "urea granules (simulated)"\n')
     svc = EngineService(cfg, time_scale="max").start_background()

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 from collections.abc import Callable
 
 from app.engine.clock import parse_time_scale
@@ -73,3 +74,14 @@ def time_scale(text: str) -> float | str:
         return parse_time_scale(text)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc).removeprefix("time_scale ")) from None
+
+
+_ROLE = re.compile(r":[a-z]+:`~?(?:[\w.]+\.)?([^`]+)`")
+_LITERAL = re.compile(r"``([^`]+)``")
+
+
+def plain_help(doc: str) -> str:
+    """A module docstring as ``--help`` text: the reStructuredText markup the docstrings
+    use for the API docs (``:class:`control.granular.GranularController```, double
+    backquotes) read as plain words in a terminal."""
+    return _LITERAL.sub(r"\1", _ROLE.sub(r"\1", doc))

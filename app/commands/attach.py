@@ -10,11 +10,12 @@ from __future__ import annotations
 import argparse
 
 from app import config as config_mod
+from app.commands._args import plain_help
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("attach", help="reopen the TUI on the running engine of a bench",
-                       description=__doc__.split("\n\n")[1])
+                       description=plain_help(__doc__.split("\n\n")[1]))
     p.add_argument("--config", help="bench config TOML (names the bench; default: embedded)")
     p.add_argument("--bench", help="bench name (default: the config's bench.name)")
     p.set_defaults(func=run_attach)

@@ -10,7 +10,6 @@ import time
 from pathlib import Path
 
 from rich.console import Console
-from rich.table import Table
 
 from app import config as config_mod
 from app.commands._args import DURATION_MAX_S, number, whole
@@ -64,15 +63,20 @@ def run_probe(args: argparse.Namespace) -> int:
         print(json.dumps({"rig": cfg.bench.rig, "simulated": cfg.bench.simulated, "ok": ok,
                           "devices": results}, indent=2))
     else:
-        table = Table(title=f"probe: {cfg.bench.rig} rig"
-                            f"{' (simulated)' if cfg.bench.simulated else ''} - {cfg.source}")
-        for col in ("device", "kind", "transport", "ok", "reading", "latency ms", "error"):
-            table.add_column(col)
+        # One block per device, a reading per line: a table of them cut every name and
+        # error at 80 columns; these lines wrap whole instead.
+        console = Console(highlight=False)
+        console.print(f"probe: {cfg.bench.rig} rig"
+                      f"{' (simulated)' if cfg.bench.simulated else ''} - {cfg.source}",
+                      markup=False)
         for r in results:
-            reading = ", ".join(f"{k}={v}" for k, v in (r["reading"] or {}).items())
-            table.add_row(r["name"], r["kind"], r["transport"], "OK" if r["ok"] else "FAIL",
-                          reading, f"{r['latency_ms']:.1f}", r["error"] or "")
-        Console().print(table)
+            verdict = "OK" if r["ok"] else "FAIL"
+            console.print(f"{r['name']}: {r['kind']} over {r['transport']}: {verdict} in "
+                          f"{r['latency_ms']:.1f} ms", markup=False)
+            for key, value in (r["reading"] or {}).items():
+                console.print(f"    {key} = {value}", markup=False)
+            if r["error"]:
+                console.print(f"    error: {r['error']}", markup=False)
     return 0 if ok else 1
 
 

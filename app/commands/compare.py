@@ -22,7 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from app.commands._args import whole
+from app.commands._args import plain_help, whole
 from app.commands.simulate import (
     METRIC_KEYS,
     RIGS,
@@ -47,7 +47,7 @@ SINGLE_SET_TARGET_RPM = 50.0
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("compare", help="compare the papers' controllers on the simulated rig",
-                       description=__doc__.split("\n\n", 1)[1],
+                       description=plain_help(__doc__.split("\n\n", 1)[1]),
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--rig", default="granular", help="granular (default) or liquid")
     p.add_argument("--seed", type=whole(0, 2**32 - 1), default=0,

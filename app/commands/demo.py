@@ -16,6 +16,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from app.commands._args import plain_help
 from control import hall_sim as hs
 from control.calibration import PAPER_CALIBRATION
 from control.granular import minimum_time_bound_s
@@ -29,7 +30,7 @@ CONTROLLER_NAME = ("predictive segmented PID, built-in schedule (what the engine
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="simulate the granular bench headless (the default off a terminal)",
-                       description=__doc__.split("\n\n")[1])
+                       description=plain_help(__doc__.split("\n\n")[1]))
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=run_demo)
 

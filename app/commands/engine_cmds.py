@@ -29,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "and the socket the TUI and CLI attach to.")
     _common(p)
     p.add_argument("--time-scale", default=None, type=time_scale,
-                   help="simulated bench only: run the clock X times real time (0.1-100), "
+                   help="simulated bench only: run the clock X times real time (0.1-10), "
                         "or 'max'")
     p.set_defaults(func=run_engine)
 
@@ -64,7 +64,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="stop the run within 1 s if this command dies or loses the engine "
                         "(default: the run goes on to its duration, like a TUI run)")
     p.add_argument("--time-scale", default=None, type=time_scale,
-                   help="when this command starts the engine (simulated bench): X (0.1-100) "
+                   help="when this command starts the engine (simulated bench): X (0.1-10) "
                         "or 'max'")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run_run)
@@ -105,6 +105,12 @@ def run_status(args: argparse.Namespace) -> int:
     print(f"engine pid {out['pid']} on {out['socket']}: {out['rig']} rig"
           f"{' (simulated)' if out['simulated'] else ''}, mode {out['mode']}, "
           f"run {out['run_id'] or '-'}, {len(open_alarms)} open alarm(s)")
+    scale = out.get("time_scale", 1.0)
+    if scale != 1.0:
+        pace = "as fast as it can compute" if scale == "max" else f"{scale:g} x real time"
+        held = " (paused: a procedure waits for the operator)" if out.get("clock_held") \
+            else ""
+        print(f"  bench clock: {pace}{held}; not real time")
     if out.get("scheduling"):
         print(f"  loop scheduling: {out['scheduling']}")
     for a in open_alarms:

@@ -17,6 +17,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
+from app.commands._args import plain_help
 from app.engine.store import Store
 from app.reports import default_store_path
 
@@ -33,7 +34,7 @@ HEADLINES = {
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("history", help="list past runs and their results",
-                       description=__doc__.split("\n\n", 1)[1],
+                       description=plain_help(__doc__.split("\n\n", 1)[1]),
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.add_argument("--limit", default="50", metavar="N", help="newest N runs (50)")

@@ -28,7 +28,7 @@ from rich.console import Console
 from rich.table import Table
 
 from app import config as config_mod
-from app.commands._args import time_scale, whole
+from app.commands._args import plain_help, time_scale, whole
 
 NAMES = ("calibrate-speed", "calibrate-discharge", "flowmeter-accuracy", "constant-speed")
 WEIGHT_COLUMNS = ("point_key", "repetition", "weighed_g")
@@ -42,7 +42,7 @@ _DECIMAL_COMMA = re.compile(r"^\s*[-+]?\d*,\d+\s*$")
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("procedure", help="run a bench procedure headless",
-                       description=__doc__.split("\n\n")[1])
+                       description=plain_help(__doc__.split("\n\n")[1]))
     p.add_argument("name", choices=NAMES)
     p.add_argument("--config", help="bench config TOML (default: embedded simulated bench)")
     src = p.add_mutually_exclusive_group()
@@ -55,7 +55,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--resume", metavar="RUN_ID", help="continue an aborted run")
     p.add_argument("--time-scale", default=None, type=time_scale,
                    help="when this command starts the engine on the simulated bench: X "
-                        "(0.1-100) or 'max' (default there: max)")
+                        "(0.1-10) or 'max' (default there: max)")
+    p.add_argument("--operator", type=_person("--operator"), help="who runs the test "
+                   "(recorded with the run and in its report; default: the last one "
+                   "recorded, else [bench] operator)")
+    p.add_argument("--material", type=_person("--material"), help="the fertilizer tested "
+                   "(default: the last one recorded, else [bench] material)")
     p.add_argument("--yes", action="store_true", help="confirm operator prompts")
     p.add_argument("--allow-implausible", action="store_true",
                    help=f"--weights: accept a weight above {PLAUSIBLE_FACTOR:g} x the "
@@ -64,6 +69,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--activate", action="store_true", help="make a new calibration live")
     p.add_argument("--json", action="store_true", help="print run_id and the summary as JSON")
     p.set_defaults(func=run_procedure)
+
+
+def _person(option: str):
+    """argparse type of ``--operator``/``--material`` (engine's rule, named)."""
+    from app.engine._checks import person_text
+
+    def parse(text: str) -> str:
+        try:
+            return person_text(option, text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc).removeprefix(f"{option} ")) from None
+    return parse
 
 
 def _weight(text: str, where: str) -> float:
@@ -227,8 +244,15 @@ def run_procedure(args: argparse.Namespace) -> int:
         with IpcClient(sock, timeout_s=30.0) as client:
             client.call("take_control")
             client.subscribe()
-            start = {"resume_run_id": args.resume} if args.resume else \
-                {"procedure": args.name, "options": options}
+            if args.resume:
+                start = {"resume_run_id": args.resume}
+            else:  # given, else what the engine offers (the last recorded, the config's)
+                offered = client.call("status")
+                start = {"procedure": args.name, "options": options,
+                         "operator": args.operator if args.operator is not None
+                         else offered.get("operator_default", ""),
+                         "material": args.material if args.material is not None
+                         else offered.get("material_default", "")}
             run_id = client.call("procedure_start", **start)["run_id"]
             _follow(client, run_id, responder, quiet=args.json)
     finally:

@@ -13,6 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from app.commands._args import plain_help
 from app.engine.recorder import read_cycle_log
 from app.engine.store import NotFound, Store
 from app.reports import FORMATS, default_store_path, render, render_from_log
@@ -21,7 +22,7 @@ from app.reports.fromlog import report_inputs_from_log
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("report", help="render a procedure run's report (html/md/csv/json)",
-                       description=__doc__.split("\n\n", 1)[1],
+                       description=plain_help(__doc__.split("\n\n", 1)[1]),
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run_id", nargs="?", metavar="RUN_ID", help="the run to report on")
     p.add_argument("--format", default="html", help=f"one of {', '.join(FORMATS)} (html)")

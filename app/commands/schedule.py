@@ -14,12 +14,12 @@ import json
 import sys
 
 from app import config as config_mod
-from app.commands._args import whole
+from app.commands._args import plain_help, whole
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("schedule", help="stored schedule versions: list, show, activate",
-                       description=__doc__.split("\n\n", 1)[1],
+                       description=plain_help(__doc__.split("\n\n", 1)[1]),
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("action", choices=("list", "show", "activate"))
     p.add_argument("version", nargs="?", type=whole(1, 2**31 - 1),

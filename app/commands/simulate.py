@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from app.commands._args import number
+from app.commands._args import number, plain_help
 from app.config import read_input_file
 from control import _validate as v
 from control import hall_sim as hs
@@ -70,7 +70,7 @@ METRIC_KEYS = ("rise_time_s", "peak_time_s", "settling_time_s", "overshoot_pct",
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help="simulate one closed-loop step test",
-                       description=__doc__.split("\n\n", 1)[1],
+                       description=plain_help(__doc__.split("\n\n", 1)[1]),
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--rig", default="granular", help="granular (default) or liquid")
     p.add_argument("--controller", default=None,

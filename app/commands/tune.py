@@ -42,7 +42,7 @@ from pathlib import Path
 
 from app import _toml
 from app import config as config_mod
-from app.commands._args import number, whole
+from app.commands._args import number, plain_help, whole
 from app.commands.simulate import (
     MAX_HORIZON_S,
     RIGS,
@@ -78,7 +78,7 @@ SEARCH_MAX = 100_000  # population, generations, particles, iterations
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("tune", help="tune PID gains / the segmented schedule (seeded)",
-                       description=__doc__.split("\n\n", 1)[1],
+                       description=plain_help(__doc__.split("\n\n", 1)[1]),
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--rig", default="granular", help="granular (default) or liquid")
     p.add_argument("--method", help="granular: ga, pso, pso-ga, segmented; "

@@ -6,7 +6,8 @@ open, the same condition does not raise it again (the list would flood at 10 Hz)
 until every such alarm is acknowledged (comms lost, stall, the PLC's watchdog, a run of
 implausible reads). Every such *trip* is its own alarm row, even while an earlier one
 of the same code waits for acknowledgement. ``"warning"`` alarms only
-inform (wheel sensors disagree, off-rate, target limited, scale unstable).
+inform (wheel sensors disagree, off-rate, target limited, scale unstable); those raised
+in a run close by themselves when the run ends (:meth:`AlarmManager.close_run`).
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ class AlarmRecord:
     time_s: float
     severity: str
     acknowledged: bool = False
+    run_id: str | None = None  # the run it was raised in (the session's id outside runs)
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -68,8 +70,9 @@ class AlarmManager:
             raise ValueError(f"severity must be 'stop' or 'warning', got {severity!r}")
         if not repeat and any(a.code == code and not a.acknowledged for a in self.alarms):
             return None
-        stored = self.store.add_alarm(self._run_id(), time_s, code, message)
-        alarm = AlarmRecord(stored.id, code, message, time_s, severity)
+        run_id = self._run_id()
+        stored = self.store.add_alarm(run_id, time_s, code, message)
+        alarm = AlarmRecord(stored.id, code, message, time_s, severity, run_id=run_id)
         self.alarms.append(alarm)
         del self.alarms[:-200]  # keep the recent ones in memory; all are in the store
         self._publish("alarm", alarm.as_dict())
@@ -86,6 +89,21 @@ class AlarmManager:
                 self.store.ack_alarm(a.id)
                 done.append(a.id)
                 self._publish("alarm_acknowledged", {"id": a.id})
+        return done
+
+    def close_run(self, run_id: str) -> list[int]:
+        """The run ``run_id`` ended: its open *warnings* are closed (acknowledged, the
+        event saying ``by: "run ended"``) -- an off-rate or a limited target of a run
+        that is over is no longer a condition of the bench, and stays in the store and
+        the run's report. Stop-class alarms stay open: they latch the safe state until
+        the operator acknowledges them. Returns the ids closed."""
+        done = []
+        for a in self.alarms:
+            if a.run_id == run_id and not a.acknowledged and a.severity == "warning":
+                a.acknowledged = True
+                self.store.ack_alarm(a.id)
+                done.append(a.id)
+                self._publish("alarm_acknowledged", {"id": a.id, "by": "run ended"})
         return done
 
     @property

@@ -41,10 +41,14 @@ __all__ = [
     "parse_time_scale",
 ]
 
-#: Allowed numeric ``time_scale`` (times real time), besides ``"max"``. Above 100 a
-#: 100 ms cycle is shorter than a Modbus round trip to the simulator, so every cycle
-#: overruns (``"max"`` is the fast mode); below 0.1 a 20 s catch takes over 3 minutes.
-TIME_SCALE_RANGE = (0.1, 100.0)
+#: Allowed numeric ``time_scale`` (times real time), besides ``"max"``. Decision: up to
+#: 10x, where the simulated bench is still the bench. A scaled clock runs the devices'
+#: exchanges in real time, so every millisecond of Modbus latency is ``scale`` ms of
+#: bench time: measured on the development machine (one 719 g/min catch) 0 overruns at
+#: 5x, 1 of 71 cycles at 10x, 7 of 65 at 20x and every cycle at 50x (the control
+#: then differs from a real bench). ``"max"`` is exact at any speed (lockstep: time
+#: stands still during an exchange). Below 0.1 a 20 s catch takes over 3 minutes.
+TIME_SCALE_RANGE = (0.1, 10.0)
 
 
 @runtime_checkable

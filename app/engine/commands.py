@@ -13,6 +13,7 @@ import os
 from typing import TYPE_CHECKING, Any
 
 from app.config import ConfigError, build, controller_kind
+from app.engine._checks import person_text
 from app.engine.ipc import CommandError
 from app.engine.rigs import CommandRefused, GranularRig, GranularTarget
 from app.engine.schedules import describe_versions, schedule_diff, schedule_version
@@ -113,14 +114,23 @@ class EngineHandler:
         _only(args, set(), "status")
         e, s = self.engine, self.service
         cfg = s.cfg
+        try:  # on the loop thread (the procedure changes there); a stuck loop: unknown
+            procedure = e.submit(e.procedure_context.describe, timeout_s=2.0)
+        except Exception:  # noqa: BLE001 - status must answer whatever the loop does
+            procedure = None
         return {"running": True, "pid": os.getpid(), "socket": str(s.socket_path),
                 "bench": cfg.bench.name, "rig": cfg.bench.rig, "simulated": cfg.bench.simulated,
                 "mode": e.mode, "run_id": e.runbook.run_id, "session_id": e.runbook.session_id,
-                "alarms": e.alarms.snapshot(), "time_scale": s.time_scale or 1.0,
+                "alarms": e.alarms.snapshot(), "time_scale": e.time_scale,
+                "clock_held": e.held_for_operator(),
                 "config_source": cfg.source, "config_hash": cfg.hash,
                 "calibration_version": e.runbook.calibration_version,
                 "devices": e.device_states(), "t_s": e.now_s,
-                "scheduling": e.scheduling}
+                "scheduling": e.scheduling,
+                "procedure": procedure,
+                # what the next procedure start offers: the last values used, else config
+                **e.runbook.people_defaults(),
+                "last_procedure": e.procedure_context.last_procedure}
 
     def cmd_get_params(self, args: dict) -> dict:
         _only(args, set(), "get_params")
@@ -394,16 +404,25 @@ class EngineHandler:
         return sim
 
     def cmd_procedure_start(self, args: dict) -> dict:
-        _only(args, {"procedure", "options", "resume_run_id"}, "procedure_start")
+        _only(args, {"procedure", "options", "resume_run_id", "operator", "material"},
+              "procedure_start")
         name, options = args.get("procedure"), args.get("options")
         resume = args.get("resume_run_id")
+        people = {}
+        for key in ("operator", "material"):
+            if args.get(key) is not None:
+                try:
+                    people[key] = person_text(key, args[key])
+                except ValueError as exc:
+                    raise CommandError(str(exc)) from None
         if resume is None and not isinstance(name, str):
             raise CommandError("procedure must name a procedure (calibrate-speed, "
                                "calibrate-discharge, flowmeter-accuracy, constant-speed)")
         if options is not None and not isinstance(options, dict):
             raise CommandError("options must be a table of procedure options")
         try:
-            run_id = self._on_loop(lambda: self.engine.start_procedure(name, options, resume))
+            run_id = self._on_loop(lambda: self.engine.start_procedure(name, options, resume,
+                                                                       **people))
         except NotFound:
             raise CommandError(f"resume_run_id: unknown run id {resume!r} (not in this "
                                "bench's store)") from None

@@ -36,6 +36,7 @@ from concurrent.futures import Future
 from typing import Any
 
 from app.config import Config
+from app.engine import pacing
 from app.engine.alarms import AlarmManager
 from app.engine.clock import Clock, SteppedClock
 from app.engine.realtime import GcPacer, acquire_realtime
@@ -111,7 +112,7 @@ class Engine:
         """Ask the loop to end after the current cycle (signal handlers, shutdown)."""
         self._stop_requested = True
 
-    def _run_commands(self) -> None:
+    def run_commands(self) -> None:
         while True:
             try:
                 fn, fut = self._commands.get_nowait()
@@ -127,7 +128,8 @@ class Engine:
     # modes ------------------------------------------------------------------------
     def enter_mode(self, mode: str, *, kind: str | None = None,
                    meta: dict[str, Any] | None = None,
-                   resume_run_id: str | None = None) -> str | None:
+                   resume_run_id: str | None = None,
+                   people: dict[str, str] | None = None) -> str | None:
         """Switch mode on the loop thread; leaving stop starts a run. Returns the run id."""
         if mode != "stop" and self.alarms.latched:
             codes = ", ".join(sorted({a.code for a in self.alarms.latched}))
@@ -146,7 +148,7 @@ class Engine:
             self.deadline_s = self.lease_client = None
             self.rig.reset()
             self.runbook.start_run(kind or mode, self.now_s, meta or {},
-                                   resume_run_id=resume_run_id)
+                                   resume_run_id=resume_run_id, **(people or {}))
             self._drive_since_s = self.now_s
         self.mode = mode
         self.driving = True
@@ -204,6 +206,7 @@ class Engine:
                 status = proc.run_status
             except Exception:  # noqa: BLE001 - stopping must go on
                 log.exception("procedure shutdown failed")
+            self.procedure_context.remember(proc, status)
         if device_io:
             try:
                 self.rig.safe()
@@ -218,7 +221,10 @@ class Engine:
     def _end_run(self) -> None:
         """Close the run after the cycle that stopped it was recorded into it."""
         if self._ending is not None:
+            run_id = self.runbook.run_id
             summary = self.runbook.end_run(self._ending, self.now_s)
+            if run_id is not None:
+                self.alarms.close_run(run_id)
             if self._ended_by:
                 summary["ended_by"] = self._ended_by
             self._ending = self._ended_by = None
@@ -226,8 +232,11 @@ class Engine:
 
     # procedures -------------------------------------------------------------------
     def start_procedure(self, name: str, options: dict[str, Any] | None,
-                        resume_run_id: str | None = None) -> str:
-        """Start (or resume) a bench procedure on the loop thread; returns its run id."""
+                        resume_run_id: str | None = None, *, operator: str | None = None,
+                        material: str | None = None) -> str:
+        """Start (or resume) a bench procedure on the loop thread; returns its run id.
+        ``operator``/``material`` (``None``: the config's) are recorded with the run; a
+        resumed run keeps those it was started with."""
         from app.engine import procedures
 
         if self.mode != "stop":
@@ -242,8 +251,10 @@ class Engine:
             meta = procedures.run_meta(name, procedures.options_for(name, options))
         if isinstance(self.rig, GranularRig):  # nothing moves until the procedure says so
             self.rig.set_target(GranularTarget("voltage_v", 0.0))
+        people = {k: v for k, v in (("operator", operator), ("material", material))
+                  if v is not None and resume_run_id is None}
         run_id = self.enter_mode("procedure", kind=name, meta=meta,
-                                 resume_run_id=resume_run_id)
+                                 resume_run_id=resume_run_id, people=people)
         store = self.runbook.store
         try:
             proc = (procedures.resume(store, run_id) if resume_run_id
@@ -261,7 +272,7 @@ class Engine:
         timing = self.scheduler.wait_next()
         self.cycle_index = timing.index
         self.now_s = timing.start_s
-        self._run_commands()  # a stop commanded here ends its run at once
+        self.run_commands()  # a stop commanded here ends its run at once
         self._check_deadline()
         self._in_cycle = True
         try:
@@ -269,15 +280,20 @@ class Engine:
         finally:
             self._in_cycle = False
             self._end_run()
-        self._pace_idle()
+        pacing.pace_idle(self)
 
-    def _pace_idle(self) -> None:
-        """As fast as possible only while there is work: an idle engine on the stepped
-        clock (stop mode, no procedure, no command waiting) waits one period of real
-        time per cycle instead of spinning a core."""
-        if (isinstance(self.clock, SteppedClock) and self.mode == "stop"
-                and self.procedure is None and self._commands.empty()):
-            time.sleep(self.cfg.controller.sample_time_s)
+    @property
+    def time_scale(self) -> float | str:
+        """Bench time per real time: ``1.0``, the scaled clock's factor, or ``"max"``."""
+        return pacing.time_scale(self.clock)
+
+    def held_for_operator(self) -> bool:
+        """The bench clock stands still for a person (app.engine.pacing)."""
+        return pacing.held_for_operator(self)
+
+    @property
+    def commands_waiting(self) -> int:
+        return self._commands.qsize()
 
     def _cycle(self, timing: Any) -> None:
         supervise_simulator(self)
@@ -318,7 +334,7 @@ class Engine:
             self._safety_checks()
         self._record_skipped(timing)
         self.runbook.record(self._row(timing, ok, rejected))
-        self._publish_telemetry(timing)
+        self.publish_telemetry()
 
     def _step_procedure(self) -> None:
         proc = self.procedure
@@ -390,7 +406,7 @@ class Engine:
         row["procedure_record"] = join_log_records(self.procedure_context.take_log_records())
         return row
 
-    def _publish_telemetry(self, timing: Any) -> None:
+    def publish_telemetry(self) -> None:
         real = time.monotonic()
         if real < self._telemetry_due:
             return
@@ -407,7 +423,8 @@ class Engine:
             "mode": self.mode, "safe": not self.driving, "run_id": self.runbook.run_id,
             "alarms_active": len(self.alarms.unacknowledged), "lateness_ms": self._lateness,
             "overruns": self.scheduler.overruns, "comms_ok": self.comms_ok,
-            "devices": self.device_states(),
+            "devices": self.device_states(), "time_scale": self.time_scale,
+            "clock_held": self.held_for_operator(),
         }
         data.update(self.rig.telemetry())
         if self.devices.sim is not None and isinstance(self.rig, GranularRig):
@@ -444,6 +461,9 @@ class Engine:
         try:
             while not self._stop_requested:
                 try:
+                    if self.held_for_operator():
+                        pacing.hold_for_operator(self)
+                        continue
                     self.cycle()
                     gc_pacer.after_cycle()
                     errors = 0
@@ -459,7 +479,7 @@ class Engine:
             self.close()
 
     def close(self) -> None:
-        self._run_commands()
+        self.run_commands()
         try:
             self._to_stop("aborted" if self.mode != "stop" else "completed")
         finally:

@@ -65,6 +65,8 @@ class EngineProcedureContext:
         self._pending: _WeightRequest | None = None
         self._unstable_since: float | None = None
         self.log_records: list[str] = []
+        #: How the last procedure ended (``status``'s ``last_procedure``, see remember).
+        self.last_procedure: dict[str, Any] | None = None
 
     # helpers -------------------------------------------------------------------------
     @property
@@ -248,6 +250,18 @@ class EngineProcedureContext:
             self._executor.shutdown(wait=True, cancel_futures=True)
             self._executor = None
 
+    def remember(self, proc: Any, status: str) -> None:
+        """Keep how ``proc`` ended (run, verdict, summary, points), so a client that was
+        away (an SSH drop) sees the result of a test that finished meanwhile."""
+        run_id = getattr(proc, "run_id", None)
+        result = self.engine.runbook.store.result(run_id) if run_id else None
+        self.last_procedure = {
+            "run_id": run_id, "name": proc.name, "status": status,
+            "state": proc.state, "passed": None if result is None else result.passed,
+            "summary": None if result is None else result.summary,
+            "points_done": proc.progress.points_done,
+            "points_total": proc.progress.points_total, "ended_at_s": self.engine.now_s}
+
     def describe(self) -> dict[str, Any] | None:
         """Telemetry of the running procedure (state, progress, the input it waits for)."""
         proc = self.engine.procedure
@@ -265,4 +279,4 @@ class EngineProcedureContext:
         return {"name": proc.name, "run_id": self.engine.runbook.run_id, "state": proc.state,
                 "step": p.step, "fraction": p.fraction, "countdown_s": p.countdown_s,
                 "points_done": p.points_done, "points_total": p.points_total,
-                "awaiting": request}
+                "awaiting": request, "options": proc.options.to_dict()}

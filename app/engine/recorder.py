@@ -24,15 +24,23 @@ Durability: rows are buffered in memory and written out as whole lines, then the
 flushed (``os.fsync`` too when ``fsync=True``) once ``flush_interval_s`` of the injected
 clock has passed since the last flush, and on ``close``. A crash therefore loses at most
 the rows of the last unflushed interval; ``read_cycle_log`` drops a torn final line.
+
+Compression: a path ending in ``.gz`` is written gzip-compressed (the engine's session
+log, which holds every cycle of the engine's life, is; a 54-catch test's rows shrink
+about tenfold). Each flush is a zlib sync flush, so everything flushed is readable even
+if the process dies before the gzip trailer is written; ``read_cycle_log`` reads such a
+file up to its last complete line.
 """
 
 from __future__ import annotations
 
 import csv
+import gzip
 import io
 import json
 import os
 import time
+import zlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import datetime, timedelta
@@ -178,9 +186,12 @@ class CycleRecorder:
         self.rows_written = 0
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file: io.TextIOWrapper | None = open(
-            self.path, "x", encoding="utf-8", newline=""
-        )
+        self._file: io.TextIOWrapper | None
+        if self.path.suffix == ".gz":
+            self._file = io.TextIOWrapper(gzip.GzipFile(self.path, "xb"), encoding="utf-8",
+                                          newline="")
+        else:
+            self._file = open(self.path, "x", encoding="utf-8", newline="")
         self._file.write(self._header())
         # The header goes to disk at once: even a crash in the first second leaves a log
         # whose provenance is readable.
@@ -269,7 +280,7 @@ class CycleRecorder:
 
     def _sync(self) -> None:
         assert self._file is not None
-        self._file.flush()
+        self._file.flush()  # on a .gz log: a zlib sync flush through to the file
         if self.fsync:
             os.fsync(self._file.fileno())
 
@@ -305,6 +316,26 @@ def _parse_column(value: str, line_no: int) -> Column:
         raise ValueError(f"line {line_no}: {exc}") from None
 
 
+def _read_text(path: Path) -> str:
+    """The log's text; of a ``.gz`` log whose writer died before the gzip trailer, what
+    its last sync flush holds, cut after the last complete line."""
+    if path.suffix != ".gz":
+        with open(path, encoding="utf-8", newline="") as f:
+            return f.read()
+    # zlib, not gzip.open: that reader drops the data of the read that meets a missing
+    # trailer (it raises EOFError for the whole buffered read).
+    with open(path, "rb") as f:
+        raw = f.read()
+    inflate = zlib.decompressobj(16 + zlib.MAX_WBITS)  # 16: the gzip container
+    try:
+        data = inflate.decompress(raw)
+    except zlib.error as exc:
+        raise ValueError(f"{path} is not a readable gzip file ({exc})") from None
+    if not inflate.eof:  # no end-of-stream marker: the writer did not close it
+        data = data[:data.rfind(b"\n") + 1]
+    return data.decode("utf-8")
+
+
 def read_cycle_log(
     path: str | os.PathLike[str],
 ) -> tuple[dict[str, Any], list[Column], list[dict[str, Any]]]:
@@ -317,8 +348,7 @@ def read_cycle_log(
     ``ValueError`` naming the line.
     """
     path = Path(path)
-    with open(path, encoding="utf-8", newline="") as f:
-        content = f.read()
+    content = _read_text(path)
     lines = content.split("\n")
     if not lines[0].startswith(MAGIC):
         raise ValueError(f"{path} is not a fertibench cycle log (first line {lines[0]!r})")

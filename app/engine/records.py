@@ -1,7 +1,7 @@
 """Runs and their records: the per-cycle CSVs, the store rows and the run summaries.
 
-The engine session is a run of its own (kind ``session``) whose CSV holds every cycle
-of the engine's life; each mode run (manual, auto, a procedure) has its own CSV too,
+The engine session is a run of its own (kind ``session``) whose CSV (gzip-compressed,
+``session-*.csv.gz``) holds every cycle of the engine's life; each mode run (manual, auto, a procedure) has its own CSV too,
 holding its cycles, so a run's log stands alone (a report re-renders from it). Every
 record carries the config hash, the calibration version and the seed.
 
@@ -118,10 +118,23 @@ class RunBook:
     def current_run_id(self) -> str:
         return self.run_id or self.session_id
 
-    def _open(self, run_id: str, kind: str, meta: dict[str, Any], *,
-              resume: bool = False) -> CycleRecorder:
+    def people_defaults(self) -> dict[str, str]:
+        """``operator_default``/``material_default``: what a procedure start offers --
+        the last ones a run recorded, else the config's ``[bench]`` values."""
         b = self.cfg.bench
-        path = self.runs_dir / f"{run_id}.csv"
+        last = self.store.last_people()
+        return {"operator_default": last.get("operator") or b.operator,
+                "material_default": last.get("material") or b.material}
+
+    def _open(self, run_id: str, kind: str, meta: dict[str, Any], *,
+              resume: bool = False, operator: str | None = None,
+              material: str | None = None) -> CycleRecorder:
+        b = self.cfg.bench
+        operator = b.operator if operator is None else operator
+        material = b.material if material is None else material
+        # The session log holds every cycle of the engine's life, the runs' too: gzip
+        # keeps a day at the bench (or a 54-catch test at --time-scale max) small.
+        path = self.runs_dir / (f"{run_id}.csv.gz" if kind == "session" else f"{run_id}.csv")
         if resume:  # the first segment's log stays as it was; this one gets its own file
             n = 1
             while (self.runs_dir / f"{run_id}.resume{n}.csv").exists():
@@ -132,7 +145,7 @@ class RunBook:
             self.store.create_run(run_id, kind, rig=b.rig, config_hash=self.cfg.hash,
                                   calibration_version=self.calibration_version,
                                   seed=self.cfg.simulator.seed if b.simulated else None,
-                                  operator=b.operator or None, material=b.material or None,
+                                  operator=operator or None, material=material or None,
                                   meta={"bench": b.name, "gate_mm": self.cfg.machine.gate_mm,
                                         "software_version": __version__,
                                         "calibration_versions": self.calibration_versions,
@@ -142,7 +155,7 @@ class RunBook:
                   "calibration_version": self.calibration_version,
                   "seed": self.cfg.simulator.seed if b.simulated else None,
                   "kind": kind, "rig": b.rig, "bench": b.name, "simulated": b.simulated,
-                  "operator": b.operator, "material": b.material,
+                  "operator": operator, "material": material,
                   "gate_mm": self.cfg.machine.gate_mm, "software_version": __version__,
                   "calibration_versions": self.calibration_versions,
                   "controller": self.controller, **meta}
@@ -150,12 +163,18 @@ class RunBook:
         return CycleRecorder(path, self.columns, run_id, header, now_s=time.monotonic)
 
     def start_run(self, kind: str, t_s: float, meta: dict[str, Any], *,
-                  resume_run_id: str | None = None) -> str:
-        """A new run (or ``resume_run_id`` reopened); returns its id."""
+                  resume_run_id: str | None = None, operator: str | None = None,
+                  material: str | None = None) -> str:
+        """A new run (or ``resume_run_id`` reopened); returns its id. ``operator`` and
+        ``material`` (``None``: the config's; a resumed run keeps its own)."""
         if self.run_id is not None:
             self.end_run("aborted", t_s)
         self.run_id = resume_run_id or new_run_id(kind)
-        self._run = self._open(self.run_id, kind, meta, resume=resume_run_id is not None)
+        if resume_run_id is not None:
+            run = self.store.run(resume_run_id)
+            operator, material = run.operator or "", run.material or ""
+        self._run = self._open(self.run_id, kind, meta, resume=resume_run_id is not None,
+                               operator=operator, material=material)
         self._stats = {"t": [], "flow": [], "target": [], "lateness": [], "overrun": []}
         self._run_start_s = t_s
         self._alarm_ids_before = max((a.id for a in self.store.alarms()), default=0)

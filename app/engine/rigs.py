@@ -95,9 +95,14 @@ class GranularRig:
     rig = "granular"
 
     def __init__(self, cfg: Config, devices: DeviceSet, calibration: Calibration,
-                 schedule: GainSchedule | None) -> None:
+                 schedule: GainSchedule | None, *, latency_scale: float = 1.0) -> None:
         assert devices.plc is not None
         self.cfg = cfg
+        #: Bench seconds per real second of I/O latency: a scaled simulator clock (``20``
+        #: at 20x) makes a 10 ms exchange 0.2 s of bench time, and the sanity check's
+        #: allowance for the exchange grows with it (1 in real time and on the stepped
+        #: clock, where an exchange takes no bench time).
+        self.latency_scale = float(latency_scale)
         self.devices = devices
         self.plc = devices.plc
         self.calibration = calibration
@@ -167,8 +172,10 @@ class GranularRig:
 
     def _sanity_limits(self) -> SanityLimits:
         """The bench's physics for control.sanity, from the machine and calibration."""
+        slack_s = min(SanityLimits.clock_slack_s * max(1.0, self.latency_scale), 60.0)
         return SanityLimits(roller_diameter_m=self.cfg.machine.roller_diameter_m,
-                            max_da_v=self.calibration.max_voltage_v + 0.5)
+                            max_da_v=self.calibration.max_voltage_v + 0.5,
+                            clock_slack_s=slack_s)
 
     def reset(self) -> None:
         """Forget the controller's history (a new run starts from its feed-forward); the

@@ -24,7 +24,7 @@ from typing import Any
 
 from app.config import Config, controller_kind, read_input_file
 from app.engine.bench import open_devices
-from app.engine.clock import SteppedClock, make_clock
+from app.engine.clock import ScaledClock, SteppedClock, make_clock
 from app.engine.commands import EngineHandler
 from app.engine.core import Engine
 from app.engine.ipc import IpcServer
@@ -184,7 +184,12 @@ class EngineService:
             self._parts.append(self.devices)
             if stepped and self.devices.sim is not None:
                 self.clock.add_listener(self.devices.sim.advance_to)
-            rig = (GranularRig(cfg, self.devices, calibration, schedule)
+            if isinstance(self.clock, ScaledClock) and self.clock.scale > 1.0 \
+                    and self.devices.sim is not None:
+                self.devices.sim.follow_requests()  # exact at 10x too
+            latency_scale = self.clock.scale if isinstance(self.clock, ScaledClock) else 1.0
+            rig = (GranularRig(cfg, self.devices, calibration, schedule,
+                               latency_scale=latency_scale)
                    if cfg.bench.rig == "granular" else LiquidRig(cfg, self.devices))
             # Records name the newest active version; the run meta holds both kinds'.
             runbook = RunBook(cfg, self.store, self.data_dir,

@@ -71,6 +71,11 @@ def _opt_text(name: str, value: Any) -> str | None:
     return None if value is None else text(name, value)
 
 
+_LAST_PEOPLE = {column: f"SELECT {column} FROM runs WHERE {column} IS NOT NULL AND "  # noqa: S608
+                 f"{column} != '' ORDER BY started_at DESC, rowid DESC LIMIT 1"
+                 for column in ("operator", "material")}
+
+
 class Store:
     """The bench database at ``path`` (created with its schema if missing).
 
@@ -306,6 +311,16 @@ class Store:
         result = self.result(run_id)
         assert result is not None
         return result
+
+    def last_people(self) -> dict[str, str]:
+        """The operator and the material of the newest run that recorded each (missing
+        keys: none did)."""
+        out = {}
+        for column, sql in _LAST_PEOPLE.items():
+            rows = self._q(sql)
+            if rows:
+                out[column] = rows[0][0]
+        return out
 
     def result(self, run_id: str) -> Result | None:
         """The run's result, or ``None`` if none was set."""

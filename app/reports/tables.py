@@ -85,7 +85,13 @@ def _flowmeter(report: Report) -> list[Table]:
             Column("pulses", "pulses", "d"), Column("measured_g", "measured [g]", ".2f"),
             Column("weighed_g", "weighed [g]", ".2f"), Column("error_pct", "error [%]", ".2f"),
             Column("weight_source", "weight"), Column("note", "note")]
-    return [Table("Runs", cols, _data(report, "flowmeter"))]
+    stats = [Column("speed", "speed [r/min]", "g"), Column("n", "n", "d"),
+             Column("flow_mean_g_min", "mean q [g/min]", ".2f"),
+             Column("flow_sd_g_min", "SD [g/min]", ".3f"), Column("flow_cv_pct", "CV [%]", ".3f"),
+             Column("error_mean_pct", "mean error [%]", ".2f")]
+    return [Table("Runs", cols, _data(report, "flowmeter")),
+            Table("Repetition statistics per speed", stats,
+                  list(report.summary.get("speeds") or []))]
 
 
 def _constant(report: Report) -> list[Table]:

@@ -49,7 +49,8 @@ class SimulatedBench:
                  granular: GranularBenchSettings | None = None,
                  liquid: LiquidBenchSettings | None = None, scale_protocol: str = "mt-sics",
                  scale_noise_g: float = 0.05, scale_settle_s: float = 1.0,
-                 scale_capacity_g: float = 6200.0, plc_port: int = 0) -> None:
+                 scale_stable_noise_g: float = 0.005, scale_capacity_g: float = 6200.0,
+                 plc_port: int = 0) -> None:
         if rig not in ("granular", "liquid"):
             raise ValueError(f"rig must be 'granular' or 'liquid', got {rig!r}")
         self.rig = rig
@@ -73,6 +74,7 @@ class SimulatedBench:
             self.plc = SimulatedPlc(self.physics, port=plc_port, faults=self.modbus_faults)
             self.scale = ScaleSim(scale_protocol, mass_source=self._catch_g, rng=scale_rng,
                                   clock=now_s, settle_s=scale_settle_s, noise_g=scale_noise_g,
+                                  stable_noise_g=scale_stable_noise_g,
                                   capacity_g=scale_capacity_g)
         else:
             self.physics = LiquidBench(settings=liquid or LiquidBenchSettings(),
@@ -176,6 +178,8 @@ class SimulatedBench:
         if self._thread is not None:
             return
         self._stop.clear()
+        if self.plc is not None:  # exchanges now take real time (see SimulatedPlc)
+            self.plc.real_time_floor = True
 
         def run() -> None:
             while not self._stop.wait(interval_s):
@@ -188,6 +192,16 @@ class SimulatedBench:
 
         self._thread = threading.Thread(target=run, name="sim-bench-ticker", daemon=True)
         self._thread.start()
+
+    def follow_requests(self) -> None:
+        """Advance the physics to each Modbus request's arrival before serving it (for a
+        clock faster than real time, with :meth:`start_ticking`): the ticker's 20 ms of
+        real time between scans is 0.2 s of bench time at 10x, and a DA write would take
+        effect that late. In real time the ticker's scan is close enough to a PLC's."""
+        for server in (self.plc.server if self.plc else None,
+                       self.bus.server if self.bus else None):
+            if server is not None:
+                server.before_request = lambda: self.advance_to(self.now_s())
 
     # simulator controls (sim only; the engine exposes them as sim commands) ------------
     def set_ground_speed_kmh(self, speed_kmh: float) -> None:

@@ -163,6 +163,9 @@ class _SimHandler(ServerRequestHandler):
 
     async def _answer(self, pdu: ModbusPDU, addr: tuple | None) -> None:
         unit = pdu.dev_id
+        before = getattr(self.server, "before_request", None)
+        if before is not None:
+            await before()
         seen = getattr(self.server, "request_seen", None)
         if seen is not None:
             for device_id in (self._ids if unit == 0 else (unit,)):

@@ -83,6 +83,11 @@ class ModbusSimServer:
         #: simulated bench sets its own clock, so a stepped bench times in bench seconds.
         self.last_request_s: dict[int, float] = {}
         self.request_clock: Callable[[], float] = time.monotonic
+        #: Called on a worker thread before each request is served (``None``: nothing).
+        #: The ticking simulated bench advances its physics to the request's arrival, so
+        #: a write takes effect and a read sees the state at that moment, not at the
+        #: ticker's last scan (20 ms of real time: 0.4 s of bench time at 20x).
+        self.before_request: Callable[[], None] | None = None
         self._port = port
         self._thread: threading.Thread | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -91,6 +96,11 @@ class ModbusSimServer:
         self._ready = threading.Event()
         self._error: BaseException | None = None
         self._snapshot: list[tuple[int, int, int, list[int]]] = []
+
+    async def _before_request(self) -> None:
+        hook = self.before_request
+        if hook is not None:  # off the loop: the hook reads registers through it
+            await asyncio.get_running_loop().run_in_executor(None, hook)
 
     def _request_seen(self, device_id: int) -> None:
         self.last_request_s[device_id] = self.request_clock()
@@ -171,6 +181,7 @@ class ModbusSimServer:
         server.decoder = SpecDecoder()  # read by each connection's framer
         server.faults = self.faults
         server.request_seen = self._request_seen
+        server.before_request = self._before_request
         server.device_ids = frozenset(d.device_id for d in self.devices)
         server.own_id = self.devices[0].device_id if self.transport == "tcp" else None
         try:

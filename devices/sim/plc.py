@@ -3,7 +3,8 @@ behind a real Modbus TCP server on 127.0.0.1 (so the real driver talks to it).
 
 Each :meth:`SimulatedPlc.tick` is one PLC scan of ``dt_s`` simulated seconds:
 
-1. heartbeat watchdog: if the heartbeat word has not changed for ``watchdog_ms`` the
+1. heartbeat watchdog: if the heartbeat word has not changed for ``watchdog_ms`` (of
+   bench time; on a real or scaled clock of real time too, see ``real_time_floor``) the
    trip latches (DA forced to 0, status bit0); it re-arms only with a live heartbeat
    *and* mode 0 (stop), exactly as ladder rung 1;
 2. mode switch and clamp: mode 1 outputs the PC's DA command, mode 2 the PLC-side PID,
@@ -21,6 +22,7 @@ Each :meth:`SimulatedPlc.tick` is one PLC scan of ``dt_s`` simulated seconds:
 from __future__ import annotations
 
 import math
+import time
 
 from control.pid import PID
 from devices.fx3u import (
@@ -64,6 +66,13 @@ class SimulatedPlc:
             transport="tcp", host="127.0.0.1", port=port, faults=self.faults, name="sim-plc")
         self._last_heartbeat: int | None = None
         self._heartbeat_seen_s = 0.0
+        self._heartbeat_seen_real_s = time.monotonic()
+        #: Also wait ``watchdog_ms`` of *real* time before tripping (the bench ticks on a
+        #: real or scaled clock: :meth:`SimulatedBench.start_ticking`). The host's
+        #: exchanges take real milliseconds; at 20x a 250 ms watchdog of bench time
+        #: would be 12.5 ms of real time, tripped by any scheduling hiccup, not by a
+        #: dead loop. Off on the stepped clock, where real time means nothing.
+        self.real_time_floor = False
         self.tripped = False
         self._pid: PID | None = None
         self._pid_params: tuple[int, ...] | None = None
@@ -106,14 +115,18 @@ class SimulatedPlc:
         watchdog_s = preset / 100.0 if preset > 4 else self.watchdog_s
         mode = self._word(words, base, "control_mode")
         live = heartbeat != self._last_heartbeat
+        real_now = time.monotonic()
         if live:
             self._last_heartbeat, self._heartbeat_seen_s = heartbeat, self.bench.time_s
+            self._heartbeat_seen_real_s = real_now
+        real_stale = not self.real_time_floor \
+            or real_now - self._heartbeat_seen_real_s > watchdog_s
         steps = ticks(dt_s, max_scan_s or dt_s)
         raw = clamped = 0
         for step in steps:
             now = self.bench.time_s
             # Rung 1: heartbeat watchdog (simulated time, like the PLC's own timer).
-            if now - self._heartbeat_seen_s > watchdog_s:
+            if now - self._heartbeat_seen_s > watchdog_s and real_stale:
                 self.tripped = True
             if live and mode == ControlMode.STOP:
                 self.tripped = False

@@ -36,6 +36,22 @@ def test_probe_json_reports_every_simulated_device_through_its_protocol(capsys):
         assert set(d) == {"name", "kind", "transport", "ok", "reading", "latency_ms", "error"}
 
 
+def test_probe_text_is_nothing_cut_at_80_columns(tmp_path, capsys, monkeypatch):
+    """Issue 12, item 8: every reading and the whole error, on lines of <= 80 columns."""
+    monkeypatch.setenv("COLUMNS", "80")
+    cfg = tmp_path / "real.toml"
+    cfg.write_text('[bench]\nsimulated = false\n[devices.plc.link]\nport = 1\n'
+                   'timeout_s = 0.05\nretries = 0\n')
+    assert main(["probe"]) == 0
+    text = capsys.readouterr().out
+    for name in ("shaft_pulses = ", "wheel_pulses_1 = ", "watchdog_tripped = ", "mass_g = "):
+        assert name in text
+    assert main(["probe", "--config", str(cfg)]) == 1
+    text = capsys.readouterr().out
+    assert "plc: " in text and "FAIL" in text and "error: plc" in text
+    assert max(len(line) for line in text.splitlines()) <= 80
+
+
 def test_probe_liquid_rig(tmp_path, capsys):
     cfg = tmp_path / "liquid.toml"
     cfg.write_text('[bench]\nrig = "liquid"\n')

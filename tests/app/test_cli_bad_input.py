@@ -124,16 +124,16 @@ def test_numeric_options_are_finite_and_bounded(capsys, env, argv, message):
     ["procedure", "calibrate-speed"],
     [],
 ])
-@pytest.mark.parametrize("scale", ["0", "1e9", "-2", "nan", "fast", "0.05", "101"])
+@pytest.mark.parametrize("scale", ["0", "1e9", "-2", "nan", "fast", "0.05", "10.5", "101"])
 def test_time_scale_is_bounded_everywhere(capsys, env, argv, scale):
     argv = ["--time-scale", scale] if not argv else [*argv, "--time-scale", scale]
     line = one_line_error(capsys, *argv)
-    assert f"--time-scale must be 'max' or a number within [0.1, 100] (times real time), " \
+    assert f"--time-scale must be 'max' or a number within [0.1, 10] (times real time), " \
         f"got '{scale}'" in line
 
 
 @pytest.mark.parametrize(("text", "expected"), [
-    ("max", "max"), (" MAX ", "max"), ("0.1", 0.1), ("2", 2.0), ("100", 100.0)])
+    ("max", "max"), (" MAX ", "max"), ("0.1", 0.1), ("2", 2.0), ("10", 10.0)])
 def test_time_scale_type_accepts_the_range_and_max(text, expected):
     assert _args.time_scale(text) == expected
 
@@ -294,9 +294,9 @@ def test_time_scale_type_is_max_or_inside_its_range(value):
     try:
         x = _args.time_scale(text)
     except argparse.ArgumentTypeError as exc:
-        assert str(exc).startswith("must be 'max' or a number within [0.1, 100]")
+        assert str(exc).startswith("must be 'max' or a number within [0.1, 10]")
         return
-    assert x == "max" or (math.isfinite(x) and 0.1 <= x <= 100.0)
+    assert x == "max" or (math.isfinite(x) and 0.1 <= x <= 10.0)
 
 
 @FAST

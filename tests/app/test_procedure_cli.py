@@ -43,7 +43,7 @@ def test_calibrate_speed_finds_the_simulators_slope(env, capsys):
 
 
 def test_calibrate_discharge_sees_the_plus_two_percent(env, capsys):
-    code, out = run_json(capsys, "calibrate-discharge", "--options",
+    code, out = run_json(capsys, "calibrate-discharge", "--yes", "--options",
                          '{"speeds_rpm": [11, 27, 43], "gates_mm": [10, 30], "catch_s": 30}')
     assert code == 0
     assert out["coef_n"] == pytest.approx(26.0226 * 1.02, rel=0.01)

@@ -11,7 +11,9 @@ Stored form (``Store.save_calibration``; the engine rebuilds the live calibratio
 is *not* active: :func:`save_and_activate` first asks for an override reason when the fit
 failed a check, saves a new version, then shows :func:`calibration_diff` and activates
 only on an ``activate`` input with ``{"activate": true}``. Re-entered after a restart it
-finds the version already saved for the run and does not save it twice.
+finds the version already saved for the run and does not save it twice. The activate
+request's ``proposed`` also carries ``fit`` (:func:`fit_plot`): the measured points with
+their fitted values and residuals, which the TUI draws.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ if TYPE_CHECKING:
     from app.engine.procedures.procedure import Procedure
 
 __all__ = ["SPEED_KIND", "DISCHARGE_KIND", "apply_coefficients", "calibration_diff",
-           "save_and_activate", "check_reason", "flag_outliers"]
+           "save_and_activate", "check_reason", "flag_outliers", "fit_plot"]
 
 SPEED_KIND = "speed"
 DISCHARGE_KIND = "discharge"
@@ -71,6 +73,28 @@ def flag_outliers(fit: LinearFit, threshold: float, min_abs_residual: float
         t_values.append(t)
         flags.append(abs(t) > threshold and abs(e) > min_abs_residual)
     return t_values, flags
+
+
+Column = tuple[str, str, str]
+"""A summary row's ``(key, label, unit)``, e.g. ``("voltage_v", "control voltage Vc", "V")``."""
+
+
+def fit_plot(rows: list[dict[str, Any]], *, x: Column, y: Column, fitted: str, residual: str,
+             r2: float, group: Column | None = None) -> dict[str, Any]:
+    """The fit as the TUI draws it, from a summary's ``points`` rows (plain JSON values).
+
+    Returns ``{"x"|"y"|"group": {"label", "unit"} (group None without one), "r2",
+    "points": [{"x", "y", "fitted", "residual", "outlier", "group"}]}``; ``fitted`` and
+    ``residual`` are ``None`` for a point the fit left out (a motor that did not turn).
+    """
+    def axis(column: Column | None) -> dict[str, str] | None:
+        return None if column is None else {"label": column[1], "unit": column[2]}
+
+    points = [{"x": r[x[0]], "y": r[y[0]], "fitted": r[fitted], "residual": r[residual],
+               "outlier": bool(r.get("outlier")), "group": r[group[0]] if group else None}
+              for r in rows]
+    return {"x": axis(x), "y": axis(y), "group": axis(group), "r2": float(r2),
+            "points": points}
 
 
 def _num(kind: str, coefficients: Mapping[str, Any], name: str) -> float:
@@ -176,11 +200,22 @@ def _check_activate(data: Mapping[str, Any]) -> bool:
     return value
 
 
+def _check_repeat(data: Mapping[str, Any]) -> None:
+    """The ``repeat`` input takes no fields (it repeats every outlier point)."""
+    if data:
+        raise ValueError(f"repeat input has unknown field {sorted(data)[0]!r}; it takes none")
+
+
 def save_and_activate(proc: Procedure, *, kind: str, coefficients: dict[str, Any],
                       data: dict[str, Any], r2: float, problems: list[str],
-                      new: Calibration, at_flow_g_min: float, gate_mm: float) -> Steps:
+                      new: Calibration, at_flow_g_min: float, gate_mm: float,
+                      plot: dict[str, Any] | None = None,
+                      repeatable: list[str] | None = None) -> Steps:
     """Override (if ``problems``), save, confirm the diff, activate; returns
-    ``{"calibration_version", "activated", "override_reason"}``."""
+    ``{"calibration_version", "activated", "override_reason"}``. ``plot``
+    (:func:`fit_plot`) goes with the diff as ``fit``. ``repeatable``: point keys (the
+    outliers) the operator may choose to catch and weigh again instead of overriding
+    (input ``repeat``); the result is then ``{"repeat": [keys]}`` and nothing is saved."""
     store, run_id = proc.store, proc.run_id
     saved = [c for c in store.calibrations(kind)
              if isinstance(c.data, dict) and c.data.get("run_id") == run_id]
@@ -189,10 +224,16 @@ def save_and_activate(proc: Procedure, *, kind: str, coefficients: dict[str, Any
         text = "; ".join(problems)
         proc._set_step("fit needs an override to be saved")
         proc._emit("warning", text)
-        _, body = yield from proc._ask(
-            InputRequest(("override",), f"{text}. Saving needs an override with a reason "
-                         "(or abort to discard)", proposed={"problems": problems}),
-            lambda k, d: (check_reason(d), None)[1])
+        accepts: tuple[str, ...] = ("override", "repeat") if repeatable else ("override",)
+        prompt = f"{text}. Saving needs an override with a reason (or abort to discard)"
+        if repeatable:
+            prompt += f"; or repeat the point(s) {', '.join(repeatable)}: catch and weigh again"
+        kind_given, body = yield from proc._ask(
+            InputRequest(accepts, prompt, proposed={"problems": problems,
+                                                    "repeatable": repeatable or []}),
+            lambda k, d: (_check_repeat(d) if k == "repeat" else check_reason(d), None)[1])
+        if kind_given == "repeat":
+            return {"repeat": list(repeatable or [])}
         reason = check_reason(body)
     if saved:
         version = saved[0].version
@@ -204,6 +245,8 @@ def save_and_activate(proc: Procedure, *, kind: str, coefficients: dict[str, Any
     if not activated:
         diff = calibration_diff(proc.ctx.calibration, new, at_flow_g_min, gate_mm)
         diff["version"] = version
+        if plot is not None:
+            diff["fit"] = plot
         proc._set_step(f"calibration version {version} saved: activate it?")
         _, body = yield from proc._ask(
             InputRequest(("activate",), f"Calibration saved as version {version} (not active). "

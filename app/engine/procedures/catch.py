@@ -215,7 +215,8 @@ def catch_and_weigh(proc: Procedure, *, key: str, repetition: int, what: str,
                     command: Callable[[], None], target_rpm: float | None,
                     options: CatchOptions, settle: bool,
                     expected_g: Callable[[CatchResult], float | None],
-                    build: Callable[[CatchResult, WeightCheck], dict[str, Any]]) -> Steps:
+                    build: Callable[[CatchResult, WeightCheck], dict[str, Any]],
+                    replace: bool = False) -> Steps:
     """One catch point: :func:`run_catch`, then weigh and commit; returns the point data.
 
     The catch measurement is committed at once as point ``<key>:catch`` (``type:
@@ -225,10 +226,11 @@ def catch_and_weigh(proc: Procedure, *, key: str, repetition: int, what: str,
     ``expected_g`` gives the mass [g] the catch should have (for the ±50 % check);
     ``build`` the point's own fields from the catch and the accepted weight; the catch
     window and the weight fields (``weighed_g``, ``weight_source``, ``weight_warning``,
-    ``expected_g``) are added here.
+    ``expected_g``) are added here. ``replace``: the point is a repeat of a stored one
+    (an outlier caught again) and takes its place.
     """
     catch_key = key + CATCH_SUFFIX
-    earlier = proc._done.get((catch_key, repetition))
+    earlier = None if replace else proc._done.get((catch_key, repetition))
     while True:
         if earlier is not None:
             # Taken before an interruption and never weighed: weigh it now if it is still
@@ -250,7 +252,7 @@ def catch_and_weigh(proc: Procedure, *, key: str, repetition: int, what: str,
             data = {**result.as_point(), **build(result, check), "weighed_g": check.mass_g,
                     "weight_source": source, "weight_warning": check.warning,
                     "expected_g": expected}
-            return proc._commit(key, repetition, data)
+            return proc._commit(key, repetition, data, replace=replace)
 
         data = yield from weigh(proc, key=key, repetition=repetition, expected_g=expected,
                                 finish=finish, timeout_s=options.scale_timeout_s, what=what,

@@ -2,8 +2,8 @@
 
 Grid: shaft speeds (default the paper's test points 11, 19, 27, 35, 43, 50 r/min) x gate
 widths (default 10, 20, 30 mm), gate-major so the gate changes as rarely as possible.
-A gate change goes through ``ctx.set_gate_mm``: on the simulator it is immediate; on a
-manual bench the motor is stopped and the operator sets the gate and confirms. Each point
+A gate change stops the motor and asks the operator to set the gate and confirm (on the
+simulated bench too; see ``Procedure._set_gate``). Each point
 is a timed catch (default 60 s, edge-aligned, see ``catch``) at the closed-loop speed
 target, then the weight (scale or typed); flow [g/min] = weighed mass / catch minutes.
 
@@ -25,6 +25,7 @@ from app.engine.procedures.base import ProcedureContext, ProcedureFailed, Steps
 from app.engine.procedures.calibration_save import (
     DISCHARGE_KIND,
     apply_coefficients,
+    fit_plot,
     flag_outliers,
     save_and_activate,
 )
@@ -144,40 +145,52 @@ class CalibrateDischarge(Procedure):
         return fit is not None and not problems
 
     def _steps(self) -> Steps:
-        o = self.options
-        last_target: float | None = None
-        gate_set: float | None = None
-        total = len(self._grid())
-        for i, (gate, speed) in enumerate(self._grid()):
-            key = _key(gate, speed)
-            if self._is_done(key):
-                continue
-            if gate != gate_set:
-                yield from self._set_gate(gate)
-                gate_set, last_target = gate, None
-
-            def command(n: float = speed) -> None:
-                self.ctx.command_speed_rpm(n)
-
-            def build(result: Any, check: Any, gate: float = gate, speed: float = speed
-                      ) -> dict[str, Any]:
-                return {"type": "discharge", "gate_mm": gate, "speed_target_rpm": speed,
-                        "flow_g_min": check.mass_g / (result.catch_s / 60.0)}
-
-            def expected(result: Any, gate: float = gate) -> float | None:
-                cal = self.ctx.calibration
-                return cal.flow_for_speed_g_min(result.speed_rpm, gate) * result.catch_s / 60.0
-
-            yield from catch_and_weigh(
-                self, key=key, repetition=1, what=f"point {i + 1}/{total} ({speed:g} r/min, "
-                f"gate {gate:g} mm)", command=command, target_rpm=speed, options=o,
-                settle=speed != last_target, expected_g=expected, build=build)
-            last_target = speed
-        self.ctx.stop_motor()
-        yield from self._save()
+        grid = self._grid()
+        todo = [(i, g, n) for i, (g, n) in enumerate(grid) if not self._is_done(_key(g, n))]
+        replace = False
+        while True:
+            last_target: float | None = None
+            for i, gate, speed in todo:
+                if gate != self.ctx.machine.gate_mm:
+                    yield from self._set_gate(gate)
+                    last_target = None
+                yield from self._point(i, len(grid), gate, speed, speed != last_target,
+                                       replace)
+                last_target = speed
+            self.ctx.stop_motor()
+            repeat = yield from self._save()
+            if not repeat:
+                break
+            # the operator chose to catch and weigh the outliers again, not to override
+            todo = [(i, g, n) for i, (g, n) in enumerate(grid) if _key(g, n) in repeat]
+            replace = True
+            self._emit("warning", f"repeating {', '.join(repeat)}")
         self._finish()
 
+    def _point(self, i: int, total: int, gate: float, speed: float, settle: bool,
+               replace: bool) -> Steps:
+        """Catch and weigh grid point ``i`` (``replace``: a repeat of a stored one)."""
+
+        def command() -> None:
+            self.ctx.command_speed_rpm(speed)
+
+        def build(result: Any, check: Any) -> dict[str, Any]:
+            return {"type": "discharge", "gate_mm": gate, "speed_target_rpm": speed,
+                    "flow_g_min": check.mass_g / (result.catch_s / 60.0)}
+
+        def expected(result: Any) -> float | None:
+            cal = self.ctx.calibration
+            return cal.flow_for_speed_g_min(result.speed_rpm, gate) * result.catch_s / 60.0
+
+        yield from catch_and_weigh(
+            self, key=_key(gate, speed), repetition=1, what=f"point {i + 1}/{total} "
+            f"({speed:g} r/min, gate {gate:g} mm)", command=command, target_rpm=speed,
+            options=self.options, settle=settle, expected_g=expected, build=build,
+            replace=replace)
+
     def _save(self) -> Steps:
+        """Fit, then save (override, activate); returns the point keys to repeat when
+        the operator chose that for the outliers, else ``None``."""
         summary, fit, problems = summarize_discharge(self.points, self.options)
         if fit is None:
             raise ProcedureFailed("; ".join(problems))
@@ -191,7 +204,16 @@ class CalibrateDischarge(Procedure):
         data = {"points": self.points, "residuals": summary["residuals"],
                 "std_errors": summary["std_errors"], "outliers": summary["outliers"],
                 "problems": problems}
-        self._saved = yield from save_and_activate(
+        saved = yield from save_and_activate(
             self, kind=DISCHARGE_KIND, coefficients=coefficients, data=data, r2=fit.r2,
             problems=problems, new=new, at_flow_g_min=self.options.compare_at_flow_g_min,
-            gate_mm=self._configured_gate_mm())
+            gate_mm=self._configured_gate_mm(),
+            plot=fit_plot(summary["points"], x=("speed_rpm", "shaft speed n", "r/min"),
+                          y=("flow_g_min", "discharge q", "g/min"), fitted="fitted_g_min",
+                          residual="residual_g_min", r2=fit.r2,
+                          group=("gate_mm", "gate L", "mm")),
+            repeatable=list(summary["outliers"]))
+        if "repeat" in saved:
+            return list(saved["repeat"])
+        self._saved = saved
+        return None

@@ -53,10 +53,29 @@ def _key(speed_rpm: float) -> str:
     return f"n:{speed_rpm:g}"
 
 
+def _per_speed(pts: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Repetition statistics of each speed: the weighed discharge ``q = 60 m / t``
+    [g/min] of its catches -- ``n``, mean, SD (sample, n - 1; ``None`` below 2) and CV
+    [%] -- and the mean error [%]."""
+    out = []
+    for speed in dict.fromkeys(p["speed"] for p in pts):
+        group = [p for p in pts if p["speed"] == speed]
+        flows = [p["weighed_g"] * 60.0 / p["catch_s"] for p in group]
+        mean = sum(flows) / len(flows)
+        sd = None if len(flows) < 2 else \
+            (sum((q - mean) ** 2 for q in flows) / (len(flows) - 1)) ** 0.5
+        out.append({"speed": speed, "n": len(flows), "flow_mean_g_min": mean,
+                    "flow_sd_g_min": sd,
+                    "flow_cv_pct": None if sd is None or mean == 0 else sd / mean * 100.0,
+                    "error_mean_pct": sum(p["error_pct"] for p in group) / len(group)})
+    return out
+
+
 def summarize_flowmeter(points: list[dict[str, Any]], options: FlowmeterAccuracyOptions
                         ) -> dict[str, Any]:
     """Keys: ``points`` [{speed, speed_rpm, repetition, measured_g, weighed_g, error_pct,
-    note}], ``error_max_pct``, ``error_min_pct``, ``error_mean_pct`` (None without points),
+    note}], ``speeds`` (per speed: n, mean / SD / CV of the weighed discharge [g/min, %]
+    and the mean error, see ``_per_speed``), ``error_max_pct``, ``error_min_pct``, ``error_mean_pct`` (None without points),
     ``error_limit_pct``, ``passed`` (every error within the limit, all points done)."""
     pts = [p for p in points if p.get("type") == "flowmeter"]
     errors = [p["error_pct"] for p in pts]
@@ -64,7 +83,7 @@ def summarize_flowmeter(points: list[dict[str, Any]], options: FlowmeterAccuracy
              "measured_g": p["measured_g"], "weighed_g": p["weighed_g"],
              "error_pct": p["error_pct"], "note": p["note"]} for p in pts]
     complete = len(pts) == len(options.speeds_rpm) * options.repetitions
-    return {"points": rows,
+    return {"points": rows, "speeds": _per_speed(pts),
             "error_max_pct": max(errors) if errors else None,
             "error_min_pct": min(errors) if errors else None,
             "error_mean_pct": sum(errors) / len(errors) if errors else None,

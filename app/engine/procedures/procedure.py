@@ -310,16 +310,22 @@ class Procedure(abc.ABC):
                                           repetition=repetition))
 
     def _set_gate(self, gate_mm: float) -> Steps:
-        """Put the gate at ``gate_mm`` [mm]; by hand: motor off, operator confirms."""
+        """Put the gate at ``gate_mm`` [mm]. The gate is set by hand, on the simulated
+        bench too (decision: it mirrors the papers' rig, where the opening L is a
+        hand-set slide; a simulator that moved it by itself taught the technician a step
+        the real bench does not have): the motor stops, the technician sets it and
+        confirms, then the simulator's gate follows. Nothing to do when it is already
+        there."""
         ctx = self.ctx
         if not self._gate_changed:
             self._gate_at_start = ctx.machine.gate_mm
-        self._gate_changed = True
-        if ctx.set_gate_mm(gate_mm):
+        if ctx.machine.gate_mm == gate_mm:
             return
+        self._gate_changed = True
         ctx.stop_motor()  # hands near the meter: the motor must not turn
-        yield from self._confirm(f"Motor stopped. Set the gate (opening) to {gate_mm:g} mm, "
-                                 "then confirm")
+        yield from self._confirm(f"Motor stopped. Set the gate (opening) from "
+                                 f"{ctx.machine.gate_mm:g} to {gate_mm:g} mm, then confirm")
+        ctx.set_gate_mm(gate_mm)
 
     def _configured_gate_mm(self) -> float:
         """The gate [mm] the machine had before this procedure changed it."""

@@ -30,6 +30,7 @@ from app.engine.procedures.base import InputRequest, ProcedureContext, Procedure
 from app.engine.procedures.calibration_save import (
     SPEED_KIND,
     apply_coefficients,
+    fit_plot,
     flag_outliers,
     save_and_activate,
 )
@@ -319,4 +320,7 @@ class CalibrateSpeed(Procedure):
         self._saved = yield from save_and_activate(
             self, kind=SPEED_KIND, coefficients=coefficients, data=data, r2=fit.r2,
             problems=problems, new=new, at_flow_g_min=self.options.compare_at_flow_g_min,
-            gate_mm=self._configured_gate_mm())
+            gate_mm=self._configured_gate_mm(),
+            plot=fit_plot(summary["points"], x=("voltage_v", "control voltage Vc", "V"),
+                          y=("speed_rpm", "shaft speed n", "r/min"), fitted="fitted_rpm",
+                          residual="residual_rpm", r2=fit.r2))

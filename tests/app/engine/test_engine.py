@@ -7,6 +7,7 @@ cycles); one short test runs in real time. Faults come from the simulator's inje
 from __future__ import annotations
 
 import csv
+import gzip
 import re
 import socket
 import time
@@ -231,8 +232,8 @@ def test_session_log_records_every_cycle_with_header(env):
             session = c.call("status")["session_id"]
     finally:
         svc.stop()
-    path = env / "data" / "runs" / f"{session}.csv"
-    lines = path.read_text().splitlines()
+    path = env / "data" / "runs" / f"{session}.csv.gz"  # compressed: every cycle, all day
+    lines = gzip.decompress(path.read_bytes()).decode("utf-8").splitlines()
     assert lines[0].startswith("# fertibench cycle log")
     header = next(csv.reader([next(x for x in lines if not x.startswith("#"))]))
     assert header[:3] == ["t_s", "cycle", "mode"]

@@ -5,12 +5,13 @@ predicts the true speed the engine produced; every cycle row carries the truth."
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
 import pytest
 
-from app.config import Config
+from app.config import Config, SimulatorSection
 from app.engine.ipc import IpcClient
 from app.engine.recorder import read_cycle_log
 from app.engine.service import EngineService
@@ -24,6 +25,7 @@ from control.hall_control import (
     model_vector,
     segment_params,
 )
+from devices.sim import noise
 
 
 def _wait(client: IpcClient, t_s: float) -> None:
@@ -35,9 +37,11 @@ def _wait(client: IpcClient, t_s: float) -> None:
 
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
-    """One engine session at --time-scale max: 100 kg/h, then 50 kg/h, stop, 19 r/min."""
+    """One engine session at --time-scale max: 100 kg/h, then 50 kg/h, stop, 19 r/min,
+    on a noise-free simulator (the kernel's plant has no speed or edge noise)."""
     d = tmp_path_factory.mktemp("replay")
-    svc = EngineService(Config(), time_scale="max", socket=d / "e.sock", data=d / "data")
+    cfg = dataclasses.replace(Config(), simulator=SimulatorSection(**noise.OFF))
+    svc = EngineService(cfg, time_scale="max", socket=d / "e.sock", data=d / "data")
     svc.start_background()
     try:
         with IpcClient(svc.socket_path) as c:
@@ -55,7 +59,7 @@ def session(tmp_path_factory):
         offsets = svc.devices.sim.physics.settings.magnet_offsets
     finally:
         svc.stop()
-    logs = sorted((d / "data" / "runs").glob("session-*.csv"))
+    logs = sorted((d / "data" / "runs").glob("session-*.csv.gz"))
     _, _, rows = read_cycle_log(logs[-1])
     return rows, offsets
 

@@ -61,10 +61,11 @@ def test_header_and_rows_round_trip(tmp_path):
                        "note": None}
 
 
-def test_text_with_commas_quotes_newlines_and_unicode(tmp_path):
+@pytest.mark.parametrize("name", ["run.csv", "run.csv.gz"])
+def test_text_with_commas_quotes_newlines_and_unicode(tmp_path, name):
     notes = ["a,b,c", 'he said "stop"', "line one\nline two", "ünïcødé 🌱 µm/s",
              "# not a comment", " padded ", "\r", "cr\rinside", "nul\x00byte", "\u2028"]
-    path = tmp_path / "run.csv"
+    path = tmp_path / name
     with _recorder(path) as rec:
         for i, note in enumerate(notes):
             rec.append({"t_s": float(i), "note": note})
@@ -72,9 +73,10 @@ def test_text_with_commas_quotes_newlines_and_unicode(tmp_path):
     assert [r["note"] for r in rows] == notes
 
 
-def test_flush_interval_is_honoured_without_close(tmp_path):
+@pytest.mark.parametrize("name", ["run.csv", "run.csv.gz"])
+def test_flush_interval_is_honoured_without_close(tmp_path, name):
     clock = FakeClock()
-    path = tmp_path / "run.csv"
+    path = tmp_path / name
     rec = _recorder(path, clock)
     rec.append({"t_s": 0.0})
     assert read_cycle_log(path)[2] == []  # header on disk at once, rows buffered
@@ -93,8 +95,9 @@ def test_flush_interval_is_honoured_without_close(tmp_path):
     assert rec.closed and rec.rows_written == 3
 
 
-def test_crash_loses_at_most_the_unflushed_second(tmp_path):
-    path = tmp_path / "run.csv"
+@pytest.mark.parametrize("name", ["run.csv", "run.csv.gz"])
+def test_crash_loses_at_most_the_unflushed_second(tmp_path, name):
+    path = tmp_path / name
     script = textwrap.dedent(f"""
         import os, signal
         from app.engine.clock import SteppedClock
@@ -115,6 +118,18 @@ def test_crash_loses_at_most_the_unflushed_second(tmp_path):
     assert meta["run_id"] == "R-crash"
     assert [r["i"] for r in rows] == list(range(len(rows)))  # a clean prefix
     assert 57 - len(rows) <= 10  # at most one second (10 cycles) lost
+
+
+def test_a_compressed_log_is_small_and_reads_back_exactly(tmp_path):
+    rows = [{"t_s": i * 0.1, "cycle": i, "speed_rpm": 19.0 + 0.01 * (i % 7),
+             "motor_on": True, "note": ""} for i in range(5000)]
+    for name in ("run.csv", "run.csv.gz"):
+        with _recorder(tmp_path / name) as rec:
+            for row in rows:
+                rec.append(row)
+    plain, packed = (tmp_path / "run.csv").stat().st_size, (tmp_path / "run.csv.gz").stat().st_size
+    assert packed * 3 < plain  # a real session log: 12.7 MB -> 2.7 MB
+    assert read_cycle_log(tmp_path / "run.csv.gz")[2] == read_cycle_log(tmp_path / "run.csv")[2]
 
 
 def test_torn_final_line_is_dropped(tmp_path):

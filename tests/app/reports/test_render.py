@@ -64,9 +64,9 @@ def test_markdown_escapes_table_breakers_and_html(samples):
     assert "A. Tester \\*lead\\*" in md
     assert "<script" not in md
     assert re.search(r"\| Mean error \| [12]\.\d\d \| % \|", md)
-    for line in md.splitlines():
-        if line.startswith("| 27 |"):
-            assert line.count(" | ") == 9  # ten columns: nothing split a cell
+    rows = [line for line in md.splitlines() if line.startswith("| 27 |")]
+    # the run (ten columns) and its repetition statistics (six): nothing split a cell
+    assert sorted(line.count(" | ") for line in rows) == [5, 9]
 
 
 def test_csv_has_a_comment_header_then_one_row_per_point(samples):
