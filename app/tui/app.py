@@ -78,6 +78,18 @@ class FertibenchApp(Operations, App[None]):
 
     # -- lifecycle -----------------------------------------------------------------------
 
+    def notify(self, message: str, *, title: str = "", severity: Any = "information",
+               timeout: float | None = None, markup: bool = True) -> None:
+        """Toasts that do not pile over the readouts: warnings and errors as Textual
+        shows them; information only when no dialog is open (over the weigh form it
+        would cover the field; the page's message line says it too) and for 3 s."""
+        if severity == "information":
+            if isinstance(self.screen, ModalScreen):
+                return
+            timeout = 3.0 if timeout is None else timeout
+        super().notify(message, title=title, severity=severity, timeout=timeout,
+                       markup=markup)
+
     def on_mount(self) -> None:
         self.link.start(self)
 
@@ -118,8 +130,19 @@ class FertibenchApp(Operations, App[None]):
         self.state.apply_status(status)
         self.state.params = params
         self.state.apply_session(session)
+        self.procedures.apply_status(status.get("procedure"), status.get("last_procedure"))
         self._params_changed()
+        if self.procedures.active:
+            self._show_running_procedure()
         self.refresh_screen()
+
+    def _show_running_procedure(self) -> None:
+        """Attached while a procedure runs (after an SSH drop): open F5 on it, where its
+        input dialog (a weigh form waiting) opens by itself, instead of F1."""
+        if self.current_mode == "procedures" or isinstance(self.screen, ModalScreen):
+            return
+        # No notification: the page says it, and a toast would cover its readouts.
+        self.switch_mode("procedures")
 
     async def refresh_params(self) -> None:
         """Re-read the parameters (after ``params_changed``)."""

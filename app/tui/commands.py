@@ -14,43 +14,48 @@ if TYPE_CHECKING:
 PRESETS_KG_H = (200, 150, 100, 50)
 
 
+def entries(app: FertibenchApp) -> Iterator[tuple[str, str, Callable[[], object]]]:
+    """``(name, help, callback)`` of every palette entry: words a technician reads, no
+    command or configuration key names."""
+    for mode, key, label in (("auto", "F1", "Auto"), ("manual", "F2", "Manual"),
+                             ("parameters", "F3", "Parameters"),
+                             ("monitoring", "F4", "Monitoring"),
+                             ("procedures", "F5", "Procedures")):
+        yield (f"Page: {label} ({key})", f"show the {label} page",
+               partial(app.switch_mode, mode))
+    yield ("STOP the bench (F10)", "every output to the safe state: the motors stop",
+           app.action_stop_bench)
+    for kg_h in PRESETS_KG_H:
+        yield (f"Manual preset {kg_h} kg/h", "start manual at a preset rate (checked first)",
+               partial(_start_preset, app, kg_h))
+    yield ("Start auto (rate follows ground speed)",
+           "the rate follows the ground speed of the wheel sensors", lambda: app.run_flow(app.start_auto(), "auto"))
+    yield ("Rate bump +", "target rate up one step (the rate step % on F3)",
+           lambda: app.run_flow(app.bump_rate(+1), "bump_rate"))
+    yield ("Rate bump -", "target rate down one step (the rate step % on F3)",
+           lambda: app.run_flow(app.bump_rate(-1), "bump_rate"))
+    yield ("Procedure: start the chosen procedure", "Procedures page (F5), then ^s",
+           partial(_on_procedures, app, "start"))
+    yield ("Procedure: abort", "the motor stops; completed points are kept",
+           partial(_on_procedures, app, "abort"))
+    yield ("Procedure: resume a run", "continue an aborted run at its first missing point",
+           partial(_on_procedures, app, "resume"))
+    yield ("Procedure: answer the awaited input", "weigh form / step confirmation",
+           partial(_on_procedures, app, "answer"))
+    yield ("Procedure: report (HTML)", "report of the current/last procedure run",
+           partial(_on_procedures, app, "report"))
+    yield ("Acknowledge all alarms", "mark every open alarm as seen",
+           lambda: app.run_flow(app.acknowledge_all(), "ack_alarm"))
+    yield ("Take control (Ctrl+T)", "control commands need it; offers to take over",
+           app.action_take_control)
+    yield ("Quit (Ctrl+Q)", "close the TUI; asks about an active run", app.action_quit)
+
+
 class BenchCommands(Provider):
     """The HMI's actions: pages (F1-F5), STOP (F10), runs, alarms, control."""
 
     def _commands(self) -> Iterator[tuple[str, str, Callable[[], object]]]:
-        app = cast("FertibenchApp", self.app)
-        for mode, key, label in (("auto", "F1", "Auto"), ("manual", "F2", "Manual"),
-                                 ("parameters", "F3", "Parameters"),
-                                 ("monitoring", "F4", "Monitoring"),
-                                 ("procedures", "F5", "Procedures")):
-            yield (f"Page: {label} ({key})", f"show the {label} page",
-                   partial(app.switch_mode, mode))
-        yield ("STOP the bench (F10)", "set_mode stop: outputs to the safe state",
-               app.action_stop_bench)
-        for kg_h in PRESETS_KG_H:
-            yield (f"Manual preset {kg_h} kg/h", "start manual at a preset rate (checked first)",
-                   partial(_start_preset, app, kg_h))
-        yield ("Start auto (rate follows ground speed)", "set_mode auto with the wheel sensors",
-               lambda: app.run_flow(app.start_auto(), "auto"))
-        yield ("Rate bump +", "target rate + one machine.rate_step_pct step",
-               lambda: app.run_flow(app.bump_rate(+1), "bump_rate"))
-        yield ("Rate bump -", "target rate - one machine.rate_step_pct step",
-               lambda: app.run_flow(app.bump_rate(-1), "bump_rate"))
-        yield ("Procedure: start the chosen procedure", "Procedures page (F5), then ^s",
-               partial(_on_procedures, app, "start"))
-        yield ("Procedure: abort", "procedure_abort: the motor stops, points are kept",
-               partial(_on_procedures, app, "abort"))
-        yield ("Procedure: resume a run", "continue an aborted run at its first missing point",
-               partial(_on_procedures, app, "resume"))
-        yield ("Procedure: answer the awaited input", "weigh form / step confirmation",
-               partial(_on_procedures, app, "answer"))
-        yield ("Procedure: report (HTML)", "report of the current/last procedure run",
-               partial(_on_procedures, app, "report"))
-        yield ("Acknowledge all alarms", "ack_alarm all",
-               lambda: app.run_flow(app.acknowledge_all(), "ack_alarm"))
-        yield ("Take control (Ctrl+T)", "control commands need it; offers to take over",
-               app.action_take_control)
-        yield ("Quit (Ctrl+Q)", "close the TUI; asks about an active run", app.action_quit)
+        return entries(cast("FertibenchApp", self.app))
 
     async def discover(self) -> Hits:
         for name, help_text, callback in self._commands():

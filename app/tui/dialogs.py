@@ -15,6 +15,7 @@ from textual.screen import ModalScreen
 from textual.validation import ValidationResult, Validator
 from textual.widgets import Button, Input, Label, Static
 
+from app.engine._checks import person_text
 from app.tui.widgets import PlainLabel
 from control.pid import PIDGains
 from control.schedule import GainSegment
@@ -92,6 +93,58 @@ class QuitScreen(ModalScreen[str | None]):
 
     def action_choose(self, choice: str | None) -> None:
         self.dismiss(choice)
+
+
+class PeopleScreen(ModalScreen[tuple[str, str] | None]):
+    """Who runs the test and on which fertilizer, asked at a procedure's start (the run
+    and its report record them); prefilled with the last values. Enter accepts, Tab
+    moves between the two fields, Escape cancels (``None``). Each field is checked with
+    the engine's rule as typed (at most 80 printable characters; empty = not recorded)."""
+
+    BINDINGS = [Binding("escape", "cancel", "Cancel", show=False)]
+
+    def __init__(self, title: str, operator: str = "", material: str = "") -> None:
+        super().__init__(classes="dialog")
+        self.title_text = title
+        self.operator = operator
+        self.material = material
+
+    def compose(self) -> ComposeResult:
+        with Vertical(classes="dialog-box"):
+            yield PlainLabel(self.title_text, classes="dialog-title")
+            with Horizontal(classes="form-row"):
+                yield PlainLabel("Operator", classes="opt-label")
+                yield Input(self.operator, placeholder="name (recorded in the report)",
+                            id="people-operator", compact=True)
+            with Horizontal(classes="form-row"):
+                yield PlainLabel("Material", classes="opt-label")
+                yield Input(self.material, placeholder="fertilizer, e.g. urea 46 %",
+                            id="people-material", compact=True)
+            yield PlainLabel("", id="people-error", classes="hint")
+            yield PlainLabel("Enter to go on, Tab to the other field, Escape to cancel",
+                             classes="hint")
+
+    def _values(self) -> tuple[str, str] | None:
+        try:
+            return (person_text("operator", self.query_one("#people-operator", Input).value),
+                    person_text("material", self.query_one("#people-material", Input).value))
+        except ValueError as exc:
+            self.query_one("#people-error", PlainLabel).update(str(exc))
+            return None
+
+    def on_input_changed(self, event: Input.Changed) -> None:
+        event.stop()
+        self.query_one("#people-error", PlainLabel).update("")
+        self._values()
+
+    def on_input_submitted(self, event: Input.Submitted) -> None:
+        event.stop()
+        values = self._values()
+        if values is not None:
+            self.dismiss(values)
+
+    def action_cancel(self) -> None:
+        self.dismiss(None)
 
 
 class PromptScreen(ModalScreen[str | None]):

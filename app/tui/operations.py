@@ -45,9 +45,14 @@ class Operations:
     # -- plumbing ------------------------------------------------------------------------
 
     def report_error(self, what: str, message: str, code: str = "REFUSED") -> None:
-        """Show a failed command: notification + alarm-list entry (``code``)."""
+        """Show a failed command: a notification, and ``code`` ``REFUSED`` (a typo, a
+        target out of reach: what the operator tried) in the refusals log; any other
+        code (``LINK``, ``UI``: the HMI itself failed) as an alarm-list entry."""
         self.last_error = message
-        self.state.add_ui_alarm(code, f"{what}: {message}")
+        if code == "REFUSED":
+            self.state.add_refusal(f"{what}: {message}")
+        else:
+            self.state.add_ui_alarm(code, f"{what}: {message}")
         self.notify(message, title=f"{what} refused" if code == "REFUSED" else f"{what} failed",
                     severity="error", markup=False, timeout=8)
         self.refresh_screen()

@@ -4,19 +4,22 @@ Each terminal cell holds 2 x 4 braille dots, so a 40 x 6 cell area is an 80 x 24
 canvas. The y axis is labelled at the top and bottom rows in the series' unit, the last
 row says the window (``-60 s ... now``). A series can be drawn dashed (every other
 2-dot column left out) so two series stay apart without colour; the legend names them.
+
+:class:`PlotView` draws any ``(width, height) -> Text`` renderer at its size (the
+scatter plots of :mod:`app.tui.scatter`).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from rich.text import Text
 from textual.widget import Widget
 
-# Bit of each dot in a braille cell, indexed [row][column] (U+2800 + bits).
-_DOTS = ((0x01, 0x08), (0x02, 0x10), (0x04, 0x20), (0x40, 0x80))
+#: Bit of each dot in a braille cell, indexed [row][column] (U+2800 + bits).
+DOTS = ((0x01, 0x08), (0x02, 0x10), (0x04, 0x20), (0x40, 0x80))
 _AXIS_W = 7  # y label (6) + axis line (1)
 
 
@@ -82,7 +85,7 @@ def render_plot(times: Sequence[float], series: Sequence[Series], width: int, he
             for yy in ys:
                 row, col = yy // 4, x // 2
                 bits, owner = cells[row][col]
-                bits |= _DOTS[yy % 4][x % 2]
+                bits |= DOTS[yy % 4][x % 2]
                 owner = index if owner in (-1, index) else len(series)  # shared cell
                 cells[row][col] = (bits, owner)
     out = Text(no_wrap=True, overflow="crop")
@@ -137,3 +140,28 @@ class TrendPlot(Widget):
             return Text("no data yet", style="dim")
         return render_plot(self._times, self._series, self.size.width, self.size.height,
                            self.window_s, self.y_range, self.unit)
+
+
+class PlotView(Widget):
+    """Draws ``draw(width, height) -> Text`` at the widget's size (:meth:`set_draw`)."""
+
+    DEFAULT_CSS = """
+    PlotView { height: 8; }
+    """
+
+    def __init__(self, draw: Callable[[int, int], Text] | None = None, *,
+                 empty: str = "no data yet", id: str | None = None,
+                 classes: str | None = None) -> None:
+        super().__init__(id=id, classes=classes)
+        self._draw = draw
+        self.empty = empty
+
+    def set_draw(self, draw: Callable[[int, int], Text] | None) -> None:
+        """Replace what is drawn and redraw."""
+        self._draw = draw
+        self.refresh()
+
+    def render(self) -> Text:
+        if self._draw is None:
+            return Text(self.empty, style="dim")
+        return self._draw(self.size.width, self.size.height)

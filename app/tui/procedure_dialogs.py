@@ -4,7 +4,10 @@
   (required, one line of at most 500 characters: the engine's ``check_reason`` rules);
 * ``activate``: :class:`ActivateScreen`, the calibration diff (``proposed`` =
   ``calibration_diff``): old and new coefficients side by side and what they mean at the
-  current target -- flow, shaft speed, voltage -- then Activate or Keep current;
+  current target -- flow, shaft speed, voltage -- then Activate or Keep current. When the
+  diff has the fit (``fit``, ``calibration_save.fit_plot``) the dialog opens on its
+  picture instead: the measured points with the fitted line(s) and the residuals
+  (:mod:`app.tui.scatter`); ``v`` switches between the picture and the numbers;
 * ``tachometer``: :class:`TachometerScreen`, the shaft speed read with a tachometer
   [r/min] > 0;
 * ``confirm`` (an operator step: place the container, set the gate) uses the plain
@@ -19,6 +22,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
+from functools import partial
 from typing import Any
 
 from rich.table import Table
@@ -28,11 +32,13 @@ from textual.binding import Binding
 from textual.containers import Horizontal, Vertical, VerticalScroll
 from textual.content import Content
 from textual.screen import ModalScreen
-from textual.widgets import Button, Input, OptionList, Static
+from textual.widgets import Button, ContentSwitcher, Input, OptionList, Static
 from textual.widgets.option_list import Option
 
 from app.engine.procedures.calibration_save import check_reason
+from app.tui.plot import PlotView
 from app.tui.procedures import RunRow
+from app.tui.scatter import FitData, render_fit, render_residuals
 from app.tui.state import fmt
 from app.tui.widgets import PlainLabel
 
@@ -67,7 +73,12 @@ class _InputDialog(ModalScreen[dict[str, Any] | None]):
             yield Static("", id="dialog-feedback", classes="error")
             with Horizontal(classes="dialog-buttons"):
                 yield Button(Content("Send ⏎"), id="send", variant="primary", compact=True)
+                yield from self.extra_buttons()
                 yield Button(Content("Cancel"), id="cancel", compact=True)
+
+    def extra_buttons(self) -> ComposeResult:
+        """Buttons between Send and Cancel (none here)."""
+        yield from ()
 
     def on_mount(self) -> None:
         self.query_one("#dialog-value", Input).focus()
@@ -116,9 +127,31 @@ class OverrideScreen(_InputDialog):
     TITLE_TEXT = "Override needed to save the calibration"
     LABEL = "Reason"
     KIND = "override"
+    BINDINGS = [Binding("ctrl+r", "repeat", "Repeat the outliers", show=False)]
 
     def __init__(self, awaiting: Mapping[str, Any]) -> None:
         super().__init__(awaiting, check_override)
+
+    @property
+    def can_repeat(self) -> bool:
+        """The procedure offers to catch and weigh the outlier point(s) again."""
+        return "repeat" in (self.awaiting.get("accepts") or ())
+
+    def extra_buttons(self) -> ComposeResult:
+        if self.can_repeat:
+            yield Button(Content("Repeat the point(s) ^r"), id="repeat", variant="warning",
+                         compact=True)
+
+    def action_repeat(self) -> None:
+        if self.can_repeat:
+            self.dismiss({"kind": "repeat", "data": {}})
+
+    def on_button_pressed(self, event: Button.Pressed) -> None:
+        # Textual also runs the base class's handler (Send/Cancel) unless prevented
+        if event.button.id == "repeat":
+            event.stop()
+            event.prevent_default()
+            self.action_repeat()
 
 
 def check_tachometer(text: str) -> tuple[float | None, str]:
@@ -200,12 +233,32 @@ def meaning_lines(diff: Mapping[str, Any]) -> list[str]:
     return lines
 
 
+def fit_summary(diff: Mapping[str, Any], fit: FitData) -> list[str]:
+    """Two lines over the fit's picture: points, R², outliers (at which x); and the
+    change at the target (voltage and shaft speed, old -> new)."""
+    outliers = [f"{p.x:.4g} {fit.x.unit}".strip()
+                + (f" ({p.group:g} {fit.group.unit})" if fit.group and p.group is not None
+                   else "") for p in fit.points if p.outlier]
+    first = (f"{len(fit.points)} points, R² {fmt(fit.r2, '.5f')}, "
+             + (f"outlier(s) at {', '.join(outliers[:3])}" if outliers else "no outliers")
+             + (f" and {len(outliers) - 3} more" if len(outliers) > 3 else ""))
+    old = diff.get("old") if isinstance(diff.get("old"), dict) else {}
+    new = diff.get("new") if isinstance(diff.get("new"), dict) else {}
+    second = (f"At the target: voltage {_num(old.get('voltage_v'), '.3f')} → "
+              f"{_num(new.get('voltage_v'), '.3f')} V, shaft {_num(old.get('speed_rpm'), '.2f')}"
+              f" → {_num(new.get('speed_rpm'), '.2f')} r/min")
+    if new.get("reachable") is False:
+        second += " (NOT reachable)"
+    return [first, second]
+
+
 class ActivateScreen(ModalScreen[dict[str, Any] | None]):
     """Activate a saved calibration or keep the current one (see module doc)."""
 
     BINDINGS = [
         Binding("a", "answer(True)", "Activate", show=False),
         Binding("k", "answer(False)", "Keep current", show=False),
+        Binding("v", "switch_view", "Picture/numbers", show=False),
         Binding("escape", "cancel", "Later", show=False),
     ]
 
@@ -214,16 +267,30 @@ class ActivateScreen(ModalScreen[dict[str, Any] | None]):
         self.awaiting = dict(awaiting)
         proposed = awaiting.get("proposed")
         self.diff: dict[str, Any] = proposed if isinstance(proposed, dict) else {}
+        self.fit = FitData.from_payload(self.diff.get("fit"))
 
     def compose(self) -> ComposeResult:
         version = self.diff.get("version")
-        with Vertical(classes="dialog-box"):
+        fit = self.fit
+        with Vertical(classes="dialog-box fit-box" if fit else "dialog-box"):
             yield PlainLabel(f"Activate calibration version {version}?", classes="dialog-title")
-            with VerticalScroll(classes="dialog-lines"):
-                yield Static(Text(str(self.awaiting.get("prompt") or ""), style="dim"))
-                yield Static("\n".join(meaning_lines(self.diff)), id="activate-meaning")
-                yield Static(diff_table(self.diff), id="activate-diff")
+            with ContentSwitcher(initial="activate-fit" if fit else "activate-numbers",
+                                 id="activate-views"):
+                if fit is not None:
+                    with Vertical(id="activate-fit"):
+                        yield PlainLabel("\n".join(fit_summary(self.diff, fit)),
+                                         id="activate-fit-summary")
+                        yield PlotView(partial(render_fit, fit.points, x=fit.x, y=fit.y,
+                                               group=fit.group), id="activate-fit-plot")
+                        yield PlotView(partial(render_residuals, fit.points, x=fit.x, y=fit.y),
+                                       id="activate-residual-plot")
+                with VerticalScroll(id="activate-numbers", classes="dialog-lines"):
+                    yield Static(Text(str(self.awaiting.get("prompt") or ""), style="dim"))
+                    yield Static("\n".join(meaning_lines(self.diff)), id="activate-meaning")
+                    yield Static(diff_table(self.diff), id="activate-diff")
             with Horizontal(classes="dialog-buttons"):
+                if fit is not None:
+                    yield Button(Content("Numbers [v]"), id="activate-view", compact=True)
                 yield Button(Content("Activate [a]"), id="activate", variant="warning", compact=True)
                 yield Button(Content("Keep current [k]"), id="keep", compact=True)
 
@@ -232,7 +299,20 @@ class ActivateScreen(ModalScreen[dict[str, Any] | None]):
 
     def on_button_pressed(self, event: Button.Pressed) -> None:
         event.stop()
+        if event.button.id == "activate-view":
+            self.action_switch_view()
+            return
         self.action_answer(event.button.id == "activate")
+
+    def action_switch_view(self) -> None:
+        """The fit's picture <-> the numbers (only when the diff has the fit)."""
+        if self.fit is None:
+            return
+        views = self.query_one("#activate-views", ContentSwitcher)
+        picture = views.current != "activate-fit"
+        views.current = "activate-fit" if picture else "activate-numbers"
+        self.query_one("#activate-view", Button).label = Content(
+            "Numbers [v]" if picture else "Picture [v]")
 
     def action_answer(self, activate: bool) -> None:
         self.dismiss({"kind": "activate", "data": {"activate": activate}})

@@ -25,7 +25,7 @@ from textual.screen import ModalScreen
 from app.config import load
 from app.engine.ipc import EngineError, EngineTimeout, EngineUnavailable
 from app.tui import procedures as model
-from app.tui.dialogs import ConfirmScreen
+from app.tui.dialogs import ConfirmScreen, PeopleScreen
 from app.tui.procedure_dialogs import (
     ActivateScreen,
     OverrideScreen,
@@ -161,16 +161,28 @@ async def confirm_start(app: FertibenchApp, description: str,
 
 
 async def start_procedure(app: FertibenchApp, name: str, options: dict[str, Any]) -> str | None:
-    """Start procedure ``name`` with ``options`` (asks first: the bench leaves STOP)."""
-    if not await confirm_start(app, f"procedure {name}", start_warnings(name, options)):
+    """Start procedure ``name`` with ``options``: asks who runs it and on which material
+    (prefilled with the last ones), then confirms (the bench leaves STOP)."""
+    status = app.state.status
+    people = await app.push_screen_wait(PeopleScreen(
+        f"Procedure {name}: operator and material",
+        str(status.get("operator_default") or ""), str(status.get("material_default") or "")))
+    if people is None:
+        say(app, f"{name} not started")
+        return None
+    operator, material = people
+    lines = [f"Operator: {operator or 'not recorded'} · material: "
+             f"{material or 'not recorded'}", *start_warnings(name, options)]
+    if not await confirm_start(app, f"procedure {name}", lines):
         say(app, f"{name} not started")
         return None
     result = await app.command("procedure_start", control=True, procedure=name,
-                               options=options)
+                               options=options, operator=operator, material=material)
     if result is None:
         say(app, f"{name} not started: {app.last_error}")
         return None
     run_id = str(result.get("run_id"))
+    status["operator_default"], status["material_default"] = operator, material
     app.procedures.started(run_id, name)
     say(app, f"{name} started, run {run_id}")
     app.notify(f"{name}, run {run_id}", title="Procedure")

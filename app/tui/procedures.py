@@ -28,6 +28,7 @@ from app.engine.procedures.catch import CATCH_SUFFIX
 from app.engine.recorder import read_cycle_log
 from app.engine.store import NotFound, Store
 from app.reports import default_store_path, render
+from app.tui.state import fmt
 
 PROCEDURE_NAMES = tuple(PROCEDURES)
 """calibrate-speed, calibrate-discharge, flowmeter-accuracy, constant-speed."""
@@ -62,13 +63,13 @@ OPTION_FIELDS: dict[str, tuple[OptionSpec, ...]] = {
         OptionSpec("stop_search", "Stop search", kind="bool"),
     ),
     "calibrate-discharge": (
-        OptionSpec("speeds_rpm", "Shaft speeds", "r/min", "list"),
+        OptionSpec("speeds_rpm", "Speeds", "r/min", "list"),
         OptionSpec("gates_mm", "Gates", "mm", "list"),
         OptionSpec("catch_s", "Catch", "s"),
         OptionSpec("use_scale", "Use the scale", kind="bool"),
     ),
     "flowmeter-accuracy": (
-        OptionSpec("speeds_rpm", "Shaft speeds", "r/min", "list"),
+        OptionSpec("speeds_rpm", "Speeds", "r/min", "list"),
         OptionSpec("gate_mm", "Gate", "mm"),
         OptionSpec("repetitions", "Repetitions", kind="int"),
         OptionSpec("catch_s", "Catch", "s"),
@@ -220,6 +221,8 @@ class ProcedureTracker:
     loaded: set[str] = field(default_factory=set)
     seen_start: set[str] = field(default_factory=set)
     report_path: Path | None = None
+    #: How the shown run ended while no TUI was attached (``apply_status``).
+    away_note: str = ""
 
     @property
     def active(self) -> bool:
@@ -235,6 +238,7 @@ class ProcedureTracker:
             self.run_id, self.name = run_id, name
             self.points.clear()
             self.result, self.ended, self.report_path = None, None, None
+            self.away_note = ""
 
     def update_telemetry(self, info: Any) -> None:
         """The telemetry's ``procedure`` entry (``None``: no procedure)."""
@@ -243,6 +247,28 @@ class ProcedureTracker:
             return
         self._switch_run(info.get("run_id"), info.get("name"))
         self.info = info
+
+    def apply_status(self, procedure: Any, last: Any) -> None:
+        """A ``status`` reply on (re)attaching: the running procedure (``procedure``, as
+        in telemetry) or, when none runs, how the last one ended (``last_procedure``),
+        so a test that finished while this TUI was away shows its result."""
+        if isinstance(procedure, dict):
+            self.update_telemetry(procedure)
+            return
+        if not isinstance(last, dict) or not last.get("run_id"):
+            return
+        if last["run_id"] == self.run_id and self.ended is not None:
+            return  # seen ending here
+        self._switch_run(str(last["run_id"]), str(last.get("name") or "procedure"))
+        self.info = None
+        self.ended = str(last.get("status") or "ended")
+        if last.get("passed") is not None:
+            self.result = {"passed": bool(last["passed"]), **(last.get("summary") or {})}
+        done, total = last.get("points_done"), last.get("points_total")
+        verdict = "" if self.result is None else (
+            ", passed" if self.result["passed"] else ", not passed")
+        self.away_note = (f"{self.name} {self.ended}{verdict} ({done}/{total} points) "
+                          "while this screen was away; ^o writes its report")
 
     @property
     def needs_points(self) -> bool:
@@ -291,6 +317,36 @@ class ProcedureTracker:
             return (f"{self.name or 'procedure'} {data.get('state')}: {message}",
                     "warning" if data.get("state") == "aborted" else "error")
         return None
+
+
+#: The points table's columns ``(label, key, width)`` of the catch procedures (weighed
+#: mass G1 against the expected G2) and of the speed calibration (voltage and speed);
+#: the notes column is as wide as its text (the table scrolls sideways, nothing cut).
+CATCH_COLUMNS = (("point", "point", 12), ("rep", "rep", 3), ("G1 [g]", "weighed", 6),
+                 ("G2 [g]", "expected", 6), ("θ %", "theta", 7), ("err %", "error", 5),
+                 ("notes", "notes", None))
+SPEED_COLUMNS = (("point", "point", 12), ("rep", "rep", 3), ("Vc [V]", "voltage", 7),
+                 ("n [r/min]", "speed", 9), ("from", "source", 10), ("notes", "notes", None))
+
+
+def table_columns(name: str | None) -> tuple[tuple[str, str, int | None], ...]:
+    """The points table's columns for procedure ``name``."""
+    return SPEED_COLUMNS if name == "calibrate-speed" else CATCH_COLUMNS
+
+
+def table_row(name: str | None, data: Mapping[str, Any]) -> list[str]:
+    """One point's cells (after the point key and repetition) for ``table_columns``."""
+    if name == "calibrate-speed":
+        notes = []
+        if data.get("type") == "stop":
+            notes.append("turned" if data.get("turned") else "stood still")
+        if isinstance(data.get("pulses"), int):
+            notes.append(f"{data['pulses']} pulses")
+        return [fmt(data.get("voltage_v"), ".2f"), fmt(data.get("speed_rpm"), ".2f"),
+                str(data.get("source") or data.get("type") or ""), ", ".join(notes)]
+    cells = point_cells(data)
+    return [fmt(cells["weighed_g"], ".1f"), fmt(cells["expected_g"], ".1f"),
+            fmt(cells["theta_pct"], ".2f"), fmt(cells["error_pct"], ".2f"), cells["notes"]]
 
 
 def point_cells(data: Mapping[str, Any]) -> dict[str, Any]:

@@ -67,6 +67,9 @@ class BenchState:
     alarms: dict[str, Alarm] = field(default_factory=dict)
     history: deque[tuple[float, float, float, float]] = field(
         default_factory=lambda: deque(maxlen=4000))
+    #: Commands the UI or the engine refused (a typo, an unreachable target): what the
+    #: operator tried, not a condition of the bench, so not alarms. Newest last.
+    refusals: deque[str] = field(default_factory=lambda: deque(maxlen=50))
     _ui_alarm_seq: int = 0
 
     # -- derived -------------------------------------------------------------------------
@@ -107,11 +110,20 @@ class BenchState:
 
     @property
     def alarms_active(self) -> int:
-        """Unacknowledged engine alarms (the engine's own count when known)."""
+        """Unacknowledged alarms: the engine's (its own count when known) plus the UI's
+        own (a lost engine link, a drawing failure) -- every open row of the list."""
         count = self.telemetry.get("alarms_active")
-        if isinstance(count, int):
-            return count
-        return sum(1 for a in self.alarms.values() if a.source == "engine" and not a.acknowledged)
+        if not isinstance(count, int):
+            count = sum(1 for a in self.alarms.values()
+                        if a.source == "engine" and not a.acknowledged)
+        return count + sum(1 for a in self.alarms.values()
+                           if a.source == "ui" and not a.acknowledged)
+
+    def alarm_counts(self) -> tuple[int, int]:
+        """``(open, acknowledged)`` rows of the alarm list."""
+        rows = list(self.alarms.values())
+        acknowledged = sum(1 for a in rows if a.acknowledged)
+        return len(rows) - acknowledged, acknowledged
 
     def devices(self) -> dict[str, dict[str, Any]]:
         """``{name: {ok, error}}`` of every device, from telemetry or status."""
@@ -187,6 +199,10 @@ class BenchState:
         self.alarms.pop(alarm.key, None)
         self.alarms[alarm.key] = alarm
         return alarm
+
+    def add_refusal(self, message: str) -> None:
+        """Record a refused command (see ``refusals``)."""
+        self.refusals.append(message)
 
     def add_ui_alarm(self, code: str, message: str, severity: str = "warning") -> Alarm:
         """Record a UI-side problem (refused command, lost link) in the alarm list."""

@@ -24,26 +24,47 @@ def short_run_id(run_id: object) -> str:
     return "-".join(parts[-2:]) if len(parts) >= 4 else text
 
 
+def time_scale_text(scale: object, held: bool = False) -> str:
+    """``×10``, ``×0.5``, ``×max`` (``paused`` appended while the clock waits for the
+    operator); ``""`` in real time or when unknown."""
+    if scale == "max":
+        text = "×max"
+    elif isinstance(scale, int | float) and not isinstance(scale, bool) and scale != 1:
+        text = f"×{scale:g}"
+    else:
+        return ""
+    return f"{text} paused" if held else text
+
+
 def status_parts(state: BenchState, compact: bool = False) -> list[tuple[str, str]]:
-    """The status bar's items as ``(text, style)``: rig, mode, engine link, devices,
-    active alarm count, run id and who holds control (``compact``: shorter words)."""
+    """The status bar's items as ``(text, style)``: rig, mode, the time scale (not in
+    real time; ``paused``, compact ``‖``, while the clock waits for the operator), engine
+    link, devices, open alarm count, run id and who holds control (``compact``: shorter
+    words, engine and devices in one item when both are fine)."""
     alert = "bold reverse red"
     sim = " sim" if state.get("simulated") else ""
     rig = f"{state.rig[:4] if compact else state.rig}{sim}"
     mode = (state.mode or "?").upper()
     parts = [(rig, "bold"), (mode, "bold reverse green" if state.running else "bold")]
-    if state.connected:
-        parts.append(("eng ok", ""))
-    else:
-        parts.append((f"eng {state.connection_note}", alert))
+    held = bool(state.get("clock_held"))
+    pace = time_scale_text(state.get("time_scale"), held and not compact)
+    if pace:  # a bench that is not in real time says so on every screen
+        parts.append((f"{pace} ‖" if compact and held else pace, "bold reverse yellow"))
     devices = state.devices()
     bad = [n for n, d in devices.items() if not (isinstance(d, dict) and d.get("ok"))]
-    if not devices:
-        parts.append(("dev ?", ""))
-    elif bad:
-        parts.append((f"dev FAULT {len(bad)}/{len(devices)}", alert))
+    if compact and state.connected and devices and not bad:
+        parts.append(("eng/dev ok", ""))
     else:
-        parts.append(("dev ok", ""))
+        if state.connected:
+            parts.append(("eng ok", ""))
+        else:
+            parts.append((f"eng {state.connection_note}", alert))
+        if not devices:
+            parts.append(("dev ?", ""))
+        elif bad:
+            parts.append((f"dev FAULT {len(bad)}/{len(devices)}", alert))
+        else:
+            parts.append(("dev ok", ""))
     count = state.alarms_active
     parts.append((f"ALARMS {count}", alert) if count else ("no alarms", ""))
     parts.append((f"run {short_run_id(state.get('run_id'))}", ""))
@@ -56,10 +77,15 @@ def status_parts(state: BenchState, compact: bool = False) -> list[tuple[str, st
 
 def status_text(state: BenchState, width: int = 80) -> Text:
     """One line of :func:`status_parts` separated by ``│``, compacted to fit ``width``."""
+    def fits(parts: list[tuple[str, str]]) -> bool:
+        return sum(len(p) + 3 for p, _ in parts) - 1 <= width
+
     for compact in (False, True):
         parts = status_parts(state, compact)
-        if sum(len(p) + 3 for p, _ in parts) - 1 <= width:
+        if fits(parts):
             break
+    else:  # still too wide: the longest mode word shortened last
+        parts = [("PROC" if p == "PROCEDURE" else p, style) for p, style in parts]
     text = Text(no_wrap=True, overflow="ellipsis")
     for i, (part, style) in enumerate(parts):
         if i:

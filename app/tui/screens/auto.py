@@ -83,8 +83,9 @@ class AutoScreen(BenchScreen):
     PAGE = "auto"
     BINDINGS = [
         Binding("s", "start", "Start"),
-        Binding("plus", "bump(1)", "Rate+", show=False),
-        Binding("minus", "bump(-1)", "Rate-", show=False),
+        # priority: no field of this page takes a sign, so + and - always bump the rate
+        Binding("plus", "bump(1)", "Rate+", show=False, priority=True),
+        Binding("minus", "bump(-1)", "Rate-", show=False, priority=True),
     ]
 
     def compose_body(self) -> ComposeResult:

@@ -36,6 +36,12 @@ class BenchScreen(Screen[None]):
 
     BINDINGS = PAGE_BINDINGS
     PAGE = ""
+    #: The widget (CSS selector) that has the focus whenever the page is shown; ``None``:
+    #: no widget, so the page's keys (presets 1-4, Rate +/-) act at once. A page never
+    #: comes back with the focus left in a field from earlier (typing into "Motor count"
+    #: while meaning the gate); Tab then starts from the top.
+    HOME_FOCUS: str | None = None
+    AUTO_FOCUS = None  # the first show goes through on_screen_resume too
     ready = False
     """True once the page's widgets are mounted (it may be redrawn from then on)."""
 
@@ -57,7 +63,18 @@ class BenchScreen(Screen[None]):
         self.show_state(self.bench.state)
 
     def on_screen_resume(self) -> None:
+        self.focus_home()
         self.show_state(self.bench.state)
+
+    def focus_home(self) -> None:
+        """Put the focus where the page starts (:attr:`HOME_FOCUS`)."""
+        if self.HOME_FOCUS is None:
+            self.set_focus(None)
+            return
+        try:
+            self.query_one(self.HOME_FOCUS).focus()
+        except NoMatches:
+            self.set_focus(None)
 
     def on_unmount(self) -> None:
         self.ready = False

@@ -12,7 +12,7 @@ from __future__ import annotations
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
-from textual.widgets import Static
+from textual.widgets import DataTable, Static
 
 from app.tui.plot import Series, TrendPlot
 from app.tui.screens.base import BenchScreen
@@ -48,6 +48,7 @@ class MonitoringScreen(BenchScreen):
     """F4: monitoring (see module doc)."""
 
     PAGE = "monitoring"
+    HOME_FOCUS = "#alarm-table"  # a / A acknowledge the highlighted row / all
     BINDINGS = [
         Binding("a", "ack", "Ack"),
         Binding("A", "ack_all", "Ack all", show=False),
@@ -63,6 +64,7 @@ class MonitoringScreen(BenchScreen):
                                     id="drive-plot")
             yield PlainLabel("", id="monitor-run", classes="hint")
             yield AlarmTable(id="alarm-table")
+            yield PlainLabel("", id="alarm-detail")
             yield Static("", id="devices")
 
     def show_body(self, state: BenchState) -> None:
@@ -83,11 +85,25 @@ class MonitoringScreen(BenchScreen):
                                    Series(actual, "actual", "bold cyan")])
         drive_plot.set_data(times, [Series(drive, drive_label, "magenta")])
         run_id = state.get("run_id")
+        open_rows, acked = state.alarm_counts()
         self.query_one("#monitor-run", PlainLabel).update(
-            f"run {run_id if run_id is not None else '— (stopped)'} · alarms: a acknowledges "
-            "the highlighted row, A all")
+            f"run {run_id if run_id is not None else '— (stopped)'} · alarms {open_rows} "
+            f"open, {acked} acknowledged · a: acknowledge the row, A: all")
         self.query_one(AlarmTable).show(state)
+        self._show_detail()
         self.query_one("#devices", Static).update(device_text(state))
+
+    def _show_detail(self) -> None:
+        """The highlighted alarm's whole message, wrapped (the table's column is cut
+        at 80 columns)."""
+        key = self.query_one(AlarmTable).selected_key
+        alarm = self.bench.state.alarms.get(key) if key is not None else None
+        self.query_one("#alarm-detail", PlainLabel).update(
+            "" if alarm is None else f"{alarm.code}: {alarm.message}")
+
+    def on_data_table_row_highlighted(self, event: DataTable.RowHighlighted) -> None:
+        event.stop()
+        self._show_detail()
 
     def action_ack(self) -> None:
         key = self.query_one(AlarmTable).selected_key

@@ -8,13 +8,15 @@ continues at its first missing point), Report (^o: HTML into the data directory)
 
 While a procedure runs: its state, step, countdown of the timed catch [s], points done of
 planned, a progress bar, and the completed points (weighed and expected mass [g], θ and
-error [%]). When it awaits an input the dialog for it opens on this page (the weigh form
-for a catch mass; ^n reopens it). A procedure already running when the TUI attaches is
+error [%]); a constant-speed run also draws θ of every catch against the pass line as the
+points arrive (:func:`app.tui.scatter.render_theta`). When it awaits an input the dialog
+for it opens on this page (the weigh form for a catch mass; ^n reopens it). A procedure already running when the TUI attaches is
 shown from the telemetry, its earlier points read from the bench database.
 """
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Any
 
 from rich.text import Text
@@ -26,6 +28,7 @@ from textual.validation import ValidationResult, Validator
 from textual.widgets import Button, Checkbox, DataTable, Input, ProgressBar, Select
 
 from app.tui import procedure_flows as flows
+from app.tui.plot import PlotView
 from app.tui.procedures import (
     OPTION_FIELDS,
     PROCEDURE_NAMES,
@@ -36,13 +39,17 @@ from app.tui.procedures import (
     check_option,
     default_options,
     format_option,
-    point_cells,
+    table_columns,
+    table_row,
 )
+from app.tui.scatter import render_theta
 from app.tui.screens.base import BenchScreen
 from app.tui.state import BenchState, fmt
 from app.tui.widgets import PlainLabel, Readings, short_run_id
 
 DEFAULT_PROCEDURE = "constant-speed"
+THETA_PROCEDURE = "constant-speed"
+"""The procedure whose catches' θ the page draws."""
 
 
 class OptionValidator(Validator):
@@ -58,6 +65,12 @@ class OptionValidator(Validator):
         return self.failure(message, value) if message else self.success()
 
 
+def on_off(value: bool) -> str:
+    """A check box's label: its state in words (the box alone reads the same either way
+    on some terminals)."""
+    return "on" if value else "off"
+
+
 def field_id(name: str, spec: OptionSpec) -> str:
     return f"opt-{name}-{spec.key}"
 
@@ -66,7 +79,8 @@ def run_rows(tracker: ProcedureTracker) -> list[tuple[str, str]]:
     """The run panel: state, run, points, countdown, result (the procedure's name is
     the panel's title)."""
     info = tracker.info or {}
-    state = str(info.get("state") or (f"ended ({tracker.ended})" if tracker.ended else
+    # how it ended in one word ("completed", "aborted"): the panel is 26 columns wide
+    state = str(info.get("state") or (tracker.ended if tracker.ended else
                                       "idle" if tracker.run_id is None else "ended"))
     done, total = info.get("points_done"), info.get("points_total")
     if done is None:
@@ -81,10 +95,32 @@ def run_rows(tracker: ProcedureTracker) -> list[tuple[str, str]]:
             ("Result", verdict)]
 
 
+def _theta_limit(tracker: ProcedureTracker) -> float:
+    """The θ pass line [%]: the result's limit, else the run's option, else the default."""
+    result = tracker.result or {}
+    summary = result.get("summary") if isinstance(result.get("summary"), dict) else result
+    options = (tracker.info or {}).get("options")
+    for holder in (summary.get("limits"), options):
+        value = holder.get("theta_min_pct") if isinstance(holder, dict) else None
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            return float(value)
+    return float(default_options(THETA_PROCEDURE)["theta_min_pct"])
+
+
+def theta_series(tracker: ProcedureTracker) -> tuple[list[float], float, int | None]:
+    """θ [%] of the weighed catches in run order, the pass line [%] and the catches
+    planned (``None``: unknown)."""
+    thetas = [float(t) for t in (p.get("theta_pct") for p in tracker.points.values())
+              if isinstance(t, int | float) and not isinstance(t, bool)]
+    total = (tracker.info or {}).get("points_total")
+    return thetas, _theta_limit(tracker), total if isinstance(total, int) else None
+
+
 class ProceduresScreen(BenchScreen):
     """F5: bench procedures (see module doc)."""
 
     PAGE = "procedures"
+    HOME_FOCUS = "#proc-name"  # the procedure selector first, not ten Tabs away
     BINDINGS = [
         Binding("ctrl+s", "start", "Start", key_display="^s", show=False),
         Binding("ctrl+b", "abort", "Abort", key_display="^b", show=False),
@@ -99,6 +135,9 @@ class ProceduresScreen(BenchScreen):
         self._answering = False
         self._handled: tuple | None = None
         self._points_signature: tuple = ()
+        self._theta_signature: tuple | None = None
+        self._options_run: str | None = None  # the run whose options the fields show
+        self._columns: tuple = ()  # the points table's current columns
 
     def compose_body(self) -> ComposeResult:
         with Vertical(classes="page"):
@@ -124,6 +163,7 @@ class ProceduresScreen(BenchScreen):
             yield PlainLabel("", id="proc-step", classes="hint")
             yield PlainLabel("", id="proc-awaiting")
             yield DataTable(id="proc-points", cursor_type="row", zebra_stripes=False)
+            yield PlotView(id="proc-theta")
             yield PlainLabel("", id="proc-message", classes="proc-message")
 
     def _option_rows(self, name: str) -> ComposeResult:
@@ -133,7 +173,8 @@ class ProceduresScreen(BenchScreen):
                 yield PlainLabel(spec.title, classes="opt-label")
                 value = defaults.get(spec.key)
                 if spec.kind == "bool":
-                    yield Checkbox("on", bool(value), id=field_id(name, spec), compact=True)
+                    yield Checkbox(on_off(bool(value)), bool(value), id=field_id(name, spec),
+                                   compact=True)
                 elif spec.kind == "choice":
                     yield Select([(c, c) for c in spec.choices], value=str(value),
                                  allow_blank=False, id=field_id(name, spec), compact=True)
@@ -142,13 +183,20 @@ class ProceduresScreen(BenchScreen):
                                 classes="opt-input", validators=[OptionValidator(name, spec)])
 
     def on_mount(self) -> None:
-        table = self.query_one("#proc-points", DataTable)
-        for label, key, width in (("point", "point", 12), ("rep", "rep", 3),
-                                  ("G1 [g]", "weighed", 7), ("G2 [g]", "expected", 7),
-                                  ("θ %", "theta", 7), ("err %", "error", 6),
-                                  ("notes", "notes", 20)):
-            table.add_column(label, key=key, width=width)
+        self._set_columns(None)
         self._show_options()
+
+    def _set_columns(self, name: str | None) -> None:
+        """The points table's columns for procedure ``name`` (a speed calibration has
+        voltages and speeds, not masses)."""
+        columns = table_columns(name)
+        if columns == self._columns:
+            return
+        self._columns = columns
+        table = self.query_one("#proc-points", DataTable)
+        table.clear(columns=True)
+        for label, key, width in columns:  # Text: "[g]" is a unit, not markup
+            table.add_column(Text(label), key=key, width=width)
 
     def _show_options(self) -> None:
         for name in PROCEDURE_NAMES:
@@ -168,15 +216,42 @@ class ProceduresScreen(BenchScreen):
         self.query_one("#proc-progress", ProgressBar).update(progress=100.0 * fraction)
         step = info.get("step") if tracker.active else None
         self.query_one("#proc-step", PlainLabel).update(
-            f"Step: {step}" if step else f"Last: {tracker.last_message}"
-            if tracker.last_message else "Step: — (no procedure running)")
+            f"Step: {step}" if step else tracker.away_note or
+            (f"Last: {tracker.last_message}" if tracker.last_message
+             else "Step: — (no procedure running)"))
         awaiting = tracker.awaiting
         self.query_one("#proc-awaiting", PlainLabel).update(self._awaiting_text(awaiting))
         self._show_points(tracker)
+        self._show_theta(tracker)
+        self._show_run_options(tracker)
         self.query_one("#proc-message", PlainLabel).update(tracker.last_message)
         if tracker.needs_points and tracker.run_id is not None:
             self.bench.run_flow(flows.load_points(self.bench, tracker.run_id), "load points")
         self._maybe_answer(awaiting)
+
+    def _show_run_options(self, tracker: ProcedureTracker) -> None:
+        """A running procedure's fields show *its* options (once per run), also when
+        this screen attached mid-run, not the defaults."""
+        info = tracker.info or {}
+        options, name, run_id = info.get("options"), info.get("name"), info.get("run_id")
+        if (not tracker.active or not isinstance(options, dict)
+                or name not in PROCEDURE_NAMES or run_id == self._options_run):
+            return
+        self._options_run = run_id
+        self.procedure = str(name)
+        self.query_one("#proc-name", Select).value = self.procedure
+        self._show_options()
+        for spec in OPTION_FIELDS[self.procedure]:
+            if spec.key not in options:
+                continue
+            widget = self.query_one(f"#{field_id(self.procedure, spec)}")
+            value = options[spec.key]
+            if isinstance(widget, Checkbox):
+                widget.value = bool(value)
+            elif isinstance(widget, Select):
+                widget.value = str(value)
+            elif isinstance(widget, Input):
+                widget.value = format_option(value)
 
     @staticmethod
     def _awaiting_text(awaiting: dict[str, Any] | None) -> Text:
@@ -195,15 +270,26 @@ class ProceduresScreen(BenchScreen):
         if signature == self._points_signature:
             return
         self._points_signature = signature
+        self._set_columns(tracker.name)
         table = self.query_one("#proc-points", DataTable)
         table.clear()
         for (key, rep), data in tracker.points.items():
-            cells = point_cells(data)
-            table.add_row(key, str(rep), fmt(cells["weighed_g"], ".1f"),
-                          fmt(cells["expected_g"], ".1f"), fmt(cells["theta_pct"], ".2f"),
-                          fmt(cells["error_pct"], ".2f"), cells["notes"], key=f"{key}#{rep}")
+            table.add_row(key, str(rep), *table_row(tracker.name, data), key=f"{key}#{rep}")
         if table.row_count:
             table.move_cursor(row=table.row_count - 1)
+
+    def _show_theta(self, tracker: ProcedureTracker) -> None:
+        """θ of every catch of a constant-speed run, from its first weighed catch on
+        (hidden before and for the other procedures: the table keeps the rows)."""
+        plot = self.query_one("#proc-theta", PlotView)
+        series = theta_series(tracker) if tracker.name == THETA_PROCEDURE else None
+        plot.display = bool(series and series[0])
+        signature = (tracker.run_id, *series) if series and plot.display else None
+        if signature != self._theta_signature:
+            self._theta_signature = signature
+            if signature is not None:
+                _, thetas, limit, total = signature
+                plot.set_draw(partial(render_theta, thetas, limit, slots=total))
 
     def _maybe_answer(self, awaiting: dict[str, Any] | None) -> None:
         """Open the dialog of a new required input once (^n reopens it)."""
@@ -225,6 +311,10 @@ class ProceduresScreen(BenchScreen):
             self.procedure = str(event.value)
             self._show_options()
             self._say("")
+
+    def on_checkbox_changed(self, event: Checkbox.Changed) -> None:
+        event.stop()
+        event.checkbox.label = on_off(event.value)  # the word says the state, not "on"
 
     def on_input_changed(self, event: Input.Changed) -> None:
         event.stop()

@@ -85,8 +85,7 @@ async def test_live_unreachable_preset_is_refused_with_the_message(start_engine)
             "reason"), what="check of the 200 kg/h preset")
         assert "64.7 r/min" in app.screen.checks["check-preset-200"]["reason"]
         await pilot.press("1")
-        await wait_for(pilot, lambda: any(a.code == "REFUSED" for a in app.state.alarms.values()),
-                       what="refusal")
+        await wait_for(pilot, lambda: bool(app.state.refusals), what="refusal")
         text = flat_text(app)
         assert "refused preset 200 kg/h" in text and "needs 64.7 r/min" in text
         assert "> 58.2 r/min" in text
@@ -236,7 +235,7 @@ async def test_live_liquid_rig_manual_flow_and_its_pages(start_engine):
         await pilot.press("y")
         await wait_for(pilot, lambda: app.state.telemetry.get("target_flow_m3_h") == 0.6,
                        what="manual flow")
-        assert not any(a.code == "REFUSED" for a in app.state.alarms.values())
+        assert not app.state.refusals
         await pilot.press("f4")
         await pilot.pause()
         assert "m³/h" in screen_text(app) and "VFD frequency" in screen_text(app)

@@ -70,6 +70,23 @@ async def test_override_needs_a_reason():
             "reason": "worn roller, refit next week"}
 
 
+async def test_an_outlier_can_be_repeated_instead_of_overridden():
+    """Issue 12, item 7: not only override or abort; ^r catches the outlier again."""
+    link = ProcedureFakeLink(request(
+        ["override", "repeat"], "outlier(s) at q:L20:n27. Saving needs an override with a "
+        "reason (or abort to discard); or repeat the point(s) q:L20:n27: catch and weigh "
+        "again", proposed={"problems": ["outlier(s) at q:L20:n27"],
+                           "repeatable": ["q:L20:n27"]}))
+    app = FertibenchApp(link)
+    async with app.run_test(size=SIZE) as pilot:
+        await page_with_dialog(pilot, app, OverrideScreen)
+        assert "Repeat the point(s) ^r" in flat_text(app)
+        await pilot.press("ctrl+r")
+        await wait_for(pilot, lambda: link.sent("procedure_input"), what="input")
+        assert link.sent("procedure_input") == [{"run_id": RUN_ID, "kind": "repeat",
+                                                 "data": {}}]
+
+
 async def test_tachometer_must_be_positive():
     link = ProcedureFakeLink(request(["tachometer"], "read the shaft speed", point_key="vc:2",
                                      repetition=1))

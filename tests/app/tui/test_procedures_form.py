@@ -9,7 +9,7 @@ from typing import Any
 from textual.widgets import Input, Select, Static
 
 from app.tui.app import FertibenchApp
-from app.tui.dialogs import ConfirmScreen
+from app.tui.dialogs import ConfirmScreen, PeopleScreen
 from app.tui.procedures import OPTION_FIELDS
 from app.tui.screens.procedures import ProceduresScreen, field_id
 from app.tui.weigh_form import POLLING_TEXT, WeighFormScreen
@@ -202,15 +202,22 @@ async def test_page_validates_options_as_typed_and_starts_after_confirmation():
         field("catch_s").value = "10"
         await pilot.pause()
         await pilot.press("ctrl+s")
+        await wait_for(pilot, lambda: isinstance(app.screen, PeopleScreen), what="who, what")
+        app.screen.query_one("#people-operator", Input).value = "Li Wei"
+        app.screen.query_one("#people-material", Input).value = "urea 46 % N"
+        await pilot.pause()
+        await pilot.press("enter")
         await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="confirm")
         assert "The bench leaves STOP" in flat_text(app)
+        assert "Operator: Li Wei · material: urea 46 % N" in flat_text(app)
         # 1 repetition: said before the start, not as "not passed" at the end
         assert "cannot pass" in flat_text(app)
         await pilot.press("y")
         await wait_for(pilot, lambda: link.sent("procedure_start"), what="procedure_start")
         assert link.sent("procedure_start") == [{"procedure": "constant-speed", "options": {
             "speeds_kmh": [3.0], "targets_g_min": [719.0], "gate_mm": 10.0,
-            "repetitions": 1, "catch_s": 10.0, "use_scale": True}}]
+            "repetitions": 1, "catch_s": 10.0, "use_scale": True},
+            "operator": "Li Wei", "material": "urea 46 % N"}]
         await wait_for(pilot, lambda: "constant-speed started" in flat_text(app),
                        what="started message")
 
@@ -251,3 +258,23 @@ def test_start_warnings_name_a_test_that_cannot_pass():
     assert start_warnings("constant-speed", {"repetitions": 1, "min_repetitions": 1}) == []
     assert start_warnings("constant-speed", {}) == []  # the default 3 >= 2
     assert start_warnings("flowmeter-accuracy", {"repetitions": 1}) == []
+
+
+async def test_every_default_option_and_label_shows_whole_at_80x24():
+    """Issue 12, item 8: the voltage list, the speed lists and their units not cut."""
+    from app.tui.procedures import PROCEDURE_NAMES
+    from tests.app.tui.fakes import screen_text
+
+    app = FertibenchApp(FakeLink(mode="stop"))
+    async with app.run_test(size=(80, 24)) as pilot:
+        await pilot.press("f5")
+        await pilot.pause()
+        for name in PROCEDURE_NAMES:
+            app.screen.query_one("#proc-name", Select).value = name
+            await pilot.pause()
+            text = screen_text(app)
+            for spec in OPTION_FIELDS[name]:
+                assert spec.title in text, (name, spec.title)
+                widget = app.screen.query_one(f"#{field_id(name, spec)}")
+                if isinstance(widget, Input):
+                    assert widget.value in text, (name, spec.key, widget.value)

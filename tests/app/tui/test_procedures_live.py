@@ -11,7 +11,7 @@ from textual.widgets import Checkbox, Input
 from app.engine.ipc import IpcClient
 from app.engine.paths import data_dir
 from app.tui.app import FertibenchApp
-from app.tui.dialogs import ConfirmScreen
+from app.tui.dialogs import ConfirmScreen, PeopleScreen
 from app.tui.link import EngineLink
 from app.tui.procedure_dialogs import ResumeScreen
 from app.tui.procedures import OPTION_FIELDS
@@ -48,6 +48,10 @@ async def start_short_run(pilot, app, repetitions: int) -> str:
     page.query_one(f"#{field_id('constant-speed', SPECS['use_scale'])}", Checkbox).value = False
     await pilot.pause()
     await pilot.press("ctrl+s")
+    await wait_for(pilot, lambda: isinstance(app.screen, PeopleScreen), what="who, what")
+    app.screen.query_one("#people-operator", Input).value = "Li Wei"
+    await pilot.pause()
+    await pilot.press("enter")
     await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="confirm")
     await pilot.press("y")
     await wait_for(pilot, lambda: app.procedures.run_id is not None
@@ -104,6 +108,7 @@ async def test_live_constant_speed_typed_weight_point_theta_and_report(start_eng
         await wait_for(pilot, lambda: "report written" in flat_text(app), what="message")
         html = Path(report).read_text(encoding="utf-8")
         assert run_id in html and "<html" in html.lower()
+        assert "Li Wei" in html  # asked at the start, recorded with the run
 
 
 async def test_live_abort_keeps_the_point_and_resume_continues(start_engine):

@@ -44,7 +44,8 @@ def test_snapshot_procedures_page_running(snap_compare):
     async def run_before(pilot) -> None:
         await _settle(pilot)
         pilot.app.procedures.add_point(POINT_KEY, 1, _point(118.0))
-        await pilot.press("f5")
+        await pilot.press("f5")  # (attached mid-procedure, the app is on F5 already)
+        pilot.app.refresh_screen()
         await _settle(pilot)
 
     assert snap_compare(FertibenchApp(ProcedureFakeLink(info=info)), terminal_size=SIZE,

@@ -39,14 +39,14 @@ async def test_unreachable_preset_is_refused_with_the_engines_reason(fake_link):
         await pilot.press("f2")
         await wait_for(pilot, lambda: "check-preset-200" in app.screen.checks, what="checks")
         await pilot.press("1")
-        await wait_for(pilot, lambda: any(a.code == "REFUSED" for a in app.state.alarms.values()),
-                       what="refusal")
+        await wait_for(pilot, lambda: bool(app.state.refusals), what="refusal")
         assert not fake_link.sent("set_mode")
         text = flat_text(app)
         assert "needs 64.7 r/min (5.41 V) > 58.2 r/min" in text
         assert "refused preset 200 kg/h" in text
-        refusal = next(a for a in app.state.alarms.values() if a.code == "REFUSED")
-        assert "64.7 r/min" in refusal.message
+        assert "64.7 r/min" in app.state.refusals[-1]
+        # what the operator tried is not a condition of the bench: no alarm row for it
+        assert not any(a.source == "ui" for a in app.state.alarms.values())
 
 
 async def test_leaving_stop_asks_and_sends_the_preset_after_taking_control():
@@ -371,3 +371,34 @@ async def test_constant_voltage_hint_and_check_follow_the_calibration(fake_link)
         await pilot.pause()
         assert not fake_link.sent("set_mode")
         assert {"kind": "voltage_v", "value": 7.0} not in fake_link.sent("check_target")
+
+
+async def test_pages_open_with_a_known_focus_and_minus_never_types(fake_link):
+    """Issue 12, item 5: no stale focus from earlier; F5 starts at the procedure
+    selector; on F1 '-' is Rate -, even with the speed field focused."""
+    from textual.widgets import Input as TextInput
+
+    app = FertibenchApp(fake_link)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.press("f3")
+        await pilot.pause()
+        field = next(iter(app.screen.query(TextInput)))
+        field.focus()
+        await pilot.pause()
+        assert app.focused is field
+        await pilot.press("f1")
+        await pilot.pause()
+        await pilot.press("f3")
+        await pilot.pause()
+        assert not isinstance(app.focused, TextInput)  # not left in "Motor count"
+        await pilot.press("f5")
+        await pilot.pause()
+        assert app.focused is not None and app.focused.id == "proc-name"
+        await pilot.press("f1")
+        await pilot.pause()
+        speed = app.screen.query_one("#fixed-speed", TextInput)
+        speed.focus()
+        before = speed.value
+        await pilot.press("minus")
+        await pilot.pause()
+        assert speed.value == before  # the key bumped the rate instead of typing

@@ -127,8 +127,12 @@ def test_state_alarm_events_acknowledgement_and_ui_entries():
     assert [a.code for a in state.sorted_alarms()] == ["OFF_RATE", "STALL"]
     state.apply_event("alarm_acknowledged", {"id": 2})
     assert [a.code for a in state.sorted_alarms()] == ["STALL", "OFF_RATE"]
-    ui = state.add_ui_alarm("REFUSED", "set_mode: nope")
-    assert ui.key == "ui:1" and state.alarms_active == 1  # UI entries are not engine alarms
+    ui = state.add_ui_alarm("LINK", "set_mode: engine not reachable")
+    # the status bar counts every open row: STALL and the UI's own LINK entry
+    assert ui.key == "ui:1" and state.alarms_active == 2
+    assert state.alarm_counts() == (2, 1)
+    state.add_refusal("set_mode: rate_kg_h must be within [0, 400] kg/h, got 4000")
+    assert state.alarm_counts() == (2, 1) and len(state.refusals) == 1  # not an alarm
     state.apply_event("mode_changed", {"mode": "manual", "run_id": "manual-x"})
     assert state.mode == "manual" and state.running and state.get("run_id") == "manual-x"
 
@@ -153,3 +157,51 @@ def test_short_run_id_and_fmt():
     assert short_run_id(12) == "12" and short_run_id(None) == "—"
     assert fmt(None) == "—" and fmt(float("nan")) == "—" and fmt(True) == "—"
     assert fmt(3.14159, ".2f", "V") == "3.14 V"
+
+
+def test_palette_entries_read_as_words_not_internal_names():
+    """Issue 12, item 5: no command or config key names (set_mode, rate_step_pct)."""
+    import re
+    from types import SimpleNamespace
+
+    from app.tui.commands import entries
+
+    names = ("switch_mode", "action_stop_bench", "run_flow", "start_auto", "bump_rate",
+             "acknowledge_all", "action_take_control", "action_quit")
+    fake_app = SimpleNamespace(**{n: (lambda *a, **k: None) for n in names})
+    listed = list(entries(fake_app))
+    assert len(listed) > 15
+    for name, help_text, _ in listed:
+        assert not re.search(r"\b[a-z]+_[a-z_]+\b", f"{name} {help_text}"), (name, help_text)
+
+
+def test_status_line_says_the_time_scale_and_still_fits():
+    """Issue 12, item 1: a bench not in real time says so on every screen, in 80 columns."""
+    state = BenchState(connected=True, client_id=3, controller=3)
+    frame = frozen_telemetry(frames=1)[0]
+    for scale, held, word in (("max", False, "×max"), ("max", True, "×max ‖"),
+                              (10.0, False, "×10"), (1.0, False, None)):
+        state.update_telemetry({**frame, "mode": "procedure", "time_scale": scale,
+                                "clock_held": held, "alarms_active": 0,
+                                "run_id": "constant-speed-20261212-081500-ab12"})
+        state.status = {"simulated": True}
+        text = status_text(state, 80).plain
+        assert len(text) <= 80 and "ctl you" in text, text
+        assert (word in text) if word else "×" not in text, text
+    wide = status_text(state, 120).plain
+    state.update_telemetry({**frame, "time_scale": "max", "clock_held": True})
+    assert "×max paused" in status_text(state, 120).plain and "×" not in wide
+
+
+def test_speed_calibration_points_show_voltage_and_speed_not_empty_masses():
+    """Issue 12, item 7: the calibrate-speed table has Vc and n, not empty G1/G2/θ."""
+    from app.tui.procedures import table_columns, table_row
+
+    labels = [c[0] for c in table_columns("calibrate-speed")]
+    assert "Vc [V]" in labels and "n [r/min]" in labels and "G1 [g]" not in labels
+    assert table_row("calibrate-speed", {"voltage_v": 3.0, "speed_rpm": 26.81,
+                                         "source": "hall"})[:3] == ["3.00", "26.81", "hall"]
+    stop = table_row("calibrate-speed", {"type": "stop", "voltage_v": 1.45, "turned": False,
+                                         "pulses": 0})
+    assert stop[0] == "1.45" and "stood still" in stop[3]
+    assert [c[0] for c in table_columns("constant-speed")][2:5] == ["G1 [g]", "G2 [g]", "θ %"]
