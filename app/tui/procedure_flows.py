@@ -24,6 +24,7 @@ from textual.screen import ModalScreen
 
 from app.config import load
 from app.engine.ipc import EngineError, EngineTimeout, EngineUnavailable
+from app.engine.procedures import options_for
 from app.tui import procedures as model
 from app.tui.dialogs import ConfirmScreen, PeopleScreen
 from app.tui.procedure_dialogs import (
@@ -136,9 +137,31 @@ async def answer_input(app: FertibenchApp, awaiting: Mapping[str, Any]) -> bool:
         return True
 
 
-def start_warnings(name: str, options: Mapping[str, Any]) -> list[str]:
+#: A shaft speed this close [fraction] to the calibration's top speed may be out of a
+#: slower motor's reach (the simulated bench's gain is 1.5 % below the paper's).
+NEAR_TOP = 0.01
+
+
+def start_warnings(name: str, options: Mapping[str, Any],
+                   calibration: Mapping[str, Any] | None = None) -> list[str]:
     """What the technician should know before starting: a constant-speed test with fewer
-    repetitions than the CV needs cannot pass (said now, not as "not passed" at the end)."""
+    repetitions than the CV needs cannot pass (said now, not as "not passed" at the end);
+    shaft speeds at the calibration's top (G Table 3's 58 r/min is 58.2 at 5 V) may need
+    more than the maximum voltage on this bench, and then run at it (the report says so)."""
+    if name in ("flowmeter-accuracy", "calibrate-discharge") and calibration:
+        try:
+            top = (float(calibration["slope_rpm_per_v"]) * float(calibration["max_voltage_v"])
+                   + float(calibration["intercept_rpm"]))
+        except (KeyError, TypeError, ValueError):
+            return []
+        speeds = options.get("speeds_rpm") or options_for(name).to_dict()["speeds_rpm"]
+        near = [n for n in speeds if isinstance(n, int | float) and n >= top * (1 - NEAR_TOP)]
+        if near:
+            return [f"{', '.join(f'{n:g}' for n in near)} r/min: within 1 % of the top "
+                    f"speed the calibration gives at {calibration['max_voltage_v']:g} V "
+                    f"({top:.1f} r/min); where the motor cannot reach it the point runs at "
+                    f"{calibration['max_voltage_v']:g} V and says so."]
+        return []
     if name != "constant-speed":
         return []
     reps = options.get("repetitions", 3)
@@ -172,7 +195,8 @@ async def start_procedure(app: FertibenchApp, name: str, options: dict[str, Any]
         return None
     operator, material = people
     lines = [f"Operator: {operator or 'not recorded'} · material: "
-             f"{material or 'not recorded'}", *start_warnings(name, options)]
+             f"{material or 'not recorded'}",
+             *start_warnings(name, options, app.state.params.get("calibration"))]
     if not await confirm_start(app, f"procedure {name}", lines):
         say(app, f"{name} not started")
         return None

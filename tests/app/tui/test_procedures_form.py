@@ -258,6 +258,11 @@ def test_start_warnings_name_a_test_that_cannot_pass():
     assert start_warnings("constant-speed", {"repetitions": 1, "min_repetitions": 1}) == []
     assert start_warnings("constant-speed", {}) == []  # the default 3 >= 2
     assert start_warnings("flowmeter-accuracy", {"repetitions": 1}) == []
+    # G Table 3's 58 r/min against the paper calibration's 58.23 r/min at 5 V
+    cal = {"slope_rpm_per_v": 15.71, "intercept_rpm": -20.32, "max_voltage_v": 5.0}
+    warning = start_warnings("flowmeter-accuracy", {}, cal)
+    assert len(warning) == 1 and warning[0].startswith("58 r/min: within 1 % of the top")
+    assert start_warnings("flowmeter-accuracy", {"speeds_rpm": [11, 27]}, cal) == []
 
 
 async def test_every_default_option_and_label_shows_whole_at_80x24():
