@@ -1,7 +1,9 @@
 """Alarms: time, code, message, severity, acknowledged flag; every one recorded.
 
-An alarm is raised once per episode: while an unacknowledged alarm of the same code is
-open, the same condition does not raise it again (the list would flood at 10 Hz).
+An alarm is raised once per episode: while an alarm of the same code is open, or was
+acknowledged while its condition went on (the condition asked within ``EPISODE_GAP_S``),
+the same condition does not raise it again (the list would flood at 10 Hz, and an
+acknowledged warning would come straight back).
 ``severity="stop"`` alarms latch the safe state: the engine refuses to drive again
 until every such alarm is acknowledged (comms lost, stall, the PLC's watchdog, a run of
 implausible reads). Every such *trip* is its own alarm row, even while an earlier one
@@ -31,6 +33,12 @@ CODES = {
 }
 
 
+#: A condition that asks for its alarm again within this many seconds [engine time] of
+#: its last ask is the same episode: acknowledging it quiets it until the condition has
+#: been gone that long (the checks ask every cycle while their condition holds).
+EPISODE_GAP_S = 5.0
+
+
 @dataclass
 class AlarmRecord:
     id: int
@@ -54,6 +62,7 @@ class AlarmManager:
         self._run_id = run_id
         self._publish = publish
         self.alarms: list[AlarmRecord] = []
+        self._seen: dict[str, float] = {}  # code -> last time its condition asked [s]
 
     def raise_alarm(self, code: str, message: str, time_s: float, *,
                     severity: str | None = None, repeat: bool = False) -> AlarmRecord | None:
@@ -68,8 +77,12 @@ class AlarmManager:
         severity = severity or CODES[code]
         if severity not in ("stop", "warning"):
             raise ValueError(f"severity must be 'stop' or 'warning', got {severity!r}")
-        if not repeat and any(a.code == code and not a.acknowledged for a in self.alarms):
-            return None
+        if not repeat:
+            seen, self._seen[code] = self._seen.get(code), time_s
+            if any(a.code == code and not a.acknowledged for a in self.alarms):
+                return None
+            if seen is not None and time_s - seen <= EPISODE_GAP_S:
+                return None  # acknowledged, but the condition never went away
         run_id = self._run_id()
         stored = self.store.add_alarm(run_id, time_s, code, message)
         alarm = AlarmRecord(stored.id, code, message, time_s, severity, run_id=run_id)
@@ -99,6 +112,8 @@ class AlarmManager:
         the operator acknowledges them. Returns the ids closed."""
         done = []
         for a in self.alarms:
+            if a.run_id == run_id and a.severity == "warning":
+                self._seen.pop(a.code, None)  # a new run: a new episode
             if a.run_id == run_id and not a.acknowledged and a.severity == "warning":
                 a.acknowledged = True
                 self.store.ack_alarm(a.id)

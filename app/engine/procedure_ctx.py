@@ -260,7 +260,8 @@ class EngineProcedureContext:
             "state": proc.state, "passed": None if result is None else result.passed,
             "summary": None if result is None else result.summary,
             "points_done": proc.progress.points_done,
-            "points_total": proc.progress.points_total, "ended_at_s": self.engine.now_s}
+            "points_total": proc.progress.points_total, "ended_at_s": self.engine.now_s,
+            "options": proc.options.to_dict()}
 
     def describe(self) -> dict[str, Any] | None:
         """Telemetry of the running procedure (state, progress, the input it waits for)."""

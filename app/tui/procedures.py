@@ -223,6 +223,8 @@ class ProcedureTracker:
     report_path: Path | None = None
     #: How the shown run ended while no TUI was attached (``apply_status``).
     away_note: str = ""
+    #: That run's options (the fields show them, not the defaults).
+    ended_options: dict[str, Any] | None = None
 
     @property
     def active(self) -> bool:
@@ -238,7 +240,7 @@ class ProcedureTracker:
             self.run_id, self.name = run_id, name
             self.points.clear()
             self.result, self.ended, self.report_path = None, None, None
-            self.away_note = ""
+            self.away_note, self.ended_options = "", None
 
     def update_telemetry(self, info: Any) -> None:
         """The telemetry's ``procedure`` entry (``None``: no procedure)."""
@@ -267,8 +269,10 @@ class ProcedureTracker:
         done, total = last.get("points_done"), last.get("points_total")
         verdict = "" if self.result is None else (
             ", passed" if self.result["passed"] else ", not passed")
-        self.away_note = (f"{self.name} {self.ended}{verdict} ({done}/{total} points) "
-                          "while this screen was away; ^o writes its report")
+        self.away_note = (f"Last procedure: {self.name} {self.ended}{verdict} ({done}/"
+                          f"{total} points); ^o writes its report")
+        self.ended_options = last.get("options") if isinstance(last.get("options"), dict) \
+            else None
 
     @property
     def needs_points(self) -> bool:
@@ -366,8 +370,9 @@ def point_cells(data: Mapping[str, Any]) -> dict[str, Any]:
     expected, weighed = data.get("expected_g"), data.get("weighed_g")
     error = data.get("error_pct")
     if error is None and isinstance(expected, int | float) and isinstance(weighed, int | float) \
-            and weighed > 0:
-        error = abs(expected - weighed) / weighed * 100.0
+            and expected > 0:
+        # relative to G2, as θ (G17): θ + err = 100 % (the weigh form's "off G2")
+        error = abs(expected - weighed) / expected * 100.0
     return {"weighed_g": weighed, "expected_g": expected, "theta_pct": data.get("theta_pct"),
             "error_pct": error, "notes": ", ".join(notes)}
 

@@ -157,7 +157,7 @@ def weigh(proc: Procedure, *, key: str, repetition: int, expected_g: float | Non
         return InputRequest(accepts, prompt, required, key, repetition, expected_g, proposed)
 
     scale = proc.ctx.request_weight() if use_scale else None
-    why = "no scale configured" if use_scale else "typed weights (use_scale = false)"
+    why = "no scale configured" if use_scale else "typed weights ('Use the scale' is off)"
     if scale is not None:
         deadline = proc.ctx.now_s + timeout_s
         proc._set_step(f"{what}: weighing (waiting for a stable reading)", deadline)

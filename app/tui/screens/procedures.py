@@ -186,17 +186,18 @@ class ProceduresScreen(BenchScreen):
         self._set_columns(None)
         self._show_options()
 
-    def _set_columns(self, name: str | None) -> None:
+    def _set_columns(self, name: str | None) -> bool:
         """The points table's columns for procedure ``name`` (a speed calibration has
-        voltages and speeds, not masses)."""
+        voltages and speeds, not masses); True when they changed (the rows are gone)."""
         columns = table_columns(name)
         if columns == self._columns:
-            return
+            return False
         self._columns = columns
         table = self.query_one("#proc-points", DataTable)
         table.clear(columns=True)
         for label, key, width in columns:  # Text: "[g]" is a unit, not markup
             table.add_column(Text(label), key=key, width=width)
+        return True
 
     def _show_options(self) -> None:
         for name in PROCEDURE_NAMES:
@@ -234,8 +235,12 @@ class ProceduresScreen(BenchScreen):
         this screen attached mid-run, not the defaults."""
         info = tracker.info or {}
         options, name, run_id = info.get("options"), info.get("name"), info.get("run_id")
-        if (not tracker.active or not isinstance(options, dict)
-                or name not in PROCEDURE_NAMES or run_id == self._options_run):
+        if not tracker.active and tracker.ended_options is not None:  # ended while away
+            options, name, run_id = tracker.ended_options, tracker.name, tracker.run_id
+        elif not tracker.active:
+            return
+        if (not isinstance(options, dict) or name not in PROCEDURE_NAMES
+                or run_id == self._options_run):
             return
         self._options_run = run_id
         self.procedure = str(name)
@@ -265,12 +270,13 @@ class ProceduresScreen(BenchScreen):
                              f"{kinds}: ^n answers · {awaiting.get('prompt') or ''}")
 
     def _show_points(self, tracker: ProcedureTracker) -> None:
+        if self._set_columns(tracker.name):
+            self._points_signature = ()  # new columns: every row again (they were cleared)
         signature = tuple((k, tuple(sorted(map(str, d.items())))) for k, d in
                           tracker.points.items())
         if signature == self._points_signature:
             return
         self._points_signature = signature
-        self._set_columns(tracker.name)
         table = self.query_one("#proc-points", DataTable)
         table.clear()
         for (key, rep), data in tracker.points.items():

@@ -45,3 +45,18 @@ def test_a_closed_warning_can_be_raised_again_in_the_next_run(tmp_path):
         assert again is not None and again.run_id == "manual-2"
     finally:
         store.close()
+
+
+def test_an_acknowledged_warning_stays_quiet_while_its_condition_lasts(tmp_path):
+    """Found walking the TUI: acknowledging TARGET_LIMITED brought a new one at once."""
+    store, _, alarms, _ = manager(tmp_path)
+    try:
+        first = alarms.raise_alarm("TARGET_LIMITED", "held at the limit", 10.0)
+        alarms.acknowledge(first.id)
+        for t in (10.1, 10.2, 13.0, 17.9):  # the check asks every cycle it holds
+            assert alarms.raise_alarm("TARGET_LIMITED", "held at the limit", t) is None
+        # gone for more than EPISODE_GAP_S, then back: a new episode, a new alarm
+        again = alarms.raise_alarm("TARGET_LIMITED", "held at the limit", 30.0)
+        assert again is not None and again.id != first.id
+    finally:
+        store.close()

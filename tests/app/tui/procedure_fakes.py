@@ -22,7 +22,7 @@ EXPECTED_G = 119.83333333333333  # 719 g/min for a 10 s catch
 
 WEIGHT_AWAITED = {
     "accepts": ["weight"], "prompt": "run 1/1 (3 km/h, 719 g/min, #1): typed weights "
-    "(use_scale = false). Type the catch mass", "required": True, "point_key": POINT_KEY,
+    "('Use the scale' is off). Type the catch mass", "required": True, "point_key": POINT_KEY,
     "repetition": 1, "expected_g": EXPECTED_G, "proposed": None}
 
 SCALE_POLLING = {

@@ -76,7 +76,11 @@ async def test_live_reattach_finds_the_weigh_form_the_options_and_the_result(sta
                        what=lambda: f"the result of the test ended while away; "
                        f"{flat_text(third)}")
         text = flat_text(third)
-        assert "no procedure" not in text and "while this screen was away" in text
+        assert "no procedure running" not in text
+        assert "Last procedure: constant-speed completed, not passed (1/1 points)" in text
+        # the fields show that run's options, not the defaults
+        page = third.screen
+        assert field_value(page, "repetitions") == "1" and field_value(page, "catch_s") == "10"
         await wait_for(pilot, lambda: ("cs:v3:q719", 1) in third.procedures.points,
                        timeout_s=20, what="its point from the store")
 
