@@ -161,6 +161,8 @@ class Operations:
                                     **{MANUAL_ARGS[kind]: sent})
         if result is None:
             return False
+        # the mirror knows at once (the mode_changed event may come after this reply)
+        self.state.telemetry["mode"] = result.get("mode", "manual")
         self.notify(f"manual {description}, run {result.get('run_id')}", title="Running")
         return True
 

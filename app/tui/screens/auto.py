@@ -67,7 +67,10 @@ def live_rows(state: BenchState) -> list[tuple[str, str]]:
     return [
         ("Wheel 1 speed V1", fmt(v1, ".2f", "km/h")),
         ("Wheel 2 speed V2", fmt(v2, ".2f", "km/h")),
-        ("Speed used V", f"{fmt(t.get('speed_kmh'), '.2f', 'km/h')} ({used})"),
+        # the engine's speed used is auto's: outside auto it is a stale one (the last
+        # procedure's fixed speed), so it is not shown
+        ("Speed used V", f"{fmt(t.get('speed_kmh'), '.2f', 'km/h')} ({used})"
+         if state.mode == "auto" else "— (auto off)"),
         ("Target flow", fmt(t.get("target_flow_g_min"), ".1f", "g/min/mot")),
         ("Target speed", fmt(t.get("target_speed_rpm"), ".1f", "r/min")),
         ("Actual flow", fmt(t.get("flow_g_min"), ".1f", "g/min/mot")),

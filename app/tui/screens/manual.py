@@ -68,6 +68,7 @@ class ManualScreen(BenchScreen):
         self._rig = "granular"
         self._debounce: dict[str, Timer] = {}
         self._kinds: dict[int, str] = {}
+        self._run_text: str | None = None  # what "running ..." in the message line names
 
     def compose_body(self) -> ComposeResult:
         with Vertical(classes="page"):
@@ -132,6 +133,9 @@ class ManualScreen(BenchScreen):
                                     f"(target {fmt(t.get('target_speed_rpm'), '.1f')})"),
                     ("Control voltage", fmt(t.get("voltage_v"), ".2f", "V"))]
         self.query_one("#manual-live", Readings).show(rows)
+        if self._run_text is not None and not state.running:  # F10, an alarm, another client
+            self._message(f"stopped (was {self._run_text})")
+            self._run_text = None
 
     def _show_check(self, label_id: str, check: dict[str, Any] | None) -> None:
         self.checks[label_id] = check
@@ -224,6 +228,7 @@ class ManualScreen(BenchScreen):
         started = await self.bench.start_manual(kind, value, description, check)
         if self.is_mounted:
             self._message(f"running {description}" if started else f"not started: {description}")
+            self._run_text = description if started else None
 
     def on_button_pressed(self, event: Button.Pressed) -> None:
         event.stop()

@@ -402,3 +402,27 @@ async def test_pages_open_with_a_known_focus_and_minus_never_types(fake_link):
         await pilot.press("minus")
         await pilot.pause()
         assert speed.value == before  # the key bumped the rate instead of typing
+
+
+async def test_stale_run_text_goes_with_the_run():
+    """Issue 12, item 3 (found walking it): after F10, F2 no longer says "running
+    preset 100 kg/h", and F1 shows no "speed used" outside auto."""
+    link = FakeLink(mode="stop")
+    app = FertibenchApp(link)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.press("f2")
+        await pilot.pause()
+        await pilot.press("3")
+        await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="confirm")
+        await pilot.press("y")
+        await wait_for(pilot, lambda: "running preset 100 kg/h" in flat_text(app),
+                       what="running")
+        await pilot.press("f10")
+        await wait_for(pilot, lambda: link.sent("set_mode")[-1] == {"mode": "stop"},
+                       what="stop sent")
+        app.refresh_screen()
+        await wait_for(pilot, lambda: "stopped (was preset 100 kg/h)" in flat_text(app),
+                       what=lambda: flat_text(app))
+        await pilot.press("f1")
+        await pilot.pause()
+        assert "Speed used V — (auto off)" in flat_text(app)
