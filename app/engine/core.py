@@ -252,7 +252,7 @@ class Engine:
         if isinstance(self.rig, GranularRig):  # nothing moves until the procedure says so
             self.rig.set_target(GranularTarget("voltage_v", 0.0))
         people = {k: v for k, v in (("operator", operator), ("material", material))
-                  if v is not None and resume_run_id is None}
+                  if v is not None}  # a resumed run keeps its own (RunBook.start_run)
         run_id = self.enter_mode("procedure", kind=name, meta=meta,
                                  resume_run_id=resume_run_id, people=people)
         store = self.runbook.store

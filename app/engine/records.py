@@ -1,9 +1,10 @@
 """Runs and their records: the per-cycle CSVs, the store rows and the run summaries.
 
 The engine session is a run of its own (kind ``session``) whose CSV (gzip-compressed,
-``session-*.csv.gz``) holds every cycle of the engine's life; each mode run (manual, auto, a procedure) has its own CSV too,
-holding its cycles, so a run's log stands alone (a report re-renders from it). Every
-record carries the config hash, the calibration version and the seed.
+``session-*.csv.gz``) holds every cycle of the engine's life; each mode run (manual,
+auto, a procedure) has its own CSV too, holding its cycles, so a run's log stands alone
+(a report re-renders from it). Every record carries the config hash, the calibration
+version and the seed.
 
 Summary of a run (returned when it ends, kept for ``run_summary``): the last target,
 the mean actual flow over the last half of the run, the error %, the run's lateness
@@ -113,6 +114,9 @@ class RunBook:
         self._run_start_s = 0.0
         self._alarm_ids_before = 0
         self.summaries: dict[str, dict[str, Any]] = {}
+        #: The newest operator and material a run recorded (the store's once; then each
+        #: new run's): ``status`` asks for them often and never waits on the database.
+        self._last_people = store.last_people()
 
     @property
     def current_run_id(self) -> str:
@@ -121,8 +125,7 @@ class RunBook:
     def people_defaults(self) -> dict[str, str]:
         """``operator_default``/``material_default``: what a procedure start offers --
         the last ones a run recorded, else the config's ``[bench]`` values."""
-        b = self.cfg.bench
-        last = self.store.last_people()
+        b, last = self.cfg.bench, self._last_people
         return {"operator_default": last.get("operator") or b.operator,
                 "material_default": last.get("material") or b.material}
 
@@ -175,6 +178,9 @@ class RunBook:
             operator, material = run.operator or "", run.material or ""
         self._run = self._open(self.run_id, kind, meta, resume=resume_run_id is not None,
                                operator=operator, material=material)
+        for key, value in (("operator", operator), ("material", material)):
+            if value:
+                self._last_people[key] = value
         self._stats = {"t": [], "flow": [], "target": [], "lateness": [], "overrun": []}
         self._run_start_s = t_s
         self._alarm_ids_before = max((a.id for a in self.store.alarms()), default=0)

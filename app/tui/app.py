@@ -80,12 +80,13 @@ class FertibenchApp(Operations, App[None]):
 
     def notify(self, message: str, *, title: str = "", severity: Any = "information",
                timeout: float | None = None, markup: bool = True) -> None:
-        """Toasts that do not pile over the readouts: warnings and errors as Textual
-        shows them; information only when no dialog is open (over the weigh form it
-        would cover the field; the page's message line says it too) and for 3 s."""
+        """Toasts that do not pile over the readouts or a dialog: over a dialog (the
+        weigh form, a confirmation) only errors (a stop-class alarm, a failed command):
+        information and warnings are on the page's message line and in the alarm list
+        already, and a toast covered the form's expected mass; information for 3 s."""
+        if severity != "error" and isinstance(self.screen, ModalScreen):
+            return
         if severity == "information":
-            if isinstance(self.screen, ModalScreen):
-                return
             timeout = 3.0 if timeout is None else timeout
         super().notify(message, title=title, severity=severity, timeout=timeout,
                        markup=markup)

@@ -426,3 +426,26 @@ async def test_stale_run_text_goes_with_the_run():
         await pilot.press("f1")
         await pilot.pause()
         assert "Speed used V — (auto off)" in flat_text(app)
+
+
+async def test_toasts_do_not_cover_a_dialog(fake_link):
+    """Issue 12, item 8: over a dialog only errors toast (a warning covered the weigh
+    form's expected mass); on a page warnings do."""
+    app = FertibenchApp(fake_link)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause()
+        app.clear_notifications()
+        app.push_screen(ConfirmScreen("Start?"))
+        await pilot.pause()
+        app.notify("speed not steady", severity="warning")
+        app.notify("point stored")
+        await pilot.pause()
+        assert len(app._notifications) == 0
+        app.notify("COMMS_LOST: no device answer", severity="error")
+        await pilot.pause()
+        assert len(app._notifications) == 1
+        await pilot.press("n")
+        await pilot.pause()
+        app.notify("speed not steady", severity="warning")
+        await pilot.pause()
+        assert len(app._notifications) == 2
