@@ -31,6 +31,7 @@ from app.engine._checks import person_text
 from control.calibration import PAPER_DISCHARGE_FIT, PAPER_SPEED_FIT
 from devices.errors import DeviceConfigError
 from devices.factory import DevicesSettings
+from devices.fx3u import PROGRAM_VERSION
 from devices.sim import noise
 
 
@@ -225,9 +226,13 @@ class SimulatorSection:
     pulsation: float = noise.default("pulsation")
     flutes: int = int(noise.default("flutes"))
     scale_stable_noise_g: float = 0.005
+    #: What the simulated PLC's D215 holds: another value plays a PLC loaded with another
+    #: program (the engine refuses it at connect, naming both versions).
+    plc_program_version: int = PROGRAM_VERSION
 
     def __post_init__(self) -> None:
         _rng("seed", self.seed, 0, 2**32 - 1)
+        _rng("plc_program_version", self.plc_program_version, 0, 65535)
         _rng("discharge_bias", self.discharge_bias, -0.5, 0.5)
         _rng("discharge_noise", self.discharge_noise, 0.0, 0.5)
         _rng("speed_gain_factor", self.speed_gain_factor, 0.5, 1.5)
@@ -263,6 +268,16 @@ class Config:
     def hash(self) -> str:
         """Short SHA-256 of the canonical content: recorded with every run and point."""
         blob = json.dumps(self.as_dict(), sort_keys=True, default=str).encode()
+        return hashlib.sha256(blob).hexdigest()[:12]
+
+    @property
+    def devices_hash(self) -> str:
+        """Short SHA-256 of what a commissioning record is for: the rig, whether it is
+        simulated, and the whole ``[devices]`` section (ports, addresses, register map,
+        scalings). Any change there asks for a new commissioning."""
+        blob = json.dumps({"rig": self.bench.rig, "simulated": self.bench.simulated,
+                           "devices": dataclasses.asdict(self.devices)},
+                          sort_keys=True, default=str).encode()
         return hashlib.sha256(blob).hexdigest()[:12]
 
 

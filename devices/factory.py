@@ -28,6 +28,7 @@ from devices.fx3u import (
     DaScaling,
     Fx3uPlc,
     Fx3uRegisterMap,
+    format_version,
 )
 from devices.modbus import ModbusLink, ModbusSettings
 from devices.scale import Scale, ScaleSettings
@@ -171,8 +172,9 @@ class DeviceSet:
 
 
 def _plc_reading(plc: Fx3uPlc) -> dict[str, Any]:
+    version = format_version(plc.check_program())  # ProgramMismatch: probe says FAIL
     r = plc.read_inputs()
-    return {"shaft_pulses": r.shaft_pulses, "wheel_pulses_1": r.wheel_pulses_1,
+    return {"program_version": version, "shaft_pulses": r.shaft_pulses, "wheel_pulses_1": r.wheel_pulses_1,
             "wheel_pulses_2": r.wheel_pulses_2, "plc_clock_ms": r.plc_clock_ms,
             "watchdog_tripped": r.watchdog_tripped}
 

@@ -20,6 +20,9 @@ status                D210      1      bit0 watchdog tripped, bit1 DA clamp acti
 pid_output            D211      1      PID MV, DA raw
 da_applied            D212      1      DA raw actually written (after mode/clamp/trip)
 shaft_edge_time       D213-214  2      time of the last shaft edge, 0.1 ms ticks (D254)
+program_version       D215      1      the PLC program's version (K200 = 2.00)
+heartbeat_seen_ms     D216-217  2      PLC clock [ms] at the last heartbeat change
+watchdog_trip_ms      D218-219  2      PLC clock [ms] at the last watchdog trip
 pid_block             D300-328  29     PID instruction parameters S3..S3+28
 ====================  ========  =====  ==================================================
 
@@ -29,52 +32,12 @@ exact interval ``[edge - period, edge]`` the measured mean speed covers
 (control.hall_kernel).
 Counters and clock wrap; take differences with :func:`count_delta` (modulo 2**32).
 
-Ladder the PLC needs (pseudo IL; M8000 = always on; constant scan M8039/D8039 ≥ PID TS;
-D20, D22, D30 and D240–D255 are ladder scratch and must stay outside the map):
-
-1. Heartbeat watchdog, D104 ms (default 250 ms; T200 is a 10 ms timer)::
-
-     LD M8000  DIV D104 K10 D22          ; preset in 10 ms units
-     LD<= D22 K4  MOV K25 D22            ; unset (a PLC just powered up) or < 50 ms: 250
-     LD<> D100 D20  OUT M10              ; M10: heartbeat changed this scan
-     LD M8000  MOV D100 D20
-     LDI M10   OUT T200 D22              ; times out after D104 ms without a change
-     LD T200   SET M11                   ; trip latches (status bit0)
-     LD M10    AND= D102 K0  RST M11     ; re-arm only: live heartbeat AND mode 0
-
-   The PC writes D104 (``[devices.plc] watchdog_ms``, 50-2000) when it takes the PLC
-   to a mode, and writes the heartbeat first in every cycle, so a cable pulled at any
-   moment leaves the DA driven for at most D104 ms + one scan.
-
-2. Mode switch and clamp (D30 = DA value of this scan)::
-
-     LD M8000  MOV K0 D30
-     LD= D102 K1  ANI M11  MOV D101 D30  ; PC-side voltage
-     LD= D102 K2  ANI M11  MOV D211 D30  ; PLC-side PID
-     LD M8000  ZCP K0 K2000 D30 M20      ; M20 below, M22 above the raw range
-     LD M20  MOV K0 D30
-     LD M22  MOV K2000 D30
-     LD M20  OR M22  OUT M12             ; clamp active (status bit1)
-     LD M8000  MOV D30 D212  MOV D30 D8260   ; DA channel (adapter-specific register)
-     LD M11 OUT M40   LD M12 OUT M41   LD M8000 MOV K4M40 D210
-
-3. Counters, clock and edge period (X0/X1 wheels on C235/C236, X2 shaft on I201)::
-
-     LD M8000  OUT C235 K2147483647  OUT C236 K2147483647
-     LD M8000  DMOV C235 D200  DMOV C236 D202
-     LD M8000  OUT M8099                 ; D8099: 0.1 ms ring counter 0..32767
-     ; each scan: D250 (32-bit, 0.1 ms) += (D8099 - D252) mod 32768; D252 = D8099
-     LD M8000  DDIV D250 K10 D208        ; PLC clock in ms
-     LD M8000  DMOV D254 D213            ; last edge time, 0.1 ms ticks
-     I201 (X2 rising): now = D250 + (D8099 - D252) mod 32768
-                       DINC D204; D206 = now - D254; D254 = now; IRET
-
-4. PLC-side PID (PV in 0.1 r/min: n = 15 / T, T = D206 * 0.1 ms)::
-
-     LD M8000  DDIV K1500000 D206 D240   ; D240 = 0 when D206 = 0 or no edge > 6 s
-     LD= D102 K2  ANI M11
-     PID D103 D240 D300 D211             ; SV, PV, parameters (ACT bit0=1 reverse,
-                                         ; bit5=1 limits in D322/D323), MV
+The program the PLC runs is ``plc/fertibench-fx3u.il`` (instruction list: heartbeat
+watchdog, mode switch and clamp, counters, clock and edge period, PLC-side PID). It
+writes its version to D215 (:data:`PROGRAM_VERSION`; a test keeps listing and constant
+equal), and stamps the PLC clock at each heartbeat change (D216-217) and at a watchdog
+trip (D218-219), so commissioning measures the trip time on the PLC's own clock:
+:meth:`Fx3uPlc.read_identity`, :meth:`Fx3uPlc.check_program`.
 """
 
 from __future__ import annotations
@@ -85,12 +48,13 @@ from enum import IntEnum
 
 from control.pid import Fx3uPid, PIDGains, from_fx3u, to_fx3u
 from control.sensors import count_delta  # noqa: F401 - re-exported
-from devices.errors import DeviceConfigError, DeviceProtocolError
+from devices.errors import DeviceConfigError, DeviceError, DeviceProtocolError
 from devices.modbus import ModbusLink, WordOrder, decode_uint32
 
 PID_BLOCK_WORDS = 29  # S3..S3+28 per the FX3U analog manual's parameter list
 _WIDTHS = {"wheel_count_1": 2, "wheel_count_2": 2, "shaft_count": 2, "shaft_period": 2,
-           "plc_clock_ms": 2, "shaft_edge_time": 2, "pid_block": PID_BLOCK_WORDS}
+           "plc_clock_ms": 2, "shaft_edge_time": 2, "heartbeat_seen_ms": 2,
+           "watchdog_trip_ms": 2, "pid_block": PID_BLOCK_WORDS}
 _READ_FIELDS = ("wheel_count_1", "wheel_count_2", "shaft_count", "shaft_period",
                 "plc_clock_ms", "status", "pid_output", "da_applied", "shaft_edge_time")
 #: The ladder's heartbeat watchdog time [ms]: default (also when D104 is 0) and range.
@@ -99,6 +63,9 @@ WATCHDOG_MIN_MS = 50
 WATCHDOG_MAX_MS = 2000
 STATUS_WATCHDOG_TRIPPED = 1 << 0
 STATUS_CLAMP_ACTIVE = 1 << 1
+#: The version of ``plc/fertibench-fx3u.il`` this driver speaks (D215; K200 = "2.00").
+PROGRAM_VERSION = 200
+PROGRAM_FILE = "plc/fertibench-fx3u.il"
 _MAX_READ = 125  # Modbus limit of one FC 03
 
 
@@ -128,6 +95,9 @@ class Fx3uRegisterMap:
     pid_output: int = 211
     da_applied: int = 212
     shaft_edge_time: int = 213
+    program_version: int = 215
+    heartbeat_seen_ms: int = 216
+    watchdog_trip_ms: int = 218
     pid_block: int = 300
     word_order: WordOrder = "little"
 
@@ -296,6 +266,35 @@ class PlcInputs:
     shaft_edge_raw: int = 0  # time of the last edge, 0.1 ms ticks (wraps at 2**32)
 
 
+def format_version(raw: int) -> str:
+    """``200`` -> ``"2.00"``; 0 (a register nobody writes) -> ``"none (D215 = 0)"``."""
+    return f"{raw // 100}.{raw % 100:02d}" if raw else "none (0)"
+
+
+class ProgramMismatch(DeviceError):
+    """The PLC answers but runs another program version than this fertibench speaks."""
+
+
+@dataclass(frozen=True)
+class PlcIdentity:
+    """What the program says about itself and its watchdog (commissioning, connect).
+
+    ``heartbeat_seen_ms``/``watchdog_trip_ms``: the PLC clock [ms] stamped at the last
+    heartbeat change and at the last trip (0 before any); ``watchdog_ms``: the time the
+    ladder runs (D104, 0 read as its 250 ms default)."""
+
+    program_version: int
+    watchdog_ms: int
+    plc_clock_ms: int
+    heartbeat_seen_ms: int
+    watchdog_trip_ms: int
+    status_word: int
+
+    @property
+    def watchdog_tripped(self) -> bool:
+        return bool(self.status_word & STATUS_WATCHDOG_TRIPPED)
+
+
 class Fx3uPlc:
     """Driver for the FX3U ladder documented above, over a :class:`ModbusLink`."""
 
@@ -358,6 +357,31 @@ class Fx3uPlc:
             pid_output_raw=_signed16(words[m.pid_output]),
             da_applied_v=self.scaling.to_voltage_v(_signed16(words[m.da_applied])),
             shaft_period_raw=period, shaft_edge_raw=u32(m.shaft_edge_time))
+
+    def _u32(self, address: int) -> int:
+        words = self.link.read_holding(address, 2, self.device_id)
+        return decode_uint32(list(words), self.map.word_order)
+
+    def read_identity(self) -> PlcIdentity:
+        """Program version, watchdog time, clock, status and the watchdog's stamps."""
+        m = self.map
+        version = self.link.read_holding(m.program_version, 1, self.device_id)[0]
+        status = self.link.read_holding(m.status, 1, self.device_id)[0]
+        return PlcIdentity(version, self.read_watchdog_ms(), self._u32(m.plc_clock_ms),
+                           self._u32(m.heartbeat_seen_ms), self._u32(m.watchdog_trip_ms),
+                           status)
+
+    def check_program(self) -> int:
+        """The program version (D215); :class:`ProgramMismatch` naming both versions
+        when it is not :data:`PROGRAM_VERSION`."""
+        raw = self.link.read_holding(self.map.program_version, 1, self.device_id)[0]
+        if raw != PROGRAM_VERSION:
+            raise ProgramMismatch(self.name, (
+                f"the PLC runs program version {format_version(raw)} "
+                f"(D{self.map.program_version}), this fertibench needs "
+                f"{format_version(PROGRAM_VERSION)}: download {PROGRAM_FILE} to the PLC "
+                "(or run the fertibench that matches its program)"))
+        return raw
 
     def _next_heartbeat(self) -> int:
         self._heartbeat = (self._heartbeat + 1) & 0xFFFF

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import signal
+import sys
 import threading
 import time
 from pathlib import Path
@@ -36,6 +37,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--port", type=whole(1, 65535), default=5020,
                    help="TCP port on 127.0.0.1 (5020)")
     p.add_argument("--config", help="bench config TOML ([simulator] and [machine] are used)")
+    p.add_argument("--hands", action="store_true",
+                   help="read the technician's hands from stdin, one per line: 'turn "
+                        "wheel_1|wheel_2|shaft [REVOLUTIONS] [SECONDS]' (commissioning "
+                        "practice: the rollers and the shaft turned by hand)")
     p.add_argument("--duration-s", type=number(0.0, DURATION_MAX_S, "s", lo_open=True),
                    default=None, help=argparse.SUPPRESS)
     p.set_defaults(func=run_sim_plc)
@@ -80,6 +85,25 @@ def run_probe(args: argparse.Namespace) -> int:
     return 0 if ok else 1
 
 
+def _hands(sim) -> None:
+    """``--hands``: 'turn SENSOR [REVOLUTIONS] [SECONDS]' lines from stdin; each gets
+    one reply line, ``ok`` or ``error: ...`` naming the bad word."""
+    for line in sys.stdin:
+        words = line.split()
+        if not words:
+            continue
+        try:
+            if words[0] != "turn" or not 2 <= len(words) <= 4:
+                raise ValueError(f"expected 'turn SENSOR [REVOLUTIONS] [SECONDS]', got "
+                                 f"{line.strip()!r}")
+            revolutions = float(words[2]) if len(words) > 2 else 1.0
+            seconds = float(words[3]) if len(words) > 3 else 2.0
+            sim.hand_turn(words[1], revolutions, seconds)
+            print("ok", flush=True)
+        except ValueError as exc:
+            print(f"error: {exc}", flush=True)
+
+
 def run_sim_plc(args: argparse.Namespace) -> int:
     from app.engine.bench import make_simulator
 
@@ -95,6 +119,9 @@ def run_sim_plc(args: argparse.Namespace) -> int:
         sim.start_ticking()
         print(f"simulated FX3U on 127.0.0.1:{sim.plc_port} (Modbus TCP, station 1); "
               "Ctrl-C to stop", flush=True)
+        if args.hands:
+            threading.Thread(target=_hands, args=(sim,), name="sim-hands",
+                             daemon=True).start()
         try:
             done.wait(args.duration_s)
         except KeyboardInterrupt:

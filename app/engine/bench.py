@@ -38,7 +38,8 @@ def make_simulator(cfg: Config, now_s: Callable[[], float], *,
                           scale_protocol=cfg.devices.scale.protocol,
                           scale_noise_g=s.scale_noise_g, scale_settle_s=s.scale_settle_s,
                           scale_stable_noise_g=s.scale_stable_noise_g,
-                          scale_capacity_g=cfg.devices.scale.capacity_g, plc_port=plc_port)
+                          scale_capacity_g=cfg.devices.scale.capacity_g, plc_port=plc_port,
+                          plc_program_version=s.plc_program_version)
 
 
 def open_devices(cfg: Config, now_s: Callable[[], float], *,

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from devices.fx3u import PROGRAM_VERSION
 from devices.sim.faults import ModbusFaults, check_faults
 from devices.sim.liquid import SimulatedLiquidBus
 from devices.sim.physics import (
@@ -50,7 +51,7 @@ class SimulatedBench:
                  liquid: LiquidBenchSettings | None = None, scale_protocol: str = "mt-sics",
                  scale_noise_g: float = 0.05, scale_settle_s: float = 1.0,
                  scale_stable_noise_g: float = 0.005, scale_capacity_g: float = 6200.0,
-                 plc_port: int = 0) -> None:
+                 plc_port: int = 0, plc_program_version: int = PROGRAM_VERSION) -> None:
         if rig not in ("granular", "liquid"):
             raise ValueError(f"rig must be 'granular' or 'liquid', got {rig!r}")
         self.rig = rig
@@ -71,7 +72,8 @@ class SimulatedBench:
             self.physics: GranularBench | LiquidBench = GranularBench(
                 settings=granular or GranularBenchSettings(), rng=physics_rng,
                 faults=self.sensor_faults)
-            self.plc = SimulatedPlc(self.physics, port=plc_port, faults=self.modbus_faults)
+            self.plc = SimulatedPlc(self.physics, port=plc_port, faults=self.modbus_faults,
+                                    program_version=plc_program_version)
             self.scale = ScaleSim(scale_protocol, mass_source=self._catch_g, rng=scale_rng,
                                   clock=now_s, settle_s=scale_settle_s, noise_g=scale_noise_g,
                                   stable_noise_g=scale_stable_noise_g,
@@ -82,7 +84,7 @@ class SimulatedBench:
             self.bus = SimulatedLiquidBus(self.physics, faults=self.modbus_faults)
 
     def _catch_g(self) -> float:
-        return float(self.physics.catch_g)
+        return float(self.physics.catch_g + self.physics.test_mass_g)
 
     # lifecycle ----------------------------------------------------------------------
     def start(self) -> SimulatedBench:
@@ -208,6 +210,22 @@ class SimulatedBench:
         with self._lock:
             if isinstance(self.physics, GranularBench):
                 self.physics.set_ground_speed_kmh(speed_kmh)
+
+    def hand_turn(self, sensor: str, revolutions: float = 1.0, duration_s: float = 2.0
+                  ) -> None:
+        """A technician turns a roller or the meter shaft by hand (GranularBench)."""
+        with self._lock:
+            if isinstance(self.physics, GranularBench):
+                self.physics.hand_turn(sensor, revolutions, duration_s)
+
+    def set_test_mass_g(self, mass_g: float) -> None:
+        """Put a check weight of ``mass_g`` [g] on the scale pan (0: take it off)."""
+        if isinstance(mass_g, bool) or not isinstance(mass_g, int | float) or not (
+                0.0 <= mass_g <= 100_000.0):
+            raise ValueError(f"mass_g must be within [0, 100000] g, got {mass_g!r}")
+        with self._lock:
+            if isinstance(self.physics, GranularBench):
+                self.physics.test_mass_g = float(mass_g)
 
     def empty_catch(self) -> float:
         with self._lock:

@@ -45,6 +45,9 @@ from devices.sim.noise import (
 )
 
 SHAFT_MAGNETS = rates.SHAFT_MAGNETS
+#: How far past its mark a hand turn goes [revolutions] (GranularBench.hand_turn).
+HAND_OVERTRAVEL_REV = 1e-4
+_HAND_SENSORS = ("wheel_1", "wheel_2", "shaft")
 WHEEL_MAGNETS = rates.ROLLER_MAGNETS
 
 
@@ -177,6 +180,8 @@ class GranularBench:
     discharged_g: float = 0.0
     #: Whether the outlet's discharge lands on the scale pan (a catch is running).
     catching: bool = True
+    #: A test mass on the scale pan [g] (commissioning: the technician's check weight).
+    test_mass_g: float = 0.0
 
     def __post_init__(self) -> None:
         s = self.settings
@@ -194,6 +199,37 @@ class GranularBench:
         self.wheel_1 = _Counter(WHEEL_MAGNETS)
         self.wheel_2 = _Counter(WHEEL_MAGNETS)
         self.voltage_v = 0.0
+        #: A turn by hand in progress: (sensor, revolutions left, revolutions per s).
+        self._hand: tuple[str, float, float] | None = None
+
+    def hand_turn(self, sensor: str, revolutions: float, duration_s: float) -> None:
+        """Turn ``sensor``'s shaft by hand (``wheel_1``, ``wheel_2`` or ``shaft``):
+        ``revolutions`` spread evenly over ``duration_s`` [s] of the following ticks, as
+        a technician turning a roller against a mark (commissioning)."""
+        if sensor not in _HAND_SENSORS:
+            raise ValueError(f"sensor must be one of {', '.join(_HAND_SENSORS)}, "
+                             f"got {sensor!r}")
+        v.in_range("revolutions", revolutions, 0.0, 100.0)
+        v.in_range("duration_s", duration_s, 0.1, 600.0, "s")
+        # A hair past the mark: a counter that rests exactly on a magnet (a roller never
+        # turned yet sits at one) passes the last magnet of the turn too, as a hand does.
+        turns = float(revolutions) + HAND_OVERTRAVEL_REV
+        self._hand = (sensor, turns, turns / duration_s)
+
+    @property
+    def hand_turning(self) -> bool:
+        return self._hand is not None
+
+    def _turn_by_hand(self, t0_s: float, dt_s: float) -> None:
+        if self._hand is None:
+            return
+        sensor, left, rate = self._hand
+        turns = min(left, rate * dt_s)
+        if not getattr(self.faults, f"{sensor}_stuck"):  # a stuck sensor sees nothing
+            counter = getattr(self, sensor)
+            counter.advance(turns, t0_s, dt_s * turns / (rate * dt_s))
+        left -= turns
+        self._hand = (sensor, left, rate) if left > 1e-12 else None
 
     def set_ground_speed_kmh(self, speed_kmh: float) -> None:
         """Simulated travel speed [km/h] seen by both press-roller sensors."""
@@ -247,6 +283,7 @@ class GranularBench:
             self.wheel_1.advance(roller_turns * self.faults.wheel_1_slip, t0, dt)
         if not self.faults.wheel_2_stuck:
             self.wheel_2.advance(roller_turns, t0, dt)
+        self._turn_by_hand(t0, dt)
         self.time_s = t0 + dt
 
     def empty_catch(self) -> float:

@@ -1,12 +1,14 @@
-"""The simulated FX3U: the ladder of :mod:`devices.fx3u` run against the bench physics,
-behind a real Modbus TCP server on 127.0.0.1 (so the real driver talks to it).
+"""The simulated FX3U: the program ``plc/fertibench-fx3u.il`` run against the bench
+physics, behind a real Modbus TCP server on 127.0.0.1 (so the real driver talks to it).
 
 Each :meth:`SimulatedPlc.tick` is one PLC scan of ``dt_s`` simulated seconds:
 
 1. heartbeat watchdog: if the heartbeat word has not changed for ``watchdog_ms`` (of
    bench time; on a real or scaled clock of real time too, see ``real_time_floor``) the
    trip latches (DA forced to 0, status bit0); it re-arms only with a live heartbeat
-   *and* mode 0 (stop), exactly as ladder rung 1;
+   *and* mode 0 (stop), exactly as the listing's rung 3, which also stamps the PLC clock
+   at each heartbeat change (D216) and at the trip (D218); D215 holds the program
+   version (``program_version``);
 2. mode switch and clamp: mode 1 outputs the PC's DA command, mode 2 the PLC-side PID,
    anything else (or a trip) 0; the value is clamped to the DA raw range (status bit1);
 3. physics advance with the applied voltage; counters, edge period, last edge time and
@@ -27,6 +29,7 @@ import time
 from control.pid import PID
 from devices.fx3u import (
     PID_BLOCK_WORDS,
+    PROGRAM_VERSION,
     STATUS_CLAMP_ACTIVE,
     STATUS_WATCHDOG_TRIPPED,
     WATCHDOG_DEFAULT_MS,
@@ -41,7 +44,7 @@ from devices.sim.faults import ModbusFaults
 from devices.sim.modbus_server import ModbusSimServer, SimDeviceSpec
 from devices.sim.physics import GranularBench
 
-#: A shaft edge older than this [s] means the shaft stands still (PV = 0), rung 4.
+#: A shaft edge older than this [s] means the shaft stands still (PV = 0), rung 5.
 STALL_AFTER_S = 6.0
 
 
@@ -52,7 +55,15 @@ class SimulatedPlc:
                  scaling: DaScaling | None = None, port: int = 0, device_id: int = 1,
                  faults: ModbusFaults | None = None,
                  watchdog_ms: float = WATCHDOG_DEFAULT_MS,
-                 pv_counts_per_rpm: float = 10.0) -> None:
+                 pv_counts_per_rpm: float = 10.0,
+                 program_version: int = PROGRAM_VERSION) -> None:
+        """``program_version``: what D215 holds (another value plays a PLC loaded with
+        another program: the engine must refuse it)."""
+        if isinstance(program_version, bool) or not isinstance(program_version, int) or \
+                not 0 <= program_version <= 0xFFFF:
+            raise ValueError("program_version must be a whole number within [0, 65535], "
+                             f"got {program_version!r}")
+        self.program_version = program_version
         self.bench = bench
         self.map = register_map or Fx3uRegisterMap()
         self.scaling = scaling or DaScaling()
@@ -74,6 +85,10 @@ class SimulatedPlc:
         #: dead loop. Off on the stepped clock, where real time means nothing.
         self.real_time_floor = False
         self.tripped = False
+        #: PLC clock [ms] stamped at the last heartbeat change and the last trip (D216,
+        #: D218), as the ladder's rung 3 does at its scan.
+        self.heartbeat_seen_ms = 0
+        self.trip_ms = 0
         self._pid: PID | None = None
         self._pid_params: tuple[int, ...] | None = None
         self._pid_due_s = 0.0
@@ -119,23 +134,26 @@ class SimulatedPlc:
         if live:
             self._last_heartbeat, self._heartbeat_seen_s = heartbeat, self.bench.time_s
             self._heartbeat_seen_real_s = real_now
+            self.heartbeat_seen_ms = round(self.bench.time_s * 1000.0)
         real_stale = not self.real_time_floor \
             or real_now - self._heartbeat_seen_real_s > watchdog_s
         steps = ticks(dt_s, max_scan_s or dt_s)
         raw = clamped = 0
         for step in steps:
             now = self.bench.time_s
-            # Rung 1: heartbeat watchdog (simulated time, like the PLC's own timer).
+            # Rung 3: heartbeat watchdog (simulated time, like the PLC's own timer).
             if now - self._heartbeat_seen_s > watchdog_s and real_stale:
+                if not self.tripped:
+                    self.trip_ms = round(now * 1000.0)
                 self.tripped = True
             if live and mode == ControlMode.STOP:
                 self.tripped = False
-            # Rung 4 (before the DA selection so mode 2 uses this scan's MV).
+            # Rungs 5-6 (before the DA selection so mode 2 uses this scan's MV).
             if mode == ControlMode.PLC_PID and not self.tripped:
                 self._run_pid(now, self._word(words, base, "pid_setpoint"))
             else:
                 self._pid = None
-            # Rung 2: mode switch and clamp.
+            # Rung 7: mode switch and clamp.
             if self.tripped:
                 raw = 0
             elif mode == ControlMode.PC_VOLTAGE:
@@ -152,7 +170,8 @@ class SimulatedPlc:
         self._publish(clamped, clamped != raw)
 
     def _publish(self, applied_raw: int, clamp: bool) -> None:
-        """Rung 3: copy counters, period, clock and status into the D registers."""
+        """Rungs 1, 2, 4 and 7: version, clock, counters, period and status into the D
+        registers."""
         m, b = self.map, self.bench
         values: dict[int, int] = {}
 
@@ -166,6 +185,9 @@ class SimulatedPlc:
         put32(m.shaft_period, b.shaft.period_raw)
         put32(m.shaft_edge_time, b.shaft.edge_raw)
         put32(m.plc_clock_ms, round(b.time_s * 1000.0))
+        put32(m.heartbeat_seen_ms, self.heartbeat_seen_ms)
+        put32(m.watchdog_trip_ms, self.trip_ms)
+        values[m.program_version] = self.program_version
         values[m.status] = ((STATUS_WATCHDOG_TRIPPED if self.tripped else 0)
                             | (STATUS_CLAMP_ACTIVE if clamp else 0))
         values[m.pid_output] = self._pid_output_raw & 0xFFFF

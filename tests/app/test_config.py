@@ -68,8 +68,8 @@ NUMERIC_FIELDS = _numeric_fields()
 
 
 def test_every_numeric_field_is_covered():
-    # machine 8, controller 6, calibration 7, alarms 6, simulator 17
-    assert len(NUMERIC_FIELDS) == 44
+    # machine 8, controller 6, calibration 7, alarms 6, simulator 18 (plc_program_version)
+    assert len(NUMERIC_FIELDS) == 45
     assert ("calibration", "intercept_rpm", float) in NUMERIC_FIELDS
 
 

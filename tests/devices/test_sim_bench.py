@@ -180,3 +180,53 @@ def test_the_simulated_vfd_stops_on_comms_loss_in_bench_seconds():
         clock.t += 0.1
         sim.advance_to(clock.t)
         assert sim.physics.running
+
+
+# --- the program version and the watchdog's stamps (commissioning) ----------------------
+
+def test_the_simulated_plc_reports_its_program_and_stamps_the_trip(granular):
+    from devices.fx3u import PROGRAM_VERSION
+
+    sim, clock, dev = granular
+    assert dev.plc.check_program() == PROGRAM_VERSION
+    dev.plc.write_watchdog_ms(400)
+    dev.plc.set_mode(ControlMode.PC_VOLTAGE)
+    run(sim, clock, dev.plc, 1.0, voltage=1.0)
+    last_beat_ms = round(clock.t * 1000) - 100  # the last write's tick
+    for _ in range(10):  # no heartbeat: the PLC scans on for 1 s
+        clock.t += 0.1
+        sim.advance_to(clock.t)
+    ident = dev.plc.read_identity()
+    assert ident.watchdog_tripped and ident.watchdog_ms == 400
+    assert ident.heartbeat_seen_ms == last_beat_ms
+    # tripped in the first 20 ms scan past 400 ms of silence (the listing's rung 3)
+    assert 400 <= ident.watchdog_trip_ms - ident.heartbeat_seen_ms <= 420
+    assert dev.plc.read_inputs().da_applied_v == 0.0
+
+
+def test_a_plc_with_another_program_is_named_with_both_versions():
+    from devices.fx3u import ProgramMismatch
+
+    clock = Clock()
+    sim = SimulatedBench("granular", now_s=clock, plc_program_version=107).start()
+    with build_device_set(DevicesSettings(), rig="granular", simulated=True, sim=sim) as dev:
+        with pytest.raises(ProgramMismatch, match=r"program version 1\.07 .*needs 2\.00") \
+                as err:
+            dev.plc.check_program()
+        assert "plc/fertibench-fx3u.il" in str(err.value)
+        probe = {r.name: r for r in dev.probe()}
+        assert not probe["plc"].ok and "1.07" in probe["plc"].error
+
+
+def test_a_roller_turned_by_hand_gives_its_sixteen_pulses(granular):
+    sim, clock, dev = granular
+    before = dev.plc.read_inputs()
+    sim.hand_turn("wheel_1", 1.0, 2.0)
+    run(sim, clock, dev.plc, 2.5)
+    after = dev.plc.read_inputs()
+    assert after.wheel_pulses_1 - before.wheel_pulses_1 == 16
+    assert after.wheel_pulses_2 == before.wheel_pulses_2
+    with pytest.raises(ValueError, match="sensor must be one of"):
+        sim.hand_turn("wheel_3")
+    with pytest.raises(ValueError, match="mass_g must be within"):
+        sim.set_test_mass_g(float("nan"))
