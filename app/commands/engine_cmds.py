@@ -113,6 +113,14 @@ def run_status(args: argparse.Namespace) -> int:
         print(f"  bench clock: {pace}{held}; not real time")
     if out.get("scheduling"):
         print(f"  loop scheduling: {out['scheduling']}")
+    comm = out.get("commissioning")
+    if comm:
+        gate = "" if comm["allows_runs"] else " -- runs are refused (fertibench commission)"
+        sim = " (simulated bench: never gated)" if comm["simulated"] else ""
+        print(f"  commissioning: {comm['state']} for devices hash {comm['devices_hash']}"
+              f"{sim}{gate}")
+    if out.get("program_refusal"):
+        print(f"  PLC refused: {out['program_refusal']}")
     for a in open_alarms:
         print(f"  [{a['code']}] {a['message']}")
     return 0

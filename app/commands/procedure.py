@@ -204,6 +204,15 @@ class Responder:
             reply = ("override", {"reason": a.override_reason, **guard})
         elif "activate" in accepts:
             reply = ("activate", {"activate": bool(a.activate)})
+        elif "reading" in accepts and req["required"]:
+            # An instrument reading (a voltmeter): only the simulated bench proposes one.
+            value = (req.get("proposed") or {}).get("value")
+            if value is None or not a.yes:
+                self.problem = (f"{req['prompt']} (a reading to type: run it on a terminal "
+                                "without --json, or on the F5 page)" if value is None else
+                                f"operator step: {req['prompt']} (re-run with --yes)")
+                return None
+            reply = ("reading", {"value": value, **guard})
         elif "confirm" in accepts and req["required"]:
             if not a.yes:
                 self.problem = f"operator step: {req['prompt']} (re-run with --yes)"

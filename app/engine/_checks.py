@@ -50,15 +50,15 @@ def identifier(name: str, value: Any, max_len: int = 64) -> str:
 PERSON_TEXT_MAX = 80
 
 
-def person_text(name: str, value: Any) -> str:
-    """An operator name or a material: text of at most :data:`PERSON_TEXT_MAX`
+def person_text(name: str, value: Any, max_len: int = PERSON_TEXT_MAX) -> str:
+    """An operator name or a material (or a reason): text of at most ``max_len``
     characters without control characters (it goes into log headers, the store and the
     reports); surrounding blanks are dropped, ``""`` means not recorded."""
     if not isinstance(value, str):
-        raise ValueError(f"{name} must be text of at most {PERSON_TEXT_MAX} characters, "
+        raise ValueError(f"{name} must be text of at most {max_len} characters, "
                          f"got {value!r}")
     value = value.strip()
-    if len(value) > PERSON_TEXT_MAX or any(not c.isprintable() for c in value):
-        raise ValueError(f"{name} must be text of at most {PERSON_TEXT_MAX} printable "
+    if len(value) > max_len or any(not c.isprintable() for c in value):
+        raise ValueError(f"{name} must be text of at most {max_len} printable "
                          f"characters (no line breaks or control characters), got {value!r}")
     return value

@@ -81,7 +81,7 @@ class EngineHandler:
     CONTROL_COMMANDS = frozenset({"set_params", "set_mode", "bump_rate", "ack_alarm",
                                   "sim_set", "sim_faults", "procedure_start",
                                   "procedure_input", "procedure_abort", "shutdown",
-                                  "schedule_activate"})
+                                  "schedule_activate", "commission_override"})
 
     def __init__(self, service: EngineService) -> None:
         self.service = service
@@ -130,7 +130,9 @@ class EngineHandler:
                 "procedure": procedure,
                 # what the next procedure start offers: the last values used, else config
                 **e.runbook.people_defaults(),
-                "last_procedure": e.procedure_context.last_procedure}
+                "last_procedure": e.procedure_context.last_procedure,
+                "commissioning": e.commissioning.to_dict(),
+                "program_refusal": e.program_refusal}
 
     def cmd_get_params(self, args: dict) -> dict:
         _only(args, set(), "get_params")
@@ -461,6 +463,27 @@ class EngineHandler:
     def cmd_procedure_status(self, args: dict) -> dict:
         _only(args, set(), "procedure_status")
         return {"procedure": self._on_loop(self.engine.procedure_context.describe)}
+
+    def cmd_commission_override(self, args: dict) -> dict:
+        """Let this device configuration run without a passed commissioning; the
+        ``reason`` (and ``operator``) are recorded (app.engine.commissioning)."""
+        _only(args, {"reason", "operator"}, "commission_override")
+        try:
+            reason = person_text("reason", args.get("reason"), max_len=400)
+            operator = person_text("operator", args.get("operator") or "")
+        except ValueError as exc:
+            raise CommandError(str(exc)) from None
+        if not reason:
+            raise CommandError("reason must say why commissioning is overridden")
+        e = self.engine
+
+        def apply() -> dict:
+            e.runbook.store.add_commissioning(e.cfg.bench.name, e.cfg.devices_hash,
+                                              "overridden", reason=reason,
+                                              operator=operator or None)
+            e.refresh_commissioning()
+            return e.commissioning.to_dict()
+        return {"commissioning": self._on_loop(apply)}
 
     def cmd_shutdown(self, args: dict) -> dict:
         _only(args, set(), "shutdown")

@@ -36,7 +36,7 @@ from concurrent.futures import Future
 from typing import Any
 
 from app.config import Config
-from app.engine import pacing
+from app.engine import commissioning, pacing
 from app.engine.alarms import AlarmManager
 from app.engine.clock import Clock, SteppedClock
 from app.engine.realtime import GcPacer, acquire_realtime
@@ -47,6 +47,7 @@ from app.engine.safety import check_granular_safety, sensor_sanity, supervise_si
 from app.engine.scheduler import Scheduler
 from devices.errors import DeviceError
 from devices.factory import DeviceSet
+from devices.fx3u import ProgramMismatch
 
 log = logging.getLogger(__name__)
 
@@ -97,6 +98,9 @@ class Engine:
         self.deadline_s: float | None = None  # engine time the run ends by itself
         self.lease_client: int | None = None  # the run stops when this client is gone
         self.scheduling = "normal (embedded engine)"  # what run() was granted
+        #: Why the PLC is not driven: it runs another program version (None: it is ours).
+        self.program_refusal: str | None = None
+        self.commissioning = commissioning.current(runbook.store, cfg)
         from app.engine.procedure_ctx import EngineProcedureContext
 
         self.procedure_context = EngineProcedureContext(self)
@@ -140,6 +144,13 @@ class Engine:
                                  "restart the engine")
         if mode != "stop" and not self.comms_ok:
             raise CommandRefused(f"mode: devices not reachable ({self.last_error})")
+        if mode != "stop" and self.program_refusal is not None:
+            raise CommandRefused(f"mode: {self.program_refusal}")
+        if mode != "stop":
+            try:
+                commissioning.check_gate(self.commissioning, kind or mode)
+            except ValueError as exc:
+                raise CommandRefused(str(exc)) from None
         if mode == "stop":
             self._to_stop("completed")
             return None
@@ -207,6 +218,8 @@ class Engine:
             except Exception:  # noqa: BLE001 - stopping must go on
                 log.exception("procedure shutdown failed")
             self.procedure_context.remember(proc, status)
+            if proc.name == "commission":
+                self.refresh_commissioning()
         if device_io:
             try:
                 self.rig.safe()
@@ -230,6 +243,27 @@ class Engine:
             self._ending = self._ended_by = None
             self.publish("event", "run_ended", summary)
 
+    def refresh_commissioning(self) -> None:
+        """Re-read the commissioning state (a commission run ended, an override)."""
+        self.commissioning = commissioning.current(self.runbook.store, self.cfg)
+        self.publish("event", "commissioning_changed", self.commissioning.to_dict())
+
+    def _verify_program(self) -> bool:
+        """Check the PLC's program version once per connection; False (nothing more is
+        written to it: its registers are another program's) while it is not ours."""
+        try:
+            self.rig.verify_program()
+        except ProgramMismatch as exc:
+            if self.program_refusal is None:
+                self.program_refusal = str(exc)
+                log.error("%s", exc)
+                self._to_stop("failed", device_io=False)
+                self.alarms.raise_alarm("DEVICE_ERROR", str(exc), self.now_s,
+                                        severity="stop", repeat=True)
+            return False
+        self.program_refusal = None
+        return True
+
     # procedures -------------------------------------------------------------------
     def start_procedure(self, name: str, options: dict[str, Any] | None,
                         resume_run_id: str | None = None, *, operator: str | None = None,
@@ -251,6 +285,8 @@ class Engine:
             meta = procedures.run_meta(name, procedures.options_for(name, options))
         if isinstance(self.rig, GranularRig):  # nothing moves until the procedure says so
             self.rig.set_target(GranularTarget("voltage_v", 0.0))
+        else:
+            self.rig.set_target("frequency_hz", 0.0)
         people = {k: v for k, v in (("operator", operator), ("material", material))
                   if v is not None}  # a resumed run keeps its own (RunBook.start_run)
         run_id = self.enter_mode("procedure", kind=name, meta=meta,
@@ -300,6 +336,13 @@ class Engine:
         ok = True
         rejected: str | None = None
         try:
+            if not self.rig.program_ok and not self._verify_program():
+                # A PLC with another program: read its version again next cycle, write
+                # nothing (the engine drives only the program it knows).
+                self._watchdog(True)
+                self.runbook.record(self._row(timing, True, self.program_refusal))
+                self.publish_telemetry()
+                return
             # Heartbeat first: the PLC's watchdog must see a live loop even in a cycle
             # whose read fails. If even that fails the link is down: the cycle is lost
             # (more exchanges would only add their timeouts).
@@ -355,6 +398,7 @@ class Engine:
         if ok:
             if not self.comms_ok:
                 self.publish("event", "comms_restored", {"time_s": self.now_s})
+                self.rig.program_ok = False  # reconnected: the PLC may have been reloaded
             self.fail_cycles, self.comms_ok = 0, True
             return
         self.fail_cycles += 1
@@ -425,6 +469,9 @@ class Engine:
             "overruns": self.scheduler.overruns, "comms_ok": self.comms_ok,
             "devices": self.device_states(), "time_scale": self.time_scale,
             "clock_held": self.held_for_operator(),
+            "commissioning": {"state": self.commissioning.state,
+                              "simulated": self.commissioning.simulated,
+                              "allows_runs": self.commissioning.allows_runs},
         }
         data.update(self.rig.telemetry())
         if self.devices.sim is not None and isinstance(self.rig, GranularRig):

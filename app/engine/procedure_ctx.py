@@ -17,6 +17,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from typing import TYPE_CHECKING, Any
 
 from app.engine.clock import SteppedClock
+from app.engine.commission_io import EngineCommissionIO
 from app.engine.procedures import ProcedureEvent
 from app.engine.procedures.calibration_save import apply_coefficients
 from app.engine.rigs import CommandRefused, GranularRig, GranularTarget
@@ -67,6 +68,7 @@ class EngineProcedureContext:
         self.log_records: list[str] = []
         #: How the last procedure ended (``status``'s ``last_procedure``, see remember).
         self.last_procedure: dict[str, Any] | None = None
+        self._commission_io: EngineCommissionIO | None = None
 
     # helpers -------------------------------------------------------------------------
     @property
@@ -155,7 +157,11 @@ class EngineProcedureContext:
                                       float(fixed_speed_kmh)))
 
     def stop_motor(self) -> None:
-        self._rig.set_target(GranularTarget("voltage_v", 0.0))
+        rig = self.engine.rig
+        if isinstance(rig, GranularRig):
+            rig.set_target(GranularTarget("voltage_v", 0.0))
+        else:  # the liquid rig's pump (commissioning runs there too)
+            rig.set_target("frequency_hz", 0.0)
 
     def set_gate_mm(self, gate_mm: float) -> bool:
         e = self.engine
@@ -190,22 +196,43 @@ class EngineProcedureContext:
         if self._pending is not None and not self._pending.done:
             return self._pending
         self._watch_stability(self._pending)
+        self._pending = self._on_scale_worker(scale.read)
+        return self._pending
+
+    def request_scale_action(self, action: str) -> _WeightRequest | None:
+        """Zero (``"zero"``) or tare (``"tare"``) the scale off the loop, as a request
+        polled like a weight (``result`` is None for these; ``error`` says why)."""
+        scale = self.engine.devices.scale
+        if scale is None:
+            return None
+        if action not in ("zero", "tare"):
+            raise ValueError(f"action must be 'zero' or 'tare', got {action!r}")
+        if self._pending is not None and not self._pending.done:
+            raise ValueError("a scale exchange is still running")
+        self._pending = None
+        return self._on_scale_worker(getattr(scale, action))
+
+    def _on_scale_worker(self, call: Any) -> _WeightRequest:
         if isinstance(self.engine.clock, SteppedClock):
             # As fast as possible: engine time waits for nothing, so a serial exchange
             # of tens of ms would last hundreds of engine seconds and the procedure's
             # scale timeout would fire. The stepped clock stands still while we read.
             fut: Future = Future()
             try:
-                fut.set_result(scale.read())
+                fut.set_result(call())
             except DeviceError as exc:
                 fut.set_exception(exc)
-            self._pending = _WeightRequest(fut)
-            return self._pending
+            return _WeightRequest(fut)
         if self._executor is None:
             self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="scale")
+        return _WeightRequest(self._executor.submit(call))
 
-        self._pending = _WeightRequest(self._executor.submit(scale.read))
-        return self._pending
+    @property
+    def commission_io(self) -> EngineCommissionIO:
+        """The commissioning procedure's device access (app.engine.commission_io)."""
+        if self._commission_io is None:
+            self._commission_io = EngineCommissionIO(self.engine, self)
+        return self._commission_io
 
     def _watch_stability(self, done: _WeightRequest | None) -> None:
         """SCALE_UNSTABLE when the readings stay unstable for ``alarms.scale_unstable_s``."""

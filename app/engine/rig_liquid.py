@@ -62,6 +62,8 @@ class LiquidRig:
         self.target_value = 0.0
         self.state = LiquidState()
         self._running = False
+        self.program_ok = True  # no PLC program on this rig (app.engine.core checks it)
+        self.expect: set[str] = set()
         self._weights: np.ndarray | None = None  # initial BP weights (BA-tuned once)
         self._weights_kind: str | None = None
         self.controller = self._make_controller()
@@ -139,7 +141,9 @@ class LiquidRig:
     def write(self, frequency_hz: float, driving: bool) -> None:
         if driving:
             self.vfd.set_frequency_hz(min(max(frequency_hz, 0.0), self.max_hz))
-            if not self._running:
+            # RUN goes out with the first non-zero command (a procedure starts at 0 Hz
+            # and commissioning checks the drive's run and stop one by one)
+            if not self._running and (frequency_hz > 0.0 or self.target_kind != "frequency_hz"):
                 self._arm_comms_loss_stop()
                 self.vfd.run()
                 self._running = True
@@ -155,6 +159,12 @@ class LiquidRig:
             raise CommandRefused(f"{exc}; the run is refused (a pulled cable would leave "
                                  "the pump running)") from None
         self.state.comms_loss_stop = got.describe()
+
+    def stop_drive(self) -> None:
+        """STOP to the drive and 0 Hz, staying in the run (commissioning's stop check);
+        the next non-zero frequency sends RUN again."""
+        self.set_target("frequency_hz", 0.0)
+        self.safe()
 
     def safe(self) -> None:
         self._running = False

@@ -87,6 +87,8 @@ class GranularState:
     control_mode: int = 0  # hall_kernel MODE_* of the last cycle
     true_shaft_speed_rpm: float | None = None
     true_flow_g_min: float | None = None
+    wheel_counts: tuple[int, int] = (0, 0)  # raw free-running counts (commissioning)
+    da_applied_v: float = 0.0  # what the PLC reports it applies (D212)
 
 
 class GranularRig:
@@ -121,6 +123,15 @@ class GranularRig:
         self.sanity = ReadingSanity(self._sanity_limits())
         self.rebased = False  # the last read re-based the counters (control.sanity)
         self._rejected = False  # this cycle's read was rejected (not observed)
+        #: The PLC's program version was checked since the link (re)connected.
+        self.program_ok = False
+        #: Commissioning's watchdog test: no heartbeat is written while set.
+        self.hold_heartbeat = False
+        #: After a test trip: mode stop with a live heartbeat until the PLC re-armed.
+        self.rearming = False
+        #: What commissioning makes happen on purpose ("watchdog_trip", "hand_turn"): the
+        #: safety checks do not take it for a fault (app.engine.safety).
+        self.expect: set[str] = set()
 
     # configuration ------------------------------------------------------------------
     @property
@@ -252,6 +263,10 @@ class GranularRig:
         g = self.ground.update(r.wheel_pulses_1, r.wheel_pulses_2, r.plc_clock_ms)
         s.speed_1_kmh, s.speed_2_kmh = g.speed_1_kmh, g.speed_2_kmh
         s.plc_watchdog = r.watchdog_tripped
+        s.wheel_counts = (r.wheel_pulses_1, r.wheel_pulses_2)
+        s.da_applied_v = r.da_applied_v
+        if self.rearming and not r.watchdog_tripped:
+            self.rearming = False
         gate = self.cfg.machine.gate_mm
         s.flow_g_min = (self.calibration.flow_for_speed_g_min(s.shaft_speed_rpm, gate)
                         if s.shaft_speed_rpm > 0 else 0.0)
@@ -261,8 +276,16 @@ class GranularRig:
 
     def keepalive(self) -> None:
         """First exchange of every cycle: the heartbeat, so the PLC's watchdog sees the
-        loop alive even when the rest of the cycle's exchanges fail."""
-        self.plc.heartbeat()
+        loop alive even when the rest of the cycle's exchanges fail (none while
+        commissioning holds it to trip the watchdog on purpose)."""
+        if not self.hold_heartbeat:
+            self.plc.heartbeat()
+
+    def verify_program(self) -> None:
+        """Read the PLC's program version; ``devices.fx3u.ProgramMismatch`` (naming both
+        versions) when it is not the one this fertibench speaks."""
+        self.plc.check_program()
+        self.program_ok = True
 
     def _total_kg_h(self, flow_g_min: float) -> float:
         """Total rate over all motors [kg/h] of a per-motor flow [g/min]."""
@@ -408,7 +431,16 @@ class GranularRig:
                 self.plc.write_pid_setpoint(s.target_speed_rpm)
             self.plc.heartbeat()
             return
+        if self.rearming:  # the ladder re-arms on a live heartbeat in mode 0 only
+            driving = False
         wanted = ControlMode.PC_VOLTAGE if driving else ControlMode.STOP
+        if self.hold_heartbeat:  # the watchdog test: the DA word only
+            if self._plc_mode != wanted:
+                self.plc.set_mode(wanted)
+                self._plc_mode = wanted
+            self.plc.write_voltage(voltage_v if driving else 0.0)
+            s.voltage_v = voltage_v if driving else 0.0
+            return
         if self._plc_mode != wanted:
             if not driving:
                 self.plc.write_cycle(0.0)
@@ -425,6 +457,8 @@ class GranularRig:
         targets are cleared, so no screen shows a target (or its error) after a stop."""
         self._plc_mode = None
         self._edges.reset()
+        self.hold_heartbeat = False
+        self.expect.clear()
         s = self.state
         s.voltage_v = 0.0
         s.target_flow_g_min = s.target_speed_rpm = s.target_voltage_v = 0.0

@@ -36,7 +36,9 @@ OFF_PULSES = 2
 
 def _hall_while_off(engine: Engine) -> None:
     s, now = engine.rig.state, engine.now_s
-    if engine.driving and s.voltage_v > 0.0:
+    if (engine.driving and s.voltage_v > 0.0) or "hand_turn" in getattr(engine.rig,
+                                                                         "expect", ()):
+        # (commissioning asks the technician to turn the shaft by hand)
         engine._off_since = None
         return
     if engine._off_since is None:
@@ -59,7 +61,8 @@ def check_granular_safety(engine: Engine) -> None:
     if not isinstance(engine.rig, GranularRig):
         return
     s, a, now = engine.rig.state, engine.cfg.alarms, engine.now_s
-    if s.plc_watchdog and engine.driving:
+    if s.plc_watchdog and engine.driving and "watchdog_trip" not in getattr(
+            engine.rig, "expect", ()):
         # A trip is stop-class whatever DEVICE_ERROR usually is (Engine.trip).
         engine.trip("DEVICE_ERROR", "PLC heartbeat watchdog tripped: the PLC forced 0 V")
         return

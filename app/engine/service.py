@@ -43,6 +43,8 @@ from control.calibration import Calibration, DischargeFit, SpeedFit
 from control.hall_control import HALL_DEFAULT
 from control.hall_control import warm_up as warm_up_hall
 from control.schedule import PAPER_TABLE2, GainSchedule
+from devices.errors import DeviceError
+from devices.fx3u import ProgramMismatch
 
 log = logging.getLogger(__name__)
 
@@ -151,6 +153,20 @@ def resolve_schedule(cfg: Config, store: Store) -> tuple[GainSchedule | None, di
     return schedule, meta
 
 
+def _refuse_foreign_program(devices: Any) -> None:
+    """At connect: a PLC that answers with another program version stops the engine
+    here (``ValueError`` naming both versions). One that does not answer yet is checked
+    by the loop when it does (``Engine._verify_program``)."""
+    if devices.plc is None:
+        return
+    try:
+        devices.plc.check_program()
+    except ProgramMismatch as exc:
+        raise ValueError(f"connect refused: {exc}") from None
+    except DeviceError:
+        pass
+
+
 class EngineService:
     """Everything one engine process owns (see the module docstring)."""
 
@@ -187,6 +203,7 @@ class EngineService:
             if isinstance(self.clock, ScaledClock) and self.clock.scale > 1.0 \
                     and self.devices.sim is not None:
                 self.devices.sim.follow_requests()  # exact at 10x too
+            _refuse_foreign_program(self.devices)
             latency_scale = self.clock.scale if isinstance(self.clock, ScaledClock) else 1.0
             rig = (GranularRig(cfg, self.devices, calibration, schedule,
                                latency_scale=latency_scale)

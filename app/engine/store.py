@@ -38,6 +38,7 @@ from app.engine.store_schema import (
     RUN_STATUSES,
     Alarm,
     Calibration,
+    Commissioning,
     DuplicatePoint,
     NotFound,
     Point,
@@ -47,7 +48,7 @@ from app.engine.store_schema import (
     record,
 )
 
-__all__ = ["FROM_RUN", "MIGRATIONS", "RUN_STATUSES", "Alarm", "Calibration",
+__all__ = ["FROM_RUN", "MIGRATIONS", "RUN_STATUSES", "Alarm", "Calibration", "Commissioning",
            "DuplicatePoint", "NotFound", "Point", "Result", "Run", "Store", "StoreError"]
 
 _SEED_MAX = 2**63 - 1
@@ -427,3 +428,38 @@ class Store:
     def _alarms(self, where: str, params: Iterable[Any]) -> list[Alarm]:
         rows = self._q(f"SELECT * FROM alarms {where} ORDER BY id", params)
         return [record(Alarm, r) for r in rows]
+
+    # -- commissioning -------------------------------------------------------------------
+
+    def add_commissioning(self, bench: str, devices_hash: str, state: str, *,
+                          run_id: str | None = None, reason: str | None = None,
+                          operator: str | None = None, summary: Any = None,
+                          created_at: str | datetime | None = None) -> Commissioning:
+        """Record a commissioning verdict (``passed``/``failed`` of run ``run_id``) or an
+        ``overridden`` one (``reason`` required) for ``devices_hash`` of ``bench``."""
+        if state not in ("passed", "failed", "overridden"):
+            raise ValueError(f"state must be passed, failed or overridden, got {state!r}")
+        if state == "overridden" and not (reason and reason.strip()):
+            raise ValueError("reason must say why commissioning is overridden")
+        if run_id is not None:
+            self.run(run_id)
+        with self._tx() as db:
+            cur = db.execute(
+                "INSERT INTO commissioning (created_at, bench, devices_hash, state, run_id, "
+                "reason, operator, summary_json) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                (self._stamp("created_at", created_at), identifier("bench", bench),
+                 identifier("devices_hash", devices_hash), state, run_id,
+                 _opt_text("reason", reason), _opt_text("operator", operator),
+                 _json.dumps(summary or {}, "summary")))
+            row_id = int(cur.lastrowid)
+        rows = self._q("SELECT * FROM commissioning WHERE id = ?", (row_id,))
+        return record(Commissioning, rows[0])
+
+    def commissioning(self, bench: str, devices_hash: str | None = None
+                      ) -> list[Commissioning]:
+        """Commissioning records of ``bench`` (of one ``devices_hash``), newest first."""
+        where, params = "WHERE bench = ?", [bench]
+        if devices_hash is not None:
+            where, params = where + " AND devices_hash = ?", [bench, devices_hash]
+        rows = self._q(f"SELECT * FROM commissioning {where} ORDER BY id DESC", params)
+        return [record(Commissioning, r) for r in rows]

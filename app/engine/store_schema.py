@@ -13,7 +13,7 @@ from typing import Any, TypeVar
 
 from app.engine import _json
 
-__all__ = ["FROM_RUN", "MIGRATIONS", "RUN_STATUSES", "Alarm", "Calibration",
+__all__ = ["FROM_RUN", "MIGRATIONS", "RUN_STATUSES", "Alarm", "Calibration", "Commissioning",
            "DuplicatePoint", "NotFound", "Point", "Result", "Run", "StoreError", "record"]
 
 RUN_STATUSES = ("running", "completed", "aborted", "failed", "interrupted")
@@ -49,6 +49,17 @@ MIGRATIONS: dict[int, list[str]] = {
             message TEXT NOT NULL, acknowledged INTEGER NOT NULL DEFAULT 0, ack_time TEXT,
             config_hash TEXT, calibration_version INTEGER, seed INTEGER)""",
         "CREATE INDEX alarms_by_run ON alarms(run_id)",
+    ],
+    2: [
+        # One row per commissioning verdict or override (app.engine.commissioning): the
+        # newest row for (bench, devices_hash) says whether this device set may run.
+        """CREATE TABLE commissioning (
+            id INTEGER PRIMARY KEY AUTOINCREMENT, created_at TEXT NOT NULL,
+            bench TEXT NOT NULL, devices_hash TEXT NOT NULL,
+            state TEXT NOT NULL CHECK (state IN ('passed', 'failed', 'overridden')),
+            run_id TEXT REFERENCES runs(id), reason TEXT, operator TEXT,
+            summary_json TEXT NOT NULL)""",
+        "CREATE INDEX commissioning_by_devices ON commissioning(bench, devices_hash)",
     ],
 }
 """Schema version -> statements bringing the previous version to it."""
@@ -153,7 +164,23 @@ class Alarm:
     seed: int | None
 
 
-R = TypeVar("R", Run, Calibration, Point, Result, Alarm)
+@dataclass(frozen=True, slots=True)
+class Commissioning:
+    """A commissioning verdict (``passed``/``failed``, from run ``run_id``) or an override
+    with its ``reason``, for the device configuration ``devices_hash`` of ``bench``."""
+
+    id: int
+    created_at: str
+    bench: str
+    devices_hash: str
+    state: str
+    run_id: str | None
+    reason: str | None
+    operator: str | None
+    summary: Any
+
+
+R = TypeVar("R", Run, Calibration, Point, Result, Alarm, Commissioning)
 
 
 def record(cls: type[R], row: sqlite3.Row) -> R:

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from app.engine.procedures import PROCEDURES, options_for
+from app.engine.procedures.commission import summarize_commission
 from app.engine.procedures.constant_speed import summarize_constant_speed
 from app.engine.procedures.discharge_calibration import summarize_discharge
 from app.engine.procedures.flowmeter import summarize_flowmeter
@@ -26,6 +27,7 @@ TITLES = {
     "calibrate-discharge": "Discharge calibration q(n, L) (G4)",
     "flowmeter-accuracy": "Flowmeter accuracy test (G Table 3)",
     "constant-speed": "Constant-speed bench test (G §5.2, precision θ G17)",
+    "commission": "Commissioning: PLC program, watchdog, DA, sensors, motor, scale",
 }
 
 _RUN_FIELDS = ("id", "kind", "rig", "started_at", "ended_at", "status", "config_hash",
@@ -80,6 +82,8 @@ def _summarize(kind: str, points: list[dict[str, Any]], options: Any) -> dict[st
         return summarize_discharge(points, options)[0]
     if kind == "flowmeter-accuracy":
         return summarize_flowmeter(points, options)
+    if kind == "commission":
+        return summarize_commission(points)
     return summarize_constant_speed(points, options)
 
 
@@ -88,6 +92,11 @@ def _reasons(kind: str, summary: dict[str, Any], options: Any) -> list[str]:
         return list(summary.get("problems") or [])
     if kind == "constant-speed":
         return list(summary.get("reasons") or [])
+    if kind == "commission":
+        out = [f"{st['title']}: {st['message']}" for st in summary.get("steps", [])
+               if not st.get("passed")]
+        missing = summary.get("steps_planned", 0) - len(summary.get("steps", []))
+        return out + ([f"{missing} step(s) not done"] if missing > 0 else [])
     limit = summary.get("error_limit_pct", options.error_limit_pct)
     out = [f"error {p['error_pct']:.2f} % > {limit:g} % at {p['speed']:g} r/min "
            f"(repetition {p['repetition']})" for p in summary.get("points", [])

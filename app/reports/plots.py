@@ -150,5 +150,6 @@ def _traces(report: Report) -> list[str]:
 def plots(report: Report) -> list[str]:
     """The report's SVG charts, procedure plots first, then the cycle-log traces."""
     own = {"calibrate-speed": _speed, "calibrate-discharge": _discharge,
-           "flowmeter-accuracy": _flowmeter, "constant-speed": _constant}[report.kind](report)
+           "flowmeter-accuracy": _flowmeter, "constant-speed": _constant,
+           "commission": lambda _: []}[report.kind](report)
     return own + _traces(report)

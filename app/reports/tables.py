@@ -110,10 +110,20 @@ def _constant(report: Report) -> list[Table]:
                   list(report.summary.get("settings") or []))]
 
 
+def _commission(report: Report) -> list[Table]:
+    rows = [{"title": s["title"], "passed": s["passed"],
+             "measured": ", ".join(f"{k} {cell(v)}" for k, v in (s["measured"] or {}).items()),
+             "message": s["message"]} for s in report.summary.get("steps") or []]
+    return [Table("Steps", [Column("title", "step"), Column("passed", "passed"),
+                            Column("measured", "measured"), Column("message", "result")],
+                  rows)]
+
+
 def tables(report: Report) -> list[Table]:
     """The procedure's tables, in display order."""
     return {"calibrate-speed": _speed, "calibrate-discharge": _discharge,
-            "flowmeter-accuracy": _flowmeter, "constant-speed": _constant}[report.kind](report)
+            "flowmeter-accuracy": _flowmeter, "constant-speed": _constant,
+            "commission": _commission}[report.kind](report)
 
 
 def _saved(s: dict[str, Any]) -> list[tuple[str, Any, str, str]]:
@@ -147,6 +157,14 @@ def summary_items(report: Report) -> list[tuple[str, Any, str, str]]:
                 ("Mean error", s.get("error_mean_pct"), "%", ".2f"),
                 ("Error limit (our default, paper max 1.57 %)",
                  s.get("error_limit_pct", o.error_limit_pct), "%", "g")]
+    if kind == "commission":
+        return [("Program version", s.get("program_version"), "", ""),
+                ("Watchdog trip (PLC clock)", s.get("watchdog_trip_ms"), "ms", "g"),
+                ("Watchdog configured", s.get("configured_watchdog_ms"), "ms", "g"),
+                ("Steps passed", sum(1 for x in s.get("steps") or [] if x["passed"]), "", "d"),
+                ("Steps planned", s.get("steps_planned"), "", "d"),
+                ("Devices hash", s.get("devices_hash"), "", ""),
+                ("Simulated bench", s.get("simulated"), "", "")]
     limits = s.get("limits") or {}
     return [("Mean θ", s.get("theta_mean_pct"), "%", ".2f"),
             ("Minimum θ", s.get("theta_min_pct"), "%", ".2f"),

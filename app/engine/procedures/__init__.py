@@ -3,7 +3,9 @@
 * ``calibrate-speed`` -- :class:`CalibrateSpeed`: n(Vc) regression (G3) + stop threshold;
 * ``calibrate-discharge`` -- :class:`CalibrateDischarge`: q(n, L) regression (G4);
 * ``flowmeter-accuracy`` -- :class:`FlowmeterAccuracy`: Hall-derived vs weighed (G Table 3);
-* ``constant-speed`` -- :class:`ConstantSpeed`: θ at fixed ground speeds (G §5.2, G17).
+* ``constant-speed`` -- :class:`ConstantSpeed`: θ at fixed ground speeds (G §5.2, G17);
+* ``commission`` -- :class:`Commission`: the guided I/O check of a bench (PLC program,
+  watchdog, DA, sensors, motor thresholds, scale) that real benches need before a run.
 
 Engine use::
 
@@ -32,6 +34,7 @@ from app.engine.procedures.base import (
     run_meta,
 )
 from app.engine.procedures.calibration_save import apply_coefficients, calibration_diff
+from app.engine.procedures.commission import Commission, CommissionOptions
 from app.engine.procedures.constant_speed import ConstantSpeed, ConstantSpeedOptions
 from app.engine.procedures.discharge_calibration import (
     CalibrateDischarge,
@@ -49,11 +52,12 @@ __all__ = ["PROCEDURES", "create", "resume", "options_for", "run_meta", "join_lo
            "ConfirmRequired", "WeightCheck", "validate_weight", "calibration_diff",
            "apply_coefficients", "CalibrateSpeed", "CalibrateSpeedOptions",
            "CalibrateDischarge", "CalibrateDischargeOptions", "FlowmeterAccuracy",
-           "FlowmeterAccuracyOptions", "ConstantSpeed", "ConstantSpeedOptions"]
+           "FlowmeterAccuracyOptions", "ConstantSpeed", "ConstantSpeedOptions", "Commission",
+           "CommissionOptions"]
 
 PROCEDURES: dict[str, type[Procedure]] = {
     cls.name: cls for cls in (CalibrateSpeed, CalibrateDischarge, FlowmeterAccuracy,
-                              ConstantSpeed)}
+                              ConstantSpeed, Commission)}
 """Procedure name (the run's ``kind``) -> class."""
 
 

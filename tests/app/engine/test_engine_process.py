@@ -65,6 +65,7 @@ def test_sigterm_leaves_plc_outputs_safe_and_records_closed(env):
         wait_for_socket(sock, 20, engine)
         with IpcClient(sock) as c:
             c.call("take_control")
+            c.call("commission_override", reason="test: a standalone simulated FX3U")
             run_id = c.call("set_mode", mode="manual", voltage_v=4.0)["run_id"]
             time.sleep(1.0)
         link = ModbusLink(ModbusSettings(port=port, name="check"))

@@ -32,16 +32,16 @@ def _run(store, run_id="R1", **kw):
 def test_wal_mode_and_schema(tmp_path):
     path = tmp_path / "bench.db"
     with Store(path) as s:
-        assert s.schema_version == 1
+        assert s.schema_version == 2
         _run(s)
     db = sqlite3.connect(path)
     assert db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
     assert {"runs", "calibrations", "procedure_points", "procedure_results", "alarms",
-            "schema_migrations"} <= tables
+            "schema_migrations", "commissioning"} <= tables
     db.close()
     with Store(path) as s:  # reopening does not migrate again
-        assert s.schema_version == 1 and s.run("R1").status == "running"
+        assert s.schema_version == 2 and s.run("R1").status == "running"
         assert s._q("PRAGMA synchronous")[0][0] == 2  # FULL
 
 
@@ -218,3 +218,28 @@ def test_sigkill_loses_nothing_committed(tmp_path):
     with Store(path) as s:
         reps = [p.repetition for p in s.points("R1")]
     assert reps[: last + 1] == list(range(last + 1))  # everything reported committed is there
+
+
+def test_a_version_1_database_gains_the_commissioning_table(tmp_path):
+    """A bench database of phase 1 (schema 1) is migrated on open, its runs kept."""
+    from app.engine.store_schema import MIGRATIONS
+
+    path = tmp_path / "old.db"
+    db = sqlite3.connect(path)
+    db.execute("CREATE TABLE schema_migrations (version INTEGER PRIMARY KEY, "
+               "applied_at TEXT NOT NULL)")
+    for statement in MIGRATIONS[1]:
+        db.execute(statement)
+    db.execute("INSERT INTO schema_migrations VALUES (1, '2026-01-01T00:00:00.000+00:00')")
+    db.commit()
+    db.close()
+    with Store(path) as s:
+        assert s.schema_version == 2
+        rec = s.add_commissioning("bench-1", "abc123", "overridden", reason="PLC swapped",
+                                  operator="Li")
+        assert s.commissioning("bench-1", "abc123") == [rec]
+        assert s.commissioning("bench-1", "other") == []
+        with pytest.raises(ValueError, match="reason must say why"):
+            s.add_commissioning("bench-1", "abc123", "overridden")
+        with pytest.raises(ValueError, match="state must be passed, failed or overridden"):
+            s.add_commissioning("bench-1", "abc123", "maybe")

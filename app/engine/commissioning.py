@@ -1,0 +1,75 @@
+"""Whether this bench's device configuration is commissioned, and the gate that follows.
+
+A commissioning record (``Store.add_commissioning``) is written when a ``commission``
+procedure ends (``passed``/``failed``) or when the technician overrides with a reason
+(``overridden``). It is for one *device configuration*: ``Config.devices_hash`` (the rig,
+whether simulated, and the whole ``[devices]`` section), so re-wiring the bench to
+another port, station or register map asks for a new commissioning.
+
+The gate (decision): on a real bench manual, auto and every procedure but ``commission``
+itself are refused until the newest record for the current hash is ``passed`` or
+``overridden``. The simulated bench is never gated (it is the default that must always
+start), but its state is shown the same way and it can be commissioned, which is how the
+whole flow is tested.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from app.config import Config
+    from app.engine.store import Store
+
+#: Procedures a real bench runs before it is commissioned.
+UNGATED = ("commission",)
+
+
+@dataclass(frozen=True)
+class CommissioningState:
+    """``state``: ``passed``, ``overridden``, ``failed`` or ``none`` (never commissioned
+    with this device configuration)."""
+
+    state: str
+    devices_hash: str
+    simulated: bool
+    at: str | None = None
+    run_id: str | None = None
+    reason: str | None = None
+    operator: str | None = None
+
+    @property
+    def allows_runs(self) -> bool:
+        return self.simulated or self.state in ("passed", "overridden")
+
+    def refusal(self) -> str:
+        """Why a run is refused (the CLI and the TUI show it as it is)."""
+        what = {"none": "has not been commissioned",
+                "failed": f"failed its last commissioning (run {self.run_id})"}[self.state]
+        return (f"commissioning: this bench {what} with its device configuration "
+                f"(devices hash {self.devices_hash}); run 'fertibench commission' (or "
+                "the F5 page), or override with 'fertibench commission --override REASON'")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"state": self.state, "devices_hash": self.devices_hash,
+                "simulated": self.simulated, "allows_runs": self.allows_runs,
+                "at": self.at, "run_id": self.run_id, "reason": self.reason,
+                "operator": self.operator}
+
+
+def current(store: Store, cfg: Config) -> CommissioningState:
+    """The state of ``cfg``'s device configuration from the newest record."""
+    digest = cfg.devices_hash
+    rows = store.commissioning(cfg.bench.name, digest)
+    if not rows:
+        return CommissioningState("none", digest, cfg.bench.simulated)
+    r = rows[0]
+    return CommissioningState(r.state, digest, cfg.bench.simulated, r.created_at, r.run_id,
+                              r.reason, r.operator)
+
+
+def check_gate(state: CommissioningState, kind: str) -> None:
+    """``ValueError`` (the refusal) when a run of ``kind`` may not start."""
+    if kind not in UNGATED and not state.allows_runs:
+        raise ValueError(state.refusal())

@@ -1,0 +1,428 @@
+"""``commission``: prove a bench's PLC, sensors, drive and scale before a motor turns
+under the controller. Each step is stored as it passes or fails (a point per step), the
+verdict is recorded for the device configuration (app.engine.commissioning).
+
+Steps (granular rig), in order:
+
+* ``link``: the PLC answers, runs program version ``PROGRAM_VERSION``
+  (plc/fertibench-fx3u.il), holds the configured watchdog time in D104, its clock
+  advances with the engine's (±10 % over 1 s); the scale answers.
+* ``watchdog``: the DA holds ``watchdog_test_v`` (below the stop voltage: nothing turns),
+  the heartbeat stops, the PLC must drop the DA to 0 by itself. The trip time is measured
+  on the PLC's own clock (D218 - D216: the scan that saw the last heartbeat change to the
+  scan that tripped) and must be within ``watchdog_tolerance_ms`` of
+  ``[devices.plc] watchdog_ms``; the time the engine saw it (``pc_observed_ms``, one
+  cycle's resolution) is stored beside. Then the trip is re-armed (mode stop, heartbeat).
+* ``wheel_1``, ``wheel_2``, ``shaft``: motor stopped, the technician turns each roller
+  and the meter shaft one revolution by hand (from a mark back to it): 16, 16 and 4
+  pulses exactly; the edge periods must be plausible for a hand turn (the shaft's from
+  its period register D206, the rollers' from when their counts changed, one cycle's
+  resolution): 5 ms to 10 s.
+* ``da:<V>``: the DA at each of ``da_points_v`` (0, 1, 2.5, 5 V; the motor turns above
+  its stop voltage); the technician types the voltmeter reading at the drive's input;
+  it and the PLC's read-back (D212) must be within ``da_tolerance_v``.
+* ``motor``: from a standing shaft, the start voltage (ramping up from ``ramp_from_v``
+  in ``ramp_step_v`` steps held ``ramp_hold_s``: the first that gives a shaft edge) and
+  the stop voltage (ramping down, 3 s to settle each: the lowest that still turns it,
+  calibrate-speed's definition); the stop voltage must be within ``stop_tolerance_v`` of
+  the active calibration's.
+* ``scale_zero``, ``scale_mass``, ``scale_tare`` (with a scale configured): zero on an
+  empty pan (reads 0), the check weight ``test_mass_g`` (reads it), tare with it on
+  (reads 0) and off again (reads minus it), each within ``scale_tolerance_g`` and stable.
+
+A failed hand turn, DA reading or scale step can be repeated at once (input ``repeat``)
+or recorded as failed (``confirm``).
+
+On the liquid rig the steps are those of :mod:`.commission_liquid`: the flowmeter at its
+address and baud rate, the drive's link, its comms-loss stop written and read back, and
+its run and stop with the meter seeing the flow.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from app.engine.procedures import _options as opt
+from app.engine.procedures.base import InputRequest, ProcedureContext, Steps
+from app.engine.procedures.commission_liquid import LIQUID_STEPS, LIQUID_TITLES, LiquidSteps
+from app.engine.procedures.commission_steps import TITLES, MotorAndScaleSteps
+from app.engine.procedures.procedure import Procedure
+from control import rates
+from devices.errors import DeviceError
+
+__all__ = ["Commission", "CommissionOptions", "summarize_commission"]
+
+#: How long the simulated technician takes for one revolution by hand [s].
+SIM_HAND_TURN_S = 2.0
+#: Plausible edge periods of a hand turn [s] (a revolution in 20 ms .. 160 s).
+HAND_PERIOD_RANGE_S = (0.005, 10.0)
+#: The PLC clock must advance with the engine's within this fraction over 1 s.
+CLOCK_TOLERANCE = 0.10
+_TURNS = {"wheel_1": ("wheel roller 1", rates.ROLLER_MAGNETS),
+          "wheel_2": ("wheel roller 2", rates.ROLLER_MAGNETS),
+          "shaft": ("meter shaft", rates.SHAFT_MAGNETS)}
+
+
+@dataclass(frozen=True)
+class CommissionOptions(opt.ProcedureOptions):
+    """Options of ``commission``; units in the names."""
+
+    watchdog_tolerance_ms: float = 100.0
+    watchdog_test_v: float = 1.0
+    da_points_v: tuple[float, ...] = (0.0, 1.0, 2.5, 5.0)
+    da_tolerance_v: float = 0.05
+    ramp_from_v: float = 1.2
+    ramp_step_v: float = 0.05
+    ramp_hold_s: float = 10.0
+    stop_tolerance_v: float = 0.3
+    test_mass_g: float = 1000.0
+    scale_tolerance_g: float = 0.5
+    scale_settle_s: float = 3.0
+    #: Liquid rig: the run/stop check's frequency [% of the drive's maximum], the flow the
+    #: meter must then show [m³/h] and how long each may take [s].
+    vfd_test_pct: float = 25.0
+    flow_min_m3_h: float = 0.02
+    vfd_timeout_s: float = 30.0
+
+    def __post_init__(self) -> None:
+        opt.number("watchdog_tolerance_ms", self.watchdog_tolerance_ms, 10.0, 1000.0, "ms")
+        opt.number("watchdog_test_v", self.watchdog_test_v, 0.1, 10.0, "V")
+        opt.set_field(self, "da_points_v",
+                      opt.numbers("da_points_v", self.da_points_v, 0.0, 10.0, "V",
+                                  max_len=20))
+        opt.number("da_tolerance_v", self.da_tolerance_v, 0.001, 1.0, "V")
+        opt.number("ramp_from_v", self.ramp_from_v, 0.0, 10.0, "V")
+        opt.number("ramp_step_v", self.ramp_step_v, 0.01, 1.0, "V")
+        opt.number("ramp_hold_s", self.ramp_hold_s, 1.0, 60.0, "s")
+        opt.number("stop_tolerance_v", self.stop_tolerance_v, 0.01, 5.0, "V")
+        opt.number("test_mass_g", self.test_mass_g, 1.0, 100000.0, "g")
+        opt.number("scale_tolerance_g", self.scale_tolerance_g, 0.001, 1000.0, "g")
+        opt.number("scale_settle_s", self.scale_settle_s, 0.5, 60.0, "s")
+        opt.number("vfd_test_pct", self.vfd_test_pct, 5.0, 100.0, "%")
+        opt.number("flow_min_m3_h", self.flow_min_m3_h, 0.001, 10.0, "m³/h")
+        opt.number("vfd_timeout_s", self.vfd_timeout_s, 1.0, 600.0, "s")
+
+
+def _da_key(voltage_v: float) -> str:
+    return f"da:{voltage_v:.3f}"
+
+
+def summarize_commission(points: list[dict[str, Any]], planned: int | None = None
+                         ) -> dict[str, Any]:
+    """``steps`` ({name, title, passed, measured, message}), ``passed`` (every planned
+    step stored and passed), ``failed_steps``, ``watchdog_trip_ms`` [ms] (PLC clock),
+    ``configured_watchdog_ms``, ``program_version``."""
+    steps = [{"name": p["name"], "title": p["title"], "passed": p["passed"],
+              "measured": p["measured"], "message": p["message"]} for p in points]
+    by_name = {s["name"]: s for s in steps}
+    wd = by_name.get("watchdog", {}).get("measured", {})
+    link = by_name.get("link", {}).get("measured", {})
+    complete = planned is None or len(steps) >= planned
+    return {"steps": steps, "passed": bool(steps) and complete and all(
+                s["passed"] for s in steps),
+            "failed_steps": [s["name"] for s in steps if not s["passed"]],
+            "steps_planned": planned if planned is not None else len(steps),
+            "watchdog_trip_ms": wd.get("trip_ms"),
+            "configured_watchdog_ms": wd.get("configured_ms"),
+            "program_version": link.get("program_version")}
+
+
+class _TurnWatch:
+    """Counts and the times they changed while the technician turns a shaft."""
+
+    def __init__(self, count: int, now_s: float) -> None:
+        self.start, self.count, self.first_s, self.last_s = count, count, None, None
+        self.t0_s = now_s
+
+    def update(self, count: int, now_s: float) -> None:
+        if count != self.count:
+            self.first_s = now_s if self.first_s is None else self.first_s
+            self.last_s, self.count = now_s, count
+
+    @property
+    def pulses(self) -> int:
+        return (self.count - self.start) % 2**32
+
+    def mean_period_s(self) -> float | None:
+        if self.pulses < 2 or self.first_s is None or self.last_s is None:
+            return None
+        return (self.last_s - self.first_s) / (self.pulses - 1)
+
+
+class Commission(MotorAndScaleSteps, LiquidSteps, Procedure):
+    """The commissioning procedure (see the module doc)."""
+
+    name = "commission"
+    options_type = CommissionOptions
+    options: CommissionOptions
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.liquid = self.store.run(self.run_id).rig == "liquid"
+
+    def _has_scale(self) -> bool:
+        return self._ctx is not None and self._ctx.scale_capacity_g is not None
+
+    def _expected(self) -> list[tuple[str, int]]:
+        if self.liquid:
+            return [(k, 1) for k in LIQUID_STEPS]
+        keys = ["link", "watchdog", "wheel_1", "wheel_2", "shaft",
+                *(_da_key(v) for v in self.options.da_points_v), "motor"]
+        if self._has_scale():
+            keys += ["scale_zero", "scale_mass", "scale_tare"]
+        return [(k, 1) for k in keys]
+
+    def _check(self, ctx: ProcedureContext) -> None:
+        if self.liquid:
+            return
+        o, cal = self.options, ctx.calibration
+        if o.watchdog_test_v >= cal.stop_voltage_v:
+            raise ValueError(f"watchdog_test_v must be below the stop voltage "
+                             f"{cal.stop_voltage_v:g} V (nothing may turn), got "
+                             f"{o.watchdog_test_v:g} V")
+        high = [v for v in o.da_points_v if v > cal.max_voltage_v]
+        if high:
+            raise ValueError(f"da_points_v must be within [0, {cal.max_voltage_v:g}] V, "
+                             f"got {high[0]:g} V")
+        if ctx.scale_capacity_g is not None and o.test_mass_g > ctx.scale_capacity_g:
+            raise ValueError(f"test_mass_g must be within [1, {ctx.scale_capacity_g:g}] g "
+                             f"(the scale's capacity), got {o.test_mass_g:g}")
+
+    @property
+    def io(self) -> Any:
+        return self.ctx.commission_io  # type: ignore[attr-defined]
+
+    def summary(self) -> dict[str, Any]:
+        out = summarize_commission(self.points, len(self._expected()))
+        out["devices_hash"] = self.io.devices_hash
+        out["simulated"] = self.io.simulated
+        return out
+
+    def passed(self) -> bool:
+        return bool(summarize_commission(self.points, len(self._expected()))["passed"])
+
+    def _finish(self) -> None:
+        super()._finish()
+        run = self.store.run(self.run_id)
+        self.io.record(self.passed(), self.run_id, run.operator, self.summary())
+
+    def _step(self, key: str, passed: bool, measured: dict[str, Any], message: str
+              ) -> dict[str, Any]:
+        title = TITLES.get(key) or LIQUID_TITLES.get(key) or f"DA at {float(key[3:]):g} V"
+        return self._commit(key, 1, {"name": key, "title": title, "passed": bool(passed),
+                                     "measured": measured, "message": message})
+
+    def _steps(self) -> Steps:
+        if self.liquid:
+            yield from self._liquid_steps()
+            self._finish()
+            return
+        plan = [("link", self._link), ("watchdog", self._watchdog)]
+        plan += [(k, lambda k=k: self._hand_turn(k)) for k in _TURNS]
+        plan += [(_da_key(v), lambda v=v: self._da(v)) for v in self.options.da_points_v]
+        plan.append(("motor", self._motor))
+        if self._has_scale():
+            plan += [("scale_zero", self._scale_zero), ("scale_mass", self._scale_mass),
+                     ("scale_tare", self._scale_tare)]
+        for key, run in plan:
+            if not self._is_done(key):
+                yield from run()
+        self.ctx.stop_motor()
+        self._finish()
+
+    # -- link ------------------------------------------------------------------------
+    def _link(self) -> Steps:
+        self._set_step("link: reading the PLC and the scale")
+        yield from self._wait(0.5, "link: reading the PLC and the scale")
+        try:
+            first = self.io.identity()
+            t0 = self.ctx.now_s
+            yield from self._wait(1.0, "link: is the PLC clock running?")
+            second = self.io.identity()
+        except DeviceError as exc:
+            self._step("link", False, {}, f"the PLC did not answer: {exc}")
+            return
+        elapsed_ms = (self.ctx.now_s - t0) * 1000.0
+        advance = (second["plc_clock_ms"] - first["plc_clock_ms"]) % 2**32
+        problems = []
+        if second["program_version"] != second["expected_version"]:
+            problems.append(f"program version {second['program_version']}, needs "
+                            f"{second['expected_version']}")
+        configured = self.io.configured_watchdog_ms
+        if second["watchdog_ms"] != configured:
+            problems.append(f"D104 holds {second['watchdog_ms']} ms, configured "
+                            f"{configured} ms")
+        if abs(advance - elapsed_ms) > CLOCK_TOLERANCE * elapsed_ms:
+            problems.append(f"the PLC clock advanced {advance} ms in {elapsed_ms:.0f} ms")
+        scale_reply = None
+        if self._has_scale():
+            request = self.ctx.request_weight()
+            while request is not None and not request.done:
+                yield
+            if request is None or request.error is not None:
+                problems.append(f"the scale did not answer ({request.error if request else ''})")
+            else:
+                scale_reply = f"{request.result.mass_g:g} g"
+        measured = {"program_version": second["program_version"],
+                    "expected_version": second["expected_version"],
+                    "watchdog_ms": second["watchdog_ms"], "configured_watchdog_ms": configured,
+                    "plc_clock_advance_ms": advance, "engine_elapsed_ms": round(elapsed_ms, 1),
+                    "scale": second["scale"], "scale_reply": scale_reply}
+        self._step("link", not problems, measured, "; ".join(problems) or "ok")
+
+    # -- watchdog ----------------------------------------------------------------------
+    def _watchdog(self) -> Steps:
+        o, io, ctx = self.options, self.io, self.ctx
+        configured = io.configured_watchdog_ms
+        ctx.command_voltage(o.watchdog_test_v)
+        yield from self._wait(1.0, f"watchdog: DA at {o.watchdog_test_v:g} V")
+        before_v = io.da_applied_v
+        io.hold_heartbeat(True)
+        held_s = ctx.now_s
+        limit_s = held_s + (configured + o.watchdog_tolerance_ms + 1000.0) / 1000.0
+        self._set_step("watchdog: heartbeat stopped, waiting for the PLC to trip", limit_s)
+        while not io.tripped and ctx.now_s < limit_s:
+            yield
+        tripped, seen_s = io.tripped, ctx.now_s
+        after_v = io.da_applied_v
+        try:
+            ident = io.identity()
+        except DeviceError as exc:
+            ident = None
+            problem = f"the PLC did not answer after the test: {exc}"
+        io.rearm()
+        ctx.command_voltage(0.0)
+        end = ctx.now_s + 3.0
+        self._set_step("watchdog: re-arming (mode stop, heartbeat)", end)
+        while not io.rearmed() and ctx.now_s < end:
+            yield
+        rearmed = io.rearmed()
+        trip_ms = None
+        if ident is not None and tripped:
+            trip_ms = (ident["watchdog_trip_ms"] - ident["heartbeat_seen_ms"]) % 2**32
+        problems = []
+        if abs(before_v - o.watchdog_test_v) > 0.05:
+            problems.append(f"the DA held {before_v:.2f} V, not {o.watchdog_test_v:g} V")
+        if not tripped:
+            problems.append(f"the PLC did not trip within {(limit_s - held_s) * 1000:.0f} ms: "
+                            "its watchdog does not work; do not run this bench")
+        elif ident is None:
+            problems.append(problem)
+        elif abs(trip_ms - configured) > o.watchdog_tolerance_ms:
+            problems.append(f"tripped after {trip_ms} ms, configured {configured} ms "
+                            f"(allowed ±{o.watchdog_tolerance_ms:g} ms)")
+        if tripped and after_v != 0.0:
+            problems.append(f"the DA read {after_v:.2f} V after the trip, not 0 V")
+        if not rearmed:
+            problems.append("the trip did not re-arm (mode stop with a live heartbeat)")
+        self._step("watchdog", not problems, {
+            "trip_ms": trip_ms, "configured_ms": configured,
+            "tolerance_ms": o.watchdog_tolerance_ms,
+            "pc_observed_ms": round((seen_s - held_s) * 1000.0, 1) if tripped else None,
+            "da_before_v": before_v, "da_after_v": after_v, "rearmed": rearmed},
+            "; ".join(problems) or "ok")
+
+    # -- turning by hand ----------------------------------------------------------------
+    def _count(self, key: str) -> int:
+        if key == "shaft":
+            return self.ctx.shaft_pulses_total
+        return self.io.wheel_counts[0 if key == "wheel_1" else 1]
+
+    def _hand_turn(self, key: str) -> Steps:
+        what, expected = _TURNS[key]
+        ctx, io = self.ctx, self.io
+        ctx.stop_motor()
+        io.expect_hand_turn(True)
+        try:
+            while True:
+                watch = _TurnWatch(self._count(key), ctx.now_s)
+                self._set_step(f"{what}: turn it by hand")
+                pending = self._offer(InputRequest(("confirm",), (
+                    f"Motor stopped. Turn the {what} by hand exactly one revolution (from a "
+                    f"mark back to it; {expected} pulses), then confirm"), point_key=key),
+                    lambda kind, data: None)
+                self.state = "waiting_input"
+                self._emit("input", pending.request.prompt, pending.request.to_dict())
+                while not pending.done:
+                    watch.update(self._count(key), ctx.now_s)
+                    yield
+                self._await = None
+                settle = 0.5
+                if io.sim_hand_turn(key, 1.0, SIM_HAND_TURN_S):
+                    settle += SIM_HAND_TURN_S
+                end = ctx.now_s + settle
+                self._set_step(f"{what}: counting", end)
+                while ctx.now_s < end or io.sim_hand_turning():
+                    watch.update(self._count(key), ctx.now_s)
+                    yield
+                measured, problems = self._judge_turn(key, watch, expected)
+                if not problems or not (yield from self._repeat(
+                        f"{what}: {'; '.join(problems)}")):
+                    break
+        finally:
+            io.expect_hand_turn(False)
+        self._step(key, not problems, measured, "; ".join(problems) or "ok")
+
+    def _judge_turn(self, key: str, watch: _TurnWatch, expected: int
+                    ) -> tuple[dict[str, Any], list[str]]:
+        lo, hi = HAND_PERIOD_RANGE_S
+        period = self.io.shaft_period_s if key == "shaft" else watch.mean_period_s()
+        problems = []
+        if watch.pulses != expected:
+            problems.append(f"{watch.pulses} pulses, expected {expected}")
+        if period is None or not lo <= period <= hi:
+            shown = "none" if period is None else f"{period:.3f} s"
+            problems.append(f"edge period {shown}, plausible {lo:g}-{hi:g} s")
+        return {"pulses": watch.pulses, "expected_pulses": expected,
+                "edge_period_s": period}, problems
+
+    def _repeat(self, failure: str) -> Steps:
+        """Ask to repeat a failed step (True) or to record the failure (False)."""
+        kind, _ = yield from self._ask(InputRequest(
+            ("repeat", "confirm"), f"{failure}. Repeat the step, or confirm to record it "
+            "as failed"))
+        return kind == "repeat"
+
+    # -- DA --------------------------------------------------------------------------------
+    def _da(self, voltage_v: float) -> Steps:
+        o, ctx, io, key = self.options, self.ctx, self.io, _da_key(voltage_v)
+        turns = voltage_v >= ctx.calibration.stop_voltage_v
+        while True:
+            ctx.command_voltage(voltage_v)
+            yield from self._wait(1.5, f"DA at {voltage_v:g} V")
+            box: dict[str, float] = {}
+
+            def typed(kind: str, data: Mapping[str, Any], box: dict[str, float] = box
+                      ) -> None:
+                unknown = sorted(set(data) - {"value"})
+                if unknown:
+                    raise ValueError(f"reading has unknown field {unknown[0]!r}; allowed: "
+                                     "value")
+                box["v"] = opt.typed_number("value", data.get("value"), -1.0, 12.0, "V")
+
+            simulated = io.voltmeter_v()
+            proposed = {"unit": "V", "field": "value", "range": [-1.0, 12.0]}
+            if simulated is not None:
+                proposed.update(value=simulated, source="simulated voltmeter")
+            yield from self._ask(InputRequest(("reading",), (
+                f"The DA outputs {voltage_v:g} V"
+                f"{' (the motor turns)' if turns else ''}: read the voltmeter at the "
+                "drive's control input and type the reading [V]"), point_key=key,
+                proposed=proposed), typed)
+            readback, meter = io.da_applied_v, box["v"]
+            problems = []
+            if abs(meter - voltage_v) > o.da_tolerance_v:
+                problems.append(f"voltmeter {meter:g} V, commanded {voltage_v:g} V")
+            if abs(readback - voltage_v) > o.da_tolerance_v:
+                problems.append(f"PLC read-back {readback:g} V")
+            if not problems or not (yield from self._repeat(
+                    f"DA at {voltage_v:g} V: {'; '.join(problems)} "
+                    f"(allowed ±{o.da_tolerance_v:g} V)")):
+                break
+        ctx.command_voltage(0.0)
+        self._step(key, not problems, {
+            "commanded_v": voltage_v, "voltmeter_v": meter, "readback_v": readback,
+            "error_v": round(meter - voltage_v, 6), "tolerance_v": o.da_tolerance_v},
+            "; ".join(problems) or "ok")
