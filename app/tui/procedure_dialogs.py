@@ -182,6 +182,76 @@ def _tachometer_data(text: str) -> tuple[dict[str, Any] | None, str]:
     return ({"speed_rpm": value}, "") if value is not None else (None, message)
 
 
+def check_reading(text: str, lo: float = -1.0, hi: float = 12.0, unit: str = "V"
+                  ) -> tuple[float | None, str]:
+    """A typed instrument reading (a voltmeter): ``(value, "")`` or ``(None, message)``,
+    with the engine's range."""
+    allowed = f"[{lo:g}, {hi:g}] {unit}"
+    try:
+        value = float(text.strip())
+    except ValueError:
+        return None, f"value must be a number within {allowed}, got {text.strip()!r}"
+    if not math.isfinite(value) or not lo <= value <= hi:
+        return None, f"value must be within {allowed}, got {value:g} {unit}"
+    return value, ""
+
+
+class ReadingScreen(_InputDialog):
+    """An instrument reading the technician types (commissioning's voltmeter); the
+    simulated bench proposes what its voltmeter reads."""
+
+    TITLE_TEXT = "Instrument reading"
+    KIND = "reading"
+
+    def __init__(self, awaiting: Mapping[str, Any]) -> None:
+        proposed = awaiting.get("proposed") or {}
+        lo, hi = (proposed.get("range") or (-1.0, 12.0))[:2]
+        unit = str(proposed.get("unit") or "V")
+        self.LABEL = f"Reading [{unit}]"
+
+        def data(text: str) -> tuple[dict[str, Any] | None, str]:
+            value, message = check_reading(text, lo, hi, unit)
+            return ({"value": value}, "") if value is not None else (None, message)
+        super().__init__(awaiting, data)
+        self.initial = "" if proposed.get("value") is None else f"{proposed['value']:g}"
+
+    def on_mount(self) -> None:
+        field = self.query_one("#dialog-value", Input)
+        field.value = self.initial
+        field.focus()
+
+
+class RepeatScreen(ModalScreen[dict[str, Any] | None]):
+    """A failed step: repeat it, or record it as failed (Escape: decide later)."""
+
+    BINDINGS = [Binding("r", "answer('repeat')", "Repeat", show=False),
+                Binding("f", "answer('confirm')", "Record as failed", show=False),
+                Binding("escape", "answer('')", "Later", show=False)]
+
+    def __init__(self, awaiting: Mapping[str, Any]) -> None:
+        super().__init__(classes="dialog")
+        self.awaiting = dict(awaiting)
+
+    def compose(self) -> ComposeResult:
+        with Vertical(classes="dialog-box"):
+            yield PlainLabel("The step did not pass", classes="dialog-title")
+            yield Static(Text(str(self.awaiting.get("prompt") or "")), classes="dialog-lines")
+            with Horizontal(classes="dialog-buttons"):
+                yield Button(Content("Repeat [r]"), id="repeat", variant="warning",
+                             compact=True)
+                yield Button(Content("Record as failed [f]"), id="confirm", compact=True)
+
+    def on_mount(self) -> None:
+        self.query_one("#repeat", Button).focus()
+
+    def on_button_pressed(self, event: Button.Pressed) -> None:
+        event.stop()
+        self.action_answer(str(event.button.id))
+
+    def action_answer(self, kind: str) -> None:
+        self.dismiss({"kind": kind, "data": {}} if kind else None)
+
+
 def _num(value: Any, spec: str = ".4g") -> str:
     return fmt(value, spec) if isinstance(value, int | float) else "—"
 

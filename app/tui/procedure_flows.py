@@ -30,6 +30,8 @@ from app.tui.dialogs import ConfirmScreen, PeopleScreen
 from app.tui.procedure_dialogs import (
     ActivateScreen,
     OverrideScreen,
+    ReadingScreen,
+    RepeatScreen,
     ResumeScreen,
     TachometerScreen,
 )
@@ -84,6 +86,10 @@ def dialog_for(app: FertibenchApp, awaiting: Mapping[str, Any], *, value: str = 
         return OverrideScreen(awaiting)
     if "tachometer" in accepts:
         return TachometerScreen(awaiting)
+    if "reading" in accepts:
+        return ReadingScreen(awaiting)
+    if "repeat" in accepts and "confirm" in accepts:
+        return RepeatScreen(awaiting)
     if "confirm" in accepts:
         return ConfirmScreen(str(awaiting.get("prompt") or "Confirm the step?"),
                              ["The procedure waits for this step to be done.",

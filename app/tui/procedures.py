@@ -31,7 +31,7 @@ from app.reports import default_store_path, render
 from app.tui.state import fmt
 
 PROCEDURE_NAMES = tuple(PROCEDURES)
-"""calibrate-speed, calibrate-discharge, flowmeter-accuracy, constant-speed."""
+"""calibrate-speed, calibrate-discharge, flowmeter-accuracy, constant-speed, commission."""
 
 #: Run statuses a procedure run can be resumed from.
 RESUMABLE = ("aborted", "failed")
@@ -74,6 +74,13 @@ OPTION_FIELDS: dict[str, tuple[OptionSpec, ...]] = {
         OptionSpec("repetitions", "Repetitions", kind="int"),
         OptionSpec("catch_s", "Catch", "s"),
         OptionSpec("use_scale", "Use the scale", kind="bool"),
+    ),
+    "commission": (
+        OptionSpec("watchdog_tolerance_ms", "Watchdog ±", "ms"),
+        OptionSpec("da_points_v", "DA points", "V", "list"),
+        OptionSpec("da_tolerance_v", "DA ±", "V"),
+        OptionSpec("test_mass_g", "Check weight", "g"),
+        OptionSpec("scale_tolerance_g", "Scale ±", "g"),
     ),
     "constant-speed": (
         OptionSpec("speeds_kmh", "Speeds", "km/h", "list"),
@@ -333,13 +340,27 @@ SPEED_COLUMNS = (("point", "point", 12), ("rep", "rep", 3), ("Vc [V]", "voltage"
                  ("n [r/min]", "speed", 9), ("from", "source", 10), ("notes", "notes", None))
 
 
+COMMISSION_COLUMNS = (("step", "point", 12), ("rep", "rep", 3), ("passed", "passed", 6),
+                      ("result", "notes", None))
+
+
 def table_columns(name: str | None) -> tuple[tuple[str, str, int | None], ...]:
     """The points table's columns for procedure ``name``."""
+    if name == "commission":
+        return COMMISSION_COLUMNS
     return SPEED_COLUMNS if name == "calibrate-speed" else CATCH_COLUMNS
 
 
 def table_row(name: str | None, data: Mapping[str, Any]) -> list[str]:
     """One point's cells (after the point key and repetition) for ``table_columns``."""
+    if name == "commission":
+        shown = {k: v for k, v in (data.get("measured") or {}).items()
+                 if isinstance(v, int | float | str) and not isinstance(v, bool)}
+        detail = ", ".join(f"{k} {fmt(v, '.4g') if isinstance(v, float) else v}"
+                           for k, v in list(shown.items())[:4])
+        message = str(data.get("message") or "")
+        return ["yes" if data.get("passed") else "NO",
+                detail if message == "ok" else f"{message} ({detail})" if detail else message]
     if name == "calibrate-speed":
         notes = []
         if data.get("type") == "stop":

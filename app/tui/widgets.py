@@ -36,10 +36,29 @@ def time_scale_text(scale: object, held: bool = False) -> str:
     return f"{text} paused" if held else text
 
 
+def commissioning_part(info: object, compact: bool = False) -> tuple[str, str] | None:
+    """The commissioning item: on a real bench always (``NOT COMMISSIONED`` and a failed
+    one as alerts: runs are refused); on the simulated bench only once it was
+    commissioned (it is never gated)."""
+    if not isinstance(info, dict):
+        return None
+    state, simulated = info.get("state"), bool(info.get("simulated"))
+    if state == "passed":
+        return ("comm ok", "")
+    if state == "overridden":
+        return ("comm ovr" if compact else "comm overridden", "bold reverse yellow")
+    if simulated:
+        return ("comm failed", "") if state == "failed" else None
+    if state == "failed":
+        return ("COMM FAIL" if compact else "COMMISSIONING FAILED", "bold reverse red")
+    return ("NO COMM" if compact else "NOT COMMISSIONED", "bold reverse red")
+
+
 def status_parts(state: BenchState, compact: bool = False) -> list[tuple[str, str]]:
     """The status bar's items as ``(text, style)``: rig, mode, the time scale (not in
     real time; ``paused``, compact ``‖``, while the clock waits for the operator), engine
-    link, devices, open alarm count, run id and who holds control (``compact``: shorter
+    link, devices, commissioning (:func:`commissioning_part`), open alarm count, run id
+    and who holds control (``compact``: shorter
     words, engine and devices in one item when both are fine)."""
     alert = "bold reverse red"
     sim = " sim" if state.get("simulated") else ""
@@ -65,6 +84,9 @@ def status_parts(state: BenchState, compact: bool = False) -> list[tuple[str, st
             parts.append((f"dev FAULT {len(bad)}/{len(devices)}", alert))
         else:
             parts.append(("dev ok", ""))
+    commissioning = commissioning_part(state.get("commissioning"), compact)
+    if commissioning is not None:
+        parts.append(commissioning)
     count = state.alarms_active
     parts.append((f"ALARMS {count}", alert) if count else ("no alarms", ""))
     parts.append((f"run {short_run_id(state.get('run_id'))}", ""))

@@ -162,3 +162,63 @@ async def test_report_action_notifies_the_path_or_the_reason(short_dir):
         report = data_dir() / "reports" / f"{RUN_ID}.html"
         await wait_for(pilot, lambda: report.is_file() and "report written" in flat_text(app),
                        what="report written")
+
+
+async def test_a_voltmeter_reading_is_typed_checked_and_sent():
+    """Commissioning's DA step (issue 13): the simulated voltmeter's value is proposed;
+    the engine's range is checked before sending."""
+    from app.tui.procedure_dialogs import ReadingScreen
+
+    link = ProcedureFakeLink(request(["reading"], "The DA outputs 2.5 V (the motor turns): "
+                                     "read the voltmeter", point_key="da:2.500",
+                                     proposed={"unit": "V", "range": [-1.0, 12.0],
+                                               "value": 2.5}))
+    app = FertibenchApp(link)
+    async with app.run_test(size=SIZE) as pilot:
+        dialog = await page_with_dialog(pilot, app, ReadingScreen)
+        field = dialog.query_one("#dialog-value", Input)
+        assert field.value == "2.5"
+        for text, message in (("2,5", "value must be a number within [-1, 12] V"),
+                              ("13", "value must be within [-1, 12] V, got 13 V")):
+            field.value = text
+            await pilot.press("enter")
+            await pilot.pause()
+            assert message in str(dialog.query_one("#dialog-feedback", Static).render())
+        assert not link.sent("procedure_input")
+        field.value = "2.49"
+        await pilot.press("enter")
+        await wait_for(pilot, lambda: link.sent("procedure_input"), what="input")
+        sent = link.sent("procedure_input")[0]
+        assert sent["kind"] == "reading" and sent["data"] == {"value": 2.49,
+                                                              "point_key": "da:2.500"}
+
+
+async def test_a_failed_step_is_repeated_or_recorded():
+    from app.tui.procedure_dialogs import RepeatScreen
+
+    link = ProcedureFakeLink(request(["repeat", "confirm"], "wheel roller 1: 15 pulses, "
+                                     "expected 16. Repeat the step, or confirm to record it "
+                                     "as failed"))
+    app = FertibenchApp(link)
+    async with app.run_test(size=SIZE) as pilot:
+        await page_with_dialog(pilot, app, RepeatScreen)
+        assert "15 pulses, expected 16" in flat_text(app)
+        await pilot.press("r")
+        await wait_for(pilot, lambda: link.sent("procedure_input"), what="input")
+        assert link.sent("procedure_input")[0]["kind"] == "repeat"
+
+
+def test_the_status_bar_names_the_commissioning_state():
+    from app.tui.widgets import commissioning_part
+
+    real = {"simulated": False}
+    assert commissioning_part({**real, "state": "none"}) == ("NOT COMMISSIONED",
+                                                              "bold reverse red")
+    assert commissioning_part({**real, "state": "none"}, compact=True)[0] == "NO COMM"
+    assert commissioning_part({**real, "state": "failed"})[0] == "COMMISSIONING FAILED"
+    assert commissioning_part({**real, "state": "overridden"})[0] == "comm overridden"
+    assert commissioning_part({**real, "state": "passed"}) == ("comm ok", "")
+    sim = {"simulated": True}
+    assert commissioning_part({**sim, "state": "none"}) is None  # never gated: no noise
+    assert commissioning_part({**sim, "state": "passed"}) == ("comm ok", "")
+    assert commissioning_part(None) is None
