@@ -110,7 +110,7 @@ def run_commission(args: argparse.Namespace) -> int:
                          "operator": args.operator if args.operator is not None
                          else offered.get("operator_default", "")}
             run_id = client.call("procedure_start", **start)["run_id"]
-            _follow(client, run_id, responder, quiet=args.json)
+            _follow(client, run_id, responder, quiet=args.json, line=_step_line)
             summary = client.call("status").get("last_procedure") or {}
     finally:
         if started:
@@ -124,6 +124,19 @@ def run_commission(args: argparse.Namespace) -> int:
     else:
         _print_steps(out)
     return 0 if out["status"] == "completed" and out.get("passed") else 1
+
+
+def _step_line(d: dict[str, Any]) -> str | None:
+    """One line per stored step (and the start and the end)."""
+    body = d.get("data") or {}
+    if d["kind"] == "point" and isinstance(body.get("data"), dict):
+        step = body["data"]
+        verdict = "ok    " if step.get("passed") else "FAILED"
+        detail = step.get("summary") if step.get("passed") else step.get("message")
+        return f"{verdict} {step.get('title')}: {detail}"
+    if d["kind"] == "state" or d["kind"] == "warning":
+        return f"{d['kind']}: {d['message']}"
+    return None
 
 
 def _status(cfg: config_mod.Config, args: argparse.Namespace) -> int:
@@ -151,7 +164,12 @@ def _print_state(state: dict[str, Any], as_json: bool) -> None:
         print(json.dumps(state, indent=2))
         return
     sim = " (simulated bench: never gated)" if state["simulated"] else ""
-    line = f"commissioning: {state['state']} for devices hash {state['devices_hash']}{sim}"
+    words = {"none": "not commissioned", "passed": "passed", "failed": "failed",
+             "overridden": "overridden"}
+    line = (f"commissioning: {words.get(state['state'], state['state'])}{sim}; "
+            f"device configuration {state['devices_hash']}")
+    if state.get("in_progress"):
+        line += f"; in progress now (run {state['in_progress']})"
     if state.get("at"):
         line += f", {state['at']}"
     if state.get("run_id"):
@@ -164,13 +182,15 @@ def _print_state(state: dict[str, Any], as_json: bool) -> None:
 
 
 def _print_steps(out: dict[str, Any]) -> None:
-    console = Console()
-    table = Table(title=f"commissioning {out['run_id']} ({out['status']}): "
-                        f"{'PASSED' if out.get('passed') else 'NOT PASSED'}")
+    console = Console(highlight=False)
+    console.print(f"commissioning {'PASSED' if out.get('passed') else 'NOT PASSED'}: run "
+                  f"{out['run_id']} ({out['status']})", markup=False)
+    table = Table()
     for col in ("step", "passed", "result"):
         table.add_column(col)
     for s in out.get("steps", []):
-        table.add_row(s["title"], "yes" if s["passed"] else "NO", s["message"])
+        table.add_row(s["title"], "yes" if s["passed"] else "NO",
+                      s.get("summary") if s["passed"] else s["message"])
     console.print(table)
     if out.get("watchdog_trip_ms") is not None:
         console.print(f"watchdog trip {out['watchdog_trip_ms']} ms on the PLC clock "

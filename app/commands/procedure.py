@@ -320,9 +320,18 @@ def _check_resume(args: argparse.Namespace, store_path: Path) -> None:
                          f"{args.name}")
 
 
-def _follow(client: Any, run_id: str, responder: Responder, *, quiet: bool) -> str:
-    """Events and telemetry until the run ends; answers input requests."""
-    console = Console(stderr=True)
+def _event_line(d: dict[str, Any]) -> str | None:
+    """A progress line of a ``procedure`` event (None: nothing to print)."""
+    if d["kind"] in ("state", "point", "warning"):
+        return f"[{d['progress'] * 100:5.1f} %] {d['step']}: {d['message']}"
+    return None
+
+
+def _follow(client: Any, run_id: str, responder: Responder, *, quiet: bool,
+            line: Any = _event_line) -> str:
+    """Events and telemetry until the run ends; answers input requests. ``line`` makes
+    the progress line of a ``procedure`` event (None: none)."""
+    console = Console(stderr=True, highlight=False)
     while True:
         msg = client.poll(2.0)
         if msg is None:
@@ -330,9 +339,9 @@ def _follow(client: Any, run_id: str, responder: Responder, *, quiet: bool) -> s
         if msg.type == "event" and msg.event == "run_ended" and msg.data.get("run_id") == run_id:
             return msg.data.get("status", "completed")
         if msg.type == "event" and msg.event == "procedure" and not quiet:
-            d = msg.data
-            if d["kind"] in ("state", "point", "warning"):
-                console.print(f"[{d['progress'] * 100:5.1f} %] {d['step']}: {d['message']}")
+            text = line(msg.data)
+            if text is not None:
+                console.print(text, markup=False)
         if msg.type != "telemetry":
             continue
         proc = msg.data.get("procedure")

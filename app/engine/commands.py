@@ -131,7 +131,7 @@ class EngineHandler:
                 # what the next procedure start offers: the last values used, else config
                 **e.runbook.people_defaults(),
                 "last_procedure": e.procedure_context.last_procedure,
-                "commissioning": e.commissioning.to_dict(),
+                "commissioning": e.commissioning.to_dict(e.commissioning_run()),
                 "program_refusal": e.program_refusal}
 
     def cmd_get_params(self, args: dict) -> dict:

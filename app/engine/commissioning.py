@@ -47,12 +47,13 @@ class CommissioningState:
         """Why a run is refused (the CLI and the TUI show it as it is)."""
         what = {"none": "has not been commissioned",
                 "failed": f"failed its last commissioning (run {self.run_id})"}[self.state]
-        return (f"commissioning: this bench {what} with its device configuration "
-                f"(devices hash {self.devices_hash}); run 'fertibench commission' (or "
-                "the F5 page), or override with 'fertibench commission --override REASON'")
+        return (f"commissioning: this bench {what} with its device configuration; "
+                "commission it (F5, procedure commission, or 'fertibench commission'), or "
+                "override with 'fertibench commission --override REASON'")
 
-    def to_dict(self) -> dict[str, Any]:
-        return {"state": self.state, "devices_hash": self.devices_hash,
+    def to_dict(self, in_progress: str | None = None) -> dict[str, Any]:
+        """``in_progress``: the run id of a commissioning running now."""
+        return {"state": self.state, "in_progress": in_progress, "devices_hash": self.devices_hash,
                 "simulated": self.simulated, "allows_runs": self.allows_runs,
                 "at": self.at, "run_id": self.run_id, "reason": self.reason,
                 "operator": self.operator}

@@ -243,6 +243,12 @@ class Engine:
             self._ending = self._ended_by = None
             self.publish("event", "run_ended", summary)
 
+    def commissioning_run(self) -> str | None:
+        """The run id of the commissioning running now (None: none)."""
+        proc = self.procedure
+        return getattr(proc, "run_id", None) if getattr(proc, "name", "") == "commission" \
+            else None
+
     def refresh_commissioning(self) -> None:
         """Re-read the commissioning state (a commission run ended, an override)."""
         self.commissioning = commissioning.current(self.runbook.store, self.cfg)
@@ -471,7 +477,8 @@ class Engine:
             "clock_held": self.held_for_operator(),
             "commissioning": {"state": self.commissioning.state,
                               "simulated": self.commissioning.simulated,
-                              "allows_runs": self.commissioning.allows_runs},
+                              "allows_runs": self.commissioning.allows_runs,
+                              "in_progress": self.commissioning_run()},
         }
         data.update(self.rig.telemetry())
         if self.devices.sim is not None and isinstance(self.rig, GranularRig):

@@ -85,7 +85,8 @@ def check_granular_safety(engine: Engine) -> None:
                         f"{no_edge:.1f} s (stall or empty hopper)")
             return
     g = s
-    if max(g.speed_1_kmh, g.speed_2_kmh) > 0.5:
+    if max(g.speed_1_kmh, g.speed_2_kmh) > 0.5 and "hand_turn" not in getattr(
+            engine.rig, "expect", ()):  # commissioning turns one roller at a time
         hi = max(g.speed_1_kmh, g.speed_2_kmh)
         pct = abs(g.speed_1_kmh - g.speed_2_kmh) / hi * 100
         if pct > a.wheel_disagree_pct:

@@ -116,6 +116,17 @@ class Operations:
             ["The bench leaves STOP: the metering motors will turn.",
              "The engine starts a new run."], yes="Start", no="Cancel")))
 
+    def commissioning_refusal(self, kind: str) -> str | None:
+        """Why the engine would refuse a run of ``kind`` on this bench (not commissioned
+        for its device configuration), before anything is asked or sent; None: it may."""
+        info = self.state.get("commissioning")
+        if kind == "commission" or not isinstance(info, dict) or info.get("allows_runs", True):
+            return None
+        what = "failed its commissioning" if info.get("state") == "failed" \
+            else "is not commissioned"
+        return (f"this bench {what}: commission it first (F5, procedure commission), "
+                "or override it (fertibench commission --override REASON)")
+
     def refuse(self, description: str, reason: str) -> None:
         """A target the bench cannot reach: nothing is sent, the reason is shown."""
         self.report_error(description, reason)
@@ -154,6 +165,10 @@ class Operations:
         if check.get("reachable") is False:
             self.refuse(description, str(check.get("reason") or "target not reachable"))
             return False
+        refusal = None if self.state.running else self.commissioning_refusal("manual")
+        if refusal is not None:
+            self.refuse(f"manual {description}", refusal)
+            return False
         if not await self.confirm_leave_stop(f"manual {description}"):
             return False
         sent = int(value) if kind == "preset" else value
@@ -169,6 +184,10 @@ class Operations:
     async def start_auto(self, speed_source: str = "sensors",
                          speed_kmh: float | None = None) -> bool:
         """Auto mode: the rate follows the measured (or a fixed) ground speed."""
+        refusal = None if self.state.running else self.commissioning_refusal("auto")
+        if refusal is not None:
+            self.refuse("auto", refusal)
+            return False
         if not await self.confirm_leave_stop("auto (rate follows ground speed)"):
             return False
         args: dict[str, Any] = {"mode": "auto", "speed_source": speed_source}

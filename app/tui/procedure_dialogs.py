@@ -187,10 +187,15 @@ def check_reading(text: str, lo: float = -1.0, hi: float = 12.0, unit: str = "V"
     """A typed instrument reading (a voltmeter): ``(value, "")`` or ``(None, message)``,
     with the engine's range."""
     allowed = f"[{lo:g}, {hi:g}] {unit}"
+    text = text.strip()
+    if not text:
+        return None, f"type the reading in {unit}, e.g. 2.5"
+    if "," in text:
+        return None, f"use a decimal point: {text.replace(',', '.')}, not {text}"
     try:
-        value = float(text.strip())
+        value = float(text)
     except ValueError:
-        return None, f"value must be a number within {allowed}, got {text.strip()!r}"
+        return None, f"value must be a number within {allowed}, got {text!r}"
     if not math.isfinite(value) or not lo <= value <= hi:
         return None, f"value must be within {allowed}, got {value:g} {unit}"
     return value, ""
@@ -212,6 +217,9 @@ class ReadingScreen(_InputDialog):
         def data(text: str) -> tuple[dict[str, Any] | None, str]:
             value, message = check_reading(text, lo, hi, unit)
             return ({"value": value}, "") if value is not None else (None, message)
+        if proposed.get("value") is not None and proposed.get("source"):
+            awaiting = {**awaiting, "prompt": f"{awaiting.get('prompt') or ''}\n(proposed: "
+                        f"the {proposed['source']} reads {proposed['value']:g} {unit})"}
         super().__init__(awaiting, data)
         self.initial = "" if proposed.get("value") is None else f"{proposed['value']:g}"
 

@@ -179,19 +179,27 @@ def start_warnings(name: str, options: Mapping[str, Any],
 
 
 async def confirm_start(app: FertibenchApp, description: str,
-                        warnings: list[str] | None = None) -> bool:
+                        warnings: list[str] | None = None, *,
+                        motor: str = "The bench leaves STOP: the metering motors will turn."
+                        ) -> bool:
     """Ask before a procedure starts. Always: a procedure starts only from STOP (the
     engine refuses otherwise), so the mirror's idea of the mode is not consulted."""
     return bool(await app.push_screen_wait(ConfirmScreen(
         f"Start {description}?",
-        [*(warnings or []), "The bench leaves STOP: the metering motors will turn.",
+        [*(warnings or []), motor,
          "The engine starts the procedure's run; F10 stops it at any time."],
         yes="Start", no="Cancel")))
 
 
 async def start_procedure(app: FertibenchApp, name: str, options: dict[str, Any]) -> str | None:
     """Start procedure ``name`` with ``options``: asks who runs it and on which material
-    (prefilled with the last ones), then confirms (the bench leaves STOP)."""
+    (prefilled with the last ones), then confirms (the bench leaves STOP). Refused at
+    once on a bench that is not commissioned (but commissioning itself)."""
+    refusal = app.commissioning_refusal(name)
+    if refusal is not None:
+        app.refuse(f"procedure {name}", refusal)
+        say(app, f"{name} not started: {refusal}")
+        return None
     status = app.state.status
     people = await app.push_screen_wait(PeopleScreen(
         f"Procedure {name}: operator and material",
@@ -203,7 +211,10 @@ async def start_procedure(app: FertibenchApp, name: str, options: dict[str, Any]
     lines = [f"Operator: {operator or 'not recorded'} · material: "
              f"{material or 'not recorded'}",
              *start_warnings(name, options, app.state.params.get("calibration"))]
-    if not await confirm_start(app, f"procedure {name}", lines):
+    motor = ("The motor turns in the DA and motor steps (stopped for the hand turns and "
+             "the watchdog test)." if name == "commission" else
+             "The bench leaves STOP: the metering motors will turn.")
+    if not await confirm_start(app, f"procedure {name}", lines, motor=motor):
         say(app, f"{name} not started")
         return None
     result = await app.command("procedure_start", control=True, procedure=name,

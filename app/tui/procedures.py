@@ -79,7 +79,7 @@ OPTION_FIELDS: dict[str, tuple[OptionSpec, ...]] = {
         OptionSpec("watchdog_tolerance_ms", "Watchdog ±", "ms"),
         OptionSpec("da_points_v", "DA points", "V", "list"),
         OptionSpec("da_tolerance_v", "DA ±", "V"),
-        OptionSpec("test_mass_g", "Check weight", "g"),
+        OptionSpec("test_mass_g", "Test mass", "g"),
         OptionSpec("scale_tolerance_g", "Scale ±", "g"),
     ),
     "constant-speed": (
@@ -354,13 +354,9 @@ def table_columns(name: str | None) -> tuple[tuple[str, str, int | None], ...]:
 def table_row(name: str | None, data: Mapping[str, Any]) -> list[str]:
     """One point's cells (after the point key and repetition) for ``table_columns``."""
     if name == "commission":
-        shown = {k: v for k, v in (data.get("measured") or {}).items()
-                 if isinstance(v, int | float | str) and not isinstance(v, bool)}
-        detail = ", ".join(f"{k} {fmt(v, '.4g') if isinstance(v, float) else v}"
-                           for k, v in list(shown.items())[:4])
         message = str(data.get("message") or "")
-        return ["yes" if data.get("passed") else "NO",
-                detail if message == "ok" else f"{message} ({detail})" if detail else message]
+        summary = str(data.get("summary") or "")
+        return ["yes" if data.get("passed") else "NO", summary if message == "ok" else message]
     if name == "calibrate-speed":
         notes = []
         if data.get("type") == "stop":

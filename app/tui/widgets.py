@@ -36,22 +36,28 @@ def time_scale_text(scale: object, held: bool = False) -> str:
     return f"{text} paused" if held else text
 
 
-def commissioning_part(info: object, compact: bool = False) -> tuple[str, str] | None:
-    """The commissioning item: on a real bench always (``NOT COMMISSIONED`` and a failed
-    one as alerts: runs are refused); on the simulated bench only once it was
-    commissioned (it is never gated)."""
-    if not isinstance(info, dict):
+def commissioning_part(info: object, compact: bool = False, connected: bool = True
+                       ) -> tuple[str, str] | None:
+    """The commissioning item: on a real bench always (``NOT COMMISSIONED``, compact
+    ``UNCOMMISSIONED``, and a failed one as alerts: runs are refused); on the simulated
+    bench (never gated) only once commissioned, and not when the bar is compacted; none
+    while the engine is not connected (what it said may be stale)."""
+    if not isinstance(info, dict) or not connected:
         return None
     state, simulated = info.get("state"), bool(info.get("simulated"))
+    if simulated and compact:
+        return None
+    if info.get("in_progress"):
+        return ("commissioning…", "bold")
     if state == "passed":
-        return ("comm ok", "")
+        return ("commissioned", "")
     if state == "overridden":
-        return ("comm ovr" if compact else "comm overridden", "bold reverse yellow")
+        return ("overridden" if compact else "commission overridden", "bold reverse yellow")
     if simulated:
-        return ("comm failed", "") if state == "failed" else None
+        return ("commission failed", "") if state == "failed" else None
     if state == "failed":
-        return ("COMM FAIL" if compact else "COMMISSIONING FAILED", "bold reverse red")
-    return ("NO COMM" if compact else "NOT COMMISSIONED", "bold reverse red")
+        return ("UNCOMMISSIONED" if compact else "COMMISSIONING FAILED", "bold reverse red")
+    return ("UNCOMMISSIONED" if compact else "NOT COMMISSIONED", "bold reverse red")
 
 
 def status_parts(state: BenchState, compact: bool = False) -> list[tuple[str, str]]:
@@ -84,7 +90,8 @@ def status_parts(state: BenchState, compact: bool = False) -> list[tuple[str, st
             parts.append((f"dev FAULT {len(bad)}/{len(devices)}", alert))
         else:
             parts.append(("dev ok", ""))
-    commissioning = commissioning_part(state.get("commissioning"), compact)
+    commissioning = commissioning_part(state.get("commissioning"), compact,
+                                       state.connected)
     if commissioning is not None:
         parts.append(commissioning)
     count = state.alarms_active

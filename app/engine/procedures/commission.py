@@ -47,22 +47,19 @@ from typing import Any
 from app.engine.procedures import _options as opt
 from app.engine.procedures.base import InputRequest, ProcedureContext, Steps
 from app.engine.procedures.commission_liquid import LIQUID_STEPS, LIQUID_TITLES, LiquidSteps
-from app.engine.procedures.commission_steps import TITLES, MotorAndScaleSteps
+from app.engine.procedures.commission_steps import (
+    HAND_TURNS,
+    TITLES,
+    MotorAndScaleSteps,
+    step_summary,
+)
 from app.engine.procedures.procedure import Procedure
-from control import rates
 from devices.errors import DeviceError
 
 __all__ = ["Commission", "CommissionOptions", "summarize_commission"]
 
-#: How long the simulated technician takes for one revolution by hand [s].
-SIM_HAND_TURN_S = 2.0
-#: Plausible edge periods of a hand turn [s] (a revolution in 20 ms .. 160 s).
-HAND_PERIOD_RANGE_S = (0.005, 10.0)
 #: The PLC clock must advance with the engine's within this fraction over 1 s.
 CLOCK_TOLERANCE = 0.10
-_TURNS = {"wheel_1": ("wheel roller 1", rates.ROLLER_MAGNETS),
-          "wheel_2": ("wheel roller 2", rates.ROLLER_MAGNETS),
-          "shaft": ("meter shaft", rates.SHAFT_MAGNETS)}
 
 
 @dataclass(frozen=True)
@@ -115,7 +112,9 @@ def summarize_commission(points: list[dict[str, Any]], planned: int | None = Non
     step stored and passed), ``failed_steps``, ``watchdog_trip_ms`` [ms] (PLC clock),
     ``configured_watchdog_ms``, ``program_version``."""
     steps = [{"name": p["name"], "title": p["title"], "passed": p["passed"],
-              "measured": p["measured"], "message": p["message"]} for p in points]
+              "measured": p["measured"], "message": p["message"],
+              "summary": p.get("summary") or step_summary(p["name"], p["measured"])}
+             for p in points]
     by_name = {s["name"]: s for s in steps}
     wd = by_name.get("watchdog", {}).get("measured", {})
     link = by_name.get("link", {}).get("measured", {})
@@ -127,28 +126,6 @@ def summarize_commission(points: list[dict[str, Any]], planned: int | None = Non
             "watchdog_trip_ms": wd.get("trip_ms"),
             "configured_watchdog_ms": wd.get("configured_ms"),
             "program_version": link.get("program_version")}
-
-
-class _TurnWatch:
-    """Counts and the times they changed while the technician turns a shaft."""
-
-    def __init__(self, count: int, now_s: float) -> None:
-        self.start, self.count, self.first_s, self.last_s = count, count, None, None
-        self.t0_s = now_s
-
-    def update(self, count: int, now_s: float) -> None:
-        if count != self.count:
-            self.first_s = now_s if self.first_s is None else self.first_s
-            self.last_s, self.count = now_s, count
-
-    @property
-    def pulses(self) -> int:
-        return (self.count - self.start) % 2**32
-
-    def mean_period_s(self) -> float | None:
-        if self.pulses < 2 or self.first_s is None or self.last_s is None:
-            return None
-        return (self.last_s - self.first_s) / (self.pulses - 1)
 
 
 class Commission(MotorAndScaleSteps, LiquidSteps, Procedure):
@@ -211,8 +188,10 @@ class Commission(MotorAndScaleSteps, LiquidSteps, Procedure):
     def _step(self, key: str, passed: bool, measured: dict[str, Any], message: str
               ) -> dict[str, Any]:
         title = TITLES.get(key) or LIQUID_TITLES.get(key) or f"DA at {float(key[3:]):g} V"
+        measured = {k: round(v, 6) if isinstance(v, float) else v for k, v in measured.items()}
         return self._commit(key, 1, {"name": key, "title": title, "passed": bool(passed),
-                                     "measured": measured, "message": message})
+                                     "measured": measured, "message": message,
+                                     "summary": step_summary(key, measured)})
 
     def _steps(self) -> Steps:
         if self.liquid:
@@ -220,7 +199,7 @@ class Commission(MotorAndScaleSteps, LiquidSteps, Procedure):
             self._finish()
             return
         plan = [("link", self._link), ("watchdog", self._watchdog)]
-        plan += [(k, lambda k=k: self._hand_turn(k)) for k in _TURNS]
+        plan += [(k, lambda k=k: self._hand_turn(k)) for k in HAND_TURNS]
         plan += [(_da_key(v), lambda v=v: self._da(v)) for v in self.options.da_points_v]
         plan.append(("motor", self._motor))
         if self._has_scale():
@@ -324,65 +303,11 @@ class Commission(MotorAndScaleSteps, LiquidSteps, Procedure):
             "da_before_v": before_v, "da_after_v": after_v, "rearmed": rearmed},
             "; ".join(problems) or "ok")
 
-    # -- turning by hand ----------------------------------------------------------------
-    def _count(self, key: str) -> int:
-        if key == "shaft":
-            return self.ctx.shaft_pulses_total
-        return self.io.wheel_counts[0 if key == "wheel_1" else 1]
-
-    def _hand_turn(self, key: str) -> Steps:
-        what, expected = _TURNS[key]
-        ctx, io = self.ctx, self.io
-        ctx.stop_motor()
-        io.expect_hand_turn(True)
-        try:
-            while True:
-                watch = _TurnWatch(self._count(key), ctx.now_s)
-                self._set_step(f"{what}: turn it by hand")
-                pending = self._offer(InputRequest(("confirm",), (
-                    f"Motor stopped. Turn the {what} by hand exactly one revolution (from a "
-                    f"mark back to it; {expected} pulses), then confirm"), point_key=key),
-                    lambda kind, data: None)
-                self.state = "waiting_input"
-                self._emit("input", pending.request.prompt, pending.request.to_dict())
-                while not pending.done:
-                    watch.update(self._count(key), ctx.now_s)
-                    yield
-                self._await = None
-                settle = 0.5
-                if io.sim_hand_turn(key, 1.0, SIM_HAND_TURN_S):
-                    settle += SIM_HAND_TURN_S
-                end = ctx.now_s + settle
-                self._set_step(f"{what}: counting", end)
-                while ctx.now_s < end or io.sim_hand_turning():
-                    watch.update(self._count(key), ctx.now_s)
-                    yield
-                measured, problems = self._judge_turn(key, watch, expected)
-                if not problems or not (yield from self._repeat(
-                        f"{what}: {'; '.join(problems)}")):
-                    break
-        finally:
-            io.expect_hand_turn(False)
-        self._step(key, not problems, measured, "; ".join(problems) or "ok")
-
-    def _judge_turn(self, key: str, watch: _TurnWatch, expected: int
-                    ) -> tuple[dict[str, Any], list[str]]:
-        lo, hi = HAND_PERIOD_RANGE_S
-        period = self.io.shaft_period_s if key == "shaft" else watch.mean_period_s()
-        problems = []
-        if watch.pulses != expected:
-            problems.append(f"{watch.pulses} pulses, expected {expected}")
-        if period is None or not lo <= period <= hi:
-            shown = "none" if period is None else f"{period:.3f} s"
-            problems.append(f"edge period {shown}, plausible {lo:g}-{hi:g} s")
-        return {"pulses": watch.pulses, "expected_pulses": expected,
-                "edge_period_s": period}, problems
-
     def _repeat(self, failure: str) -> Steps:
         """Ask to repeat a failed step (True) or to record the failure (False)."""
+        self._set_step(f"{failure.split(':', 1)[0]}: did not pass")
         kind, _ = yield from self._ask(InputRequest(
-            ("repeat", "confirm"), f"{failure}. Repeat the step, or confirm to record it "
-            "as failed"))
+            ("repeat", "confirm"), f"{failure}. Repeat the step, or record it as failed"))
         return kind == "repeat"
 
     # -- DA --------------------------------------------------------------------------------

@@ -1,13 +1,22 @@
 """The motor-threshold and scale steps of ``commission`` (see its module docstring),
 as a mixin of :class:`app.engine.procedures.commission.Commission`: they use its
-options, context, ``_step`` and ``_repeat``."""
+options, context, ``_step`` and ``_repeat``; and :func:`step_summary`, each step's
+measurement in a few words."""
 
 from __future__ import annotations
 
 from typing import Any
 
-from app.engine.procedures.base import Steps
+from app.engine.procedures.base import InputRequest, Steps
+from control import rates
 
+#: How long the simulated technician takes for one revolution by hand [s].
+SIM_HAND_TURN_S = 2.0
+#: Plausible edge periods of a hand turn [s] (a revolution in 20 ms .. 160 s).
+HAND_PERIOD_RANGE_S = (0.005, 10.0)
+HAND_TURNS = {"wheel_1": ("wheel roller 1", rates.ROLLER_MAGNETS),
+          "wheel_2": ("wheel roller 2", rates.ROLLER_MAGNETS),
+          "shaft": ("meter shaft", rates.SHAFT_MAGNETS)}
 TITLES = {"link": "link and device identity", "watchdog": "heartbeat watchdog trip",
           "wheel_1": "wheel roller 1 by hand", "wheel_2": "wheel roller 2 by hand",
           "shaft": "meter shaft by hand", "motor": "motor start and stop voltages",
@@ -15,8 +24,77 @@ TITLES = {"link": "link and device identity", "watchdog": "heartbeat watchdog tr
           "scale_tare": "scale tare"}
 
 
+def _f(value: Any, spec: str = ".3g") -> str:
+    return "-" if not isinstance(value, int | float) else format(value, spec)
+
+
+def step_summary(key: str, m: dict[str, Any]) -> str:
+    """What a step measured, in a few words (the TUI's step table, the CLI's)."""
+    if not m:
+        return ""
+    if key == "link":
+        return (f"program {m.get('program_version')}, watchdog {m.get('watchdog_ms')} ms, "
+                f"clock +{m.get('plc_clock_advance_ms')} ms/s")
+    if key == "watchdog":
+        return (f"tripped after {_f(m.get('trip_ms'), 'g')} ms ({m.get('configured_ms')} "
+                f"±{_f(m.get('tolerance_ms'), 'g')} ms)")
+    if key in ("wheel_1", "wheel_2", "shaft"):
+        period = m.get("edge_period_s")
+        return (f"{m.get('pulses')} of {m.get('expected_pulses')} pulses, edges "
+                f"{_f(period)} s apart")
+    if key.startswith("da:"):
+        return (f"voltmeter {_f(m.get('voltmeter_v'))} V, PLC {_f(m.get('readback_v'))} V "
+                f"(±{_f(m.get('tolerance_v'), 'g')} V)")
+    if key == "motor":
+        return (f"starts at {_f(m.get('start_v'))} V, turns down to {_f(m.get('stop_v'))} V "
+                f"(cal. {_f(m.get('calibration_stop_v'))} V)")
+    if key == "scale_zero":
+        return f"empty pan reads {_f(m.get('empty_g'), '.2f')} g"
+    if key == "scale_mass":
+        return f"check weight reads {_f(m.get('check_weight_g'), '.2f')} g"
+    if key == "scale_tare":
+        return (f"tared {_f(m.get('tared_g'), '.2f')} g, weight off "
+                f"{_f(m.get('removed_g'), '.2f')} g")
+    if key == "flowmeter":
+        return (f"station {m.get('device_id')} at {m.get('baudrate')} Bd, "
+                f"{_f(m.get('flow_m3_h'), '.3f')} m³/h")
+    if key == "vfd_link":
+        return f"station {m.get('device_id')}, output {_f(m.get('output_hz'), 'g')} Hz"
+    if key == "vfd_comms_loss":
+        return (f"stops after {_f(m.get('timeout_s'), 'g')} s of silence" if m.get("stops")
+                else "does not stop the pump")
+    if key == "vfd_run_stop":
+        return (f"{_f(m.get('commanded_hz'), 'g')} Hz in {_f(m.get('rise_s'), '.1f')} s, "
+                f"flow {_f(m.get('flow_m3_h'), '.3f')} m³/h, stopped in "
+                f"{_f(m.get('stop_s'), '.1f')} s")
+    return ""
+
+
+class _TurnWatch:
+    """Counts and the times they changed while the technician turns a shaft."""
+
+    def __init__(self, count: int, now_s: float) -> None:
+        self.start, self.count, self.first_s, self.last_s = count, count, None, None
+        self.t0_s = now_s
+
+    def update(self, count: int, now_s: float) -> None:
+        if count != self.count:
+            self.first_s = now_s if self.first_s is None else self.first_s
+            self.last_s, self.count = now_s, count
+
+    @property
+    def pulses(self) -> int:
+        return (self.count - self.start) % 2**32
+
+    def mean_period_s(self) -> float | None:
+        if self.pulses < 2 or self.first_s is None or self.last_s is None:
+            return None
+        return (self.last_s - self.first_s) / (self.pulses - 1)
+
+
 class MotorAndScaleSteps:
-    """Steps ``motor``, ``scale_zero``, ``scale_mass`` and ``scale_tare``."""
+    """Steps ``wheel_1``, ``wheel_2``, ``shaft`` (by hand), ``motor``, ``scale_zero``,
+    ``scale_mass`` and ``scale_tare``."""
 
     options: Any
     ctx: Any
@@ -26,6 +104,64 @@ class MotorAndScaleSteps:
     _confirm: Any
     _step: Any
     _repeat: Any
+    _offer: Any
+    _emit: Any
+    _await: Any
+    state: Any
+
+    # -- turning by hand ----------------------------------------------------------------
+    def _count(self, key: str) -> int:
+        if key == "shaft":
+            return self.ctx.shaft_pulses_total
+        return self.io.wheel_counts[0 if key == "wheel_1" else 1]
+
+    def _hand_turn(self, key: str) -> Steps:
+        what, expected = HAND_TURNS[key]
+        ctx, io = self.ctx, self.io
+        ctx.stop_motor()
+        io.expect_hand_turn(True)
+        try:
+            while True:
+                watch = _TurnWatch(self._count(key), ctx.now_s)
+                self._set_step(f"{what}: turn it by hand")
+                pending = self._offer(InputRequest(("confirm",), (
+                    f"Motor stopped. Turn the {what} by hand exactly one revolution (from a "
+                    f"mark back to it; {expected} pulses), then confirm"), point_key=key),
+                    lambda kind, data: None)
+                self.state = "waiting_input"
+                self._emit("input", pending.request.prompt, pending.request.to_dict())
+                while not pending.done:
+                    watch.update(self._count(key), ctx.now_s)
+                    yield
+                self._await = None
+                settle = 0.5
+                if io.sim_hand_turn(key, 1.0, SIM_HAND_TURN_S):
+                    settle += SIM_HAND_TURN_S
+                end = ctx.now_s + settle
+                self._set_step(f"{what}: counting", end)
+                while ctx.now_s < end or io.sim_hand_turning():
+                    watch.update(self._count(key), ctx.now_s)
+                    yield
+                measured, problems = self._judge_turn(key, watch, expected)
+                if not problems or not (yield from self._repeat(
+                        f"{what}: {'; '.join(problems)}")):
+                    break
+        finally:
+            io.expect_hand_turn(False)
+        self._step(key, not problems, measured, "; ".join(problems) or "ok")
+
+    def _judge_turn(self, key: str, watch: _TurnWatch, expected: int
+                    ) -> tuple[dict[str, Any], list[str]]:
+        lo, hi = HAND_PERIOD_RANGE_S
+        period = self.io.shaft_period_s if key == "shaft" else watch.mean_period_s()
+        problems = []
+        if watch.pulses != expected:
+            problems.append(f"{watch.pulses} pulses, expected {expected}")
+        if period is None or not lo <= period <= hi:
+            shown = "none" if period is None else f"{period:.3f} s"
+            problems.append(f"edge period {shown}, plausible {lo:g}-{hi:g} s")
+        return {"pulses": watch.pulses, "expected_pulses": expected,
+                "edge_period_s": period}, problems
 
     def _turns_at(self, voltage_v: float, settle_s: float, what: str) -> Steps:
         """Hold ``voltage_v``; True when the shaft gave an edge in ``ramp_hold_s`` after
@@ -91,6 +227,7 @@ class MotorAndScaleSteps:
     def _hands(self, prompt: str, key: str, mass_g: float) -> Steps:
         """The technician empties the pan or puts the check weight on (the simulated
         bench's hands follow the confirmation), then the reading settles."""
+        self._set_step(f"{TITLES[key]}: {prompt.split(',')[0].split(';')[0].lower()}")
         yield from self._confirm(prompt, key)
         self.io.sim_test_mass(mass_g)
         yield from self._wait(self.options.scale_settle_s, f"{TITLES[key]}: settling")

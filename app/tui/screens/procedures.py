@@ -262,7 +262,12 @@ class ProceduresScreen(BenchScreen):
     def _awaiting_text(awaiting: dict[str, Any] | None) -> Text:
         if awaiting is None:
             return Text("")
-        kinds = "/".join(awaiting.get("accepts") or ())
+        accepts = tuple(awaiting.get("accepts") or ())
+        words = {"weight": "a weight", "confirm": "a confirmation", "reading": "a reading",
+                 "tachometer": "a tachometer reading", "override": "a reason",
+                 "activate": "a decision", "repeat": "repeat or record"}
+        kinds = ("repeat or record" if "repeat" in accepts and "confirm" in accepts
+                 else " or ".join(words.get(k, k) for k in accepts))
         if not awaiting.get("required", True):
             return Text.assemble(("INPUT ", "bold"), f"{kinds} (optional, reading the "
                                  "scale…): ^n types it")

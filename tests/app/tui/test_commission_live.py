@@ -1,6 +1,6 @@
 """Commissioning from the F5 page against a real engine (issue 13): select it, start it,
 answer every step's dialog by keys as a technician would (Done, the proposed voltmeter
-reading), read the verdict; the status bar then says ``comm ok``."""
+reading), read the verdict; the status bar then says ``commissioned``."""
 
 from __future__ import annotations
 
@@ -57,5 +57,5 @@ async def test_live_commissioning_from_the_procedures_page(start_engine):
         result = app.procedures.result
         assert result is not None and result["passed"] is True, result
         assert readings == 2
-        await wait_for(pilot, lambda: "comm ok" in status_text(app.state, 80).plain,
+        await wait_for(pilot, lambda: "commissioned" in status_text(app.state, 120).plain,
                        timeout_s=10, what="the status bar's commissioning state")

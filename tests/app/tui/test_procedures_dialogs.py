@@ -172,13 +172,17 @@ async def test_a_voltmeter_reading_is_typed_checked_and_sent():
     link = ProcedureFakeLink(request(["reading"], "The DA outputs 2.5 V (the motor turns): "
                                      "read the voltmeter", point_key="da:2.500",
                                      proposed={"unit": "V", "range": [-1.0, 12.0],
-                                               "value": 2.5}))
+                                               "value": 2.5,
+                                               "source": "simulated voltmeter"}))
     app = FertibenchApp(link)
     async with app.run_test(size=SIZE) as pilot:
         dialog = await page_with_dialog(pilot, app, ReadingScreen)
         field = dialog.query_one("#dialog-value", Input)
         assert field.value == "2.5"
-        for text, message in (("2,5", "value must be a number within [-1, 12] V"),
+        assert "the simulated voltmeter reads 2.5 V" in flat_text(app)
+        for text, message in (("2,5", "use a decimal point: 2.5, not 2,5"),
+                              ("", "type the reading in V, e.g. 2.5"),
+                              ("two", "value must be a number within [-1, 12] V"),
                               ("13", "value must be within [-1, 12] V, got 13 V")):
             field.value = text
             await pilot.press("enter")
@@ -214,11 +218,16 @@ def test_the_status_bar_names_the_commissioning_state():
     real = {"simulated": False}
     assert commissioning_part({**real, "state": "none"}) == ("NOT COMMISSIONED",
                                                               "bold reverse red")
-    assert commissioning_part({**real, "state": "none"}, compact=True)[0] == "NO COMM"
+    # compact: not "NO COMM", which reads as a lost link
+    assert commissioning_part({**real, "state": "none"}, compact=True)[0] == "UNCOMMISSIONED"
     assert commissioning_part({**real, "state": "failed"})[0] == "COMMISSIONING FAILED"
-    assert commissioning_part({**real, "state": "overridden"})[0] == "comm overridden"
-    assert commissioning_part({**real, "state": "passed"}) == ("comm ok", "")
+    assert commissioning_part({**real, "state": "overridden"})[0] == "commission overridden"
+    assert commissioning_part({**real, "state": "passed"}) == ("commissioned", "")
+    assert commissioning_part({**real, "state": "none", "in_progress": "c-1"})[0] == \
+        "commissioning…"
+    assert commissioning_part({**real, "state": "none"}, connected=False) is None  # stale
     sim = {"simulated": True}
     assert commissioning_part({**sim, "state": "none"}) is None  # never gated: no noise
-    assert commissioning_part({**sim, "state": "passed"}) == ("comm ok", "")
+    assert commissioning_part({**sim, "state": "passed"}) == ("commissioned", "")
+    assert commissioning_part({**sim, "state": "passed"}, compact=True) is None
     assert commissioning_part(None) is None

@@ -158,7 +158,7 @@ async def test_scale_being_polled_shows_the_unstable_reading_as_not_final():
         await pilot.pause(0.2)
         # not required: the form does not pop up, the page offers it
         assert isinstance(app.screen, ProceduresScreen)
-        assert "INPUT weight (optional, reading the scale…): ^n types it" in flat_text(app)
+        assert "INPUT a weight (optional, reading the scale…): ^n types it" in flat_text(app)
         await pilot.press("ctrl+n")
         await wait_for(pilot, lambda: isinstance(app.screen, WeighFormScreen), what="form")
         text = flat_text(app)
