@@ -98,6 +98,8 @@ def test_commissioning_the_simulated_bench_passes_and_is_recorded(sim_engine, sh
         (rec,) = store.commissioning("default")
         assert rec.state == "passed" and rec.operator == "Li Wei"
         assert len(store.points(run_id)) == len(names)  # every step stored as it ended
+        # one roller turned by hand is not the two wheel sensors disagreeing (the walk)
+        assert [a.code for a in store.alarms(run_id)] == []
     assert status["alarms"] == [] or all(a["acknowledged"] for a in status["alarms"])
 
 
