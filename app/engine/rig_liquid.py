@@ -160,6 +160,11 @@ class LiquidRig:
                                  "the pump running)") from None
         self.state.comms_loss_stop = got.describe()
 
+    def verify_program(self) -> None:
+        """Nothing to check: no PLC program on this rig (the engine asks after every
+        reconnection, app.engine.core)."""
+        self.program_ok = True
+
     def stop_drive(self) -> None:
         """STOP to the drive and 0 Hz, staying in the run (commissioning's stop check);
         the next non-zero frequency sends RUN again."""

@@ -289,3 +289,32 @@ def test_commissioning_the_liquid_rig_checks_meter_and_drive(short_dir):
             assert status["mode"] == "stop"
     finally:
         svc.stop()
+
+
+@pytest.mark.parametrize("rig", ["granular", "liquid"])
+def test_a_reconnection_checks_the_program_again_on_either_rig(short_dir, rig):
+    """After a comms outage the engine re-reads the PLC's program version (granular) and
+    has nothing to check on the liquid rig (bench/faults.py found it crashing there)."""
+    cfg = config.loads(f'[bench]\nrig = "{rig}"\n')
+    svc = EngineService(cfg, time_scale="max", socket=short_dir / "e.sock",
+                        data=short_dir / "data").start_background()
+    try:
+        with IpcClient(short_dir / "e.sock", timeout_s=30) as client:
+            client.call("take_control")
+            client.call("sim_faults", outage_s=0.5)
+            deadline = time.monotonic() + 20
+            seen_lost = False
+            while time.monotonic() < deadline:
+                status = client.call("status")
+                lost = any(a["code"] == "COMMS_LOST" for a in status["alarms"])
+                seen_lost = seen_lost or lost
+                if seen_lost and all(d["ok"] for d in status["devices"].values()):
+                    break
+                time.sleep(0.05)
+            assert seen_lost, "the outage was not seen"
+            time.sleep(0.5)
+            status = client.call("status")
+            assert status["running"] and status["program_refusal"] is None
+            assert svc.engine.rig.program_ok
+    finally:
+        svc.stop()
