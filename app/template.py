@@ -1,7 +1,8 @@
 """The commented config template ``fertibench init`` writes.
 
 Generated from the dataclass defaults (so it always loads to exactly the embedded
-default; a test checks it), with a comment per section saying what it is for.
+default; a test checks it) with tomlkit, with a comment per section saying what it is
+for.
 """
 
 from __future__ import annotations
@@ -9,7 +10,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from app._toml import _key, _scalar
+import tomlkit
+
 from app.config import Config
 
 SECTION_HELP = {
@@ -42,32 +44,43 @@ SECTION_HELP = {
 }
 
 
-def _emit(obj: Any, path: list[str], out: list[str]) -> None:
-    scalars, tables = [], []
+def _table(obj: Any, name: str) -> Any:
+    """``obj``'s scalar fields as a tomlkit table, its section's help as comments first
+    (under the header: a comment above a nested table would make tomlkit write its
+    parent's header too); nested dataclasses as sub-tables."""
+    table = tomlkit.table(is_super_table=not _has_scalars(obj))
+    for line in SECTION_HELP.get(name, "").splitlines() if _has_scalars(obj) else ():
+        table.add(tomlkit.comment(line))
+    subtables = []
     for f in dataclasses.fields(obj):
         if f.name == "source":
             continue
         value = getattr(obj, f.name)
-        (tables if dataclasses.is_dataclass(value) else scalars).append((f.name, value))
-    if path and scalars:
-        name = ".".join(path)
-        out.append("")
-        for line in SECTION_HELP.get(name, "").splitlines():
-            out.append(f"# {line}")
-        out.append(f"[{name}]")
-        for k, value in scalars:
-            if value is None:
-                out.append(f"# {_key(k)} = (unset)")
-            else:
-                v = list(value) if isinstance(value, tuple) else value
-                out.append(f"{_key(k)} = {_scalar(v, f'{name}.{k}')}")
-    for k, value in tables:
-        _emit(value, [*path, k], out)
+        if dataclasses.is_dataclass(value):
+            subtables.append((f.name, value))
+        elif value is None:
+            table.add(tomlkit.comment(f"{f.name} = (unset)"))
+        else:
+            table.add(f.name, list(value) if isinstance(value, tuple) else value)
+    for key, value in subtables:
+        table.add(key, _table(value, f"{name}.{key}" if name else key))
+    return table
+
+
+def _has_scalars(obj: Any) -> bool:
+    return any(not dataclasses.is_dataclass(getattr(obj, f.name))
+               for f in dataclasses.fields(obj) if f.name != "source")
 
 
 def template() -> str:
-    out = ["# fertibench bench configuration (TOML). Every key is optional: a missing key",
-           "# keeps the value shown here. Unknown keys are errors.",
-           "# Use: fertibench --config bench.toml  |  fertibench probe --config bench.toml"]
-    _emit(Config(), [], out)
-    return "\n".join(out) + "\n"
+    doc = tomlkit.document()
+    for line in ("fertibench bench configuration (TOML). Every key is optional: a missing key",
+                 "keeps the value shown here. Unknown keys are errors.",
+                 "Use: fertibench --config bench.toml  |  fertibench probe --config bench.toml"):
+        doc.add(tomlkit.comment(line))
+    config = Config()
+    for f in dataclasses.fields(config):
+        if f.name != "source":
+            doc.add(tomlkit.nl())
+            doc.add(f.name, _table(getattr(config, f.name), f.name))
+    return tomlkit.dumps(doc)

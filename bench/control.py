@@ -62,7 +62,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path[:] = [p for p in sys.path if p and Path(p).resolve() != ROOT / "bench"]
 sys.path.insert(0, str(ROOT))
 
-from app import _toml  # noqa: E402
+import tomli_w  # noqa: E402
+
 from app.config import Config, ControllerSection, SimulatorSection  # noqa: E402
 from app.engine.ipc import IpcClient  # noqa: E402
 from app.engine.recorder import read_cycle_log  # noqa: E402
@@ -384,7 +385,7 @@ def main() -> int:
     robust_s = time.perf_counter() - t0
     ideal = tune_segmented(1)
     schedule_file = work / "ideal-tuned.toml"
-    schedule_file.write_text(_toml.dumps(ideal.schedule.to_dict()))
+    schedule_file.write_text(tomli_w.dumps(ideal.schedule.to_dict()))
     nominal_data = calibrate_nominal(work, noise) if "nominal" in grids else None
     jobs = []
     for i, plant in enumerate(plants(grids)):

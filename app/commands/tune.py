@@ -40,7 +40,8 @@ from collections.abc import Callable
 from contextlib import contextmanager
 from pathlib import Path
 
-from app import _toml
+import tomli_w
+
 from app import config as config_mod
 from app.commands._args import number, plain_help, whole
 from app.commands.simulate import (
@@ -280,6 +281,12 @@ def rastrigin_summary(seed: int) -> dict:
                         for name, c in curves.items()}}
 
 
+def toml_with_header(data: dict, header: str) -> str:
+    """``data`` as TOML (tomli-w) under ``header`` as comment lines."""
+    comments = "".join(f"# {line}\n" for line in header.splitlines())
+    return comments + tomli_w.dumps(data)
+
+
 def _write_out(path: str, result: dict) -> None:
     if "schedule" in result:
         data = result["schedule"]
@@ -295,7 +302,7 @@ def _write_out(path: str, result: dict) -> None:
               f"--fitness {result['fitness']}; feed-forward "
               f"{'on' if result['feedforward'] else 'off'}; Ts {result['sample_time_s']} s")
     try:
-        Path(path).write_text(_toml.dumps(data, header=header))
+        Path(path).write_text(toml_with_header(data, header), encoding="utf-8")
     except OSError as exc:
         raise ValueError(f"--out {path}: {exc.strerror or exc}") from None
 

@@ -6,7 +6,7 @@ file accepts and the message is the config's own, prefixed with the section, e.g
 ``machine.gate_mm must be within [1, 100] mm, got 200``. The engine checks again on
 ``set_params`` and its reply is shown.
 
-A gain schedule (``fertibench tune --out`` TOML: ``key`` + ``[[segments]]`` rows with
+A gain schedule (``fertibench tune --out`` TOML: ``key`` + ``segments`` rows with
 ``low, high, kp, ki_per_s, kd_s, reference_rpm``) is read with ``tomllib`` and checked by
 ``control.schedule.GainSchedule.from_dict``.
 """

@@ -5,10 +5,10 @@ import math
 import typing
 
 import pytest
+import tomli_w
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from app import _toml
 from app.config import Config, ConfigError, load, loads
 
 
@@ -79,7 +79,7 @@ def test_every_numeric_field_is_covered():
 def test_config_numbers_are_finite_and_in_range_or_refused_by_name(field, value):
     section, key, tp = field
     try:
-        cfg = loads(_toml.dumps({section: {key: value}}))
+        cfg = loads(tomli_w.dumps({section: {key: value}}))
     except ConfigError as exc:
         message = str(exc)
         assert message.startswith(f"{section}.{key}: must be ") and "\n" not in message

@@ -3,7 +3,7 @@ keys, confirmations, refusals, validation and what is sent to the engine."""
 
 from __future__ import annotations
 
-from app._toml import dumps
+from app.commands.tune import toml_with_header
 from app.tui.app import FertibenchApp
 from app.tui.dialogs import ConfirmScreen, QuitScreen, SegmentEditScreen
 from app.tui.link import EngineConnectionLost, EngineConnectionRestored
@@ -167,7 +167,7 @@ async def test_schedule_loaded_from_a_tune_file_is_sent_on_apply(fake_link, tmp_
         {"low": 3.0, "high": 5.0, "kp": 0.45, "ki_per_s": 0.25, "kd_s": 0.01,
          "reference_rpm": 43.0}]}
     path = tmp_path / "sched.toml"
-    path.write_text(dumps(schedule, header="fertibench tune --method segmented"))
+    path.write_text(toml_with_header(schedule, "fertibench tune --method segmented"))
     app = FertibenchApp(fake_link)
     async with app.run_test(size=SIZE) as pilot:
         await pilot.press("f3")

@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from app._toml import dumps
+from app.commands.tune import toml_with_header
 from app.tui.fields import (
     ALL_FIELDS,
     MACHINE_FIELDS,
@@ -63,7 +63,7 @@ def test_diff_section_ignores_float_noise_and_lists_real_changes():
 
 def test_schedule_file_from_tune_out_loads_and_bad_ones_name_the_problem(tmp_path):
     path = tmp_path / "s.toml"
-    path.write_text(dumps(PAPER_TABLE2.to_dict(), header="tune --out"))
+    path.write_text(toml_with_header(PAPER_TABLE2.to_dict(), "tune --out"))
     assert load_schedule_file(path) == PAPER_TABLE2.to_dict()
     gap = {"key": "voltage_v", "segments": [{"low": 1.5, "high": 2.0, "kp": 1.0},
                                             {"low": 2.5, "high": 5.0, "kp": 1.0}]}
