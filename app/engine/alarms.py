@@ -28,7 +28,6 @@ CODES = {
     "OFF_RATE": "warning",
     "TARGET_LIMITED": "warning",
     "SCALE_UNSTABLE": "warning",
-    "SPEED_SENSOR": "warning",
     "SENSOR_FAULT": "warning",
 }
 

@@ -8,10 +8,12 @@ from typing import TYPE_CHECKING, cast
 
 from textual.command import DiscoveryHit, Hit, Hits, Provider
 
+from control.rates import MANUAL_PRESETS_KG_H
+
 if TYPE_CHECKING:
     from app.tui.app import FertibenchApp
 
-PRESETS_KG_H = (200, 150, 100, 50)
+PRESETS_KG_H = tuple(int(p) for p in MANUAL_PRESETS_KG_H)  # the engine's, as keys
 
 
 def entries(app: FertibenchApp) -> Iterator[tuple[str, str, Callable[[], object]]]:

@@ -24,8 +24,9 @@ from textual.widgets import Button, Input, Label
 from app.tui.screens.base import BenchScreen
 from app.tui.state import BenchState, fmt
 from app.tui.widgets import PlainLabel, Readings
+from control.rates import MANUAL_PRESETS_KG_H
 
-PRESETS_KG_H = (200, 150, 100, 50)
+PRESETS_KG_H = tuple(int(p) for p in MANUAL_PRESETS_KG_H)  # the engine's, as keys
 
 #: Free and constant-output fields per rig: (check_target kind, label, unit, max value).
 #: The constant voltage's maximum is the engine's ``calibration.max_voltage_v`` once
