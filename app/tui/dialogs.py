@@ -103,11 +103,15 @@ class PeopleScreen(ModalScreen[tuple[str, str] | None]):
 
     BINDINGS = [Binding("escape", "cancel", "Cancel", show=False)]
 
-    def __init__(self, title: str, operator: str = "", material: str = "") -> None:
+    def __init__(self, title: str, operator: str = "", material: str = "", *,
+                 ask_material: bool = True) -> None:
+        """``ask_material=False``: the operator only (a commissioning tests no
+        fertilizer; the material is then not recorded)."""
         super().__init__(classes="dialog")
         self.title_text = title
         self.operator = operator
-        self.material = material
+        self.material = material if ask_material else ""
+        self.ask_material = ask_material
 
     def compose(self) -> ComposeResult:
         with Vertical(classes="dialog-box"):
@@ -116,18 +120,22 @@ class PeopleScreen(ModalScreen[tuple[str, str] | None]):
                 yield PlainLabel("Operator", classes="opt-label")
                 yield Input(self.operator, placeholder="name (recorded in the report)",
                             id="people-operator", compact=True)
-            with Horizontal(classes="form-row"):
-                yield PlainLabel("Material", classes="opt-label")
-                yield Input(self.material, placeholder="fertilizer, e.g. urea 46 %",
-                            id="people-material", compact=True)
+            if self.ask_material:
+                with Horizontal(classes="form-row"):
+                    yield PlainLabel("Material", classes="opt-label")
+                    yield Input(self.material, placeholder="fertilizer, e.g. urea 46 %",
+                                id="people-material", compact=True)
             yield PlainLabel("", id="people-error", classes="hint")
-            yield PlainLabel("Enter to go on, Tab to the other field, Escape to cancel",
+            yield PlainLabel("Enter to go on, Tab to the other field, Escape to cancel"
+                             if self.ask_material else "Enter to go on, Escape to cancel",
                              classes="hint")
 
     def _values(self) -> tuple[str, str] | None:
         try:
+            material = (self.query_one("#people-material", Input).value
+                        if self.ask_material else "")
             return (person_text("operator", self.query_one("#people-operator", Input).value),
-                    person_text("material", self.query_one("#people-material", Input).value))
+                    person_text("material", material))
         except ValueError as exc:
             self.query_one("#people-error", PlainLabel).update(str(exc))
             return None

@@ -201,15 +201,18 @@ async def start_procedure(app: FertibenchApp, name: str, options: dict[str, Any]
         say(app, f"{name} not started: {refusal}")
         return None
     status = app.state.status
+    ask_material = name != "commission"  # a commissioning tests the bench, no fertilizer
     people = await app.push_screen_wait(PeopleScreen(
-        f"Procedure {name}: operator and material",
-        str(status.get("operator_default") or ""), str(status.get("material_default") or "")))
+        f"Procedure {name}: operator and material" if ask_material else
+        f"Procedure {name}: operator", str(status.get("operator_default") or ""),
+        str(status.get("material_default") or ""), ask_material=ask_material))
     if people is None:
         say(app, f"{name} not started")
         return None
     operator, material = people
     lines = [f"Operator: {operator or 'not recorded'} · material: "
-             f"{material or 'not recorded'}",
+             f"{material or 'not recorded'}" if name != "commission" else
+             f"Operator: {operator or 'not recorded'}",
              *start_warnings(name, options, app.state.params.get("calibration"))]
     motor = ("The motor turns in the DA and motor steps (stopped for the hand turns and "
              "the watchdog test)." if name == "commission" else
@@ -223,7 +226,9 @@ async def start_procedure(app: FertibenchApp, name: str, options: dict[str, Any]
         say(app, f"{name} not started: {app.last_error}")
         return None
     run_id = str(result.get("run_id"))
-    status["operator_default"], status["material_default"] = operator, material
+    status["operator_default"] = operator
+    if name != "commission":
+        status["material_default"] = material
     app.procedures.started(run_id, name)
     say(app, f"{name} started, run {run_id}")
     app.notify(f"{name}, run {run_id}", title="Procedure")
@@ -265,7 +270,8 @@ async def abort_procedure(app: FertibenchApp) -> bool:
     done, total = info.get("points_done"), info.get("points_total")
     lines = [f"{tracker.name or 'procedure'} run {tracker.run_id}"]
     if done is not None and total:
-        lines.append(f"{done} of {total} points done; they stay stored and Resume "
+        what = "steps" if tracker.name == "commission" else "points"
+        lines.append(f"{done} of {total} {what} done; they stay stored and Resume "
                      "continues at the first missing one.")
     lines.append("The motor stops now.")
     if not await app.push_screen_wait(ConfirmScreen("Abort the running procedure?", lines,

@@ -90,7 +90,7 @@ def run_rows(tracker: ProcedureTracker) -> list[tuple[str, str]]:
     verdict = "—" if result is None else ("PASSED" if result.get("passed") else "not passed")
     return [("State", state.upper() if tracker.active else state),
             ("Run", short_run_id(tracker.run_id)),
-            ("Points", points),
+            ("Steps" if tracker.name == "commission" else "Points", points),
             ("Countdown", fmt(info.get("countdown_s"), ".1f", "s")),
             ("Result", verdict)]
 

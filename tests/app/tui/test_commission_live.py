@@ -34,7 +34,9 @@ async def test_live_commissioning_from_the_procedures_page(start_engine):
         page.query_one(f"#{field_id('commission', spec)}", Input).value = "1, 2.5"
         await pilot.pause()
         await pilot.press("ctrl+s")
-        await wait_for(pilot, lambda: isinstance(app.screen, PeopleScreen), what="who")
+        await wait_for(pilot, lambda: isinstance(app.screen, PeopleScreen)
+                       and app.screen.is_mounted, what="who")
+        assert not app.screen.query("#people-material")  # a commissioning tests no fertilizer
         await pilot.press("enter")
         await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="confirm")
         await pilot.press("y")
