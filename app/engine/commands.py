@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from app.config import ConfigError, build, controller_kind
@@ -24,7 +25,6 @@ from control.schedule import GainSchedule
 
 if TYPE_CHECKING:
     from app.engine.core import Engine
-    from app.engine.service import EngineService
 
 PARAM_SECTIONS = ("machine", "controller", "alarms")
 
@@ -83,15 +83,17 @@ class EngineHandler:
                                   "procedure_input", "procedure_abort", "shutdown",
                                   "schedule_activate", "commission_override"})
 
-    def __init__(self, service: EngineService) -> None:
-        self.service = service
-        self.engine: Engine | None = None
+    def __init__(self, engine: Engine, socket_path: Path) -> None:
+        """Built on a finished engine (it owns the config); ``socket_path`` is where the
+        server listens (``status`` names it)."""
+        self.engine = engine
+        self.socket_path = Path(socket_path)
         self._caller: int | None = None
 
     def on_client_closed(self, client_id: int) -> None:
         """A client disconnected: a run it leased (``stop_on_disconnect``) stops."""
         engine = self.engine
-        if engine is not None and engine.lease_client == client_id:
+        if engine.lease_client == client_id:
             engine.submit(lambda: engine.client_gone(client_id))
 
     def __call__(self, client_id: int, cmd: str, args: dict[str, Any]) -> dict[str, Any]:
@@ -106,19 +108,18 @@ class EngineHandler:
             raise CommandError(str(exc)) from None
 
     def _on_loop(self, fn: Any) -> Any:
-        assert self.engine is not None
         return self.engine.submit(fn)
 
     # read commands ---------------------------------------------------------------
     def cmd_status(self, args: dict) -> dict:
         _only(args, set(), "status")
-        e, s = self.engine, self.service
-        cfg = s.cfg
+        e = self.engine
+        cfg = e.cfg
         try:  # on the loop thread (the procedure changes there); a stuck loop: unknown
             procedure = e.submit(e.procedure_context.describe, timeout_s=2.0)
         except Exception:  # noqa: BLE001 - status must answer whatever the loop does
             procedure = None
-        return {"running": True, "pid": os.getpid(), "socket": str(s.socket_path),
+        return {"running": True, "pid": os.getpid(), "socket": str(self.socket_path),
                 "bench": cfg.bench.name, "rig": cfg.bench.rig, "simulated": cfg.bench.simulated,
                 "mode": e.mode, "run_id": e.runbook.run_id, "session_id": e.runbook.session_id,
                 "alarms": e.alarms.snapshot(), "time_scale": e.time_scale,
@@ -270,7 +271,7 @@ class EngineHandler:
         def apply() -> float:
             t = rig.target
             rig.set_target(dataclasses.replace(t, value=t.value * (1 + steps * pct / 100)))
-            self.engine._target_since_s = self.engine.now_s
+            self.engine.note_new_target()
             return rig.target.value
         return {"target": self._on_loop(apply)}
 
@@ -325,7 +326,6 @@ class EngineHandler:
             cal = getattr(e.rig, "calibration", None)
             e.rig.reconfigure(new_cfg, cal, schedule)
             e.cfg = new_cfg
-            self.service.cfg = new_cfg
             if meta is not None:
                 e.runbook.controller = meta
         self._on_loop(apply)

@@ -36,9 +36,11 @@ from concurrent.futures import Future
 from typing import Any
 
 from app.config import Config
-from app.engine import commissioning, pacing
+from app.engine import commissioning, pacing, procedures
 from app.engine.alarms import AlarmManager
 from app.engine.clock import Clock, SteppedClock
+from app.engine.procedure_ctx import EngineProcedureContext
+from app.engine.procedures import join_log_records
 from app.engine.realtime import GcPacer, acquire_realtime
 from app.engine.records import RunBook
 from app.engine.rig_liquid import LiquidRig
@@ -101,8 +103,6 @@ class Engine:
         #: Why the PLC is not driven: it runs another program version (None: it is ours).
         self.program_refusal: str | None = None
         self.commissioning = commissioning.current(runbook.store, cfg)
-        from app.engine.procedure_ctx import EngineProcedureContext
-
         self.procedure_context = EngineProcedureContext(self)
 
     # commands from other threads ----------------------------------------------------
@@ -167,6 +167,11 @@ class Engine:
         self._off_rate_since = None
         self.publish("event", "mode_changed", {"mode": mode, "run_id": self.runbook.run_id})
         return self.runbook.run_id
+
+    def note_new_target(self) -> None:
+        """A command changed the target (a rate bump): the off-rate check waits for the
+        loop to get there again, as after a start."""
+        self._target_since_s = self.now_s
 
     def limit_run(self, *, duration_s: float | None = None,
                   lease_client: int | None = None) -> None:
@@ -277,8 +282,6 @@ class Engine:
         """Start (or resume) a bench procedure on the loop thread; returns its run id.
         ``operator``/``material`` (``None``: the config's) are recorded with the run; a
         resumed run keeps those it was started with."""
-        from app.engine import procedures
-
         if self.mode != "stop":
             raise CommandRefused(f"mode: stop the current {self.mode} run first")
         if resume_run_id is not None:
@@ -451,8 +454,6 @@ class Engine:
         pid = t.get("pid") or {}
         for k in ("p", "i", "d", "ff"):
             row[f"pid_{k}"] = pid.get(k)
-        from app.engine.procedures import join_log_records
-
         row["procedure_record"] = join_log_records(self.procedure_context.take_log_records())
         return row
 

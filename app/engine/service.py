@@ -173,7 +173,7 @@ class EngineService:
     def __init__(self, cfg: Config, *, time_scale: float | str | None = None,
                  socket: str | os.PathLike | None = None,
                  data: str | os.PathLike | None = None) -> None:
-        self.cfg = cfg
+        self._cfg = cfg
         self.time_scale = time_scale
         self.clock = make_clock(time_scale, cfg.bench.simulated)
         self.socket_path = Path(socket) if socket else socket_path(cfg.bench.name)
@@ -184,8 +184,14 @@ class EngineService:
         self.server: IpcServer | None = None
         self._parts: list[Any] = []
 
+    @property
+    def cfg(self) -> Config:
+        """The live configuration: the engine's once it runs (``set_params`` changes it
+        there), else the one this service was built with."""
+        return self.engine.cfg if self.engine is not None else self._cfg
+
     def _build(self) -> Engine:
-        cfg = self.cfg
+        cfg = self._cfg
         self.lock.acquire()  # EngineAlreadyRunning names the running engine
         try:
             self.store = Store(store_path(self.data_dir))
@@ -213,12 +219,13 @@ class EngineService:
                               calibration_version=max(versions.values()),
                               calibration_versions=versions,
                               controller=controller_meta)
-            self.handler = EngineHandler(self)
-            self.server = IpcServer(self.socket_path, self.handler)
+            # The engine first (publishing goes nowhere until the server exists), then
+            # the handler on the finished engine, then the server.
             engine = Engine(cfg, clock=self.clock, devices=self.devices, rig=rig,
                             runbook=runbook, publish=self._publish)
             self.engine = engine
-            self.handler.engine = engine
+            self.handler = EngineHandler(engine, self.socket_path)
+            self.server = IpcServer(self.socket_path, self.handler)
             self.server.start()
             return engine
         except BaseException:
