@@ -12,9 +12,8 @@ imports pymodbus).
 * Register codecs (:func:`decode_float32`, :func:`encode_uint32` …) on top of pymodbus'
   ``convert_from_registers`` / ``convert_to_registers`` so drivers decode a block read
   without touching pymodbus. Byte order inside a register is big-endian (Modbus).
-* ``ModbusSimServer``, ``SimDeviceSpec`` and ``ModbusFaults`` are still importable from
-  here for old callers; they live in :mod:`devices.sim.modbus_server` and
-  :mod:`devices.sim.faults`.
+* The simulated server is not here: :mod:`devices.sim.modbus_server` (a test keeps the
+  real devices free of the simulator).
 """
 
 from __future__ import annotations
@@ -281,18 +280,3 @@ class ModbusLink:
                      word_order: WordOrder = "little") -> None:
         """Write unsigned 32-bit ``value`` into two holding registers in one FC 16."""
         self.write_registers(address, encode_uint32(value, word_order), device_id)
-
-
-#: Names that moved out of this module, and where they live now.
-_MOVED = {"ModbusSimServer": "devices.sim.modbus_server",
-          "SimDeviceSpec": "devices.sim.modbus_server",
-          "ModbusFaults": "devices.sim.faults"}
-
-
-def __getattr__(name: str) -> object:
-    # Why lazy: devices.sim.modbus_server imports this module, so importing it from here
-    # at load time would be an import cycle.
-    if name in _MOVED:
-        import importlib
-        return getattr(importlib.import_module(_MOVED[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -47,6 +47,28 @@ def test_static_imports_follow_layering(package):
     assert not problems, "\n".join(problems)
 
 
+def _module_imports(path: Path) -> set[str]:
+    """Full dotted names of the modules ``path`` imports (``from x import y``: x)."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module)
+    return names
+
+
+def test_real_devices_never_import_the_simulator():
+    """Only the factory (which starts the simulated bench when configured) reaches
+    devices.sim; the drivers are the same for both."""
+    users = sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "devices").rglob("*.py")
+                   if not p.is_relative_to(ROOT / "devices" / "sim")
+                   and any(n == "devices.sim" or n.startswith("devices.sim.")
+                           for n in _module_imports(p)))
+    assert users == ["devices/factory.py"], users
+
+
 def test_pymodbus_is_wrapped_in_one_module():
     """The client in devices/modbus.py; the simulated server (and its workarounds of the
     library's replies) in devices/sim/."""

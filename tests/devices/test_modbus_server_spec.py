@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 import serial
 
-from devices.modbus import ModbusSimServer as OldModbusSimServer
 from devices.sim import modbus_handler
 from devices.sim.faults import ModbusFaults
 from devices.sim.modbus_checks import mbap_ok, request_ok
@@ -213,10 +212,6 @@ def test_simulated_plc_answers_by_the_spec() -> None:
             assert recv_exact(sock, 9) == mbap(9, 0xFF, 0x83, 0x02)
     finally:
         plc.stop()
-
-
-def test_old_import_path_still_works() -> None:
-    assert OldModbusSimServer is ModbusSimServer
 
 
 def test_spec_limits_at_their_edges() -> None:
