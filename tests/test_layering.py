@@ -69,6 +69,15 @@ def test_real_devices_never_import_the_simulator():
     assert users == ["devices/factory.py"], users
 
 
+def test_the_engine_reaches_the_simulator_through_its_bench_only():
+    """The engine drives the simulated bench's catch, gate, truth and hands through
+    SimulatedBench's methods; only app/engine/bench.py (which builds the simulator from
+    the config) knows the physics."""
+    users = sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "app").rglob("*.py")
+                   if any(n.startswith("devices.sim.physics") for n in _module_imports(p)))
+    assert users == ["app/engine/bench.py"], users
+
+
 def test_pymodbus_is_wrapped_in_one_module():
     """The client in devices/modbus.py; the simulated server (and its workarounds of the
     library's replies) in devices/sim/."""

@@ -16,7 +16,6 @@ from typing import TYPE_CHECKING, Any
 from app.engine.rig_liquid import LiquidRig
 from app.engine.rigs import CommandRefused, GranularRig
 from devices.fx3u import PROGRAM_VERSION, format_version
-from devices.sim.physics import GranularBench
 
 if TYPE_CHECKING:
     from app.engine.core import Engine
@@ -37,11 +36,6 @@ class EngineCommissionIO:
             raise CommandRefused("commission: the procedure runs on the granular rig")
         return rig
 
-    @property
-    def _physics(self) -> GranularBench | None:
-        sim = self.engine.devices.sim
-        return sim.physics if sim is not None and isinstance(sim.physics, GranularBench) \
-            else None
 
     # what the bench is ----------------------------------------------------------------
     @property
@@ -131,8 +125,8 @@ class EngineCommissionIO:
         return True
 
     def sim_hand_turning(self) -> bool:
-        physics = self._physics
-        return physics is not None and physics.hand_turning
+        sim = self.engine.devices.sim
+        return sim is not None and sim.hand_turning
 
     def sim_test_mass(self, mass_g: float) -> bool:
         sim = self.engine.devices.sim
@@ -145,8 +139,8 @@ class EngineCommissionIO:
 
     def voltmeter_v(self) -> float | None:
         """What a voltmeter at the drive's control input reads (simulated bench only)."""
-        physics = self._physics
-        return None if physics is None else round(float(physics.voltage_v), 3)
+        sim = self.engine.devices.sim
+        return None if sim is None or not sim.granular else round(sim.voltmeter_v, 3)
 
     # the liquid rig ------------------------------------------------------------------
     @property

@@ -483,7 +483,7 @@ class Engine:
         }
         data.update(self.rig.telemetry())
         if self.devices.sim is not None and isinstance(self.rig, GranularRig):
-            data["catch_g"] = self.devices.sim.physics.catch_g
+            data["catch_g"] = self.devices.sim.catch_g
         data["procedure"] = self.procedure_context.describe()
         return data
 

@@ -23,12 +23,12 @@ from app.engine.procedures.calibration_save import apply_coefficients
 from app.engine.rigs import CommandRefused, GranularRig, GranularTarget
 from control.calibration import Calibration, OutOfRange
 from devices.errors import DeviceError
-from devices.sim.physics import GranularBench
 
 if TYPE_CHECKING:
     from app.config import MachineSection
     from app.engine.core import Engine
     from devices.scale import ScaleReading
+    from devices.sim.bench import SimulatedBench
 
 SHAFT_MAGNETS = 4
 
@@ -79,9 +79,9 @@ class EngineProcedureContext:
         return rig
 
     @property
-    def _sim(self) -> GranularBench | None:
+    def _sim(self) -> SimulatedBench | None:
         sim = self.engine.devices.sim
-        return sim.physics if sim is not None and isinstance(sim.physics, GranularBench) \
+        return sim if sim is not None and sim.granular \
             else None
 
     def _target(self, target: GranularTarget) -> None:
@@ -170,7 +170,7 @@ class EngineProcedureContext:
         self._rig.cfg = e.cfg
         sim = self._sim
         if sim is not None:
-            sim.settings.gate_mm = float(gate_mm)
+            sim.set_gate_mm(gate_mm)
             return True
         return False
 
@@ -178,15 +178,14 @@ class EngineProcedureContext:
         sim = self._sim
         if sim is None:
             return False
-        sim.empty_catch()
-        sim.catching = True
+        sim.begin_catch()
         return True
 
     def end_catch(self) -> bool:
         sim = self._sim
         if sim is None:
             return False
-        sim.catching = False
+        sim.end_catch()
         return True
 
     def request_weight(self) -> _WeightRequest | None:

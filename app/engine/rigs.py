@@ -316,9 +316,7 @@ class GranularRig:
         if sim is None:
             s.true_shaft_speed_rpm = s.true_flow_g_min = None
             return
-        physics = sim.physics
-        s.true_shaft_speed_rpm = float(physics.speed_rpm)
-        s.true_flow_g_min = float(physics.true_flow_g_min(physics.speed_rpm))
+        s.true_shaft_speed_rpm, s.true_flow_g_min = sim.truth()
 
     def _observe(self, mode: int, voltage_v: float = 0.0) -> float:
         """One cycle of the predictive controller (once per reading)."""

@@ -211,6 +211,54 @@ class SimulatedBench:
             if isinstance(self.physics, GranularBench):
                 self.physics.set_ground_speed_kmh(speed_kmh)
 
+    # what the engine does with the simulated granular bench (devices.protocols.
+    # SimulatedActuators): the catch, the gate, the truth, the technician's hands
+    @property
+    def granular(self) -> bool:
+        return isinstance(self.physics, GranularBench)
+
+    @property
+    def catch_g(self) -> float:
+        """Mass on the scale pan from the catch [g] (0 on the liquid rig)."""
+        return float(self.physics.catch_g) if isinstance(self.physics, GranularBench) else 0.0
+
+    def begin_catch(self) -> None:
+        """Empty the pan; from now on the outlet's discharge lands in it."""
+        with self._lock:
+            if isinstance(self.physics, GranularBench):
+                self.physics.empty_catch()
+                self.physics.catching = True
+
+    def end_catch(self) -> None:
+        """Divert the discharge from the pan (which keeps what was caught)."""
+        with self._lock:
+            if isinstance(self.physics, GranularBench):
+                self.physics.catching = False
+
+    def set_gate_mm(self, gate_mm: float) -> None:
+        """The metering gate's opening L [mm] the physics uses."""
+        with self._lock:
+            if isinstance(self.physics, GranularBench):
+                self.physics.settings.gate_mm = float(gate_mm)
+
+    def truth(self) -> tuple[float, float]:
+        """True shaft speed [r/min] and per-motor discharge [g/min] now."""
+        physics = self.physics
+        if not isinstance(physics, GranularBench):
+            return 0.0, 0.0
+        n = float(physics.speed_rpm)
+        return n, float(physics.true_flow_g_min(n))
+
+    @property
+    def hand_turning(self) -> bool:
+        return isinstance(self.physics, GranularBench) and self.physics.hand_turning
+
+    @property
+    def voltmeter_v(self) -> float:
+        """What a voltmeter at the drive's control input reads [V]."""
+        return float(self.physics.voltage_v) if isinstance(self.physics, GranularBench) \
+            else 0.0
+
     def hand_turn(self, sensor: str, revolutions: float = 1.0, duration_s: float = 2.0
                   ) -> None:
         """A technician turns a roller or the meter shaft by hand (GranularBench)."""
