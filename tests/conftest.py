@@ -17,3 +17,21 @@ def pytest_addoption(parser) -> None:
                      help="what is on --device-port (default plc)")
     parser.addoption("--scale-protocol", default="mt-sics", choices=("mt-sics", "ohaus"),
                      help="protocol of the scale on --device-port")
+
+
+def pytest_configure(config) -> None:
+    """Each test session gets its own runtime and data directories (engine locks,
+    sockets, the bench database) unless the caller set them: two suites on one machine
+    (a developer's run beside CI) took each other's bench lock ("engine for bench
+    'default' is running") when engines were built with only their socket path moved.
+    Tests that need other directories still set them with monkeypatch."""
+    import atexit
+    import os
+    import shutil
+    import tempfile
+
+    for name, prefix in (("FERTIBENCH_RUNTIME_DIR", "fbrt-"), ("FERTIBENCH_DATA_DIR", "fbdt-")):
+        if name not in os.environ:
+            path = tempfile.mkdtemp(prefix=prefix, dir="/tmp")  # short: socket paths
+            os.environ[name] = path
+            atexit.register(shutil.rmtree, path, True)
