@@ -292,6 +292,26 @@ def test_liquid_bp_pid_runs_and_refuses_granular_controllers(env):
         svc.stop()
 
 
+@pytest.mark.parametrize("kind", ["pid", "ba-bp-pid"])
+def test_liquid_controllers_hold_the_flow_they_are_asked_for(env, kind):
+    """Behaviour, not ranges (issue 14): 0.3 m³/h from rest through the engine, within
+    3 % of it after 60 s of bench time and staying there. (BP-PID from its random
+    initial weights swings 0-400 Hz on this line -- 0.17, 0.81, 0.66, 0.22 m³/h at 10,
+    20, 40, 60 s -- which is the paper's case for the bat algorithm: issue 15.)"""
+    svc = start(env, loads(f'[bench]\nrig = "liquid"\n[controller]\nkind = "{kind}"\n'))
+    try:
+        with IpcClient(svc.socket_path) as c:
+            c.call("take_control")
+            c.subscribe()
+            t0 = c.call("status")["t_s"]
+            c.call("set_mode", mode="manual", flow_m3_h=0.3)
+            for t in (60.0, 70.0, 80.0):
+                data = wait_t(c, t0 + t, timeout_s=120)
+                assert data["flow_m3_h"] == pytest.approx(0.3, rel=0.03), (t, data)
+    finally:
+        svc.stop()
+
+
 def test_corrupted_replies_never_reach_the_estimators_and_are_flagged(env):
     """5 % of the PLC's TCP replies with one flipped bit (no CRC on TCP): no ground or
     shaft speed beyond the bench's physics, the shaft counter never jumps, every rejected
