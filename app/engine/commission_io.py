@@ -31,11 +31,7 @@ class EngineCommissionIO:
 
     @property
     def _rig(self) -> GranularRig:
-        rig = self.engine.rig
-        if not isinstance(rig, GranularRig):
-            raise CommandRefused("commission: the procedure runs on the granular rig")
-        return rig
-
+        return self.ctx.granular_rig
 
     # what the bench is ----------------------------------------------------------------
     @property

@@ -72,6 +72,11 @@ class EngineProcedureContext:
 
     # helpers -------------------------------------------------------------------------
     @property
+    def granular_rig(self) -> GranularRig:
+        """The granular rig (CommandRefused on the liquid rig, naming it)."""
+        return self._rig
+
+    @property
     def _rig(self) -> GranularRig:
         rig = self.engine.rig
         if not isinstance(rig, GranularRig):

@@ -267,24 +267,25 @@ class MotorAndScaleSteps:
         self._step(key, not problems, measured, "; ".join(problems) or "ok")
         return False
 
-    def _scale_zero(self) -> Steps:
+    def _scale_reads(self, key: str, prompt: str, mass_g: float, action: str | None,
+                     name: str) -> Steps:
+        """One placement and one stable reading that must show ``mass_g`` (zero: the
+        empty pan after ``zero``; the check weight as it is)."""
         while True:
-            yield from self._hands("Empty the scale pan, then confirm", "scale_zero", 0.0)
-            mass, problem = yield from self._scale("zero", "scale_zero")
-            if not (yield from self._judge_scale("scale_zero", {"empty": mass},
-                                                 {"empty": 0.0}, [problem] if problem else [])):
+            yield from self._hands(prompt, key, mass_g)
+            mass, problem = yield from self._scale(action, key)
+            if not (yield from self._judge_scale(key, {name: mass}, {name: mass_g},
+                                                 [problem] if problem else [])):
                 return
+
+    def _scale_zero(self) -> Steps:
+        yield from self._scale_reads("scale_zero", "Empty the scale pan, then confirm", 0.0,
+                                     "zero", "empty")
 
     def _scale_mass(self) -> Steps:
         m = self.options.test_mass_g
-        while True:
-            yield from self._hands(f"Put the check weight of {m:g} g on the pan, then confirm",
-                                   "scale_mass", m)
-            mass, problem = yield from self._scale(None, "scale_mass")
-            if not (yield from self._judge_scale("scale_mass", {"check_weight": mass},
-                                                 {"check_weight": m},
-                                                 [problem] if problem else [])):
-                return
+        yield from self._scale_reads("scale_mass", f"Put the check weight of {m:g} g on the "
+                                     "pan, then confirm", m, None, "check_weight")
 
     def _scale_tare(self) -> Steps:
         m = self.options.test_mass_g
