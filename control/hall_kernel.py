@@ -7,12 +7,13 @@ crawls (gentle gains). This controller instead runs the motor model between edge
 uses every edge to correct it:
 
 * **prediction** -- the model ``T dn/dt = n_ss(u) - n`` with the calibration's n(Vc)
-  (``n_ss = a u + b + d`` above the stop voltage, else 0), an estimated bias ``d``
-  [r/min] and an estimated lag ``T`` [s] (starting at the nominal one), advanced exactly
-  (zero-order hold) over each measured PLC-clock interval. The model also integrates its
-  revolutions ``theta`` and the sensitivities ``s = dn/dd``, ``S = dtheta/dd`` (the same
-  lag with input 1 / 0 for motor on / off) and ``z = dn/dT``, ``Z = dtheta/dT``, kept
-  per cycle in a ring of :data:`HISTORY` entries.
+  (``n_ss = (1 + k)(a u + b) + d`` above the stop voltage, else 0), an estimated gain
+  error ``k`` (relative), bias ``d`` [r/min] and lag ``T`` [s] (starting at the nominal
+  one), advanced exactly (zero-order hold) over each measured PLC-clock interval. The
+  model also integrates its revolutions ``theta`` and the sensitivities ``s = dn/dd``,
+  ``S = dtheta/dd`` (the same lag with input 1 / 0 for motor on / off), ``s_k = dn/dk``,
+  ``S_k`` (input ``a u + b`` while on) and ``z = dn/dT``, ``Z = dtheta/dT``, kept per
+  cycle in a ring of :data:`HISTORY` entries.
 * **correction on an edge** -- the PLC gives the edge-to-edge period ``P`` and the time
   of the last edge (0.1 ms ticks), so the measured speed is *exactly* the mean over
   ``[t_e - P, t_e]``: ``m = 60 (1 + eps_k) / (4 P)``, where ``eps_k`` is the learnt
@@ -31,14 +32,25 @@ uses every edge to correct it:
   the rise at full voltage into the bias at the holding voltage.)
 * The model's mean over the same interval is
   ``p = 60 (theta(t_e) - theta(t_e - P)) / P`` and its sensitivities
-  ``h = 60 (S(t_e) - S(t_e - P)) / P`` (to the bias) and ``g`` (to the lag, from ``Z``).
-  One innovation ``e = m - p``, two unknowns: the update of least norm in the prior
-  scales ``sigma_d`` (bias) and ``sigma_T`` (lag),
-  ``dd = kappa e sd h / (sd h^2 + sT g^2)``, ``dT = kappa e sT g / (...)``: in steady
-  running ``g`` is 0 and the whole innovation is bias; at the end of a rise, where a lag
+  ``h = 60 (S(t_e) - S(t_e - P)) / P`` (to the bias), ``h_k`` (to the gain, from
+  ``S_k``) and ``g`` (to the lag, from ``Z``). One innovation ``e = m - p``, three
+  unknowns: the update of least norm in the prior scales ``sigma_d`` (bias), ``sigma_k``
+  (gain) and ``sigma_T`` (lag), ``dd = kappa e sd h / (sd h^2 + sk h_k^2 + sT g^2)``,
+  ``dk = kappa e sk h_k / (...)``, ``dT = kappa e sT g / (...)``: in steady running ``g``
+  is 0 and the innovation is shared by bias and gain; at the end of a rise, where a lag
   error shows, most of it is lag (a plant 20 % slower than the model is not a bias).
+  The gain is the structure of a motor off its calibration (the plant grids are gain x
+  dead zone x lag): an error seen during the full-voltage rise, where ``h_k`` is
+  ``a v_max + b`` (58 r/min), weighs on the holding voltage only by ``a u + b`` (the
+  target), where a bias would carry it whole into the feed-forward. With bias and lag
+  alone the narrow grid's plant g1.05 dz+0.05 lag1.2 overshot 2.8-4.7 % against
+  allowances of 2.0-2.7 % at 19 r/min and 50 kg/h (the rise's shortfall went into the
+  bias and raised the feed-forward); with ``sigma_k`` = 0.1 the same gains passed all
+  104 narrow cases (kernel replay of bench/control.py; 1226 of 1248 over 4 shaft
+  phases x 3 magnet rings, against 1189), the re-tuned schedule 1239.
   ``kappa`` is the segment's correction gain (1 = match this edge exactly); ``T`` stays
-  within [0.5, 2] x nominal. Because the model is linear in ``d`` and ``T`` to first order
+  within [0.5, 2] x nominal, ``|k| <= k_max``. Because the model is linear in ``d``,
+  ``k`` and ``T`` to first order
   for the held inputs, the whole stored trajectory and the current state are shifted by
   the changes times their sensitivities: the next edge is compared with the trajectory
   the corrected model would have predicted.
@@ -55,7 +67,7 @@ uses every edge to correct it:
   ``(1 + margin)`` spacings, the same correction is applied towards the bound
   ``60 (1 + margin) / (4 (t - t_ref))`` (one-sided: it only slows the model).
 * **control** -- a positional PID on the *predicted* speed with the feed-forward from
-  the corrected model (``(n* - b - d)/a``), conditional anti-windup, derivative on the
+  the corrected model (``((n* - d)/(1 + k) - b)/a``), conditional anti-windup, derivative on the
   prediction, output clamped to ``[v_stop, v_max]`` while a speed is asked for, and to
   ``[0, v_max]`` only while the prediction is more than 10 % above the target (braking
   between presets). When the output saturates towards the target and one more cycle at
@@ -91,23 +103,24 @@ HISTORY = 256
 #: Edge periods kept for the revolution innovation (>= the pulses per revolution).
 MAX_PULSES = 8
 (F_T, F_N, F_D, F_TH, F_S, F_SI, F_U, F_NSS, F_ON, F_I, F_PREV, F_REF, F_INNOV, F_P, F_DT,
- F_FF, F_DD, F_LAG, F_Z, F_ZI) = range(20)
-F_PER = 20  # MAX_PULSES edge periods [s], a ring
+ F_FF, F_DD, F_LAG, F_Z, F_ZI, F_G, F_SG, F_SGI, F_LIN0) = range(24)
+F_PER = 24  # MAX_PULSES edge periods [s], a ring
 F_EPS = F_PER + MAX_PULSES  # learnt spacing error of each gap (relative), by count % pulses
 N_F = F_EPS + MAX_PULSES
 # int state: initialised, last clock [ms], last count, ring head, ring length, PID running,
 # edges seen, consecutive periods in the period ring and its head
 I_INIT, I_CLOCK, I_COUNT, I_HEAD, I_LEN, I_PID, I_EDGES, I_NPER, I_PHEAD = range(9)
 N_I = 9
-# history columns: time, theta, n, n_ss, S, s, on, z = dn/dT, Z = dtheta/dT
-H_T, H_TH, H_N, H_NSS, H_SI, H_S, H_ON, H_Z, H_ZI = range(9)
-N_H = 9
+# history columns: time, theta, n, n_ss, S, s, on, z = dn/dT, Z = dtheta/dT, the gain's
+# sensitivities s_g = dn/dg, S_g = dtheta/dg and its input (the nominal n(Vc) while on)
+H_T, H_TH, H_N, H_NSS, H_SI, H_S, H_ON, H_Z, H_ZI, H_SG, H_SGI, H_LIN0 = range(12)
+N_H = 12
 # model vector: slope a, intercept b, stop voltage, max voltage, lag (nominal), d_max,
 # margin, h_min, pulses per revolution, prior scales of the bias [r/min] and of the lag
-# (relative to the nominal lag)
+# (relative to the nominal lag), prior scale of the gain error (relative) and its bound
 (M_A, M_B, M_STOP, M_VMAX, M_LAG, M_DMAX, M_MARGIN, M_HMIN, M_PULSES, M_SIG_D,
- M_SIG_LAG) = range(11)
-N_M = 11
+ M_SIG_LAG, M_SIG_G, M_GMAX) = range(13)
+N_M = 13
 
 MODE_OFF, MODE_OPEN, MODE_CLOSED = 0, 1, 2
 _WRAP = 1 << 32
@@ -132,7 +145,8 @@ def _advance_z(z0, n0, n_ss, tau, lag):
 
 @njit(cache=True)
 def _at(istate, hist, lag, t):
-    """(ok, theta(t), S(t), n(t), Z(t)) from the ring: the newest entry at or before t."""
+    """(ok, theta(t), S(t), n(t), Z(t), S_g(t)) from the ring: the newest entry at or
+    before t."""
     head, length = istate[I_HEAD], istate[I_LEN]
     for k in range(length):
         j = (head - k) % HISTORY
@@ -142,9 +156,10 @@ def _at(istate, hist, lag, t):
             n_t, i_n = _advance(hist[j, H_N], hist[j, H_NSS], tau, lag)
             _, i_s = _advance(hist[j, H_S], hist[j, H_ON], tau, lag)
             _, i_z = _advance_z(hist[j, H_Z], hist[j, H_N], hist[j, H_NSS], tau, lag)
+            _, i_g = _advance(hist[j, H_SG], hist[j, H_LIN0], tau, lag)
             return (True, hist[j, H_TH] + i_n / 60.0, hist[j, H_SI] + i_s / 60.0, n_t,
-                    hist[j, H_ZI] + i_z / 60.0)
-    return False, 0.0, 0.0, 0.0, 0.0
+                    hist[j, H_ZI] + i_z / 60.0, hist[j, H_SGI] + i_g / 60.0)
+    return False, 0.0, 0.0, 0.0, 0.0, 0.0
 
 
 @njit(cache=True)
@@ -154,9 +169,10 @@ def _oldest_t(istate, hist):
 
 
 @njit(cache=True)
-def _correct(state, istate, hist, model, delta, delta_lag):
-    """Shift the bias by ``delta`` and the lag by ``delta_lag`` (both bounded) and the
-    trajectory by their sensitivities (first order in the changes)."""
+def _correct(state, istate, hist, model, delta, delta_lag, delta_g):
+    """Shift the bias by ``delta``, the lag by ``delta_lag`` and the gain error by
+    ``delta_g`` (each bounded) and the trajectory by their sensitivities (first order in
+    the changes)."""
     d_max = model[M_DMAX]
     new = state[F_D] + delta
     new = d_max if new > d_max else new
@@ -169,15 +185,22 @@ def _correct(state, istate, hist, model, delta, delta_lag):
     new_lag = 0.5 * lag0 if new_lag < 0.5 * lag0 else new_lag
     delta_lag = new_lag - state[F_LAG]
     state[F_LAG] = new_lag
-    state[F_N] += delta * state[F_S] + delta_lag * state[F_Z]
+    g_max = model[M_GMAX]
+    new_g = state[F_G] + delta_g
+    new_g = g_max if new_g > g_max else new_g
+    new_g = -g_max if new_g < -g_max else new_g
+    delta_g = new_g - state[F_G]
+    state[F_G] = new_g
+    state[F_N] += delta * state[F_S] + delta_lag * state[F_Z] + delta_g * state[F_SG]
     state[F_N] = state[F_N] if state[F_N] > 0.0 else 0.0
-    state[F_TH] += delta * state[F_SI] + delta_lag * state[F_ZI]
-    state[F_NSS] += delta * state[F_ON]
+    state[F_TH] += delta * state[F_SI] + delta_lag * state[F_ZI] + delta_g * state[F_SGI]
+    state[F_NSS] += delta * state[F_ON] + delta_g * state[F_LIN0]
     for k in range(istate[I_LEN]):
         j = (istate[I_HEAD] - k) % HISTORY
-        hist[j, H_N] += delta * hist[j, H_S] + delta_lag * hist[j, H_Z]
-        hist[j, H_TH] += delta * hist[j, H_SI] + delta_lag * hist[j, H_ZI]
-        hist[j, H_NSS] += delta * hist[j, H_ON]
+        hist[j, H_N] += delta * hist[j, H_S] + delta_lag * hist[j, H_Z] + delta_g * hist[j, H_SG]
+        hist[j, H_TH] += (delta * hist[j, H_SI] + delta_lag * hist[j, H_ZI]
+                          + delta_g * hist[j, H_SGI])
+        hist[j, H_NSS] += delta * hist[j, H_ON] + delta_g * hist[j, H_LIN0]
 
 
 @njit(cache=True)
@@ -188,25 +211,28 @@ def _innovate(state, istate, hist, model, t0, t1, measured_rpm, kappa, upper_onl
     if span <= 0.0 or istate[I_LEN] == 0:
         return 0.0
     lag = state[F_LAG]
-    ok0, th0, s0, _, z0 = _at(istate, hist, lag, t0)
-    ok1, th1, s1, _, z1 = _at(istate, hist, lag, t1)
+    ok0, th0, s0, _, z0, q0 = _at(istate, hist, lag, t0)
+    ok1, th1, s1, _, z1, q1 = _at(istate, hist, lag, t1)
     if not (ok0 and ok1):
         return 0.0
     predicted = (th1 - th0) * 60.0 / span
     h = (s1 - s0) * 60.0 / span
     g = (z1 - z0) * 60.0 / span
+    hg = (q1 - q0) * 60.0 / span
     err = measured_rpm - predicted
     if upper_only and err >= 0.0:
         return 0.0
     state[F_INNOV] = err
     if h > model[M_HMIN]:
-        # One measurement, two unknowns: the update of least norm in the prior scales
-        # (a bias acts in steady running, a lag error only while the speed changes).
+        # One measurement, three unknowns: the update of least norm in the prior scales
+        # (a bias acts in steady running, a gain in proportion to n(Vc), a lag error
+        # only while the speed changes).
         sd = model[M_SIG_D] ** 2
         sl = (model[M_SIG_LAG] * model[M_LAG]) ** 2
-        den = sd * h * h + sl * g * g
+        sg = model[M_SIG_G] ** 2
+        den = sd * h * h + sl * g * g + sg * hg * hg
         _correct(state, istate, hist, model, kappa * err * sd * h / den,
-                 kappa * err * sl * g / den)
+                 kappa * err * sl * g / den, kappa * err * sg * hg / den)
     return err
 
 
@@ -214,11 +240,13 @@ def _innovate(state, istate, hist, model, t0, t1, measured_rpm, kappa, upper_onl
 def _hold(state, istate, hist, model, u, push):
     """The voltage held from now to the next read; ``push`` stores a new ring entry,
     otherwise the newest one is rewritten (the output was overridden this cycle)."""
-    lin = model[M_A] * u + model[M_B] + state[F_D]
+    lin0 = model[M_A] * u + model[M_B]
+    lin = (1.0 + state[F_G]) * lin0 + state[F_D]
     on = 1.0 if (u >= model[M_STOP] and lin > 0.0) else 0.0
     state[F_U] = u
     state[F_ON] = on
     state[F_NSS] = lin if on > 0.0 else 0.0
+    state[F_LIN0] = lin0 if on > 0.0 else 0.0
     if push:
         istate[I_HEAD] = (istate[I_HEAD] + 1) % HISTORY
         if istate[I_LEN] < HISTORY:
@@ -233,6 +261,9 @@ def _hold(state, istate, hist, model, u, push):
     hist[j, H_ON] = on
     hist[j, H_Z] = state[F_Z]
     hist[j, H_ZI] = state[F_ZI]
+    hist[j, H_SG] = state[F_SG]
+    hist[j, H_SGI] = state[F_SGI]
+    hist[j, H_LIN0] = state[F_LIN0]
 
 
 #: Largest relative difference of two consecutive revolution periods for the newest to
@@ -313,6 +344,9 @@ def _observe(state, istate, hist, model, clock_ms, count, period_raw, edge_raw, 
         state[F_ZI] += i_z / 60.0
         n1, i_n = _advance(state[F_N], state[F_NSS], dt, lag)
         s1, i_s = _advance(state[F_S], state[F_ON], dt, lag)
+        q1, i_q = _advance(state[F_SG], state[F_LIN0], dt, lag)
+        state[F_SG] = q1
+        state[F_SGI] += i_q / 60.0
         state[F_TH] += i_n / 60.0
         state[F_SI] += i_s / 60.0
         state[F_N] = n1
@@ -335,7 +369,7 @@ def _observe(state, istate, hist, model, clock_ms, count, period_raw, edge_raw, 
     span = t_now - t_ref
     if span <= 0.0:
         return
-    ok, th_ref, _, _, _ = _at(istate, hist, lag, t_ref)
+    ok, th_ref, _, _, _, _ = _at(istate, hist, lag, t_ref)
     if ok and (state[F_TH] - th_ref) * pulses > 1.0 + model[M_MARGIN]:
         bound = 60.0 * (1.0 + model[M_MARGIN]) / (pulses * span)
         _innovate(state, istate, hist, model, t_ref, t_now, bound, kappa, True)
@@ -349,14 +383,14 @@ def _land(state, model, u, target_rpm, dt):
     lag = state[F_LAG]
     e = math.exp(-dt / lag)
     n = state[F_N]
-    a, b, d = model[M_A], model[M_B], state[F_D]
-    lin = a * u + b + d
+    a, b, d, k = model[M_A], model[M_B], state[F_D], 1.0 + state[F_G]
+    lin = k * (a * u + b) + d
     n_ss = lin if (u >= model[M_STOP] and lin > 0.0) else 0.0
     n_next = n_ss + (n - n_ss) * e
     if (n_next - target_rpm) * (n - target_rpm) >= 0.0:
         return u  # the move does not reach the target within this cycle
     need = (target_rpm - n * e) / (1.0 - e)
-    u_land = (need - b - d) / a
+    u_land = ((need - d) / k - b) / a
     if u_land < model[M_STOP] or u_land > model[M_VMAX]:
         return u
     return u_land
@@ -380,7 +414,7 @@ def hall_cycle(state, istate, hist, model, clock_ms, count, period_raw, edge_raw
         n_hat = state[F_N]
         ff = 0.0
         if ff_on:
-            ff = (target_rpm - model[M_B] - state[F_D]) / model[M_A]
+            ff = ((target_rpm - state[F_D]) / (1.0 + state[F_G]) - model[M_B]) / model[M_A]
             ff = 0.0 if ff < 0.0 else (v_max if ff > v_max else ff)
         err = target_rpm - n_hat
         prev = state[F_PREV] if istate[I_PID] == 1 else n_hat

@@ -60,6 +60,7 @@ GRANULAR = [
     Column("predicted_speed_rpm", "r/min", "predictive controller: model speed now"),
     Column("bias_rpm", "r/min", "predictive controller: estimated n(Vc) bias"),
     Column("model_lag_s", "s", "predictive controller: estimated motor lag"),
+    Column("model_gain_error_pct", "%", "predictive controller: estimated n(Vc) gain error"),
     Column("segment", "1", "schedule segment in use (closed loop)", "int"),
     Column("control_mode", "1", "controller cycle: 0 off, 1 open loop, 2 closed loop", "int"),
     Column("plc_clock_ms", "ms", "PLC clock register (raw, wraps at 2^32)", "int"),

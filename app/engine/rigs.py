@@ -83,6 +83,7 @@ class GranularState:
     predicted_speed_rpm: float | None = None
     bias_rpm: float | None = None
     lag_s: float | None = None
+    gain_error_pct: float | None = None
     segment: int | None = None
     control_mode: int = 0  # hall_kernel MODE_* of the last cycle
     true_shaft_speed_rpm: float | None = None
@@ -328,6 +329,7 @@ class GranularRig:
         c, s = self.controller, self.state
         s.control_mode = mode
         s.predicted_speed_rpm, s.bias_rpm, s.lag_s = c.predicted_rpm, c.bias_rpm, c.lag_s
+        s.gain_error_pct = 100.0 * c.gain_error
         s.segment = c.segment if mode == hk.MODE_CLOSED else None
         return u
 
@@ -485,7 +487,7 @@ class GranularRig:
             "target_limited": s.target_limited is not None, "shaft_pulses": s.shaft_pulses,
             "plc_watchdog": s.plc_watchdog,
             "predicted_speed_rpm": s.predicted_speed_rpm, "bias_rpm": s.bias_rpm,
-            "model_lag_s": s.lag_s,
+            "model_lag_s": s.lag_s, "model_gain_error_pct": s.gain_error_pct,
             "segment": s.segment, "control_mode": s.control_mode,
             "true_shaft_speed_rpm": s.true_shaft_speed_rpm,
             "true_flow_g_min": s.true_flow_g_min,

@@ -122,9 +122,9 @@ def test_step_bound_by_hand():
     assert step_bound_s(19.0, 35.0, CAL) == pytest.approx(0.6)
 
 
-def test_builtin_schedule_is_what_the_robust_tuner_gives_with_seed_1():
-    """HALL_DEFAULT is reproducible: the robust PSO-GA with seed 1 gives it (4 decimals)."""
-    tuned = tune_robust_segmented(1)
+def test_builtin_schedule_is_what_the_robust_tuner_gives_with_seed_8():
+    """HALL_DEFAULT is reproducible: the robust PSO-GA with seed 8 gives it (4 decimals)."""
+    tuned = tune_robust_segmented(8)
     for got, want in zip(tuned.schedule.segments, HALL_DEFAULT.segments, strict=True):
         assert (got.low, got.high, got.reference_rpm) == (want.low, want.high,
                                                           want.reference_rpm)
@@ -212,3 +212,47 @@ def test_a_saturated_rise_lands_the_model_on_the_target():
     boost = int(np.argmax(u < 5.0))
     assert boost > 0 and ff + 0.05 < u[boost] < 5.0
     assert m[1] <= 0.5, m
+
+
+def test_what_was_learnt_at_one_speed_carries_to_another_as_a_gain():
+    """Plant g1.05 dz+0.05 lag1.2 (the narrow grid's corner the bias-and-lag observer
+    missed): after running at 50 and 35 r/min the observer starts 19 r/min with what it
+    learnt there. Carried as a bias (sigma_gain 0) it raises the feed-forward by the
+    whole error seen at 35-50 r/min and the start overshoots past its allowance
+    (2.66 %: 2 % + the feed-forward mismatch); carried mostly as a gain error it scales
+    with n(Vc) and the start lands within 1 %."""
+    plant = hs.HallPlant(1.05, 0.05, 1.2, phase=0.5)
+    targets = np.concatenate([np.zeros(60), np.full(80, 50.0), np.zeros(60),
+                              np.full(95, 35.0), np.zeros(60), np.full(300, 19.0)])
+    gains = np.array([gains_for(50.0)] * 140 + [gains_for(35.0)] * 155
+                     + [gains_for(19.0)] * 360)
+    overshoot = {}
+    for sigma_gain in (0.0, 0.1):
+        n, _ = hs.simulate_sequence(model_vector(CAL, sigma_gain=sigma_gain), plant, gains,
+                                    targets)
+        m = np.empty(hs.N_METRICS)
+        hk.sim_metrics(n[-300:], 19.0, 0.0, 0.1, m)
+        assert abs(m[2]) <= 0.5  # steady error either way
+        overshoot[sigma_gain] = m[1]
+    allowance = 2.0 + ff_mismatch_pct(plant, 19.0, CAL)
+    assert allowance == pytest.approx(2.66, abs=0.01)
+    assert overshoot[0.0] > allowance
+    assert overshoot[0.1] <= 1.0
+
+
+def test_a_steady_excess_is_shared_between_bias_and_gain():
+    """Open loop at 3 V (n(Vc) = 26.82 r/min) on a shaft turning 10 % faster: the
+    prediction converges to the measured speed and the excess (2.68 r/min) is shared by
+    the least-norm split, bias : gain x n = sd^2 : sk^2 n^2 = 9 : 7.188 (3 r/min, 10 %
+    priors), so both estimates are positive and together explain it."""
+    c = HallController(HALL_DEFAULT)
+    n_model = CAL.speed.slope_rpm_per_v * 3.0 + CAL.speed.intercept_rpm
+    _feed(c, _edges(1.10 * n_model, 0.0, 40.0, 1), 40.0)
+    excess = 0.10 * n_model
+    assert c.predicted_rpm == pytest.approx(1.10 * n_model, rel=0.005)
+    assert c.gain_error > 0.0 and c.bias_rpm > 0.0
+    assert c.gain_error * n_model + c.bias_rpm == pytest.approx(excess, rel=0.005)
+    assert c.gain_error * n_model / c.bias_rpm == pytest.approx(7.188 / 9.0, rel=0.01)
+    assert model_vector(CAL, gain_max=0.05)[hk.M_GMAX] == 0.05
+    with pytest.raises(ValueError, match="sigma_gain"):
+        model_vector(CAL, sigma_gain=-1.0)
