@@ -48,6 +48,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -105,7 +106,9 @@ class BatResult:
 
 
 def _targets(target_m3_h: float | Sequence[float], plant: LiquidLine) -> tuple[float, ...]:
-    values = [target_m3_h] if np.ndim(target_m3_h) == 0 else list(target_m3_h)
+    # np.ndim() tells a number (or 0-d array) from a sequence; mypy cannot narrow on it.
+    values = ([cast(float, target_m3_h)] if np.ndim(target_m3_h) == 0
+              else list(cast(Sequence[float], target_m3_h)))
     if not values:
         raise ValueError("target_m3_h needs at least one setpoint")
     return tuple(check_target(r, plant) for r in values)

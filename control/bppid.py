@@ -64,12 +64,15 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 from numba import njit
 
 from control import _validate as v
+from control._types import FloatArray
 from control.liquid_loop import (
     DEFAULT_SAMPLE_TIME_S,
     DelayLine,
+    DiscreteLine,
     LiquidLoopResult,
     check_target,
     discretise,
@@ -119,7 +122,7 @@ def random_weights(rng: np.random.Generator, count: int | None = None) -> np.nda
     return rng.uniform(-1.0, 1.0, size=shape)
 
 
-def _check_weights(weights, ndim: int) -> np.ndarray:
+def _check_weights(weights: npt.ArrayLike, ndim: int) -> np.ndarray:
     w = v.array("weights", weights, ndim=ndim)
     if w.shape[-1] != N_WEIGHTS:
         raise ValueError(f"weights must have {N_WEIGHTS} values per network, got {w.shape[-1]}")
@@ -223,9 +226,12 @@ def simulate_bp_pid(weights: np.ndarray, target_m3_h: float, *,
 
 # --------------------------------------------------------------------------- numba kernels
 @njit(cache=True)
-def _bp_run(w0, r, n_steps, sp, si, sd, eta, alpha, gain, d, has_frac, decay_first,
-            decay_rest, u_max, stop_sum, w2, w3, dw2, dw3, buf, o2, o3, delta3,
-            record, y_out, u_out, g_out):
+def _bp_run(w0: FloatArray, r: float, n_steps: int, sp: float, si: float, sd: float,
+            eta: float, alpha: float, gain: float, d: int, has_frac: bool, decay_first: float,
+            decay_rest: float, u_max: float, stop_sum: float, w2: FloatArray, w3: FloatArray,
+            dw2: FloatArray, dw3: FloatArray, buf: FloatArray, o2: FloatArray, o3: FloatArray,
+            delta3: FloatArray, record: bool, y_out: FloatArray, u_out: FloatArray,
+            g_out: FloatArray) -> float:
     """One BP-PID closed loop; returns ``sum_k |e_k| k`` (stops once it exceeds stop_sum).
 
     Same arithmetic as :class:`BPPIDController` + :class:`DelayLine`; work arrays are
@@ -296,8 +302,11 @@ def _bp_run(w0, r, n_steps, sp, si, sd, eta, alpha, gain, d, has_frac, decay_fir
 
 
 @njit(cache=True)
-def _bp_population(weights, targets, target_weights, n_steps, ts, sp, si, sd, eta, alpha,
-                   gain, d, has_frac, decay_first, decay_rest, u_max, thresholds, out):
+def _bp_population(weights: FloatArray, targets: FloatArray, target_weights: FloatArray,
+                   n_steps: int, ts: float, sp: float, si: float, sd: float, eta: float,
+                   alpha: float, gain: float, d: int, has_frac: bool, decay_first: float,
+                   decay_rest: float, u_max: float, thresholds: FloatArray,
+                   out: FloatArray) -> FloatArray:
     """Fitness of each row of ``weights``: ``sum_t c_t ITAE_t`` over the targets.
 
     A row stops early, with fitness ``inf``, once its partial sum is certainly above
@@ -332,8 +341,10 @@ def _bp_population(weights, targets, target_weights, n_steps, ts, sp, si, sd, et
 
 
 @njit(cache=True)
-def _bp_trajectory(w0, r, n_steps, sp, si, sd, eta, alpha, gain, d, has_frac, decay_first,
-                   decay_rest, u_max, y_out, u_out, g_out):
+def _bp_trajectory(w0: FloatArray, r: float, n_steps: int, sp: float, si: float, sd: float,
+                   eta: float, alpha: float, gain: float, d: int, has_frac: bool,
+                   decay_first: float, decay_rest: float, u_max: float, y_out: FloatArray,
+                   u_out: FloatArray, g_out: FloatArray) -> float:
     w2 = np.empty((5, 4))
     w3 = np.empty((3, 5))
     dw2 = np.empty((5, 4))
@@ -343,7 +354,8 @@ def _bp_trajectory(w0, r, n_steps, sp, si, sd, eta, alpha, gain, d, has_frac, de
                    np.empty(3), np.empty(3), True, y_out, u_out, g_out)
 
 
-def _kernel_setup(plant, sample_time_s, horizon_s, settings):
+def _kernel_setup(plant: LiquidLine | None, sample_time_s: float, horizon_s: float,
+                  settings: BPSettings | None) -> tuple[LiquidLine, BPSettings, int, DiscreteLine]:
     plant = plant or LiquidLine()
     settings = settings or BPSettings()
     n = horizon_steps(horizon_s, sample_time_s)
@@ -351,9 +363,11 @@ def _kernel_setup(plant, sample_time_s, horizon_s, settings):
     return plant, settings, n, line
 
 
-def bp_pid_population(weights: np.ndarray, targets_m3_h, *, plant: LiquidLine | None = None,
+def bp_pid_population(weights: np.ndarray, targets_m3_h: npt.ArrayLike, *,
+                      plant: LiquidLine | None = None,
                       sample_time_s: float = DEFAULT_SAMPLE_TIME_S, horizon_s: float = 50.0,
-                      settings: BPSettings | None = None, target_weights=None,
+                      settings: BPSettings | None = None,
+                      target_weights: npt.ArrayLike | None = None,
                       thresholds: np.ndarray | None = None) -> np.ndarray:
     """ITAE fitness (L31) of a population of BP-PID loops in one numba call.
 

@@ -29,14 +29,27 @@ population's copies of one individual. Every random draw comes from the
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TypeAlias, TypedDict
 
 import numpy as np
 
 from control import _validate as v
+from control._types import FloatArray
 
 Objective = Callable[[np.ndarray], np.ndarray]
+#: The search box: (low, high) per dimension, as pairs or a [D, 2] array.
+Bounds: TypeAlias = Sequence[tuple[float, float]] | FloatArray
+
+
+class GaOptions(TypedDict, total=False):
+    """The GA's operator settings a caller may pass on (:func:`control.pso.pso_ga`)."""
+
+    crossover: float
+    mutation: float
+    mutation_scale: float
+    elite: int
 
 
 @dataclass(frozen=True)
@@ -57,7 +70,7 @@ class SearchResult:
     evaluations: int
 
 
-def check_bounds(bounds) -> tuple[np.ndarray, np.ndarray]:
+def check_bounds(bounds: Bounds) -> tuple[np.ndarray, np.ndarray]:
     """``bounds`` as (low[D], high[D]) from a [D, 2] array-like of (low, high) rows."""
     b = np.asarray(bounds, dtype=float)
     if b.ndim != 2 or b.shape[1] != 2 or b.shape[0] < 1:
@@ -108,7 +121,7 @@ def best_distinct(x: np.ndarray, f: np.ndarray, keep: int) -> tuple[np.ndarray, 
     return sx[distinct][:keep], sf[distinct][:keep]
 
 
-def ga(objective: Objective, bounds, rng: np.random.Generator, *, population: int = 50,
+def ga(objective: Objective, bounds: Bounds, rng: np.random.Generator, *, population: int = 50,
        generations: int = 200, crossover: float = 0.7, mutation: float = 0.1,
        mutation_scale: float = 0.1, elite: int = 1, keep: int = 10,
        progress: Callable[[int, int], None] | None = None) -> SearchResult:

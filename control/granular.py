@@ -100,6 +100,8 @@ class GranularController:
 
     def bumpless_start(self, output_v: float, measured_rpm: float) -> None:
         """Take over from a manual output [V] without a jump (manual -> auto)."""
+        if self.target_rpm is None:
+            raise ValueError("target_rpm must be set before bumpless_start (call set_target_rpm)")
         ff = self.target_voltage_v if self.feedforward else 0.0
         self.pid.bumpless_start(output_v, self.target_rpm, measured_rpm, feedforward=ff)
 

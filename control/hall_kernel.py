@@ -83,6 +83,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from control._types import FloatArray, IntArray
+
 #: Cycles of model trajectory kept (25.6 s at 100 ms: an edge period at the slowest
 #: holdable speed, 3.25 r/min, is 4.6 s).
 HISTORY = 256
@@ -115,14 +117,15 @@ _HALF = 1 << 31
 
 
 @njit(cache=True)
-def _advance(n0, n_ss, tau, lag):
+def _advance(n0: float, n_ss: float, tau: float, lag: float) -> tuple[float, float]:
     """First-order lag held at ``n_ss`` for ``tau`` s: (n(tau), integral of n dt)."""
     e = math.exp(-tau / lag)
     return n_ss + (n0 - n_ss) * e, n_ss * tau + (n0 - n_ss) * lag * (1.0 - e)
 
 
 @njit(cache=True)
-def _advance_z(z0, n0, n_ss, tau, lag):
+def _advance_z(z0: float, n0: float, n_ss: float, tau: float,
+               lag: float) -> tuple[float, float]:
     """Sensitivity to the lag over a held step: (dn/dT (tau), integral of it dt)."""
     e = math.exp(-tau / lag)
     z = e * (z0 + (n0 - n_ss) * tau / (lag * lag))
@@ -131,7 +134,8 @@ def _advance_z(z0, n0, n_ss, tau, lag):
 
 
 @njit(cache=True)
-def _at(istate, hist, lag, t):
+def _at(istate: IntArray, hist: FloatArray, lag: float,
+        t: float) -> tuple[bool, float, float, float, float]:
     """(ok, theta(t), S(t), n(t), Z(t)) from the ring: the newest entry at or before t."""
     head, length = istate[I_HEAD], istate[I_LEN]
     for k in range(length):
@@ -148,13 +152,15 @@ def _at(istate, hist, lag, t):
 
 
 @njit(cache=True)
-def _oldest_t(istate, hist):
+def _oldest_t(istate: IntArray, hist: FloatArray) -> float:
     j = (istate[I_HEAD] - istate[I_LEN] + 1) % HISTORY
-    return hist[j, H_T]
+    t: float = hist[j, H_T]  # an element of a float64 array
+    return t
 
 
 @njit(cache=True)
-def _correct(state, istate, hist, model, delta, delta_lag):
+def _correct(state: FloatArray, istate: IntArray, hist: FloatArray, model: FloatArray,
+             delta: float, delta_lag: float) -> None:
     """Shift the bias by ``delta`` and the lag by ``delta_lag`` (both bounded) and the
     trajectory by their sensitivities (first order in the changes)."""
     d_max = model[M_DMAX]
@@ -181,7 +187,9 @@ def _correct(state, istate, hist, model, delta, delta_lag):
 
 
 @njit(cache=True)
-def _innovate(state, istate, hist, model, t0, t1, measured_rpm, kappa, upper_only):
+def _innovate(state: FloatArray, istate: IntArray, hist: FloatArray, model: FloatArray,
+              t0: float, t1: float, measured_rpm: float, kappa: float,
+              upper_only: bool) -> float:
     """Compare the model's mean speed over [t0, t1] with ``measured_rpm``; correct.
     Returns the innovation [r/min] (0 when the interval could not be used)."""
     span = t1 - t0
@@ -211,7 +219,8 @@ def _innovate(state, istate, hist, model, t0, t1, measured_rpm, kappa, upper_onl
 
 
 @njit(cache=True)
-def _hold(state, istate, hist, model, u, push):
+def _hold(state: FloatArray, istate: IntArray, hist: FloatArray, model: FloatArray, u: float,
+          push: bool) -> None:
     """The voltage held from now to the next read; ``push`` stores a new ring entry,
     otherwise the newest one is rewritten (the output was overridden this cycle)."""
     lin = model[M_A] * u + model[M_B] + state[F_D]
@@ -245,7 +254,8 @@ SPACING_MAX = 0.1
 
 
 @njit(cache=True)
-def _on_edge(state, istate, hist, model, t_e, new, period_raw, count, kappa):
+def _on_edge(state: FloatArray, istate: IntArray, hist: FloatArray, model: FloatArray,
+             t_e: float, new: int, period_raw: int, count: int, kappa: float) -> None:
     """A read with ``new`` fresh edges, the last (counter value ``count``) at model time
     ``t_e``."""
     pulses = model[M_PULSES]
@@ -288,7 +298,9 @@ def _on_edge(state, istate, hist, model, t_e, new, period_raw, count, kappa):
 
 
 @njit(cache=True)
-def _observe(state, istate, hist, model, clock_ms, count, period_raw, edge_raw, kappa):
+def _observe(state: FloatArray, istate: IntArray, hist: FloatArray, model: FloatArray,
+             clock_ms: int, count: int, period_raw: int, edge_raw: int,
+             kappa: float) -> None:
     """Advance the model to this read and apply what the counters say (module doc)."""
     if istate[I_INIT] == 0:
         state[:] = 0.0
@@ -342,7 +354,8 @@ def _observe(state, istate, hist, model, clock_ms, count, period_raw, edge_raw, 
 
 
 @njit(cache=True)
-def _land(state, model, u, target_rpm, dt):
+def _land(state: FloatArray, model: FloatArray, u: float, target_rpm: float,
+          dt: float) -> float:
     """The last cycle of a saturated move: if holding ``u`` for one more cycle (``dt`` s)
     takes the model past the target, the voltage that lands it on the target instead (a
     sampled minimum-time move switches inside the cycle, not at its end)."""
@@ -356,15 +369,17 @@ def _land(state, model, u, target_rpm, dt):
     if (n_next - target_rpm) * (n - target_rpm) >= 0.0:
         return u  # the move does not reach the target within this cycle
     need = (target_rpm - n * e) / (1.0 - e)
-    u_land = (need - b - d) / a
+    u_land: float = (need - b - d) / a
     if u_land < model[M_STOP] or u_land > model[M_VMAX]:
         return u
     return u_land
 
 
 @njit(cache=True)
-def hall_cycle(state, istate, hist, model, clock_ms, count, period_raw, edge_raw, mode,
-               target_rpm, u_open, kp, ki, kd, kappa, ff_on):
+def hall_cycle(state: FloatArray, istate: IntArray, hist: FloatArray, model: FloatArray,
+               clock_ms: int, count: int, period_raw: int, edge_raw: int, mode: int,
+               target_rpm: float, u_open: float, kp: float, ki: float, kd: float,
+               kappa: float, ff_on: int) -> float:
     """One control cycle: observe the counters, compute, hold. Returns the voltage [V].
 
     ``clock_ms``, ``count``, ``period_raw`` (0.1 ms, 0 = none), ``edge_raw`` (0.1 ms ticks
@@ -414,7 +429,8 @@ def hall_cycle(state, istate, hist, model, clock_ms, count, period_raw, edge_raw
 
 
 @njit(cache=True)
-def hall_override(state, istate, hist, model, u):
+def hall_override(state: FloatArray, istate: IntArray, hist: FloatArray, model: FloatArray,
+                  u: float) -> None:
     """The output actually held this cycle differs from the computed one (a stop)."""
     _hold(state, istate, hist, model, u, False)
 
@@ -425,7 +441,8 @@ def hall_override(state, istate, hist, model, u):
 # control.hall_sim must be compiled from the same file as the controller it runs.
 
 @njit(cache=True)
-def sim_run(model, plant, gains, targets, ts, scan, n_out, u_out):
+def sim_run(model: FloatArray, plant: FloatArray, gains: FloatArray, targets: FloatArray,
+            ts: float, scan: float, n_out: FloatArray, u_out: FloatArray) -> None:
     """Simulate the loop over ``targets`` [r/min per cycle, <= 0: motor off] with
     ``gains[k]`` = (kp, ki, kd, kappa) in cycle k (a schedule's segment per target); fills
     n_out (true speed at t_k) and u_out (voltage held from t_k) for every cycle."""
@@ -486,7 +503,8 @@ def sim_run(model, plant, gains, targets, ts, scan, n_out, u_out):
 
 
 @njit(cache=True)
-def sim_metrics(n, target, speed0, ts, out):
+def sim_metrics(n: FloatArray, target: float, speed0: float, ts: float,
+                out: FloatArray) -> None:
     """Fill out[6] (METRIC_NAMES) from the true speed samples n[0..K]."""
     k_max = n.shape[0] - 1
     step = target - speed0
@@ -529,8 +547,9 @@ def sim_metrics(n, target, speed0, ts, out):
 
 
 @njit(cache=True, parallel=True)
-def sim_population(model, plants, params, targets, first, speed0, target, ts, scan,
-                   metrics):
+def sim_population(model: FloatArray, plants: FloatArray, params: FloatArray,
+                   targets: FloatArray, first: int, speed0: float, target: float, ts: float,
+                   scan: float, metrics: FloatArray) -> None:
     """metrics[N, P, 6] for N parameter rows (kp, ki, kd, kappa) x P plants, each run
     over ``targets`` with the metrics of cycles ``first..`` (a step speed0 -> target)."""
     n_pop = params.shape[0]
@@ -549,6 +568,6 @@ def sim_population(model, plants, params, targets, first, speed0, target, ts, sc
         sim_metrics(n[first:], target, speed0, ts, metrics[i, p])
 
 
-def new_arrays() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def new_arrays() -> tuple[FloatArray, IntArray, FloatArray]:
     """Fresh (state, istate, hist) for one controller."""
     return (np.zeros(N_F), np.zeros(N_I, dtype=np.int64), np.zeros((HISTORY, N_H)))

@@ -51,6 +51,7 @@ import numpy as np
 from numba import njit
 
 from control import _validate as v
+from control._types import FloatArray
 from control.metrics import liquid_itae, settling_time_s
 from control.pid import IncrementalPID, PIDGains
 from control.plants import LiquidLine
@@ -91,8 +92,9 @@ class DiscreteLine:
     decay_rest: float
     pump_max_m3_h: float
 
-    def kernel_args(self) -> tuple:
-        """Positional plant arguments of the numba kernels."""
+    def kernel_args(self) -> tuple[float, int, bool, float, float, float]:
+        """Positional plant arguments of the numba kernels: gain, d, has_frac, decay_first,
+        decay_rest, pump_max_m3_h."""
         return (self.gain, self.delay_steps, self.delay_fraction > 0.0, self.decay_first,
                 self.decay_rest, self.pump_max_m3_h)
 
@@ -217,8 +219,8 @@ def simulate_pid(gains: PIDGains, target_m3_h: float, *, plant: LiquidLine | Non
 
 
 @njit(cache=True)
-def line_step(buf, length, head, u, y, gain, has_frac, decay_first,
-                                    decay_rest):
+def line_step(buf: FloatArray, length: int, head: int, u: float, y: float, gain: float,
+              has_frac: bool, decay_first: float, decay_rest: float) -> tuple[float, int]:
     """One exact ZOH step of the delayed line inside a kernel; returns (y, new head).
 
     Ring buffer ``buf[:length]``, length d + 2: u_k goes in at ``head``, u_{k-d-1} sits at head + 1 and
@@ -241,8 +243,10 @@ def line_step(buf, length, head, u, y, gain, has_frac, decay_first,
 
 
 @njit(cache=True)
-def _pid_kernel(kp, ki, kd, targets, n_steps, gain, d, has_frac, decay_first, decay_rest,
-                u_lo, u_hi, y_out, u_out):
+def _pid_kernel(kp: FloatArray, ki: FloatArray, kd: FloatArray, targets: FloatArray,
+                n_steps: int, gain: float, d: int, has_frac: bool, decay_first: float,
+                decay_rest: float, u_lo: float, u_hi: float, y_out: FloatArray,
+                u_out: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Population of incremental-PID loops; row p uses gains/target p (per-sample)."""
     pop = kp.shape[0]
     length = d + 2

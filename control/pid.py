@@ -191,7 +191,7 @@ class PID:
         ff = v.finite("feedforward", feedforward)
         g = self.gains
         e = r - y
-        if self._last_measurement is None:
+        if self._last_measurement is None or self._last_error is None:  # set together
             rate = 0.0
         elif self.derivative_on == "measurement":
             rate = -(y - self._last_measurement) / dt
@@ -208,6 +208,8 @@ class PID:
             if not pushing_out:
                 self.integral = candidate
         else:
+            # Back-calculation: __init__ always sets the tracking time for this mode.
+            assert self.tracking_time_s is not None
             self.integral = candidate + (u - raw) * dt / self.tracking_time_s
         self._last_error, self._last_measurement, self._last_rate = e, y, rate
         self.last_terms = PIDTerms(p, self.integral, d, ff, u, raw != u)

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
+from typing import overload
 
 import numpy as np
 
@@ -92,6 +93,12 @@ class GranularMotor:
         """Steady-state speed at full voltage [r/min] (58.23 with the paper's fit)."""
         return float(self.static_speed_rpm(self.max_voltage_v))
 
+    @overload
+    def step(self, speed_rpm: float, voltage_v: float, dt_s: float) -> float: ...
+
+    @overload
+    def step(self, speed_rpm: ArrayLike, voltage_v: ArrayLike, dt_s: float) -> ArrayLike: ...
+
     def step(self, speed_rpm: ArrayLike, voltage_v: ArrayLike, dt_s: float) -> ArrayLike:
         """Advance the shaft speed [r/min] by ``dt_s`` [s] with ``voltage_v`` held.
 
@@ -108,7 +115,8 @@ class GranularMotor:
         out = n_ss + (n - n_ss) * np.exp(-dt / self.lag_s)
         return float(out) if out.ndim == 0 else out
 
-    def step_response_rpm(self, voltage_v: float, t_s: ArrayLike, speed0_rpm: float = 0.0):
+    def step_response_rpm(self, voltage_v: float, t_s: ArrayLike,
+                          speed0_rpm: float = 0.0) -> ArrayLike:
         """Analytic response to a voltage step applied at t = 0 from ``speed0_rpm``."""
         t = np.asarray(t_s, dtype=float)
         if np.any(t < 0) or not np.all(np.isfinite(t)):
@@ -140,7 +148,8 @@ class LiquidLine:
         """Reject a pump command outside 0..pump_max_m3_h (the controller clamps)."""
         return _check_inputs("command_m3_h", command_m3_h, 0.0, self.pump_max_m3_h, "m^3/h")
 
-    def simulator(self, population: int | None = None, command0_m3_h: float = 0.0):
+    def simulator(self, population: int | None = None,
+                  command0_m3_h: float = 0.0) -> LiquidLineSim:
         """A stateful :class:`LiquidLineSim` starting at steady state for ``command0``."""
         return LiquidLineSim(self, population=population, command0_m3_h=command0_m3_h)
 
@@ -156,7 +165,7 @@ class LiquidLineSim:
                  command0_m3_h: float = 0.0) -> None:
         self.plant = plant
         self.population = None if population is None else v.count("population", population, 1)
-        shape = () if population is None else (self.population,)
+        shape: tuple[int, ...] = () if self.population is None else (self.population,)
         u0 = np.full(shape, float(plant.check_command(command0_m3_h)))
         self.time_s = 0.0
         self._y = plant.gain * u0

@@ -57,11 +57,14 @@ feed-forward neither reaches the bound on the low segments inside the paper's ga
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TypeAlias
 
 import numpy as np
+import numpy.typing as npt
 from numba import njit
 
 from control import _validate as v
+from control._types import FloatArray
 from control.calibration import PAPER_CALIBRATION, Calibration
 from control.metrics import PAPER_J_WEIGHTS
 from control.plants import GranularMotor
@@ -75,6 +78,14 @@ FITNESS_NAMES = ("j", "time-optimal", "itae")
 #: Columns of the fitness-terms array returned by :func:`population_fitness`.
 TERM_NAMES = ("itse", "itae", "iae", "settling_time_s", "overshoot_pct")
 _MODE = {name: i for i, name in enumerate(FITNESS_NAMES)}
+#: The kernels' plant arguments (:meth:`ClosedLoop._plant_args`): target, ff, steps, ts,
+#: gain, offset, stop voltage, max voltage, decay, speed0.
+_PlantArgs: TypeAlias = tuple[float, float, int, float, float, float, float, float, float,
+                              float]
+#: The fitness kernel's arguments (:func:`_fitness_args`): the plant's, then band, mode,
+#: w1, w2, w3, unsettled penalty, overshoot limit and weight.
+_FitnessArgs: TypeAlias = tuple[float, float, int, float, float, float, float, float, float,
+                                float, float, int, float, float, float, float, float, float]
 
 
 @dataclass(frozen=True)
@@ -124,6 +135,8 @@ class ClosedLoop:
     calibration: Calibration = PAPER_CALIBRATION
     speed0_rpm: float = 0.0
     band: float = 0.02
+    #: Feed-forward voltage of the target (set by __post_init__, not an argument).
+    _ff_v: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         ts = v.positive("sample_time_s", self.sample_time_s)
@@ -152,7 +165,7 @@ class ClosedLoop:
     def t_s(self) -> np.ndarray:
         return np.arange(self.steps + 1) * self.sample_time_s
 
-    def _plant_args(self) -> tuple:
+    def _plant_args(self) -> _PlantArgs:
         m = self.motor
         return (float(self.target_rpm), float(self.feedforward_v), self.steps,
                 float(self.sample_time_s), float(m.gain_rpm_per_v), float(m.offset_rpm),
@@ -162,7 +175,8 @@ class ClosedLoop:
 
 # ----------------------------------------------------------------------------- kernels
 @njit(cache=True)
-def _step(e, y, y_prev, integral, kp, ki, kd, ff, ts, u_hi):
+def _step(e: float, y: float, y_prev: float, integral: float, kp: float, ki: float, kd: float,
+          ff: float, ts: float, u_hi: float) -> tuple[float, float]:
     """One PID update (control.pid.PID, conditional anti-windup): (u, new integral).
 
     Written with selects instead of ``and``/``or`` branches: which branch is taken differs
@@ -181,7 +195,8 @@ def _step(e, y, y_prev, integral, kp, ki, kd, ff, ts, u_hi):
 
 
 @njit(cache=True)
-def _plant(y, u, gain, offset, stop_v, decay):
+def _plant(y: float, u: float, gain: float, offset: float, stop_v: float,
+           decay: float) -> float:
     """Exact ZOH step of the motor (control.plants.GranularMotor.step), dead zone included."""
     linear = gain * u + offset
     linear = linear if linear > 0.0 else 0.0
@@ -190,8 +205,10 @@ def _plant(y, u, gain, offset, stop_v, decay):
 
 
 @njit(cache=True)
-def _trajectory_kernel(kp, ki, kd, target, ff, steps, ts, gain, offset, stop_v, u_hi,
-                       decay, speed0, y_out, u_out):
+def _trajectory_kernel(kp: FloatArray, ki: FloatArray, kd: FloatArray, target: float,
+                       ff: float, steps: int, ts: float, gain: float, offset: float,
+                       stop_v: float, u_hi: float, decay: float, speed0: float,
+                       y_out: FloatArray, u_out: FloatArray) -> None:
     n_pop = kp.shape[0]
     y = np.full(n_pop, speed0)
     y_prev = np.full(n_pop, speed0)
@@ -208,9 +225,11 @@ def _trajectory_kernel(kp, ki, kd, target, ff, steps, ts, gain, offset, stop_v, 
 
 
 @njit(cache=True)
-def _fitness_kernel(kp, ki, kd, target, ff, steps, ts, gain, offset, stop_v, u_hi, decay,
-                    speed0, band, mode, w1, w2, w3, penalty_s, os_limit, os_weight,
-                    terms, fitness):
+def _fitness_kernel(kp: FloatArray, ki: FloatArray, kd: FloatArray, target: float, ff: float,
+                    steps: int, ts: float, gain: float, offset: float, stop_v: float,
+                    u_hi: float, decay: float, speed0: float, band: float, mode: int,
+                    w1: float, w2: float, w3: float, penalty_s: float, os_limit: float,
+                    os_weight: float, terms: FloatArray, fitness: FloatArray) -> None:
     n_pop = kp.shape[0]
     step = target - speed0
     sign = 1.0 if step > 0.0 else -1.0
@@ -284,7 +303,8 @@ def _fitness_kernel(kp, ki, kd, target, ff, steps, ts, gain, offset, stop_v, u_h
 
 
 # ----------------------------------------------------------------------------- wrappers
-def _gain_arrays(kp, ki, kd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _gain_arrays(kp: npt.ArrayLike, ki: npt.ArrayLike,
+                 kd: npt.ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
     arrays = []
     for name, x in (("kp", kp), ("ki_per_s", ki), ("kd_s", kd)):
         a = np.ascontiguousarray(np.atleast_1d(np.asarray(x, dtype=np.float64)))
@@ -309,7 +329,8 @@ class PopulationRun:
     target_rpm: float
 
 
-def simulate_population(loop: ClosedLoop, kp, ki_per_s, kd_s) -> PopulationRun:
+def simulate_population(loop: ClosedLoop, kp: npt.ArrayLike, ki_per_s: npt.ArrayLike,
+                        kd_s: npt.ArrayLike) -> PopulationRun:
     """Closed-loop trajectories of N gain sets (per-second gains, arrays of length N)."""
     kp, ki, kd = _gain_arrays(kp, ki_per_s, kd_s)
     y = np.empty((kp.size, loop.steps + 1))
@@ -318,7 +339,7 @@ def simulate_population(loop: ClosedLoop, kp, ki_per_s, kd_s) -> PopulationRun:
     return PopulationRun(loop.t_s, y, u, float(loop.target_rpm))
 
 
-def _fitness_args(loop: ClosedLoop, spec: FitnessSpec) -> tuple:
+def _fitness_args(loop: ClosedLoop, spec: FitnessSpec) -> _FitnessArgs:
     penalty = (2.0 * loop.steps * loop.sample_time_s if spec.unsettled_penalty_s is None
                else float(spec.unsettled_penalty_s))
     w1, w2, w3 = (float(w) for w in spec.weights)
@@ -326,7 +347,8 @@ def _fitness_args(loop: ClosedLoop, spec: FitnessSpec) -> tuple:
             float(spec.overshoot_limit_pct), float(spec.overshoot_weight_s_per_pct))
 
 
-def population_fitness(loop: ClosedLoop, kp, ki_per_s, kd_s,
+def population_fitness(loop: ClosedLoop, kp: npt.ArrayLike, ki_per_s: npt.ArrayLike,
+                       kd_s: npt.ArrayLike,
                        fitness: str | FitnessSpec = "j") -> tuple[np.ndarray, np.ndarray]:
     """Fitness [N] and terms [N, 5] (columns :data:`TERM_NAMES`) of N gain sets."""
     kp, ki, kd = _gain_arrays(kp, ki_per_s, kd_s)

@@ -25,14 +25,24 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Unpack
 
 import numpy as np
 
 from control import _validate as v
-from control.ga import Archive, Objective, SearchResult, check_bounds, evaluate, ga
+from control.ga import (
+    Archive,
+    Bounds,
+    GaOptions,
+    Objective,
+    SearchResult,
+    check_bounds,
+    evaluate,
+    ga,
+)
 
 
-def pso(objective: Objective, bounds, rng: np.random.Generator, *, particles: int = 10,
+def pso(objective: Objective, bounds: Bounds, rng: np.random.Generator, *, particles: int = 10,
         iterations: int = 50, c1: float = 0.5, c2: float = 0.5, w_max: float = 0.9,
         w_min: float = 0.6, init_x: np.ndarray | None = None,
         init_values: np.ndarray | None = None, keep: int = 10,
@@ -118,10 +128,12 @@ class HybridResult:
         return self.ga.evaluations + self.pso.evaluations
 
 
-def pso_ga(objective: Objective, bounds, rng: np.random.Generator, *, population: int = 50,
+def pso_ga(objective: Objective, bounds: Bounds, rng: np.random.Generator, *,
+           population: int = 50,
            generations: int = 200, seeds: int = 10, iterations: int = 50,
            c1: float = 0.5, c2: float = 0.5, w_max: float = 0.9, w_min: float = 0.6,
-           progress: Callable[[int, int], None] | None = None, **ga_options) -> HybridResult:
+           progress: Callable[[int, int], None] | None = None,
+           **ga_options: Unpack[GaOptions]) -> HybridResult:
     """GA (paper settings) then PSO seeded by its ``seeds`` best distinct individuals."""
     n_seeds = v.count("seeds", seeds, 1)
     total = generations + iterations

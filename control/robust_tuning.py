@@ -54,6 +54,7 @@ import numpy as np
 
 from control import _validate as v
 from control import hall_sim as hs
+from control._types import FloatArray
 from control.calibration import PAPER_CALIBRATION, Calibration
 from control.granular import minimum_time_bound_s
 from control.hall_control import model_vector
@@ -62,7 +63,7 @@ from control.pid import PIDGains
 from control.plants import GranularMotor
 from control.rates import per_motor_flow_from_kg_h
 from control.schedule import SEGMENT_REFERENCE_RPM, GainSchedule, GainSegment
-from control.tuning import PAPER_GAIN_BOUNDS, SEGMENT_EDGES_V, SearchSettings
+from control.tuning import PAPER_GAIN_BOUNDS, SEGMENT_EDGES_V, Progress, SearchSettings
 
 ROBUST_BOUNDS = (*PAPER_GAIN_BOUNDS, (0.05, 1.0))
 ROBUST_SEARCH = SearchSettings(population=30, generations=20, particles=10, iterations=20)
@@ -103,8 +104,8 @@ class RobustSpec:
 
     def plants(self, seed: int) -> list[hs.HallPlant]:
         rng = np.random.default_rng([v.count("seed", seed), 4])
-        offsets = tuple(float(x) for x in np.clip(rng.normal(0.0, self.edge_jitter, 4),
-                                                  -0.3, 0.3))
+        jitter = np.clip(rng.normal(0.0, self.edge_jitter, 4), -0.3, 0.3)
+        offsets = (float(jitter[0]), float(jitter[1]), float(jitter[2]), float(jitter[3]))
         return hs.plant_grid(self.gain_pct, self.dead_zone_v, self.lag_pct,
                              phases=self.phases, magnet_offsets=offsets)
 
@@ -208,7 +209,9 @@ def plant_costs(metrics: np.ndarray, plants: Sequence[hs.HallPlant], target_rpm:
     cost = settle + over + steady + tail
     # The nominal plant's bound is a hard requirement, not one plant among many.
     nominal = np.array([_nominal(p) for p in plants])
-    return cost + np.where(nominal, NOMINAL_PENALTY * np.maximum(0.0, cost - 1.0), 0.0)
+    penalty = np.where(nominal, NOMINAL_PENALTY * np.maximum(0.0, cost - 1.0), 0.0)
+    total: FloatArray = cost + penalty
+    return total
 
 
 def _nominal(p: hs.HallPlant) -> bool:
@@ -246,7 +249,8 @@ class RobustObjective:
         x = np.asarray(x, dtype=np.float64)
         costs = self.costs(x)
         self.evaluations += x.shape[0]
-        return (costs > 1.0 + 1e-9).sum(axis=1) + costs.mean(axis=1)
+        fitness: FloatArray = (costs > 1.0 + 1e-9).sum(axis=1) + costs.mean(axis=1)
+        return fitness
 
 
 @dataclass(frozen=True)
@@ -280,7 +284,7 @@ def tune_robust_segmented(seed: int, *, spec: RobustSpec | None = None,
                           references_rpm: Sequence[float] = SEGMENT_REFERENCE_RPM,
                           edges_v: Sequence[float] = SEGMENT_EDGES_V,
                           presets_rpm: Sequence[float] = DEFAULT_PRESETS_RPM,
-                          progress=None) -> RobustTuning:
+                          progress: Progress = None) -> RobustTuning:
     """PSO-GA per segment on the robust fitness (module docstring); seeded, reproducible:
     segment ``i`` uses ``numpy.random.SeedSequence(seed, spawn_key=(i,))``. Each preset
     speed in ``presets_rpm`` is also a case of the segment its voltage falls in: from rest

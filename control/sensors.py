@@ -57,7 +57,7 @@ class ShaftSpeedEstimator:
 
     def update(self, count: int, period_s: float | None, plc_clock_ms: int) -> float:
         """Feed one read; returns the speed estimate [r/min]."""
-        if self._count is None:
+        if self._count is None or self._edge_clock_ms is None:  # (both set together)
             self._count = count
             self._edge_clock_ms = plc_clock_ms
             self.speed_rpm = 0.0

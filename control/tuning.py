@@ -47,8 +47,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from control import _validate as v
+from control._types import FloatArray
 from control.calibration import PAPER_CALIBRATION, Calibration
-from control.ga import SearchResult, ga
+from control.ga import Bounds, Objective, SearchResult, ga
 from control.pid import PIDGains
 from control.plants import GranularMotor
 from control.popsim import ClosedLoop, FitnessSpec, PopulationObjective
@@ -93,7 +94,7 @@ class SearchSettings:
         v.count("particles", self.particles, 1)
         v.count("iterations", self.iterations, 0)
 
-    def run(self, method: str, objective, bounds, rng: np.random.Generator,
+    def run(self, method: str, objective: Objective, bounds: Bounds, rng: np.random.Generator,
             progress: Progress = None) -> SearchResult:
         """Run ``method`` ("ga", "pso" or "pso-ga"); PSO-GA returns its final stage."""
         if method == "ga":
@@ -139,7 +140,7 @@ class PIDTuning:
 def tune_pid(target_rpm: float, *, seed: int, method: str = "pso-ga",
              fitness: str | FitnessSpec = "j", feedforward: bool = False,
              sample_time_s: float = 0.1, horizon_s: float = TUNING_HORIZON_S,
-             settings: SearchSettings | None = None, bounds=PAPER_GAIN_BOUNDS,
+             settings: SearchSettings | None = None, bounds: Bounds = PAPER_GAIN_BOUNDS,
              motor: GranularMotor | None = None, calibration: Calibration = PAPER_CALIBRATION,
              progress: Progress = None) -> PIDTuning:
     """Tune one PID gain set at ``target_rpm`` with GA, PSO or PSO-GA (seeded).
@@ -192,7 +193,7 @@ def tune_segmented(seed: int, *, fitness: str | FitnessSpec = "j", feedforward: 
                    runs: int = 5, references_rpm: Sequence[float] = SEGMENT_REFERENCE_RPM,
                    edges_v: Sequence[float] = SEGMENT_EDGES_V, sample_time_s: float = 0.1,
                    horizon_s: float = TUNING_HORIZON_S, settings: SearchSettings | None = None,
-                   bounds=PAPER_GAIN_BOUNDS, motor: GranularMotor | None = None,
+                   bounds: Bounds = PAPER_GAIN_BOUNDS, motor: GranularMotor | None = None,
                    calibration: Calibration = PAPER_CALIBRATION,
                    progress: Progress = None) -> SegmentedTuning:
     """Tune the segmented schedule (G §3.4): PSO-GA per segment, ``runs`` seeded runs each.
@@ -236,6 +237,7 @@ def tune_segmented(seed: int, *, fitness: str | FitnessSpec = "j", feedforward: 
             if best is None or result.best_value < best.best_value:
                 best, best_run = result, j
         evaluations += objective.evaluations
+        assert best is not None  # n_runs >= 1: the loop above ran
         kp, ki, kd = (float(g) for g in best.best_x)
         segments.append(SegmentTuning(low, high, ref, PIDGains(kp, ki, kd),
                                       best.best_value, tuple(values), best_run))
@@ -256,7 +258,7 @@ def rastrigin(x: np.ndarray) -> np.ndarray:
     z = np.asarray(x, dtype=float)
     if z.ndim != 2:
         raise ValueError(f"x must have shape (N, D), got {z.shape}")
-    f = 10.0 * z.shape[1] + np.sum(z * z - 10.0 * np.cos(2.0 * np.pi * z), axis=1)
+    f: FloatArray = 10.0 * z.shape[1] + np.sum(z * z - 10.0 * np.cos(2.0 * np.pi * z), axis=1)
     return np.maximum(f, 0.0)
 
 

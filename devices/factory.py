@@ -153,21 +153,22 @@ class DeviceSet:
         """Read each device once (see the module docstring)."""
         results = []
         sim = " (simulated)" if self.simulated else ""
-        if self.plc is not None:
-            link = self.plc.link.settings
-            results.append(_probe(self.plc.name, "fx3u-plc" + sim, f"modbus-{link.transport}",
-                                  lambda: _plc_reading(self.plc)))
-        if self.scale is not None:
-            results.append(_probe(self.scale.name, f"scale-{self.scale.settings.protocol}" + sim,
-                                  "serial", lambda: _scale_reading(self.scale)))
-        if self.flowmeter is not None:
-            results.append(_probe(self.flowmeter.name, "flowmeter" + sim,
-                                  f"modbus-{self.flowmeter.link.settings.transport}",
-                                  lambda: {"flow_m3_h": self.flowmeter.read_flow_m3_h()}))
-        if self.vfd is not None:
-            results.append(_probe(self.vfd.name, "vfd" + sim,
-                                  f"modbus-{self.vfd.link.settings.transport}",
-                                  lambda: _vfd_reading(self.vfd)))
+        plc, scale, flowmeter, vfd = self.plc, self.scale, self.flowmeter, self.vfd
+        if plc is not None:
+            link = plc.link.settings
+            results.append(_probe(plc.name, "fx3u-plc" + sim, f"modbus-{link.transport}",
+                                  lambda: _plc_reading(plc)))
+        if scale is not None:
+            results.append(_probe(scale.name, f"scale-{scale.settings.protocol}" + sim,
+                                  "serial", lambda: _scale_reading(scale)))
+        if flowmeter is not None:
+            results.append(_probe(flowmeter.name, "flowmeter" + sim,
+                                  f"modbus-{flowmeter.link.settings.transport}",
+                                  lambda: {"flow_m3_h": flowmeter.read_flow_m3_h()}))
+        if vfd is not None:
+            results.append(_probe(vfd.name, "vfd" + sim,
+                                  f"modbus-{vfd.link.settings.transport}",
+                                  lambda: _vfd_reading(vfd)))
         return results
 
 
@@ -223,7 +224,7 @@ def build_device_set(settings: DevicesSettings, *, rig: str, simulated: bool,
         if rig == "granular":
             link_settings = settings.plc.link
             scale_port = settings.scale.port
-            if simulated:
+            if simulated and sim is not None:  # (simulated without sim was refused above)
                 link_settings = dataclasses.replace(link_settings, transport="tcp",
                                                     host="127.0.0.1", port=sim.plc_port)
                 scale_port = sim.scale_port
@@ -238,7 +239,7 @@ def build_device_set(settings: DevicesSettings, *, rig: str, simulated: bool,
                 devices.scale = Scale(settings.scale.settings(scale_port))
         else:
             bus = settings.bus.link
-            if simulated:
+            if simulated and sim is not None:
                 bus = dataclasses.replace(bus, transport="rtu", serial_port=sim.bus_port)
             link = ModbusLink(bus)
             devices.links.append(link)

@@ -46,15 +46,14 @@ import math
 from dataclasses import dataclass, fields
 from enum import IntEnum
 
-from control.sensors import count_delta  # noqa: F401 - re-exported
+# ``name as name``: re-exported, part of the driver's public names.
+from control.sensors import count_delta as count_delta
 from devices.errors import DeviceConfigError, DeviceError, DeviceProtocolError
-from devices.fx3u_params import (  # noqa: F401 - re-exported: the driver's public names
-    DaScaling,
-    Fx3uPidParams,
-    PidGains,
-    from_fx3u_pid,
-    to_fx3u_pid,
-)
+from devices.fx3u_params import DaScaling as DaScaling
+from devices.fx3u_params import Fx3uPidParams as Fx3uPidParams
+from devices.fx3u_params import PidGains as PidGains
+from devices.fx3u_params import from_fx3u_pid as from_fx3u_pid
+from devices.fx3u_params import to_fx3u_pid as to_fx3u_pid
 from devices.modbus import ModbusLink, WordOrder, decode_uint32
 
 PID_BLOCK_WORDS = 29  # S3..S3+28 per the FX3U analog manual's parameter list

@@ -22,7 +22,7 @@ import math
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Literal, TypeVar
+from typing import Literal, Protocol, TypeVar, cast
 
 from pymodbus import ModbusException
 from pymodbus.client import ModbusSerialClient, ModbusTcpClient
@@ -33,7 +33,21 @@ from devices.errors import DeviceConfigError, DeviceDisconnected, DeviceProtocol
 
 WordOrder = Literal["big", "little"]
 _DT = ModbusTcpClient.DATATYPE
-_T = TypeVar("_T")
+
+
+class _Reply(Protocol):
+    """What :meth:`ModbusLink._request` needs of a reply (pymodbus' ModbusPDU)."""
+
+    def isError(self) -> bool: ...
+
+
+class _Closable(Protocol):
+    """A typed view of the clients' ``close()`` (pymodbus leaves it unannotated)."""
+
+    def close(self) -> None: ...
+
+
+_T = TypeVar("_T", bound=_Reply)
 _BAUDRATES = (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200)
 _EXCEPTION_NAMES = {1: "illegal function", 2: "illegal data address", 3: "illegal data value",
                     4: "device failure", 5: "acknowledge", 6: "device busy",
@@ -56,8 +70,9 @@ def _word_order(name: str, value: str) -> WordOrder:
 def decode_float32(registers: Sequence[int], word_order: WordOrder = "big") -> float:
     """FLOAT32 from two registers; ``word_order='little'`` for word-swapped (CDAB) devices."""
     _int_in("len(registers)", len(registers), 2, 2)
-    return float(ModbusTcpClient.convert_from_registers(
-        list(registers), _DT.FLOAT32, word_order=_word_order("word_order", word_order)))
+    # Two registers of FLOAT32 decode to one float (the union covers the other types).
+    return float(cast(float, ModbusTcpClient.convert_from_registers(
+        list(registers), _DT.FLOAT32, word_order=_word_order("word_order", word_order))))
 
 
 def encode_float32(value: float, word_order: WordOrder = "big") -> list[int]:
@@ -71,8 +86,9 @@ def encode_float32(value: float, word_order: WordOrder = "big") -> list[int]:
 def decode_uint32(registers: Sequence[int], word_order: WordOrder = "little") -> int:
     """Unsigned 32-bit from two registers; 'little' = low word first (FX3U 32-bit D)."""
     _int_in("len(registers)", len(registers), 2, 2)
-    return int(ModbusTcpClient.convert_from_registers(
-        list(registers), _DT.UINT32, word_order=_word_order("word_order", word_order)))
+    # Two registers of UINT32 decode to one int (the union covers the other types).
+    return int(cast(int, ModbusTcpClient.convert_from_registers(
+        list(registers), _DT.UINT32, word_order=_word_order("word_order", word_order))))
 
 
 def encode_uint32(value: int, word_order: WordOrder = "little") -> list[int]:
@@ -176,7 +192,11 @@ class ModbusLink:
     def close(self) -> None:
         """Close the link (idempotent); the next request reconnects."""
         with self._lock:
-            self._client.close()
+            self._close_client()
+
+    def _close_client(self) -> None:
+        client: _Closable = self._client
+        client.close()
 
     def __enter__(self) -> ModbusLink:
         self.connect()
@@ -194,7 +214,7 @@ class ModbusLink:
             try:
                 reply = call()
             except ConnectionException as exc:
-                self._client.close()
+                self._close_client()
                 raise DeviceDisconnected(self.name, f"{where}: link lost ({exc})") from exc
             except ModbusIOException as exc:
                 s = self.settings
@@ -203,9 +223,9 @@ class ModbusLink:
             except ModbusException as exc:
                 raise DeviceProtocolError(self.name, f"{where}: {exc}") from exc
             except OSError as exc:
-                self._client.close()
+                self._close_client()
                 raise DeviceDisconnected(self.name, f"{where}: {exc}") from exc
-        if reply.isError():  # type: ignore[attr-defined]
+        if reply.isError():
             code = getattr(reply, "exception_code", None)
             text = _EXCEPTION_NAMES.get(code, "unknown") if code is not None else "error reply"
             raise DeviceProtocolError(self.name, f"{where}: exception reply {code} ({text})",

@@ -31,6 +31,7 @@ from devices.errors import (
     ScaleUnstable,
 )
 
+_TTY_ERROR: type[Exception]
 try:  # a pty or tty whose other end vanished fails tcflush() with termios.error, not OSError
     from termios import error as _TTY_ERROR
 except ImportError:  # pragma: no cover - non-POSIX
@@ -337,6 +338,7 @@ class Scale:
     def _parse(self, line: bytes, command: str) -> ScaleReading | None:
         """Parse a reply; a weight above ``capacity_g`` is an overload whatever the scale
         says (OHAUS documents no overload print)."""
+        reading: ScaleReading | None
         if self._settings.protocol == "ohaus":
             reading = parse_ohaus_line(line, command=command, device=self.name)
         else:

@@ -84,7 +84,9 @@ class SimulatedBench:
             self.bus = SimulatedLiquidBus(self.physics, faults=self.modbus_faults)
 
     def _catch_g(self) -> float:
-        return float(self.physics.catch_g + self.physics.test_mass_g)
+        """The scale's load [g]: the catch and any test mass (the granular rig's scale)."""
+        p = self.physics
+        return float(p.catch_g + p.test_mass_g) if isinstance(p, GranularBench) else 0.0
 
     # lifecycle ----------------------------------------------------------------------
     def start(self) -> SimulatedBench:
@@ -315,7 +317,7 @@ class SimulatedBench:
     def clear_faults(self) -> None:
         with self._lock:
             self.modbus_faults.clear()
-            self.sensor_faults.__init__()  # back to no faults
+            self.sensor_faults.clear()  # back to no faults
             if self.scale is not None:
                 self.scale.set_faults()
 

@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import asyncio
 import logging
+from collections.abc import Awaitable, Callable
+from typing import TypeAlias
 
 from pymodbus.constants import ExcCodes
 from pymodbus.framer import FramerRTU
@@ -39,6 +41,8 @@ from devices.sim.faults import ModbusFaults
 from devices.sim.modbus_checks import mbap_ok, request_ok
 
 _log = logging.getLogger(__name__)
+#: A peer's address as pymodbus passes it (a socket address on TCP; None on a serial line).
+_Addr: TypeAlias = tuple[object, ...]
 
 #: A TCP frame still incomplete this long after its last byte ends its connection [s].
 _TCP_PARTIAL_S = 0.5
@@ -109,7 +113,8 @@ class _SimHandler(ServerRequestHandler):
     """
 
     def __init__(self, owner: SimTcpServer | SimSerialServer) -> None:
-        super().__init__(owner, owner.trace_packet, owner.trace_pdu, owner.trace_connect)
+        super().__init__(  # type: ignore[no-untyped-call]  # pymodbus leaves it unannotated
+            owner, owner.trace_packet, owner.trace_pdu, owner.trace_connect)
         self._faults = owner.faults
         self._ids = owner.device_ids
         self._own_id = owner.own_id
@@ -119,7 +124,7 @@ class _SimHandler(ServerRequestHandler):
         self._partial: asyncio.TimerHandle | None = None
         self._tasks: set[asyncio.Task[None]] = set()
 
-    def callback_data(self, data: bytes, addr: tuple | None = None) -> int:
+    def callback_data(self, data: bytes, addr: _Addr | None = None) -> int:
         if self._faults.request_lost(data):
             return len(data)  # a cut cable: the device never sees these bytes
         self._cancel_partial()
@@ -161,7 +166,7 @@ class _SimHandler(ServerRequestHandler):
         self._cancel_partial()
         super().callback_disconnected(exc)
 
-    async def _answer(self, pdu: ModbusPDU, addr: tuple | None) -> None:
+    async def _answer(self, pdu: ModbusPDU, addr: _Addr | None) -> None:
         unit = pdu.dev_id
         before = getattr(self.server, "before_request", None)
         if before is not None:
@@ -188,7 +193,7 @@ class _SimHandler(ServerRequestHandler):
             _log.exception("datastore failed on %s for device %s", pdu, device_id)
             return ExceptionResponse(pdu.function_code, ExcCodes.DEVICE_FAILURE)
 
-    def send(self, data: bytes, addr: tuple | None = None) -> None:
+    def send(self, data: bytes, addr: _Addr | None = None) -> None:
         frame, delay_s = self._faults.apply(data)
         if frame is None:
             return
@@ -201,7 +206,7 @@ class _SimHandler(ServerRequestHandler):
         else:
             self._send_now(frame, addr)
 
-    def _send_now(self, frame: bytes, addr: tuple | None) -> None:
+    def _send_now(self, frame: bytes, addr: _Addr | None) -> None:
         pending = self.recv_buffer  # pymodbus' send empties it (a client's flush)
         super().send(frame, addr)
         self.recv_buffer = pending
@@ -214,6 +219,8 @@ class _SimHook:
     faults: ModbusFaults
     device_ids: frozenset[int]
     own_id: int | None  # the device unit id 255 reaches (TCP); None on RTU
+    request_seen: Callable[[int], None]  # called with each addressed device id
+    before_request: Callable[[], Awaitable[None]]  # awaited before each request
 
     def callback_new_connection(self) -> _SimHandler:
         return _SimHandler(self)  # type: ignore[arg-type]

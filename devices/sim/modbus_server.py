@@ -11,8 +11,9 @@ from __future__ import annotations
 import asyncio
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Coroutine, Sequence
 from dataclasses import dataclass
+from typing import Any, Protocol, TypeVar
 
 from pymodbus.framer import FramerType
 from pymodbus.simulator import DataType, SimData, SimDevice
@@ -21,6 +22,14 @@ from devices.errors import DeviceConfigError, DeviceDisconnected
 from devices.modbus import _int_in
 from devices.sim.faults import ModbusFaults
 from devices.sim.modbus_handler import SimSerialServer, SimTcpServer, SpecDecoder
+
+_R = TypeVar("_R")
+
+
+class _Stoppable(Protocol):
+    """A typed view of the servers' ``shutdown()`` (pymodbus leaves it unannotated)."""
+
+    async def shutdown(self) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -200,7 +209,8 @@ class ModbusSimServer:
         finally:
             self._server = None
             await self._quiesce(server)
-            await server.shutdown()
+            stoppable: _Stoppable = server
+            await stoppable.shutdown()
             await asyncio.sleep(0.01)  # let the transports run their close callbacks
 
     @staticmethod
@@ -209,18 +219,19 @@ class ModbusSimServer:
         # flight when the listener closes. Stop accepting first, let in-flight accepts
         # and requests finish, and only then close the listener and its connections.
         listener = server.transport
-        if isinstance(listener, asyncio.AbstractServer):
+        if isinstance(listener, asyncio.Server):  # what create_server returned (TCP)
             for sock in listener.sockets:
                 asyncio.get_running_loop().remove_reader(sock.fileno())
         others = asyncio.all_tasks() - {asyncio.current_task()}
         if others:
             await asyncio.wait(others, timeout=0.5)
 
-    def _run(self, coro_fn: Callable[[SimTcpServer | SimSerialServer], object]) -> object:
+    def _run(self, coro_fn: Callable[[SimTcpServer | SimSerialServer],
+                                     Coroutine[Any, Any, _R]]) -> _R:
         loop, server = self._loop, self._server
         if loop is None or server is None or not self.running:
             raise RuntimeError(f"{self.name}: server is not running")
-        return asyncio.run_coroutine_threadsafe(coro_fn(server), loop).result(5.0)  # type: ignore[arg-type]
+        return asyncio.run_coroutine_threadsafe(coro_fn(server), loop).result(5.0)
 
     def get_registers(self, address: int, count: int = 1, device_id: int = 1, *,
                       input_registers: bool = False) -> list[int]:

@@ -28,7 +28,7 @@ of it, so a given seed repeats exactly); time only from ``tick``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -114,6 +114,11 @@ class SensorFaults:
     shaft_stuck: bool = False
     #: Fraction of true travel the wheel-1 roller sees (1.0 = no slip).
     wheel_1_slip: float = 1.0
+
+    def clear(self) -> None:
+        """Back to no faults, in place (the bench and its physics share this object)."""
+        for f in fields(self):
+            setattr(self, f.name, f.default)
 
 
 @dataclass

@@ -110,7 +110,8 @@ class SimulatedPlc:
 
     # one scan -----------------------------------------------------------------------
     def _word(self, words: list[int], base: int, item: str) -> int:
-        return words[getattr(self.map, item) - base]
+        address: int = getattr(self.map, item)  # a register of the map, by field name
+        return words[address - base]
 
     def tick(self, dt_s: float, max_scan_s: float | None = None) -> None:
         """Advance ``dt_s`` simulated seconds (see the module docstring).
