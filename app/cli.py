@@ -16,6 +16,7 @@ import importlib
 import pkgutil
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from app import __version__, commands
 from app.engine.ipc_protocol import IpcError
@@ -29,7 +30,7 @@ class _Parser(argparse.ArgumentParser):
     """An ArgumentParser whose errors are one line (no usage block), exit code 2; the
     subcommands' parsers are of this class too (``add_subparsers`` uses it)."""
 
-    def error(self, message: str):  # type: ignore[override]
+    def error(self, message: str) -> NoReturn:
         # "argument --x: must be ..." (app.commands._args) -> "--x must be ...", the
         # commands' own wording
         flag, sep, rest = message.removeprefix("argument ").partition(": ")

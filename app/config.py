@@ -321,7 +321,10 @@ def _coerce(tp: Any, value: Any, key: str) -> Any:
     if origin is dict or tp is dict or dataclasses.is_dataclass(tp):
         if not isinstance(value, Mapping):
             raise ConfigError(f"{key}: must be a table, got {value!r}")
-        return build(tp, value, key) if dataclasses.is_dataclass(tp) else dict(value)
+        # tp is a class, never a dataclass instance: the isinstance says so to mypy
+        if isinstance(tp, type) and dataclasses.is_dataclass(tp):
+            return build(tp, value, key)
+        return dict(value)
     if tp is bool:
         if not isinstance(value, bool):
             raise ConfigError(f"{key}: must be true or false, got {value!r}")

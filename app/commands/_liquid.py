@@ -121,6 +121,7 @@ def _run(controller: str, target: float, *, gains: PIDGains | None, sample_time_
          ) -> tuple[LiquidLoopResult, dict]:
     """One closed loop; returns the result and the controller description."""
     if controller == "pid":
+        assert gains is not None, "controller 'pid' needs gains"
         res = simulate_pid_fast(gains, target, plant=PLANT, sample_time_s=sample_time_s,
                                 horizon_s=horizon_s)
         return res, {"gains": gains.as_dict()}
@@ -136,6 +137,7 @@ def _run(controller: str, target: float, *, gains: PIDGains | None, sample_time_
                            "horizon_s": tuned.horizon_s, "itae": tuned.itae}}
     res = simulate_bp_pid_fast(w, target, plant=PLANT, sample_time_s=sample_time_s,
                                horizon_s=horizon_s)
+    assert res.gains_per_s is not None, "the BP-PID kernel records the gains"
     info["gains"] = _gains_dict(*res.gains_per_s[-1])
     info["gains_note"] = "per-second gains at the end of the run (learned online)"
     return res, info

@@ -35,8 +35,8 @@ from app.commands.simulate import (
 )
 from app.commands.tune import progress_bar
 from control.granular import GranularController
-from control.pid import PAPER_START_GAINS
-from control.schedule import PAPER_TABLE2, SEGMENT_REFERENCE_RPM
+from control.pid import PAPER_START_GAINS, PIDGains
+from control.schedule import PAPER_TABLE2, SEGMENT_REFERENCE_RPM, GainSchedule
 from control.tuning import tune_pid, tune_segmented
 
 CONTROLLERS = ("pid", "ga-pid", "pso-pid", "pso-ga-pid", "segmented", "paper-table2")
@@ -59,7 +59,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def granular_rows(seed: int, progress=None) -> list[dict]:
     """The granular comparison rows (see the module docstring)."""
-    controllers = {"pid": (PAPER_START_GAINS, False)}
+    # name -> (gains or gain schedule, feed-forward on)
+    controllers: dict[str, tuple[PIDGains | GainSchedule, bool]] = {
+        "pid": (PAPER_START_GAINS, False)}
     steps = 4
     for i, (name, method) in enumerate((("ga-pid", "ga"), ("pso-pid", "pso"),
                                         ("pso-ga-pid", "pso-ga"))):

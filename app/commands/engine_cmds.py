@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import Any
 
 from rich.console import Console
 from rich.table import Table
@@ -85,6 +86,7 @@ def run_status(args: argparse.Namespace) -> int:
 
     cfg = config_mod.load(args.config)
     running = read_running(cfg.bench.name)
+    out: dict[str, Any]  # the engine's ``status`` reply (JSON), or its stand-in
     if running is None:
         out = {"running": False, "pid": None, "socket": str(socket_path(cfg.bench.name)),
                "mode": None, "rig": cfg.bench.rig, "alarms": []}

@@ -126,12 +126,13 @@ def parse_weights(text: str, source: str = "--weights") -> list[dict[str, Any]]:
             raise ValueError(f"{where}: {len(fields)} field(s), the header has "
                              f"{len(header)} ({','.join(header)})")
         row = dict(zip(header, (f.strip() for f in fields), strict=True))
-        rep = row.get("repetition") or None
-        if rep is not None:
-            if not (rep.isdigit() and 1 <= int(rep) <= 100):
+        rep_text = row.get("repetition") or None
+        rep: int | None = None
+        if rep_text is not None:
+            if not (rep_text.isdigit() and 1 <= int(rep_text) <= 100):
                 raise ValueError(f"{where}: repetition must be a whole number within "
-                                 f"[1, 100], got {rep!r}")
-            rep = int(rep)
+                                 f"[1, 100], got {rep_text!r}")
+            rep = int(rep_text)
         out.append({"point_key": row.get("point_key") or None, "repetition": rep,
                     "weighed_g": _weight(fields[col], where), "line": n})
     return out

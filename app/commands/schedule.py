@@ -51,8 +51,8 @@ def run(args: argparse.Namespace) -> int:
     with Store(store_path(data_dir())) as store:
         if args.action == "list":
             out: dict = {"versions": describe_versions(store)}
-            live, _ = active_schedule(store)
-            out["live"] = live if live is not None else "built-in"
+            live_version, _ = active_schedule(store)
+            out["live"] = live_version if live_version is not None else "built-in"
             return _emit(args, out)
         try:
             schedule = schedule_version(store, args.version)

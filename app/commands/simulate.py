@@ -284,7 +284,7 @@ def call_liquid(name: str, args: argparse.Namespace, *positional, **options) -> 
     return dict(fn(*positional, **{k: x for k, x in options.items() if x is not None}))
 
 
-def _liquid(args: argparse.Namespace) -> tuple[dict, list | None]:
+def _liquid(args: argparse.Namespace) -> tuple[dict, list[list[float]] | None]:
     args.controller = args.controller or "pid"
     if args.controller == "predictive":
         raise ValueError("--controller predictive is the granular rig's; the liquid rig "
@@ -307,7 +307,7 @@ def _liquid(args: argparse.Namespace) -> tuple[dict, list | None]:
                                           "ba-bp-pid": "BA-optimised BP-neural-network PID"}
                       .get(str(result.get("controller")), str(result.get("controller"))))
     result.setdefault("sensor", "ideal")
-    rows = None
+    rows: list[list[float]] | None = None  # (t_s, target, measured, output) per sample
     if traj is not None:
         target = traj.get("target", [result.get("target")] * len(traj["t_s"]))
         rows = [list(r) for r in zip(traj["t_s"], target, traj["measured"], traj["output"],
@@ -321,6 +321,7 @@ def run(args: argparse.Namespace) -> int:
         positive_option("--horizon-s", args.horizon_s, 0.0)
     if args.sample_time_s is not None:
         positive_option("--sample-time-s", args.sample_time_s, 0.0)
+    rows: list[list[float]] | None  # the CSV rows; None when there is no trajectory
     if args.rig == "granular":
         out, rows = simulate_granular_args(args)
     else:

@@ -26,7 +26,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from typing import Literal, Protocol, runtime_checkable
+from typing import Protocol, runtime_checkable
 
 from app.engine._checks import finite, positive
 
@@ -193,7 +193,7 @@ FakeClock = SteppedClock
 """Manually advanced clock for tests: the same class as ``SteppedClock``."""
 
 
-def make_clock(time_scale: float | Literal["max"] | None, simulated: bool) -> Clock:
+def make_clock(time_scale: float | str | None, simulated: bool) -> Clock:
     """The clock for a bench session.
 
     ``time_scale`` (:func:`parse_time_scale`): ``None`` or 1 -> real time; a number in

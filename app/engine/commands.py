@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 from app.config import ConfigError, build, controller_kind
 from app.engine._checks import person_text
 from app.engine.ipc import CommandError
+from app.engine.ipc_schema import COMMANDS
 from app.engine.rigs import CommandRefused, GranularRig, GranularTarget
 from app.engine.schedules import describe_versions, schedule_diff, schedule_version
 from app.engine.store import NotFound
@@ -40,10 +41,16 @@ def _num(args: dict, name: str, lo: float = -math.inf, hi: float = math.inf) -> 
     return float(value)
 
 
-def _only(args: dict, allowed: set[str], cmd: str) -> None:
+def _declared_only(cmd: str, args: dict[str, Any]) -> None:
+    """Refuse an argument that app.engine.ipc_schema does not declare for ``cmd`` (the
+    one list of each command's arguments; the docs are generated from it)."""
+    spec = COMMANDS[cmd]
+    allowed = spec.allowed(args)
     extra = sorted(set(args) - allowed)
     if extra:
-        raise CommandError(f"{cmd}: unknown argument(s) {extra}; allowed: {sorted(allowed)}")
+        label = f"{cmd} {args['mode']}" if spec.variants and isinstance(
+            args.get("mode"), str) and args["mode"] in dict(spec.variants) else cmd
+        raise CommandError(f"{label}: unknown argument(s) {extra}; allowed: {sorted(allowed)}")
 
 
 #: Upper bounds of the manual targets before the rig's own (calibration, pump) checks:
@@ -78,10 +85,8 @@ def _run_limits(args: dict, caller: int | None) -> tuple[float | None, int | Non
 class EngineHandler:
     """Callable handler for :class:`app.engine.ipc.IpcServer`."""
 
-    CONTROL_COMMANDS = frozenset({"set_params", "set_mode", "bump_rate", "ack_alarm",
-                                  "sim_set", "sim_faults", "procedure_start",
-                                  "procedure_input", "procedure_abort", "shutdown",
-                                  "schedule_activate", "commission_override"})
+    #: Commands that need control: those app.engine.ipc_schema declares so.
+    CONTROL_COMMANDS = frozenset(n for n, c in COMMANDS.items() if c.control)
 
     def __init__(self, engine: Engine, socket_path: Path) -> None:
         """Built on a finished engine (it owns the config); ``socket_path`` is where the
@@ -102,6 +107,7 @@ class EngineHandler:
         if method is None:
             known = sorted(n[4:] for n in dir(self) if n.startswith("cmd_"))
             raise CommandError(f"unknown command {cmd!r}; known: {', '.join(known)}")
+        _declared_only(cmd, args)
         try:
             return method(args) or {}
         except (CommandRefused, OutOfRange, ConfigError, ValueError) as exc:
@@ -112,7 +118,6 @@ class EngineHandler:
 
     # read commands ---------------------------------------------------------------
     def cmd_status(self, args: dict) -> dict:
-        _only(args, set(), "status")
         e = self.engine
         cfg = e.cfg
         try:  # on the loop thread (the procedure changes there); a stuck loop: unknown
@@ -136,7 +141,6 @@ class EngineHandler:
                 "program_refusal": e.program_refusal}
 
     def cmd_get_params(self, args: dict) -> dict:
-        _only(args, set(), "get_params")
         cfg, rig = self.engine.cfg, self.engine.rig
         out = {k: dataclasses.asdict(getattr(cfg, k)) for k in PARAM_SECTIONS}
         out["calibration"] = dataclasses.asdict(cfg.calibration)
@@ -153,7 +157,6 @@ class EngineHandler:
         return out
 
     def cmd_check_target(self, args: dict) -> dict:
-        _only(args, {"kind", "value", "speed_kmh"}, "check_target")
         rig = self.engine.rig
         kind = args.get("kind")
         if not isinstance(rig, GranularRig):
@@ -184,9 +187,9 @@ class EngineHandler:
                 "target_voltage_v": volts, "target_flow_g_min": flow}
 
     def cmd_run_summary(self, args: dict) -> dict:
-        _only(args, {"run_id"}, "run_summary")
         run_id = args.get("run_id")
-        summary = self.engine.runbook.summaries.get(run_id)
+        summary = (self.engine.runbook.summaries.get(run_id) if isinstance(run_id, str)
+                   else None)  # not a run id (an unhashable one would raise TypeError)
         if summary is None:
             raise CommandError(f"run_id: no finished run {run_id!r} in this engine session")
         return summary
@@ -206,12 +209,9 @@ class EngineHandler:
         mode = args.get("mode")
         rig = self.engine.rig
         if mode == "stop":
-            _only(args, {"mode"}, "set_mode stop")
             self._on_loop(lambda: self.engine.enter_mode("stop"))
             return {"mode": "stop", "run_id": None}
         if mode == "manual":
-            _only(args, {"mode", "preset_kg_h", "rate_kg_h", "voltage_v", "speed_rpm",
-                         "flow_m3_h", "frequency_hz"}, "set_mode manual")
             given = [k for k in ("preset_kg_h", "rate_kg_h", "voltage_v", "speed_rpm",
                                  "flow_m3_h", "frequency_hz") if k in args]
             if len(given) != 1:
@@ -241,7 +241,6 @@ class EngineHandler:
                     return self.engine.enter_mode("manual")
             return {"mode": "manual", "run_id": self._on_loop(apply)}
         if mode == "auto":
-            _only(args, {"mode", "rate_kg_ha", "speed_source", "speed_kmh"}, "set_mode auto")
             if not isinstance(rig, GranularRig):
                 raise CommandError("mode 'auto' follows the ground speed: granular rig only")
             rate = (_num(args, "rate_kg_ha", 0.0, 5000.0) if "rate_kg_ha" in args
@@ -259,7 +258,6 @@ class EngineHandler:
         raise CommandError(f"mode must be one of 'stop', 'manual', 'auto'; got {mode!r}")
 
     def cmd_bump_rate(self, args: dict) -> dict:
-        _only(args, {"steps"}, "bump_rate")
         steps = args.get("steps")
         if steps not in (1, -1):
             raise CommandError(f"steps must be +1 or -1, got {steps!r}")
@@ -276,7 +274,6 @@ class EngineHandler:
         return {"target": self._on_loop(apply)}
 
     def cmd_ack_alarm(self, args: dict) -> dict:
-        _only(args, {"id", "all"}, "ack_alarm")
         if args.get("all") is True:
             return {"acknowledged": self._on_loop(lambda: self.engine.alarms.acknowledge())}
         alarm_id = args.get("id")
@@ -285,7 +282,6 @@ class EngineHandler:
         return {"acknowledged": self._on_loop(lambda: self.engine.alarms.acknowledge(alarm_id))}
 
     def cmd_set_params(self, args: dict) -> dict:
-        _only(args, {*PARAM_SECTIONS, "schedule"}, "set_params")
         e = self.engine
         cfg = e.cfg
         changes: dict[str, list] = {}
@@ -323,8 +319,11 @@ class EngineHandler:
                 raise CommandError(str(exc)) from None
 
         def apply() -> None:
-            cal = getattr(e.rig, "calibration", None)
-            e.rig.reconfigure(new_cfg, cal, schedule)
+            rig = e.rig
+            if isinstance(rig, GranularRig):
+                rig.reconfigure(new_cfg, rig.calibration, schedule)
+            else:  # the liquid rig has no speed calibration
+                rig.reconfigure(new_cfg, None, schedule)
             e.cfg = new_cfg
             if meta is not None:
                 e.runbook.controller = meta
@@ -335,7 +334,6 @@ class EngineHandler:
     def cmd_schedule_versions(self, args: dict) -> dict:
         """Stored schedule versions, newest first, each with its diff against the one
         that runs (the parameters page lists them; the TUI never opens the store)."""
-        _only(args, set(), "schedule_versions")
         e = self.engine
         store = e.runbook.store
         running = getattr(e.rig, "schedule", None)
@@ -353,7 +351,6 @@ class EngineHandler:
 
     def cmd_schedule_activate(self, args: dict) -> dict:
         """Make a stored schedule version live (store + the running predictive controller)."""
-        _only(args, {"version"}, "schedule_activate")
         version = args.get("version")
         if isinstance(version, bool) or not isinstance(version, int) or version < 1:
             raise CommandError(f"version must be a schedule version (integer >= 1), "
@@ -385,7 +382,6 @@ class EngineHandler:
         return {"controller_running": meta}
 
     def cmd_sim_set(self, args: dict) -> dict:
-        _only(args, {"ground_speed_kmh"}, "sim_set")
         sim = self._sim()
         speed = _num(args, "ground_speed_kmh", 0.0, 30.0)
         self._on_loop(lambda: sim.set_ground_speed_kmh(speed))
@@ -393,8 +389,10 @@ class EngineHandler:
 
     def cmd_sim_faults(self, args: dict) -> dict:
         sim = self._sim()
-        if args.get("clear") is True:
-            _only(args, {"clear"}, "sim_faults")
+        if "clear" in args:
+            if args["clear"] is not True or len(args) > 1:
+                raise CommandError("sim_faults: clear must be true and given alone "
+                                   f"(clear every fault), got {args!r}")
             self._on_loop(sim.clear_faults)
             return {"faults": sim.describe_faults()}
         return {"faults": self._on_loop(lambda: sim.set_faults(**args))}
@@ -406,8 +404,6 @@ class EngineHandler:
         return sim
 
     def cmd_procedure_start(self, args: dict) -> dict:
-        _only(args, {"procedure", "options", "resume_run_id", "operator", "material"},
-              "procedure_start")
         name, options = args.get("procedure"), args.get("options")
         resume = args.get("resume_run_id")
         people = {}
@@ -438,7 +434,6 @@ class EngineHandler:
         return proc
 
     def cmd_procedure_input(self, args: dict) -> dict:
-        _only(args, {"run_id", "kind", "data"}, "procedure_input")
         kind, data = args.get("kind"), args.get("data") or {}
         if not isinstance(kind, str) or not isinstance(data, dict):
             raise CommandError("procedure_input needs kind (weight, confirm, tachometer, "
@@ -456,18 +451,15 @@ class EngineHandler:
         return self._on_loop(apply)
 
     def cmd_procedure_abort(self, args: dict) -> dict:
-        _only(args, {"run_id"}, "procedure_abort")
         self._on_loop(lambda: self._procedure(args).abort())
         return {}
 
     def cmd_procedure_status(self, args: dict) -> dict:
-        _only(args, set(), "procedure_status")
         return {"procedure": self._on_loop(self.engine.procedure_context.describe)}
 
     def cmd_commission_override(self, args: dict) -> dict:
         """Let this device configuration run without a passed commissioning; the
         ``reason`` (and ``operator``) are recorded (app.engine.commissioning)."""
-        _only(args, {"reason", "operator"}, "commission_override")
         try:
             reason = person_text("reason", args.get("reason"), max_len=400)
             operator = person_text("operator", args.get("operator") or "")
@@ -486,6 +478,5 @@ class EngineHandler:
         return {"commissioning": self._on_loop(apply)}
 
     def cmd_shutdown(self, args: dict) -> dict:
-        _only(args, set(), "shutdown")
         self.engine.request_stop()
         return {}

@@ -39,6 +39,7 @@ from app.config import Config
 from app.engine import commissioning, pacing, procedures
 from app.engine.alarms import AlarmManager
 from app.engine.clock import Clock, SteppedClock
+from app.engine.ipc_schema import CoreTelemetry, DeviceState, LatenessMs
 from app.engine.procedure_ctx import EngineProcedureContext
 from app.engine.procedures import join_log_records
 from app.engine.realtime import GcPacer, acquire_realtime
@@ -80,7 +81,7 @@ class Engine:
         self.comms_ok = True
         self.last_error: str | None = None
         self._telemetry_due = 0.0
-        self._lateness: dict[str, float | None] = {"p50": None, "p99": None, "max": None}
+        self._lateness: LatenessMs = {"p50": None, "p99": None, "max": None}
         self._lateness_due = 0.0
         self._drive_since_s = 0.0
         self._target_since_s = 0.0
@@ -276,10 +277,11 @@ class Engine:
         return True
 
     # procedures -------------------------------------------------------------------
-    def start_procedure(self, name: str, options: dict[str, Any] | None,
+    def start_procedure(self, name: str | None, options: dict[str, Any] | None,
                         resume_run_id: str | None = None, *, operator: str | None = None,
                         material: str | None = None) -> str:
         """Start (or resume) a bench procedure on the loop thread; returns its run id.
+        ``name`` is ignored with ``resume_run_id`` (the run's own kind is resumed).
         ``operator``/``material`` (``None``: the config's) are recorded with the run; a
         resumed run keeps those it was started with."""
         if self.mode != "stop":
@@ -290,6 +292,8 @@ class Engine:
                 raise CommandRefused(f"resume_run_id: run {resume_run_id!r} is a {run.kind} "
                                      "run, not a procedure")
             name, meta = run.kind, {}
+        elif name is None:
+            raise CommandRefused("procedure: name a procedure, or give resume_run_id")
         else:
             meta = procedures.run_meta(name, procedures.options_for(name, options))
         if isinstance(self.rig, GranularRig):  # nothing moves until the procedure says so
@@ -300,6 +304,7 @@ class Engine:
                   if v is not None}  # a resumed run keeps its own (RunBook.start_run)
         run_id = self.enter_mode("procedure", kind=name, meta=meta,
                                  resume_run_id=resume_run_id, people=people)
+        assert run_id is not None, "a mode other than stop runs in a run"
         store = self.runbook.store
         try:
             proc = (procedures.resume(store, run_id) if resume_run_id
@@ -447,7 +452,7 @@ class Engine:
         row = {"t_s": timing.start_s, "cycle": timing.index, "mode": self.mode,
                "lateness_ms": timing.lateness_s * 1e3, "overrun": timing.overrun,
                "comms_ok": ok, "faults": self._faults(), "rejected": rejected or ""}
-        t = self.rig.telemetry()
+        t: dict[str, Any] = dict(self.rig.telemetry())
         for col in self.runbook.columns:
             if col.name in t:
                 row[col.name] = t[col.name]
@@ -469,7 +474,8 @@ class Engine:
         self.publish("telemetry", "", self.telemetry())
 
     def telemetry(self) -> dict[str, Any]:
-        data = {
+        """One snapshot: the keys of ipc_schema.CoreTelemetry and the rig's."""
+        core: CoreTelemetry = {
             "t_s": self.now_s, "cycle": self.cycle_index, "rig": self.rig.rig,
             "mode": self.mode, "safe": not self.driving, "run_id": self.runbook.run_id,
             "alarms_active": len(self.alarms.unacknowledged), "lateness_ms": self._lateness,
@@ -480,20 +486,20 @@ class Engine:
                               "simulated": self.commissioning.simulated,
                               "allows_runs": self.commissioning.allows_runs,
                               "in_progress": self.commissioning_run()},
+            "procedure": self.procedure_context.describe(),
         }
-        data.update(self.rig.telemetry())
+        data: dict[str, Any] = {**core, **self.rig.telemetry()}
         if self.devices.sim is not None and isinstance(self.rig, GranularRig):
             data["catch_g"] = self.devices.sim.catch_g
-        data["procedure"] = self.procedure_context.describe()
         return data
 
-    def device_states(self) -> dict[str, dict[str, Any]]:
+    def device_states(self) -> dict[str, DeviceState]:
         names = [d.name for d in (self.devices.plc, self.devices.scale, self.devices.flowmeter,
                                   self.devices.vfd) if d is not None]
-        out = {}
+        out: dict[str, DeviceState] = {}
         for name in names:
-            bad = (not self.comms_ok and self.last_error and
-                   self.last_error.startswith(name))
+            bad = bool(not self.comms_ok and self.last_error and
+                       self.last_error.startswith(name))
             out[name] = {"ok": not bad, "error": self.last_error if bad else None}
         return out
 

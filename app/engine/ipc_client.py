@@ -165,9 +165,11 @@ class IpcClient:
         """Messages as they arrive, until the connection closes."""
         while True:
             try:
-                yield self.poll()
+                msg = self.poll()
             except EngineUnavailable:
                 return
+            assert msg is not None, "without a timeout, poll waits for a message"
+            yield msg
 
     @property
     def connected(self) -> bool:

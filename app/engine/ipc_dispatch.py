@@ -20,6 +20,7 @@ from app.engine.ipc_protocol import (
     error_reply,
     ok_reply,
 )
+from app.engine.ipc_schema import COMMANDS
 
 __all__ = ["ClientState", "CommandDispatcher", "Handler"]
 
@@ -90,9 +91,8 @@ class CommandDispatcher:
                     if self._controller is None:
                         raise CommandError(f"{cmd} needs control: send take_control first")
                     raise CommandError(f"control is held by client {self._controller}")
-                result = self.handler(conn.id, cmd, args)
-                if result is None:
-                    result = {}
+                handled = self.handler(conn.id, cmd, args)
+                result = {} if handled is None else handled
                 if not isinstance(result, dict):
                     raise TypeError(f"handler returned {type(result).__name__} for {cmd!r}, "
                                     "expected a dict")
@@ -105,8 +105,7 @@ class CommandDispatcher:
 
     def _server_command(self, conn: ClientState, cmd: str,
                         args: dict[str, Any]) -> dict[str, Any]:
-        allowed = {"take_control": {"force"}, "subscribe": {"telemetry", "events"},
-                   "unsubscribe": {"telemetry", "events"}}.get(cmd, set())
+        allowed = COMMANDS[cmd].allowed(args)  # app.engine.ipc_schema declares them
         unknown = sorted(set(args) - allowed)
         if unknown:
             raise CommandError(f"unknown argument(s) for {cmd}: {', '.join(unknown)}")

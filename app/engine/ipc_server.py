@@ -167,7 +167,8 @@ class IpcServer:
             if cmd_thread.is_alive():
                 log.warning("IPC command thread still busy in the handler after 5 s; "
                             "abandoned")
-        self._wake_w.close()
+        if self._wake_w is not None:  # set by start(), which close() follows
+            self._wake_w.close()
         self._wake_r.close()
 
     def __enter__(self) -> IpcServer:

@@ -111,9 +111,9 @@ def runtime_dir(create: bool = True) -> Path:
     if override:
         path = Path(override)
         return _runtime_private(_private_dir(path)) if create else path
-    path = _platform_runtime_dir()
-    if path is not None:
-        return _runtime_private(_private_dir(path)) if create else path
+    platform_path = _platform_runtime_dir()
+    if platform_path is not None:
+        return _runtime_private(_private_dir(platform_path)) if create else platform_path
     path = Path("/tmp") / f"{APP_NAME}-{os.getuid()}"
     return _private_dir(path, must_be_private=True) if create else path
 

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from app.config import Config, controller_kind
+from app.engine.ipc_schema import LiquidTelemetry
 from app.engine.rigs import CommandRefused
 from control.bppid import BPPIDController, random_weights
 from control.calibration import Calibration
@@ -89,8 +90,10 @@ class LiquidRig:
         raise CommandRefused(f"controller.kind: {kind!r} runs on the granular rig only; "
                              "the liquid rig takes 'pid', 'bp-pid' or 'ba-bp-pid'")
 
-    def reconfigure(self, cfg: Config, calibration: Calibration,
+    def reconfigure(self, cfg: Config, calibration: Calibration | None,
                     schedule: GainSchedule | None) -> None:
+        """New parameters: a fresh controller (``calibration`` and ``schedule`` are the
+        granular rig's; unused here)."""
         self.cfg = cfg
         self.controller = self._make_controller()
 
@@ -177,7 +180,8 @@ class LiquidRig:
         self.vfd.stop()
         self.vfd.set_frequency_hz(0.0)
 
-    def telemetry(self) -> dict[str, Any]:
+    def telemetry(self) -> LiquidTelemetry:
+        """This rig's telemetry keys (declared in app.engine.ipc_schema)."""
         s = self.state
         return {"target_flow_m3_h": s.target_flow_m3_h, "flow_m3_h": s.flow_m3_h,
                 "frequency_hz": s.frequency_hz, "error_m3_h": s.target_flow_m3_h - s.flow_m3_h,

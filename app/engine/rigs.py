@@ -16,11 +16,11 @@ and flagged (``target_limited``) with a TARGET_LIMITED alarm -- never silently.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from app.config import Config, controller_kind
+from app.engine.ipc_schema import GranularTelemetry, HallRegisters
 from control import hall_kernel as hk
 from control import rates
 from control.calibration import Calibration, OutOfRange
@@ -31,7 +31,8 @@ from control.sanity import RawRead, ReadingSanity, SanityLimits
 from control.schedule import GainSchedule
 from control.sensors import GroundSpeedEstimator, ShaftSpeedEstimator
 from devices.factory import DeviceSet
-from devices.fx3u import ControlMode, PlcInputs, to_fx3u_pid
+from devices.fx3u import ControlMode, PlcInputs
+from devices.fx3u_params import to_fx3u_pid
 
 #: Below this target speed the gains shrink with the speed (the Hall edge period, the
 #: feedback, is up to 60/(4 n) s old): see control.granular.GranularController. Only the
@@ -395,8 +396,9 @@ class GranularRig:
             return u
         u = self._edges.step(self.controller, s.shaft_speed_rpm, s.shaft_pulses, dt_s,
                              changed)
-        terms = self.controller.terms
-        s.pid = {"p": terms.p, "i": terms.i, "d": terms.d, "ff": terms.ff}
+        terms = self.controller.terms  # None until the PID's first update or bumpless start
+        s.pid = {} if terms is None else {"p": terms.p, "i": terms.i, "d": terms.d,
+                                          "ff": terms.ff}
         return u
 
     def write(self, voltage_v: float, driving: bool) -> None:
@@ -418,6 +420,8 @@ class GranularRig:
                           self._applied_v if plc_side else 0.0)
         if driving and self.cfg.controller.side == "plc" and self.target.kind != "voltage_v":
             if self._plc_mode != ControlMode.PLC_PID:
+                # config: kind 'predictive' (HallController) runs PC-side only
+                assert isinstance(self.controller, GranularController)
                 self.plc.write_watchdog_ms(self.cfg.devices.plc.watchdog_ms)
                 g = self.controller.pid.gains
                 self.plc.write_pid(s.target_speed_rpm, to_fx3u_pid(
@@ -471,7 +475,8 @@ class GranularRig:
         self.plc.set_mode(ControlMode.STOP)
         self._plc_mode = ControlMode.STOP
 
-    def telemetry(self) -> dict[str, Any]:
+    def telemetry(self) -> GranularTelemetry:
+        """This rig's telemetry keys (declared in app.engine.ipc_schema)."""
         s = self.state
         return {
             "target_rate_kg_ha": s.target_rate_kg_ha, "target_rate_kg_h": s.target_rate_kg_h,
@@ -492,7 +497,7 @@ class GranularRig:
             **self._raw_registers(),
         }
 
-    def _raw_registers(self) -> dict[str, int | None]:
+    def _raw_registers(self) -> HallRegisters:
         r = self._reading
         if r is None:
             return {"plc_clock_ms": None, "shaft_count_raw": None, "shaft_period_raw": None,

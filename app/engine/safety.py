@@ -34,10 +34,10 @@ SPIN_DOWN_S = 5.0
 OFF_PULSES = 2
 
 
-def _hall_while_off(engine: Engine) -> None:
-    s, now = engine.rig.state, engine.now_s
-    if (engine.driving and s.voltage_v > 0.0) or "hand_turn" in getattr(engine.rig,
-                                                                         "expect", ()):
+def _hall_while_off(engine: Engine, rig: GranularRig) -> None:
+    """The Hall health check; ``rig`` is ``engine.rig``, a granular one."""
+    s, now = rig.state, engine.now_s
+    if (engine.driving and s.voltage_v > 0.0) or "hand_turn" in getattr(rig, "expect", ()):
         # (commissioning asks the technician to turn the shaft by hand)
         engine._off_since = None
         return
@@ -66,7 +66,7 @@ def check_granular_safety(engine: Engine) -> None:
         # A trip is stop-class whatever DEVICE_ERROR usually is (Engine.trip).
         engine.trip("DEVICE_ERROR", "PLC heartbeat watchdog tripped: the PLC forced 0 V")
         return
-    _hall_while_off(engine)
+    _hall_while_off(engine, engine.rig)
     stop_v = engine.rig.calibration.stop_voltage_v
     # Near the stop threshold the motor may rightly not turn (the n(Vc) stop search
     # probes exactly there): stall is judged only clearly above it.

@@ -204,7 +204,7 @@ class EngineService:
             stepped = isinstance(self.clock, SteppedClock)
             self.devices = open_devices(cfg, self.clock.now_s, ticking=not stepped)
             self._parts.append(self.devices)
-            if stepped and self.devices.sim is not None:
+            if isinstance(self.clock, SteppedClock) and self.devices.sim is not None:
                 self.clock.add_listener(self.devices.sim.advance_to)
             if isinstance(self.clock, ScaledClock) and self.clock.scale > 1.0 \
                     and self.devices.sim is not None:

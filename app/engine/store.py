@@ -72,6 +72,14 @@ def _opt_text(name: str, value: Any) -> str | None:
     return None if value is None else text(name, value)
 
 
+def _inserted_id(cur: sqlite3.Cursor) -> int:
+    """The rowid of the row the INSERT on ``cur`` made (``lastrowid`` is None only
+    before any INSERT)."""
+    row_id = cur.lastrowid
+    assert row_id is not None, "an INSERT sets lastrowid"
+    return row_id
+
+
 _LAST_PEOPLE = {column: f"SELECT {column} FROM runs WHERE {column} IS NOT NULL AND "  # noqa: S608
                  f"{column} != '' ORDER BY started_at DESC, rowid DESC LIMIT 1"
                  for column in ("operator", "material")}
@@ -351,7 +359,7 @@ class Store:
             cur = db.execute("INSERT INTO calibrations (created_at, kind, coefficients_json, "
                              "data_json, r2, note, override_reason, active) "
                              "VALUES (?, ?, ?, ?, ?, ?, ?, ?)", values)
-            return int(cur.lastrowid)
+            return _inserted_id(cur)
 
     def activate_calibration(self, version: int, *,
                              override_reason: str | None = None) -> Calibration:
@@ -402,7 +410,7 @@ class Store:
                 "calibration_version, seed) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
                 (run_id, finite("time_s", time_s), self._stamp("wall_time", wall_time),
                  identifier("code", code), text("message", message), *prov))
-            cur_id = int(cur.lastrowid)
+            cur_id = _inserted_id(cur)
         return self._alarms("WHERE id = ?", (cur_id,))[0]
 
     def ack_alarm(self, alarm_id: int, ack_time: str | datetime | None = None) -> bool:
@@ -451,7 +459,7 @@ class Store:
                  identifier("devices_hash", devices_hash), state, run_id,
                  _opt_text("reason", reason), _opt_text("operator", operator),
                  _json.dumps(summary or {}, "summary")))
-            row_id = int(cur.lastrowid)
+            row_id = _inserted_id(cur)
         rows = self._q("SELECT * FROM commissioning WHERE id = ?", (row_id,))
         return record(Commissioning, rows[0])
 

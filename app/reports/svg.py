@@ -12,6 +12,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from html import escape
+from typing import TypeGuard
 
 __all__ = ["Series", "chart", "PALETTE"]
 
@@ -40,7 +41,8 @@ class _Axis:
     ticks: list[float] = field(default_factory=list)
 
 
-def _finite(v: float | None) -> bool:
+def _finite(v: float | None) -> TypeGuard[float]:
+    """A real, finite number (for mypy, a ``float`` where it holds)."""
     return v is not None and isinstance(v, (int, float)) and math.isfinite(v)
 
 
@@ -130,9 +132,9 @@ def chart(title: str, x_label: str, y_label: str, series: Sequence[Series], *,
     for i, s in enumerate(series):
         color = s.color or PALETTE[i % len(PALETTE)]
         if s.kind == "scatter":
-            for x, y in s.points:
-                if _finite(x) and _finite(y):
-                    out.append(f'<circle cx="{_f(px(x))}" cy="{_f(py(y))}" r="3.5" '
+            for point_x, point_y in s.points:
+                if _finite(point_x) and _finite(point_y):
+                    out.append(f'<circle cx="{_f(px(point_x))}" cy="{_f(py(point_y))}" r="3.5" '
                                f'fill="{color}"/>')
         else:
             dash = ' stroke-dasharray="5 4"' if s.dashed else ""
@@ -163,7 +165,7 @@ def _runs(points: Sequence[tuple[float | None, float | None]]) -> list[list[tupl
     runs: list[list[tuple[float, float]]] = [[]]
     for x, y in points:
         if _finite(x) and _finite(y):
-            runs[-1].append((float(x), float(y)))  # type: ignore[arg-type]
+            runs[-1].append((float(x), float(y)))
         elif runs[-1]:
             runs.append([])
     return [r for r in runs if r]

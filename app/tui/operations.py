@@ -9,14 +9,20 @@ never asks and takes control even from another client: it is the safe state.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar, overload
 
 from app.engine.ipc import EngineError, EngineTimeout, EngineUnavailable
 from app.tui.dialogs import ConfirmScreen, QuitScreen
 
 if TYPE_CHECKING:
+    from rich.console import RenderableType
+    from textual.notifications import SeverityLevel
+    from textual.screen import Screen
+
     from app.tui.link import Link
     from app.tui.state import BenchState
+
+    _ResultT = TypeVar("_ResultT")
 
 #: check_target kind -> the set_mode manual argument carrying the value.
 MANUAL_ARGS = {"preset": "preset_kg_h", "rate_kg_h": "rate_kg_h", "voltage_v": "voltage_v",
@@ -30,17 +36,27 @@ class Operations:
     state: BenchState
     last_error: str | None = None
 
-    if TYPE_CHECKING:  # provided by textual.app.App
-        def notify(self, message: str, *, title: str = "", severity: str = "information",
-                   timeout: float | None = None, markup: bool = True) -> None: ...
+    if TYPE_CHECKING:  # provided by textual.app.App[None] (the same signatures)
+        def notify(self, message: str, *, title: str = "",
+                   severity: SeverityLevel = "information", timeout: float | None = None,
+                   markup: bool = True) -> None: ...
 
-        async def push_screen_wait(self, screen: Any) -> Any: ...
+        @overload
+        async def push_screen_wait(self, screen: Screen[_ResultT], *,
+                                   mode: str | None = None) -> _ResultT: ...
+
+        @overload
+        async def push_screen_wait(self, screen: str, *, mode: str | None = None) -> Any: ...
+
+        async def push_screen_wait(self, screen: Screen[_ResultT] | str, *,
+                                   mode: str | None = None) -> _ResultT | Any: ...
 
         def refresh_screen(self) -> None: ...
 
         def run_flow(self, coro: Any, what: str) -> None: ...
 
-        def exit(self, result: Any = None) -> None: ...
+        def exit(self, result: None = None, return_code: int = 0,
+                 message: RenderableType | None = None) -> None: ...
 
     # -- plumbing ------------------------------------------------------------------------
 
@@ -111,10 +127,11 @@ class Operations:
         """Ask before the bench leaves STOP; True at once if it is already running."""
         if self.state.running:
             return True
-        return bool(await self.push_screen_wait(ConfirmScreen(
+        start = await self.push_screen_wait(ConfirmScreen(
             f"Start {description}?",
             ["The bench leaves STOP: the metering motors will turn.",
-             "The engine starts a new run."], yes="Start", no="Cancel")))
+             "The engine starts a new run."], yes="Start", no="Cancel"))
+        return bool(start)
 
     def commissioning_refusal(self, kind: str) -> str | None:
         """Why the engine would refuse a run of ``kind`` on this bench (not commissioned
@@ -172,8 +189,8 @@ class Operations:
         if not await self.confirm_leave_stop(f"manual {description}"):
             return False
         sent = int(value) if kind == "preset" else value
-        result = await self.command("set_mode", control=True, mode="manual",
-                                    **{MANUAL_ARGS[kind]: sent})
+        target_arg: dict[str, Any] = {MANUAL_ARGS[kind]: sent}  # never control/force
+        result = await self.command("set_mode", control=True, mode="manual", **target_arg)
         if result is None:
             return False
         # the mirror knows at once (the mode_changed event may come after this reply)

@@ -25,6 +25,7 @@ from collections.abc import Callable, Mapping, Sequence
 from functools import partial
 from typing import Any
 
+from rich.console import JustifyMethod
 from rich.table import Table
 from rich.text import Text
 from textual.app import ComposeResult
@@ -39,7 +40,7 @@ from app.engine.procedures.calibration_save import check_reason
 from app.tui.plot import PlotView
 from app.tui.procedures import RunRow
 from app.tui.scatter import FitData, render_fit, render_residuals
-from app.tui.state import fmt
+from app.tui.state import fmt, subtable
 from app.tui.widgets import PlainLabel
 
 TACHOMETER_MAX_RPM = 1000.0
@@ -268,9 +269,11 @@ def diff_table(diff: Mapping[str, Any]) -> Table:
     """The coefficients that change, old vs new, with the change (the unchanged ones are
     named in one last row)."""
     table = Table(box=None, pad_edge=False, show_edge=False, expand=False)
-    for name, justify in (("coefficient", "left"), ("old", "right"), ("new", "right"),
-                          ("change", "right"), ("unit", "left")):
-        table.add_column(name, justify=justify)  # type: ignore[arg-type]
+    columns: tuple[tuple[str, JustifyMethod], ...] = (
+        ("coefficient", "left"), ("old", "right"), ("new", "right"), ("change", "right"),
+        ("unit", "left"))
+    for name, justify in columns:
+        table.add_column(name, justify=justify)
     same = []
     for row in diff.get("coefficients") or ():
         if not isinstance(row, dict):
@@ -293,11 +296,11 @@ def diff_table(diff: Mapping[str, Any]) -> Table:
 def meaning_lines(diff: Mapping[str, Any]) -> list[str]:
     """What the change means at the current target: speed and voltage each calibration
     commands for it, and what the old settings actually deliver if the new one is right."""
-    at = diff.get("at") if isinstance(diff.get("at"), dict) else {}
+    at = subtable(diff, "at")
     lines = [f"At the target {fmt(at.get('flow_g_min'), '.1f', 'g/min')} per motor, gate "
              f"{fmt(at.get('gate_mm'), 'g', 'mm')}:"]
     for label in ("old", "new"):
-        point = diff.get(label) if isinstance(diff.get(label), dict) else {}
+        point = subtable(diff, label)
         text = (f"  {label}: shaft {fmt(point.get('speed_rpm'), '.2f', 'r/min')}, "
                 f"voltage {fmt(point.get('voltage_v'), '.3f', 'V')}")
         if point.get("reachable") is False:
@@ -320,8 +323,7 @@ def fit_summary(diff: Mapping[str, Any], fit: FitData) -> list[str]:
     first = (f"{len(fit.points)} points, R² {fmt(fit.r2, '.5f')}, "
              + (f"outlier(s) at {', '.join(outliers[:3])}" if outliers else "no outliers")
              + (f" and {len(outliers) - 3} more" if len(outliers) > 3 else ""))
-    old = diff.get("old") if isinstance(diff.get("old"), dict) else {}
-    new = diff.get("new") if isinstance(diff.get("new"), dict) else {}
+    old, new = subtable(diff, "old"), subtable(diff, "new")
     second = (f"At the target: voltage {_num(old.get('voltage_v'), '.3f')} → "
               f"{_num(new.get('voltage_v'), '.3f')} V, shaft {_num(old.get('speed_rpm'), '.2f')}"
               f" → {_num(new.get('speed_rpm'), '.2f')} r/min")

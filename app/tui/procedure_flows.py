@@ -184,11 +184,12 @@ async def confirm_start(app: FertibenchApp, description: str,
                         ) -> bool:
     """Ask before a procedure starts. Always: a procedure starts only from STOP (the
     engine refuses otherwise), so the mirror's idea of the mode is not consulted."""
-    return bool(await app.push_screen_wait(ConfirmScreen(
+    start = await app.push_screen_wait(ConfirmScreen(
         f"Start {description}?",
         [*(warnings or []), motor,
          "The engine starts the procedure's run; F10 stops it at any time."],
-        yes="Start", no="Cancel")))
+        yes="Start", no="Cancel"))
+    return bool(start)
 
 
 async def start_procedure(app: FertibenchApp, name: str, options: dict[str, Any]) -> str | None:

@@ -28,7 +28,7 @@ from app.engine.procedures.catch import CATCH_SUFFIX
 from app.engine.recorder import read_cycle_log
 from app.engine.store import NotFound, Store
 from app.reports import default_store_path, render
-from app.tui.state import fmt
+from app.tui.state import fmt, subtable
 
 PROCEDURE_NAMES = tuple(PROCEDURES)
 """calibrate-speed, calibrate-discharge, flowmeter-accuracy, constant-speed, commission."""
@@ -308,7 +308,7 @@ class ProcedureTracker:
         run_id = data.get("run_id")
         self._switch_run(run_id, data.get("procedure") or self.name)
         kind, message = data.get("kind"), str(data.get("message") or "")
-        body = data.get("data") if isinstance(data.get("data"), dict) else {}
+        body = subtable(data, "data")
         if self.info is not None and run_id == self.info.get("run_id"):
             for key in ("state", "step"):
                 if data.get(key) is not None:

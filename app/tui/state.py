@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -51,6 +52,12 @@ def fmt(value: Any, spec: str = ".1f", unit: str = "") -> str:
         return "—"
     text = format(value, spec)
     return f"{text} {unit}" if unit else text
+
+
+def subtable(data: Mapping[str, Any], key: str) -> dict[str, Any]:
+    """``data[key]`` when it is a table (a dict of the engine's JSON), else ``{}``."""
+    value = data.get(key)
+    return value if isinstance(value, dict) else {}
 
 
 @dataclass
@@ -150,12 +157,13 @@ class BenchState:
         t_s = data.get("t_s")
         if keys is None or not isinstance(t_s, int | float):
             return
-        values = [data.get(k) for k in keys]
-        if not all(isinstance(v, int | float) for v in values):
+        target, actual, drive = (data.get(k) for k in keys)
+        if not (isinstance(target, int | float) and isinstance(actual, int | float)
+                and isinstance(drive, int | float)):
             return
         if self.history and t_s < self.history[-1][0]:
             self.history.clear()  # engine restarted: its clock began again
-        self.history.append((float(t_s), *(float(v) for v in values)))
+        self.history.append((float(t_s), float(target), float(actual), float(drive)))
         while self.history and self.history[0][0] < t_s - TREND_WINDOW_S:
             self.history.popleft()
 

@@ -38,7 +38,7 @@ from textual.widgets import Button, Input, Select, Static
 
 from app.engine.procedures.weighing import WeightCheck, validate_weight
 from app.tui.procedures import awaiting_signature
-from app.tui.state import fmt
+from app.tui.state import fmt, subtable
 from app.tui.widgets import PlainLabel
 
 FIELD = "catch mass"
@@ -74,7 +74,7 @@ def preview_text(check: WeightCheck) -> str:
 def scale_text(awaiting: Mapping[str, Any]) -> str | None:
     """The scale line: polling notice and the live reading (``None``: not polling and no
     reading offered)."""
-    proposed = awaiting.get("proposed") if isinstance(awaiting.get("proposed"), dict) else {}
+    proposed = subtable(awaiting, "proposed")
     mass = proposed.get("mass_g")
     polling = not awaiting.get("required", True)
     if not isinstance(mass, int | float) or isinstance(mass, bool):

@@ -228,10 +228,18 @@ def save_and_activate(proc: Procedure, *, kind: str, coefficients: dict[str, Any
         prompt = f"{text}. Saving needs an override with a reason (or abort to discard)"
         if repeatable:
             prompt += f"; or repeat the point(s) {', '.join(repeatable)}: catch and weigh again"
+
+        def validate(kind_in: str, fields: Mapping[str, Any]) -> None:
+            """Reject a bad input in submit_input (nothing is committed here)."""
+            if kind_in == "repeat":
+                _check_repeat(fields)
+            else:
+                check_reason(fields)
+
         kind_given, body = yield from proc._ask(
             InputRequest(accepts, prompt, proposed={"problems": problems,
                                                     "repeatable": repeatable or []}),
-            lambda k, d: (_check_repeat(d) if k == "repeat" else check_reason(d), None)[1])
+            validate)
         if kind_given == "repeat":
             return {"repeat": list(repeatable or [])}
         reason = check_reason(body)

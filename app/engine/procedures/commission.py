@@ -40,8 +40,9 @@ its run and stop with the meter seeing the flow.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 from app.engine.procedures import _options as opt
@@ -169,7 +170,9 @@ class Commission(MotorAndScaleSteps, LiquidSteps, Procedure):
 
     @property
     def io(self) -> Any:
-        return self.ctx.commission_io  # type: ignore[attr-defined]
+        # The engine's context adds commission_io (app.engine.commission_io) to the
+        # ProcedureContext protocol; the step mixins see ctx and io as Any.
+        return self.ctx.commission_io
 
     def summary(self) -> dict[str, Any]:
         out = summarize_commission(self.points, len(self._expected()))
@@ -198,9 +201,10 @@ class Commission(MotorAndScaleSteps, LiquidSteps, Procedure):
             yield from self._liquid_steps()
             self._finish()
             return
-        plan = [("link", self._link), ("watchdog", self._watchdog)]
-        plan += [(k, lambda k=k: self._hand_turn(k)) for k in HAND_TURNS]
-        plan += [(_da_key(v), lambda v=v: self._da(v)) for v in self.options.da_points_v]
+        plan: list[tuple[str, Callable[[], Steps]]] = [("link", self._link),
+                                                       ("watchdog", self._watchdog)]
+        plan += [(k, partial(self._hand_turn, k)) for k in HAND_TURNS]
+        plan += [(_da_key(v), partial(self._da, v)) for v in self.options.da_points_v]
         plan.append(("motor", self._motor))
         if self._has_scale():
             plan += [("scale_zero", self._scale_zero), ("scale_mass", self._scale_mass),

@@ -74,7 +74,10 @@ class _TurnWatch:
     """Counts and the times they changed while the technician turns a shaft."""
 
     def __init__(self, count: int, now_s: float) -> None:
-        self.start, self.count, self.first_s, self.last_s = count, count, None, None
+        self.start, self.count = count, count
+        #: Times [s] of the first and the latest change of the count (None: no change yet).
+        self.first_s: float | None = None
+        self.last_s: float | None = None
         self.t0_s = now_s
 
     def update(self, count: int, now_s: float) -> None:

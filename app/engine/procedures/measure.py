@@ -58,11 +58,11 @@ class SettleDetector:
             s.popleft()  # keep exactly one sample at or before the window start
         if s[0][0] > start + 1e-9 or pulses - s[0][2] < self.min_edges:
             return False
-        speeds = [x[1] for x in s]
-        if any(x is None for x in speeds):
+        speeds = [x[1] for x in s if x[1] is not None]
+        if len(speeds) < len(s):  # a sample without a speed in the window
             return False
-        lo, hi = min(speeds), max(speeds)  # type: ignore[type-var]
-        mean = sum(speeds) / len(speeds)  # type: ignore[arg-type]
+        lo, hi = min(speeds), max(speeds)
+        mean = sum(speeds) / len(speeds)
         self.mean_rpm = mean
         return hi <= mean * (1.0 + self.band) and lo >= mean * (1.0 - self.band)
 

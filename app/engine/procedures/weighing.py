@@ -211,11 +211,11 @@ def weigh(proc: Procedure, *, key: str, repetition: int, expected_g: float | Non
 
 
 def _confirm_reading(proc: Procedure, check: WeightCheck, request: Callable[..., InputRequest],
-                     typed: Callable[[str, Mapping[str, Any]], dict[str, Any]],
+                     typed: Callable[[str, Mapping[str, Any]], dict[str, Any] | None],
                      finish: Finish, box: dict[str, Any]) -> Steps:
     """A stable scale reading outside the tolerance: confirm it or type another."""
 
-    def handle(kind: str, data: Mapping[str, Any]) -> dict[str, Any]:
+    def handle(kind: str, data: Mapping[str, Any]) -> dict[str, Any] | None:
         if kind == "weight":
             return typed(kind, data)
         box["data"] = finish(check, "scale")

@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, cast
 
 from textual.app import ComposeResult
-from textual.binding import Binding
+from textual.binding import Binding, BindingType
 from textual.css.query import NoMatches
 from textual.screen import Screen
 from textual.widgets import Footer
@@ -21,7 +21,7 @@ from app.tui.widgets import StatusBar
 if TYPE_CHECKING:
     from app.tui.app import FertibenchApp
 
-PAGE_BINDINGS = [
+PAGE_BINDINGS: list[BindingType] = [
     Binding("f1", "app.switch_mode('auto')", "Auto", key_display="F1", priority=True),
     Binding("f2", "app.switch_mode('manual')", "Manual", key_display="F2", priority=True),
     Binding("f3", "app.switch_mode('parameters')", "Param", key_display="F3", priority=True),

@@ -16,14 +16,14 @@ from textual.widgets import DataTable, Static
 
 from app.tui.plot import Series, TrendPlot
 from app.tui.screens.base import BenchScreen
-from app.tui.state import TREND_WINDOW_S, BenchState, fmt
+from app.tui.state import TREND_WINDOW_S, BenchState, fmt, subtable
 from app.tui.widgets import AlarmTable, PlainLabel, Readings, device_text
 
 
 def value_rows(state: BenchState) -> list[tuple[str, str]]:
     """The numeric panel, per rig."""
     t = state.telemetry
-    late = t.get("lateness_ms") if isinstance(t.get("lateness_ms"), dict) else {}
+    late = subtable(t, "lateness_ms")
     lateness = (f"{fmt(late.get('p50'), '.1f')}/{fmt(late.get('p99'), '.1f')}/"
                 f"{fmt(late.get('max'), '.0f')} ms")
     if state.rig == "liquid":

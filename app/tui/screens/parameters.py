@@ -175,9 +175,9 @@ class ParametersScreen(BenchScreen):
         for key in ("kind", "feedforward"):
             path = f"controller.{key}"
             if self._edited(path):
-                value = self.query_one(f"#f-controller-{key}", Select).value
-                if value != self.bench.state.param("controller", key):
-                    out[path] = value
+                choice = self.query_one(f"#f-controller-{key}", Select).value
+                if choice != self.bench.state.param("controller", key):
+                    out[path] = choice
         return out
 
     def _errors(self) -> list[str]:
@@ -294,7 +294,8 @@ class ParametersScreen(BenchScreen):
         if not ok:
             self._result("not applied (cancelled)")
             return
-        result = await self.bench.command("set_params", control=True, **payload)
+        sections: dict[str, Any] = payload  # config sections: never control/force
+        result = await self.bench.command("set_params", control=True, **sections)
         if result is None:
             message = self.bench.last_error or "engine refused"
             self._result(Text(f"engine refused: {message}", style="bold"))

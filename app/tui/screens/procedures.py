@@ -98,7 +98,8 @@ def run_rows(tracker: ProcedureTracker) -> list[tuple[str, str]]:
 def _theta_limit(tracker: ProcedureTracker) -> float:
     """The θ pass line [%]: the result's limit, else the run's option, else the default."""
     result = tracker.result or {}
-    summary = result.get("summary") if isinstance(result.get("summary"), dict) else result
+    summary_value = result.get("summary")
+    summary = summary_value if isinstance(summary_value, dict) else result
     options = (tracker.info or {}).get("options")
     for holder in (summary.get("limits"), options):
         value = holder.get("theta_min_pct") if isinstance(holder, dict) else None

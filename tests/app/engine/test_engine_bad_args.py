@@ -77,7 +77,9 @@ def test_out_of_range_targets_name_the_argument_and_range(engine):
     ({"scale_error_reply": 5}, "scale_error_reply must be a scale error code such as 'ES', "
                                "or null, got 5"),
     ({"scale_error_reply": "XX"}, "error_reply must be one of"),
-    ({"wheel_1_slip": 0.5, "bogus": 1}, "unknown fault 'bogus'; known: drop_probability"),
+    ({"wheel_1_slip": 0.5, "bogus": 1}, "sim_faults: unknown argument(s) ['bogus']; "
+                                         "allowed: ['clear', 'corrupt_probability'"),
+    ({"clear": True, "hopper_empty": True}, "sim_faults: clear must be true and given alone"),
 ])
 def test_every_fault_argument_is_checked_and_nothing_is_applied(engine, faults, message):
     before = engine.call("status")["t_s"]

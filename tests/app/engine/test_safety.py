@@ -25,21 +25,21 @@ def test_pulses_after_the_spin_down_are_a_sensor_fault_coasting_is_not():
     e = engine(100, 0.0)
     for t, pulses in ((0.0, 100), (2.0, 130), (4.9, 140)):  # coasting: edges allowed
         e.now_s, e.rig.state.shaft_pulses = t, pulses
-        safety._hall_while_off(e)
+        safety._hall_while_off(e, e.rig)
     assert e.alarms.raised == []
     e.now_s, e.rig.state.shaft_pulses = 8.0, 141  # one edge: a shaft settling
-    safety._hall_while_off(e)
+    safety._hall_while_off(e, e.rig)
     assert e.alarms.raised == []
     e.now_s, e.rig.state.shaft_pulses = 9.0, 143
-    safety._hall_while_off(e)
+    safety._hall_while_off(e, e.rig)
     assert [c for c, _ in e.alarms.raised] == ["SENSOR_FAULT"]
     assert "motor off" in e.alarms.raised[0][1]
 
 
 def test_driving_resets_the_watch():
     e = engine(0, 0.0)
-    safety._hall_while_off(e)
+    safety._hall_while_off(e, e.rig)
     e.driving, e.rig.state.voltage_v = True, 3.0
     e.now_s, e.rig.state.shaft_pulses = 20.0, 500
-    safety._hall_while_off(e)
+    safety._hall_while_off(e, e.rig)
     assert e._off_since is None and e.alarms.raised == []

@@ -19,6 +19,7 @@ from rich.console import Console
 
 from app.config import Config, controller_kind
 from app.engine.ipc import EngineError, EngineUnavailable
+from app.engine.ipc_schema import COMMANDS
 from app.tui.link import EngineConnectionRestored, EngineEvent, TelemetryUpdated
 from control.calibration import PAPER_CALIBRATION, OutOfRange
 from control.hall_control import HALL_DEFAULT
@@ -113,6 +114,11 @@ class FakeLink:
         return self._connected
 
     async def call(self, cmd: str, /, **args: Any) -> dict[str, Any]:
+        # What the TUI sends must be what the engine declares (app.engine.ipc_schema):
+        # every TUI test checks its commands and arguments against the protocol.
+        assert cmd in COMMANDS, f"the TUI sent {cmd!r}, which the engine does not know"
+        extra = set(args) - COMMANDS[cmd].allowed(args)
+        assert not extra, f"the TUI sent {cmd} with undeclared argument(s) {sorted(extra)}"
         self.calls.append((cmd, args))
         if not self._connected:
             raise EngineUnavailable("not connected to the engine (reconnecting)")
