@@ -69,6 +69,20 @@ def test_real_devices_never_import_the_simulator():
     assert users == ["devices/factory.py"], users
 
 
+def test_the_tui_never_opens_the_engines_store():
+    """The TUI reads runs, points and reports through the engine (procedure_runs,
+    run_points, write_report): it never imports the store, sqlite3 or the store's path."""
+    forbidden = {"app.engine.store", "app.engine.store_schema", "app.engine.history",
+                 "sqlite3"}
+    users = {}
+    for p in (ROOT / "app" / "tui").rglob("*.py"):
+        hit = _module_imports(p) & forbidden
+        text = p.read_text(encoding="utf-8")
+        if hit or "default_store_path" in text or "Store(" in text:
+            users[p.relative_to(ROOT).as_posix()] = sorted(hit) or ["store path / Store()"]
+    assert users == {}, users
+
+
 def test_the_engine_reaches_the_simulator_through_its_bench_only():
     """The engine drives the simulated bench's catch, gate, truth and hands through
     SimulatedBench's methods; only app/engine/bench.py (which builds the simulator from

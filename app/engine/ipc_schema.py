@@ -2,7 +2,7 @@
 events, declared once.
 
 :data:`COMMANDS` is the single owner of each command's argument names: the handler
-(:class:`app.engine.commands.EngineHandler`) refuses an argument that is not declared
+(:class:`app.engine.handler.EngineHandler`) refuses an argument that is not declared
 here before its method runs, and ``docs/engine-protocol.md``'s tables are generated from
 this module (``python -m app.engine.ipc_schema --write docs/engine-protocol.md``; a test
 fails when the document, the handler's ``cmd_*`` methods, its control set or the live
@@ -134,6 +134,17 @@ COMMANDS: dict[str, Command] = {c.name: c for c in (
             "the `run_ended` summary of a run that ended in this engine session",
             (_a("run_id", "string", "a run of this engine session", required=True),)),
     Command("procedure_status", False, "`{procedure}` (as in telemetry, null when none runs)"),
+    Command("procedure_runs", False,
+            "`{runs: [{id, kind, status, started_at, points}]}`, newest first (`points`: "
+            "measured points, not the catches' records)",
+            (_a("limit", "integer", "[1, 500] recent runs looked at, default 30"),
+             _a("resumable", "bool", "default true: only aborted or failed runs"))),
+    Command("run_points", False, "`{points: [{point_key, repetition, data}]}`",
+            (_a("run_id", "string", "a run in this bench's store", required=True),)),
+    Command("write_report", False,
+            "`{run_id, path}`: the HTML report written into the engine's "
+            "`<data dir>/reports/` (a path on the engine's machine)",
+            (_a("run_id", "string", "a procedure run; default the newest one"),)),
     Command("schedule_versions", False,
             "`{live, kind, versions:[{version, created_at, note, active, diff:[{segment, "
             "field, old, new}]}]}` (diff against the schedule that runs)"),

@@ -25,8 +25,8 @@ from typing import Any
 from app.config import Config, controller_kind, read_input_file
 from app.engine.bench import open_devices
 from app.engine.clock import ScaledClock, SteppedClock, make_clock
-from app.engine.commands import EngineHandler
 from app.engine.core import Engine
+from app.engine.handler import EngineHandler
 from app.engine.ipc import IpcServer
 from app.engine.paths import EngineLock, data_dir, socket_path
 from app.engine.procedures.calibration_save import (

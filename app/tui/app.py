@@ -20,7 +20,6 @@ from textual.binding import Binding
 from textual.screen import ModalScreen
 
 from app.engine.ipc import EngineError, EngineTimeout, EngineUnavailable
-from app.tui.commands import BenchCommands
 from app.tui.link import (
     EngineConnectionLost,
     EngineConnectionRestored,
@@ -29,6 +28,7 @@ from app.tui.link import (
     TelemetryUpdated,
 )
 from app.tui.operations import Operations
+from app.tui.palette import BenchCommands
 from app.tui.procedures import ProcedureTracker
 from app.tui.screens.auto import AutoScreen
 from app.tui.screens.base import BenchScreen

@@ -13,7 +13,6 @@ the form at its confirmation step with the engine's message.
 
 from __future__ import annotations
 
-import asyncio
 import logging
 from collections.abc import Mapping
 from functools import lru_cache
@@ -239,9 +238,11 @@ async def start_procedure(app: FertibenchApp, name: str, options: dict[str, Any]
 async def resume_procedure(app: FertibenchApp) -> str | None:
     """Choose an aborted run (or type its id) and resume it at its first missing point."""
     note = ""
-    try:
-        runs = await asyncio.to_thread(model.procedure_runs)
-    except Exception as exc:  # noqa: BLE001 - the database is optional here: typed id
+    try:  # the engine reads its store (the TUI never opens it)
+        reply = await app.link.call("procedure_runs")
+        runs = [model.RunRow(r["id"], r["kind"], r["status"], r["started_at"], r["points"])
+                for r in reply["runs"]]
+    except Exception as exc:  # noqa: BLE001 - the list is optional here: typed id
         runs, note = [], f"the run list is unavailable ({exc}); type the run id"
     run_id = await app.push_screen_wait(ResumeScreen(runs, note))
     if not run_id:
@@ -293,25 +294,24 @@ async def load_points(app: FertibenchApp, run_id: str) -> None:
     tracker = app.procedures
     tracker.loaded.add(run_id)
     try:
-        rows = await asyncio.to_thread(model.stored_points, run_id)
+        rows = (await app.link.call("run_points", run_id=run_id))["points"]
     except Exception as exc:  # noqa: BLE001 - only the table misses the earlier points
         log.warning("reading the points of %s failed: %s", run_id, exc)
         return
     if tracker.run_id == run_id:
-        for key, rep, data in rows:
-            tracker.add_point(key, rep, data)
+        for row in rows:
+            tracker.add_point(row["point_key"], row["repetition"], row["data"])
         app.refresh_screen()
 
 
 async def make_report(app: FertibenchApp) -> Path | None:
-    """HTML report of the current/last procedure run into ``<data dir>/reports``."""
+    """HTML report of the current/last procedure run into the engine's
+    ``<data dir>/reports`` (the engine renders it from its store)."""
     run_id = app.procedures.run_id
     try:
-        if run_id is None:
-            run_id = await asyncio.to_thread(model.latest_procedure_run)
-        if run_id is None:
-            raise ValueError("no procedure run yet: start one first")
-        path = await asyncio.to_thread(model.write_report, run_id)
+        reply = await app.link.call("write_report",
+                                    **({} if run_id is None else {"run_id": run_id}))
+        run_id, path = str(reply["run_id"]), Path(reply["path"])
     except Exception as exc:  # noqa: BLE001 - never a traceback: the reason is shown
         message = " ".join(str(exc).split()) or type(exc).__name__
         app.report_error("report", message, code="REPORT")

@@ -1,4 +1,4 @@
-"""What the Procedures page knows: option fields, the running procedure, the store.
+"""What the Procedures page knows: option fields, the running procedure, past runs.
 
 No Textual here. ``OPTION_FIELDS`` are the options the page shows per procedure (the
 rest keep the procedure's defaults); a typed value is parsed (:func:`parse_option`) and
@@ -9,8 +9,8 @@ the page gives the messages the engine gives, e.g. ``options.catch_s must be wit
 :class:`ProcedureTracker` mirrors the engine's procedure: the telemetry's
 ``procedure`` dict (state, step, fraction, countdown, points, the input it awaits) and
 the ``procedure`` events (completed points, result, warnings). After a TUI restart the
-points of a run already in progress are read from the bench database
-(:func:`stored_points`), the same one ``fertibench history`` reads.
+points of a run already in progress are asked of the engine (``run_points``): the TUI
+never opens the engine's store (app.engine.history).
 """
 
 from __future__ import annotations
@@ -22,19 +22,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from app.engine.paths import data_dir
 from app.engine.procedures import PROCEDURES, options_for
 from app.engine.procedures.catch import CATCH_SUFFIX
-from app.engine.recorder import read_cycle_log
-from app.engine.store import NotFound, Store
-from app.reports import default_store_path, render
 from app.tui.state import fmt, subtable
 
 PROCEDURE_NAMES = tuple(PROCEDURES)
 """calibrate-speed, calibrate-discharge, flowmeter-accuracy, constant-speed, commission."""
 
 #: Run statuses a procedure run can be resumed from.
-RESUMABLE = ("aborted", "failed")
 
 
 @dataclass(frozen=True)
@@ -394,20 +389,7 @@ def point_cells(data: Mapping[str, Any]) -> dict[str, Any]:
             "error_pct": error, "notes": ", ".join(notes)}
 
 
-# -- the bench database --------------------------------------------------------------------
-
-def _store() -> Store:
-    path = default_store_path()
-    if not path.exists():
-        raise ValueError(f"no bench database at {path}; run a procedure first")
-    return Store(path)
-
-
-def stored_points(run_id: str) -> list[tuple[str, int, dict[str, Any]]]:
-    """``(point_key, repetition, data)`` of the points stored for ``run_id``."""
-    with _store() as store:
-        return [(p.point_key, p.repetition, p.data) for p in store.points(run_id)]
-
+# -- runs the engine lists (procedure_runs) ------------------------------------------------
 
 @dataclass(frozen=True)
 class RunRow:
@@ -418,48 +400,3 @@ class RunRow:
     status: str
     started_at: str
     points: int
-
-
-def procedure_runs(limit: int = 30, statuses: tuple[str, ...] = RESUMABLE) -> list[RunRow]:
-    """Recent procedure runs with one of ``statuses``, newest first (``[]`` without a
-    database)."""
-    if not default_store_path().exists():
-        return []
-    with _store() as store:
-        return [RunRow(r.id, r.kind, r.status, r.started_at,
-                       sum(1 for p in store.points(r.id) if not p.point_key.endswith(CATCH_SUFFIX)))
-                for r in store.runs(limit)
-                if r.kind in PROCEDURES and (not statuses or r.status in statuses)]
-
-
-def latest_procedure_run() -> str | None:
-    """The newest procedure run's id (any status), or ``None``."""
-    runs = procedure_runs(limit=50, statuses=())
-    return runs[0].id if runs else None
-
-
-def report_path(run_id: str) -> Path:
-    """Where the HTML report of ``run_id`` goes: ``<data dir>/reports/<run_id>.html``."""
-    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in run_id)
-    return data_dir() / "reports" / f"{safe}.html"
-
-
-def write_report(run_id: str) -> Path:
-    """Render the HTML report of ``run_id`` (store records + its cycle log when it still
-    exists) into :func:`report_path`; ``ValueError``/``OSError`` with one line."""
-    with _store() as store:
-        try:
-            run = store.run(run_id)
-        except NotFound:
-            raise ValueError(f"run {run_id!r}: no such run in {store.path}") from None
-        if run.kind not in PROCEDURES:
-            raise ValueError(f"run {run_id!r} is a {run.kind} run, not a procedure")
-        points, result = store.points(run_id), store.result(run_id)
-    log = None
-    if run.log_path and Path(run.log_path).is_file():
-        log = read_cycle_log(run.log_path)
-    text = render(run, points, result, log, "html")
-    out = report_path(run_id)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text, encoding="utf-8")
-    return out

@@ -12,7 +12,7 @@ import pytest
 
 from app.config import BenchSection, Config
 from app.engine import ipc_schema as schema
-from app.engine.commands import EngineHandler
+from app.engine.handler import EngineHandler
 from app.engine.ipc import EngineError, IpcClient
 from app.engine.ipc_protocol import SERVER_COMMANDS
 from app.engine.service import EngineService

@@ -12,8 +12,12 @@ from __future__ import annotations
 
 from typing import Any
 
+from app.engine import history
 from app.engine.ipc import EngineError
+from app.engine.paths import data_dir
 from app.engine.procedures.weighing import parse_weight_input
+from app.engine.store import Store
+from app.reports import default_store_path
 from tests.app.tui.fakes import CLIENT_ID, FakeLink, frozen_telemetry
 
 RUN_ID = "constant-speed-20250101-101500-ab12"
@@ -62,6 +66,27 @@ class ProcedureFakeLink(FakeLink):
 
     def _procedure_abort(self, run_id: str) -> dict[str, Any]:
         return {}
+
+    # The records, as the engine answers them from its store (app.engine.history) --
+    # here the bench database in the test's data directory.
+    def _store(self) -> Store:
+        return Store(default_store_path())
+
+    def _write_report(self, run_id: str | None = None) -> dict[str, Any]:
+        with self._store() as store:
+            run_id = run_id or history.latest_procedure_run(store)
+            if run_id is None:
+                raise EngineError("no procedure run yet: start one first")
+            path = history.write_report(store, run_id, data_dir() / "reports")
+        return {"run_id": run_id, "path": str(path)}
+
+    def _procedure_runs(self, limit: int = 30, resumable: bool = True) -> dict[str, Any]:
+        with self._store() as store:
+            return {"runs": history.procedure_runs(store, limit, resumable)}
+
+    def _run_points(self, run_id: str) -> dict[str, Any]:
+        with self._store() as store:
+            return {"points": history.run_points(store, run_id)}
 
     def _procedure_input(self, run_id: str, kind: str, data: dict[str, Any]) -> dict[str, Any]:
         if run_id != RUN_ID:

@@ -8,6 +8,7 @@ import dataclasses
 
 from textual.widgets import Input, Static
 
+from app.engine import history
 from app.engine.paths import data_dir
 from app.engine.procedures.calibration_save import calibration_diff
 from app.engine.store import Store
@@ -15,7 +16,6 @@ from app.reports import default_store_path
 from app.tui.app import FertibenchApp
 from app.tui.dialogs import ConfirmScreen
 from app.tui.procedure_dialogs import ActivateScreen, OverrideScreen, TachometerScreen
-from app.tui.procedures import write_report
 from control.calibration import PAPER_CALIBRATION, SpeedFit
 from tests.app.tui.conftest import wait_for
 from tests.app.tui.fakes import flat_text
@@ -141,7 +141,12 @@ def _store_run(run_id: str) -> None:
 
 def test_write_report_puts_the_html_into_the_data_directory(short_dir):
     _store_run(RUN_ID)
-    path = write_report(RUN_ID)
+    with Store(default_store_path()) as store:
+        path = history.write_report(store, RUN_ID, data_dir() / "reports")
+        assert history.latest_procedure_run(store) == RUN_ID
+        assert history.procedure_runs(store) == [{
+            "id": RUN_ID, "kind": "constant-speed", "status": "aborted",
+            "started_at": store.run(RUN_ID).started_at, "points": 1}]
     assert path == data_dir() / "reports" / f"{RUN_ID}.html"
     assert RUN_ID in path.read_text(encoding="utf-8")
 
@@ -153,8 +158,8 @@ async def test_report_action_notifies_the_path_or_the_reason(short_dir):
         await wait_for(pilot, lambda: app.procedures.info, what="telemetry")
         await pilot.press("f5")
         await pilot.pause()
-        await pilot.press("ctrl+o")  # no database yet: a message, no traceback
-        await wait_for(pilot, lambda: "report failed: no bench database" in flat_text(app),
+        await pilot.press("ctrl+o")  # run not in the store yet: a message, no traceback
+        await wait_for(pilot, lambda: "report failed: run_id: no run" in flat_text(app),
                        what="report failure message")
         assert any(a.code == "REPORT" for a in app.state.alarms.values())
         _store_run(RUN_ID)

@@ -164,7 +164,7 @@ def test_palette_entries_read_as_words_not_internal_names():
     import re
     from types import SimpleNamespace
 
-    from app.tui.commands import entries
+    from app.tui.palette import entries
 
     names = ("switch_mode", "action_stop_bench", "run_flow", "start_auto", "bump_rate",
              "acknowledge_all", "action_take_control", "action_quit")

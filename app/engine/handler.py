@@ -15,10 +15,10 @@ from typing import TYPE_CHECKING, Any
 
 from app.config import ConfigError, build, controller_kind
 from app.engine._checks import person_text
+from app.engine.handler_records import RecordCommands
 from app.engine.ipc import CommandError
 from app.engine.ipc_schema import COMMANDS
 from app.engine.rigs import CommandRefused, GranularRig, GranularTarget
-from app.engine.schedules import describe_versions, schedule_diff, schedule_version
 from app.engine.store import NotFound
 from control.calibration import OutOfRange
 from control.rates import MANUAL_PRESETS_KG_H
@@ -82,7 +82,7 @@ def _run_limits(args: dict, caller: int | None) -> tuple[float | None, int | Non
     return duration, (caller if lease else None)
 
 
-class EngineHandler:
+class EngineHandler(RecordCommands):
     """Callable handler for :class:`app.engine.ipc.IpcServer`."""
 
     #: Commands that need control: those app.engine.ipc_schema declares so.
@@ -112,9 +112,6 @@ class EngineHandler:
             return method(args) or {}
         except (CommandRefused, OutOfRange, ConfigError, ValueError) as exc:
             raise CommandError(str(exc)) from None
-
-    def _on_loop(self, fn: Any) -> Any:
-        return self.engine.submit(fn)
 
     # read commands ---------------------------------------------------------------
     def cmd_status(self, args: dict) -> dict:
@@ -185,14 +182,6 @@ class EngineHandler:
                     "target_voltage_v": None, "target_flow_g_min": flow}
         return {"reachable": True, "reason": None, "target_speed_rpm": speed,
                 "target_voltage_v": volts, "target_flow_g_min": flow}
-
-    def cmd_run_summary(self, args: dict) -> dict:
-        run_id = args.get("run_id")
-        summary = (self.engine.runbook.summaries.get(run_id) if isinstance(run_id, str)
-                   else None)  # not a run id (an unhashable one would raise TypeError)
-        if summary is None:
-            raise CommandError(f"run_id: no finished run {run_id!r} in this engine session")
-        return summary
 
     # control commands ------------------------------------------------------------
     def cmd_set_mode(self, args: dict) -> dict:
@@ -330,56 +319,6 @@ class EngineHandler:
         self._on_loop(apply)
         e.publish("event", "params_changed", {"changed": changes})
         return {"changed": changes}
-
-    def cmd_schedule_versions(self, args: dict) -> dict:
-        """Stored schedule versions, newest first, each with its diff against the one
-        that runs (the parameters page lists them; the TUI never opens the store)."""
-        e = self.engine
-        store = e.runbook.store
-        running = getattr(e.rig, "schedule", None)
-        out = []
-        for row in describe_versions(store):
-            try:
-                schedule = schedule_version(store, row["version"])
-            except ValueError:
-                continue
-            diff = schedule_diff(running, schedule) if running is not None else []
-            out.append({**{k: row[k] for k in ("version", "created_at", "note", "active")},
-                        "diff": diff})
-        return {"live": e.runbook.controller.get("schedule_version"), "versions": out,
-                "kind": e.runbook.controller.get("kind")}
-
-    def cmd_schedule_activate(self, args: dict) -> dict:
-        """Make a stored schedule version live (store + the running predictive controller)."""
-        version = args.get("version")
-        if isinstance(version, bool) or not isinstance(version, int) or version < 1:
-            raise CommandError(f"version must be a schedule version (integer >= 1), "
-                               f"got {version!r}")
-        e = self.engine
-        store = e.runbook.store
-        try:
-            schedule = schedule_version(store, version)
-        except (NotFound, ValueError) as exc:
-            raise CommandError(f"version: {exc}") from None
-        if not schedule.predictive:
-            raise CommandError(f"version: {version} has segments without a correction gain")
-        rig = e.rig
-        if not (isinstance(rig, GranularRig) and rig.predictive):
-            raise CommandError("schedule_activate: the running controller is not the "
-                               "predictive one (controller.kind)")
-
-        def apply() -> dict:
-            store.activate_calibration(version)
-            rig.reconfigure(e.cfg, rig.calibration, schedule)
-            meta = dict(e.runbook.controller)
-            meta.update(schedule_source=f"store version {version}", schedule_version=version,
-                        schedule=schedule.to_dict())
-            e.runbook.controller = meta
-            return meta
-        meta = self._on_loop(apply)
-        e.publish("event", "params_changed", {"changed": {"schedule_version": [
-            None, version]}})
-        return {"controller_running": meta}
 
     def cmd_sim_set(self, args: dict) -> dict:
         sim = self._sim()
