@@ -29,13 +29,13 @@ from app.tui.link import (
 )
 from app.tui.operations import Operations
 from app.tui.palette import BenchCommands
-from app.tui.procedures import ProcedureTracker
+from app.tui.procedures.model import ProcedureTracker
+from app.tui.procedures.screen import ProceduresScreen
 from app.tui.screens.auto import AutoScreen
 from app.tui.screens.base import BenchScreen
 from app.tui.screens.manual import ManualScreen
 from app.tui.screens.monitoring import MonitoringScreen
 from app.tui.screens.parameters import ParametersScreen
-from app.tui.screens.procedures import ProceduresScreen
 from app.tui.state import BenchState
 
 log = logging.getLogger(__name__)

@@ -77,7 +77,7 @@ def _start_preset(app: FertibenchApp, kg_h: int) -> None:
 
 def _on_procedures(app: FertibenchApp, action: str) -> None:
     """Show the Procedures page and run one of its actions there."""
-    from app.tui.screens.procedures import ProceduresScreen
+    from app.tui.procedures.screen import ProceduresScreen
 
     app.switch_mode("procedures")
 

@@ -6,7 +6,7 @@ row says the window (``-60 s ... now``). A series can be drawn dashed (every oth
 2-dot column left out) so two series stay apart without colour; the legend names them.
 
 :class:`PlotView` draws any ``(width, height) -> Text`` renderer at its size (the
-scatter plots of :mod:`app.tui.scatter`).
+scatter plots of :mod:`app.tui.procedures.scatter`).
 """
 
 from __future__ import annotations

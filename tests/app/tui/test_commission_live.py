@@ -9,9 +9,9 @@ from textual.widgets import Input, Select
 from app.tui.app import FertibenchApp
 from app.tui.dialogs import ConfirmScreen, PeopleScreen
 from app.tui.link import EngineLink
-from app.tui.procedure_dialogs import ReadingScreen
-from app.tui.procedures import OPTION_FIELDS
-from app.tui.screens.procedures import ProceduresScreen, field_id
+from app.tui.procedures.dialogs import ReadingScreen
+from app.tui.procedures.model import OPTION_FIELDS
+from app.tui.procedures.screen import ProceduresScreen, field_id
 from app.tui.widgets import status_text
 from tests.app.tui.conftest import wait_for
 

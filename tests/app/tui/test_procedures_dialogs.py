@@ -15,7 +15,7 @@ from app.engine.store import Store
 from app.reports import default_store_path
 from app.tui.app import FertibenchApp
 from app.tui.dialogs import ConfirmScreen
-from app.tui.procedure_dialogs import ActivateScreen, OverrideScreen, TachometerScreen
+from app.tui.procedures.dialogs import ActivateScreen, OverrideScreen, TachometerScreen
 from control.calibration import PAPER_CALIBRATION, SpeedFit
 from tests.app.tui.conftest import wait_for
 from tests.app.tui.fakes import flat_text
@@ -172,7 +172,7 @@ async def test_report_action_notifies_the_path_or_the_reason(short_dir):
 async def test_a_voltmeter_reading_is_typed_checked_and_sent():
     """Commissioning's DA step (issue 13): the simulated voltmeter's value is proposed;
     the engine's range is checked before sending."""
-    from app.tui.procedure_dialogs import ReadingScreen
+    from app.tui.procedures.dialogs import ReadingScreen
 
     link = ProcedureFakeLink(request(["reading"], "The DA outputs 2.5 V (the motor turns): "
                                      "read the voltmeter", point_key="da:2.500",
@@ -203,7 +203,7 @@ async def test_a_voltmeter_reading_is_typed_checked_and_sent():
 
 
 async def test_a_failed_step_is_repeated_or_recorded():
-    from app.tui.procedure_dialogs import RepeatScreen
+    from app.tui.procedures.dialogs import RepeatScreen
 
     link = ProcedureFakeLink(request(["repeat", "confirm"], "wheel roller 1: 15 pulses, "
                                      "expected 16. Repeat the step, or confirm to record it "

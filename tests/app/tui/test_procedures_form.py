@@ -10,9 +10,9 @@ from textual.widgets import Input, Select, Static
 
 from app.tui.app import FertibenchApp
 from app.tui.dialogs import ConfirmScreen, PeopleScreen
-from app.tui.procedures import OPTION_FIELDS
-from app.tui.screens.procedures import ProceduresScreen, field_id
-from app.tui.weigh_form import POLLING_TEXT, WeighFormScreen
+from app.tui.procedures.model import OPTION_FIELDS
+from app.tui.procedures.screen import ProceduresScreen, field_id
+from app.tui.procedures.weigh_form import POLLING_TEXT, WeighFormScreen
 from tests.app.tui.conftest import wait_for
 from tests.app.tui.fakes import FakeLink, flat_text
 from tests.app.tui.procedure_fakes import (
@@ -242,17 +242,17 @@ async def test_palette_and_f5_show_the_procedures_page(fake_link):
 def test_theta_and_the_deviation_agree_on_a_gram_kilogram_slip():
     """2409 g typed against 240.9 g expected: θ −800 % and 900 % off G2 -- both against
     G2 (the old "error" divided by G1 and said 90 %)."""
-    from app.tui.weigh_form import check_weight
+    from app.tui.procedures.weigh_form import check_weight
 
     check, text = check_weight("2409", "g", 240.9, 6200.0)
     assert check is not None and check.warning  # ±50 %: needs a confirmation first
-    from app.tui.weigh_form import preview_text
+    from app.tui.procedures.weigh_form import preview_text
 
     assert preview_text(check).startswith("θ -800.00 %  off G2 900.00 %")
 
 
 def test_start_warnings_name_a_test_that_cannot_pass():
-    from app.tui.procedure_flows import start_warnings
+    from app.tui.procedures.flows import start_warnings
 
     assert "cannot pass" in start_warnings("constant-speed", {"repetitions": 1})[0]
     assert start_warnings("constant-speed", {"repetitions": 1, "min_repetitions": 1}) == []
@@ -267,7 +267,7 @@ def test_start_warnings_name_a_test_that_cannot_pass():
 
 async def test_every_default_option_and_label_shows_whole_at_80x24():
     """Issue 12, item 8: the voltage list, the speed lists and their units not cut."""
-    from app.tui.procedures import PROCEDURE_NAMES
+    from app.tui.procedures.model import PROCEDURE_NAMES
     from tests.app.tui.fakes import screen_text
 
     app = FertibenchApp(FakeLink(mode="stop"))

@@ -13,10 +13,10 @@ from app.engine.paths import data_dir
 from app.tui.app import FertibenchApp
 from app.tui.dialogs import ConfirmScreen, PeopleScreen
 from app.tui.link import EngineLink
-from app.tui.procedure_dialogs import ResumeScreen
-from app.tui.procedures import OPTION_FIELDS
-from app.tui.screens.procedures import ProceduresScreen, field_id
-from app.tui.weigh_form import WeighFormScreen
+from app.tui.procedures.dialogs import ResumeScreen
+from app.tui.procedures.model import OPTION_FIELDS
+from app.tui.procedures.screen import ProceduresScreen, field_id
+from app.tui.procedures.weigh_form import WeighFormScreen
 from tests.app.tui.conftest import wait_for
 from tests.app.tui.fakes import flat_text
 

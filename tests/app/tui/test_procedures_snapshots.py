@@ -7,7 +7,7 @@ from __future__ import annotations
 from textual.widgets import Input
 
 from app.tui.app import FertibenchApp
-from app.tui.weigh_form import WeighFormScreen
+from app.tui.procedures.weigh_form import WeighFormScreen
 from tests.app.tui.procedure_fakes import (
     EXPECTED_G,
     POINT_KEY,

@@ -11,9 +11,9 @@ from textual.widgets import Input, Select
 from app.engine.ipc import IpcClient
 from app.tui.app import FertibenchApp
 from app.tui.link import EngineLink
-from app.tui.procedures import OPTION_FIELDS
-from app.tui.screens.procedures import ProceduresScreen, field_id
-from app.tui.weigh_form import WeighFormScreen
+from app.tui.procedures.model import OPTION_FIELDS
+from app.tui.procedures.screen import ProceduresScreen, field_id
+from app.tui.procedures.weigh_form import WeighFormScreen
 from tests.app.tui.conftest import wait_for
 from tests.app.tui.fakes import flat_text
 from tests.app.tui.procedure_fakes import WEIGHT_AWAITED, ProcedureFakeLink, procedure_info

@@ -1,4 +1,4 @@
-"""The braille scatter renderer (``app.tui.scatter``): where points, lines, the zero line
+"""The braille scatter renderer (``app.tui.procedures.scatter``): where points, lines, the zero line
 and the θ bars land, computed by hand from the documented mapping (``nice_range`` pads
 the data range by 8 %, or by 1 around a single value; dot index = round(fraction x
 (n - 1)), y counted from the top)."""
@@ -12,7 +12,7 @@ from rich.text import Text
 
 from app.engine.procedures.calibration_save import fit_plot
 from app.tui.plot import DOTS
-from app.tui.scatter import (
+from app.tui.procedures.scatter import (
     Axis,
     FitData,
     FitPoint,

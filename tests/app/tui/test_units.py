@@ -195,7 +195,7 @@ def test_status_line_says_the_time_scale_and_still_fits():
 
 def test_speed_calibration_points_show_voltage_and_speed_not_empty_masses():
     """Issue 12, item 7: the calibrate-speed table has Vc and n, not empty G1/G2/θ."""
-    from app.tui.procedures import table_columns, table_row
+    from app.tui.procedures.model import table_columns, table_row
 
     labels = [c[0] for c in table_columns("calibrate-speed")]
     assert "Vc [V]" in labels and "n [r/min]" in labels and "G1 [g]" not in labels

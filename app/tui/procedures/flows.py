@@ -3,7 +3,7 @@
 Like :mod:`app.tui.operations`: every engine refusal becomes a notification and an
 alarm-list entry with the engine's one-line message (never a traceback), control is taken
 first, and only leaving STOP asks for a confirmation. ``app`` is the ``FertibenchApp``
-(``app.procedures`` is its :class:`app.tui.procedures.ProcedureTracker`).
+(``app.procedures`` is its :class:`app.tui.procedures.model.ProcedureTracker`).
 
 Inputs: :func:`answer_input` opens the dialog for what the procedure awaits (the weigh
 form for ``weight``, a yes/no for ``confirm``, ...) and sends the answer with
@@ -24,9 +24,9 @@ from textual.screen import ModalScreen
 from app.config import load
 from app.engine.ipc import EngineError, EngineTimeout, EngineUnavailable
 from app.engine.procedures import options_for
-from app.tui import procedures as model
 from app.tui.dialogs import ConfirmScreen, PeopleScreen
-from app.tui.procedure_dialogs import (
+from app.tui.procedures import model
+from app.tui.procedures.dialogs import (
     ActivateScreen,
     OverrideScreen,
     ReadingScreen,
@@ -34,8 +34,8 @@ from app.tui.procedure_dialogs import (
     ResumeScreen,
     TachometerScreen,
 )
+from app.tui.procedures.weigh_form import WeighFormScreen
 from app.tui.state import fmt
-from app.tui.weigh_form import WeighFormScreen
 
 if TYPE_CHECKING:
     from app.tui.app import FertibenchApp

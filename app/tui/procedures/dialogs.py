@@ -7,7 +7,7 @@
   current target -- flow, shaft speed, voltage -- then Activate or Keep current. When the
   diff has the fit (``fit``, ``calibration_save.fit_plot``) the dialog opens on its
   picture instead: the measured points with the fitted line(s) and the residuals
-  (:mod:`app.tui.scatter`); ``v`` switches between the picture and the numbers;
+  (:mod:`app.tui.procedures.scatter`); ``v`` switches between the picture and the numbers;
 * ``tachometer``: :class:`TachometerScreen`, the shaft speed read with a tachometer
   [r/min] > 0;
 * ``confirm`` (an operator step: place the container, set the gate) uses the plain
@@ -38,8 +38,8 @@ from textual.widgets.option_list import Option
 
 from app.engine.procedures.calibration_save import check_reason
 from app.tui.plot import PlotView
-from app.tui.procedures import RunRow
-from app.tui.scatter import FitData, render_fit, render_residuals
+from app.tui.procedures.model import RunRow
+from app.tui.procedures.scatter import FitData, render_fit, render_residuals
 from app.tui.state import fmt, subtable
 from app.tui.widgets import PlainLabel
 

@@ -9,7 +9,7 @@ continues at its first missing point), Report (^o: HTML into the data directory)
 While a procedure runs: its state, step, countdown of the timed catch [s], points done of
 planned, a progress bar, and the completed points (weighed and expected mass [g], θ and
 error [%]); a constant-speed run also draws θ of every catch against the pass line as the
-points arrive (:func:`app.tui.scatter.render_theta`). When it awaits an input the dialog
+points arrive (:func:`app.tui.procedures.scatter.render_theta`). When it awaits an input the dialog
 for it opens on this page (the weigh form for a catch mass; ^n reopens it). A procedure already running when the TUI attaches is
 shown from the telemetry, its earlier points read from the bench database.
 """
@@ -27,9 +27,9 @@ from textual.content import Content
 from textual.validation import ValidationResult, Validator
 from textual.widgets import Button, Checkbox, DataTable, Input, ProgressBar, Select
 
-from app.tui import procedure_flows as flows
 from app.tui.plot import PlotView
-from app.tui.procedures import (
+from app.tui.procedures import flows
+from app.tui.procedures.model import (
     OPTION_FIELDS,
     PROCEDURE_NAMES,
     OptionSpec,
@@ -42,7 +42,7 @@ from app.tui.procedures import (
     table_columns,
     table_row,
 )
-from app.tui.scatter import render_theta
+from app.tui.procedures.scatter import render_theta
 from app.tui.screens.base import BenchScreen
 from app.tui.state import BenchState, fmt
 from app.tui.widgets import PlainLabel, Readings, short_run_id

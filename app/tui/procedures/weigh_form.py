@@ -37,7 +37,7 @@ from textual.screen import ModalScreen
 from textual.widgets import Button, Input, Select, Static
 
 from app.engine.procedures.weighing import WeightCheck, validate_weight
-from app.tui.procedures import awaiting_signature
+from app.tui.procedures.model import awaiting_signature
 from app.tui.state import fmt, subtable
 from app.tui.widgets import PlainLabel
 
