@@ -39,7 +39,7 @@ from app.config import Config
 from app.engine import commissioning, pacing, procedures
 from app.engine.alarms import AlarmManager
 from app.engine.clock import Clock, SteppedClock
-from app.engine.ipc_schema import CoreTelemetry, DeviceState, LatenessMs
+from app.engine.ipc_schema import CoreTelemetry, DeviceState, LatenessMs, Mode
 from app.engine.procedure_ctx import EngineProcedureContext
 from app.engine.procedures import join_log_records
 from app.engine.realtime import GcPacer, acquire_realtime
@@ -72,7 +72,7 @@ class Engine:
         self.scheduler = Scheduler(clock, cfg.controller.sample_time_s)
         self.alarms = AlarmManager(runbook.store, lambda: runbook.current_run_id,
                                    lambda name, data: publish("event", name, data))
-        self.mode = "stop"
+        self.mode: Mode = "stop"
         self.driving = False
         self.procedure: Any = None
         self._commands: queue.Queue[tuple[Callable[[], Any], Future]] = queue.Queue()
@@ -131,7 +131,7 @@ class Engine:
                 fut.set_exception(exc)
 
     # modes ------------------------------------------------------------------------
-    def enter_mode(self, mode: str, *, kind: str | None = None,
+    def enter_mode(self, mode: Mode, *, kind: str | None = None,
                    meta: dict[str, Any] | None = None,
                    resume_run_id: str | None = None,
                    people: dict[str, str] | None = None) -> str | None:

@@ -17,7 +17,7 @@ from app.config import ConfigError, build, controller_kind
 from app.engine._checks import person_text
 from app.engine.handler_records import RecordCommands
 from app.engine.ipc import CommandError
-from app.engine.ipc_schema import COMMANDS
+from app.engine.ipc_schema import COMMANDS, GranularTargetKind, LiquidTargetKind
 from app.engine.rigs import CommandRefused, GranularRig, GranularTarget
 from app.engine.store import NotFound
 from control.calibration import OutOfRange
@@ -57,6 +57,13 @@ def _declared_only(cmd: str, args: dict[str, Any]) -> None:
 #: beyond these a number is a typing error, and the rate formulas would overflow.
 MANUAL_LIMITS = {"preset_kg_h": 200.0, "rate_kg_h": 10_000.0, "voltage_v": 10.0,
                  "speed_rpm": 1000.0, "flow_m3_h": 100.0, "frequency_hz": 400.0}
+
+#: The manual target arguments per rig and the target kind each sets.
+GRANULAR_MANUAL: dict[str, GranularTargetKind] = {
+    "preset_kg_h": "rate_kg_h", "rate_kg_h": "rate_kg_h", "voltage_v": "voltage_v",
+    "speed_rpm": "speed_rpm"}
+LIQUID_MANUAL: dict[str, LiquidTargetKind] = {"flow_m3_h": "flow_m3_h",
+                                               "frequency_hz": "frequency_hz"}
 
 #: Longest engine-side run duration [s of bench time] (a week).
 MAX_RUN_DURATION_S = 7 * 24 * 3600.0
@@ -213,20 +220,20 @@ class EngineHandler(RecordCommands):
                 raise CommandError(f"preset_kg_h must be one of {list(MANUAL_PRESETS_KG_H)}, "
                                    f"got {value:g}")
             if isinstance(rig, GranularRig):
-                if key in ("flow_m3_h", "frequency_hz"):
+                if key not in GRANULAR_MANUAL:
                     raise CommandError(f"{key} is for the liquid rig")
-                kind = key if key in ("voltage_v", "speed_rpm") else "rate_kg_h"
-                target = GranularTarget(kind, value)
+                target = GranularTarget(GRANULAR_MANUAL[key], value)
 
                 def apply() -> str | None:
                     rig.set_target(target)
                     return self.engine.enter_mode("manual")
             else:
-                if key not in ("flow_m3_h", "frequency_hz"):
+                if key not in LIQUID_MANUAL:
                     raise CommandError(f"{key} is for the granular rig")
+                liquid_kind = LIQUID_MANUAL[key]
 
                 def apply() -> str | None:
-                    rig.set_target(key, value)
+                    rig.set_target(liquid_kind, value)
                     return self.engine.enter_mode("manual")
             return {"mode": "manual", "run_id": self._on_loop(apply)}
         if mode == "auto":

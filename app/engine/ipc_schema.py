@@ -24,6 +24,16 @@ from typing import Any, Literal, TypedDict
 
 ArgType = Literal["number", "integer", "bool", "string", "table", "list", "any"]
 
+#: The engine's modes (telemetry ``mode``; ``set_mode`` takes the first three).
+Mode = Literal["stop", "manual", "auto", "procedure"]
+#: Granular targets (app.engine.rigs.GranularTarget.kind; "none" before the first).
+GranularTargetKind = Literal["none", "voltage_v", "rate_kg_h", "auto", "speed_rpm",
+                             "flow_g_min"]
+#: Liquid targets (app.engine.rig_liquid.LiquidRig.set_target).
+LiquidTargetKind = Literal["flow_m3_h", "frequency_hz"]
+#: Where auto mode's ground speed comes from.
+SpeedSource = Literal["sensors", "fixed"]
+
 
 @dataclass(frozen=True)
 class Arg:
@@ -236,7 +246,7 @@ class CoreTelemetry(TypedDict):
     t_s: float
     cycle: int
     rig: str
-    mode: str
+    mode: Mode
     safe: bool
     run_id: str | None
     alarms_active: int
@@ -265,7 +275,7 @@ class GranularTelemetry(HallRegisters):
 
     target_rate_kg_ha: float
     target_rate_kg_h: float
-    speed_source: str
+    speed_source: SpeedSource
     speed_1_kmh: float
     speed_2_kmh: float
     speed_kmh: float

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from app.config import Config, controller_kind
-from app.engine.ipc_schema import LiquidTelemetry
+from app.engine.ipc_schema import LiquidTargetKind, LiquidTelemetry
 from app.engine.rigs import CommandRefused
 from control.bppid import BPPIDController, random_weights
 from control.calibration import Calibration
@@ -102,7 +102,7 @@ class LiquidRig:
         weights; the bat algorithm is not run again)."""
         self.controller = self._make_controller()
 
-    def set_target(self, kind: str, value: float) -> None:
+    def set_target(self, kind: LiquidTargetKind, value: float) -> None:
         if kind == "flow_m3_h":
             hi = self.line.pump_max_m3_h
             if not 0.0 < value < hi:

@@ -20,7 +20,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from app.config import Config, controller_kind
-from app.engine.ipc_schema import GranularTelemetry, HallRegisters
+from app.engine.ipc_schema import (
+    GranularTargetKind,
+    GranularTelemetry,
+    HallRegisters,
+    SpeedSource,
+)
 from control import hall_kernel as hk
 from control import rates
 from control.calibration import Calibration, OutOfRange
@@ -56,9 +61,9 @@ class GranularTarget:
     (manual total), ``auto`` (kg/ha following the ground speed), ``speed_rpm``
     (closed-loop shaft speed, procedures) or ``flow_g_min`` (closed-loop per-motor flow)."""
 
-    kind: str = "none"
+    kind: GranularTargetKind = "none"
     value: float = 0.0
-    speed_source: str = "sensors"
+    speed_source: SpeedSource = "sensors"
     fixed_speed_kmh: float = 0.0
 
 
