@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench bench-control bench-faults lint clean
+.PHONY: run test test-under-load bench bench-control bench-faults lint clean
 
 # One line of progress instead of pip's and setuptools' screens; the whole output is in
 # .venv/install.log, and its end is shown if the install fails.
@@ -25,6 +25,10 @@ test: $(STAMP)
 	$(BIN)/ruff check app devices control tests bench sample_logs
 	$(BIN)/python -m mypy
 	$(BIN)/python -m pytest
+
+# `make test` twice with both CPUs busy (bench/under_load.py): timing tests must hold.
+test-under-load: $(STAMP)
+	$(BIN)/python bench/under_load.py
 
 bench: $(STAMP)
 	$(BIN)/python bench/tuning.py
