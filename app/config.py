@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from app.bounds import Bound, bounded, check_fields
 from app.engine._checks import person_text
 from control.calibration import PAPER_DISCHARGE_FIT, PAPER_SPEED_FIT
 from devices.errors import DeviceConfigError
@@ -37,6 +38,16 @@ from devices.sim import noise
 
 class ConfigError(ValueError):
     """A configuration problem; the message starts with the dotted key."""
+
+
+def _rng_bound(name: str, value: Any, b: Bound) -> None:
+    _rng(name, value, b.lo, b.hi, b.unit)
+
+
+def _noise(name: str, *, integer: bool = False) -> Any:
+    """A simulator noise field: default and range from devices.sim.noise.NOISE_SETTINGS."""
+    default, lo, hi, unit = noise.NOISE_SETTINGS[name]
+    return bounded(int(default) if integer else default, lo, hi, unit, integer=integer)
 
 
 @dataclass(frozen=True)
@@ -61,25 +72,18 @@ class BenchSection:
 class MachineSection:
     """Seeder/applicator geometry and the rate model's parameters (G1, G2)."""
 
-    motors: int = 2
-    width_per_motor_m: float = 0.6
-    gate_mm: float = 10.0
-    slip: float = 1.05
-    roller_diameter_m: float = 0.10
-    target_rate_kg_ha: float = 300.0
+    motors: int = bounded(2, 1, 16, integer=True)
+    width_per_motor_m: float = bounded(0.6, 0.05, 10.0, "m")
+    gate_mm: float = bounded(10.0, 1.0, 100.0, "mm")
+    slip: float = bounded(1.05, 0.5, 2.0)
+    roller_diameter_m: float = bounded(0.10, 0.01, 2.0, "m")
+    target_rate_kg_ha: float = bounded(300.0, 0.0, 5000.0, "kg/ha")
     #: Below this ground speed [km/h] the meter stops in auto mode.
-    min_speed_kmh: float = 0.5
-    rate_step_pct: float = 10.0
+    min_speed_kmh: float = bounded(0.5, 0.0, 10.0, "km/h")
+    rate_step_pct: float = bounded(10.0, 0.1, 100.0, "%")
 
     def __post_init__(self) -> None:
-        _rng("motors", self.motors, 1, 16)
-        _rng("width_per_motor_m", self.width_per_motor_m, 0.05, 10.0, "m")
-        _rng("gate_mm", self.gate_mm, 1.0, 100.0, "mm")
-        _rng("slip", self.slip, 0.5, 2.0)
-        _rng("roller_diameter_m", self.roller_diameter_m, 0.01, 2.0, "m")
-        _rng("target_rate_kg_ha", self.target_rate_kg_ha, 0.0, 5000.0, "kg/ha")
-        _rng("min_speed_kmh", self.min_speed_kmh, 0.0, 10.0, "km/h")
-        _rng("rate_step_pct", self.rate_step_pct, 0.1, 100.0, "%")
+        check_fields(self, _rng_bound)
 
 
 @dataclass(frozen=True)
@@ -107,29 +111,24 @@ class ControllerSection:
 
     kind: Literal["default", "predictive", "pid", "segmented", "bp-pid", "ba-bp-pid"] = "default"
     side: Literal["pc", "plc"] = "pc"
-    kp: float = 0.05
-    ki_per_s: float = 0.1
-    kd_s: float = 0.0
+    kp: float = bounded(0.05, 0.0, 100.0)
+    ki_per_s: float = bounded(0.1, 0.0, 100.0, "1/s")
+    kd_s: float = bounded(0.0, 0.0, 100.0, "s")
     feedforward: bool = True
     #: TOML schedule written by ``fertibench tune --out``.
     schedule_file: str = ""
     #: A named schedule: "" (none) or "paper-table2".
     schedule_preset: Literal["", "paper-table2"] = ""
     #: Motor lag [s] the predictive controller's model assumes (G6: 1 s).
-    model_lag_s: float = 1.0
-    sample_time_s: float = 0.1
+    model_lag_s: float = bounded(1.0, 0.05, 20.0, "s")
+    sample_time_s: float = bounded(0.1, 0.01, 10.0, "s")
     #: SCHED_FIFO priority the engine process asks for its loop thread (1-99; 0: do not
     #: ask). Where it is not permitted the loop asks for nice -10, else runs normally;
     #: ``status`` says what was granted (app.engine.realtime).
-    realtime_priority: int = 10
+    realtime_priority: int = bounded(10, 0, 99, integer=True)
 
     def __post_init__(self) -> None:
-        _rng("realtime_priority", self.realtime_priority, 0, 99)
-        _rng("kp", self.kp, 0.0, 100.0)
-        _rng("ki_per_s", self.ki_per_s, 0.0, 100.0, "1/s")
-        _rng("kd_s", self.kd_s, 0.0, 100.0, "s")
-        _rng("model_lag_s", self.model_lag_s, 0.05, 20.0, "s")
-        _rng("sample_time_s", self.sample_time_s, 0.01, 10.0, "s")
+        check_fields(self, _rng_bound)
         if self.schedule_file and self.schedule_preset:
             raise ValueError("schedule_preset must be empty when schedule_file is set "
                              f"(got both {self.schedule_file!r} and {self.schedule_preset!r})")
@@ -147,43 +146,35 @@ class ControllerSection:
 class CalibrationSection:
     """n(Vc) (G3) and q(n, L) (G4) coefficients the controller uses; paper defaults."""
 
-    slope_rpm_per_v: float = PAPER_SPEED_FIT.slope_rpm_per_v
-    intercept_rpm: float = PAPER_SPEED_FIT.intercept_rpm
-    c0_g_min: float = PAPER_DISCHARGE_FIT.c0_g_min
-    cn_g_min_per_rpm: float = PAPER_DISCHARGE_FIT.cn_g_min_per_rpm
-    cl_g_min_per_mm: float = PAPER_DISCHARGE_FIT.cl_g_min_per_mm
-    stop_voltage_v: float = 1.5
-    max_voltage_v: float = 5.0
+    slope_rpm_per_v: float = bounded(PAPER_SPEED_FIT.slope_rpm_per_v, 0.01, 1000.0,
+                                     "r/min/V")
+    intercept_rpm: float = bounded(PAPER_SPEED_FIT.intercept_rpm, -1000.0, 1000.0, "r/min")
+    c0_g_min: float = bounded(PAPER_DISCHARGE_FIT.c0_g_min, -10000.0, 10000.0, "g/min")
+    cn_g_min_per_rpm: float = bounded(PAPER_DISCHARGE_FIT.cn_g_min_per_rpm, 0.0, 10000.0,
+                                      "g/min per r/min")
+    cl_g_min_per_mm: float = bounded(PAPER_DISCHARGE_FIT.cl_g_min_per_mm, -1000.0, 1000.0,
+                                     "g/min per mm")
+    stop_voltage_v: float = bounded(1.5, 0.0, 10.0, "V")
+    max_voltage_v: float = bounded(5.0, 0.1, 10.0, "V")
 
     def __post_init__(self) -> None:
-        _rng("slope_rpm_per_v", self.slope_rpm_per_v, 0.01, 1000.0, "r/min/V")
+        check_fields(self, _rng_bound)
         # Generous bounds (the paper's: -20.32, -28.9, 26.02, 1.11): a typo, not a rig.
-        _rng("intercept_rpm", self.intercept_rpm, -1000.0, 1000.0, "r/min")
-        _rng("c0_g_min", self.c0_g_min, -10000.0, 10000.0, "g/min")
-        _rng("cn_g_min_per_rpm", self.cn_g_min_per_rpm, 0.0, 10000.0, "g/min per r/min")
-        _rng("cl_g_min_per_mm", self.cl_g_min_per_mm, -1000.0, 1000.0, "g/min per mm")
-        _rng("stop_voltage_v", self.stop_voltage_v, 0.0, 10.0, "V")
-        _rng("max_voltage_v", self.max_voltage_v, 0.1, 10.0, "V")
 
 
 @dataclass(frozen=True)
 class AlarmsSection:
     """Safety thresholds of the engine."""
 
-    comms_fail_cycles: int = 3
-    stall_timeout_s: float = 2.0
-    wheel_disagree_pct: float = 20.0
-    off_rate_pct: float = 10.0
-    off_rate_time_s: float = 5.0
-    scale_unstable_s: float = 10.0
+    comms_fail_cycles: int = bounded(3, 1, 100, "cycles", integer=True)
+    stall_timeout_s: float = bounded(2.0, 0.2, 60.0, "s")
+    wheel_disagree_pct: float = bounded(20.0, 1.0, 100.0, "%")
+    off_rate_pct: float = bounded(10.0, 1.0, 100.0, "%")
+    off_rate_time_s: float = bounded(5.0, 0.1, 600.0, "s")
+    scale_unstable_s: float = bounded(10.0, 0.5, 600.0, "s")
 
     def __post_init__(self) -> None:
-        _rng("comms_fail_cycles", self.comms_fail_cycles, 1, 100)
-        _rng("stall_timeout_s", self.stall_timeout_s, 0.2, 60.0, "s")
-        _rng("wheel_disagree_pct", self.wheel_disagree_pct, 1.0, 100.0, "%")
-        _rng("off_rate_pct", self.off_rate_pct, 1.0, 100.0, "%")
-        _rng("off_rate_time_s", self.off_rate_time_s, 0.1, 600.0, "s")
-        _rng("scale_unstable_s", self.scale_unstable_s, 0.5, 600.0, "s")
+        check_fields(self, _rng_bound)
 
 
 @dataclass(frozen=True)
@@ -209,41 +200,29 @@ class SimulatorSection:
     (standard deviation) beside ``scale_noise_g`` while unstable.
     """
 
-    seed: int = 1
-    discharge_bias: float = 0.02
-    discharge_noise: float = 0.01
-    speed_gain_factor: float = 0.985
-    dead_zone_v: float = 0.0
-    lag_s: float = 1.0
-    edge_jitter: float = 0.005
-    scale_noise_g: float = 0.05
-    scale_settle_s: float = 1.0
-    speed_noise: float = noise.default("speed_noise")
-    speed_noise_tau_s: float = noise.default("speed_noise_tau_s")
-    speed_drift: float = noise.default("speed_drift")
-    speed_drift_tau_s: float = noise.default("speed_drift_tau_s")
-    edge_noise_ms: float = noise.default("edge_noise_ms")
-    pulsation: float = noise.default("pulsation")
-    flutes: int = int(noise.default("flutes"))
-    scale_stable_noise_g: float = 0.005
+    seed: int = bounded(1, 0, 2**32 - 1, integer=True)
+    discharge_bias: float = bounded(0.02, -0.5, 0.5)
+    discharge_noise: float = bounded(0.01, 0.0, 0.5)
+    speed_gain_factor: float = bounded(0.985, 0.5, 1.5)
+    dead_zone_v: float = bounded(0.0, -1.0, 1.0, "V")
+    lag_s: float = bounded(1.0, 0.05, 20.0, "s")
+    edge_jitter: float = bounded(0.005, 0.0, 0.1)
+    scale_noise_g: float = bounded(0.05, 0.0, 100.0, "g")
+    scale_settle_s: float = bounded(1.0, 0.0, 30.0, "s")
+    speed_noise: float = _noise("speed_noise")
+    speed_noise_tau_s: float = _noise("speed_noise_tau_s")
+    speed_drift: float = _noise("speed_drift")
+    speed_drift_tau_s: float = _noise("speed_drift_tau_s")
+    edge_noise_ms: float = _noise("edge_noise_ms")
+    pulsation: float = _noise("pulsation")
+    flutes: int = _noise("flutes", integer=True)
+    scale_stable_noise_g: float = bounded(0.005, 0.0, 100.0, "g")
     #: What the simulated PLC's D215 holds: another value plays a PLC loaded with another
     #: program (the engine refuses it at connect, naming both versions).
-    plc_program_version: int = PROGRAM_VERSION
+    plc_program_version: int = bounded(PROGRAM_VERSION, 0, 65535, integer=True)
 
     def __post_init__(self) -> None:
-        _rng("seed", self.seed, 0, 2**32 - 1)
-        _rng("plc_program_version", self.plc_program_version, 0, 65535)
-        _rng("discharge_bias", self.discharge_bias, -0.5, 0.5)
-        _rng("discharge_noise", self.discharge_noise, 0.0, 0.5)
-        _rng("speed_gain_factor", self.speed_gain_factor, 0.5, 1.5)
-        _rng("dead_zone_v", self.dead_zone_v, -1.0, 1.0, "V")
-        _rng("lag_s", self.lag_s, 0.05, 20.0, "s")
-        _rng("edge_jitter", self.edge_jitter, 0.0, 0.1)
-        _rng("scale_noise_g", self.scale_noise_g, 0.0, 100.0, "g")
-        _rng("scale_settle_s", self.scale_settle_s, 0.0, 30.0, "s")
-        for name, (_, lo, hi, unit) in noise.NOISE_SETTINGS.items():
-            _rng(name, getattr(self, name), lo, hi, unit)
-        _rng("scale_stable_noise_g", self.scale_stable_noise_g, 0.0, 100.0, "g")
+        check_fields(self, _rng_bound)
 
 
 @dataclass(frozen=True)

@@ -1,10 +1,11 @@
 """Parameter fields of the Parameters screen: labels, units, validation, diffs, schedules.
 
-Ranges are not repeated here: a typed value is checked by building the config section
-(``app.config.MachineSection`` ...) with it, so the TUI accepts exactly what a config
-file accepts and the message is the config's own, prefixed with the section, e.g.
-``machine.gate_mm must be within [1, 100] mm, got 200``. The engine checks again on
-``set_params`` and its reply is shown.
+Ranges and units are not repeated here: each comes from the config field's bound
+(``app.bounds``: ``gate_mm: float = bounded(10.0, 1, 100, "mm")`` in
+``app.config.MachineSection``), and a typed value is checked by building the config
+section with it, so the TUI accepts exactly what a config file accepts and the message
+is the config's own, prefixed with the section, e.g. ``machine.gate_mm must be within
+[1, 100] mm, got 200``. The engine checks again on ``set_params`` and its reply is shown.
 
 A gain schedule (``fertibench tune --out`` TOML: ``key`` + ``segments`` rows with
 ``low, high, kp, ki_per_s, kd_s, reference_rpm``) is read with ``tomllib`` and checked by
@@ -21,6 +22,7 @@ from typing import Any
 
 from textual.validation import ValidationResult, Validator
 
+from app.bounds import Bound, bound_of
 from app.config import AlarmsSection, ControllerSection, MachineSection, read_input_file
 from control.schedule import GainSchedule
 
@@ -45,14 +47,28 @@ GAIN_UNITS = {
 
 @dataclass(frozen=True)
 class FieldSpec:
-    """A numeric parameter: ``section.key``, what the technician reads (``label``),
-    its ``unit`` ('' for ratios) and whether it is a whole number (``integer``)."""
+    """A numeric parameter: ``section.key`` and what the technician reads (``label``);
+    its range, unit ('' for ratios) and whole-number-ness are the config field's
+    (:attr:`bound`)."""
 
     section: str
     key: str
     label: str
-    unit: str = ""
-    integer: bool = False
+
+    @property
+    def bound(self) -> Bound:
+        b = bound_of(SECTION_CLASSES[self.section], self.key)
+        if b is None:  # every parameter field is a bounded config field (a test checks)
+            raise KeyError(f"{self.path} has no range in app.config")
+        return b
+
+    @property
+    def unit(self) -> str:
+        return self.bound.unit
+
+    @property
+    def integer(self) -> bool:
+        return self.bound.integer
 
     @property
     def path(self) -> str:
@@ -66,34 +82,32 @@ class FieldSpec:
     @property
     def allowed(self) -> str:
         """The allowed range as the config states it, e.g. ``[1, 100] mm``."""
-        message = check_value(self, math.nan) or ""
-        head, _, _ = message.partition(", got")
-        return head.split("must be within ", 1)[-1]
+        return self.bound.text
 
 
 MACHINE_FIELDS = (
-    FieldSpec("machine", "target_rate_kg_ha", "Target rate Q", "kg/ha"),
-    FieldSpec("machine", "width_per_motor_m", "Working width B / motor", "m"),
-    FieldSpec("machine", "gate_mm", "Gate width L", "mm"),
-    FieldSpec("machine", "motors", "Motor count N", integer=True),
+    FieldSpec("machine", "target_rate_kg_ha", "Target rate Q"),
+    FieldSpec("machine", "width_per_motor_m", "Working width B / motor"),
+    FieldSpec("machine", "gate_mm", "Gate width L"),
+    FieldSpec("machine", "motors", "Motor count N"),
     FieldSpec("machine", "slip", "Slip factor k_v"),
-    FieldSpec("machine", "roller_diameter_m", "Roller diameter D", "m"),
-    FieldSpec("machine", "min_speed_kmh", "Auto stops below", "km/h"),
-    FieldSpec("machine", "rate_step_pct", "Rate bump step", "%"),
+    FieldSpec("machine", "roller_diameter_m", "Roller diameter D"),
+    FieldSpec("machine", "min_speed_kmh", "Auto stops below"),
+    FieldSpec("machine", "rate_step_pct", "Rate bump step"),
 )
 CONTROLLER_FIELDS = (
-    FieldSpec("controller", "sample_time_s", "Sample time Ts", "s"),
+    FieldSpec("controller", "sample_time_s", "Sample time Ts"),
     FieldSpec("controller", "kp", "PID Kp"),
     FieldSpec("controller", "ki_per_s", "PID Ki"),
     FieldSpec("controller", "kd_s", "PID Kd"),
 )
 ALARM_FIELDS = (
-    FieldSpec("alarms", "comms_fail_cycles", "Comms lost after", "cycles", integer=True),
-    FieldSpec("alarms", "stall_timeout_s", "Stall after", "s"),
-    FieldSpec("alarms", "wheel_disagree_pct", "Wheels disagree by", "%"),
-    FieldSpec("alarms", "off_rate_pct", "Off-rate band", "%"),
-    FieldSpec("alarms", "off_rate_time_s", "Off-rate for", "s"),
-    FieldSpec("alarms", "scale_unstable_s", "Scale unstable for", "s"),
+    FieldSpec("alarms", "comms_fail_cycles", "Comms lost after"),
+    FieldSpec("alarms", "stall_timeout_s", "Stall after"),
+    FieldSpec("alarms", "wheel_disagree_pct", "Wheels disagree by"),
+    FieldSpec("alarms", "off_rate_pct", "Off-rate band"),
+    FieldSpec("alarms", "off_rate_time_s", "Off-rate for"),
+    FieldSpec("alarms", "scale_unstable_s", "Scale unstable for"),
 )
 ALL_FIELDS = MACHINE_FIELDS + CONTROLLER_FIELDS + ALARM_FIELDS
 

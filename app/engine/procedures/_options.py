@@ -14,10 +14,11 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any, TypeVar
 
+from app.bounds import bound_of, bounds
 from app.config import build
 
-__all__ = ["ProcedureOptions", "number", "whole_number", "numbers", "one_of", "set_field",
-           "typed_number"]
+__all__ = ["ProcedureOptions", "bounded_numbers", "check_bounded", "number", "numbers",
+           "one_of", "set_field", "typed_number", "whole_number"]
 
 T = TypeVar("T", bound="ProcedureOptions")
 
@@ -62,6 +63,29 @@ def numbers(name: str, values: Any, lo: float, hi: float, unit: str = "", *,
         dup = next(x for x in out if out.count(x) > 1)
         raise ValueError(f"{name} must not repeat a value, got {dup:g}{_unit(unit)} twice")
     return tuple(out)
+
+
+def check_bounded(options: Any) -> None:
+    """Check every scalar option whose range is its field's bound (app.bounds): numbers
+    with :func:`number`, whole numbers with :func:`whole_number` (their messages). List
+    options are checked by :func:`bounded_numbers`."""
+    for name, b in bounds(options).items():
+        value = getattr(options, name)
+        if isinstance(value, list | tuple):
+            continue
+        if b.integer:
+            whole_number(name, value, int(b.lo), int(b.hi))
+        else:
+            number(name, value, b.lo, b.hi, b.unit)
+
+
+def bounded_numbers(options: Any, name: str, **kwargs: Any) -> tuple[float, ...]:
+    """:func:`numbers` for list option ``name`` with its field's bound (``kwargs``:
+    ``min_len``, ``max_len``, ``distinct``)."""
+    b = bound_of(options, name)
+    if b is None:
+        raise TypeError(f"option {name} has no bound (app.bounds.bounded)")
+    return numbers(name, getattr(options, name), b.lo, b.hi, b.unit, **kwargs)
 
 
 def one_of(name: str, value: Any, allowed: Sequence[str]) -> str:

@@ -25,6 +25,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from app.bounds import bounded
 from app.engine.procedures import _options as opt
 from app.engine.procedures.base import Steps
 from app.engine.procedures.measure import PulseWindow, SettleDetector
@@ -60,26 +61,23 @@ class CatchOptions(opt.ProcedureOptions):
     paper), settling band [%], window/minimum/timeout [s], edge alignment, and how long
     [s] to poll the scale for a stable reading before asking for a typed weight."""
 
-    catch_s: float = 60.0
-    settle_band_pct: float = 1.0
-    settle_window_s: float = 3.0
-    settle_min_s: float = 2.0
-    settle_timeout_s: float = 20.0
+    catch_s: float = bounded(60.0, 1.0, 3600.0, "s")
+    settle_band_pct: float = bounded(1.0, 0.1, 20.0, "%")
+    settle_window_s: float = bounded(3.0, 0.5, 60.0, "s")
+    settle_min_s: float = bounded(2.0, 0.0, 60.0, "s")
+    #: At least settle_min_s (checked in __post_init__).
+    settle_timeout_s: float = bounded(20.0, 1.0, 600.0, "s")
     align_to_edges: bool = True
-    scale_timeout_s: float = 10.0
+    scale_timeout_s: float = bounded(10.0, 0.5, 600.0, "s")
     #: False: ask for typed weights even when a scale is configured.
     use_scale: bool = True
 
     def __post_init__(self) -> None:
-        opt.number("catch_s", self.catch_s, 1.0, 3600.0, "s")
-        opt.number("settle_band_pct", self.settle_band_pct, 0.1, 20.0, "%")
-        opt.number("settle_window_s", self.settle_window_s, 0.5, 60.0, "s")
-        opt.number("settle_min_s", self.settle_min_s, 0.0, 60.0, "s")
+        opt.check_bounded(self)
         opt.number("settle_timeout_s", self.settle_timeout_s, max(1.0, self.settle_min_s),
                    600.0, "s")
         if not isinstance(self.align_to_edges, bool):
             raise ValueError(f"align_to_edges must be true or false, got {self.align_to_edges!r}")
-        opt.number("scale_timeout_s", self.scale_timeout_s, 0.5, 600.0, "s")
         if not isinstance(self.use_scale, bool):
             raise ValueError(f"use_scale must be true or false, got {self.use_scale!r}")
 

@@ -45,6 +45,7 @@ from dataclasses import dataclass
 from functools import partial
 from typing import Any
 
+from app.bounds import bounded
 from app.engine.procedures import _options as opt
 from app.engine.procedures.base import InputRequest, ProcedureContext, Steps
 from app.engine.procedures.commission_liquid import LIQUID_STEPS, LIQUID_TITLES, LiquidSteps
@@ -67,40 +68,26 @@ CLOCK_TOLERANCE = 0.10
 class CommissionOptions(opt.ProcedureOptions):
     """Options of ``commission``; units in the names."""
 
-    watchdog_tolerance_ms: float = 100.0
-    watchdog_test_v: float = 1.0
-    da_points_v: tuple[float, ...] = (0.0, 1.0, 2.5, 5.0)
-    da_tolerance_v: float = 0.05
-    ramp_from_v: float = 1.2
-    ramp_step_v: float = 0.05
-    ramp_hold_s: float = 10.0
-    stop_tolerance_v: float = 0.3
-    test_mass_g: float = 1000.0
-    scale_tolerance_g: float = 0.5
-    scale_settle_s: float = 3.0
+    watchdog_tolerance_ms: float = bounded(100.0, 10.0, 1000.0, "ms")
+    watchdog_test_v: float = bounded(1.0, 0.1, 10.0, "V")
+    da_points_v: tuple[float, ...] = bounded((0.0, 1.0, 2.5, 5.0), 0.0, 10.0, "V")
+    da_tolerance_v: float = bounded(0.05, 0.001, 1.0, "V")
+    ramp_from_v: float = bounded(1.2, 0.0, 10.0, "V")
+    ramp_step_v: float = bounded(0.05, 0.01, 1.0, "V")
+    ramp_hold_s: float = bounded(10.0, 1.0, 60.0, "s")
+    stop_tolerance_v: float = bounded(0.3, 0.01, 5.0, "V")
+    test_mass_g: float = bounded(1000.0, 1.0, 100000.0, "g")
+    scale_tolerance_g: float = bounded(0.5, 0.001, 1000.0, "g")
+    scale_settle_s: float = bounded(3.0, 0.5, 60.0, "s")
     #: Liquid rig: the run/stop check's frequency [% of the drive's maximum], the flow the
     #: meter must then show [m³/h] and how long each may take [s].
-    vfd_test_pct: float = 25.0
-    flow_min_m3_h: float = 0.02
-    vfd_timeout_s: float = 30.0
+    vfd_test_pct: float = bounded(25.0, 5.0, 100.0, "%")
+    flow_min_m3_h: float = bounded(0.02, 0.001, 10.0, "m³/h")
+    vfd_timeout_s: float = bounded(30.0, 1.0, 600.0, "s")
 
     def __post_init__(self) -> None:
-        opt.number("watchdog_tolerance_ms", self.watchdog_tolerance_ms, 10.0, 1000.0, "ms")
-        opt.number("watchdog_test_v", self.watchdog_test_v, 0.1, 10.0, "V")
-        opt.set_field(self, "da_points_v",
-                      opt.numbers("da_points_v", self.da_points_v, 0.0, 10.0, "V",
-                                  max_len=20))
-        opt.number("da_tolerance_v", self.da_tolerance_v, 0.001, 1.0, "V")
-        opt.number("ramp_from_v", self.ramp_from_v, 0.0, 10.0, "V")
-        opt.number("ramp_step_v", self.ramp_step_v, 0.01, 1.0, "V")
-        opt.number("ramp_hold_s", self.ramp_hold_s, 1.0, 60.0, "s")
-        opt.number("stop_tolerance_v", self.stop_tolerance_v, 0.01, 5.0, "V")
-        opt.number("test_mass_g", self.test_mass_g, 1.0, 100000.0, "g")
-        opt.number("scale_tolerance_g", self.scale_tolerance_g, 0.001, 1000.0, "g")
-        opt.number("scale_settle_s", self.scale_settle_s, 0.5, 60.0, "s")
-        opt.number("vfd_test_pct", self.vfd_test_pct, 5.0, 100.0, "%")
-        opt.number("flow_min_m3_h", self.flow_min_m3_h, 0.001, 10.0, "m³/h")
-        opt.number("vfd_timeout_s", self.vfd_timeout_s, 1.0, 600.0, "s")
+        opt.check_bounded(self)
+        opt.set_field(self, "da_points_v", opt.bounded_numbers(self, "da_points_v", max_len=20))
 
 
 def _da_key(voltage_v: float) -> str:

@@ -23,6 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from app.bounds import bounded
 from app.engine.procedures import _options as opt
 from app.engine.procedures.base import ProcedureContext, Steps
 from app.engine.procedures.catch import CatchOptions, CatchResult, catch_and_weigh
@@ -41,26 +42,20 @@ class ConstantSpeedOptions(CatchOptions):
     ``cv_max_pct`` 7.8 % is the NY/T 1003 default; ``theta_min_pct`` 95 % ours.
     """
 
-    speeds_kmh: tuple[float, ...] = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
-    targets_g_min: tuple[float, ...] = (251.0, 719.0, 1110.0)
-    gate_mm: float = 10.0
-    repetitions: int = 3
-    theta_min_pct: float = 95.0
-    cv_max_pct: float = 7.8
-    min_repetitions: int = 2
+    speeds_kmh: tuple[float, ...] = bounded((1.0, 2.0, 3.0, 4.0, 5.0, 6.0), 0.1, 30.0, "km/h")
+    targets_g_min: tuple[float, ...] = bounded((251.0, 719.0, 1110.0), 1.0, 100000.0, "g/min")
+    gate_mm: float = bounded(10.0, 1.0, 100.0, "mm")
+    repetitions: int = bounded(3, 1, 100, integer=True)
+    theta_min_pct: float = bounded(95.0, 0.0, 100.0, "%")
+    cv_max_pct: float = bounded(7.8, 0.0, 100.0, "%")
+    min_repetitions: int = bounded(2, 1, 100, integer=True)
     align_to_edges: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        opt.set_field(self, "speeds_kmh",
-                      opt.numbers("speeds_kmh", self.speeds_kmh, 0.1, 30.0, "km/h"))
-        opt.set_field(self, "targets_g_min",
-                      opt.numbers("targets_g_min", self.targets_g_min, 1.0, 100000.0, "g/min"))
-        opt.number("gate_mm", self.gate_mm, 1.0, 100.0, "mm")
-        opt.whole_number("repetitions", self.repetitions, 1, 100)
-        opt.number("theta_min_pct", self.theta_min_pct, 0.0, 100.0, "%")
-        opt.number("cv_max_pct", self.cv_max_pct, 0.0, 100.0, "%")
-        opt.whole_number("min_repetitions", self.min_repetitions, 1, 100)
+        opt.check_bounded(self)
+        opt.set_field(self, "speeds_kmh", opt.bounded_numbers(self, "speeds_kmh"))
+        opt.set_field(self, "targets_g_min", opt.bounded_numbers(self, "targets_g_min"))
 
     def limits(self) -> AccuracyLimits:
         return AccuracyLimits(self.theta_min_pct, self.cv_max_pct, self.min_repetitions)

@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from app.bounds import bounded
 from app.engine.procedures import _options as opt
 from app.engine.procedures.base import ProcedureContext, ProcedureFailed, Steps
 from app.engine.procedures.calibration_save import (
@@ -40,24 +41,18 @@ __all__ = ["CalibrateDischarge", "CalibrateDischargeOptions", "summarize_dischar
 class CalibrateDischargeOptions(CatchOptions):
     """Options of ``calibrate-discharge`` (plus the catch options); units in the names."""
 
-    speeds_rpm: tuple[float, ...] = (11.0, 19.0, 27.0, 35.0, 43.0, 50.0)
-    gates_mm: tuple[float, ...] = (10.0, 20.0, 30.0)
-    r2_min: float = 0.995
-    outlier_threshold: float = 2.5
-    outlier_min_g_min: float = 10.0
-    compare_at_flow_g_min: float = 719.0
+    speeds_rpm: tuple[float, ...] = bounded((11.0, 19.0, 27.0, 35.0, 43.0, 50.0), 0.1, 1000.0, "r/min")
+    gates_mm: tuple[float, ...] = bounded((10.0, 20.0, 30.0), 1.0, 100.0, "mm")
+    r2_min: float = bounded(0.995, 0.0, 1.0)
+    outlier_threshold: float = bounded(2.5, 1.0, 10.0)
+    outlier_min_g_min: float = bounded(10.0, 0.0, 10000.0, "g/min")
+    compare_at_flow_g_min: float = bounded(719.0, 1.0, 100000.0, "g/min")
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        opt.set_field(self, "speeds_rpm",
-                      opt.numbers("speeds_rpm", self.speeds_rpm, 0.1, 1000.0, "r/min",
-                                  min_len=2))
-        opt.set_field(self, "gates_mm",
-                      opt.numbers("gates_mm", self.gates_mm, 1.0, 100.0, "mm", min_len=2))
-        opt.number("r2_min", self.r2_min, 0.0, 1.0)
-        opt.number("outlier_threshold", self.outlier_threshold, 1.0, 10.0)
-        opt.number("outlier_min_g_min", self.outlier_min_g_min, 0.0, 10000.0, "g/min")
-        opt.number("compare_at_flow_g_min", self.compare_at_flow_g_min, 1.0, 100000.0, "g/min")
+        opt.check_bounded(self)
+        opt.set_field(self, "speeds_rpm", opt.bounded_numbers(self, "speeds_rpm", min_len=2))
+        opt.set_field(self, "gates_mm", opt.bounded_numbers(self, "gates_mm", min_len=2))
 
 
 def _key(gate_mm: float, speed_rpm: float) -> str:

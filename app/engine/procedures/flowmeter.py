@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from app.bounds import bounded
 from app.engine.procedures import _options as opt
 from app.engine.procedures.base import ProcedureContext, Steps
 from app.engine.procedures.catch import CatchOptions, CatchResult, catch_and_weigh
@@ -35,18 +36,15 @@ __all__ = ["FlowmeterAccuracy", "FlowmeterAccuracyOptions", "summarize_flowmeter
 class FlowmeterAccuracyOptions(CatchOptions):
     """Options of ``flowmeter-accuracy`` (plus the catch options); units in the names."""
 
-    speeds_rpm: tuple[float, ...] = tuple(float(x) for x in G_TABLE3_SPEED_RPM)
-    gate_mm: float = G_TABLE3_GATE_MM
-    repetitions: int = 1
-    error_limit_pct: float = 3.0
+    speeds_rpm: tuple[float, ...] = bounded(tuple(float(x) for x in G_TABLE3_SPEED_RPM), 0.1, 1000.0, "r/min")
+    gate_mm: float = bounded(G_TABLE3_GATE_MM, 1.0, 100.0, "mm")
+    repetitions: int = bounded(1, 1, 100, integer=True)
+    error_limit_pct: float = bounded(3.0, 0.0, 100.0, "%")
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        opt.set_field(self, "speeds_rpm",
-                      opt.numbers("speeds_rpm", self.speeds_rpm, 0.1, 1000.0, "r/min"))
-        opt.number("gate_mm", self.gate_mm, 1.0, 100.0, "mm")
-        opt.whole_number("repetitions", self.repetitions, 1, 100)
-        opt.number("error_limit_pct", self.error_limit_pct, 0.0, 100.0, "%")
+        opt.check_bounded(self)
+        opt.set_field(self, "speeds_rpm", opt.bounded_numbers(self, "speeds_rpm"))
 
 
 def _key(speed_rpm: float) -> str:

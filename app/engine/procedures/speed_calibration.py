@@ -25,6 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Literal
 
+from app.bounds import bounded
 from app.engine.procedures import _options as opt
 from app.engine.procedures.base import InputRequest, ProcedureContext, ProcedureFailed, Steps
 from app.engine.procedures.calibration_save import (
@@ -45,51 +46,42 @@ __all__ = ["CalibrateSpeed", "CalibrateSpeedOptions", "summarize_speed"]
 class CalibrateSpeedOptions(opt.ProcedureOptions):
     """Options of ``calibrate-speed``; units in the names (V, s, %, r/min)."""
 
-    voltages_v: tuple[float, ...] = tuple(float(x) for x in G_TABLE1_VOLTAGE_V)
+    voltages_v: tuple[float, ...] = bounded(tuple(float(x) for x in G_TABLE1_VOLTAGE_V),
+                                            0.1, 10.0, "V")
     speed_source: Literal["hall", "tachometer"] = "hall"
-    settle_band_pct: float = 1.0
-    settle_window_s: float = 3.0
-    settle_min_s: float = 2.0
-    settle_timeout_s: float = 30.0
-    measure_s: float = 10.0
-    measure_min_edges: int = 3
-    measure_max_s: float = 60.0
-    r2_min: float = 0.995
-    outlier_threshold: float = 2.5
-    outlier_min_rpm: float = 0.5
+    settle_band_pct: float = bounded(1.0, 0.1, 20.0, "%")
+    settle_window_s: float = bounded(3.0, 0.5, 60.0, "s")
+    settle_min_s: float = bounded(2.0, 0.0, 60.0, "s")
+    #: At least settle_min_s (checked in __post_init__).
+    settle_timeout_s: float = bounded(30.0, 1.0, 600.0, "s")
+    measure_s: float = bounded(10.0, 1.0, 600.0, "s")
+    measure_min_edges: int = bounded(3, 1, 1000, integer=True)
+    #: At least measure_s (checked in __post_init__).
+    measure_max_s: float = bounded(60.0, 1.0, 3600.0, "s")
+    r2_min: float = bounded(0.995, 0.0, 1.0)
+    outlier_threshold: float = bounded(2.5, 1.0, 10.0)
+    outlier_min_rpm: float = bounded(0.5, 0.0, 100.0, "r/min")
     stop_search: bool = True
-    stop_search_start_v: float = 1.8
-    stop_search_step_v: float = 0.05
-    stop_search_floor_v: float = 0.5
-    stop_settle_s: float = 3.0
-    stop_timeout_s: float = 10.0
+    stop_search_start_v: float = bounded(1.8, 0.1, 10.0, "V")
+    stop_search_step_v: float = bounded(0.05, 0.005, 1.0, "V")
+    #: At most stop_search_start_v (checked in __post_init__).
+    stop_search_floor_v: float = bounded(0.5, 0.0, 10.0, "V")
+    stop_settle_s: float = bounded(3.0, 0.0, 60.0, "s")
+    stop_timeout_s: float = bounded(10.0, 0.5, 600.0, "s")
     #: Per-motor flow [g/min] at which the activation diff shows what the change means.
-    compare_at_flow_g_min: float = 719.0
+    compare_at_flow_g_min: float = bounded(719.0, 1.0, 100000.0, "g/min")
 
     def __post_init__(self) -> None:
-        opt.set_field(self, "voltages_v",
-                      opt.numbers("voltages_v", self.voltages_v, 0.1, 10.0, "V", min_len=3))
+        opt.check_bounded(self)
+        opt.set_field(self, "voltages_v", opt.bounded_numbers(self, "voltages_v", min_len=3))
         opt.one_of("speed_source", self.speed_source, ("hall", "tachometer"))
-        opt.number("settle_band_pct", self.settle_band_pct, 0.1, 20.0, "%")
-        opt.number("settle_window_s", self.settle_window_s, 0.5, 60.0, "s")
-        opt.number("settle_min_s", self.settle_min_s, 0.0, 60.0, "s")
         opt.number("settle_timeout_s", self.settle_timeout_s, max(1.0, self.settle_min_s),
                    600.0, "s")
-        opt.number("measure_s", self.measure_s, 1.0, 600.0, "s")
-        opt.whole_number("measure_min_edges", self.measure_min_edges, 1, 1000)
         opt.number("measure_max_s", self.measure_max_s, self.measure_s, 3600.0, "s")
-        opt.number("r2_min", self.r2_min, 0.0, 1.0)
-        opt.number("outlier_threshold", self.outlier_threshold, 1.0, 10.0)
-        opt.number("outlier_min_rpm", self.outlier_min_rpm, 0.0, 100.0, "r/min")
         if not isinstance(self.stop_search, bool):
             raise ValueError(f"stop_search must be true or false, got {self.stop_search!r}")
-        opt.number("stop_search_start_v", self.stop_search_start_v, 0.1, 10.0, "V")
-        opt.number("stop_search_step_v", self.stop_search_step_v, 0.005, 1.0, "V")
         opt.number("stop_search_floor_v", self.stop_search_floor_v, 0.0,
                    self.stop_search_start_v, "V")
-        opt.number("stop_settle_s", self.stop_settle_s, 0.0, 60.0, "s")
-        opt.number("stop_timeout_s", self.stop_timeout_s, 0.5, 600.0, "s")
-        opt.number("compare_at_flow_g_min", self.compare_at_flow_g_min, 1.0, 100000.0, "g/min")
 
     def ladder_v(self) -> list[float]:
         """Stop-search voltages [V], descending from the start to the floor."""

@@ -16,12 +16,12 @@ never opens the engine's store (app.engine.history).
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from app.bounds import bound_of
 from app.engine.procedures import PROCEDURES, options_for
 from app.engine.procedures.catch import CATCH_SUFFIX
 from app.tui.state import fmt, subtable
@@ -153,17 +153,12 @@ def parse_option(spec: OptionSpec, value: Any) -> Any:
 
 
 def allowed_range(name: str, spec: OptionSpec) -> str | None:
-    """The range the engine allows for a numeric option, e.g. ``[1, 3600] s``."""
-    # A value below every range: the refusal names the range ("within [lo, hi] unit").
-    probe: Any = {"number": -1e12, "int": -(10 ** 9), "list": [-1e12]}.get(spec.kind)
-    if probe is None:
+    """The range the engine allows for a numeric option, e.g. ``[1, 3600] s``: its
+    options field's bound (app.bounds), None for a choice or a flag."""
+    if spec.kind not in ("number", "int", "list"):
         return None
-    try:
-        options_for(name, {spec.key: probe})
-    except ValueError as exc:
-        match = re.search(r"within (\[[^\]]*\][^,]*)", str(exc))
-        return match.group(1) if match else None
-    return None
+    b = bound_of(options_for(name, {}), spec.key)
+    return b.text if b is not None else None
 
 
 def _parse(name: str, spec: OptionSpec, value: Any) -> Any:

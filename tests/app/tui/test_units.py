@@ -205,3 +205,35 @@ def test_speed_calibration_points_show_voltage_and_speed_not_empty_masses():
                                          "pulses": 0})
     assert stop[0] == "1.45" and "stood still" in stop[3]
     assert [c[0] for c in table_columns("constant-speed")][2:5] == ["G1 [g]", "G2 [g]", "θ %"]
+
+
+def test_every_parameter_field_takes_range_and_unit_from_its_config_field():
+    """The Parameters page writes no range or unit of its own (app.bounds): each comes
+    from the config field's bound, and the hint is the one the config's message gives."""
+    from app.bounds import bound_of
+    from app.tui.fields import ALL_FIELDS, SECTION_CLASSES, check_value
+
+    for spec in ALL_FIELDS:
+        b = bound_of(SECTION_CLASSES[spec.section], spec.key)
+        assert b is not None, spec.path
+        assert (spec.allowed, spec.unit, spec.integer) == (b.text, b.unit, b.integer)
+        message = check_value(spec, b.hi + 1) or ""
+        assert f"must be within {spec.allowed}, got" in message, message
+
+
+def test_every_numeric_option_field_reads_its_range_and_unit_from_the_options_class():
+    """F5's option fields: the hint is the options field's bound (no probing), and the
+    unit shown beside the field is the bound's."""
+    from app.bounds import bound_of
+    from app.engine.procedures import options_for
+    from app.tui.procedures.model import OPTION_FIELDS, allowed_range
+
+    for name, specs in OPTION_FIELDS.items():
+        defaults = options_for(name, {})
+        for spec in specs:
+            if spec.kind not in ("number", "int", "list"):
+                continue
+            b = bound_of(defaults, spec.key)
+            assert b is not None, (name, spec.key)
+            assert allowed_range(name, spec) == b.text
+            assert spec.unit == b.unit, (name, spec.key, spec.unit, b.unit)
