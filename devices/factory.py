@@ -31,6 +31,7 @@ from devices.fx3u import (
     format_version,
 )
 from devices.modbus import ModbusLink, ModbusSettings
+from devices.protocols import FlowMeter, MeteringPlc, PumpDrive, WeighScale
 from devices.scale import Scale, ScaleSettings
 from devices.sim.bench import SimulatedBench
 from devices.vfd import Vfd, VfdSettings
@@ -127,10 +128,10 @@ class DeviceSet:
 
     rig: str
     simulated: bool
-    plc: Fx3uPlc | None = None
-    scale: Scale | None = None
-    flowmeter: Flowmeter | None = None
-    vfd: Vfd | None = None
+    plc: MeteringPlc | None = None
+    scale: WeighScale | None = None
+    flowmeter: FlowMeter | None = None
+    vfd: PumpDrive | None = None
     sim: SimulatedBench | None = None
     links: list[ModbusLink] = field(default_factory=list)
 
@@ -172,7 +173,7 @@ class DeviceSet:
         return results
 
 
-def _plc_reading(plc: Fx3uPlc) -> dict[str, Any]:
+def _plc_reading(plc: MeteringPlc) -> dict[str, Any]:
     version = format_version(plc.check_program())  # ProgramMismatch: probe says FAIL
     r = plc.read_inputs()
     return {"program_version": version, "shaft_pulses": r.shaft_pulses, "wheel_pulses_1": r.wheel_pulses_1,
@@ -180,7 +181,7 @@ def _plc_reading(plc: Fx3uPlc) -> dict[str, Any]:
             "watchdog_tripped": r.watchdog_tripped}
 
 
-def _vfd_reading(vfd: Vfd) -> dict[str, Any]:
+def _vfd_reading(vfd: PumpDrive) -> dict[str, Any]:
     """Output frequency and the drive's comms-loss stop; ``warning`` where it is off
     (a pulled cable would leave the pump running)."""
     stop = vfd.read_comms_loss_stop()
@@ -192,7 +193,7 @@ def _vfd_reading(vfd: Vfd) -> dict[str, Any]:
     return out
 
 
-def _scale_reading(scale: Scale) -> dict[str, Any]:
+def _scale_reading(scale: WeighScale) -> dict[str, Any]:
     r = scale.read()
     return {"mass_g": r.mass_g, "stable": r.stable, "unit": r.unit}
 
