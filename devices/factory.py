@@ -31,6 +31,7 @@ from devices.fx3u import (
     format_version,
 )
 from devices.modbus import ModbusLink, ModbusSettings
+from devices.protocols import FlowMeter, MeteringPlc, PumpDrive, WeighScale
 from devices.scale import Scale, ScaleSettings
 from devices.sim.bench import SimulatedBench
 from devices.vfd import Vfd, VfdSettings
@@ -127,10 +128,10 @@ class DeviceSet:
 
     rig: str
     simulated: bool
-    plc: Fx3uPlc | None = None
-    scale: Scale | None = None
-    flowmeter: Flowmeter | None = None
-    vfd: Vfd | None = None
+    plc: MeteringPlc | None = None
+    scale: WeighScale | None = None
+    flowmeter: FlowMeter | None = None
+    vfd: PumpDrive | None = None
     sim: SimulatedBench | None = None
     links: list[ModbusLink] = field(default_factory=list)
 
@@ -153,25 +154,26 @@ class DeviceSet:
         """Read each device once (see the module docstring)."""
         results = []
         sim = " (simulated)" if self.simulated else ""
-        if self.plc is not None:
-            link = self.plc.link.settings
-            results.append(_probe(self.plc.name, "fx3u-plc" + sim, f"modbus-{link.transport}",
-                                  lambda: _plc_reading(self.plc)))
-        if self.scale is not None:
-            results.append(_probe(self.scale.name, f"scale-{self.scale.settings.protocol}" + sim,
-                                  "serial", lambda: _scale_reading(self.scale)))
-        if self.flowmeter is not None:
-            results.append(_probe(self.flowmeter.name, "flowmeter" + sim,
-                                  f"modbus-{self.flowmeter.link.settings.transport}",
-                                  lambda: {"flow_m3_h": self.flowmeter.read_flow_m3_h()}))
-        if self.vfd is not None:
-            results.append(_probe(self.vfd.name, "vfd" + sim,
-                                  f"modbus-{self.vfd.link.settings.transport}",
-                                  lambda: _vfd_reading(self.vfd)))
+        plc, scale, flowmeter, vfd = self.plc, self.scale, self.flowmeter, self.vfd
+        if plc is not None:
+            link = plc.link.settings
+            results.append(_probe(plc.name, "fx3u-plc" + sim, f"modbus-{link.transport}",
+                                  lambda: _plc_reading(plc)))
+        if scale is not None:
+            results.append(_probe(scale.name, f"scale-{scale.settings.protocol}" + sim,
+                                  "serial", lambda: _scale_reading(scale)))
+        if flowmeter is not None:
+            results.append(_probe(flowmeter.name, "flowmeter" + sim,
+                                  f"modbus-{flowmeter.link.settings.transport}",
+                                  lambda: {"flow_m3_h": flowmeter.read_flow_m3_h()}))
+        if vfd is not None:
+            results.append(_probe(vfd.name, "vfd" + sim,
+                                  f"modbus-{vfd.link.settings.transport}",
+                                  lambda: _vfd_reading(vfd)))
         return results
 
 
-def _plc_reading(plc: Fx3uPlc) -> dict[str, Any]:
+def _plc_reading(plc: MeteringPlc) -> dict[str, Any]:
     version = format_version(plc.check_program())  # ProgramMismatch: probe says FAIL
     r = plc.read_inputs()
     return {"program_version": version, "shaft_pulses": r.shaft_pulses, "wheel_pulses_1": r.wheel_pulses_1,
@@ -179,7 +181,7 @@ def _plc_reading(plc: Fx3uPlc) -> dict[str, Any]:
             "watchdog_tripped": r.watchdog_tripped}
 
 
-def _vfd_reading(vfd: Vfd) -> dict[str, Any]:
+def _vfd_reading(vfd: PumpDrive) -> dict[str, Any]:
     """Output frequency and the drive's comms-loss stop; ``warning`` where it is off
     (a pulled cable would leave the pump running)."""
     stop = vfd.read_comms_loss_stop()
@@ -191,7 +193,7 @@ def _vfd_reading(vfd: Vfd) -> dict[str, Any]:
     return out
 
 
-def _scale_reading(scale: Scale) -> dict[str, Any]:
+def _scale_reading(scale: WeighScale) -> dict[str, Any]:
     r = scale.read()
     return {"mass_g": r.mass_g, "stable": r.stable, "unit": r.unit}
 
@@ -223,7 +225,7 @@ def build_device_set(settings: DevicesSettings, *, rig: str, simulated: bool,
         if rig == "granular":
             link_settings = settings.plc.link
             scale_port = settings.scale.port
-            if simulated:
+            if simulated and sim is not None:  # (simulated without sim was refused above)
                 link_settings = dataclasses.replace(link_settings, transport="tcp",
                                                     host="127.0.0.1", port=sim.plc_port)
                 scale_port = sim.scale_port
@@ -238,7 +240,7 @@ def build_device_set(settings: DevicesSettings, *, rig: str, simulated: bool,
                 devices.scale = Scale(settings.scale.settings(scale_port))
         else:
             bus = settings.bus.link
-            if simulated:
+            if simulated and sim is not None:
                 bus = dataclasses.replace(bus, transport="rtu", serial_port=sim.bus_port)
             link = ModbusLink(bus)
             devices.links.append(link)

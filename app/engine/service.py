@@ -25,8 +25,8 @@ from typing import Any
 from app.config import Config, controller_kind, read_input_file
 from app.engine.bench import open_devices
 from app.engine.clock import ScaledClock, SteppedClock, make_clock
-from app.engine.commands import EngineHandler
 from app.engine.core import Engine
+from app.engine.handler import EngineHandler
 from app.engine.ipc import IpcServer
 from app.engine.paths import EngineLock, data_dir, socket_path
 from app.engine.procedures.calibration_save import (
@@ -204,7 +204,7 @@ class EngineService:
             stepped = isinstance(self.clock, SteppedClock)
             self.devices = open_devices(cfg, self.clock.now_s, ticking=not stepped)
             self._parts.append(self.devices)
-            if stepped and self.devices.sim is not None:
+            if isinstance(self.clock, SteppedClock) and self.devices.sim is not None:
                 self.clock.add_listener(self.devices.sim.advance_to)
             if isinstance(self.clock, ScaledClock) and self.clock.scale > 1.0 \
                     and self.devices.sim is not None:

@@ -20,7 +20,6 @@ from textual.binding import Binding
 from textual.screen import ModalScreen
 
 from app.engine.ipc import EngineError, EngineTimeout, EngineUnavailable
-from app.tui.commands import BenchCommands
 from app.tui.link import (
     EngineConnectionLost,
     EngineConnectionRestored,
@@ -29,13 +28,14 @@ from app.tui.link import (
     TelemetryUpdated,
 )
 from app.tui.operations import Operations
-from app.tui.procedures import ProcedureTracker
+from app.tui.palette import BenchCommands
+from app.tui.procedures.model import ProcedureTracker
+from app.tui.procedures.screen import ProceduresScreen
 from app.tui.screens.auto import AutoScreen
 from app.tui.screens.base import BenchScreen
 from app.tui.screens.manual import ManualScreen
 from app.tui.screens.monitoring import MonitoringScreen
 from app.tui.screens.parameters import ParametersScreen
-from app.tui.screens.procedures import ProceduresScreen
 from app.tui.state import BenchState
 
 log = logging.getLogger(__name__)

@@ -164,7 +164,7 @@ def test_palette_entries_read_as_words_not_internal_names():
     import re
     from types import SimpleNamespace
 
-    from app.tui.commands import entries
+    from app.tui.palette import entries
 
     names = ("switch_mode", "action_stop_bench", "run_flow", "start_auto", "bump_rate",
              "acknowledge_all", "action_take_control", "action_quit")
@@ -195,7 +195,7 @@ def test_status_line_says_the_time_scale_and_still_fits():
 
 def test_speed_calibration_points_show_voltage_and_speed_not_empty_masses():
     """Issue 12, item 7: the calibrate-speed table has Vc and n, not empty G1/G2/θ."""
-    from app.tui.procedures import table_columns, table_row
+    from app.tui.procedures.model import table_columns, table_row
 
     labels = [c[0] for c in table_columns("calibrate-speed")]
     assert "Vc [V]" in labels and "n [r/min]" in labels and "G1 [g]" not in labels
@@ -205,3 +205,35 @@ def test_speed_calibration_points_show_voltage_and_speed_not_empty_masses():
                                          "pulses": 0})
     assert stop[0] == "1.45" and "stood still" in stop[3]
     assert [c[0] for c in table_columns("constant-speed")][2:5] == ["G1 [g]", "G2 [g]", "θ %"]
+
+
+def test_every_parameter_field_takes_range_and_unit_from_its_config_field():
+    """The Parameters page writes no range or unit of its own (app.bounds): each comes
+    from the config field's bound, and the hint is the one the config's message gives."""
+    from app.bounds import bound_of
+    from app.tui.fields import ALL_FIELDS, SECTION_CLASSES, check_value
+
+    for spec in ALL_FIELDS:
+        b = bound_of(SECTION_CLASSES[spec.section], spec.key)
+        assert b is not None, spec.path
+        assert (spec.allowed, spec.unit, spec.integer) == (b.text, b.unit, b.integer)
+        message = check_value(spec, b.hi + 1) or ""
+        assert f"must be within {spec.allowed}, got" in message, message
+
+
+def test_every_numeric_option_field_reads_its_range_and_unit_from_the_options_class():
+    """F5's option fields: the hint is the options field's bound (no probing), and the
+    unit shown beside the field is the bound's."""
+    from app.bounds import bound_of
+    from app.engine.procedures import options_for
+    from app.tui.procedures.model import OPTION_FIELDS, allowed_range
+
+    for name, specs in OPTION_FIELDS.items():
+        defaults = options_for(name, {})
+        for spec in specs:
+            if spec.kind not in ("number", "int", "list"):
+                continue
+            b = bound_of(defaults, spec.key)
+            assert b is not None, (name, spec.key)
+            assert allowed_range(name, spec) == b.text
+            assert spec.unit == b.unit, (name, spec.key, spec.unit, b.unit)
