@@ -24,6 +24,11 @@ Safety (each decision is recorded):
 * the PLC's own heartbeat watchdog tripped -> DEVICE_ERROR, stop (re-arms it);
 * warnings: wheel sensors disagreeing, off-rate beyond ``off_rate_pct`` for
   ``off_rate_time_s``, an auto target held at a calibration limit.
+
+Size: longer than the house's ~400 lines on purpose -- the cycle, the modes, the trips
+and a run's start and end share the loop thread's state, and splitting them would
+pass that state around; what does not need it lives apart (safety, snapshots,
+procedure_ctx, records, pacing, scheduler, commissioning).
 """
 
 from __future__ import annotations
@@ -36,12 +41,11 @@ from concurrent.futures import Future
 from typing import Any
 
 from app.config import Config
-from app.engine import commissioning, pacing, procedures
+from app.engine import commissioning, pacing, procedures, snapshots
 from app.engine.alarms import AlarmManager
 from app.engine.clock import Clock, SteppedClock
-from app.engine.ipc_schema import CoreTelemetry, DeviceState, LatenessMs, Mode
+from app.engine.ipc_schema import DeviceState, LatenessMs, Mode
 from app.engine.procedure_ctx import EngineProcedureContext
-from app.engine.procedures import join_log_records
 from app.engine.realtime import GcPacer, acquire_realtime
 from app.engine.records import RunBook
 from app.engine.rig_liquid import LiquidRig
@@ -354,7 +358,7 @@ class Engine:
                 # A PLC with another program: read its version again next cycle, write
                 # nothing (the engine drives only the program it knows).
                 self._watchdog(True)
-                self.runbook.record(self._row(timing, True, self.program_refusal))
+                self.runbook.record(snapshots.cycle_row(self, timing, True, self.program_refusal))
                 self.publish_telemetry()
                 return
             # Heartbeat first: the PLC's watchdog must see a live loop even in a cycle
@@ -389,8 +393,8 @@ class Engine:
         sensor_sanity(self, rejected)
         if ok and rejected is None:
             self._safety_checks()
-        self._record_skipped(timing)
-        self.runbook.record(self._row(timing, ok, rejected))
+        snapshots.record_skipped(self, timing)
+        self.runbook.record(snapshots.cycle_row(self, timing, ok, rejected))
         self.publish_telemetry()
 
     def _step_procedure(self) -> None:
@@ -430,38 +434,7 @@ class Engine:
     def _safety_checks(self) -> None:
         check_granular_safety(self)
 
-    # records and telemetry ----------------------------------------------------------
-    def _record_skipped(self, timing: Any) -> None:
-        """Every period has a row: the grid slots an overrun skipped get one each, at
-        their scheduled time, flagged (no cycle ran in them). The late cycle itself
-        runs in the slot after them (its start is past their deadlines)."""
-        period = self.cfg.controller.sample_time_s
-        for i in range(timing.skipped):
-            self.runbook.record({
-                "t_s": timing.deadline_s + i * period, "cycle": timing.index,
-                "mode": self.mode, "lateness_ms": None, "overrun": True, "comms_ok": False,
-                "faults": self._faults(),
-                "rejected": "no cycle in this period: the previous one overran"},
-                measured=False)
-
-    def _faults(self) -> str:
-        """The row's ``faults``: codes of the unacknowledged alarms."""
-        return ";".join(sorted({x.code for x in self.alarms.unacknowledged}))
-
-    def _row(self, timing: Any, ok: bool, rejected: str | None = None) -> dict[str, Any]:
-        row = {"t_s": timing.start_s, "cycle": timing.index, "mode": self.mode,
-               "lateness_ms": timing.lateness_s * 1e3, "overrun": timing.overrun,
-               "comms_ok": ok, "faults": self._faults(), "rejected": rejected or ""}
-        t: dict[str, Any] = dict(self.rig.telemetry())
-        for col in self.runbook.columns:
-            if col.name in t:
-                row[col.name] = t[col.name]
-        pid = t.get("pid") or {}
-        for k in ("p", "i", "d", "ff"):
-            row[f"pid_{k}"] = pid.get(k)
-        row["procedure_record"] = join_log_records(self.procedure_context.take_log_records())
-        return row
-
+    # records and telemetry (app.engine.snapshots) -------------------------------------
     def publish_telemetry(self) -> None:
         real = time.monotonic()
         if real < self._telemetry_due:
@@ -473,35 +446,17 @@ class Engine:
             self._lateness = {"p50": s.p50_ms, "p99": s.p99_ms, "max": s.max_ms}
         self.publish("telemetry", "", self.telemetry())
 
+    @property
+    def lateness_ms(self) -> LatenessMs:
+        """Cycle lateness over the last second's window (telemetry's ``lateness_ms``)."""
+        return self._lateness
+
     def telemetry(self) -> dict[str, Any]:
         """One snapshot: the keys of ipc_schema.CoreTelemetry and the rig's."""
-        core: CoreTelemetry = {
-            "t_s": self.now_s, "cycle": self.cycle_index, "rig": self.rig.rig,
-            "mode": self.mode, "safe": not self.driving, "run_id": self.runbook.run_id,
-            "alarms_active": len(self.alarms.unacknowledged), "lateness_ms": self._lateness,
-            "overruns": self.scheduler.overruns, "comms_ok": self.comms_ok,
-            "devices": self.device_states(), "time_scale": self.time_scale,
-            "clock_held": self.held_for_operator(),
-            "commissioning": {"state": self.commissioning.state,
-                              "simulated": self.commissioning.simulated,
-                              "allows_runs": self.commissioning.allows_runs,
-                              "in_progress": self.commissioning_run()},
-            "procedure": self.procedure_context.describe(),
-        }
-        data: dict[str, Any] = {**core, **self.rig.telemetry()}
-        if self.devices.sim is not None and isinstance(self.rig, GranularRig):
-            data["catch_g"] = self.devices.sim.catch_g
-        return data
+        return snapshots.telemetry(self)
 
     def device_states(self) -> dict[str, DeviceState]:
-        names = [d.name for d in (self.devices.plc, self.devices.scale, self.devices.flowmeter,
-                                  self.devices.vfd) if d is not None]
-        out: dict[str, DeviceState] = {}
-        for name in names:
-            bad = bool(not self.comms_ok and self.last_error and
-                       self.last_error.startswith(name))
-            out[name] = {"ok": not bad, "error": self.last_error if bad else None}
-        return out
+        return snapshots.device_states(self)
 
     # main loop ----------------------------------------------------------------------
     def run(self, *, own_process: bool = False) -> None:

@@ -11,6 +11,10 @@ and a voltage (inverse G3) through the *active calibration*. A target outside th
 calibration's reachable range is refused with the reason when it is set; in auto mode,
 where the ground speed moves the target, an unreachable target is held at the limit
 and flagged (``target_limited``) with a TARGET_LIMITED alarm -- never silently.
+
+Size: over the house's ~400 lines because one granular cycle -- read, the three
+controllers' compute (predictive, PID, PLC-side), write and the safe state -- is one
+object's state; the liquid rig is in app.engine.rig_liquid.
 """
 
 from __future__ import annotations

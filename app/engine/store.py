@@ -17,6 +17,10 @@ Schema (``app.engine.store_schema``): versioned by ``schema_migrations``; ``MIGR
 are applied on open. Times
 are ISO 8601 UTC strings (``wall``/``*_at``) except ``alarms.time_s``, the engine clock in
 seconds. JSON columns hold strict JSON (NaN/inf rejected; numpy values converted).
+
+Size: one class for one database (over ~400 lines): its transactions span tables (a
+point and its run, a calibration and its activation), so the queries stay together; the
+schema and the record types are in app.engine.store_schema.
 """
 
 from __future__ import annotations

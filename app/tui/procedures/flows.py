@@ -26,8 +26,8 @@ from app.engine.ipc import EngineError, EngineTimeout, EngineUnavailable
 from app.engine.procedures import options_for
 from app.tui.dialogs import ConfirmScreen, PeopleScreen
 from app.tui.procedures import model
+from app.tui.procedures.activate import ActivateScreen
 from app.tui.procedures.dialogs import (
-    ActivateScreen,
     OverrideScreen,
     ReadingScreen,
     RepeatScreen,

@@ -7,7 +7,7 @@ from __future__ import annotations
 from textual.widgets import Input
 
 from app.tui.app import FertibenchApp
-from app.tui.procedures.dialogs import ActivateScreen
+from app.tui.procedures.activate import ActivateScreen
 from tests.app.tui.conftest import wait_for
 from tests.app.tui.fit_fakes import (
     calibration_link,

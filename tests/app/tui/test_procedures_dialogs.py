@@ -15,7 +15,8 @@ from app.engine.store import Store
 from app.reports import default_store_path
 from app.tui.app import FertibenchApp
 from app.tui.dialogs import ConfirmScreen
-from app.tui.procedures.dialogs import ActivateScreen, OverrideScreen, TachometerScreen
+from app.tui.procedures.activate import ActivateScreen
+from app.tui.procedures.dialogs import OverrideScreen, TachometerScreen
 from control.calibration import PAPER_CALIBRATION, SpeedFit
 from tests.app.tui.conftest import wait_for
 from tests.app.tui.fakes import flat_text

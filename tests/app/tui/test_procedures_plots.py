@@ -8,7 +8,7 @@ from textual.widgets import Button, DataTable
 
 from app.tui.app import FertibenchApp
 from app.tui.plot import PlotView
-from app.tui.procedures.dialogs import ActivateScreen
+from app.tui.procedures.activate import ActivateScreen
 from app.tui.procedures.screen import ProceduresScreen
 from tests.app.tui.conftest import wait_for
 from tests.app.tui.fakes import screen_text
