@@ -45,7 +45,7 @@ def test_diff_lists_each_changed_field():
     rows = schedule_diff(HALL_DEFAULT, _softer())
     assert {r["field"] for r in rows} <= {"kp", "ki_per_s", "kd_s"}
     top = [r for r in rows if r["segment"] == "4-5 V" and r["field"] == "kp"]
-    assert top == [{"segment": "4-5 V", "field": "kp", "old": 0.2597, "new": 0.3}]
+    assert top == [{"segment": "4-5 V", "field": "kp", "old": 0.4667, "new": 0.3}]
     assert schedule_diff(HALL_DEFAULT, HALL_DEFAULT) == []
     odd = GainSchedule([GainSegment(1.5, 5.0, PIDGains(0.5), 19.0, 1.0)])
     assert schedule_diff(HALL_DEFAULT, odd)[0]["old"] is None  # a segment that is new

@@ -32,15 +32,21 @@ async def test_live_reattach_finds_the_weigh_form_the_options_and_the_result(sta
     async with first.run_test(size=SIZE) as pilot:  # the first SSH session
         await connected(pilot, first)
         run_id = await start_short_run(pilot, first, repetitions=1)
-        await wait_for(pilot, lambda: isinstance(first.screen, WeighFormScreen),
-                       timeout_s=60, what="the weigh form")
+        # Mounted and settled before the session drops: leaving while the form's Select
+        # is still mounting raised NoMatches('#label') inside Textual at shutdown (seen
+        # once with the machine busy).
+        await wait_for(pilot, lambda: isinstance(first.screen, WeighFormScreen)
+                       and first.screen.is_mounted, timeout_s=60, what="the weigh form")
+        await pilot.pause()
     # the session dropped with the form open; the engine goes on (the clock held)
 
     second = FertibenchApp(EngineLink(svc.socket_path))
     async with second.run_test(size=SIZE) as pilot:
         await connected(pilot, second)
-        await wait_for(pilot, lambda: isinstance(second.screen, WeighFormScreen),
-                       timeout_s=20, what=lambda: f"weigh form on reattach; {second.screen}")
+        await wait_for(pilot, lambda: isinstance(second.screen, WeighFormScreen)
+                       and second.screen.is_mounted, timeout_s=20,
+                       what=lambda: f"weigh form on reattach; {second.screen}")
+        await pilot.pause()
         assert second.current_mode == "procedures"
         await pilot.press("escape")  # look at the page behind the form
         await wait_for(pilot, lambda: isinstance(second.screen, ProceduresScreen), what="F5")
