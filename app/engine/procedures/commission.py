@@ -21,8 +21,10 @@ Steps (granular rig), in order:
 * ``da:<V>``: the DA at each of ``da_points_v`` (0, 1, 2.5, 5 V; the motor turns above
   its stop voltage); the technician types the voltmeter reading at the drive's input;
   it and the PLC's read-back (D212) must be within ``da_tolerance_v``.
-* ``motor``: from a standing shaft, the start voltage (ramping up from ``ramp_from_v``
-  in ``ramp_step_v`` steps held ``ramp_hold_s``: the first that gives a shaft edge) and
+* ``motor``: from a standing shaft (0 V for ``standstill_min_s`` and 3 s without an
+  edge), the start voltage (ramping up from ``ramp_from_v`` in ``ramp_step_v`` steps held
+  ``ramp_hold_s``: the first that gives a shaft edge in that hold and again in a second
+  one -- a lone edge can be a coasting shaft stopping just past a magnet) and
   the stop voltage (ramping down, 3 s to settle each: the lowest that still turns it,
   calibrate-speed's definition); the stop voltage must be within ``stop_tolerance_v`` of
   the active calibration's.
@@ -75,6 +77,9 @@ class CommissionOptions(opt.ProcedureOptions):
     ramp_from_v: float = bounded(1.2, 0.0, 10.0, "V")
     ramp_step_v: float = bounded(0.05, 0.01, 1.0, "V")
     ramp_hold_s: float = bounded(10.0, 1.0, 60.0, "s")
+    #: Least time at 0 V before the start search [s]: a coasting shaft gives sparse
+    #: edges (one in 3 s is not a standstill), so at least ~5 motor lags.
+    standstill_min_s: float = bounded(6.0, 0.0, 120.0, "s")
     stop_tolerance_v: float = bounded(0.3, 0.01, 5.0, "V")
     test_mass_g: float = bounded(1000.0, 1.0, 100000.0, "g")
     scale_tolerance_g: float = bounded(0.5, 0.001, 1000.0, "g")

@@ -179,13 +179,20 @@ class MotorAndScaleSteps:
         return ctx.shaft_pulses_total - start >= 1
 
     def _stand_still(self, timeout_s: float) -> Steps:
-        """0 V until no shaft edge for 3 s (a coasting shaft would read as a start)."""
+        """0 V for at least ``standstill_min_s`` and until no shaft edge for 3 s (a
+        coasting shaft would read as a start). The minimum matters: a shaft stopped
+        after a short spin gives one edge in several seconds while it coasts, so 3 s
+        without an edge alone let the start search begin with the shaft still turning
+        (seen: the DA step's 2.5 V held 1.6 s, 0.7 r/min left, an edge at 1.2 V read as
+        the start voltage)."""
         ctx = self.ctx
         ctx.command_voltage(0.0)
-        end = ctx.now_s + timeout_s
+        begin = ctx.now_s
+        end = begin + max(timeout_s, self.options.standstill_min_s + 3.0)
         self._set_step("start voltage: waiting for the shaft to stand still", end)
         count, quiet_since = ctx.shaft_pulses_total, ctx.now_s
-        while ctx.now_s < end and ctx.now_s - quiet_since < 3.0:
+        while ctx.now_s < end and (ctx.now_s - quiet_since < 3.0
+                                   or ctx.now_s - begin < self.options.standstill_min_s):
             if ctx.shaft_pulses_total != count:
                 count, quiet_since = ctx.shaft_pulses_total, ctx.now_s
             yield
@@ -198,7 +205,11 @@ class MotorAndScaleSteps:
         yield from self._stand_still(20.0)
         start_v = None
         for v in ladder:
-            if (yield from self._turns_at(v, 0.0, "start voltage")):
+            # An edge, then another in a second hold at the same voltage: the shaft turns
+            # and keeps turning. A lone edge can be a coasting shaft stopping a hair past
+            # a magnet (the first hold sees it, the second sees nothing).
+            if (yield from self._turns_at(v, 0.0, "start voltage")) and \
+                    (yield from self._turns_at(v, 0.0, "start voltage, confirming")):
                 start_v = v
                 break
         stop_v = None
