@@ -12,12 +12,15 @@ from rich.table import Table
 
 from app import config as config_mod
 from app.commands._args import DURATION_MAX_S, number, time_scale
+from app.engine.ipc_schema import arg_bound
 
 #: Ranges of ``run``'s targets (the engine checks what the calibration can reach).
-RATE_KG_H_MAX = 10_000.0
-VOLTAGE_MAX_V = 10.0  # the D/A's range; calibration.max_voltage_v may be lower
-RATE_KG_HA_MAX = 5000.0  # as set_mode auto and machine.target_rate_kg_ha
-SPEED_KMH_MAX = 30.0  # as set_mode auto and sim_set
+#: The flags take the engine's declared ranges (app.engine.ipc_schema), so the command
+#: line refuses what set_mode would, with the same range.
+_RATE_KG_H = arg_bound("set_mode", "rate_kg_h")
+_VOLTAGE_V = arg_bound("set_mode", "voltage_v")  # the D/A's; the calibration may be lower
+_RATE_KG_HA = arg_bound("set_mode", "rate_kg_ha")
+_SPEED_KMH = arg_bound("set_mode", "speed_kmh")
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -49,13 +52,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "An engine this command started is stopped at the end.")
     _common(p)
     p.add_argument("--mode", choices=("manual", "auto"), required=True)
-    p.add_argument("--rate-kg-h", type=number(0.0, RATE_KG_H_MAX, "kg/h"),
+    p.add_argument("--rate-kg-h", type=number(_RATE_KG_H.lo, _RATE_KG_H.hi, _RATE_KG_H.unit),
                    help="manual: total rate [kg/h]")
-    p.add_argument("--voltage-v", type=number(0.0, VOLTAGE_MAX_V, "V"),
+    p.add_argument("--voltage-v", type=number(_VOLTAGE_V.lo, _VOLTAGE_V.hi, _VOLTAGE_V.unit),
                    help="manual: constant control voltage [V]")
-    p.add_argument("--rate-kg-ha", type=number(0.0, RATE_KG_HA_MAX, "kg/ha"),
+    p.add_argument("--rate-kg-ha", type=number(_RATE_KG_HA.lo, _RATE_KG_HA.hi, _RATE_KG_HA.unit),
                    help="auto: target rate [kg/ha]")
-    p.add_argument("--speed-kmh", type=number(0.0, SPEED_KMH_MAX, "km/h"),
+    p.add_argument("--speed-kmh", type=number(_SPEED_KMH.lo, _SPEED_KMH.hi, _SPEED_KMH.unit),
                    help="auto: fixed ground speed fed to the controller [km/h] "
                         "(default: the wheel sensors)")
     p.add_argument("--duration-s", type=number(0.0, DURATION_MAX_S, "s", lo_open=True),

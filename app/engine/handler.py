@@ -17,7 +17,7 @@ from app.config import ConfigError, build, controller_kind
 from app.engine._checks import person_text
 from app.engine.handler_records import RecordCommands
 from app.engine.ipc import CommandError
-from app.engine.ipc_schema import COMMANDS, GranularTargetKind, LiquidTargetKind
+from app.engine.ipc_schema import COMMANDS, GranularTargetKind, LiquidTargetKind, arg_bound
 from app.engine.rigs import CommandRefused, GranularRig, GranularTarget
 from app.engine.store import NotFound
 from control.calibration import OutOfRange
@@ -52,11 +52,6 @@ def _declared_only(cmd: str, args: dict[str, Any]) -> None:
             args.get("mode"), str) and args["mode"] in dict(spec.variants) else cmd
         raise CommandError(f"{label}: unknown argument(s) {extra}; allowed: {sorted(allowed)}")
 
-
-#: Upper bounds of the manual targets before the rig's own (calibration, pump) checks:
-#: beyond these a number is a typing error, and the rate formulas would overflow.
-MANUAL_LIMITS = {"preset_kg_h": 200.0, "rate_kg_h": 10_000.0, "voltage_v": 10.0,
-                 "speed_rpm": 1000.0, "flow_m3_h": 100.0, "frequency_hz": 400.0}
 
 #: The manual target arguments per rig and the target kind each sets.
 GRANULAR_MANUAL: dict[str, GranularTargetKind] = {
@@ -171,7 +166,8 @@ class EngineHandler(RecordCommands):
             if kind in ("preset", "rate_kg_h"):
                 flow = rig.flow_for_rate_kg_h(value)
             elif kind == "rate_kg_ha":
-                flow = rig.flow_for_rate_kg_ha(value, _num(args, "speed_kmh", 0.0, 30.0))
+                b = arg_bound("check_target", "speed_kmh")
+                flow = rig.flow_for_rate_kg_ha(value, _num(args, "speed_kmh", b.lo, b.hi))
             elif kind == "voltage_v":
                 vmax = rig.calibration.max_voltage_v
                 if value > vmax:
@@ -215,7 +211,8 @@ class EngineHandler(RecordCommands):
                                    "rate_kg_h, voltage_v, speed_rpm (granular) or flow_m3_h, "
                                    f"frequency_hz (liquid); got {given}")
             key = given[0]
-            value = _num(args, key, 0.0, MANUAL_LIMITS[key])
+            b = arg_bound("set_mode", key)
+            value = _num(args, key, b.lo, b.hi)
             if key == "preset_kg_h" and value not in MANUAL_PRESETS_KG_H:
                 raise CommandError(f"preset_kg_h must be one of {list(MANUAL_PRESETS_KG_H)}, "
                                    f"got {value:g}")
@@ -239,12 +236,14 @@ class EngineHandler(RecordCommands):
         if mode == "auto":
             if not isinstance(rig, GranularRig):
                 raise CommandError("mode 'auto' follows the ground speed: granular rig only")
-            rate = (_num(args, "rate_kg_ha", 0.0, 5000.0) if "rate_kg_ha" in args
+            b = arg_bound("set_mode", "rate_kg_ha")
+            rate = (_num(args, "rate_kg_ha", b.lo, b.hi) if "rate_kg_ha" in args
                     else self.engine.cfg.machine.target_rate_kg_ha)
             source = args.get("speed_source", "sensors")
             if source not in ("sensors", "fixed"):
                 raise CommandError(f"speed_source must be 'sensors' or 'fixed', got {source!r}")
-            speed = _num(args, "speed_kmh", 0.0, 30.0) if source == "fixed" else 0.0
+            b = arg_bound("set_mode", "speed_kmh")
+            speed = _num(args, "speed_kmh", b.lo, b.hi) if source == "fixed" else 0.0
             target = GranularTarget("auto", rate, source, speed)
 
             def apply_auto() -> str | None:
@@ -329,7 +328,8 @@ class EngineHandler(RecordCommands):
 
     def cmd_sim_set(self, args: dict) -> dict:
         sim = self._sim()
-        speed = _num(args, "ground_speed_kmh", 0.0, 30.0)
+        b = arg_bound("sim_set", "ground_speed_kmh")
+        speed = _num(args, "ground_speed_kmh", b.lo, b.hi)
         self._on_loop(lambda: sim.set_ground_speed_kmh(speed))
         return {}
 

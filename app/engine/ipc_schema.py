@@ -22,6 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, TypedDict
 
+from app.bounds import Bound
+
 ArgType = Literal["number", "integer", "bool", "string", "table", "list", "any"]
 
 #: The engine's modes (telemetry ``mode``; ``set_mode`` takes the first three).
@@ -37,16 +39,19 @@ SpeedSource = Literal["sensors", "fixed"]
 
 @dataclass(frozen=True)
 class Arg:
-    """One argument: its JSON type, whether it must be given, what it means (range, unit)."""
+    """One argument: its JSON type, whether it must be given, what it means; ``bound``:
+    its range and unit (app.bounds), which the handler checks and the CLI's flags use."""
 
     name: str
     type: ArgType
     doc: str = ""
     required: bool = False
+    bound: Bound | None = None
 
     def render(self) -> str:
         head = f"`{self.name}{'' if self.required else '?'}`"
-        return f"{head} ({self.type}{': ' + self.doc if self.doc else ''})"
+        parts = [p for p in (self.bound.text if self.bound else "", self.doc) if p]
+        return f"{head} ({self.type}{': ' + ' '.join(parts) if parts else ''})"
 
 
 @dataclass(frozen=True)
@@ -76,8 +81,18 @@ class Command:
         return {"mode"}
 
 
-def _a(name: str, type_: ArgType, doc: str = "", required: bool = False) -> Arg:
-    return Arg(name, type_, doc, required)
+def _a(name: str, type_: ArgType, doc: str = "", required: bool = False,
+       bound: Bound | None = None) -> Arg:
+    return Arg(name, type_, doc, required, bound)
+
+
+def arg_bound(cmd: str, name: str) -> Bound:
+    """The declared range of argument ``name`` of ``cmd`` (set_mode: of any mode)."""
+    c = COMMANDS[cmd]
+    for a in (*c.args, *(x for _, v in c.variants for x in v)):
+        if a.name == name and a.bound is not None:
+            return a.bound
+    raise KeyError(f"{cmd}.{name} declares no range")
 
 
 _RUN_LIMITS = (
@@ -86,18 +101,24 @@ _RUN_LIMITS = (
     _a("stop_on_disconnect", "bool", "the run stops within 1 s of this client's disconnect "
        "(status `aborted`); the TUI sets neither (its runs survive a dropped SSH session)"),
 )
+#: The manual targets' bounds come before the rig's own (calibration, pump) checks:
+#: beyond them a number is a typing error, and the rate formulas would overflow.
 _MANUAL = (
-    _a("preset_kg_h", "number", "200, 150, 100 or 50 (granular)"),
-    _a("rate_kg_h", "number", "[0, 10000] kg/h (granular; then the calibration's reach)"),
-    _a("voltage_v", "number", "[0, 10] V, within the calibration's max (granular, open loop)"),
-    _a("speed_rpm", "number", "[0, 1000] r/min (granular, closed-loop shaft speed)"),
-    _a("flow_m3_h", "number", "[0, 100] m³/h (liquid)"),
-    _a("frequency_hz", "number", "[0, 400] Hz (liquid, open loop)"),
+    _a("preset_kg_h", "number", "200, 150, 100 or 50 (granular)", bound=Bound(0, 200, "kg/h")),
+    _a("rate_kg_h", "number", "(granular; then the calibration's reach)",
+       bound=Bound(0, 10_000, "kg/h")),
+    _a("voltage_v", "number", "within the calibration's max (granular, open loop)",
+       bound=Bound(0, 10, "V")),
+    _a("speed_rpm", "number", "(granular, closed-loop shaft speed)",
+       bound=Bound(0, 1000, "r/min")),
+    _a("flow_m3_h", "number", "(liquid)", bound=Bound(0, 100, "m³/h")),
+    _a("frequency_hz", "number", "(liquid, open loop)", bound=Bound(0, 400, "Hz")),
 )
 _AUTO = (
-    _a("rate_kg_ha", "number", "[0, 5000] kg/ha (default machine.target_rate_kg_ha)"),
+    _a("rate_kg_ha", "number", "(default machine.target_rate_kg_ha)",
+       bound=Bound(0, 5000, "kg/ha")),
     _a("speed_source", "string", "\"sensors\" (default) or \"fixed\""),
-    _a("speed_kmh", "number", "[0, 30] km/h, with speed_source \"fixed\""),
+    _a("speed_kmh", "number", "with speed_source \"fixed\"", bound=Bound(0, 30, "km/h")),
 )
 _RUN_ID = _a("run_id", "string", "the running procedure's run", required=True)
 
@@ -139,7 +160,7 @@ COMMANDS: dict[str, Command] = {c.name: c for c in (
             "(granular)",
             (_a("kind", "string", "preset, rate_kg_h, rate_kg_ha or voltage_v", required=True),
              _a("value", "number", ">= 0 in the kind's unit", required=True),
-             _a("speed_kmh", "number", "[0, 30] km/h, for rate_kg_ha"))),
+             _a("speed_kmh", "number", "for rate_kg_ha", bound=Bound(0, 30, "km/h")))),
     Command("run_summary", False,
             "the `run_ended` summary of a run that ended in this engine session",
             (_a("run_id", "string", "a run of this engine session", required=True),)),
@@ -180,7 +201,7 @@ COMMANDS: dict[str, Command] = {c.name: c for c in (
     Command("ack_alarm", True, "`{acknowledged: [ids]}`",
             (_a("id", "integer", "an alarm id"), _a("all", "bool", "true: every alarm"))),
     Command("sim_set", True, "`{}` (simulated bench only)",
-            (_a("ground_speed_kmh", "number", "[0, 30] km/h", required=True),)),
+            (_a("ground_speed_kmh", "number", required=True, bound=Bound(0, 30, "km/h")),)),
     Command("sim_faults", True, "`{faults}` (simulated bench only)",
             (_a("clear", "bool", "true: clear every fault"),
              *(_a(n, "number", "probability [0, 1]") for n in

@@ -118,3 +118,14 @@ def test_the_tui_fakes_telemetry_uses_declared_keys():
                 *schema.SIM_GRANULAR_KEYS}
     for frame in frozen_telemetry(frames=2):
         assert set(frame) <= declared, set(frame) - declared
+
+
+def test_argument_ranges_are_declared_once_and_read_by_handler_and_cli():
+    from app.commands.engine_cmds import _RATE_KG_H
+    from app.engine.ipc_schema import arg_bound
+
+    b = arg_bound("set_mode", "rate_kg_h")
+    assert (b.lo, b.hi, b.unit) == (0.0, 10_000.0, "kg/h") and _RATE_KG_H is b
+    assert "[0, 10000] kg/h" in schema._args_cell(schema.COMMANDS["set_mode"])
+    with pytest.raises(KeyError, match="declares no range"):
+        arg_bound("set_mode", "speed_source")
