@@ -85,11 +85,11 @@ def test_the_tui_never_opens_the_engines_store():
 
 def test_the_engine_reaches_the_simulator_through_its_bench_only():
     """The engine drives the simulated bench's catch, gate, truth and hands through
-    SimulatedBench's methods; only app/engine/bench.py (which builds the simulator from
+    SimulatedBench's methods; only app/engine/device_setup.py (which builds the simulator from
     the config) knows the physics."""
     users = sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "app").rglob("*.py")
                    if any(n.startswith("devices.sim.physics") for n in _module_imports(p)))
-    assert users == ["app/engine/bench.py"], users
+    assert users == ["app/engine/device_setup.py"], users
 
 
 def test_pymodbus_is_wrapped_in_one_module():

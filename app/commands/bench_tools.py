@@ -58,7 +58,7 @@ def run_init(args: argparse.Namespace) -> int:
 
 
 def run_probe(args: argparse.Namespace) -> int:
-    from app.engine.bench import open_devices
+    from app.engine.device_setup import open_devices
 
     cfg = config_mod.load(args.config)
     with open_devices(cfg, time.monotonic) as devices:
@@ -105,7 +105,7 @@ def _hands(sim) -> None:
 
 
 def run_sim_plc(args: argparse.Namespace) -> int:
-    from app.engine.bench import make_simulator
+    from app.engine.device_setup import make_simulator
 
     if not 1 <= args.port <= 65535:
         raise ValueError(f"--port must be within [1, 65535], got {args.port}")

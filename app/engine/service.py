@@ -23,9 +23,9 @@ from pathlib import Path
 from typing import Any
 
 from app.config import Config, controller_kind, read_input_file
-from app.engine.bench import open_devices
 from app.engine.clock import ScaledClock, SteppedClock, make_clock
 from app.engine.core import Engine
+from app.engine.device_setup import open_devices
 from app.engine.handler import EngineHandler
 from app.engine.ipc import IpcServer
 from app.engine.paths import EngineLock, data_dir, socket_path

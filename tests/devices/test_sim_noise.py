@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from app.config import Config, ConfigError, SimulatorSection, loads
-from app.engine.bench import make_simulator
+from app.engine.device_setup import make_simulator
 from control.calibration import fit_speed_voltage
 from devices.sim import noise
 from devices.sim.noise import NOISE_SETTINGS, OrnsteinUhlenbeck

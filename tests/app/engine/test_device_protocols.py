@@ -8,7 +8,7 @@ import dataclasses
 import pytest
 
 from app.config import BenchSection, Config
-from app.engine.bench import open_devices
+from app.engine.device_setup import open_devices
 from devices.factory import DeviceSet
 from devices.flowmeter import Flowmeter
 from devices.fx3u import Fx3uPlc
