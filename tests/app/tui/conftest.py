@@ -120,6 +120,16 @@ async def wait_for(pilot, predicate: Callable[[], object], timeout_s: float = 10
                          f"{what() if callable(what) else what}")
 
 
+async def screen_is(pilot, app, screen_type: type, timeout_s: float = 10.0,
+                    what: str | Callable[[], str] = "screen") -> None:
+    """Wait until ``app.screen`` is a mounted ``screen_type``, then let its children
+    settle one more round: a busy machine showed that a pushed screen can be current
+    before its children are composed (NoMatches on an id just after it appeared)."""
+    await wait_for(pilot, lambda: isinstance(app.screen, screen_type) and app.screen.is_mounted,
+                   timeout_s=timeout_s, what=what)
+    await pilot.pause()
+
+
 @pytest.fixture(autouse=True)
 def no_link_threads_left():
     """Closing the app stops the link: no link or IPC reader thread may outlive a test."""

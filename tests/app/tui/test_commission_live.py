@@ -13,7 +13,7 @@ from app.tui.procedures.dialogs import ReadingScreen
 from app.tui.procedures.model import OPTION_FIELDS
 from app.tui.procedures.screen import ProceduresScreen, field_id
 from app.tui.widgets import status_text
-from tests.app.tui.conftest import wait_for
+from tests.app.tui.conftest import screen_is, wait_for
 
 SIZE = (80, 24)
 
@@ -38,7 +38,7 @@ async def test_live_commissioning_from_the_procedures_page(start_engine):
                        and app.screen.is_mounted, what="who")
         assert not app.screen.query("#people-material")  # a commissioning tests no fertilizer
         await pilot.press("enter")
-        await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="confirm")
+        await screen_is(pilot, app, ConfirmScreen, what="confirm")
         await pilot.press("y")
         await wait_for(pilot, lambda: app.procedures.run_id is not None, timeout_s=20,
                        what="running")

@@ -12,7 +12,7 @@ from app.tui.screens.manual import ManualScreen
 from app.tui.screens.monitoring import MonitoringScreen
 from app.tui.screens.parameters import ParametersScreen
 from app.tui.widgets import AlarmTable, short_run_id
-from tests.app.tui.conftest import wait_for
+from tests.app.tui.conftest import screen_is, wait_for
 from tests.app.tui.fakes import flat_text, screen_text
 
 SIZE = (80, 24)
@@ -38,7 +38,7 @@ async def start_preset_100(pilot, app) -> None:
     await pilot.press("f2")
     await pilot.pause()
     await pilot.press("3")
-    await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="confirm")
+    await screen_is(pilot, app, ConfirmScreen, what="confirm")
     await pilot.press("y")
     await wait_for(pilot, lambda: app.state.telemetry.get("mode") == "manual" and
                    app.state.telemetry.get("target_rate_kg_h") == 100.0,
@@ -110,7 +110,7 @@ async def test_live_parameter_is_validated_then_applied_with_the_engines_reply(s
         await pilot.pause()
         assert not app.screen.query_one("#f-machine-gate_mm-error").display
         await pilot.press("ctrl+s")
-        await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="diff")
+        await screen_is(pilot, app, ConfirmScreen, what="diff")
         assert "machine.gate_mm: 10 → 12 mm" in screen_text(app)
         assert engine_params(svc)["machine"]["gate_mm"] == 10.0  # not before confirming
         await pilot.press("y")
@@ -186,7 +186,7 @@ async def test_live_detach_leaves_the_run_and_reattach_shows_the_same_state(star
         await start_preset_100(pilot, app)
         run_id = app.state.telemetry["run_id"]
         await pilot.press("ctrl+q")
-        await wait_for(pilot, lambda: isinstance(app.screen, QuitScreen), what="quit dialog")
+        await screen_is(pilot, app, QuitScreen, what="quit dialog")
         assert "Leave running" in screen_text(app)
         await pilot.press("l")
         await pilot.pause()
@@ -231,7 +231,7 @@ async def test_live_liquid_rig_manual_flow_and_its_pages(start_engine):
         await wait_for(pilot, lambda: "Free flow [m³/h]" in screen_text(app), what="liquid")
         app.screen.query_one("#free-0").focus()
         await pilot.press(*"0.6", "enter")
-        await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="confirm")
+        await screen_is(pilot, app, ConfirmScreen, what="confirm")
         await pilot.press("y")
         await wait_for(pilot, lambda: app.state.telemetry.get("target_flow_m3_h") == 0.6,
                        what="manual flow")

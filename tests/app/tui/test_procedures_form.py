@@ -13,7 +13,7 @@ from app.tui.dialogs import ConfirmScreen, PeopleScreen
 from app.tui.procedures.model import OPTION_FIELDS
 from app.tui.procedures.screen import ProceduresScreen, field_id
 from app.tui.procedures.weigh_form import POLLING_TEXT, WeighFormScreen
-from tests.app.tui.conftest import wait_for
+from tests.app.tui.conftest import screen_is, wait_for
 from tests.app.tui.fakes import FakeLink, flat_text
 from tests.app.tui.procedure_fakes import (
     RUN_ID,
@@ -67,7 +67,7 @@ async def test_weigh_form_refuses_bad_masses_with_the_engines_messages():
             await pilot.pause()
             assert app.screen is form and not sent_inputs(link), typed
         await pilot.press("escape")
-        await wait_for(pilot, lambda: isinstance(app.screen, ProceduresScreen), what="page")
+        await screen_is(pilot, app, ProceduresScreen, what="page")
         assert not sent_inputs(link)
 
 
@@ -160,7 +160,7 @@ async def test_scale_being_polled_shows_the_unstable_reading_as_not_final():
         assert isinstance(app.screen, ProceduresScreen)
         assert "INPUT a weight (optional, reading the scale…): ^n types it" in flat_text(app)
         await pilot.press("ctrl+n")
-        await wait_for(pilot, lambda: isinstance(app.screen, WeighFormScreen), what="form")
+        await screen_is(pilot, app, WeighFormScreen, what="form")
         text = flat_text(app)
         assert POLLING_TEXT in text
         assert "scale reads 87.4 g (UNSTABLE, not final)" in text
@@ -202,12 +202,12 @@ async def test_page_validates_options_as_typed_and_starts_after_confirmation():
         field("catch_s").value = "10"
         await pilot.pause()
         await pilot.press("ctrl+s")
-        await wait_for(pilot, lambda: isinstance(app.screen, PeopleScreen), what="who, what")
+        await screen_is(pilot, app, PeopleScreen, what="who, what")
         app.screen.query_one("#people-operator", Input).value = "Li Wei"
         app.screen.query_one("#people-material", Input).value = "urea 46 % N"
         await pilot.pause()
         await pilot.press("enter")
-        await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="confirm")
+        await screen_is(pilot, app, ConfirmScreen, what="confirm")
         assert "The bench leaves STOP" in flat_text(app)
         assert "Operator: Li Wei · material: urea 46 % N" in flat_text(app)
         # 1 repetition: said before the start, not as "not passed" at the end

@@ -17,7 +17,7 @@ from app.tui.procedures.dialogs import ResumeScreen
 from app.tui.procedures.model import OPTION_FIELDS
 from app.tui.procedures.screen import ProceduresScreen, field_id
 from app.tui.procedures.weigh_form import WeighFormScreen
-from tests.app.tui.conftest import wait_for
+from tests.app.tui.conftest import screen_is, wait_for
 from tests.app.tui.fakes import flat_text
 
 SIZE = (80, 24)
@@ -48,11 +48,11 @@ async def start_short_run(pilot, app, repetitions: int) -> str:
     page.query_one(f"#{field_id('constant-speed', SPECS['use_scale'])}", Checkbox).value = False
     await pilot.pause()
     await pilot.press("ctrl+s")
-    await wait_for(pilot, lambda: isinstance(app.screen, PeopleScreen), what="who, what")
+    await screen_is(pilot, app, PeopleScreen, what="who, what")
     app.screen.query_one("#people-operator", Input).value = "Li Wei"
     await pilot.pause()
     await pilot.press("enter")
-    await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="confirm")
+    await screen_is(pilot, app, ConfirmScreen, what="confirm")
     await pilot.press("y")
     await wait_for(pilot, lambda: app.procedures.run_id is not None
                    and app.state.telemetry.get("mode") == "procedure", timeout_s=20,
@@ -121,24 +121,24 @@ async def test_live_abort_keeps_the_point_and_resume_continues(start_engine):
         await wait_for(pilot, lambda: form_ready(app, 2), timeout_s=60,
                        what="the second weigh form")
         await pilot.press("escape")  # not now: abort instead
-        await wait_for(pilot, lambda: isinstance(app.screen, ProceduresScreen), what="page")
+        await screen_is(pilot, app, ProceduresScreen, what="page")
         await pilot.press("ctrl+b")  # one key does not end a test: it asks first
-        await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="ask")
+        await screen_is(pilot, app, ConfirmScreen, what="ask")
         assert "1 of 2 points done" in flat_text(app)
         await pilot.press("n")
         await pilot.pause(0.3)
         assert engine_mode(svc) == "procedure" and app.procedures.active
         await pilot.press("ctrl+b")
-        await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="ask")
+        await screen_is(pilot, app, ConfirmScreen, what="ask")
         await pilot.press("y")
         await wait_for(pilot, lambda: engine_mode(svc) == "stop", timeout_s=20, what="stop")
         await wait_for(pilot, lambda: app.procedures.ended == "aborted"
                        and app.state.mode == "stop", what="run ended, TUI sees STOP")
         await pilot.press("ctrl+r")
-        await wait_for(pilot, lambda: isinstance(app.screen, ResumeScreen), what="resume list")
+        await screen_is(pilot, app, ResumeScreen, what="resume list")
         assert run_id in flat_text(app) and "aborted" in flat_text(app)
         await pilot.press("enter")
-        await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen),
+        await screen_is(pilot, app, ConfirmScreen,
                        what=lambda: f"confirm; screen {app.screen}, mode {app.state.mode}, "
                        f"{app.procedures.last_message}, {list(app.state.alarms.values())}")
         await pilot.press("y")

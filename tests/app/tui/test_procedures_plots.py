@@ -10,7 +10,7 @@ from app.tui.app import FertibenchApp
 from app.tui.plot import PlotView
 from app.tui.procedures.activate import ActivateScreen
 from app.tui.procedures.screen import ProceduresScreen
-from tests.app.tui.conftest import wait_for
+from tests.app.tui.conftest import screen_is, wait_for
 from tests.app.tui.fakes import screen_text
 from tests.app.tui.fit_fakes import (
     calibration_link,
@@ -110,7 +110,7 @@ async def test_constant_speed_draws_theta_per_catch_as_points_arrive():
     async with app.run_test(size=SIZE) as pilot:
         await wait_for(pilot, lambda: app.procedures.info, what="telemetry")
         await pilot.press("f5")
-        await wait_for(pilot, lambda: isinstance(app.screen, ProceduresScreen), what="F5")
+        await screen_is(pilot, app, ProceduresScreen, what="F5")
         plot = app.screen.query_one("#proc-theta", PlotView)
         await pilot.pause(0.1)
         assert not plot.display  # nothing weighed yet: the table keeps the rows
@@ -141,7 +141,7 @@ async def test_the_theta_plot_is_for_constant_speed_only():
     async with app.run_test(size=SIZE) as pilot:
         await wait_for(pilot, lambda: app.procedures.info, what="telemetry")
         await pilot.press("f5")
-        await wait_for(pilot, lambda: isinstance(app.screen, ProceduresScreen), what="F5")
+        await screen_is(pilot, app, ProceduresScreen, what="F5")
         event = point_event(1, 98.0)  # even a point with a θ in it
         event["procedure"] = "calibrate-discharge"
         link.event("procedure", event)

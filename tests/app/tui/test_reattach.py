@@ -14,7 +14,7 @@ from app.tui.link import EngineLink
 from app.tui.procedures.model import OPTION_FIELDS
 from app.tui.procedures.screen import ProceduresScreen, field_id
 from app.tui.procedures.weigh_form import WeighFormScreen
-from tests.app.tui.conftest import wait_for
+from tests.app.tui.conftest import screen_is, wait_for
 from tests.app.tui.fakes import flat_text
 from tests.app.tui.procedure_fakes import WEIGHT_AWAITED, ProcedureFakeLink, procedure_info
 from tests.app.tui.test_procedures_live import SIZE, connected, start_short_run
@@ -49,7 +49,7 @@ async def test_live_reattach_finds_the_weigh_form_the_options_and_the_result(sta
         await pilot.pause()
         assert second.current_mode == "procedures"
         await pilot.press("escape")  # look at the page behind the form
-        await wait_for(pilot, lambda: isinstance(second.screen, ProceduresScreen), what="F5")
+        await screen_is(pilot, second, ProceduresScreen, what="F5")
         page = second.screen
         assert page.query_one("#proc-name", Select).value == "constant-speed"
         # the running test's options, not the defaults (6 speeds, 3 targets, 3 reps)
@@ -106,11 +106,11 @@ async def test_attaching_mid_procedure_opens_f5_and_the_form():
         "catch_s": 10.0, "use_scale": False})
     app = FertibenchApp(AttachedLink(info=info))
     async with app.run_test(size=SIZE) as pilot:
-        await wait_for(pilot, lambda: isinstance(app.screen, WeighFormScreen),
+        await screen_is(pilot, app, WeighFormScreen,
                        what="the weigh form")
         assert app.current_mode == "procedures"
         await pilot.press("escape")
-        await wait_for(pilot, lambda: isinstance(app.screen, ProceduresScreen), what="F5")
+        await screen_is(pilot, app, ProceduresScreen, what="F5")
         assert field_value(app.screen, "repetitions") == "1"
         assert field_value(app.screen, "speeds_kmh") == "3"
 

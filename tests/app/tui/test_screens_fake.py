@@ -12,7 +12,7 @@ from app.tui.screens.manual import ManualScreen
 from app.tui.screens.monitoring import MonitoringScreen
 from app.tui.screens.parameters import ParametersScreen
 from app.tui.widgets import AlarmTable
-from tests.app.tui.conftest import wait_for
+from tests.app.tui.conftest import screen_is, wait_for
 from tests.app.tui.fakes import CLIENT_ID, FakeLink, flat_text, screen_text
 
 SIZE = (80, 24)
@@ -56,7 +56,7 @@ async def test_leaving_stop_asks_and_sends_the_preset_after_taking_control():
         await pilot.press("f2")
         await pilot.pause()
         await pilot.press("3")
-        await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="confirm")
+        await screen_is(pilot, app, ConfirmScreen, what="confirm")
         assert "Start manual preset 100 kg/h?" in screen_text(app)
         await pilot.press("y")
         await wait_for(pilot, lambda: link.sent("set_mode"), what="set_mode")
@@ -72,7 +72,7 @@ async def test_cancelled_start_sends_nothing():
         await pilot.press("f2")
         await pilot.pause()
         await pilot.press("4")
-        await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="confirm")
+        await screen_is(pilot, app, ConfirmScreen, what="confirm")
         await pilot.press("n")
         await pilot.pause()
         assert not link.sent("set_mode")
@@ -85,7 +85,7 @@ async def test_control_held_by_another_client_is_shown_and_taken_over_on_request
         await wait_for(pilot, lambda: app.state.controller == 9, what="session")
         assert "ctl client 9" in screen_text(app)
         await pilot.press("s")  # start auto: already running, so no stop-confirmation
-        await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="take over")
+        await screen_is(pilot, app, ConfirmScreen, what="take over")
         assert "Control is held by client 9" in screen_text(app)
         await pilot.press("y")
         await wait_for(pilot, lambda: link.sent("set_mode"), what="set_mode")
@@ -144,7 +144,7 @@ async def test_apply_shows_the_diff_then_sends_set_params_and_the_reply(fake_lin
         await pilot.pause()
         assert "2 change(s) pending" in str(app.screen.query_one("#pending-summary").render())
         await pilot.press("ctrl+s")
-        await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="confirm")
+        await screen_is(pilot, app, ConfirmScreen, what="confirm")
         text = screen_text(app)
         assert "machine.gate_mm: 10 → 12 mm" in text
         kp = fake_link.params["controller"]["kp"]
@@ -180,7 +180,7 @@ async def test_schedule_loaded_from_a_tune_file_is_sent_on_apply(fake_link, tmp_
         assert "loaded 2 segments" in screen_text(app) or app.screen.query_one(
             "#schedule").dirty
         await pilot.press("ctrl+s")
-        await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="confirm")
+        await screen_is(pilot, app, ConfirmScreen, what="confirm")
         assert "schedule segment 1: [1.5, 3] V: kp 0.5" in screen_text(app)
         await pilot.press("y")
         await wait_for(pilot, lambda: fake_link.sent("set_params"), what="set_params")
@@ -246,12 +246,12 @@ async def test_quit_during_a_run_asks_stop_or_leave(fake_link):
     async with app.run_test(size=SIZE) as pilot:
         await pilot.pause()
         await pilot.press("ctrl+q")
-        await wait_for(pilot, lambda: isinstance(app.screen, QuitScreen), what="quit dialog")
+        await screen_is(pilot, app, QuitScreen, what="quit dialog")
         await pilot.press("c")
         await pilot.pause()
         assert app.is_running and not isinstance(app.screen, QuitScreen)
         await pilot.press("ctrl+q")
-        await wait_for(pilot, lambda: isinstance(app.screen, QuitScreen), what="quit dialog")
+        await screen_is(pilot, app, QuitScreen, what="quit dialog")
         await pilot.press("s")
         await wait_for(pilot, lambda: fake_link.sent("set_mode"), what="stop")
     assert fake_link.sent("set_mode") == [{"mode": "stop"}]
@@ -308,7 +308,7 @@ async def test_schedule_row_is_edited_in_a_dialog_and_checked(fake_link):
         await wait_for(pilot, lambda: table.row_count == 4, what="schedule rows")
         table.focus()
         await pilot.press("enter")
-        await wait_for(pilot, lambda: isinstance(app.screen, SegmentEditScreen), what="editor")
+        await screen_is(pilot, app, SegmentEditScreen, what="editor")
         assert "Kp [V/(r/min)]" in screen_text(app)
         app.screen.query_one("#seg-kp").value = "0.7"
         app.screen.query_one("#seg-high").value = "1.0"  # below low: refused in the dialog
@@ -318,12 +318,12 @@ async def test_schedule_row_is_edited_in_a_dialog_and_checked(fake_link):
         app.screen.query_one("#seg-high").value = "2"
         app.screen.query_one("#seg-kp").focus()
         await pilot.press("enter")
-        await wait_for(pilot, lambda: isinstance(app.screen, ParametersScreen), what="closed")
+        await screen_is(pilot, app, ParametersScreen, what="closed")
         editor = app.screen.query_one("#schedule")
         assert editor.dirty and editor.pending["segments"][0]["kp"] == 0.7
         assert "edited" in screen_text(app) or editor.dirty
         await pilot.press("ctrl+s")
-        await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="confirm")
+        await screen_is(pilot, app, ConfirmScreen, what="confirm")
         assert "schedule segment 1: [1.5, 2] V: kp 0.7" in screen_text(app)
 
 
@@ -340,10 +340,10 @@ async def test_schedule_versions_show_the_diff_and_activate_after_confirmation(f
         await wait_for(pilot, lambda: app.screen.query_one("#f-machine-gate_mm").value == "10",
                        what="params")
         await pilot.press("ctrl+v")
-        await wait_for(pilot, lambda: isinstance(app.screen, VersionPickScreen), what="list")
+        await screen_is(pilot, app, VersionPickScreen, what="list")
         assert "v7" in screen_text(app) and "tune --method robust --seed 2" in screen_text(app)
         await pilot.press("enter")
-        await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="confirm")
+        await screen_is(pilot, app, ConfirmScreen, what="confirm")
         assert "4-5 V kp 0.292 -> 0.2115" in screen_text(app)
         assert not fake_link.sent("schedule_activate")  # nothing before confirming
         await pilot.press("y")
@@ -413,7 +413,7 @@ async def test_stale_run_text_goes_with_the_run():
         await pilot.press("f2")
         await pilot.pause()
         await pilot.press("3")
-        await wait_for(pilot, lambda: isinstance(app.screen, ConfirmScreen), what="confirm")
+        await screen_is(pilot, app, ConfirmScreen, what="confirm")
         await pilot.press("y")
         await wait_for(pilot, lambda: "running preset 100 kg/h" in flat_text(app),
                        what="running")
