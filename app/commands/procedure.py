@@ -30,7 +30,8 @@ from rich.table import Table
 from app import config as config_mod
 from app.commands._args import plain_help, time_scale, whole
 
-NAMES = ("calibrate-speed", "calibrate-discharge", "flowmeter-accuracy", "constant-speed")
+NAMES = ("calibrate-speed", "calibrate-discharge", "flowmeter-accuracy", "constant-speed",
+         "identify")
 WEIGHT_COLUMNS = ("point_key", "repetition", "weighed_g")
 #: Heaviest weight a weights file may hold [g]: 100 kg, more than any catch container.
 MAX_WEIGHT_G = 100_000.0

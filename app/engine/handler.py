@@ -360,8 +360,10 @@ class EngineHandler(RecordCommands):
                 except ValueError as exc:
                     raise CommandError(str(exc)) from None
         if resume is None and not isinstance(name, str):
-            raise CommandError("procedure must name a procedure (calibrate-speed, "
-                               "calibrate-discharge, flowmeter-accuracy, constant-speed)")
+            from app.engine.procedures import PROCEDURES
+
+            raise CommandError("procedure must name a procedure ("
+                               f"{', '.join(PROCEDURES)})")
         if options is not None and not isinstance(options, dict):
             raise CommandError("options must be a table of procedure options")
         try:

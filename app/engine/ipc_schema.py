@@ -218,7 +218,8 @@ COMMANDS: dict[str, Command] = {c.name: c for c in (
             "`{run_id}`; on a real bench every procedure but commission is refused until "
             "the device configuration is commissioned or overridden",
             (_a("procedure", "string", "calibrate-speed, calibrate-discharge, "
-                "flowmeter-accuracy, constant-speed or commission (not with resume_run_id)"),
+                "flowmeter-accuracy, constant-speed, commission or identify (not with "
+                "resume_run_id)"),
              _a("options", "table", "the procedure's options (procedure docs)"),
              _a("resume_run_id", "string", "resume this interrupted run"),
              _a("operator", "string", "at most 80 printable characters"),
@@ -345,6 +346,7 @@ EVENTS: dict[str, str] = {
     "procedure": "`{run_id, state, step, progress, message, ...}`",
     "params_changed": "`{changed}`",
     "calibration_activated": "`{version, kind}`",
+    "plant_model_activated": "`{version, rig}` (an identified plant model made live)",
     "comms_restored": "`{time_s}`",
     "commissioning_changed": "the `commissioning` dict of `status`",
     "control_changed": "`{controller, previous, forced, reason}` (server)",

@@ -13,15 +13,23 @@ the same cycle carries them out, so the effect shows in the next cycle's measure
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import TYPE_CHECKING, Any
 
 from app.engine.clock import SteppedClock
 from app.engine.commission_io import EngineCommissionIO
+from app.engine.plant_models import (
+    active_plant_model,
+    nominal_model,
+    plant_model,
+    with_plant_model,
+)
 from app.engine.procedures import ProcedureEvent
 from app.engine.procedures.calibration_save import apply_coefficients
 from app.engine.rigs import CommandRefused, GranularRig, GranularTarget
 from control.calibration import Calibration, OutOfRange
+from control.hall_control import HallReading
 from devices.errors import DeviceError
 
 if TYPE_CHECKING:
@@ -57,12 +65,37 @@ class _WeightRequest:
         return None if exc is None else " ".join(str(exc).split())
 
 
+class _WorkRequest:
+    """A computation on the compute worker thread (see WorkRequest in .base)."""
+
+    def __init__(self, future: Future) -> None:
+        self._future = future
+
+    @property
+    def done(self) -> bool:
+        return self._future.done()
+
+    @property
+    def value(self) -> Any:
+        if not self._future.done() or self._future.exception() is not None:
+            return None
+        return self._future.result()
+
+    @property
+    def error(self) -> str | None:
+        if not self._future.done():
+            return None
+        exc = self._future.exception()
+        return None if exc is None else " ".join(str(exc).split())
+
+
 class EngineProcedureContext:
     """One per engine; the procedure sees the current cycle through it."""
 
     def __init__(self, engine: Engine) -> None:
         self.engine = engine
         self._executor: ThreadPoolExecutor | None = None
+        self._compute: ThreadPoolExecutor | None = None
         self._pending: _WeightRequest | None = None
         self._unstable_since: float | None = None
         self.log_records: list[str] = []
@@ -115,6 +148,10 @@ class EngineProcedureContext:
     @property
     def shaft_pulses_total(self) -> int:
         return self._rig.state.shaft_pulses
+
+    @property
+    def hall_reading(self) -> HallReading | None:
+        return self._rig.reading
 
     @property
     def voltage_v(self) -> float:
@@ -231,6 +268,19 @@ class EngineProcedureContext:
             self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="scale")
         return _WeightRequest(self._executor.submit(call))
 
+    def compute(self, fn: Callable[[], Any]) -> _WorkRequest:
+        fut: Future = Future()
+        if isinstance(self.engine.clock, SteppedClock):
+            # Engine time stands still while it runs (as for a scale read).
+            try:
+                fut.set_result(fn())
+            except Exception as exc:  # the request carries it to the procedure
+                fut.set_exception(exc)
+            return _WorkRequest(fut)
+        if self._compute is None:
+            self._compute = ThreadPoolExecutor(max_workers=1, thread_name_prefix="compute")
+        return _WorkRequest(self._compute.submit(fn))
+
     @property
     def commission_io(self) -> EngineCommissionIO:
         """The commissioning procedure's device access (app.engine.commission_io)."""
@@ -266,6 +316,27 @@ class EngineProcedureContext:
         e.runbook.calibration_versions[row.kind] = version
         e.publish("event", "calibration_activated", {"version": version, "kind": row.kind})
 
+    @property
+    def plant_model(self) -> dict[str, Any]:
+        e = self.engine
+        _, active = active_plant_model(e.runbook.store, e.cfg.bench.rig)
+        if active is not None:
+            return active
+        cal = self._rig.calibration
+        return nominal_model(e.cfg, cal.speed.slope_rpm_per_v, cal.speed.intercept_rpm,
+                             cal.stop_voltage_v)
+
+    def activate_plant_model(self, version: int) -> None:
+        e = self.engine
+        coefficients = plant_model(e.runbook.store, version)
+        e.runbook.store.activate_calibration(version)
+        cfg = with_plant_model(e.cfg, coefficients)
+        rig = self._rig
+        rig.reconfigure(cfg, rig.calibration, rig.schedule)
+        e.cfg = cfg
+        e.publish("event", "plant_model_activated", {"version": version,
+                                                     "rig": coefficients.get("rig")})
+
     def emit(self, event: ProcedureEvent) -> None:
         self.engine.publish("event", "procedure", event.to_dict())
         record = event.log_record()
@@ -280,6 +351,9 @@ class EngineProcedureContext:
         if self._executor is not None:
             self._executor.shutdown(wait=True, cancel_futures=True)
             self._executor = None
+        if self._compute is not None:
+            self._compute.shutdown(wait=True, cancel_futures=True)
+            self._compute = None
 
     def remember(self, proc: Any, status: str) -> None:
         """Keep how ``proc`` ended (run, verdict, summary, points), so a client that was

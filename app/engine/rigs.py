@@ -314,6 +314,11 @@ class GranularRig:
         if isinstance(self.controller, HallController):
             self.controller.rebase(r.plc_clock_ms, r.shaft_pulses)
 
+    @property
+    def reading(self) -> HallReading | None:
+        """The shaft registers of the last accepted read (None before the first)."""
+        return self._reading
+
     def _take_reading(self, r: PlcInputs) -> None:
         self._reading = HallReading(r.plc_clock_ms, r.shaft_pulses, r.shaft_period_raw,
                                     r.shaft_edge_raw)

@@ -29,6 +29,7 @@ from app.engine.device_setup import open_devices
 from app.engine.handler import EngineHandler
 from app.engine.ipc import IpcServer
 from app.engine.paths import EngineLock, data_dir, socket_path
+from app.engine.plant_models import active_plant_model, with_plant_model
 from app.engine.procedures.calibration_save import (
     DISCHARGE_KIND,
     SPEED_KIND,
@@ -198,6 +199,9 @@ class EngineService:
             self._parts.append(self.store)
             mark_interrupted(self.store, cfg.bench.name)
             calibration, versions = active_calibration(cfg, self.store)
+            # The live configuration carries an active identified model (its lag).
+            cfg = self._cfg = with_plant_model(
+                cfg, active_plant_model(self.store, cfg.bench.rig)[1])
             schedule, controller_meta = resolve_schedule(cfg, self.store)
             if controller_kind(cfg) == "predictive":
                 warm_up_hall()  # compiled (or loaded) before the first cycle depends on it

@@ -28,6 +28,7 @@ TITLES = {
     "flowmeter-accuracy": "Flowmeter accuracy test (G Table 3)",
     "constant-speed": "Constant-speed bench test (G §5.2, precision θ G17)",
     "commission": "Commissioning: PLC program, watchdog, DA, sensors, motor, scale",
+    "identify": "Plant identification: the rig's model from its own records",
 }
 
 _RUN_FIELDS = ("id", "kind", "rig", "started_at", "ended_at", "status", "config_hash",
@@ -84,10 +85,18 @@ def _summarize(kind: str, points: list[dict[str, Any]], options: Any) -> dict[st
         return summarize_flowmeter(points, options)
     if kind == "commission":
         return summarize_commission(points)
+    if kind == "identify":
+        from app.reports import identify
+
+        return identify.summarize_identify(points, options)
     return summarize_constant_speed(points, options)
 
 
 def _reasons(kind: str, summary: dict[str, Any], options: Any) -> list[str]:
+    if kind == "identify":
+        from app.reports import identify
+
+        return identify.reasons(summary, options)
     if kind in ("calibrate-speed", "calibrate-discharge"):
         return list(summary.get("problems") or [])
     if kind == "constant-speed":

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from app.reports import identify as _identify
 from app.reports.model import Report
 
 __all__ = ["Column", "Table", "tables", "summary_items", "cell"]
@@ -123,7 +124,7 @@ def tables(report: Report) -> list[Table]:
     """The procedure's tables, in display order."""
     return {"calibrate-speed": _speed, "calibrate-discharge": _discharge,
             "flowmeter-accuracy": _flowmeter, "constant-speed": _constant,
-            "commission": _commission}[report.kind](report)
+            "commission": _commission, "identify": _identify.tables}[report.kind](report)
 
 
 def _saved(s: dict[str, Any]) -> list[tuple[str, Any, str, str]]:
@@ -157,6 +158,8 @@ def summary_items(report: Report) -> list[tuple[str, Any, str, str]]:
                 ("Mean error", s.get("error_mean_pct"), "%", ".2f"),
                 ("Error limit (our default, paper max 1.57 %)",
                  s.get("error_limit_pct", o.error_limit_pct), "%", "g")]
+    if kind == "identify":
+        return _identify.summary_items(report)
     if kind == "commission":
         return [("Program version", s.get("program_version"), "", ""),
                 ("Watchdog trip (PLC clock)", s.get("watchdog_trip_ms"), "ms", "g"),

@@ -30,7 +30,7 @@ into the loop thread, since procedures are not thread-safe).
 
 from __future__ import annotations
 
-from collections.abc import Generator
+from collections.abc import Callable, Generator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
 
@@ -40,9 +40,10 @@ from app.engine.procedures._options import ProcedureOptions
 if TYPE_CHECKING:
     from app.config import MachineSection
     from control.calibration import Calibration
+    from control.hall_control import HallReading
     from devices.scale import ScaleReading
 
-__all__ = ["ProcedureContext", "WeightRequest", "ProcedureEvent", "Progress", "InputRequest",
+__all__ = ["ProcedureContext", "WeightRequest", "WorkRequest", "ProcedureEvent", "Progress", "InputRequest",
            "ProcedureFailed", "ConfirmRequired", "State", "ACTIVE_STATES", "run_meta", "Steps",
            "join_log_records"]
 
@@ -78,6 +79,22 @@ class WeightRequest(Protocol):
 
 
 @runtime_checkable
+class WorkRequest(Protocol):
+    """A computation started with :meth:`ProcedureContext.compute`: ``done`` becomes True
+    once; then ``value`` holds ``fn``'s return value or ``error`` the one-line reason it
+    raised."""
+
+    @property
+    def done(self) -> bool: ...
+
+    @property
+    def value(self) -> Any: ...
+
+    @property
+    def error(self) -> str | None: ...
+
+
+@runtime_checkable
 class ProcedureContext(Protocol):
     """What a procedure sees of the engine during one control cycle (engine implements).
 
@@ -105,6 +122,13 @@ class ProcedureContext(Protocol):
     @property
     def shaft_pulses_total(self) -> int:
         """Shaft Hall pulses since the engine started, unwrapped (never decreases)."""
+
+    @property
+    def hall_reading(self) -> HallReading | None:
+        """This cycle's raw shaft registers of the PLC (its clock [ms], pulse count, last
+        edge period and last edge time [0.1 ms ticks]; ``control.hall_control``), for
+        procedures that time the edges themselves (``identify``); ``None`` before the
+        first accepted read."""
 
     @property
     def voltage_v(self) -> float:
@@ -171,9 +195,24 @@ class ProcedureContext(Protocol):
         """Start one non-blocking scale read; ``None`` when no scale is configured (the
         procedure then waits for a typed weight). At most one request is outstanding."""
 
+    def compute(self, fn: Callable[[], Any]) -> WorkRequest:
+        """Run ``fn`` (a fit: pure computation, no device access) off the loop thread and
+        return at once; the procedure polls the request each cycle (a fit of a few
+        tenths of a second must not make a control cycle late)."""
+
     def activate_calibration(self, version: int) -> None:
         """Make stored calibration ``version`` active (``Store.activate_calibration``) and
         let the controller use it from the next cycle, bumplessly."""
+
+    @property
+    def plant_model(self) -> dict[str, Any]:
+        """What the controller assumes of the plant now: the active plant model's
+        coefficients (``app.engine.plant_models``), else the nominal one (the speed
+        calibration's n(Vc) and stop voltage, the configured model lag)."""
+
+    def activate_plant_model(self, version: int) -> None:
+        """Make stored plant model ``version`` active and live from the next cycle
+        (bumplessly; the predictive controller takes its lag)."""
 
     def emit(self, event: ProcedureEvent) -> None:
         """Publish an event: the IPC ``procedure`` event (``event.to_dict()``; the engine

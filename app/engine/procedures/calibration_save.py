@@ -30,7 +30,7 @@ if TYPE_CHECKING:
     from app.engine.procedures.procedure import Procedure
 
 __all__ = ["SPEED_KIND", "DISCHARGE_KIND", "apply_coefficients", "calibration_diff",
-           "save_and_activate", "check_reason", "flag_outliers", "fit_plot"]
+           "save_and_activate", "check_reason", "check_activate", "flag_outliers", "fit_plot"]
 
 SPEED_KIND = "speed"
 DISCHARGE_KIND = "discharge"
@@ -190,7 +190,7 @@ def check_reason(data: Mapping[str, Any]) -> str:
     return reason.strip()
 
 
-def _check_activate(data: Mapping[str, Any]) -> bool:
+def check_activate(data: Mapping[str, Any]) -> bool:
     unknown = sorted(set(data) - {"activate"})
     if unknown:
         raise ValueError(f"activate input has unknown field {unknown[0]!r}; allowed: activate")
@@ -260,8 +260,8 @@ def save_and_activate(proc: Procedure, *, kind: str, coefficients: dict[str, Any
             InputRequest(("activate",), f"Calibration saved as version {version} (not active). "
                          "Compare old and new, then activate it or keep the current one",
                          proposed=diff),
-            lambda k, d: (_check_activate(d), None)[1])
-        if _check_activate(body):
+            lambda k, d: (check_activate(d), None)[1])
+        if check_activate(body):
             proc.ctx.activate_calibration(version)
             activated = True
     return {"calibration_version": version, "activated": activated, "override_reason": reason}

@@ -1,0 +1,105 @@
+"""Identified plant models are versioned like calibrations: saved by ``identify``, shown
+as a diff, live only after confirmation.
+
+A plant-model version is a store record of kind ``plant`` (the calibrations table:
+version, created_at, coefficients, data = the run, the residuals and intervals, active
+flag). Coefficients:
+
+* granular: ``{"rig": "granular", "gain_rpm_per_v", "offset_rpm", "lag_s",
+  "dead_zone_v", "start_voltage_v", "delay_s"}`` (n_ss = gain V + offset above the dead
+  zone = stop voltage [V]; motor lag [s]; output latency [s]);
+* liquid: ``{"rig": "liquid", "gain", "lag_s", "delay_s"}`` (K, T [s], tau [s]).
+
+What "live" means (decision): on the granular rig the predictive controller's model takes
+the identified **lag** (``controller.model_lag_s`` of the live configuration); its
+n(Vc) stays the speed calibration's (``calibrate-speed`` owns G3, and the observer
+estimates a gain error on top), and the diff shows the identified line beside the
+calibration's so a technician sees when a recalibration is due. ``fertibench tune
+--plant identified`` tunes on the whole identified model. On the liquid rig the model is
+what ``tune --rig liquid --plant identified`` and the Cohen-Coon gains take.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from app.config import Config
+from app.engine.store import Store
+
+PLANT_KIND = "plant"
+
+GRANULAR_KEYS = ("gain_rpm_per_v", "offset_rpm", "lag_s", "dead_zone_v", "start_voltage_v",
+                 "delay_s")
+LIQUID_KEYS = ("gain", "lag_s", "delay_s")
+_UNITS = {"gain_rpm_per_v": "r/min/V", "offset_rpm": "r/min", "lag_s": "s",
+          "dead_zone_v": "V", "start_voltage_v": "V", "delay_s": "s", "gain": "1"}
+
+
+def save_plant_model(store: Store, coefficients: dict[str, Any], data: dict[str, Any], *,
+                     r2: float, note: str = "", override_reason: str | None = None,
+                     activate: bool = False) -> int:
+    """Store an identified model (inactive unless ``activate``); returns its version."""
+    rig = coefficients.get("rig")
+    keys = GRANULAR_KEYS if rig == "granular" else LIQUID_KEYS if rig == "liquid" else None
+    if keys is None:
+        raise ValueError(f"plant model: rig must be 'granular' or 'liquid', got {rig!r}")
+    missing = [k for k in keys if k not in coefficients]
+    if missing:
+        raise ValueError(f"plant model: {rig} coefficients lack {', '.join(missing)}")
+    return store.save_calibration(PLANT_KIND, coefficients, data, r2=r2, note=note,
+                                  override_reason=override_reason, activate=activate)
+
+
+def active_plant_model(store: Store, rig: str) -> tuple[int | None, dict[str, Any] | None]:
+    """(version, coefficients) of the active plant model when it is of ``rig``."""
+    active = store.active_calibration(PLANT_KIND)
+    if active is None or active.coefficients.get("rig") != rig:
+        return None, None
+    return active.version, dict(active.coefficients)
+
+
+def plant_model(store: Store, version: int) -> dict[str, Any]:
+    """Stored plant model ``version``; ValueError naming it when it is not one."""
+    record = store.calibration(version)
+    if record.kind != PLANT_KIND:
+        raise ValueError(f"version: {version} is a {record.kind} calibration, "
+                         "not a plant model")
+    return dict(record.coefficients)
+
+
+def with_plant_model(cfg: Config, coefficients: dict[str, Any] | None) -> Config:
+    """The live configuration with an active granular model's lag as the predictive
+    controller's ``model_lag_s`` (unchanged without one or on the liquid rig)."""
+    if not coefficients or coefficients.get("rig") != "granular" or cfg.bench.rig != "granular":
+        return cfg
+    lag = float(coefficients["lag_s"])
+    return dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller,
+                                                                   model_lag_s=lag))
+
+
+def nominal_model(cfg: Config, slope_rpm_per_v: float, intercept_rpm: float,
+                  stop_voltage_v: float) -> dict[str, Any]:
+    """What the controller assumes without an identified model (the diff's 'old' side):
+    the speed calibration and the configured model lag."""
+    if cfg.bench.rig == "liquid":
+        return {"rig": "liquid"}
+    return {"rig": "granular", "gain_rpm_per_v": slope_rpm_per_v,
+            "offset_rpm": intercept_rpm, "lag_s": cfg.controller.model_lag_s,
+            "dead_zone_v": stop_voltage_v}
+
+
+def plant_diff(old: dict[str, Any] | None, new: dict[str, Any],
+               ci: dict[str, float] | None = None) -> list[dict[str, Any]]:
+    """Rows ``{"field", "unit", "old", "new", "change_pct", "ci"}`` of what changes."""
+    keys = GRANULAR_KEYS if new.get("rig") == "granular" else LIQUID_KEYS
+    rows = []
+    for key in keys:
+        before = None if old is None else old.get(key)
+        after = new.get(key)
+        change = (100.0 * (after - before) / abs(before)
+                  if isinstance(before, int | float) and before and after is not None
+                  else None)
+        rows.append({"field": key, "unit": _UNITS[key], "old": before, "new": after,
+                     "change_pct": change, "ci": None if ci is None else ci.get(key)})
+    return rows
