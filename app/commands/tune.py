@@ -19,8 +19,11 @@ Granular rig (``--rig granular``, the default), at the PLC's 100 ms on the paper
   +-5 %, dead zone +-0.05 V, lag +-20 %), from rest and from the neighbouring segments;
   the paper's J is reported beside the robust fitness. ``--save`` stores it as a
   schedule version of the bench's store and prints the diff against the one that runs;
-  ``--activate`` makes it live (a running engine switches at once). ``--calibration-from
-  -store`` tunes on the bench's active calibration instead of the paper's.
+  ``--activate`` makes it live (a running engine switches at once). ``--plant
+  identified`` tunes on the bench's identified plant model (``procedure identify``: the
+  store's active plant-model version, or ``--plant N`` for version N): the controller's
+  model is then that plant -- its n(Vc), dead zone and lag, as the engine runs it once
+  the model is live -- and the plant grid is centred on it (identify -> tune -> verify).
 * ``--rastrigin``: GA vs PSO vs PSO-GA on the 2-D Rastrigin function (G16), population
   50, 100 iterations: final error and first iteration below 1e-6.
 
@@ -39,6 +42,7 @@ import time
 from collections.abc import Callable
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import tomli_w
 
@@ -100,6 +104,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--activate", action="store_true",
                    help="robust: with --save, make the new version live")
     p.add_argument("--config", help="bench config TOML (for --save: which bench)")
+    p.add_argument("--plant", default="nominal",
+                   help="robust: nominal (the paper's calibration, 1 s lag; default), "
+                        "identified (the bench's active identified plant model) or a "
+                        "plant-model version number")
     p.add_argument("--rastrigin", action="store_true",
                    help="run the Rastrigin check of GA, PSO and PSO-GA instead")
     p.add_argument("--json", action="store_true", help="print JSON instead of tables")
@@ -199,6 +207,40 @@ def tune_granular(args: argparse.Namespace,
             "bound_s": minimum_time_bound_s(target, sample_time_s=ts)}
 
 
+def plant_for_tuning(args: argparse.Namespace) -> tuple[Any, float, dict]:
+    """(calibration of the controller's model, model lag [s], what was tuned on) for
+    ``--plant``: the paper's nominal plant, or a stored identified model."""
+    choice = args.plant
+    if choice == "nominal":
+        return PAPER_CALIBRATION, 1.0, {"source": "nominal"}
+    if choice != "identified" and not (choice.isdigit() and 1 <= int(choice) <= 2**31):
+        raise ValueError(f"--plant must be nominal, identified or a plant-model version "
+                         f"(a whole number >= 1), got {choice!r}")
+    from app.engine.paths import data_dir
+    from app.engine.plant_models import active_plant_model, model_calibration, plant_model
+    from app.engine.service import store_path
+    from app.engine.store import NotFound, Store
+
+    with Store(store_path(data_dir())) as store:
+        if choice == "identified":
+            version, model = active_plant_model(store, "granular")
+            if model is None:
+                raise ValueError("--plant identified: the bench has no live granular plant "
+                                 "model (run fertibench procedure identify --activate, or "
+                                 "give --plant VERSION)")
+        else:
+            version = int(choice)
+            try:
+                model = plant_model(store, version)
+            except (NotFound, ValueError) as exc:
+                raise ValueError(f"--plant {choice}: {exc}") from None
+            if model.get("rig") != "granular":
+                raise ValueError(f"--plant {choice}: version {version} is a "
+                                 f"{model.get('rig')} model, not the granular rig's")
+    return (model_calibration(PAPER_CALIBRATION, model), float(model["lag_s"]),
+            {"source": "identified", "version": version, **model})
+
+
 def tune_robust(args: argparse.Namespace,
                 progress: Callable[[int, int], None] | None = None) -> dict:
     """The robust segmented tuning of the predictive controller (module docstring)."""
@@ -215,10 +257,11 @@ def tune_robust(args: argparse.Namespace,
         generations=d.generations if args.generations is None else args.generations,
         particles=d.particles if args.particles is None else args.particles,
         iterations=d.iterations if args.iterations is None else args.iterations)
+    cal, lag, plant = plant_for_tuning(args)
     t0 = time.perf_counter()
-    r = tune_robust_segmented(args.seed, settings=settings, progress=progress)
+    r = tune_robust_segmented(args.seed, settings=settings, calibration=cal,
+                              model_lag_s=lag, progress=progress)
     wall = time.perf_counter() - t0
-    cal = PAPER_CALIBRATION
     segments = [{"low_v": sg.low_v, "high_v": sg.high_v,
                  "speed_low_rpm": cal.speed_for_voltage_rpm(sg.low_v),
                  "speed_high_rpm": cal.speed_for_voltage_rpm(sg.high_v),
@@ -230,7 +273,7 @@ def tune_robust(args: argparse.Namespace,
                 for sg in r.segments]
     return {"rig": "granular", "method": "robust", "seed": r.seed, "fitness": "robust",
             "feedforward": True, "sample_time_s": 0.1, "evaluations": r.evaluations,
-            "robust_tuning_s": wall, "grid": dataclasses.asdict(r.spec),
+            "robust_tuning_s": wall, "grid": dataclasses.asdict(r.spec), "plant": plant,
             "schedule": r.schedule.to_dict(), "segments": segments}
 
 
@@ -248,8 +291,9 @@ def save_robust(args: argparse.Namespace, result: dict) -> None:
         live_version, live = active_schedule(store)
         version = save_schedule(store, new, {
             "method": "robust", "seed": result["seed"], "grid": result["grid"],
-            "segments": result["segments"]}, note=f"tune --method robust --seed "
-            f"{result['seed']}")
+            "segments": result["segments"], "plant": result.get("plant")},
+            note=f"tune --method robust --seed {result['seed']} --plant "
+            f"{args.plant}")
     result["saved_version"] = version
     result["diff"] = schedule_diff(live, new)
     result["diff_against"] = live_version if live_version is not None else "built-in"
@@ -318,6 +362,8 @@ def run(args: argparse.Namespace) -> int:
         args.seed = 0  # unused by the formula
     if args.seed < 0:
         raise ValueError(f"--seed must be >= 0, got {args.seed}")
+    if args.plant != "nominal" and args.method != "robust":
+        raise ValueError("--plant applies to --method robust (the schedule the engine runs)")
     if args.rastrigin:
         if args.out:
             raise ValueError("--out applies to granular PID tuning, not --rastrigin")

@@ -10,13 +10,15 @@ flag). Coefficients:
   zone = stop voltage [V]; motor lag [s]; output latency [s]);
 * liquid: ``{"rig": "liquid", "gain", "lag_s", "delay_s"}`` (K, T [s], tau [s]).
 
-What "live" means (decision): on the granular rig the predictive controller's model takes
-the identified **lag** (``controller.model_lag_s`` of the live configuration); its
-n(Vc) stays the speed calibration's (``calibrate-speed`` owns G3, and the observer
-estimates a gain error on top), and the diff shows the identified line beside the
-calibration's so a technician sees when a recalibration is due. ``fertibench tune
---plant identified`` tunes on the whole identified model. On the liquid rig the model is
-what ``tune --rig liquid --plant identified`` and the Cohen-Coon gains take.
+What "live" means (decision; what is tuned is what runs): on the granular rig the
+predictive controller's *model* becomes the identified plant -- its lag as the live
+configuration's ``controller.model_lag_s`` and its n(Vc) line and dead zone in place of
+the speed calibration's (:func:`model_calibration`) -- and ``fertibench tune --method
+robust --plant identified`` tunes the schedule on exactly that model. The rate chain
+(q(n, L), G4: which shaft speed a rate needs) stays the calibration's. The diff shows
+the identified line beside the calibration's, so a technician sees when
+``calibrate-speed`` disagrees with the motor's dynamics fit. On the liquid rig a model
+is saved and shown; ``tune --rig liquid --plant identified`` tunes on it.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from typing import Any
 
 from app.config import Config
 from app.engine.store import Store
+from control.calibration import Calibration, SpeedFit
 
 PLANT_KIND = "plant"
 
@@ -76,6 +79,20 @@ def with_plant_model(cfg: Config, coefficients: dict[str, Any] | None) -> Config
     lag = float(coefficients["lag_s"])
     return dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller,
                                                                    model_lag_s=lag))
+
+
+def model_calibration(calibration: Calibration,
+                      coefficients: dict[str, Any] | None) -> Calibration:
+    """The calibration the predictive controller's model uses: ``calibration`` with an
+    active granular model's n(Vc) line and dead zone (unchanged without one)."""
+    if not coefficients or coefficients.get("rig") != "granular":
+        return calibration
+    stop = coefficients.get("dead_zone_v")
+    return dataclasses.replace(
+        calibration,
+        speed=SpeedFit(float(coefficients["gain_rpm_per_v"]),
+                       float(coefficients["offset_rpm"]), calibration.speed.r2),
+        stop_voltage_v=calibration.stop_voltage_v if stop is None else float(stop))
 
 
 def nominal_model(cfg: Config, slope_rpm_per_v: float, intercept_rpm: float,

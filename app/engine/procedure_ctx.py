@@ -332,6 +332,7 @@ class EngineProcedureContext:
         e.runbook.store.activate_calibration(version)
         cfg = with_plant_model(e.cfg, coefficients)
         rig = self._rig
+        rig.plant_model = coefficients
         rig.reconfigure(cfg, rig.calibration, rig.schedule)
         e.cfg = cfg
         e.publish("event", "plant_model_activated", {"version": version,

@@ -20,6 +20,7 @@ object's state; the liquid rig is in app.engine.rig_liquid.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -30,6 +31,7 @@ from app.engine.ipc_schema import (
     HallRegisters,
     SpeedSource,
 )
+from app.engine.plant_models import model_calibration
 from control import hall_kernel as hk
 from control import rates
 from control.calibration import Calibration, OutOfRange
@@ -108,7 +110,8 @@ class GranularRig:
     rig = "granular"
 
     def __init__(self, cfg: Config, devices: DeviceSet, calibration: Calibration,
-                 schedule: GainSchedule | None, *, latency_scale: float = 1.0) -> None:
+                 schedule: GainSchedule | None, *, latency_scale: float = 1.0,
+                 plant_model: dict[str, Any] | None = None) -> None:
         assert devices.plc is not None
         self.cfg = cfg
         #: Bench seconds per real second of I/O latency: a scaled simulator clock (``20``
@@ -120,6 +123,9 @@ class GranularRig:
         self.plc = devices.plc
         self.calibration = calibration
         self.schedule = schedule
+        #: The active identified plant model (app.engine.plant_models): the predictive
+        #: controller's model uses its n(Vc) line and dead zone; None: the calibration's.
+        self.plant_model = plant_model
         self.shaft = ShaftSpeedEstimator()
         self.ground = GroundSpeedEstimator(cfg.machine.roller_diameter_m)
         self.controller = self._make_controller()
@@ -156,7 +162,9 @@ class GranularRig:
             if self.schedule is None or not self.schedule.predictive:
                 raise CommandRefused("controller.kind: 'predictive' needs a schedule whose "
                                      "segments carry a correction gain")
-            return HallController(self.schedule, calibration=self.calibration,
+            return HallController(self.schedule,
+                                  calibration=model_calibration(self.calibration,
+                                                                self.plant_model),
                                   model_lag_s=c.model_lag_s, feedforward=c.feedforward)
         if kind == "segmented":
             if self.schedule is None:

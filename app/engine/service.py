@@ -199,9 +199,10 @@ class EngineService:
             self._parts.append(self.store)
             mark_interrupted(self.store, cfg.bench.name)
             calibration, versions = active_calibration(cfg, self.store)
-            # The live configuration carries an active identified model (its lag).
-            cfg = self._cfg = with_plant_model(
-                cfg, active_plant_model(self.store, cfg.bench.rig)[1])
+            # An active identified model: the live configuration carries its lag, the
+            # predictive controller's model its n(Vc) (app.engine.plant_models).
+            plant = active_plant_model(self.store, cfg.bench.rig)[1]
+            cfg = self._cfg = with_plant_model(cfg, plant)
             schedule, controller_meta = resolve_schedule(cfg, self.store)
             if controller_kind(cfg) == "predictive":
                 warm_up_hall()  # compiled (or loaded) before the first cycle depends on it
@@ -216,7 +217,7 @@ class EngineService:
             _refuse_foreign_program(self.devices)
             latency_scale = self.clock.scale if isinstance(self.clock, ScaledClock) else 1.0
             rig = (GranularRig(cfg, self.devices, calibration, schedule,
-                               latency_scale=latency_scale)
+                               latency_scale=latency_scale, plant_model=plant)
                    if cfg.bench.rig == "granular" else LiquidRig(cfg, self.devices))
             # Records name the newest active version; the run meta holds both kinds'.
             runbook = RunBook(cfg, self.store, self.data_dir,
