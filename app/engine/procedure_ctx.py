@@ -27,6 +27,7 @@ from app.engine.plant_models import (
 )
 from app.engine.procedures import ProcedureEvent
 from app.engine.procedures.calibration_save import apply_coefficients
+from app.engine.rig_liquid import LiquidRig
 from app.engine.rigs import CommandRefused, GranularRig, GranularTarget
 from control.calibration import Calibration, OutOfRange
 from control.hall_control import HallReading
@@ -148,6 +149,33 @@ class EngineProcedureContext:
     @property
     def shaft_pulses_total(self) -> int:
         return self._rig.state.shaft_pulses
+
+    @property
+    def rig_kind(self) -> str:
+        return self.engine.cfg.bench.rig
+
+    @property
+    def _liquid_rig(self) -> LiquidRig:
+        rig = self.engine.rig
+        if not isinstance(rig, LiquidRig):
+            raise CommandRefused("this runs on the liquid rig")
+        return rig
+
+    @property
+    def flow_m3_h(self) -> float:
+        return self._liquid_rig.state.flow_m3_h
+
+    @property
+    def pump_max_m3_h(self) -> float:
+        return self._liquid_rig.line.pump_max_m3_h
+
+    def command_pump_m3_h(self, command_m3_h: float) -> None:
+        rig = self._liquid_rig
+        top = rig.line.pump_max_m3_h
+        if not 0.0 <= command_m3_h <= top:
+            raise ValueError(f"command_m3_h must be within [0, {top:g}] m^3/h, "
+                             f"got {command_m3_h:g}")
+        rig.set_target("frequency_hz", command_m3_h / top * rig.max_hz)
 
     @property
     def hall_reading(self) -> HallReading | None:
@@ -322,6 +350,10 @@ class EngineProcedureContext:
         _, active = active_plant_model(e.runbook.store, e.cfg.bench.rig)
         if active is not None:
             return active
+        if isinstance(e.rig, LiquidRig):
+            line = e.rig.line
+            return {"rig": "liquid", "gain": line.gain, "lag_s": line.lag_s,
+                    "delay_s": line.delay_s}
         cal = self._rig.calibration
         return nominal_model(e.cfg, cal.speed.slope_rpm_per_v, cal.speed.intercept_rpm,
                              cal.stop_voltage_v)
@@ -331,9 +363,12 @@ class EngineProcedureContext:
         coefficients = plant_model(e.runbook.store, version)
         e.runbook.store.activate_calibration(version)
         cfg = with_plant_model(e.cfg, coefficients)
-        rig = self._rig
+        rig = e.rig
         rig.plant_model = coefficients
-        rig.reconfigure(cfg, rig.calibration, rig.schedule)
+        if isinstance(rig, LiquidRig):
+            rig.reconfigure(cfg, None, None)
+        else:
+            rig.reconfigure(cfg, rig.calibration, rig.schedule)
         e.cfg = cfg
         e.publish("event", "plant_model_activated", {"version": version,
                                                      "rig": coefficients.get("rig")})

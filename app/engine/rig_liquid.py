@@ -52,12 +52,16 @@ class LiquidRig:
     rig = "liquid"
     rebased = False  # no counters to re-base (the granular rig's control.sanity)
 
-    def __init__(self, cfg: Config, devices: DeviceSet) -> None:
+    def __init__(self, cfg: Config, devices: DeviceSet, *,
+                 plant_model: dict[str, Any] | None = None) -> None:
         assert devices.flowmeter is not None and devices.vfd is not None
         self.cfg = cfg
         self.flowmeter = devices.flowmeter
         self.vfd = devices.vfd
-        self.line = LiquidLine()
+        #: The active identified model (app.engine.plant_models) or None: the line the
+        #: Cohen-Coon gains are computed for (the paper's without one).
+        self.plant_model = plant_model
+        self.line = self._line()
         self.max_hz = devices.vfd.settings.max_frequency_hz
         self.target_kind = "none"
         self.target_value = 0.0
@@ -68,6 +72,13 @@ class LiquidRig:
         self._weights: np.ndarray | None = None  # initial BP weights (BA-tuned once)
         self._weights_kind: str | None = None
         self.controller = self._make_controller()
+
+    def _line(self) -> LiquidLine:
+        m = self.plant_model
+        if not m or m.get("rig") != "liquid":
+            return LiquidLine()
+        return LiquidLine(gain=float(m["gain"]), delay_s=float(m["delay_s"]),
+                          lag_s=float(m["lag_s"]))
 
     def _make_controller(self) -> Any:
         ts = self.cfg.controller.sample_time_s
@@ -93,8 +104,9 @@ class LiquidRig:
     def reconfigure(self, cfg: Config, calibration: Calibration | None,
                     schedule: GainSchedule | None) -> None:
         """New parameters: a fresh controller (``calibration`` and ``schedule`` are the
-        granular rig's; unused here)."""
+        granular rig's; unused here) on the line of :attr:`plant_model`."""
         self.cfg = cfg
+        self.line = self._line()
         self.controller = self._make_controller()
 
     def reset(self) -> None:

@@ -218,7 +218,8 @@ class EngineService:
             latency_scale = self.clock.scale if isinstance(self.clock, ScaledClock) else 1.0
             rig = (GranularRig(cfg, self.devices, calibration, schedule,
                                latency_scale=latency_scale, plant_model=plant)
-                   if cfg.bench.rig == "granular" else LiquidRig(cfg, self.devices))
+                   if cfg.bench.rig == "granular"
+                   else LiquidRig(cfg, self.devices, plant_model=plant))
             # Records name the newest active version; the run meta holds both kinds'.
             runbook = RunBook(cfg, self.store, self.data_dir,
                               calibration_version=max(versions.values()),

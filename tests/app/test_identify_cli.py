@@ -95,3 +95,17 @@ def test_identify_options_are_checked_before_an_engine_starts(env, capsys):
     assert code == 2
     assert "options.ramp_rate_v_s: must be within [0.001, 0.1] V/s, got 0" in \
         capsys.readouterr().err
+
+
+def test_identify_the_liquid_line(env, capsys):
+    cfg = env / "liquid.toml"
+    cfg.write_text('[bench]\nrig = "liquid"\n')
+    code, out = identify(capsys, "--config", str(cfg), "--options",
+                         '{"flow_fractions": [0.6], "flow_hold_s": 20}')
+    assert code == 0 and out["rig"] == "liquid"
+    assert set(out) >= {"rig", "gain", "lag_s", "delay_s", "r2", "ci"}
+    # The simulator's line is control.plants.LiquidLine(): K 1, T 3.63 s, tau 6 s.
+    assert out["gain"] == pytest.approx(1.0, rel=0.03)
+    assert out["lag_s"] == pytest.approx(3.63, rel=0.03)
+    assert out["delay_s"] == pytest.approx(6.0, abs=0.1)
+    assert out["r2"] > 0.999

@@ -124,6 +124,25 @@ class ProcedureContext(Protocol):
         """Shaft Hall pulses since the engine started, unwrapped (never decreases)."""
 
     @property
+    def rig_kind(self) -> str:
+        """``"granular"`` or ``"liquid"``: the configured rig. On the liquid rig only
+        :meth:`stop_motor`, :attr:`flow_m3_h`, :attr:`pump_max_m3_h`,
+        :meth:`command_pump_m3_h` and the bookkeeping members are available."""
+
+    @property
+    def flow_m3_h(self) -> float:
+        """Liquid rig: this cycle's flowmeter reading [m^3/h]."""
+
+    @property
+    def pump_max_m3_h(self) -> float:
+        """Liquid rig: the pump command at the drive's maximum frequency [m^3/h]."""
+
+    def command_pump_m3_h(self, command_m3_h: float) -> None:
+        """Liquid rig, open loop: hold the drive at the frequency of pump command
+        ``command_m3_h`` [m^3/h, the steady flow it gives with the line's gain 1], within
+        [0, pump_max_m3_h]."""
+
+    @property
     def hall_reading(self) -> HallReading | None:
         """This cycle's raw shaft registers of the PLC (its clock [ms], pulse count, last
         edge period and last edge time [0.1 ms ticks]; ``control.hall_control``), for

@@ -20,7 +20,8 @@ pulse count. Before each record the motor is held at 0 V until no edge came for
 saved as a plant-model version (:mod:`app.engine.plant_models`), shown as a diff against
 what the controller assumes, and made live only on an ``activate`` input.
 
-Liquid rig: :mod:`app.engine.procedures.identify_liquid`.
+Liquid rig: one record of pump-command steps, K, T and tau of the line
+(:mod:`app.engine.procedures.identify_liquid`).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from typing import Any
 from app.bounds import bounded
 from app.engine.procedures import _options as opt
 from app.engine.procedures.base import ProcedureContext, ProcedureFailed, Steps
+from app.engine.procedures.identify_liquid import LiquidIdentify
 from app.engine.procedures.plant_save import save_and_activate_plant
 from app.engine.procedures.procedure import Procedure
 from control import identify as ident
@@ -145,7 +147,7 @@ def fit_granular(points: dict[str, dict[str, Any]], on_voltage_v: float) -> dict
     return out
 
 
-class Identify(Procedure):
+class Identify(LiquidIdentify, Procedure):
     """Plant identification (see the module doc). ``Identify(store, run_id, options)``."""
 
     name = "identify"
@@ -157,13 +159,20 @@ class Identify(Procedure):
         self._model: dict[str, Any] | None = None
 
     # -- plan ------------------------------------------------------------------------
+    def _liquid(self) -> bool:
+        return self._ctx is not None and self.ctx.rig_kind == "liquid"
+
     def _expected(self) -> list[tuple[str, int]]:
+        if self._liquid():
+            return [("flow-steps", 1)]
         keys = [("steps", r) for r in range(1, self.options.repetitions + 1)]
         if self.options.dead_zone:
             keys += [("ramp-down", 1), ("ramp-up", 1)]
         return keys
 
     def _check(self, ctx: ProcedureContext) -> None:
+        if ctx.rig_kind == "liquid":
+            return
         cal = ctx.calibration
         low = cal.stop_voltage_v + STEP_MARGIN_V
         if low >= cal.max_voltage_v:
@@ -190,11 +199,18 @@ class Identify(Procedure):
 
     def passed(self) -> bool:
         m = self._model
-        return bool(m is not None and m["r2"] >= self.options.r2_min
-                    and (not self.options.dead_zone or m.get("dead_zone_v") is not None))
+        if m is None or m["r2"] < self.options.r2_min:
+            return False
+        return m["rig"] == "liquid" or not self.options.dead_zone or \
+            m.get("dead_zone_v") is not None
 
     # -- steps -----------------------------------------------------------------------
     def _steps(self) -> Steps:
+        if self._liquid():
+            yield from self._liquid_steps()
+            yield from self._save()
+            self._finish()
+            return
         o = self.options
         for rep in range(1, o.repetitions + 1):
             if not self._is_done("steps", rep):
@@ -319,6 +335,13 @@ class Identify(Procedure):
         assert m is not None
         problems = [] if m["r2"] >= self.options.r2_min else [
             f"R² {m['r2']:.5f} is below the required {self.options.r2_min:g}"]
+        if m["rig"] == "liquid":
+            coefficients = {k: m[k] for k in ("rig", "gain", "lag_s", "delay_s")}
+            data = {"ci": m["ci"], "r2": m["r2"], "samples": m["samples"],
+                    "residual_rms_m3_h": m["residual_rms_m3_h"]}
+            self._saved = yield from save_and_activate_plant(self, coefficients, data,
+                                                             m["r2"], problems, m["ci"])
+            return
         coefficients = {"gain_rpm_per_v": m["gain"],
                         **{k: m[k] for k in ("rig", "offset_rpm", "lag_s", "dead_zone_v",
                                              "start_voltage_v", "delay_s")}}
