@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-under-load bench bench-control bench-faults lint clean
+.PHONY: run test test-under-load bench bench-control bench-faults bench-identify lint clean
 
 # One line of progress instead of pip's and setuptools' screens; the whole output is in
 # .venv/install.log, and its end is shown if the install fails.
@@ -36,6 +36,9 @@ bench: $(STAMP)
 
 bench-control: $(STAMP)
 	$(BIN)/python bench/control.py
+
+bench-identify: $(STAMP)
+	$(BIN)/python bench/identify.py
 
 bench-faults: $(STAMP)
 	$(BIN)/python bench/faults.py
