@@ -108,15 +108,18 @@ def nominal_model(cfg: Config, slope_rpm_per_v: float, intercept_rpm: float,
 
 def plant_diff(old: dict[str, Any] | None, new: dict[str, Any],
                ci: dict[str, float] | None = None) -> list[dict[str, Any]]:
-    """Rows ``{"field", "unit", "old", "new", "change_pct", "ci"}`` of what changes."""
+    """Rows ``{"name", "unit", "old", "new", "change", "change_pct", "ci"}`` of the model
+    against what the controller assumes (the rows of the calibration diff, plus the 95 %
+    half-width ``ci``)."""
     keys = GRANULAR_KEYS if new.get("rig") == "granular" else LIQUID_KEYS
     rows = []
     for key in keys:
         before = None if old is None else old.get(key)
         after = new.get(key)
-        change = (100.0 * (after - before) / abs(before)
-                  if isinstance(before, int | float) and before and after is not None
-                  else None)
-        rows.append({"field": key, "unit": _UNITS[key], "old": before, "new": after,
-                     "change_pct": change, "ci": None if ci is None else ci.get(key)})
+        numbers = isinstance(before, int | float) and isinstance(after, int | float)
+        change = after - before if numbers else None
+        pct = 100.0 * change / abs(before) if numbers and before else None
+        rows.append({"name": key, "unit": _UNITS[key], "old": before, "new": after,
+                     "change": change, "change_pct": pct,
+                     "ci": None if ci is None else ci.get(key)})
     return rows

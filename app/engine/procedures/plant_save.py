@@ -44,8 +44,8 @@ def save_and_activate_plant(proc: Procedure, coefficients: dict[str, Any],
                                    note=f"{proc.name} run {run_id}", override_reason=reason)
     activated = bool(store.calibration(version).active)
     if not activated:
-        diff = {"version": version, "kind": PLANT_KIND,
-                "rows": plant_diff(proc.ctx.plant_model, coefficients, ci)}
+        diff = {"version": version, "kind": PLANT_KIND, "r2": r2,
+                "coefficients": plant_diff(proc.ctx.plant_model, coefficients, ci)}
         proc._set_step(f"plant model version {version} saved: make it live?")
         _, body = yield from proc._ask(
             InputRequest(("activate",), f"Plant model saved as version {version} (not "

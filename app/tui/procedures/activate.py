@@ -62,9 +62,22 @@ def diff_table(diff: Mapping[str, Any]) -> Table:
     return table
 
 
+def plant_lines(diff: Mapping[str, Any]) -> list[str]:
+    """An identified plant model's diff: its fit and 95 % intervals, and what "live"
+    changes (app.engine.plant_models)."""
+    ci = [f"{row.get('name')} ±{_num(row.get('ci'), '.2g')} {row.get('unit')}"
+          for row in diff.get("coefficients") or () if isinstance(row, dict)
+          and isinstance(row.get("ci"), int | float)]
+    return [f"Fit R² {fmt(diff.get('r2'), '.5f')}; 95 % intervals: {', '.join(ci) or '—'}",
+            "Live: the controller's model takes this plant (old: what it assumes now)."]
+
+
 def meaning_lines(diff: Mapping[str, Any]) -> list[str]:
     """What the change means at the current target: speed and voltage each calibration
-    commands for it, and what the old settings actually deliver if the new one is right."""
+    commands for it, and what the old settings actually deliver if the new one is right.
+    A plant model's diff (``kind`` plant) gives :func:`plant_lines` instead."""
+    if diff.get("kind") == "plant":
+        return plant_lines(diff)
     at = subtable(diff, "at")
     lines = [f"At the target {fmt(at.get('flow_g_min'), '.1f', 'g/min')} per motor, gate "
              f"{fmt(at.get('gate_mm'), 'g', 'mm')}:"]
@@ -122,7 +135,8 @@ class ActivateScreen(ModalScreen[dict[str, Any] | None]):
         version = self.diff.get("version")
         fit = self.fit
         with Vertical(classes="dialog-box fit-box" if fit else "dialog-box"):
-            yield PlainLabel(f"Activate calibration version {version}?", classes="dialog-title")
+            what = "plant model" if self.diff.get("kind") == "plant" else "calibration"
+            yield PlainLabel(f"Activate {what} version {version}?", classes="dialog-title")
             with ContentSwitcher(initial="activate-fit" if fit else "activate-numbers",
                                  id="activate-views"):
                 if fit is not None:

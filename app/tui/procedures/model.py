@@ -27,7 +27,8 @@ from app.engine.procedures.catch import CATCH_SUFFIX
 from app.tui.state import fmt, subtable
 
 PROCEDURE_NAMES = tuple(PROCEDURES)
-"""calibrate-speed, calibrate-discharge, flowmeter-accuracy, constant-speed, commission."""
+"""calibrate-speed, calibrate-discharge, flowmeter-accuracy, constant-speed, commission,
+identify."""
 
 #: Run statuses a procedure run can be resumed from.
 
@@ -76,6 +77,13 @@ OPTION_FIELDS: dict[str, tuple[OptionSpec, ...]] = {
         OptionSpec("da_tolerance_v", "DA ±", "V"),
         OptionSpec("test_mass_g", "Test mass", "g"),
         OptionSpec("scale_tolerance_g", "Scale ±", "g"),
+    ),
+    "identify": (
+        OptionSpec("repetitions", "Step records", kind="int"),
+        OptionSpec("hold_s", "Step hold", "s"),
+        OptionSpec("dead_zone", "Dead zone", kind="bool"),
+        OptionSpec("ramp_rate_v_s", "Ramp rate", "V/s"),
+        OptionSpec("flow_hold_s", "Liquid hold", "s"),
     ),
     "constant-speed": (
         OptionSpec("speeds_kmh", "Speeds", "km/h", "list"),
