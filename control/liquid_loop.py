@@ -31,6 +31,14 @@ Pump limit. The controller clamps its output to ``0..pump_max_m3_h`` (the hose p
 its anti-windup. The PID uses the paper's L7 literally: derivative on the error, so a
 setpoint step kicks the output (errors before the first sample count as zero).
 
+Fair baseline (:func:`simulate_positional_pid`). The velocity form's clamp is its
+anti-windup, but it also forgets: after the derivative kick of a setpoint step drives
+the accumulator into the pump limit, the next increment's ``-Kp e`` terms are taken off
+the *clamped* value, so the proportional action is cancelled for the rest of the dead
+time. The positional PID of :class:`control.pid.PID` (``u = Kp e + I + D``, derivative on
+the measurement, conditional integration or back-calculation, ``dt`` passed in) has no
+such memory; it is the baseline BA-BP-PID should be judged against.
+
 Quality. :func:`settling_bound_s` is the minimum-time bound of a 2 % settling for any
 controller limited by the pump: ``tau + T ln(1/(1 - (1 - band) r / (K u_max)))`` (full
 pump from rest until the response enters the band; continuous time, not rounded to
@@ -53,7 +61,7 @@ from numba import njit
 from control import _validate as v
 from control._types import FloatArray
 from control.metrics import liquid_itae, settling_time_s
-from control.pid import IncrementalPID, PIDGains
+from control.pid import PID, IncrementalPID, PIDGains
 from control.plants import LiquidLine
 
 __all__ = [
@@ -69,6 +77,7 @@ __all__ = [
     "settling_over_bound",
     "simulate_pid",
     "simulate_pid_fast",
+    "simulate_positional_pid",
 ]
 
 #: Controller sample time of the liquid rig [s].
@@ -216,6 +225,37 @@ def simulate_pid(gains: PIDGains, target_m3_h: float, *, plant: LiquidLine | Non
         if k < n:
             flow = line.step(u[k])
     return LiquidLoopResult(np.arange(n + 1) * sample_time_s, y, u, r, float(sample_time_s))
+
+
+def simulate_positional_pid(gains: PIDGains, target_m3_h: float, *,
+                            plant: LiquidLine | None = None,
+                            sample_time_s: float = DEFAULT_SAMPLE_TIME_S,
+                            horizon_s: float = 50.0, anti_windup: str = "conditional",
+                            ) -> LiquidLoopResult:
+    """Positional PID (:class:`control.pid.PID`) on the sampled line, from rest.
+
+    ``gains`` per second; derivative on the measurement (no kick on the setpoint step);
+    ``anti_windup`` ``"conditional"`` (default) or ``"back-calculation"``; output clamped
+    to the pump range ``0..pump_max_m3_h``; ``dt_s = sample_time_s`` every step. Timing
+    as :func:`simulate_pid` (the command computed at ``t_k`` from ``y_k`` is held over
+    ``[t_k, t_{k+1})``).
+    """
+    plant = plant or LiquidLine()
+    n = horizon_steps(horizon_s, sample_time_s)
+    r = check_target(target_m3_h, plant)
+    ts = float(sample_time_s)
+    pid = PID(gains, output_limits=(0.0, plant.pump_max_m3_h), derivative_on="measurement",
+              anti_windup=anti_windup)
+    line = DelayLine(plant, ts)
+    y = np.empty(n + 1)
+    u = np.empty(n + 1)
+    flow = 0.0
+    for k in range(n + 1):
+        y[k] = flow
+        u[k] = pid.update(r, flow, ts)
+        if k < n:
+            flow = line.step(u[k])
+    return LiquidLoopResult(np.arange(n + 1) * ts, y, u, r, ts)
 
 
 @njit(cache=True)

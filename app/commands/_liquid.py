@@ -9,6 +9,11 @@ Controllers (L §2, all on the sampled exact-delay line of :mod:`control.liquid_
 * ``pid`` -- incremental PID (L7-8) with Cohen-Coon gains from the formula (L9), or the
   per-second ``kp``/``ki``/``kd`` given (explicit gains replace Cohen-Coon entirely:
   an omitted one is 0);
+* ``pid-positional`` -- the fair baseline: positional PID (:class:`control.pid.PID`,
+  derivative on the measurement, conditional integration) with the same gains as
+  ``pid`` (:func:`control.liquid_loop.simulate_positional_pid`); the incremental form's
+  clamp cancels its proportional action after the derivative kick, which inflates
+  BA-BP-PID's lead over it;
 * ``bp-pid`` -- BP-PID (L10-23) from random initial weights, uniform [-1, 1], drawn
   from ``numpy.random.default_rng(seed)``;
 * ``ba-bp-pid`` -- BP-PID from the initial weights found by the bat algorithm
@@ -41,12 +46,15 @@ from control.liquid_loop import (
     horizon_steps,
     settling_bound_s,
     simulate_pid_fast,
+    simulate_positional_pid,
 )
 from control.metrics import liquid_itae, step_metrics
 from control.pid import PIDGains
 from control.plants import LiquidLine
 
-CONTROLLERS = ("pid", "bp-pid", "ba-bp-pid")
+CONTROLLERS = ("pid", "pid-positional", "bp-pid", "ba-bp-pid")
+#: Controllers whose gains are PID gains (Cohen-Coon by default, or --kp/--ki/--kd).
+PID_CONTROLLERS = ("pid", "pid-positional")
 METHODS = ("cohen-coon", "ba-bp")
 #: The paper's rig setpoints [m^3/h] (L Tables 2-4); also the BA tuning setpoints.
 SETPOINTS_M3_H = (0.3, 0.6, 0.8)
@@ -125,6 +133,12 @@ def _run(controller: str, target: float, *, gains: PIDGains | None, sample_time_
         res = simulate_pid_fast(gains, target, plant=PLANT, sample_time_s=sample_time_s,
                                 horizon_s=horizon_s)
         return res, {"gains": gains.as_dict()}
+    if controller == "pid-positional":
+        assert gains is not None, "controller 'pid-positional' needs gains"
+        res = simulate_positional_pid(gains, target, plant=PLANT, sample_time_s=sample_time_s,
+                                      horizon_s=horizon_s)
+        return res, {"gains": gains.as_dict(), "anti_windup": "conditional",
+                     "derivative_on": "measurement"}
     if controller == "bp-pid":
         w = random_weights(np.random.default_rng(v.count("seed", seed, 0)))
         info: dict = {"initial_weights": "uniform [-1, 1]"}
@@ -150,19 +164,20 @@ def simulate(controller: str, target_m3_h: float, *, kp: float | None = None,
              seed: int = 0, iterations: int = 1000, population: int = 50) -> dict:
     """One step response 0 -> ``target_m3_h`` of ``controller`` on the liquid line.
 
-    ``kp`` [-], ``ki`` [1/s], ``kd`` [s] (per second) only for ``pid``; ``seed``,
+    ``kp`` [-], ``ki`` [1/s], ``kd`` [s] (per second) only for ``pid`` and
+    ``pid-positional``; ``seed``,
     ``iterations``, ``population`` for the BP controllers (``iterations`` and
     ``population`` are the bat algorithm's, used by ``ba-bp-pid``).
     """
     _choice("controller", controller, CONTROLLERS)
     target = _target(target_m3_h)
     horizon_steps(horizon_s, sample_time_s)
-    if controller != "pid":
+    if controller not in PID_CONTROLLERS:
         for name, value in (("kp", kp), ("ki", ki), ("kd", kd)):
             if value is not None:
-                raise ValueError(f"{name} applies only to controller 'pid', "
-                                 f"not {controller!r}")
-    gains = _pid_gains(kp, ki, kd) if controller == "pid" else None
+                raise ValueError(f"{name} applies only to controllers 'pid' and "
+                                 f"'pid-positional', not {controller!r}")
+    gains = _pid_gains(kp, ki, kd) if controller in PID_CONTROLLERS else None
     res, info = _run(controller, target, gains=gains, sample_time_s=sample_time_s,
                      horizon_s=horizon_s, seed=seed, iterations=iterations,
                      population=population)
@@ -215,7 +230,8 @@ def tune(method: str, *, seed: int, iterations: int = 1000, population: int = 50
 
 def compare(*, seed: int, iterations: int = 1000, population: int = 50,
             sample_time_s: float = DEFAULT_SAMPLE_TIME_S, horizon_s: float = 60.0) -> dict:
-    """PID (Cohen-Coon) vs BP-PID vs BA-BP-PID at 0.3, 0.6, 0.8 m^3/h on the same seed."""
+    """PID (Cohen-Coon; incremental and positional) vs BP-PID vs BA-BP-PID at 0.3, 0.6,
+    0.8 m^3/h on the same seed."""
     seed = v.count("seed", seed, 0)
     horizon_steps(horizon_s, sample_time_s)
     gains = cohen_coon_for(PLANT).gains

@@ -14,7 +14,9 @@ Granular rig (target in r/min), from rest, at the controller's sample time (100 
   100 ms) -- the papers' setting, not what the engine can run on Hall edges. Feed-forward
   is on by default (``--no-feedforward`` for the paper's plain PID loop).
 
-Liquid rig (target in m3/h): dispatched to the liquid simulator (pid, bp-pid, ba-bp-pid).
+Liquid rig (target in m3/h): dispatched to the liquid simulator (pid = the paper's
+incremental PID, pid-positional = positional PID with derivative on measurement and
+conditional integration, the fair baseline; bp-pid, ba-bp-pid).
 
 JSON (``--json``): {"metrics": {rise_time_s, peak_time_s, settling_time_s, overshoot_pct,
 steady_state_error, iae, itae, itse, j}, "bound_s", "rig", "controller",
@@ -51,7 +53,7 @@ from control.pid import PIDGains
 from control.schedule import PAPER_TABLE2, GainSchedule
 
 RIGS = ("granular", "liquid")
-CONTROLLERS = ("predictive", "pid", "segmented", "bp-pid", "ba-bp-pid")
+CONTROLLERS = ("predictive", "pid", "segmented", "pid-positional", "bp-pid", "ba-bp-pid")
 GRANULAR_CONTROLLERS = ("predictive", "pid", "segmented")
 GRANULAR_HORIZON_S = 10.0
 MAX_HORIZON_S = 3600.0
@@ -75,7 +77,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rig", default="granular", help="granular (default) or liquid")
     p.add_argument("--controller", default=None,
                    help="granular: predictive (default, what the engine runs), pid, "
-                        "segmented (ideal sensor); liquid: pid (default), bp-pid, ba-bp-pid")
+                        "segmented (ideal sensor); liquid: pid (default, incremental), "
+                        "pid-positional, bp-pid, ba-bp-pid")
     p.add_argument("--target", type=number(0.0, TARGET_MAX, lo_open=True), required=True,
                    help="setpoint: shaft speed r/min (granular) or flow m3/h (liquid)")
     p.add_argument("--kp", type=number(*GAIN_RANGE),
@@ -288,7 +291,7 @@ def _liquid(args: argparse.Namespace) -> tuple[dict, list[list[float]] | None]:
     args.controller = args.controller or "pid"
     if args.controller == "predictive":
         raise ValueError("--controller predictive is the granular rig's; the liquid rig "
-                         "takes pid, bp-pid, ba-bp-pid")
+                         "takes pid, pid-positional, bp-pid, ba-bp-pid")
     for flag, given in (("--plant-gain", args.plant_gain),
                         ("--plant-dead-zone-v", args.plant_dead_zone_v),
                         ("--plant-lag", args.plant_lag)):
@@ -303,6 +306,9 @@ def _liquid(args: argparse.Namespace) -> tuple[dict, list[list[float]] | None]:
                          horizon_s=args.horizon_s)
     traj = result.pop("trajectory", None)
     result.setdefault("controller_name", {"pid": "incremental PID, Cohen-Coon gains (L9)",
+                                          "pid-positional": "positional PID (derivative on "
+                                          "measurement, conditional integration), "
+                                          "Cohen-Coon gains (L9)",
                                           "bp-pid": "BP-neural-network PID",
                                           "ba-bp-pid": "BA-optimised BP-neural-network PID"}
                       .get(str(result.get("controller")), str(result.get("controller"))))

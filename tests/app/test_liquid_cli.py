@@ -71,7 +71,8 @@ def test_compare_rows_and_ba_wins_on_itae():
     json.dumps(out)
     rows = out["rows"]
     assert [(r["controller"], r["target"]) for r in rows] == [
-        (c, t) for c in ("pid", "bp-pid", "ba-bp-pid") for t in (0.3, 0.6, 0.8)]
+        (c, t) for c in ("pid", "pid-positional", "bp-pid", "ba-bp-pid")
+        for t in (0.3, 0.6, 0.8)]
     by = {(r["controller"], r["target"]): r for r in rows}
     for t in (0.3, 0.6, 0.8):
         ba = by["ba-bp-pid", t]
@@ -98,3 +99,17 @@ def test_bad_input_is_a_one_line_value_error_naming_the_argument(call, name):
     with pytest.raises(ValueError, match=name) as err:
         call()
     assert "\n" not in str(err.value)
+
+
+def test_pid_positional_is_the_positional_loop_with_cohen_coon_gains():
+    from control.cohen_coon import cohen_coon_for
+    from control.liquid_loop import simulate_positional_pid
+    from control.plants import LiquidLine
+
+    out = _liquid.simulate("pid-positional", 0.6)
+    direct = simulate_positional_pid(cohen_coon_for(LiquidLine()).gains, 0.6, horizon_s=60.0)
+    assert out["metrics"]["j"] == pytest.approx(direct.itae, rel=1e-12)
+    assert out["derivative_on"] == "measurement" and out["anti_windup"] == "conditional"
+    assert out["trajectory"]["output"][0] == pytest.approx(direct.output_m3_h[0])
+    # explicit gains apply to it as to 'pid'
+    assert _liquid.simulate("pid-positional", 0.3, kp=0.4)["gains"]["kp"] == 0.4
