@@ -1,0 +1,306 @@
+"""The liquid paper (BA-BP-PID, L) reproduced: its tables and figures beside ours.
+
+Which dead time (the paper disagrees with itself): the identified plant (L1) has
+tau = 6 s; the simulation section (L §3) says it simulated with 11 s. We use **6 s**
+for everything that stands for the rig -- the simulator's line (control.plants.LiquidLine,
+what the engine's simulated bench runs) and Tables 2-4, which were measured on the rig
+L1 was identified on -- and 11 s only in the "paper's model" column of Table 1, to
+reproduce the paper's own simulation. Each run's BA-BP-PID weights are tuned on the
+plant it runs on.
+
+"Ours on the simulated bench" is :mod:`control.liquid_loop` on the tau = 6 s line at
+the 0.1 s controller period, with the engine's choices: the incremental PID with the
+Cohen-Coon gains *from the formula* (app/engine/rig_liquid.py), BP-PID from seeded
+random weights, BA-BP-PID from the bat algorithm's weights. The engine's liquid rig
+runs the same controller classes on the same plant class (devices.sim.physics.
+LiquidBench integrates the same LiquidLine exactly), so the control law is the same
+loop; what the engine adds is the flowmeter's noise (0.002 m^3/h rms), the RS-485
+exchange and real cycle timing, and its BA-BP-PID is tuned at 0.6 m^3/h only (this
+report, like ``fertibench compare --rig liquid``, tunes on 0.3 + 0.6 + 0.8).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from app.reports.reproduce import Figure, PaperTable, Section
+from app.reports.svg import Series
+from control.bat import BatResult, tune_ba_bp_pid
+from control.bppid import random_weights, simulate_bp_pid_fast
+from control.cohen_coon import PAPER_COHEN_COON, cohen_coon_for, ultimate_gain
+from control.liquid_loop import (
+    LiquidLoopResult,
+    settling_bound_s,
+    simulate_pid_fast,
+    simulate_positional_pid,
+)
+from control.metrics import step_metrics
+from control.pid import PIDGains
+from control.plants import LiquidLine
+
+TS = 0.1
+SETPOINTS = (0.3, 0.6, 0.8)
+SIM_HORIZON_S = 50.0  # the paper's simulation length (L §3)
+RIG_HORIZON_S = 150.0  # the paper's rig curves run past 100 s (BP-PID rises in 86-99 s)
+TUNE_HORIZON_S = 50.0
+BA_POPULATION, BA_ITERATIONS = 50, 1000
+BENCH = LiquidLine()  # tau = 6 s (L1)
+SIM11 = LiquidLine(delay_s=11.0)  # the simulation section's dead time
+#: L Table 1 (simulation): rise, peak, settling [s], overshoot [%].
+PAPER_T1 = {"PID": (7.41, 8.58, 20.14, 58.71), "BP-PID": (21.14, 27.83, 14.91, 1.04),
+            "BA-BP-PID": (6.65, 7.03, 7.39, 10.11)}
+#: L Tables 2-4 (rig) per setpoint [m^3/h].
+PAPER_RIG = {
+    0.3: {"PID": (17.97, 29.02, 82.85, 41.30), "BP-PID": (86.12, 101.20, 65.87, 3.56),
+          "BA-BP-PID": (41.08, 57.04, 36.88, 4.51)},
+    0.6: {"PID": (17.67, 30.13, 89.56, 40.18), "BP-PID": (95.93, 99.83, 68.43, 2.83),
+          "BA-BP-PID": (40.64, 56.52, 36.34, 3.98)},
+    0.8: {"PID": (18.17, 30.68, 85.36, 38.87), "BP-PID": (99.22, 100.10, 67.88, 2.06),
+          "BA-BP-PID": (28.63, 44.58, 50.51, 5.87)},
+}
+
+
+def _m(res: LiquidLoopResult) -> tuple[float | None, float, float | None, float]:
+    m = step_metrics(res.t_s, res.measured_m3_h, res.target_m3_h, band=0.02, initial=0.0)
+    return m.rise_time_s, m.peak_time_s, m.settling_time_s, m.overshoot_pct
+
+
+def _fmt(m: tuple[float | None, float, float | None, float], horizon_s: float) -> str:
+    rise, peak, settle, os_ = m
+
+    def t(x: float | None) -> str:
+        return "never" if x is None or x >= horizon_s - 1e-9 else f"{x:.2f}"
+    return f"rise {t(rise)} / peak {peak:.2f} / settle {t(settle)} s / OS {os_:.2f} %"
+
+
+def _paper(p: tuple[float, float, float, float]) -> str:
+    return f"rise {p[0]:.2f} / peak {p[1]:.2f} / settle {p[2]:.2f} s / OS {p[3]:.2f} %"
+
+
+def _tune(seed: int, plant: LiquidLine) -> BatResult:
+    return tune_ba_bp_pid(seed, population=BA_POPULATION, iterations=BA_ITERATIONS,
+                          horizon_s=TUNE_HORIZON_S, sample_time_s=TS,
+                          target_m3_h=SETPOINTS, plant=plant)
+
+
+def _runs(target: float, plant: LiquidLine, horizon: float, pid_gains: PIDGains,
+          bp_w: np.ndarray, ba_w: np.ndarray) -> dict[str, LiquidLoopResult]:
+    p, h = plant, horizon
+    return {"PID": simulate_pid_fast(pid_gains, target, plant=p, sample_time_s=TS,
+                                     horizon_s=h),
+            "PID positional": simulate_positional_pid(pid_gains, target, plant=p,
+                                                      sample_time_s=TS, horizon_s=h),
+            "BP-PID": simulate_bp_pid_fast(bp_w, target, plant=p, sample_time_s=TS,
+                                           horizon_s=h),
+            "BA-BP-PID": simulate_bp_pid_fast(ba_w, target, plant=p, sample_time_s=TS,
+                                              horizon_s=h)}
+
+
+def _points(res: LiquidLoopResult, limit: int = 301) -> list[tuple[float, float]]:
+    """The flow trace, every k-th sample so that at most ``limit`` points are drawn."""
+    k = max(1, -(-res.t_s.size // limit))
+    return list(zip(res.t_s[::k].tolist(), res.measured_m3_h[::k].tolist(), strict=True))
+
+
+def _series(runs: dict[str, LiquidLoopResult], names: tuple[str, ...]) -> list[Series]:
+    return [Series(n, _points(runs[n])) for n in names]
+
+
+def section(seed: int) -> tuple[Section, dict[str, float], list[tuple[str, str, str]]]:
+    """The liquid section, its facts (for tests) and the search budgets used."""
+    facts: dict[str, float] = {}
+    tables: list[PaperTable] = []
+    figures: list[Figure] = []
+    cc = cohen_coon_for(BENCH)
+    formula = cc.gains
+    ku, wu = ultimate_gain(BENCH.gain, BENCH.delay_s, BENCH.lag_s)
+    facts.update(cc_kp=cc.kp, cc_ti_s=cc.ti_s, cc_td_s=cc.td_s, cc_ki=formula.ki_per_s,
+                 cc_kd=formula.kd_s, ultimate_gain=ku, paper_kp=PAPER_COHEN_COON.kp)
+    bp_w = random_weights(np.random.default_rng(seed))
+    ba6, ba11 = _tune(seed, BENCH), _tune(seed, SIM11)
+
+    # ---------------------------------------------------------------- Cohen-Coon (L9)
+    printed_run = simulate_pid_fast(PAPER_COHEN_COON, 0.6, plant=BENCH, sample_time_s=TS,
+                                    horizon_s=RIG_HORIZON_S)
+    formula_run = simulate_pid_fast(formula, 0.6, plant=BENCH, sample_time_s=TS,
+                                    horizon_s=RIG_HORIZON_S)
+    tail = printed_run.measured_m3_h[-300:]
+    facts["printed_tail_pp_m3_h"] = float(tail.max() - tail.min())
+    fm = _m(formula_run)
+    p = PAPER_COHEN_COON
+    rows = [
+        ["Kp", f"{p.kp:.2f}", f"{cc.kp:.3f}", f"{cc.kp:.3f} (the engine's pid)",
+         f"T/(K tau) (4/3 + tau/(4T)) = 3.63/6 x (1.3333 + 0.2521) = {cc.kp:.3f}; the "
+         f"printed 1.71 is above the P-only ultimate gain {ku:.3f} of the exact-delay "
+         "plant: no PID with it is stable there"],
+        ["Ti [s]", f"{p.kp / p.ki_per_s:.2f} (= Kp/Ki)", f"{cc.ti_s:.2f}", f"{cc.ti_s:.2f}",
+         "the paper's Ti agrees with the formula (0.18 = 1.71/9.59)"],
+        ["Td [s]", f"{p.kd_s / p.kp:.3f} (= Kd/Kp)", f"{cc.td_s:.3f}", f"{cc.td_s:.3f}",
+         "the paper's Td agrees with the formula (2.86 = 1.71 x 1.678)"],
+        ["Ki [1/s], Kd [s]", f"{p.ki_per_s:.2f}, {p.kd_s:.2f}",
+         f"{formula.ki_per_s:.3f}, {formula.kd_s:.3f}", f"{formula.ki_per_s:.3f}, "
+         f"{formula.kd_s:.3f}", "Ki = Kp/Ti, Kd = Kp Td with the formula's Kp"],
+        ["ultimate gain Ku (P only)", "not given", f"{ku:.3f} at {wu:.3f} rad/s",
+         f"{ku:.3f}", "w tau + atan(w T) = pi, Ku = sqrt(1 + (w T)^2)/K"],
+        ["closed loop at 0.6 m³/h, 150 s", "stable (Table 1: OS 58.71 %)",
+         "printed gains: swings over "
+         f"{facts['printed_tail_pp_m3_h']:.2f} m³/h peak to peak in the last 30 s",
+         "formula gains: " + _fmt(fm, RIG_HORIZON_S),
+         "the printed gains look stable only with a Pade approximation of the dead "
+         "time; on the exact delay the pump clamp turns the growing oscillation into a "
+         "limit cycle"],
+    ]
+    tables.append(PaperTable("liquid-cohen-coon", "L §2.1 Cohen-Coon gains (L9)", rows,
+                             note="Plant L1: K = 1, tau = 6 s, T = 3.63 s."))
+    figures.append(Figure(
+        "liquid-fig-cohen-coon", "Cohen-Coon on the exact delay (tau 6 s), 0.6 m³/h",
+        "time [s]", "flow [m³/h]",
+        [Series("printed Kp 1.71", _points(printed_run)),
+         Series(f"formula Kp {cc.kp:.3f}", _points(formula_run))],
+        "Incremental PID (L7-8) with each gain set.", hlines=[(0.6, "setpoint")]))
+
+    # ---------------------------------------------------------------- Table 1 (simulation)
+    sim = _runs(0.6, SIM11, SIM_HORIZON_S, PAPER_COHEN_COON, bp_w, ba11.weights)
+    bench = _runs(0.6, BENCH, SIM_HORIZON_S, formula, bp_w, ba6.weights)
+    rows = []
+    for name in ("PID", "BP-PID", "BA-BP-PID"):
+        expl = {"PID": f"the printed gains on tau = 11 s are far past its ultimate gain "
+                       f"{ultimate_gain(1.0, 11.0, 3.63)[0]:.3f}: a limit cycle against the "
+                       "pump clamp; the paper's peak at 8.58 s comes before its own 11 s "
+                       "dead time, so its curve is not that plant's (a Pade delay lets the "
+                       "output move at once). On the bench the formula's gains.",
+                "BP-PID": "random initial weights: the result is one draw (seeded here); "
+                          "the paper's settling 14.91 s before its rise 21.14 s cannot be "
+                          "measured from the step (different definitions)",
+                "BA-BP-PID": "weights tuned by the bat algorithm on the plant of each "
+                             "column. The paper's peak 7.03 s and settling 7.39 s come "
+                             "before its own dead time of 11 s (the flow cannot move before "
+                             "tau) and below the pump-limited settling bound even for tau = "
+                             f"6 s ({settling_bound_s(0.6, plant=BENCH):.1f} s at 0.6 m³/h; "
+                             "infinite for a unit step)"}[name]
+        rows.append([name, _paper(PAPER_T1[name]), _fmt(_m(sim[name]), SIM_HORIZON_S),
+                     _fmt(_m(bench[name]), SIM_HORIZON_S), expl])
+    rows.append(["PID positional (fair baseline)", "not in the paper",
+                 _fmt(_m(sim["PID positional"]), SIM_HORIZON_S),
+                 _fmt(_m(bench["PID positional"]), SIM_HORIZON_S),
+                 "positional PID, derivative on measurement, conditional integration "
+                 "(control.liquid_loop.simulate_positional_pid)"])
+    facts["sim_bound_s"] = settling_bound_s(0.6, plant=SIM11)
+    tables.append(PaperTable(
+        "liquid-table-1", "L Table 1: simulated step responses", rows,
+        note="Paper's model: the simulation section's tau = 11 s, printed PID gains, 50 s; "
+             "bench: tau = 6 s (L1), the engine's formula gains. Both at the 0.1 s "
+             "controller period (the paper: 1 ms) and a step to 0.6 m³/h: the paper's "
+             "unit step needs the 1 m³/h pump at full output forever (K = 1), which no "
+             "clamped controller can settle on."))
+    figures.append(Figure("liquid-fig-7", "L Fig. 7 setting: tau 11 s, 0.6 m³/h",
+                          "time [s]", "flow [m³/h]",
+                          _series(sim, ("PID", "PID positional", "BP-PID", "BA-BP-PID")),
+                          "The paper's simulation as stated (printed PID gains).",
+                          hlines=[(0.6, "setpoint")]))
+
+    # ---------------------------------------------------------------- Tables 2-4 (rig)
+    lead_rows = []
+    inflation = []
+    for i, r in enumerate(SETPOINTS):
+        paper_runs = _runs(r, BENCH, RIG_HORIZON_S, PAPER_COHEN_COON, bp_w, ba6.weights)
+        ours = _runs(r, BENCH, RIG_HORIZON_S, formula, bp_w, ba6.weights)
+        rows = []
+        for name in ("PID", "BP-PID", "BA-BP-PID"):
+            rows.append([name, _paper(PAPER_RIG[r][name]),
+                         _fmt(_m(paper_runs[name]), RIG_HORIZON_S),
+                         _fmt(_m(ours[name]), RIG_HORIZON_S),
+                         {"PID": "paper's model: the printed gains (limit cycle on the "
+                                 "exact delay); bench: the formula's. The rig's 38-41 % "
+                                 "overshoot and 83-90 s settling are a PID near its "
+                                 "stability limit",
+                          "BP-PID": "one random draw of initial weights (seeded); the "
+                                    "paper's settling before its rise again",
+                          "BA-BP-PID": f"minimum-time 2 % settling bound "
+                                       f"{settling_bound_s(r, plant=BENCH):.1f} s "
+                                       "(full pump from rest); the rig's 36-51 s include "
+                                       "what L1 does not model"}[name]])
+        rows.append(["PID positional (fair baseline)", "not in the paper",
+                     _fmt(_m(paper_runs["PID positional"]), RIG_HORIZON_S),
+                     _fmt(_m(ours["PID positional"]), RIG_HORIZON_S),
+                     "the baseline BA-BP-PID should be judged against (below)"])
+        tables.append(PaperTable(f"liquid-table-{i + 2}",
+                                 f"L Table {i + 2}: rig step responses at {r:g} m³/h", rows,
+                                 note="Paper's model: L1 (tau = 6 s), printed PID gains; "
+                                      "bench: L1, formula gains; 150 s from rest."))
+        figures.append(Figure(f"liquid-fig-{i + 9}", f"L Fig. {i + 9} setting: {r:g} m³/h, "
+                              "tau 6 s (bench)", "time [s]", "flow [m³/h]",
+                              _series(ours, ("PID", "PID positional", "BP-PID", "BA-BP-PID")),
+                              "Ours on the simulated bench, formula Cohen-Coon gains.",
+                              hlines=[(r, "setpoint")]))
+        # the fair baseline: BA-BP-PID's lead over each PID form (60 s, as compare)
+        fair = _runs(r, BENCH, 60.0, formula, bp_w, ba6.weights)
+        bc = simulate_positional_pid(formula, r, plant=BENCH, sample_time_s=TS, horizon_s=60.0,
+                                     anti_windup="back-calculation")
+        j = {k: x.itae for k, x in fair.items()}
+        st = {k: _m(x)[2] for k, x in fair.items()}
+        lead_inc, lead_pos = j["PID"] / j["BA-BP-PID"], j["PID positional"] / j["BA-BP-PID"]
+        lead_bc = bc.itae / j["BA-BP-PID"]
+        inflation.append(lead_inc / lead_pos)
+        facts[f"lead_itae_incremental_{r:g}"] = lead_inc
+        facts[f"lead_itae_positional_{r:g}"] = lead_pos
+
+        def ratio(a: float | None, b: float | None) -> str:
+            return "n/a" if a is None or b is None else f"{a / b:.2f}x"
+        lead_rows.append([f"{r:g} m³/h", f"{j['BA-BP-PID']:.2f}", f"{j['PID']:.2f}",
+                          f"{j['PID positional']:.2f} ({bc.itae:.2f} back-calc.)",
+                          f"{lead_inc:.2f}x / {lead_pos:.2f}x ({lead_bc:.2f}x)",
+                          f"{lead_inc / lead_pos:.2f}x",
+                          f"{ratio(st['PID'], st['BA-BP-PID'])} / "
+                          f"{ratio(st['PID positional'], st['BA-BP-PID'])}"])
+    facts["lead_inflation_min"], facts["lead_inflation_max"] = min(inflation), max(inflation)
+    tables.append(PaperTable(
+        "liquid-fair-baseline", "The fair liquid baseline: BA-BP-PID's lead", lead_rows,
+        columns=("setpoint", "BA-BP-PID ITAE", "incremental PID ITAE",
+                 "positional PID ITAE", "ITAE lead: over incremental / over positional",
+                 "lead inflated by", "settling lead: incremental / positional"),
+        note="ITAE of L31 over 60 s (as `fertibench compare --rig liquid`), tau = 6 s, the "
+             "formula's gains for both PID forms. The incremental form (L7-8) kicks the "
+             "pump to its limit on the setpoint step (derivative on the error); the next "
+             "increments take Kp (e_k - e_k-1) and the kick's reversal off the *clamped* "
+             "output, which cancels the proportional action for the rest of the dead "
+             "time, leaving only the integral. The positional PID (derivative on "
+             "measurement, conditional integration; back-calculation in brackets) keeps "
+             "it: BA-BP-PID's lead over the paper's baseline is inflated "
+             f"{min(inflation):.2f}-{max(inflation):.2f}x."))
+
+    # ---------------------------------------------------------------- Fig. 6 (BA)
+    conv = ba6.convergence
+    last_gain = int(np.flatnonzero(np.diff(conv) < 0)[-1] + 1) if np.any(np.diff(conv) < 0) else 0
+    near = int(np.flatnonzero(conv <= conv[-1] * 1.01)[0])
+    tables.append(PaperTable("liquid-ba", "L Fig. 6: the bat algorithm's convergence", [
+        ["ITAE stabilises", "near iteration 360 of 1000", f"(tau = 11 s) final ITAE "
+         f"{ba11.itae:.2f}", f"within 1 % of the final {ba6.itae:.2f} at iteration {near}, "
+         f"last improvement at {last_gain}", "one seeded run each; our fitness is the ITAE "
+         "summed over three setpoints at 0.1 s (the paper's: one unit step at 1 ms), so "
+         "its scale and its curve differ; with A = 0.25, alpha = 0.9 the local walk shrinks "
+         "after each accepted move (control.bat)"]]))
+    figures.append(Figure("liquid-fig-6", "L Fig. 6: best ITAE per iteration (tau 6 s)",
+                          "iteration", "ITAE (sum over 0.3, 0.6, 0.8 m³/h)",
+                          [Series("BA best", [(float(k), float(x)) for k, x in enumerate(conv)])]))
+
+    section_ = Section(
+        "liquid", "Liquid rig: BA-optimised BP-PID (L)",
+        ["Dead time: tau = 6 s (L1, the identified plant) for the bench and Tables 2-4; "
+         "tau = 11 s (L §3) only in Table 1's paper's-model column, to reproduce the "
+         "paper's simulation.",
+         "Simulated bench: control.liquid_loop (exact ZOH of K e^(-tau s)/(T s + 1) at "
+         "the 0.1 s controller period, ideal flowmeter). The engine's liquid rig "
+         "(app/engine/rig_liquid.py) runs the same controller classes on the same plant "
+         "class: the same loop, plus the meter's 0.002 m³/h noise, the RS-485 exchange "
+         "and real cycle timing; its BA-BP-PID is tuned at 0.6 m³/h only.",
+         "The engine does not offer the positional PID yet: it would need a controller "
+         "kind (e.g. 'pid-positional') in app.config, control.pid.PID built with "
+         "output_limits (0, pump_max) in LiquidRig._make_controller, and dt_s passed to "
+         "update (LiquidRig.compute receives it).",
+         f"Seed {seed}: BP-PID initial weights uniform [-1, 1]; BA seeded."],
+        tables, figures)
+    budgets = [("bat algorithm (L24-29)", "50 bats x 1000 iterations",
+                f"{BA_POPULATION} bats x {BA_ITERATIONS} iterations, twice (tau 6 s and "
+                f"11 s), fitness over 3 setpoints x {TUNE_HORIZON_S:g} s at 0.1 s")]
+    return section_, facts, budgets

@@ -1,0 +1,190 @@
+"""The papers reproduced: tables and figures of both papers beside ours, as HTML or
+Markdown (``fertibench reproduce``).
+
+The data come from :mod:`app.reports.paper_granular` and :mod:`app.reports.paper_liquid`
+(every number computed by the code that runs, seeded); this module only lays them out.
+Same conventions as the run reports (:mod:`app.reports.html`): one self-contained file,
+inline CSS and hand-written SVG (:func:`app.reports.svg.chart`), every value escaped, a
+Content-Security-Policy that forbids scripts, no clock or random id in the output -- the
+same seed gives the same bytes.
+
+A paper table is rendered with the columns of :data:`PAPER_COLUMNS`: the quantity, the
+paper's printed value, ours on the paper's model, ours on the simulated bench, and the
+explanation of the difference. Extra tables (e.g. the fair-baseline comparison) carry
+their own columns.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from html import escape
+
+from app.reports.svg import Series, chart
+
+__all__ = ["PAPER_COLUMNS", "Figure", "PaperTable", "Reproduction", "render_html",
+           "render_md"]
+
+PAPER_COLUMNS = ("quantity", "paper", "ours: paper's model", "ours: simulated bench",
+                 "explanation")
+
+
+@dataclass(frozen=True)
+class PaperTable:
+    """One table: ``id`` (stable anchor, e.g. ``granular-table-2``), its rows of text."""
+
+    id: str
+    title: str
+    rows: Sequence[Sequence[str]]
+    columns: Sequence[str] = PAPER_COLUMNS
+    note: str = ""
+
+    def __post_init__(self) -> None:
+        for row in self.rows:
+            if len(row) != len(self.columns):
+                raise ValueError(f"table {self.id}: row {row!r} has {len(row)} cells, "
+                                 f"expected {len(self.columns)}")
+
+
+@dataclass(frozen=True)
+class Figure:
+    """One chart: ``id`` (stable anchor), axis labels, series, a caption."""
+
+    id: str
+    title: str
+    x_label: str
+    y_label: str
+    series: Sequence[Series]
+    caption: str = ""
+    hlines: Sequence[tuple[float, str]] = ()
+
+
+@dataclass(frozen=True)
+class Section:
+    """One paper: its title, what was run (setting), its tables and figures."""
+
+    id: str
+    title: str
+    setting: Sequence[str]
+    tables: Sequence[PaperTable]
+    figures: Sequence[Figure]
+
+
+@dataclass(frozen=True)
+class Reproduction:
+    """The whole report: sections, the seed, the budgets used, and the run's facts."""
+
+    seed: int
+    sections: Sequence[Section]
+    budgets: Sequence[tuple[str, str, str]]  # (search, paper's budget, ours)
+    facts: dict[str, float] = field(default_factory=dict)
+
+
+_CSS = """
+body { font: 14px/1.4 system-ui, sans-serif; color: #111; margin: 2em auto; max-width: 1200px;
+       padding: 0 1em; }
+h1 { font-size: 1.5em; }
+h2 { font-size: 1.3em; border-bottom: 2px solid #888; margin-top: 2em; }
+h3 { font-size: 1.1em; border-bottom: 1px solid #bbb; margin-top: 1.4em; }
+table { border-collapse: collapse; margin: 0.5em 0; }
+th, td { border: 1px solid #ccc; padding: 2px 8px; text-align: left; vertical-align: top; }
+th { background: #f2f2f2; }
+td.explanation { max-width: 34em; font-size: 0.92em; }
+figure { margin: 1em 0; }
+figcaption { font-size: 0.9em; color: #333; max-width: 720px; }
+.chart-title { font-weight: bold; font-size: 13px; }
+.tick, .legend { font-size: 11px; }
+.axis { font-size: 12px; }
+@media print {
+  body { margin: 0; max-width: none; font-size: 11px; }
+  table, svg, figure { break-inside: avoid; }
+}
+"""
+
+
+def _html_table(t: PaperTable) -> str:
+    head = "".join(f"<th>{escape(c)}</th>" for c in t.columns)
+    body = []
+    for row in t.rows:
+        cells = []
+        for c, value in zip(t.columns, row, strict=True):
+            cls = ' class="explanation"' if c == "explanation" else ""
+            cells.append(f"<td{cls}>{escape(value)}</td>")
+        body.append("<tr>" + "".join(cells) + "</tr>")
+    note = f"<p>{escape(t.note)}</p>\n" if t.note else ""
+    return (f'<h3 id="{escape(t.id)}">{escape(t.title)}</h3>\n{note}'
+            f'<table class="paper-table" data-table="{escape(t.id)}">\n'
+            f"<thead><tr>{head}</tr></thead>\n<tbody>\n" + "\n".join(body)
+            + "\n</tbody>\n</table>")
+
+
+def _html_figure(f: Figure) -> str:
+    svg = chart(f.title, f.x_label, f.y_label, f.series, hlines=f.hlines)
+    cap = f"<figcaption>{escape(f.caption)}</figcaption>\n" if f.caption else ""
+    return f'<figure id="{escape(f.id)}" data-figure="{escape(f.id)}">\n{svg}\n{cap}</figure>'
+
+
+def render_html(rep: Reproduction) -> str:
+    """The reproduction as one HTML document (text)."""
+    parts = [
+        "<!DOCTYPE html>", '<html lang="en">', "<head>", '<meta charset="utf-8">',
+        '<meta http-equiv="Content-Security-Policy" content="default-src \'none\'; '
+        "style-src 'unsafe-inline'; img-src data:\">",
+        "<title>fertibench: the papers reproduced</title>", f"<style>{_CSS}</style>",
+        "</head>", "<body>", "<h1>The papers reproduced</h1>",
+        f"<p>Seed {rep.seed}. Every value below is computed by this program's code "
+        "(control/, the same functions the engine and the tuners run); the paper's "
+        "values are as printed.</p>",
+        _html_table(PaperTable("budgets", "Search budgets: the paper's and ours",
+                               [list(b) for b in rep.budgets],
+                               columns=("search", "paper", "ours"))),
+    ]
+    for s in rep.sections:
+        parts.append(f'<h2 id="{escape(s.id)}">{escape(s.title)}</h2>')
+        parts.append("<ul>" + "".join(f"<li>{escape(x)}</li>" for x in s.setting) + "</ul>")
+        parts += [_html_table(t) for t in s.tables]
+        parts += [_html_figure(f) for f in s.figures]
+    parts += ["<footer>fertibench reproduce; deterministic for a given seed.</footer>",
+              "</body>", "</html>"]
+    return "\n".join(parts) + "\n"
+
+
+def _md_cell(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def _md_table(t: PaperTable) -> str:
+    lines = [f"### {t.title}", ""]
+    if t.note:
+        lines += [t.note, ""]
+    lines.append("| " + " | ".join(_md_cell(c) for c in t.columns) + " |")
+    lines.append("|" + "---|" * len(t.columns))
+    lines += ["| " + " | ".join(_md_cell(c) for c in row) + " |" for row in t.rows]
+    return "\n".join(lines)
+
+
+def _md_figure(f: Figure) -> str:
+    """A figure in Markdown: its caption and the series' end points (no image)."""
+    lines = [f"**Figure: {f.title}** ({f.x_label} vs {f.y_label}). {f.caption}".rstrip(), ""]
+    for s in f.series:
+        pts = [(x, y) for x, y in s.points if x is not None and y is not None]
+        if pts:
+            lines.append(f"- {s.name}: {len(pts)} points, last ({pts[-1][0]:.4g}, "
+                         f"{pts[-1][1]:.4g})")
+    return "\n".join(lines)
+
+
+def render_md(rep: Reproduction) -> str:
+    """The reproduction as Markdown (tables; figures as captions with their series)."""
+    out = ["# The papers reproduced", "", f"Seed {rep.seed}. The HTML variant draws the "
+           "figures (`fertibench reproduce --format html`).", "",
+           _md_table(PaperTable("budgets", "Search budgets: the paper's and ours",
+                                [list(b) for b in rep.budgets],
+                                columns=("search", "paper", "ours")))]
+    for s in rep.sections:
+        out += ["", f"## {s.title}", ""] + [f"- {x}" for x in s.setting]
+        for t in s.tables:
+            out += ["", _md_table(t)]
+        for f in s.figures:
+            out += ["", _md_figure(f)]
+    return "\n".join(out) + "\n"
