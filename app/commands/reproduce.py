@@ -39,12 +39,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def build(seed: int) -> Reproduction:
-    """Both papers' sections for ``seed`` (the work of the command)."""
+def build(seed: int, *, ba_iterations: int = 1000) -> Reproduction:
+    """Both papers' sections for ``seed`` (the work of the command); ``ba_iterations``
+    the bat algorithm's budget (the paper's 1000; lower only for quick checks)."""
     from app.reports import paper_granular, paper_liquid
 
     g, g_facts, g_budgets = paper_granular.section(seed)
-    li, l_facts, l_budgets = paper_liquid.section(seed)
+    li, l_facts, l_budgets = paper_liquid.section(seed, ba_iterations=ba_iterations)
     return Reproduction(seed, [g, li], [*g_budgets, *l_budgets], {**g_facts, **l_facts})
 
 

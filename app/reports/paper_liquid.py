@@ -77,8 +77,8 @@ def _paper(p: tuple[float, float, float, float]) -> str:
     return f"rise {p[0]:.2f} / peak {p[1]:.2f} / settle {p[2]:.2f} s / OS {p[3]:.2f} %"
 
 
-def _tune(seed: int, plant: LiquidLine) -> BatResult:
-    return tune_ba_bp_pid(seed, population=BA_POPULATION, iterations=BA_ITERATIONS,
+def _tune(seed: int, plant: LiquidLine, iterations: int) -> BatResult:
+    return tune_ba_bp_pid(seed, population=BA_POPULATION, iterations=iterations,
                           horizon_s=TUNE_HORIZON_S, sample_time_s=TS,
                           target_m3_h=SETPOINTS, plant=plant)
 
@@ -106,8 +106,12 @@ def _series(runs: dict[str, LiquidLoopResult], names: tuple[str, ...]) -> list[S
     return [Series(n, _points(runs[n])) for n in names]
 
 
-def section(seed: int) -> tuple[Section, dict[str, float], list[tuple[str, str, str]]]:
-    """The liquid section, its facts (for tests) and the search budgets used."""
+def section(seed: int, *, ba_iterations: int = BA_ITERATIONS,
+            ) -> tuple[Section, dict[str, float], list[tuple[str, str, str]]]:
+    """The liquid section, its facts (for tests) and the search budgets used.
+
+    ``ba_iterations``: the bat algorithm's iterations (the paper's 1000 by default; the
+    budget used is printed in the report)."""
     facts: dict[str, float] = {}
     tables: list[PaperTable] = []
     figures: list[Figure] = []
@@ -117,7 +121,7 @@ def section(seed: int) -> tuple[Section, dict[str, float], list[tuple[str, str, 
     facts.update(cc_kp=cc.kp, cc_ti_s=cc.ti_s, cc_td_s=cc.td_s, cc_ki=formula.ki_per_s,
                  cc_kd=formula.kd_s, ultimate_gain=ku, paper_kp=PAPER_COHEN_COON.kp)
     bp_w = random_weights(np.random.default_rng(seed))
-    ba6, ba11 = _tune(seed, BENCH), _tune(seed, SIM11)
+    ba6, ba11 = _tune(seed, BENCH, ba_iterations), _tune(seed, SIM11, ba_iterations)
 
     # ---------------------------------------------------------------- Cohen-Coon (L9)
     printed_run = simulate_pid_fast(PAPER_COHEN_COON, 0.6, plant=BENCH, sample_time_s=TS,
@@ -301,6 +305,6 @@ def section(seed: int) -> tuple[Section, dict[str, float], list[tuple[str, str, 
          f"Seed {seed}: BP-PID initial weights uniform [-1, 1]; BA seeded."],
         tables, figures)
     budgets = [("bat algorithm (L24-29)", "50 bats x 1000 iterations",
-                f"{BA_POPULATION} bats x {BA_ITERATIONS} iterations, twice (tau 6 s and "
+                f"{BA_POPULATION} bats x {ba_iterations} iterations, twice (tau 6 s and "
                 f"11 s), fitness over 3 setpoints x {TUNE_HORIZON_S:g} s at 0.1 s")]
     return section_, facts, budgets
