@@ -119,7 +119,7 @@ def _print(rig: str, rows: list[dict]) -> None:
     title = f"{rig} rig: controllers compared (times in s, 2 % band"
     title += ", Ts = 100 ms)" if rig == "granular" else ")"
     table = Table(box=box.SIMPLE_HEAD, title=title)
-    table.add_column("controller", no_wrap=True)
+    table.add_column("controller", no_wrap=True, min_width=14)
     for col in (unit, "rise", "peak", "settle", "bound", "OS %", "ss err", "J"):
         table.add_column(col, justify="right", no_wrap=True, min_width=5)
     for r in rows:

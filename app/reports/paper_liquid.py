@@ -69,12 +69,12 @@ def _fmt(m: tuple[float | None, float, float | None, float], horizon_s: float) -
     rise, peak, settle, os_ = m
 
     def t(x: float | None) -> str:
-        return "never" if x is None or x >= horizon_s - 1e-9 else f"{x:.2f}"
-    return f"rise {t(rise)} / peak {peak:.2f} / settle {t(settle)} s / OS {os_:.2f} %"
+        return "never" if x is None or x >= horizon_s - 1e-9 else f"{x:.2f} s"
+    return f"rise {t(rise)}, peak {peak:.2f} s, settle {t(settle)}, OS {os_:.2f} %"
 
 
 def _paper(p: tuple[float, float, float, float]) -> str:
-    return f"rise {p[0]:.2f} / peak {p[1]:.2f} / settle {p[2]:.2f} s / OS {p[3]:.2f} %"
+    return f"rise {p[0]:.2f} s, peak {p[1]:.2f} s, settle {p[2]:.2f} s, OS {p[3]:.2f} %"
 
 
 def _tune(seed: int, plant: LiquidLine, iterations: int) -> BatResult:
