@@ -32,10 +32,12 @@ its anti-windup. The PID uses the paper's L7 literally: derivative on the error,
 setpoint step kicks the output (errors before the first sample count as zero).
 
 Fair baseline (:func:`simulate_positional_pid`). The velocity form's clamp is its
-anti-windup, but it also forgets: after the derivative kick of a setpoint step drives
-the accumulator into the pump limit, the next increment's ``-Kp e`` terms are taken off
-the *clamped* value, so the proportional action is cancelled for the rest of the dead
-time. The positional PID of :class:`control.pid.PID` (``u = Kp e + I + D``, derivative on
+anti-windup, but it also forgets: the derivative kick of a setpoint step
+(``Kd e``, 17.7 x 0.6 with the Cohen-Coon gains at 0.1 s) drives the accumulator into
+the pump limit, swallowing the proportional share ``Kp e`` with it; the kick's reversal
+on the next sample (``-Kd e``) is then taken off the *clamped* value, so the output falls
+to about zero and only the integral builds it up again: the proportional action is
+cancelled for the rest of the dead time. The positional PID of :class:`control.pid.PID` (``u = Kp e + I + D``, derivative on
 the measurement, conditional integration or back-calculation, ``dt`` passed in) has no
 such memory; it is the baseline BA-BP-PID should be judged against.
 

@@ -11,8 +11,9 @@ tables, tau = 11 s only for the paper's own simulation (Table 1); the fair basel
 (positional PID) beside the paper's incremental one.
 
 Deterministic: the same ``--seed`` gives the same bytes. The searches run at the
-papers' budgets (GA 50 x 200, PSO 10 x 50, bat algorithm 50 x 1000, twice); about 25 s
-on this machine (2 CPUs), most of it the two bat-algorithm runs.
+papers' budgets (GA 50 x 200, PSO 10 x 50, bat algorithm 50 x 1000, twice): 12-16 s on
+a 2-CPU machine with numba's compiled kernels cached, about 40 s the first time (when
+they compile); the command prints its own run time.
 """
 
 from __future__ import annotations

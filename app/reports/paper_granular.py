@@ -299,6 +299,10 @@ def section(seed: int) -> tuple[Section, dict[str, float], list[tuple[str, str, 
          "engine's Hall-predictive segmented PID (HALL_DEFAULT), nominal plant, perfect "
          "magnet ring at phase 0.5; the kernel replays the engine on the simulated bench "
          "to 7e-11 % (docs/control.md, bench/kernel_grid.py).",
+         "The paper's own gain sets are not in the bench column: the engine runs them "
+         "only as controller.kind pid/segmented on the Hall edge period, outside the "
+         "kernel; through the engine, paper-table2 passes 0 of 13 nominal cases "
+         "(docs/control.md).",
          f"Seed {seed} for every search; 2 % settling band, 10-90 % rise time."],
         tables, figures)
     budgets = [("GA (G §2.3)", "50 x 200 generations", "50 x 200 generations "
