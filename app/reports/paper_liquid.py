@@ -26,7 +26,7 @@ import numpy as np
 from app.reports.reproduce import Figure, PaperTable, Section
 from app.reports.svg import Series
 from control.bat import BatResult, tune_ba_bp_pid
-from control.bppid import random_weights, simulate_bp_pid_fast
+from control.bppid import BPPIDController, random_weights, simulate_bp_pid_fast
 from control.cohen_coon import PAPER_COHEN_COON, cohen_coon_for, ultimate_gain
 from control.liquid_loop import (
     LiquidLoopResult,
@@ -35,8 +35,9 @@ from control.liquid_loop import (
     simulate_positional_pid,
 )
 from control.metrics import step_metrics
-from control.pid import PIDGains
+from control.pid import IncrementalPID, PIDGains
 from control.plants import LiquidLine
+from devices.sim.physics import LiquidBench, LiquidBenchSettings
 
 TS = 0.1
 SETPOINTS = (0.3, 0.6, 0.8)
@@ -104,6 +105,64 @@ def _points(res: LiquidLoopResult, limit: int = 301) -> list[tuple[float, float]
 
 def _series(runs: dict[str, LiquidLoopResult], names: tuple[str, ...]) -> list[Series]:
     return [Series(n, _points(runs[n])) for n in names]
+
+
+def engine_cycle(controller, target: float, *, noise_m3_h: float, seed: int,
+                 horizon_s: float = 60.0) -> LiquidLoopResult:
+    """The engine's liquid cycle on the simulator's physics, without the serial link.
+
+    As app/engine/rig_liquid.py does every 0.1 s: read the flowmeter (the simulator's
+    :class:`LiquidBench` reading, noise ``noise_m3_h`` rms from ``default_rng(seed)``,
+    through the float32 register), ``controller.update(target, flow)``, the command as a
+    VFD frequency in whole 0.01 Hz counts (devices.vfd), then the bench advances one
+    period. The result holds the simulator's *true* flow at each sample.
+    """
+    settings = LiquidBenchSettings(line=BENCH, meter_noise_m3_h=noise_m3_h)
+    bench = LiquidBench(settings, rng=np.random.default_rng(seed))
+    bench.running = True
+    n = round(horizon_s / TS)
+    y, u = np.empty(n + 1), np.empty(n + 1)
+    for k in range(n + 1):
+        y[k] = bench.true_flow_m3_h
+        flow = float(np.float32(bench.read_flow_m3_h()))
+        u[k] = controller.update(target, flow)
+        hz = u[k] / BENCH.pump_max_m3_h * settings.max_frequency_hz
+        bench.frequency_hz = round(hz / 0.01) * 0.01
+        bench.tick(TS)
+    return LiquidLoopResult(np.arange(n + 1) * TS, y, u, target, TS)
+
+
+def _engine_table(seed: int, formula: PIDGains, ba_w: np.ndarray,
+                  facts: dict[str, float]) -> PaperTable:
+    """control.liquid_loop against the engine's cycle on the simulator (0.6 m^3/h)."""
+    rows = []
+    limits = (0.0, BENCH.pump_max_m3_h)
+    makers = {"PID (incremental, formula gains)":
+              lambda: IncrementalPID(*formula.to_per_sample(TS), output_limits=limits),
+              "BA-BP-PID": lambda: BPPIDController(ba_w, sample_time_s=TS,
+                                                   output_limits=limits)}
+    loops = {"PID (incremental, formula gains)":
+             simulate_pid_fast(formula, 0.6, plant=BENCH, sample_time_s=TS, horizon_s=60.0),
+             "BA-BP-PID": simulate_bp_pid_fast(ba_w, 0.6, plant=BENCH, sample_time_s=TS,
+                                               horizon_s=60.0)}
+    for i, (name, make) in enumerate(makers.items()):
+        quiet = engine_cycle(make(), 0.6, noise_m3_h=0.0, seed=seed)
+        noisy = engine_cycle(make(), 0.6, noise_m3_h=0.002, seed=seed)
+        diff = float(np.max(np.abs(quiet.measured_m3_h - loops[name].measured_m3_h)))
+        facts[f"engine_cycle_max_diff_{i}"] = diff
+        rows.append([name, _fmt(_m(loops[name]), 60.0),
+                     f"{_fmt(_m(quiet), 60.0)}; max |flow difference| {diff:.1e} m³/h",
+                     _fmt(_m(noisy), 60.0)])
+    return PaperTable(
+        "liquid-engine-loop", "Is control.liquid_loop the engine's loop? (0.6 m³/h, 60 s)",
+        rows, columns=("controller", "control.liquid_loop (the bench column)",
+                       "engine's cycle on the simulator, meter noise off",
+                       "the same with the meter's noise (0.002 m³/h rms)"),
+        note="The engine's cycle: the controller classes LiquidRig builds, on "
+             "devices.sim.physics.LiquidBench (the simulator the engine drives over "
+             "RS-485), the meter read through its float32 register, the VFD commanded in "
+             "0.01 Hz counts; metrics on the simulator's true flow. The differences left "
+             "are the serial link's timing and, on the default simulator, the meter noise.")
 
 
 def section(seed: int, *, ba_iterations: int = BA_ITERATIONS,
@@ -273,6 +332,8 @@ def section(seed: int, *, ba_iterations: int = BA_ITERATIONS,
              "it: BA-BP-PID's lead over the paper's baseline is inflated "
              f"{min(inflation):.2f}-{max(inflation):.2f}x."))
 
+    tables.append(_engine_table(seed, formula, ba6.weights, facts))
+
     # ---------------------------------------------------------------- Fig. 6 (BA)
     conv = ba6.convergence
     last_gain = int(np.flatnonzero(np.diff(conv) < 0)[-1] + 1) if np.any(np.diff(conv) < 0) else 0
@@ -296,8 +357,10 @@ def section(seed: int, *, ba_iterations: int = BA_ITERATIONS,
          "Simulated bench: control.liquid_loop (exact ZOH of K e^(-tau s)/(T s + 1) at "
          "the 0.1 s controller period, ideal flowmeter). The engine's liquid rig "
          "(app/engine/rig_liquid.py) runs the same controller classes on the same plant "
-         "class: the same loop, plus the meter's 0.002 m³/h noise, the RS-485 exchange "
-         "and real cycle timing; its BA-BP-PID is tuned at 0.6 m³/h only.",
+         "class: the same loop (the table 'Is control.liquid_loop the engine's loop?' "
+         "replays the engine's cycle on the simulator's physics), plus the meter's "
+         "0.002 m³/h noise, the RS-485 exchange and real cycle timing; its BA-BP-PID "
+         "is tuned at 0.6 m³/h only.",
          "The engine does not offer the positional PID yet: it would need a controller "
          "kind (e.g. 'pid-positional') in app.config, control.pid.PID built with "
          "output_limits (0, pump_max) in LiquidRig._make_controller, and dt_s passed to "

@@ -35,6 +35,7 @@ EXPECTED_ROWS = {
        for i in (1, 2, 3, 4)},
     "liquid-fair-baseline": ["0.3 m³/h", "0.6 m³/h", "0.8 m³/h"],
     "liquid-ba": ["ITAE stabilises"],
+    "liquid-engine-loop": ["PID (incremental, formula gains)", "BA-BP-PID"],
 }
 FIGURES = ("granular-fig-table1", "granular-fig-table2", "granular-fig-bench",
            "granular-fig-steps", "granular-fig-rastrigin", "liquid-fig-cohen-coon",
@@ -113,7 +114,7 @@ def test_every_paper_table_with_its_rows_and_columns(parsed):
         assert table_id in parsed.tables, table_id
         assert [r[0] for r in parsed.tables[table_id]] == first_cells, table_id
     for table_id in EXPECTED_ROWS:
-        if table_id != "liquid-fair-baseline":
+        if table_id not in ("liquid-fair-baseline", "liquid-engine-loop"):
             assert parsed.heads[table_id] == list(PAPER_COLUMNS), table_id
             # the paper's value, ours twice and an explanation in every row
             assert all(all(cell.strip() for cell in row) for row in parsed.tables[table_id])
@@ -172,6 +173,14 @@ def test_fair_baseline_shows_the_inflated_lead(rep, parsed):
     assert row[5] == f"{lead:.2f}x"
 
 
+def test_liquid_loop_is_the_engines_cycle(rep):
+    # The engine's cycle on the simulator's physics (noise off) follows the offline loop
+    # to the VFD's command resolution: 0.01 Hz of 400 Hz = 2.5e-5 m^3/h, half a count
+    # 1.25e-5 m^3/h.
+    for i in (0, 1):
+        assert rep.facts[f"engine_cycle_max_diff_{i}"] < 1.25e-5
+
+
 def test_deterministic(rep):
     # The granular section again, the liquid one at a small budget twice (same seed):
     # the same bytes.
@@ -210,5 +219,5 @@ def test_command_writes_the_file(tmp_path, capsys, monkeypatch, rep):
     assert main(["reproduce", "--out", str(out)]) == 0
     assert out.read_text(encoding="utf-8") == render_md(rep)
     line = capsys.readouterr().out
-    assert re.match(r"wrote .*r\.md \(md, 13 tables, 11 figures, seed 0\) in \d+\.\d s", line)
+    assert re.match(r"wrote .*r\.md \(md, 14 tables, 11 figures, seed 0\) in \d+\.\d s", line)
     assert math.isfinite(float(line.rsplit(" in ", 1)[1].split()[0]))
