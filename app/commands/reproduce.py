@@ -50,22 +50,35 @@ def build(seed: int, *, ba_iterations: int = 1000) -> Reproduction:
     return Reproduction(seed, [g, li], [*g_budgets, *l_budgets], {**g_facts, **l_facts})
 
 
-def check_out(path: str) -> Path:
-    """The output path, refused with a clear message before any work is done."""
+def check_out(path: str) -> tuple[Path, bool]:
+    """The output path, refused with a clear message before any work is done: it must
+    be a file in an existing directory that we may write (opened for appending, so an
+    existing report is not truncated yet). Returns the path and whether it existed."""
     out = Path(path)
     if out.is_dir():
         raise ValueError(f"--out {path}: is a directory, give a file name")
     parent = out.parent if str(out.parent) else Path(".")
     if not parent.is_dir():
         raise ValueError(f"--out {path}: directory {parent} does not exist")
-    return out
+    existed = out.exists()
+    try:
+        with out.open("a", encoding="utf-8"):
+            pass
+    except OSError as exc:
+        raise ValueError(f"--out {path}: cannot write ({exc.strerror or exc})") from None
+    return out, existed
 
 
 def run(args: argparse.Namespace) -> int:
-    out = check_out(args.out)
+    out, existed = check_out(args.out)
     fmt = args.format or ("md" if out.suffix.lower() == ".md" else "html")
     start = time.perf_counter()
-    rep = build(args.seed)
+    try:
+        rep = build(args.seed)
+    except BaseException:
+        if not existed:
+            out.unlink(missing_ok=True)  # no empty report left behind
+        raise
     text = render_md(rep) if fmt == "md" else render_html(rep)
     try:
         out.write_text(text, encoding="utf-8")

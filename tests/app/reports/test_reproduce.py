@@ -202,6 +202,7 @@ def test_markdown_variant(rep):
 @pytest.mark.parametrize("out, message", [
     ("{tmp}/missing/report.html", "directory {tmp}/missing does not exist"),
     ("{tmp}", "is a directory"),
+    ("/proc/fertibench-report.html", "cannot write"),
 ])
 def test_bad_out_is_refused_before_any_work(tmp_path, capsys, out, message):
     path = out.format(tmp=tmp_path)
@@ -215,9 +216,23 @@ def test_bad_out_is_refused_before_any_work(tmp_path, capsys, out, message):
 def test_command_writes_the_file(tmp_path, capsys, monkeypatch, rep):
     # the command path end to end, with the build replaced by the fixture's result
     monkeypatch.setattr("app.commands.reproduce.build", lambda seed: rep)
+    (tmp_path / "old.html").write_text("old", encoding="utf-8")
+    assert main(["reproduce", "--out", str(tmp_path / "old.html"), "--format", "md"]) == 0
+    assert (tmp_path / "old.html").read_text(encoding="utf-8") == render_md(rep)
+    capsys.readouterr()
     out = tmp_path / "r.md"
     assert main(["reproduce", "--out", str(out)]) == 0
     assert out.read_text(encoding="utf-8") == render_md(rep)
     line = capsys.readouterr().out
     assert re.match(r"wrote .*r\.md \(md, 14 tables, 11 figures, seed 0\) in \d+\.\d s", line)
     assert math.isfinite(float(line.rsplit(" in ", 1)[1].split()[0]))
+
+
+def test_a_failed_build_leaves_no_empty_report(tmp_path, monkeypatch, capsys):
+    def boom(seed):
+        raise RuntimeError("tuning failed")
+    monkeypatch.setattr("app.commands.reproduce.build", boom)
+    out = tmp_path / "r.html"
+    assert main(["reproduce", "--out", str(out)]) == 2
+    assert not out.exists()
+    assert "tuning failed" in capsys.readouterr().err
