@@ -113,3 +113,17 @@ def test_pid_positional_is_the_positional_loop_with_cohen_coon_gains():
     assert out["trajectory"]["output"][0] == pytest.approx(direct.output_m3_h[0])
     # explicit gains apply to it as to 'pid'
     assert _liquid.simulate("pid-positional", 0.3, kp=0.4)["gains"]["kp"] == 0.4
+
+
+def test_cli_simulate_and_compare_take_pid_positional(capsys):
+    from app.cli import main
+
+    assert main(["simulate", "--rig", "liquid", "--controller", "pid-positional",
+                 "--target", "0.6", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["controller"] == "pid-positional"
+    assert "positional PID" in out["controller_name"]
+    assert out["metrics"] == _liquid.simulate("pid-positional", 0.6)["metrics"]
+    assert main(["simulate", "--rig", "liquid", "--controller", "bp-pid", "--target", "0.6",
+                 "--kp", "1"]) == 2
+    assert "'pid' and 'pid-positional'" in capsys.readouterr().err
