@@ -23,7 +23,7 @@ import numpy as np
 from app.reports.reproduce import Figure, PaperTable, Section
 from app.reports.svg import Series
 from control import hall_sim as hs
-from control.accuracy import error_pct
+from control.accuracy import error_pct, precision_theta_pct
 from control.calibration import PAPER_CALIBRATION, OutOfRange
 from control.granular import GranularController, minimum_time_bound_s, simulate_granular
 from control.hall_control import HALL_DEFAULT, model_vector, segment_params
@@ -47,6 +47,9 @@ TABLE3 = ((3, 60.56, 59.67, 1.46), (11, 251.34, 249.50, 0.73), (19, 475.23, 480.
 #: Response times of the paper's simulation [s] (G §3, Fig. 9).
 PAPER_RESPONSE_S = {"pid": 5.30, "ga-pid": 2.33, "pso-pid": 4.98, "pso-ga-pid": 0.36}
 PAPER_SEGMENTED_MEAN_S = 0.51
+#: G §5.2 constant-speed test: target flows [g/min] and the speeds the paper names.
+CONSTANT_SPEED_TARGETS = ((251.0, 11.0), (719.0, 27.0), (1110.0, 43.0))
+CATCH_S, WARM_S = 60.0, 20.0
 
 
 def _s(x: float | None, spec: str = ".2f", none: str = "never") -> str:
@@ -290,6 +293,8 @@ def section(seed: int) -> tuple[Section, dict[str, float], list[tuple[str, str, 
                              note="Error % = |measured - weighed| / weighed x 100 "
                              "(control.accuracy.error_pct)."))
 
+    tables.append(_constant_speed(facts))
+
     section_ = Section(
         "granular", "Granular rig: segmented PSO-GA-PID (G)",
         ["Paper's model: G3 + G6 (K1 = 15.71, T = 1 s, stop below 1.5 V), ZOH at the "
@@ -311,3 +316,42 @@ def section(seed: int) -> tuple[Section, dict[str, float], list[tuple[str, str, 
                 "10 particles x 50 iterations"),
                ("Rastrigin check (G16)", "50 x 100 iterations", "50 x 100 iterations")]
     return section_, facts, budgets
+
+
+def _constant_speed(facts: dict[str, float]) -> PaperTable:
+    """G §5.2: the 1-min catch at a constant speed, theta (G17) of the control alone."""
+    cal = PAPER_CALIBRATION
+    rows, thetas = [], []
+    for q, n_paper in CONSTANT_SPEED_TARGETS:
+        n = cal.speed_for_flow_rpm(q, GATE_MM)
+        reach = cal.check_reachable_speed(n)
+        seg = HALL_DEFAULT.segments[HALL_DEFAULT.index_for(reach.voltage_v)]
+        _, y, _, _ = hs.simulate_hall(model_vector(cal), hs.HallPlant(),
+                                      np.array(segment_params(seg)),
+                                      hs.HallCase(n, horizon_s=WARM_S + CATCH_S))
+        catch = y[int(round(WARM_S / TS)):-1]  # the 600 samples of the 1-min catch
+        # G4 is linear in n, so the mass of the catch is q(mean speed) x 1 min
+        mass = cal.flow_for_speed_g_min(float(catch.mean()), GATE_MM) * CATCH_S / 60.0
+        theta = float(precision_theta_pct(mass, q * CATCH_S / 60.0))
+        thetas.append(theta)
+        facts[f"constant_speed_rpm_{q:g}"] = n
+        rows.append([f"target {q:g} g/min", f"{q:g} g in 1 min at {n_paper:g} r/min",
+                     f"G4 inverted: {n:.2f} r/min (G4 at {n_paper:g} r/min gives "
+                     f"{cal.flow_for_speed_g_min(n_paper, GATE_MM):.1f} g/min)",
+                     f"theta {theta:.3f} % (1-min catch after {WARM_S:g} s at speed)",
+                     "the paper's targets do not follow its own G4 at the speeds it names"])
+    facts["constant_speed_theta_mean"] = float(np.mean(thetas))
+    rows.append(["precision theta (G17)", "best 98.89 %, worst 96.86 %, mean 98.01 % "
+                 "(abstract 98.07 %); soil bin mean 97.69 %",
+                 "n/a (a catch needs the discharge)",
+                 f"mean {np.mean(thetas):.3f} % (control alone)",
+                 "the speed control holds the mean speed within a few 0.01 %; what limits "
+                 "theta on a rig is the discharge's own scatter around G4 (G Table 3: "
+                 "0.09-1.66 % between Hall-derived and weighed mass). The kernel's "
+                 "discharge is G4 exactly; the simulated bench adds 1 % discharge noise "
+                 "(devices.sim.physics), run by `fertibench procedure constant-speed`"])
+    return PaperTable("granular-constant-speed", "G §5.2 constant-speed bench test "
+                      "(Table 4)", rows,
+                      note="Bench: the engine's predictive controller on the Hall kernel, "
+                           "nominal plant, mass from the true speed through G4 "
+                           "(gate 10 mm).")

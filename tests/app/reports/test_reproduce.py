@@ -27,6 +27,8 @@ EXPECTED_ROWS = {
                            "pso on G16 (100 iterations, 50 individuals)",
                            "pso-ga on G16 (100 iterations, 50 individuals)"],
     "granular-table-3": [f"{n} r/min, 1 min" for n, *_ in paper_granular.TABLE3],
+    "granular-constant-speed": ["target 251 g/min", "target 719 g/min", "target 1110 g/min",
+                                "precision theta (G17)"],
     "granular-presets": ["200 kg/h manual preset (N = 2, L = 10 mm)",
                          "3 r/min (lowest segment's reference)"],
     "liquid-cohen-coon": ["Kp", "Ti [s]", "Td [s]", "Ki [1/s], Kd [s]",
@@ -156,6 +158,9 @@ def test_granular_explanation_numbers(rep, parsed):
     assert f["speed_at_stop_rpm"] == pytest.approx(3.245, abs=1e-9)
     # G Table 3 at 3 r/min: |60.56 - 59.67| / 59.67 = 1.4915 % (printed 1.46 %)
     assert f["table3_error_3"] == pytest.approx(1.4915, abs=1e-4)
+    # G4 inverted for the constant-speed target: (251 + 28.909 - 11.075) / 26.0226
+    assert f["constant_speed_rpm_251"] == pytest.approx(10.3308, abs=1e-4)
+    assert f["constant_speed_theta_mean"] > 99.9  # the control alone, G4 exact
     assert "1.27, the P-only stability limit" in parsed.tables["granular-table-2"][0][4]
     assert "refused" in parsed.tables["granular-presets"][0][3]
     assert "64.7 r/min" in parsed.tables["granular-presets"][0][3]
@@ -224,7 +229,7 @@ def test_command_writes_the_file(tmp_path, capsys, monkeypatch, rep):
     assert main(["reproduce", "--out", str(out)]) == 0
     assert out.read_text(encoding="utf-8") == render_md(rep)
     line = capsys.readouterr().out
-    assert re.match(r"wrote .*r\.md \(md, 14 tables, 11 figures, seed 0\) in \d+\.\d s", line)
+    assert re.match(r"wrote .*r\.md \(md, 15 tables, 11 figures, seed 0\) in \d+\.\d s", line)
     assert math.isfinite(float(line.rsplit(" in ", 1)[1].split()[0]))
 
 
