@@ -13,7 +13,8 @@ clamp, 10 s step from rest. Rows:
 * ``paper-table2`` -- G Table 2's schedule as printed, no feed-forward.
 
 ``--seed`` seeds the tuned rows (default 0). Liquid rig: the rows of the liquid
-simulator. JSON: {"rows": [{"controller", "target", "metrics", "bound_s"}, ...]} with the
+simulator (pid = the paper's incremental PID, pid-positional = the fair positional
+baseline, bp-pid, ba-bp-pid; all at 0.3, 0.6, 0.8 m3/h). JSON: {"rows": [{"controller", "target", "metrics", "bound_s"}, ...]} with the
 metrics of ``simulate``; ``--csv FILE`` writes one line per row.
 """
 
