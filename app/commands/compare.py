@@ -14,8 +14,9 @@ clamp, 10 s step from rest. Rows:
 
 ``--seed`` seeds the tuned rows (default 0). Liquid rig: the rows of the liquid
 simulator (pid = the paper's incremental PID, pid-positional = the fair positional
-baseline, bp-pid, ba-bp-pid; all at 0.3, 0.6, 0.8 m3/h). JSON: {"rows": [{"controller", "target", "metrics", "bound_s"}, ...]} with the
-metrics of ``simulate``; ``--csv FILE`` writes one line per row.
+baseline, bp-pid, ba-bp-pid; all at 0.3, 0.6, 0.8 m3/h).
+JSON: {"rows": [{"controller", "target", "metrics", "bound_s"}, ...]} with the metrics
+of ``simulate``; ``--csv FILE`` writes one line per row.
 """
 
 from __future__ import annotations
