@@ -224,7 +224,10 @@ def section(seed: int) -> tuple[Section, dict[str, float], list[tuple[str, str, 
                      f"no controller within 0-5 V reaches the 2 % band of 50 r/min before "
                      f"{bound50:.1f} s (full voltage from rest, T = 1 s)"
                      + ("; the paper's 0.36 s is below it: it was simulated without the "
-                        "clamp" if paper_s < bound50 else "")])
+                        "clamp" if paper_s < bound50 else "")
+                     + (f"; the start gains without feed-forward leave a proportional droop "
+                        f"that Ki = 0.1 /s removes over tens of seconds ({y[-1]:.1f} r/min "
+                        f"at {HORIZON_S:g} s)" if name == "pid" else "")])
     ideal_seg = [_ideal(seg_tuned.schedule, n, True)[2].settling_time_s
                  for n in SEGMENT_REFERENCE_RPM]
     bounds = [minimum_time_bound_s(n, sample_time_s=TS) for n in SEGMENT_REFERENCE_RPM]

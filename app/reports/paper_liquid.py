@@ -273,16 +273,19 @@ def section(seed: int, *, ba_iterations: int = BA_ITERATIONS,
             rows.append([name, _paper(PAPER_RIG[r][name]),
                          _fmt(_m(paper_runs[name]), RIG_HORIZON_S),
                          _fmt(_m(ours[name]), RIG_HORIZON_S),
-                         {"PID": "paper's model: the printed gains (limit cycle on the "
-                                 "exact delay); bench: the formula's. The rig's 38-41 % "
-                                 "overshoot and 83-90 s settling are a PID near its "
-                                 "stability limit",
+                         {"PID": "paper's model: the printed gains (a limit cycle on the "
+                                 "exact delay); bench: the formula's (the incremental form "
+                                 "loses its proportional action, see the fair baseline). "
+                                 "The rig's 38-41 % overshoot and 83-90 s settling fit a "
+                                 "PID near its stability limit",
                           "BP-PID": "one random draw of initial weights (seeded); the "
                                     "paper's settling before its rise again",
                           "BA-BP-PID": f"minimum-time 2 % settling bound "
                                        f"{settling_bound_s(r, plant=BENCH):.1f} s "
-                                       "(full pump from rest); the rig's 36-51 s include "
-                                       "what L1 does not model"}[name]])
+                                       "(full pump from rest). The rig's 36-51 s, about "
+                                       "twice ours, include what L1 leaves out (meter "
+                                       "noise, the VFD's ramp, the hose pump's "
+                                       "pulsation, a tau that drifts with the flow)"}[name]])
         rows.append(["PID positional (fair baseline)", "not in the paper",
                      _fmt(_m(paper_runs["PID positional"]), RIG_HORIZON_S),
                      _fmt(_m(ours["PID positional"]), RIG_HORIZON_S),
