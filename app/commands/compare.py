@@ -13,8 +13,10 @@ clamp, 10 s step from rest. Rows:
 * ``paper-table2`` -- G Table 2's schedule as printed, no feed-forward.
 
 ``--seed`` seeds the tuned rows (default 0). Liquid rig: the rows of the liquid
-simulator. JSON: {"rows": [{"controller", "target", "metrics", "bound_s"}, ...]} with the
-metrics of ``simulate``; ``--csv FILE`` writes one line per row.
+simulator (pid = the paper's incremental PID, pid-positional = the fair positional
+baseline, bp-pid, ba-bp-pid; all at 0.3, 0.6, 0.8 m3/h).
+JSON: {"rows": [{"controller", "target", "metrics", "bound_s"}, ...]} with the metrics
+of ``simulate``; ``--csv FILE`` writes one line per row.
 """
 
 from __future__ import annotations
@@ -119,7 +121,7 @@ def _print(rig: str, rows: list[dict]) -> None:
     title = f"{rig} rig: controllers compared (times in s, 2 % band"
     title += ", Ts = 100 ms)" if rig == "granular" else ")"
     table = Table(box=box.SIMPLE_HEAD, title=title)
-    table.add_column("controller", no_wrap=True)
+    table.add_column("controller", no_wrap=True, min_width=14)
     for col in (unit, "rise", "peak", "settle", "bound", "OS %", "ss err", "J"):
         table.add_column(col, justify="right", no_wrap=True, min_width=5)
     for r in rows:
