@@ -116,9 +116,10 @@ def plant_diff(old: dict[str, Any] | None, new: dict[str, Any],
     for key in keys:
         before = None if old is None else old.get(key)
         after = new.get(key)
-        numbers = isinstance(before, int | float) and isinstance(after, int | float)
-        change = after - before if numbers else None
-        pct = 100.0 * change / abs(before) if numbers and before else None
+        change = pct = None
+        if isinstance(before, int | float) and isinstance(after, int | float):
+            change = float(after) - float(before)
+            pct = 100.0 * change / abs(before) if before else None
         rows.append({"name": key, "unit": _UNITS[key], "old": before, "new": after,
                      "change": change, "change_pct": pct,
                      "ci": None if ci is None else ci.get(key)})
