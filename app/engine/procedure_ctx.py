@@ -117,6 +117,10 @@ class EngineProcedureContext:
         return self._rig.state.shaft_pulses
 
     @property
+    def true_shaft_speed_rpm(self) -> float | None:
+        return self._rig.state.true_shaft_speed_rpm
+
+    @property
     def voltage_v(self) -> float:
         return self._rig.state.voltage_v
 
@@ -155,9 +159,10 @@ class EngineProcedureContext:
 
     def command_auto(self, rate_kg_ha: float, fixed_speed_kmh: float) -> None:
         rig = self._rig
-        flow = rig.flow_for_rate_kg_ha(rate_kg_ha, fixed_speed_kmh)
         m = self.engine.cfg.machine
-        self.calibration.check_reachable_flow(flow, m.gate_mm, motors=m.motors)
+        if fixed_speed_kmh >= m.min_speed_kmh:  # below it the meter stops: nothing to reach
+            flow = rig.flow_for_rate_kg_ha(rate_kg_ha, fixed_speed_kmh)
+            self.calibration.check_reachable_flow(flow, m.gate_mm, motors=m.motors)
         rig.set_target(GranularTarget("auto", float(rate_kg_ha), "fixed",
                                       float(fixed_speed_kmh)))
 

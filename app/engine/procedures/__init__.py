@@ -5,7 +5,9 @@
 * ``flowmeter-accuracy`` -- :class:`FlowmeterAccuracy`: Hall-derived vs weighed (G Table 3);
 * ``constant-speed`` -- :class:`ConstantSpeed`: θ at fixed ground speeds (G §5.2, G17);
 * ``commission`` -- :class:`Commission`: the guided I/O check of a bench (PLC program,
-  watchdog, DA, sensors, motor thresholds, scale) that real benches need before a run.
+  watchdog, DA, sensors, motor thresholds, scale) that real benches need before a run;
+* ``sequence`` -- :class:`Sequence`: a scripted sequence of targets, holds, ground-speed
+  traces and operator waits with per-step metrics (``fertibench sequence run FILE``).
 
 Engine use::
 
@@ -42,6 +44,7 @@ from app.engine.procedures.discharge_calibration import (
 )
 from app.engine.procedures.flowmeter import FlowmeterAccuracy, FlowmeterAccuracyOptions
 from app.engine.procedures.procedure import Procedure
+from app.engine.procedures.sequence import Sequence, SequenceOptions
 from app.engine.procedures.speed_calibration import CalibrateSpeed, CalibrateSpeedOptions
 from app.engine.procedures.weighing import WeightCheck, validate_weight
 from app.engine.store import NotFound, Store
@@ -53,11 +56,11 @@ __all__ = ["PROCEDURES", "create", "resume", "options_for", "run_meta", "join_lo
            "apply_coefficients", "CalibrateSpeed", "CalibrateSpeedOptions",
            "CalibrateDischarge", "CalibrateDischargeOptions", "FlowmeterAccuracy",
            "FlowmeterAccuracyOptions", "ConstantSpeed", "ConstantSpeedOptions", "Commission",
-           "CommissionOptions"]
+           "CommissionOptions", "Sequence", "SequenceOptions"]
 
 PROCEDURES: dict[str, type[Procedure]] = {
     cls.name: cls for cls in (CalibrateSpeed, CalibrateDischarge, FlowmeterAccuracy,
-                              ConstantSpeed, Commission)}
+                              ConstantSpeed, Commission, Sequence)}
 """Procedure name (the run's ``kind``) -> class."""
 
 

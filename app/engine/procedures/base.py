@@ -107,6 +107,11 @@ class ProcedureContext(Protocol):
         """Shaft Hall pulses since the engine started, unwrapped (never decreases)."""
 
     @property
+    def true_shaft_speed_rpm(self) -> float | None:
+        """The simulator's true shaft speed [r/min] this cycle (what the Hall edges only
+        sample); ``None`` on a real bench. For judging a controller on the truth."""
+
+    @property
     def voltage_v(self) -> float:
         """Control voltage [V] actually applied to the drive during this cycle."""
 

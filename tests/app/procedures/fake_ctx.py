@@ -144,6 +144,11 @@ class FakeContext:
 
     # -- ProcedureContext ------------------------------------------------------------------
 
+    @property
+    def true_shaft_speed_rpm(self) -> float | None:
+        """The bench physics' shaft speed [r/min] (the simulator's truth)."""
+        return float(self.bench.speed_rpm)
+
     def command_voltage(self, voltage_v: float) -> None:
         if not 0.0 <= voltage_v <= self.calibration.max_voltage_v:
             raise ValueError(f"voltage_v out of range: {voltage_v}")

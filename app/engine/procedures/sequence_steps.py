@@ -1,0 +1,368 @@
+"""The steps of a scripted sequence (``fertibench sequence run FILE``): parsing and checks.
+
+A sequence file is TOML with ``[[step]]`` tables, run in order. Each step is one of:
+
+* a **target step**: exactly one target key and ``hold_s`` [s], the time the target is
+  held: ``rate_kg_h`` (manual total [kg/h]), ``speed_rpm`` (closed-loop shaft speed
+  [r/min]), ``voltage_v`` (open-loop control voltage [V]), ``flow_m3_h`` (liquid rig's
+  line flow [m³/h]) or ``rate_kg_ha`` [kg/ha] in auto mode with a fixed ground speed
+  ``speed_kmh`` [km/h] or a recorded ground-speed profile ``speed_trace`` (a CSV of
+  ``t_s,speed_kmh``, path relative to the TOML file: :func:`parse_trace_csv`); a trace
+  step's ``hold_s`` defaults to the trace's length and may not exceed it;
+* an **operator wait**: ``wait = "operator"`` and an optional ``prompt`` (the motor is
+  stopped until the operator confirms);
+
+and may carry a ``label`` (text for the report). Every key is checked: unknown keys are
+refused, every number is finite and within its range, named with the step's 1-based
+index, e.g. ``step 3: hold_s must be within [0.5, 3600] s, got 0``.
+
+Over the engine socket (the procedure's options) a trace step carries the trace itself,
+``speed_trace = {source, t_s: [...], speed_kmh: [...]}``: the file is read on the client
+side (:func:`load_sequence_file`) and a resumed run replays exactly what it started with.
+Whether the rig and its calibration can reach each target is checked when the run starts
+(:func:`check_reachable`), before anything moves.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from app.config import read_input_file
+from control.calibration import OutOfRange
+from control.rates import per_motor_flow_from_kg_h, per_motor_flow_g_min
+
+if TYPE_CHECKING:
+    from app.config import MachineSection
+    from control.calibration import Calibration
+
+__all__ = ["BOUNDS", "TARGET_KEYS", "SpeedTrace", "Step", "check_reachable",
+           "load_sequence_file", "parse_steps", "parse_trace_csv", "MAX_STEPS",
+           "MAX_TRACE_ROWS", "MAX_TOTAL_TRACE_ROWS"]
+
+#: Range and unit of every number a step may hold (closed intervals).
+BOUNDS: dict[str, tuple[float, float, str]] = {
+    "rate_kg_h": (0.1, 10000.0, "kg/h"),
+    "speed_rpm": (0.1, 500.0, "r/min"),
+    "voltage_v": (0.0, 10.0, "V"),
+    "rate_kg_ha": (1.0, 5000.0, "kg/ha"),
+    "flow_m3_h": (0.01, 100.0, "m^3/h"),
+    "speed_kmh": (0.1, 30.0, "km/h"),
+    "hold_s": (0.5, 3600.0, "s"),
+}
+TARGET_KEYS = ("rate_kg_h", "speed_rpm", "voltage_v", "rate_kg_ha", "flow_m3_h")
+#: Trace bounds: times [s] (a day) and ground speeds [km/h] (the simulator's range).
+TRACE_T_MAX_S, TRACE_SPEED_MAX_KMH = 86400.0, 30.0
+MAX_STEPS = 200
+#: Rows of one trace, and of all traces of a file: the options travel over the engine
+#: socket in one request line (64 KiB) and are stored with the run.
+MAX_TRACE_ROWS, MAX_TOTAL_TRACE_ROWS = 1000, 2000
+MAX_TEXT_CHARS = 200
+_COMMON = ("label",)
+
+
+@dataclass(frozen=True)
+class SpeedTrace:
+    """A recorded ground-speed profile: times ``t_s`` [s] (strictly increasing) and
+    speeds ``speed_kmh`` [km/h]; ``source`` names the file it came from."""
+
+    source: str
+    t_s: tuple[float, ...]
+    speed_kmh: tuple[float, ...]
+
+    @property
+    def duration_s(self) -> float:
+        return self.t_s[-1] - self.t_s[0]
+
+    def speed_at(self, elapsed_s: float) -> float:
+        """Ground speed [km/h] ``elapsed_s`` after the trace's first sample, linearly
+        interpolated (the last speed after the end)."""
+        return float(np.interp(self.t_s[0] + elapsed_s, self.t_s, self.speed_kmh))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"source": self.source, "t_s": list(self.t_s), "speed_kmh": list(self.speed_kmh)}
+
+
+@dataclass(frozen=True)
+class Step:
+    """One step (module doc). ``kind``: a target key or ``wait``; ``value`` the target in
+    the kind's unit (None for a wait); ``hold_s`` [s] (None for a wait); ``speed_kmh``
+    [km/h] / ``trace`` only for ``rate_kg_ha``."""
+
+    index: int
+    kind: str
+    value: float | None = None
+    hold_s: float | None = None
+    speed_kmh: float | None = None
+    trace: SpeedTrace | None = None
+    label: str = ""
+    prompt: str = ""
+
+    @property
+    def unit(self) -> str:
+        return "" if self.kind == "wait" else BOUNDS[self.kind][2]
+
+    def describe(self) -> str:
+        """One line: ``step 2: speed_rpm 30 r/min for 20 s``."""
+        if self.kind == "wait":
+            return f"step {self.index}: wait for the operator"
+        what = f"step {self.index}: {self.kind} {self.value:g} {self.unit}"
+        if self.speed_kmh is not None:
+            what += f" at {self.speed_kmh:g} km/h"
+        if self.trace is not None:
+            what += f" on the speed trace {self.trace.source}"
+        return f"{what} for {self.hold_s:g} s"
+
+    def to_dict(self) -> dict[str, Any]:
+        """The step as options (the form :func:`parse_steps` reads back)."""
+        out: dict[str, Any] = {}
+        if self.kind == "wait":
+            out["wait"] = "operator"
+            if self.prompt:
+                out["prompt"] = self.prompt
+        else:
+            out[self.kind] = self.value
+            out["hold_s"] = self.hold_s
+            if self.speed_kmh is not None:
+                out["speed_kmh"] = self.speed_kmh
+            if self.trace is not None:
+                out["speed_trace"] = self.trace.to_dict()
+        if self.label:
+            out["label"] = self.label
+        return out
+
+
+def _number(where: str, key: str, value: Any, bounds: tuple[float, float, str] | None = None
+            ) -> float:
+    lo, hi, unit = bounds or BOUNDS[key]
+    allowed = f"{key} must be within [{lo:g}, {hi:g}] {unit}"
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{where}: {allowed}, got {value!r} (not a number)")
+    x = float(value)
+    if not (math.isfinite(x) and lo <= x <= hi):
+        raise ValueError(f"{where}: {allowed}, got {value!r}")
+    return x
+
+
+def _text(where: str, key: str, value: Any) -> str:
+    if not isinstance(value, str) or len(value) > MAX_TEXT_CHARS \
+            or not all(c.isprintable() for c in value):
+        raise ValueError(f"{where}: {key} must be text of at most {MAX_TEXT_CHARS} printable "
+                         f"characters, got {value!r}")
+    return value
+
+
+def _trace(where: str, value: Any) -> SpeedTrace:
+    if isinstance(value, str):
+        raise ValueError(f"{where}: speed_trace {value!r} is a file: the sequence file loader "
+                         "reads it (over the engine socket give {source, t_s, speed_kmh})")
+    if not isinstance(value, Mapping) or set(value) != {"source", "t_s", "speed_kmh"}:
+        raise ValueError(f"{where}: speed_trace must be a table with exactly source, t_s and "
+                         f"speed_kmh, got {value!r:.80}")
+    source = _text(where, "speed_trace.source", value["source"])
+    t, v = value["t_s"], value["speed_kmh"]
+    for name, col in (("t_s", t), ("speed_kmh", v)):
+        if isinstance(col, (str, bytes)) or not isinstance(col, Sequence):
+            raise ValueError(f"{where}: speed_trace.{name} must be a list of numbers")
+    if not 2 <= len(t) <= MAX_TRACE_ROWS or len(v) != len(t):
+        raise ValueError(f"{where}: speed_trace needs 2 to {MAX_TRACE_ROWS} rows with a time "
+                         f"and a speed each, got {len(t)} times and {len(v)} speeds")
+    ts = [_number(f"{where}: speed_trace row {i + 1}", "t_s", x, (0.0, TRACE_T_MAX_S, "s"))
+          for i, x in enumerate(t)]
+    vs = [_number(f"{where}: speed_trace row {i + 1}", "speed_kmh", x,
+                  (0.0, TRACE_SPEED_MAX_KMH, "km/h")) for i, x in enumerate(v)]
+    for i in range(1, len(ts)):
+        if ts[i] <= ts[i - 1]:
+            raise ValueError(f"{where}: speed_trace row {i + 1}: t_s must increase, got "
+                             f"{ts[i]:g} s after {ts[i - 1]:g} s")
+    if ts[-1] - ts[0] < BOUNDS["hold_s"][0]:
+        raise ValueError(f"{where}: speed_trace must last at least {BOUNDS['hold_s'][0]:g} s, "
+                         f"got {ts[-1] - ts[0]:g} s")
+    return SpeedTrace(source, tuple(ts), tuple(vs))
+
+
+def _step(index: int, raw: Any) -> Step:
+    where = f"step {index}"
+    if not isinstance(raw, Mapping):
+        raise ValueError(f"{where}: must be a table, got {raw!r:.80}")
+    label = _text(where, "label", raw["label"]) if "label" in raw else ""
+    if "wait" in raw:
+        unknown = sorted(set(raw) - {"wait", "prompt", *_COMMON})
+        if unknown:
+            raise ValueError(f"{where}: {unknown[0]} is not allowed in a wait step (allowed: "
+                             "wait, prompt, label)")
+        if raw["wait"] != "operator":
+            raise ValueError(f"{where}: wait must be 'operator', got {raw['wait']!r}")
+        prompt = _text(where, "prompt", raw["prompt"]) if "prompt" in raw else ""
+        return Step(index, "wait", label=label, prompt=prompt)
+    targets = [k for k in TARGET_KEYS if k in raw]
+    if len(targets) != 1:
+        raise ValueError(f"{where}: needs exactly one of {', '.join(TARGET_KEYS)} or "
+                         f"wait = \"operator\", got {', '.join(targets) or 'none'}")
+    kind = targets[0]
+    allowed = {kind, "hold_s", *_COMMON} | ({"speed_kmh", "speed_trace"}
+                                            if kind == "rate_kg_ha" else set())
+    unknown = sorted(set(raw) - allowed)
+    if unknown:
+        raise ValueError(f"{where}: {unknown[0]} is not allowed in a {kind} step (allowed: "
+                         f"{', '.join(sorted(allowed))})")
+    value = _number(where, kind, raw[kind])
+    speed, trace = None, None
+    if kind == "rate_kg_ha":
+        if ("speed_kmh" in raw) == ("speed_trace" in raw):
+            raise ValueError(f"{where}: rate_kg_ha needs exactly one of speed_kmh or "
+                             "speed_trace")
+        if "speed_kmh" in raw:
+            speed = _number(where, "speed_kmh", raw["speed_kmh"])
+        else:
+            trace = _trace(where, raw["speed_trace"])
+    if "hold_s" in raw:
+        hold = _number(where, "hold_s", raw["hold_s"])
+        if trace is not None and hold > trace.duration_s + 1e-9:
+            raise ValueError(f"{where}: hold_s must be within [{BOUNDS['hold_s'][0]:g}, "
+                             f"{trace.duration_s:g}] s (the speed trace's length), got "
+                             f"{raw['hold_s']!r}")
+    elif trace is not None:
+        hold = trace.duration_s
+    else:
+        raise ValueError(f"{where}: hold_s is missing (how long to hold {kind}, within "
+                         f"[{BOUNDS['hold_s'][0]:g}, {BOUNDS['hold_s'][1]:g}] s)")
+    return Step(index, kind, value, hold, speed, trace, label)
+
+
+def parse_steps(raw: Any) -> tuple[Step, ...]:
+    """The steps of a sequence from a list of tables (TOML ``[[step]]`` or the
+    procedure's ``steps`` option); ``ValueError`` naming the step and the key."""
+    if isinstance(raw, (str, bytes, Mapping)) or not isinstance(raw, Sequence):
+        raise ValueError("steps must be a list of [[step]] tables")
+    if not 1 <= len(raw) <= MAX_STEPS:
+        raise ValueError(f"a sequence needs 1 to {MAX_STEPS} steps, got {len(raw)}")
+    steps = tuple(_step(i, s) for i, s in enumerate(raw, start=1))
+    rows = sum(len(s.trace.t_s) for s in steps if s.trace is not None)
+    if rows > MAX_TOTAL_TRACE_ROWS:
+        raise ValueError(f"the speed traces hold {rows} rows together, more than "
+                         f"{MAX_TOTAL_TRACE_ROWS}: thin them out (one row a second is plenty)")
+    if all(s.kind == "wait" for s in steps):
+        raise ValueError("a sequence needs at least one target step besides the waits")
+    return steps
+
+
+def parse_trace_csv(text: str, source: str) -> dict[str, Any]:
+    """A speed trace from CSV text: a header ``t_s,speed_kmh`` (that order or the other,
+    nothing else), then one row per sample, decimal points; blank lines skipped. Returns
+    the ``speed_trace`` table (bounds are checked by :func:`parse_steps`); ``ValueError``
+    naming ``source`` and the line."""
+    lines = [(n, line) for n, line in enumerate(text.removeprefix("\ufeff").splitlines(), 1)
+             if line.strip()]
+    if not lines:
+        raise ValueError(f"{source}: empty; it needs a header t_s,speed_kmh")
+    header = [h.strip() for h in next(csv.reader([lines[0][1]]))]
+    if sorted(header) != ["speed_kmh", "t_s"]:
+        raise ValueError(f"{source}: line {lines[0][0]}: the header must be t_s,speed_kmh, "
+                         f"got {lines[0][1].strip()!r}")
+    cols: dict[str, list[float]] = {"t_s": [], "speed_kmh": []}
+    if len(lines) - 1 > MAX_TRACE_ROWS:
+        raise ValueError(f"{source}: {len(lines) - 1} rows, at most {MAX_TRACE_ROWS}")
+    for n, line in lines[1:]:
+        fields = [f.strip() for f in next(csv.reader([line]))]
+        if len(fields) != 2:
+            raise ValueError(f"{source}: line {n}: {len(fields)} field(s), the header has 2 "
+                             "(a decimal comma? use a decimal point)")
+        for name, text_value in zip(header, fields, strict=True):
+            try:
+                x = float(text_value)
+            except ValueError:
+                raise ValueError(f"{source}: line {n}: {name} must be a number, got "
+                                 f"{text_value!r}") from None
+            if not math.isfinite(x):
+                raise ValueError(f"{source}: line {n}: {name} must be finite, got "
+                                 f"{text_value!r}")
+            cols[name].append(x)
+    if len(cols["t_s"]) < 2:
+        raise ValueError(f"{source}: needs at least 2 rows after the header")
+    return {"source": source, **cols}
+
+
+def load_sequence_file(path: str | Path) -> dict[str, Any]:
+    """The procedure options ``{source, steps}`` of the sequence file ``path`` (module
+    doc): TOML with ``[[step]]`` tables only, speed traces read relative to the file.
+    ``ValueError`` naming the file, the step and the key."""
+    p = Path(path)
+    text = read_input_file(p, "sequence")
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"sequence: {p} is not valid TOML: {exc}") from None
+    unknown = sorted(set(data) - {"step"})
+    if unknown:
+        raise ValueError(f"sequence {p}: {unknown[0]} is not allowed at the top level (only "
+                         "[[step]] tables)")
+    raw = data.get("step")
+    if not isinstance(raw, list):
+        raise ValueError(f"sequence {p}: needs [[step]] tables")
+    steps = []
+    for i, s in enumerate(raw, start=1):
+        if isinstance(s, dict) and isinstance(s.get("speed_trace"), str):
+            csv_path = p.parent / s["speed_trace"]
+            what = f"sequence {p}: step {i}: speed_trace"
+            s = {**s, "speed_trace": parse_trace_csv(read_input_file(csv_path, what),
+                                                     s["speed_trace"])}
+        steps.append(s)
+    options = {"source": p.name, "steps": steps}
+    try:
+        parse_steps(steps)
+    except ValueError as exc:
+        raise ValueError(f"sequence {p}: {exc}") from None
+    return options
+
+
+def check_reachable(steps: Sequence[Step], calibration: Calibration, machine: MachineSection,
+                    rig: str = "granular") -> None:
+    """``ValueError`` naming the first step the rig or ``calibration`` (with the live
+    ``machine``) cannot carry out: a voltage above the calibration's maximum, a speed,
+    rate or flow outside its reachable range, an auto-mode ground speed below
+    ``machine.min_speed_kmh`` (the meter stops there) or a step of the other rig."""
+    m = machine
+    for s in steps:
+        if s.kind == "wait":
+            continue
+        where = s.describe().split(" for ")[0]
+        if (s.kind == "flow_m3_h") != (rig == "liquid"):
+            raise ValueError(f"{where}: a {s.kind} step does not run on the {rig} rig")
+        try:
+            if s.kind == "voltage_v":
+                vmax = calibration.max_voltage_v
+                if s.value is not None and s.value > vmax:
+                    raise ValueError(f"voltage_v must be within [0, {vmax:g}] V (the "
+                                     f"calibration's maximum), got {s.value:g}")
+            elif s.kind == "speed_rpm":
+                calibration.check_reachable_speed(float(s.value or 0.0))
+            elif s.kind == "rate_kg_h":
+                flow = per_motor_flow_from_kg_h(float(s.value or 0.0), m.motors)
+                calibration.check_reachable_flow(flow, m.gate_mm, motors=m.motors)
+            elif s.kind == "rate_kg_ha":
+                speeds = [s.speed_kmh] if s.speed_kmh is not None else \
+                    [v for v in (s.trace.speed_kmh if s.trace else ()) if v >= m.min_speed_kmh]
+                if s.speed_kmh is not None and s.speed_kmh < m.min_speed_kmh:
+                    raise ValueError(f"speed_kmh must be >= machine.min_speed_kmh = "
+                                     f"{m.min_speed_kmh:g} km/h (the meter stops below), got "
+                                     f"{s.speed_kmh:g}")
+                if not speeds:
+                    raise ValueError(f"the speed trace never reaches machine.min_speed_kmh = "
+                                     f"{m.min_speed_kmh:g} km/h: the meter would not turn")
+                for v in (min(speeds), max(speeds)):  # the flow grows with the speed
+                    flow = per_motor_flow_g_min(float(s.value or 0.0), float(v),
+                                                m.width_per_motor_m, motors=m.motors,
+                                                slip=m.slip)
+                    calibration.check_reachable_flow(flow, m.gate_mm, motors=m.motors)
+        except OutOfRange as exc:
+            raise ValueError(f"{where} cannot be reached: {exc}") from None
+        except ValueError as exc:
+            raise ValueError(f"{where}: {exc}") from None
