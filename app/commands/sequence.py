@@ -157,21 +157,38 @@ def _run(args: argparse.Namespace) -> int:
     return 0 if found.status == "completed" else 1
 
 
-#: Metrics shown in the table (all of them are in --json).
-_SHOWN = ("rise_time_s", "settling_time_s", "overshoot_pct", "steady_state_error",
-          "speed_mean_rpm", "speed_std_rpm", "lag_s", "mean_abs_error_pct",
-          "max_abs_error_pct")
+#: Metrics shown in the table by step kind: (key, label, unit); all of them are in --json.
+_SHOWN = {
+    "step": (("rise_time_s", "rise", "s"), ("settling_time_s", "settling", "s"),
+             ("overshoot_pct", "overshoot", "%"), ("steady_state_error", "error", "r/min")),
+    "voltage_v": (("speed_mean_rpm", "mean", "r/min"), ("speed_std_rpm", "SD", "r/min")),
+    "trace": (("lag_s", "lag", "s"), ("mean_abs_error_pct", "mean |error|", "%"),
+              ("max_abs_error_pct", "max |error|", "%")),
+}
+
+
+def _metrics_text(step: dict[str, Any]) -> tuple[str, str]:
+    """(measured, truth) one-line texts of a step's main metrics."""
+    m = step.get("metrics") or {}
+    group = "voltage_v" if step["kind"] == "voltage_v" else "trace" if "lag_s" in m else \
+        "step" if m else None
+    if group is None:
+        return "", ""
+
+    def text(d: dict[str, Any]) -> str:
+        return ", ".join(f"{label} {'–' if d.get(k) is None else format(d[k], '.3g')} {unit}"
+                         for k, label, unit in _SHOWN[group])
+    return text(m), text(m["truth"]) if isinstance(m.get("truth"), dict) else ""
 
 
 def _print(out: dict[str, Any]) -> None:
     table = Table(title=f"{out['run_id']} ({out['status']}): {out.get('source', '')}")
-    for col in ("step", "kind", "target", "label", *_SHOWN):
-        table.add_column(col, justify="left" if col in ("kind", "label") else "right")
+    for col in ("step", "kind", "target", "label", "measured", "truth (simulator)"):
+        table.add_column(col, justify="right" if col in ("step", "target") else "left")
     for s in out.get("steps", []):
-        m = s.get("metrics") or {}
         target = "" if s.get("target") is None else f"{s['target']:g} {s['unit']}"
         table.add_row(str(s["index"]), s["kind"], target, s.get("label") or "",
-                      *("–" if m.get(k) is None else f"{m[k]:.4g}" for k in _SHOWN))
-    Console().print(table)
+                      *_metrics_text(s))
+    Console(width=160).print(table)
     if out.get("problem"):
         Console(stderr=True).print(f"problem: {out['problem']}", markup=False)

@@ -18,6 +18,7 @@ from app.engine.procedures.commission import summarize_commission
 from app.engine.procedures.constant_speed import summarize_constant_speed
 from app.engine.procedures.discharge_calibration import summarize_discharge
 from app.engine.procedures.flowmeter import summarize_flowmeter
+from app.engine.procedures.sequence import SequenceOptions, summarize_sequence
 from app.engine.procedures.speed_calibration import summarize_speed
 
 __all__ = ["Report", "build", "TITLES"]
@@ -28,6 +29,7 @@ TITLES = {
     "flowmeter-accuracy": "Flowmeter accuracy test (G Table 3)",
     "constant-speed": "Constant-speed bench test (G §5.2, precision θ G17)",
     "commission": "Commissioning: PLC program, watchdog, DA, sensors, motor, scale",
+    "sequence": "Scripted sequence: targets, holds, speed traces, per-step metrics",
 }
 
 _RUN_FIELDS = ("id", "kind", "rig", "started_at", "ended_at", "status", "config_hash",
@@ -84,6 +86,8 @@ def _summarize(kind: str, points: list[dict[str, Any]], options: Any) -> dict[st
         return summarize_flowmeter(points, options)
     if kind == "commission":
         return summarize_commission(points)
+    if kind == "sequence" and isinstance(options, SequenceOptions):
+        return summarize_sequence(points, options)
     return summarize_constant_speed(points, options)
 
 
@@ -97,6 +101,9 @@ def _reasons(kind: str, summary: dict[str, Any], options: Any) -> list[str]:
                if not st.get("passed")]
         missing = summary.get("steps_planned", 0) - len(summary.get("steps", []))
         return out + ([f"{missing} step(s) not done"] if missing > 0 else [])
+    if kind == "sequence":
+        missing = summary.get("steps_planned", 0) - summary.get("steps_done", 0)
+        return [f"{missing} step(s) not done"] if missing > 0 else []
     limit = summary.get("error_limit_pct", options.error_limit_pct)
     out = [f"error {p['error_pct']:.2f} % > {limit:g} % at {p['speed']:g} r/min "
            f"(repetition {p['repetition']})" for p in summary.get("points", [])

@@ -147,9 +147,37 @@ def _traces(report: Report) -> list[str]:
     return out
 
 
+def _sequence(report: Report) -> list[str]:
+    """Shaft speed (measured, true, target) and the ground speed fed to auto mode over
+    the whole run, each step shaded."""
+    rows = report.log_rows
+    if not rows or not _column(rows, "t_s") or not _column(rows, "shaft_speed_rpm"):
+        return []
+    steps = [p["data"] for p in report.points if isinstance(p["data"], dict)
+             and p["data"].get("type") == "sequence_step"
+             and p["data"].get("step_start_s") is not None]
+    shade = [(d["step_start_s"], d["step_end_s"]) for d in steps]
+    trace = _decimate(rows, MAX_TRACE_POINTS)
+    series = [Series("measured (Hall)", [(r["t_s"], r.get("shaft_speed_rpm")) for r in trace])]
+    if _column(rows, "true_shaft_speed_rpm"):
+        series.append(Series("true (simulator)", [(r["t_s"], r.get("true_shaft_speed_rpm"))
+                                                  for r in trace]))
+    if _column(rows, "target_speed_rpm"):
+        series.append(Series("target", [(r["t_s"], r.get("target_speed_rpm")) for r in trace],
+                             dashed=True))
+    out = [chart("Sequence: shaft speed against time (steps shaded)", "time [s]",
+                 "shaft speed [r/min]", series, shade=shade)]
+    if any(d.get("speed_trace") or d.get("speed_kmh") for d in steps) \
+            and _column(rows, "speed_kmh"):
+        out.append(chart("Ground speed fed to auto mode", "time [s]", "ground speed [km/h]",
+                         [Series("ground speed", [(r["t_s"], r.get("speed_kmh"))
+                                                  for r in trace])], shade=shade, y_zero=True))
+    return out
+
+
 def plots(report: Report) -> list[str]:
     """The report's SVG charts, procedure plots first, then the cycle-log traces."""
     own = {"calibrate-speed": _speed, "calibrate-discharge": _discharge,
            "flowmeter-accuracy": _flowmeter, "constant-speed": _constant,
-           "commission": lambda _: []}[report.kind](report)
+           "commission": lambda _: [], "sequence": _sequence}[report.kind](report)
     return own + _traces(report)

@@ -119,11 +119,50 @@ def _commission(report: Report) -> list[Table]:
                   rows)]
 
 
+#: Sequence tables: (title, step filter, metric columns); each metric once as measured
+#: and once on the simulator's truth (``truth.<key>``).
+_SEQUENCE_GROUPS = (
+    ("Step responses (shaft speed toward the target speed)",
+     lambda s: s["kind"] in ("speed_rpm", "rate_kg_h", "rate_kg_ha") and "lag_s" not in s["m"],
+     [Column("rise_time_s", "rise [s]", ".2f"), Column("settling_time_s", "settling [s]", ".2f"),
+      Column("overshoot_pct", "overshoot [%]", ".2f"),
+      Column("steady_state_error", "steady error [r/min]", "+.3f"),
+      Column("iae", "IAE [r/min·s]", ".3g"), Column("j", "J", ".4g")]),
+    ("Voltage holds (speed over the hold's second half)",
+     lambda s: s["kind"] == "voltage_v",
+     [Column("speed_mean_rpm", "mean [r/min]", ".3f"), Column("speed_std_rpm", "SD [r/min]", ".3f")]),
+    ("Speed-trace tracking (rate error in % of the target)",
+     lambda s: "lag_s" in s["m"],
+     [Column("lag_s", "lag [s]", ".2f"), Column("mean_error_pct", "mean [%]", "+.2f"),
+      Column("mean_abs_error_pct", "mean |e| [%]", ".2f"),
+      Column("max_abs_error_pct", "max |e| [%]", ".2f"), Column("stopped_s", "stopped [s]", ".1f")]),
+)
+
+
+def _sequence(report: Report) -> list[Table]:
+    steps = [{**s, "m": s.get("metrics") or {}} for s in report.summary.get("steps") or []]
+    base = [Column("index", "step", "d"), Column("label", "label"),
+            Column("target", "target", "g"), Column("unit", "unit")]
+    out = [Table("Steps", [*base, Column("kind", "kind"), Column("hold_s", "hold [s]", "g"),
+                           Column("initial_rpm", "start [r/min]", ".2f"),
+                           Column("target_speed_rpm", "target speed [r/min]", ".2f")], steps)]
+    for title, keep, cols in _SEQUENCE_GROUPS:
+        rows = []
+        for s in (s for s in steps if keep(s)):
+            truth = s["m"].get("truth") or {}
+            rows.append({**s, **{c.key: s["m"].get(c.key) for c in cols},
+                         **{f"truth.{c.key}": truth.get(c.key) for c in cols}})
+        if rows:
+            true_cols = [Column(f"truth.{c.key}", f"true {c.label}", c.format) for c in cols]
+            out.append(Table(title, [*base, *cols, *true_cols], rows))
+    return out
+
+
 def tables(report: Report) -> list[Table]:
     """The procedure's tables, in display order."""
     return {"calibrate-speed": _speed, "calibrate-discharge": _discharge,
             "flowmeter-accuracy": _flowmeter, "constant-speed": _constant,
-            "commission": _commission}[report.kind](report)
+            "commission": _commission, "sequence": _sequence}[report.kind](report)
 
 
 def _saved(s: dict[str, Any]) -> list[tuple[str, Any, str, str]]:
@@ -157,6 +196,10 @@ def summary_items(report: Report) -> list[tuple[str, Any, str, str]]:
                 ("Mean error", s.get("error_mean_pct"), "%", ".2f"),
                 ("Error limit (our default, paper max 1.57 %)",
                  s.get("error_limit_pct", o.error_limit_pct), "%", "g")]
+    if kind == "sequence":
+        return [("Sequence file", s.get("source"), "", ""),
+                ("Steps done", s.get("steps_done"), "", "d"),
+                ("Steps planned", s.get("steps_planned"), "", "d")]
     if kind == "commission":
         return [("Program version", s.get("program_version"), "", ""),
                 ("Watchdog trip (PLC clock)", s.get("watchdog_trip_ms"), "ms", "g"),
