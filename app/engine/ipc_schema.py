@@ -218,7 +218,8 @@ COMMANDS: dict[str, Command] = {c.name: c for c in (
             "`{run_id}`; on a real bench every procedure but commission is refused until "
             "the device configuration is commissioned or overridden",
             (_a("procedure", "string", "calibrate-speed, calibrate-discharge, "
-                "flowmeter-accuracy, constant-speed or commission (not with resume_run_id)"),
+                "flowmeter-accuracy, constant-speed, commission or sequence (not with "
+                "resume_run_id)"),
              _a("options", "table", "the procedure's options (procedure docs)"),
              _a("resume_run_id", "string", "resume this interrupted run"),
              _a("operator", "string", "at most 80 printable characters"),
