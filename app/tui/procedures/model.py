@@ -24,10 +24,11 @@ from typing import Any
 from app.bounds import bound_of
 from app.engine.procedures import PROCEDURES, options_for
 from app.engine.procedures.catch import CATCH_SUFFIX
+from app.tui.procedures import sequence_fields as seq
 from app.tui.state import fmt, subtable
 
 PROCEDURE_NAMES = tuple(PROCEDURES)
-"""calibrate-speed, calibrate-discharge, flowmeter-accuracy, constant-speed, commission."""
+"""calibrate-speed, ..., commission, sequence (app.engine.procedures.PROCEDURES)."""
 
 #: Run statuses a procedure run can be resumed from.
 
@@ -36,7 +37,7 @@ PROCEDURE_NAMES = tuple(PROCEDURES)
 class OptionSpec:
     """One option field: ``key`` (the option's name), the ``label`` the operator reads,
     its ``unit`` and ``kind``: ``number`` | ``int`` | ``list`` (comma list of numbers) |
-    ``bool`` | ``choice`` (one of ``choices``)."""
+    ``bool`` | ``choice`` (one of ``choices``) | ``file`` (a sequence TOML, read here)."""
 
     key: str
     label: str
@@ -85,6 +86,7 @@ OPTION_FIELDS: dict[str, tuple[OptionSpec, ...]] = {
         OptionSpec("catch_s", "Catch", "s"),
         OptionSpec("use_scale", "Use the scale", kind="bool"),
     ),
+    "sequence": (OptionSpec("file", "Sequence TOML", kind="file"),),
 }
 
 
@@ -95,6 +97,8 @@ def default_options(name: str) -> dict[str, Any]:
 
 def format_option(value: Any) -> str:
     """An option value as its field shows it (lists as ``1, 2, 3``)."""
+    if value is None:
+        return ""
     if isinstance(value, list | tuple):
         return ", ".join(format_option(v) for v in value)
     if isinstance(value, float):
@@ -125,6 +129,8 @@ def parse_option(spec: OptionSpec, value: Any) -> Any:
             raise ValueError(f"options.{spec.key} must be on or off, got {value!r}")
         return value
     text = str(value).strip()
+    if spec.kind == "file":
+        return text
     if spec.kind == "choice":
         if text not in spec.choices:
             raise ValueError(f"options.{spec.key} must be one of {', '.join(spec.choices)}, "
@@ -172,6 +178,8 @@ def _parse(name: str, spec: OptionSpec, value: Any) -> Any:
 def check_option(name: str, spec: OptionSpec, value: Any) -> str | None:
     """``None`` if the typed ``value`` is a valid ``spec`` option of procedure ``name``
     (the other options at their defaults), else the message naming the field and range."""
+    if spec.kind == "file":
+        return seq.check_sequence_file(value)
     try:
         options_for(name, {spec.key: _parse(name, spec, value)})
     except ValueError as exc:
@@ -182,6 +190,8 @@ def check_option(name: str, spec: OptionSpec, value: Any) -> str | None:
 def build_options(name: str, values: Mapping[str, Any]) -> dict[str, Any]:
     """The ``procedure_start`` options from the fields' raw ``values`` (key -> text or
     bool), checked together; ``ValueError`` with the first problem."""
+    if name == "sequence":
+        return seq.sequence_options(values.get("file", ""))
     options = {spec.key: _parse(name, spec, values[spec.key])
                for spec in OPTION_FIELDS[name] if spec.key in values}
     options_for(name, options)
@@ -338,11 +348,15 @@ def table_columns(name: str | None) -> tuple[tuple[str, str, int | None], ...]:
     """The points table's columns for procedure ``name``."""
     if name == "commission":
         return COMMISSION_COLUMNS
+    if name == "sequence":
+        return seq.SEQUENCE_COLUMNS
     return SPEED_COLUMNS if name == "calibrate-speed" else CATCH_COLUMNS
 
 
 def table_row(name: str | None, data: Mapping[str, Any]) -> list[str]:
     """One point's cells (after the point key and repetition) for ``table_columns``."""
+    if name == "sequence":
+        return seq.sequence_row(data)
     if name == "commission":
         message = str(data.get("message") or "")
         summary = str(data.get("summary") or "")

@@ -1,0 +1,62 @@
+"""The F5 page's scripted sequence: its file field and its steps in the points table.
+
+No Textual here. The operator types the path of a sequence TOML (relative to where the
+TUI runs); the file and its speed traces are read here, on the client, with the same
+loader as ``fertibench sequence run`` (:func:`load_sequence_file`), and the steps go to
+the engine as the procedure's options. Each finished step is one row of the points
+table: its kind, target and main metrics on the measured speed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from app.engine.procedures.sequence_steps import load_sequence_file
+from app.tui.state import fmt
+
+__all__ = ["SEQUENCE_COLUMNS", "check_sequence_file", "sequence_options", "sequence_row"]
+
+SEQUENCE_COLUMNS: tuple[tuple[str, str, int | None], ...] = (
+    ("step", "point", 8), ("rep", "rep", 3), ("kind", "kind", 11), ("target", "target", 12),
+    ("metrics (measured)", "notes", None))
+
+
+def sequence_options(path: Any) -> dict[str, Any]:
+    """The ``procedure_start`` options of the sequence file ``path``; ``ValueError``
+    naming the file, the step and the key."""
+    text = str(path).strip()
+    if not text:
+        raise ValueError("options.file: give the path of a sequence TOML "
+                         "(e.g. docs/sequences/steps.toml)")
+    return load_sequence_file(text)
+
+
+def check_sequence_file(path: Any) -> str | None:
+    """``None`` when ``path`` is a valid sequence file, else why not."""
+    try:
+        sequence_options(path)
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
+def sequence_row(data: Mapping[str, Any]) -> list[str]:
+    """A step point's cells after the point key and repetition."""
+    m = data.get("metrics") or {}
+    target = "" if data.get("target") is None else f"{data['target']:g} {data.get('unit', '')}"
+    if "lag_s" in m:
+        text = (f"lag {fmt(m.get('lag_s'), '.2f')} s, mean |e| "
+                f"{fmt(m.get('mean_abs_error_pct'), '.2f')} %, max |e| "
+                f"{fmt(m.get('max_abs_error_pct'), '.2f')} %")
+    elif "speed_mean_rpm" in m:
+        text = (f"mean {fmt(m.get('speed_mean_rpm'), '.2f')} r/min, SD "
+                f"{fmt(m.get('speed_std_rpm'), '.3f')} r/min")
+    elif m:
+        text = (f"rise {fmt(m.get('rise_time_s'), '.2f')} s, settling "
+                f"{fmt(m.get('settling_time_s'), '.2f')} s, overshoot "
+                f"{fmt(m.get('overshoot_pct'), '.2f')} %, error "
+                f"{fmt(m.get('steady_state_error'), '+.3f')} r/min")
+    else:
+        text = "confirmed" if data.get("kind") == "wait" else ""
+    return [str(data.get("kind") or ""), target, text]
