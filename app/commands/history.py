@@ -29,6 +29,7 @@ HEADLINES = {
                             ("r2", ".5f")),
     "flowmeter-accuracy": (("error_max_pct", ".2f"), ("error_mean_pct", ".2f")),
     "constant-speed": (("theta_mean_pct", ".2f"), ("theta_min_pct", ".2f"), ("cv_pct", ".3f")),
+    "sequence": (("steps_done", "d"), ("steps_planned", "d")),
 }
 
 
