@@ -4,8 +4,8 @@ FILE holds [[step]] tables, run in order; each has exactly one target key and ho
 [s], or wait = "operator": rate_kg_h (manual total kg/h), speed_rpm (shaft r/min),
 voltage_v (open loop V), rate_kg_ha (kg/ha in auto mode) with speed_kmh (a fixed ground
 speed) or speed_trace (a CSV t_s,speed_kmh relative to FILE, replayed: interpolated and
-fed to auto mode each cycle), flow_m3_h (liquid rig; not run by this engine yet); a
-label is optional. Examples: docs/sequences/.
+fed to auto mode each cycle), flow_m3_h (the liquid rig's line flow m^3/h: a liquid
+bench runs flow steps and waits only); a label is optional. Examples: docs/sequences/.
 
 ``run`` starts the engine's ``sequence`` procedure (on the simulated bench an engine this
 command starts runs at --time-scale max) and follows it; the engine runs it, so it goes
@@ -161,6 +161,8 @@ def _run(args: argparse.Namespace) -> int:
 _SHOWN = {
     "step": (("rise_time_s", "rise", "s"), ("settling_time_s", "settling", "s"),
              ("overshoot_pct", "overshoot", "%"), ("steady_state_error", "error", "r/min")),
+    "flow": (("rise_time_s", "rise", "s"), ("settling_time_s", "settling", "s"),
+             ("overshoot_pct", "overshoot", "%"), ("steady_state_error", "error", "m^3/h")),
     "voltage_v": (("speed_mean_rpm", "mean", "r/min"), ("speed_std_rpm", "SD", "r/min")),
     "trace": (("lag_s", "lag", "s"), ("mean_abs_error_pct", "mean |error|", "%"),
               ("max_abs_error_pct", "max |error|", "%")),
@@ -170,8 +172,9 @@ _SHOWN = {
 def _metrics_text(step: dict[str, Any]) -> tuple[str, str]:
     """(measured, truth) one-line texts of a step's main metrics."""
     m = step.get("metrics") or {}
-    group = "voltage_v" if step["kind"] == "voltage_v" else "trace" if "lag_s" in m else \
-        "step" if m else None
+    kind = step["kind"]
+    group = kind if kind == "voltage_v" else "flow" if kind == "flow_m3_h" and m else \
+        "trace" if "lag_s" in m else "step" if m else None
     if group is None:
         return "", ""
 

@@ -20,9 +20,11 @@ from app.engine.clock import SteppedClock
 from app.engine.commission_io import EngineCommissionIO
 from app.engine.procedures import ProcedureEvent
 from app.engine.procedures.calibration_save import apply_coefficients
+from app.engine.rig_liquid import LiquidRig
 from app.engine.rigs import CommandRefused, GranularRig, GranularTarget
 from control.calibration import Calibration, OutOfRange
 from devices.errors import DeviceError
+from devices.sim.physics import LiquidBench
 
 if TYPE_CHECKING:
     from app.config import MachineSection
@@ -55,6 +57,29 @@ class _WeightRequest:
             return None
         exc = self._future.exception()
         return None if exc is None else " ".join(str(exc).split())
+
+
+class _EngineLiquidLine:
+    """The liquid rig's line for a procedure (LiquidLine in .procedures.base)."""
+
+    def __init__(self, rig: LiquidRig, sim: SimulatedBench | None) -> None:
+        self._rig, self._sim = rig, sim
+
+    @property
+    def flow_m3_h(self) -> float:
+        return self._rig.state.flow_m3_h
+
+    @property
+    def true_flow_m3_h(self) -> float | None:
+        physics = None if self._sim is None else self._sim.physics
+        return float(physics.true_flow_m3_h) if isinstance(physics, LiquidBench) else None
+
+    @property
+    def max_flow_m3_h(self) -> float:
+        return self._rig.line.pump_max_m3_h
+
+    def command_flow_m3_h(self, flow_m3_h: float) -> None:
+        self._rig.set_target("flow_m3_h", float(flow_m3_h))
 
 
 class EngineProcedureContext:
@@ -123,6 +148,13 @@ class EngineProcedureContext:
     @property
     def voltage_v(self) -> float:
         return self._rig.state.voltage_v
+
+    @property
+    def liquid(self) -> _EngineLiquidLine | None:
+        rig = self.engine.rig
+        if not isinstance(rig, LiquidRig):
+            return None
+        return _EngineLiquidLine(rig, self.engine.devices.sim)
 
     @property
     def calibration(self) -> Calibration:

@@ -151,13 +151,22 @@ def _sequence(report: Report) -> list[str]:
     """Shaft speed (measured, true, target) and the ground speed fed to auto mode over
     the whole run, each step shaded."""
     rows = report.log_rows
-    if not rows or not _column(rows, "t_s") or not _column(rows, "shaft_speed_rpm"):
+    if not rows or not _column(rows, "t_s"):
         return []
     steps = [p["data"] for p in report.points if isinstance(p["data"], dict)
              and p["data"].get("type") == "sequence_step"
              and p["data"].get("step_start_s") is not None]
     shade = [(d["step_start_s"], d["step_end_s"]) for d in steps]
     trace = _decimate(rows, MAX_TRACE_POINTS)
+    if not _column(rows, "shaft_speed_rpm"):  # the liquid rig: the line flow
+        if not _column(rows, "flow_m3_h"):
+            return []
+        flow = [Series("flowmeter", [(r["t_s"], r.get("flow_m3_h")) for r in trace])]
+        if _column(rows, "target_flow_m3_h"):
+            flow.append(Series("target", [(r["t_s"], r.get("target_flow_m3_h"))
+                                          for r in trace], dashed=True))
+        return [chart("Sequence: line flow against time (steps shaded)", "time [s]",
+                      "flow [m³/h]", flow, shade=shade)]
     series = [Series("measured (Hall)", [(r["t_s"], r.get("shaft_speed_rpm")) for r in trace])]
     if _column(rows, "true_shaft_speed_rpm"):
         series.append(Series("true (simulator)", [(r["t_s"], r.get("true_shaft_speed_rpm"))

@@ -42,7 +42,7 @@ if TYPE_CHECKING:
     from control.calibration import Calibration
     from devices.scale import ScaleReading
 
-__all__ = ["ProcedureContext", "WeightRequest", "ProcedureEvent", "Progress", "InputRequest",
+__all__ = ["ProcedureContext", "LiquidLine", "WeightRequest", "ProcedureEvent", "Progress", "InputRequest",
            "ProcedureFailed", "ConfirmRequired", "State", "ACTIVE_STATES", "run_meta", "Steps",
            "join_log_records"]
 
@@ -75,6 +75,27 @@ class WeightRequest(Protocol):
 
     @property
     def error(self) -> str | None: ...
+
+
+@runtime_checkable
+class LiquidLine(Protocol):
+    """The liquid rig as a procedure sees it (:attr:`ProcedureContext.liquid`)."""
+
+    @property
+    def flow_m3_h(self) -> float:
+        """The flowmeter's line flow [m³/h] this cycle."""
+
+    @property
+    def true_flow_m3_h(self) -> float | None:
+        """The simulator's true line flow [m³/h]; ``None`` on a real bench."""
+
+    @property
+    def max_flow_m3_h(self) -> float:
+        """The pump's limit [m³/h]: flow targets must be below it."""
+
+    def command_flow_m3_h(self, flow_m3_h: float) -> None:
+        """Closed-loop line flow target [m³/h] in (0, max_flow_m3_h) through the rig's
+        controller; ``ValueError`` naming the range outside it."""
 
 
 @runtime_checkable
@@ -114,6 +135,11 @@ class ProcedureContext(Protocol):
     @property
     def voltage_v(self) -> float:
         """Control voltage [V] actually applied to the drive during this cycle."""
+
+    @property
+    def liquid(self) -> LiquidLine | None:
+        """The liquid rig's line (flow, target) when the bench is the liquid rig, else
+        ``None``; on the liquid rig the granular members (shaft, calibration) raise."""
 
     @property
     def calibration(self) -> Calibration:

@@ -10,7 +10,9 @@ its first unfinished step -- from standstill, which that step's ``initial_rpm`` 
 Per step and cycle the procedure samples the engine time, the measured shaft speed
 (``ctx.shaft_speed_rpm``, 0 while there is none), the simulator's true shaft speed
 (``ctx.true_shaft_speed_rpm``, None on a real bench) and the ground speed fed to auto
-mode. On a speed-trace step the trace is interpolated at the step's elapsed time and
+mode; on the liquid rig (``ctx.liquid``) the flowmeter's line flow and the true flow
+instead (its sequences hold ``flow_m3_h`` steps and waits only; a point's
+``initial_m3_h`` is the flow at the step's start, as ``initial_rpm`` is the speed). On a speed-trace step the trace is interpolated at the step's elapsed time and
 fed to auto mode each cycle (``command_auto(rate, speed)``: the controller's fixed
 ground speed, as in the constant-speed test -- a bench has no wheels turning).
 
@@ -78,7 +80,8 @@ def summarize_sequence(points: list[dict[str, Any]], options: SequenceOptions
                        ) -> dict[str, Any]:
     """The summary (module doc) from the stored step points."""
     rows = [{k: p.get(k) for k in ("index", "kind", "label", "target", "unit", "hold_s",
-                                   "initial_rpm", "target_speed_rpm", "metrics")}
+                                   "initial_rpm", "initial_m3_h", "target_speed_rpm",
+                                   "metrics")}
             for p in points if p.get("type") == "sequence_step"]
     return {"steps": rows, "steps_done": len(rows), "steps_planned": len(options.steps),
             "source": options.source, "passed": bool(rows) and len(rows) == len(options.steps)}
@@ -92,12 +95,19 @@ class _Samples:
     ground_kmh: list[float] = dataclasses.field(default_factory=list)
 
     def add(self, ctx: ProcedureContext, t0: float, ground_kmh: float) -> None:
+        """This cycle's sample: the shaft speed [r/min] (true one beside), or on the
+        liquid rig the line flow [m³/h] in the same lists."""
         t = ctx.now_s - t0
         if self.t_s and t <= self.t_s[-1]:
             return  # the clock stood still (held for the operator): no new sample
         self.t_s.append(t)
-        self.speed_rpm.append(ctx.shaft_speed_rpm or 0.0)
-        self.true_rpm.append(ctx.true_shaft_speed_rpm)
+        line = ctx.liquid
+        if line is not None:
+            self.speed_rpm.append(line.flow_m3_h)
+            self.true_rpm.append(line.true_flow_m3_h)
+        else:
+            self.speed_rpm.append(ctx.shaft_speed_rpm or 0.0)
+            self.true_rpm.append(ctx.true_shaft_speed_rpm)
         self.ground_kmh.append(ground_kmh)
 
     @property
@@ -121,7 +131,12 @@ class Sequence(Procedure):
     def _check(self, ctx: ProcedureContext) -> None:
         if not self.options.steps:
             raise ValueError("options.steps is missing (the [[step]] tables)")
-        check_reachable(self.options.steps, ctx.calibration, ctx.machine)
+        line = ctx.liquid
+        if line is not None:
+            check_reachable(self.options.steps, None, ctx.machine, "liquid",
+                            line.max_flow_m3_h)
+        else:
+            check_reachable(self.options.steps, ctx.calibration, ctx.machine)
 
     def summary(self) -> dict[str, Any]:
         return summarize_sequence(self.points, self.options)
@@ -154,7 +169,9 @@ class Sequence(Procedure):
                 "label": step.label, "target": step.value, "unit": step.unit,
                 "hold_s": step.hold_s, "speed_kmh": step.speed_kmh,
                 "speed_trace": step.trace.source if step.trace else None,
-                "initial_rpm": initial, "target_speed_rpm": target_rpm,
+                "initial_rpm": None if step.kind == "flow_m3_h" else initial,
+                "initial_m3_h": initial if step.kind == "flow_m3_h" else None,
+                "target_speed_rpm": target_rpm,
                 "step_start_s": t0, "step_end_s": self.ctx.now_s if t0 is not None else None,
                 "metrics": metrics}
 
@@ -177,7 +194,11 @@ class Sequence(Procedure):
     def _command(self, step: Step, elapsed_s: float) -> float:
         """Command the step's target for this cycle; returns the ground speed [km/h]."""
         ctx = self.ctx
-        if step.kind == "voltage_v":
+        if step.kind == "flow_m3_h":
+            line = ctx.liquid
+            assert line is not None, "checked at startup: flow steps run on the liquid rig"
+            line.command_flow_m3_h(float(step.value or 0.0))
+        elif step.kind == "voltage_v":
             ctx.command_voltage(float(step.value or 0.0))
         elif step.kind in ("speed_rpm", "rate_kg_h"):
             ctx.command_speed_rpm(self._target_speed_rpm(step, 0.0))
@@ -190,10 +211,10 @@ class Sequence(Procedure):
     def _run(self, step: Step, what: str) -> Steps:
         ctx = self.ctx
         t0, hold = ctx.now_s, float(step.hold_s or 0.0)
-        initial = ctx.shaft_speed_rpm or 0.0
         samples = _Samples()
         ground = self._command(step, 0.0)
         samples.add(ctx, t0, ground)
+        initial = samples.speed_rpm[0]  # the speed (liquid: flow) at the step's start
         self._set_step(what, t0 + hold)
         while ctx.now_s < t0 + hold - 1e-9:
             yield
@@ -202,7 +223,7 @@ class Sequence(Procedure):
             samples.add(ctx, t0, ground)
             if step.trace is not None:
                 ground = self._command(step, elapsed)
-        target_rpm = None if step.kind == "voltage_v" or step.trace is not None else \
+        target_rpm = None if step.kind in ("voltage_v", "flow_m3_h") or step.trace else \
             self._target_speed_rpm(step, float(step.speed_kmh or 0.0))
         metrics = self._metrics(step, samples, initial, target_rpm)
         self._commit(_key(step.index), 1, self._point(step, metrics, initial, target_rpm, t0))
@@ -212,6 +233,12 @@ class Sequence(Procedure):
         truth = s.truth
         if len(s.t_s) < 2:
             return {}
+        if step.kind == "flow_m3_h":
+            value = float(step.value or 0.0)
+            out = step_response_metrics(s.t_s, s.speed_rpm, value, initial, liquid=True)
+            if truth is not None:
+                out["truth"] = step_response_metrics(s.t_s, truth, value, truth[0], liquid=True)
+            return out
         if step.kind == "voltage_v":
             out = hold_metrics(s.t_s, s.speed_rpm)
             if truth is not None:

@@ -7,6 +7,8 @@
   at the step's start. When the step does not change the target speed (a repeat of the
   same target: less than 0.5 % of it apart) there is no step response: rise, peak,
   settling, overshoot and ``j`` are ``None`` and the errors are still computed;
+* ``flow_m3_h`` steps (liquid rig): the same step metrics on the flowmeter's flow [m³/h],
+  ``j`` being the liquid paper's ITAE (:func:`liquid_itae`, as ``simulate --rig liquid``);
 * ``voltage_v`` steps: the mean and standard deviation of the speed over the second half
   of the hold (``speed_mean_rpm``, ``speed_std_rpm``);
 * speed-trace steps: the tracking error of the applied rate in % of the target rate,
@@ -29,7 +31,15 @@ from typing import Any
 
 import numpy as np
 
-from control.metrics import granular_fitness_j, iae, ise, itae, itse, step_metrics
+from control.metrics import (
+    granular_fitness_j,
+    iae,
+    ise,
+    itae,
+    itse,
+    liquid_itae,
+    step_metrics,
+)
 
 __all__ = ["NO_STEP_FRACTION", "TRACKING_BAND_PCT", "hold_metrics", "step_response_metrics",
            "tracking_metrics"]
@@ -41,9 +51,9 @@ TRACKING_BAND_PCT = 5.0
 
 
 def step_response_metrics(t_s: Sequence[float], y: Sequence[float], target: float,
-                          initial: float) -> dict[str, Any]:
-    """Step metrics of ``y`` [r/min] at times ``t_s`` [s from the step start] for a step
-    ``initial -> target`` (module doc)."""
+                          initial: float, *, liquid: bool = False) -> dict[str, Any]:
+    """Step metrics of ``y`` (r/min, or m³/h with ``liquid``) at times ``t_s`` [s from the
+    step start] for a step ``initial -> target`` (module doc)."""
     t, yy = np.asarray(t_s, float), np.asarray(y, float)
     if abs(target - initial) < NO_STEP_FRACTION * max(abs(target), 1e-9):
         e = target - yy
@@ -53,7 +63,10 @@ def step_response_metrics(t_s: Sequence[float], y: Sequence[float], target: floa
                 "iae": iae(t, e), "ise": ise(t, e), "itae": itae(t, e), "itse": itse(t, e),
                 "j": None}
     out = step_metrics(t, yy, target, initial=initial).to_dict()
-    out["j"] = granular_fitness_j(t, yy, target, initial=initial)
+    if liquid:  # uniformly sampled at the cycle period
+        out["j"] = liquid_itae(target - yy, float(np.median(np.diff(t))))
+    else:
+        out["j"] = granular_fitness_j(t, yy, target, initial=initial)
     return out
 
 

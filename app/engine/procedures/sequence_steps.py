@@ -323,19 +323,30 @@ def load_sequence_file(path: str | Path) -> dict[str, Any]:
     return options
 
 
-def check_reachable(steps: Sequence[Step], calibration: Calibration, machine: MachineSection,
-                    rig: str = "granular") -> None:
+def check_reachable(steps: Sequence[Step], calibration: Calibration | None,
+                    machine: MachineSection, rig: str = "granular",
+                    max_flow_m3_h: float | None = None) -> None:
     """``ValueError`` naming the first step the rig or ``calibration`` (with the live
     ``machine``) cannot carry out: a voltage above the calibration's maximum, a speed,
     rate or flow outside its reachable range, an auto-mode ground speed below
-    ``machine.min_speed_kmh`` (the meter stops there) or a step of the other rig."""
+    ``machine.min_speed_kmh`` (the meter stops there), a line flow not below the pump's
+    ``max_flow_m3_h`` (liquid rig) or a step of the other rig."""
     m = machine
     for s in steps:
         if s.kind == "wait":
             continue
         where = s.describe().split(" for ")[0]
         if (s.kind == "flow_m3_h") != (rig == "liquid"):
-            raise ValueError(f"{where}: a {s.kind} step does not run on the {rig} rig")
+            other = "granular" if rig == "liquid" else "liquid"
+            raise ValueError(f"{where}: a {s.kind} step runs on the {other} rig, this bench "
+                             f"is the {rig} rig")
+        if s.kind == "flow_m3_h":
+            top = float("inf") if max_flow_m3_h is None else max_flow_m3_h
+            if not float(s.value or 0.0) < top:
+                raise ValueError(f"{where} cannot be reached: flow_m3_h must be below the "
+                                 f"pump's {top:g} m^3/h")
+            continue
+        assert calibration is not None, "granular steps need the calibration"
         try:
             if s.kind == "voltage_v":
                 vmax = calibration.max_voltage_v

@@ -53,10 +53,11 @@ def sequence_row(data: Mapping[str, Any]) -> list[str]:
         text = (f"mean {fmt(m.get('speed_mean_rpm'), '.2f')} r/min, SD "
                 f"{fmt(m.get('speed_std_rpm'), '.3f')} r/min")
     elif m:
+        unit = "m^3/h" if data.get("kind") == "flow_m3_h" else "r/min"
         text = (f"rise {fmt(m.get('rise_time_s'), '.2f')} s, settling "
                 f"{fmt(m.get('settling_time_s'), '.2f')} s, overshoot "
                 f"{fmt(m.get('overshoot_pct'), '.2f')} %, error "
-                f"{fmt(m.get('steady_state_error'), '+.3f')} r/min")
+                f"{fmt(m.get('steady_state_error'), '+.3f')} {unit}")
     else:
         text = "confirmed" if data.get("kind") == "wait" else ""
     return [str(data.get("kind") or ""), target, text]

@@ -131,3 +131,37 @@ def test_an_unreachable_step_is_refused_before_anything_moves(engine):
     with pytest.raises(EngineError, match=r"step 1: hold_s must be within \[0.5, 3600\] s"):
         c.call("procedure_start", procedure="sequence",
                options={"steps": [{"speed_rpm": 30, "hold_s": 1e9}]})
+
+
+def test_a_liquid_bench_runs_flow_steps_and_refuses_granular_ones(short_dir, monkeypatch):
+    from app.config import loads
+
+    monkeypatch.setenv("FERTIBENCH_RUNTIME_DIR", str(short_dir / "run"))
+    monkeypatch.setenv("FERTIBENCH_DATA_DIR", str(short_dir / "data"))
+    svc = EngineService(loads('[bench]\nrig = "liquid"\n'), time_scale="max",
+                        socket=short_dir / "e.sock", data=short_dir / "data").start_background()
+    try:
+        with IpcClient(svc.socket_path, timeout_s=30) as c:
+            c.call("take_control")
+            c.subscribe()
+            with pytest.raises(EngineError, match=r"step 1: speed_rpm 30 r/min: a speed_rpm "
+                                                  r"step runs on the granular rig"):
+                c.call("procedure_start", procedure="sequence",
+                       options={"steps": [{"speed_rpm": 30, "hold_s": 4}]})
+            with pytest.raises(EngineError, match=r"step 1: flow_m3_h 5 m\^3/h cannot be "
+                                                  r"reached: flow_m3_h must be below"):
+                c.call("procedure_start", procedure="sequence",
+                       options={"steps": [{"flow_m3_h": 5, "hold_s": 4}]})
+            run_id = c.call("procedure_start", procedure="sequence", options={
+                "steps": [{"flow_m3_h": 0.3, "hold_s": 20}]})["run_id"]
+            assert until(c, ended(run_id), 120).data["status"] == "completed"
+            with Store(short_dir / "data" / "fertibench.sqlite") as store:
+                step = store.result(run_id).summary["steps"][0]
+    finally:
+        svc.stop()
+    assert step["initial_m3_h"] == 0.0 and step["initial_rpm"] is None
+    m = step["metrics"]
+    # from rest the flow rises past 90 % of 0.3 m^3/h inside the 20 s hold (the default
+    # Cohen-Coon PID: about 7 s), on the flowmeter as on the truth (its noise only apart)
+    assert m["rise_time_s"] == pytest.approx(m["truth"]["rise_time_s"], abs=1.0)
+    assert m["j"] > 0 and set(m) >= {"settling_time_s", "overshoot_pct", "itae"}

@@ -145,6 +145,11 @@ class FakeContext:
     # -- ProcedureContext ------------------------------------------------------------------
 
     @property
+    def liquid(self) -> None:
+        """The fake is a granular bench."""
+        return None
+
+    @property
     def true_shaft_speed_rpm(self) -> float | None:
         """The bench physics' shaft speed [r/min] (the simulator's truth)."""
         return float(self.bench.speed_rpm)

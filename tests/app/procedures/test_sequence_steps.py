@@ -162,7 +162,8 @@ def test_unreachable_targets_are_named_by_step():
                                          r"t.csv cannot be reached"):  # 25 km/h: too much
         _reach([{"rate_kg_ha": 200, "speed_trace": trace}])
     _reach([{"rate_kg_ha": 200, "speed_trace": {**trace, "speed_kmh": [0.0, 3.0, 7.0]}}])
-    with pytest.raises(ValueError, match="flow_m3_h step does not run on the granular rig"):
+    with pytest.raises(ValueError, match=r"step 1: flow_m3_h 0.5 m\^3/h: a flow_m3_h step "
+                                         r"runs on the liquid rig, this bench is the granular"):
         _reach([{"flow_m3_h": 0.5, "hold_s": 1}])
 
 
