@@ -149,9 +149,12 @@ def _sequence(report: Report) -> list[Table]:
     steps = [{**s, "m": s.get("metrics") or {}} for s in report.summary.get("steps") or []]
     base = [Column("index", "step", "d"), Column("label", "label"),
             Column("target", "target", "g"), Column("unit", "unit")]
+    extra = [c for c in (Column("initial_rpm", "start [r/min]", ".2f"),
+                         Column("target_speed_rpm", "target speed [r/min]", ".2f"),
+                         Column("initial_m3_h", "start [m³/h]", ".3f"))
+             if any(s.get(c.key) is not None for s in steps)]  # one rig's columns
     out = [Table("Steps", [*base, Column("kind", "kind"), Column("hold_s", "hold [s]", "g"),
-                           Column("initial_rpm", "start [r/min]", ".2f"),
-                           Column("target_speed_rpm", "target speed [r/min]", ".2f")], steps)]
+                           *extra], steps)]
     for title, keep, cols in _SEQUENCE_GROUPS:
         rows = []
         for s in (s for s in steps if keep(s)):
