@@ -220,9 +220,12 @@ class Sequence(Procedure):
             yield
             elapsed = ctx.now_s - t0
             self._timer.extra = min(1.0, elapsed / hold)
-            samples.add(ctx, t0, ground)
-            if step.trace is not None:
-                ground = self._command(step, elapsed)
+            if step.trace is not None:  # the tractor's speed now, then this cycle's target
+                ground = step.trace.speed_at(elapsed)
+                samples.add(ctx, t0, ground)
+                self._command(step, elapsed)
+            else:
+                samples.add(ctx, t0, ground)
         target_rpm = None if step.kind in ("voltage_v", "flow_m3_h") or step.trace else \
             self._target_speed_rpm(step, float(step.speed_kmh or 0.0))
         metrics = self._metrics(step, samples, initial, target_rpm)

@@ -13,7 +13,8 @@
   of the hold (``speed_mean_rpm``, ``speed_std_rpm``);
 * speed-trace steps: the tracking error of the applied rate in % of the target rate,
   ``100 (q(n) / q*(v) - 1)`` with ``q(n)`` the flow the calibration gives for the shaft
-  speed ``n`` (G4) and ``q*(v)`` the target flow at the ground speed ``v`` (G2): mean,
+  speed ``n`` (G4) and ``q*(v)`` the target flow at the ground speed ``v`` of the trace at
+  the sample's time (the controller's lag behind the trace is part of the error): mean,
   mean absolute and largest absolute error, from ``lag_s`` on -- the first time the rate
   comes within ±5 % of the target (the first lag: the start of the step) -- and over the
   samples where the ground speed is at least the machine's minimum (below it the meter

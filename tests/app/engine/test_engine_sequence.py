@@ -16,7 +16,9 @@ from app.engine.recorder import read_cycle_log
 from app.engine.service import EngineService
 from app.engine.store import Store
 
-TRACE = {"source": "tr.csv", "t_s": [0.0, 4.0, 8.0, 10.0], "speed_kmh": [3.0, 6.0, 4.0, 4.0]}
+# 3 -> 6 -> 4 km/h, then a stop (below machine.min_speed_kmh = 0.5 km/h from t = 11.75 s)
+TRACE = {"source": "tr.csv", "t_s": [0.0, 4.0, 8.0, 10.0, 12.0, 13.0],
+         "speed_kmh": [3.0, 6.0, 4.0, 4.0, 0.0, 0.0]}
 STEPS = [
     {"speed_rpm": 30, "hold_s": 10},
     {"voltage_v": 3, "hold_s": 8},
@@ -86,7 +88,11 @@ def test_a_sequence_runs_every_kind_of_step_and_replays_the_trace(engine):
     # 10 mm: (630 + 28.909 - 11.075) / 26.0226 = 24.895 r/min
     assert steps[3]["target_speed_rpm"] == pytest.approx(24.895, abs=0.001)
     assert set(four) >= {"rise_time_s", "settling_time_s", "overshoot_pct", "iae", "j"}
-    assert five["truth"]["max_abs_error_pct"] < 5.0 and five["samples"] > 90
+    # 131 samples (t = 0..13 s), 13 of them below 0.5 km/h (t >= 11.8 s): not counted
+    assert five["samples"] == 118 and five["stopped_s"] == pytest.approx(1.3, abs=1e-6)
+    # on the truth the rate follows the pass within a few % on average (the hard stop,
+    # 4 -> 0 km/h in 2 s against the motor's 1 s lag, gives the largest errors)
+    assert five["truth"]["mean_abs_error_pct"] < 5.0 and five["truth"]["lag_s"] == 0.0
 
     meta, _, rows = read_cycle_log(run.log_path)
     t0, t1 = stored["step:5"]["step_start_s"], stored["step:5"]["step_end_s"]
