@@ -136,12 +136,14 @@ _SEQUENCE_GROUPS = (
       Column("j", "ITAE (L31)", ".4g")]),
     ("Voltage holds (speed over the hold's second half)",
      lambda s: s["kind"] == "voltage_v",
-     [Column("speed_mean_rpm", "mean [r/min]", ".3f"), Column("speed_std_rpm", "SD [r/min]", ".3f")]),
+     [Column("speed_mean_rpm", "mean [r/min]", ".3f"),
+      Column("speed_std_rpm", "SD [r/min]", ".3f")]),
     ("Speed-trace tracking (rate error in % of the target)",
      lambda s: "lag_s" in s["m"],
      [Column("lag_s", "lag [s]", ".2f"), Column("mean_error_pct", "mean [%]", "+.2f"),
       Column("mean_abs_error_pct", "mean |e| [%]", ".2f"),
-      Column("max_abs_error_pct", "max |e| [%]", ".2f"), Column("stopped_s", "stopped [s]", ".1f")]),
+      Column("max_abs_error_pct", "max |e| [%]", ".2f"),
+      Column("stopped_s", "stopped [s]", ".1f")]),
 )
 
 

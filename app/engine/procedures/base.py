@@ -42,9 +42,9 @@ if TYPE_CHECKING:
     from control.calibration import Calibration
     from devices.scale import ScaleReading
 
-__all__ = ["ProcedureContext", "LiquidLine", "WeightRequest", "ProcedureEvent", "Progress", "InputRequest",
-           "ProcedureFailed", "ConfirmRequired", "State", "ACTIVE_STATES", "run_meta", "Steps",
-           "join_log_records"]
+__all__ = ["ProcedureContext", "LiquidLine", "WeightRequest", "ProcedureEvent", "Progress",
+           "InputRequest", "ProcedureFailed", "ConfirmRequired", "State", "ACTIVE_STATES",
+           "run_meta", "Steps", "join_log_records"]
 
 State = Literal["idle", "running", "waiting_input", "done", "aborted", "failed"]
 ACTIVE_STATES = ("running", "waiting_input")

@@ -12,9 +12,10 @@ Per step and cycle the procedure samples the engine time, the measured shaft spe
 (``ctx.true_shaft_speed_rpm``, None on a real bench) and the ground speed fed to auto
 mode; on the liquid rig (``ctx.liquid``) the flowmeter's line flow and the true flow
 instead (its sequences hold ``flow_m3_h`` steps and waits only; a point's
-``initial_m3_h`` is the flow at the step's start, as ``initial_rpm`` is the speed). On a speed-trace step the trace is interpolated at the step's elapsed time and
-fed to auto mode each cycle (``command_auto(rate, speed)``: the controller's fixed
-ground speed, as in the constant-speed test -- a bench has no wheels turning).
+``initial_m3_h`` is the flow at the step's start, as ``initial_rpm`` is the speed).
+On a speed-trace step the trace is interpolated at the step's elapsed time and fed to
+auto mode each cycle (``command_auto(rate, speed)``: the controller's fixed ground
+speed, as in the constant-speed test -- a bench has no wheels turning).
 
 The summary: ``steps`` [{index, kind, label, target, unit, hold_s, metrics}],
 ``steps_done``, ``steps_planned``, ``source`` (the file); passed when every step ran.
