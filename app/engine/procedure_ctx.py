@@ -90,6 +90,36 @@ class _WorkRequest:
         return None if exc is None else " ".join(str(exc).split())
 
 
+class _EngineLiquidLine:
+    """The liquid rig's line for a procedure (LiquidLine in .procedures.base)."""
+
+    def __init__(self, rig: LiquidRig, sim: SimulatedBench | None) -> None:
+        self._rig, self._sim = rig, sim
+
+    @property
+    def flow_m3_h(self) -> float:
+        return self._rig.state.flow_m3_h
+
+    @property
+    def true_flow_m3_h(self) -> float | None:
+        return None if self._sim is None else self._sim.true_flow_m3_h
+
+    @property
+    def max_flow_m3_h(self) -> float:
+        return self._rig.line.pump_max_m3_h
+
+    def command_flow_m3_h(self, flow_m3_h: float) -> None:
+        self._rig.set_target("flow_m3_h", float(flow_m3_h))
+
+    def command_pump_m3_h(self, command_m3_h: float) -> None:
+        rig = self._rig
+        top = rig.line.pump_max_m3_h
+        if not 0.0 <= command_m3_h <= top:
+            raise ValueError(f"command_m3_h must be within [0, {top:g}] m^3/h, "
+                             f"got {command_m3_h:g}")
+        rig.set_target("frequency_hz", command_m3_h / top * rig.max_hz)
+
+
 class EngineProcedureContext:
     """One per engine; the procedure sees the current cycle through it."""
 
@@ -151,31 +181,8 @@ class EngineProcedureContext:
         return self._rig.state.shaft_pulses
 
     @property
-    def rig_kind(self) -> str:
-        return self.engine.cfg.bench.rig
-
-    @property
-    def _liquid_rig(self) -> LiquidRig:
-        rig = self.engine.rig
-        if not isinstance(rig, LiquidRig):
-            raise CommandRefused("this runs on the liquid rig")
-        return rig
-
-    @property
-    def flow_m3_h(self) -> float:
-        return self._liquid_rig.state.flow_m3_h
-
-    @property
-    def pump_max_m3_h(self) -> float:
-        return self._liquid_rig.line.pump_max_m3_h
-
-    def command_pump_m3_h(self, command_m3_h: float) -> None:
-        rig = self._liquid_rig
-        top = rig.line.pump_max_m3_h
-        if not 0.0 <= command_m3_h <= top:
-            raise ValueError(f"command_m3_h must be within [0, {top:g}] m^3/h, "
-                             f"got {command_m3_h:g}")
-        rig.set_target("frequency_hz", command_m3_h / top * rig.max_hz)
+    def true_shaft_speed_rpm(self) -> float | None:
+        return self._rig.state.true_shaft_speed_rpm
 
     @property
     def hall_reading(self) -> HallReading | None:
@@ -184,6 +191,13 @@ class EngineProcedureContext:
     @property
     def voltage_v(self) -> float:
         return self._rig.state.voltage_v
+
+    @property
+    def liquid(self) -> _EngineLiquidLine | None:
+        rig = self.engine.rig
+        if not isinstance(rig, LiquidRig):
+            return None
+        return _EngineLiquidLine(rig, self.engine.devices.sim)
 
     @property
     def calibration(self) -> Calibration:
@@ -220,9 +234,10 @@ class EngineProcedureContext:
 
     def command_auto(self, rate_kg_ha: float, fixed_speed_kmh: float) -> None:
         rig = self._rig
-        flow = rig.flow_for_rate_kg_ha(rate_kg_ha, fixed_speed_kmh)
         m = self.engine.cfg.machine
-        self.calibration.check_reachable_flow(flow, m.gate_mm, motors=m.motors)
+        if fixed_speed_kmh >= m.min_speed_kmh:  # below it the meter stops: nothing to reach
+            flow = rig.flow_for_rate_kg_ha(rate_kg_ha, fixed_speed_kmh)
+            self.calibration.check_reachable_flow(flow, m.gate_mm, motors=m.motors)
         rig.set_target(GranularTarget("auto", float(rate_kg_ha), "fixed",
                                       float(fixed_speed_kmh)))
 

@@ -37,7 +37,7 @@ from control.liquid_loop import (
 from control.metrics import step_metrics
 from control.pid import IncrementalPID, PIDGains
 from control.plants import LiquidLine
-from devices.sim.physics import LiquidBench, LiquidBenchSettings
+from devices.sim.liquid_replay import engine_cycle as replay
 
 TS = 0.1
 SETPOINTS = (0.3, 0.6, 0.8)
@@ -109,27 +109,10 @@ def _series(runs: dict[str, LiquidLoopResult], names: tuple[str, ...]) -> list[S
 
 def engine_cycle(controller, target: float, *, noise_m3_h: float, seed: int,
                  horizon_s: float = 60.0) -> LiquidLoopResult:
-    """The engine's liquid cycle on the simulator's physics, without the serial link.
-
-    As app/engine/rig_liquid.py does every 0.1 s: read the flowmeter (the simulator's
-    :class:`LiquidBench` reading, noise ``noise_m3_h`` rms from ``default_rng(seed)``,
-    through the float32 register), ``controller.update(target, flow)``, the command as a
-    VFD frequency in whole 0.01 Hz counts (devices.vfd), then the bench advances one
-    period. The result holds the simulator's *true* flow at each sample.
-    """
-    settings = LiquidBenchSettings(line=BENCH, meter_noise_m3_h=noise_m3_h)
-    bench = LiquidBench(settings, rng=np.random.default_rng(seed))
-    bench.running = True
-    n = round(horizon_s / TS)
-    y, u = np.empty(n + 1), np.empty(n + 1)
-    for k in range(n + 1):
-        y[k] = bench.true_flow_m3_h
-        flow = float(np.float32(bench.read_flow_m3_h()))
-        u[k] = controller.update(target, flow)
-        hz = u[k] / BENCH.pump_max_m3_h * settings.max_frequency_hz
-        bench.frequency_hz = round(hz / 0.01) * 0.01
-        bench.tick(TS)
-    return LiquidLoopResult(np.arange(n + 1) * TS, y, u, target, TS)
+    """The engine's liquid cycle on the simulator's physics on the bench's line
+    (:func:`devices.sim.liquid_replay.engine_cycle`)."""
+    return replay(controller, target, line=BENCH, noise_m3_h=noise_m3_h, seed=seed,
+                  sample_time_s=TS, horizon_s=horizon_s)
 
 
 def _engine_table(seed: int, formula: PIDGains, ba_w: np.ndarray,

@@ -252,6 +252,12 @@ class SimulatedBench:
         return n, float(physics.true_flow_g_min(n))
 
     @property
+    def true_flow_m3_h(self) -> float | None:
+        """The liquid line's true flow [m^3/h] now (None on the granular bench)."""
+        physics = self.physics
+        return float(physics.true_flow_m3_h) if isinstance(physics, LiquidBench) else None
+
+    @property
     def hand_turning(self) -> bool:
         return isinstance(self.physics, GranularBench) and self.physics.hand_turning
 

@@ -7,7 +7,9 @@
 * ``commission`` -- :class:`Commission`: the guided I/O check of a bench (PLC program,
   watchdog, DA, sensors, motor thresholds, scale) that real benches need before a run;
 * ``identify`` -- :class:`Identify`: the plant (motor gain, lag, dead zone; the liquid
-  line's K, T, tau) from the rig's own records, saved as a plant-model version.
+  line's K, T, tau) from the rig's own records, saved as a plant-model version;
+* ``sequence`` -- :class:`Sequence`: a scripted sequence of targets, holds, ground-speed
+  traces and operator waits with per-step metrics (``fertibench sequence run FILE``).
 
 Engine use::
 
@@ -45,6 +47,7 @@ from app.engine.procedures.discharge_calibration import (
 from app.engine.procedures.flowmeter import FlowmeterAccuracy, FlowmeterAccuracyOptions
 from app.engine.procedures.identify import Identify, IdentifyOptions
 from app.engine.procedures.procedure import Procedure
+from app.engine.procedures.sequence import Sequence, SequenceOptions
 from app.engine.procedures.speed_calibration import CalibrateSpeed, CalibrateSpeedOptions
 from app.engine.procedures.weighing import WeightCheck, validate_weight
 from app.engine.store import NotFound, Store
@@ -56,11 +59,12 @@ __all__ = ["PROCEDURES", "create", "resume", "options_for", "run_meta", "join_lo
            "apply_coefficients", "CalibrateSpeed", "CalibrateSpeedOptions",
            "CalibrateDischarge", "CalibrateDischargeOptions", "FlowmeterAccuracy",
            "FlowmeterAccuracyOptions", "ConstantSpeed", "ConstantSpeedOptions", "Commission",
-           "CommissionOptions", "Identify", "IdentifyOptions"]
+           "CommissionOptions", "Identify", "IdentifyOptions", "Sequence",
+           "SequenceOptions"]
 
 PROCEDURES: dict[str, type[Procedure]] = {
     cls.name: cls for cls in (CalibrateSpeed, CalibrateDischarge, FlowmeterAccuracy,
-                              ConstantSpeed, Commission, Identify)}
+                              ConstantSpeed, Commission, Identify, Sequence)}
 """Procedure name (the run's ``kind``) -> class."""
 
 

@@ -43,8 +43,9 @@ if TYPE_CHECKING:
     from control.hall_control import HallReading
     from devices.scale import ScaleReading
 
-__all__ = ["ProcedureContext", "WeightRequest", "WorkRequest", "ProcedureEvent", "Progress", "InputRequest",
-           "ProcedureFailed", "ConfirmRequired", "State", "ACTIVE_STATES", "run_meta", "Steps",
+__all__ = ["ProcedureContext", "LiquidLine", "WeightRequest", "WorkRequest",
+           "ProcedureEvent", "Progress", "InputRequest", "ProcedureFailed",
+           "ConfirmRequired", "State", "ACTIVE_STATES", "run_meta", "Steps",
            "join_log_records"]
 
 State = Literal["idle", "running", "waiting_input", "done", "aborted", "failed"]
@@ -95,6 +96,32 @@ class WorkRequest(Protocol):
 
 
 @runtime_checkable
+class LiquidLine(Protocol):
+    """The liquid rig as a procedure sees it (:attr:`ProcedureContext.liquid`)."""
+
+    @property
+    def flow_m3_h(self) -> float:
+        """The flowmeter's line flow [m³/h] this cycle."""
+
+    @property
+    def true_flow_m3_h(self) -> float | None:
+        """The simulator's true line flow [m³/h]; ``None`` on a real bench."""
+
+    @property
+    def max_flow_m3_h(self) -> float:
+        """The pump's limit [m³/h]: flow targets must be below it."""
+
+    def command_flow_m3_h(self, flow_m3_h: float) -> None:
+        """Closed-loop line flow target [m³/h] in (0, max_flow_m3_h) through the rig's
+        controller; ``ValueError`` naming the range outside it."""
+
+    def command_pump_m3_h(self, command_m3_h: float) -> None:
+        """Open loop: hold the drive at the frequency of pump command ``command_m3_h``
+        [m³/h: the steady flow it gives with the line's gain 1] in [0, max_flow_m3_h]
+        (``identify``); ``ValueError`` naming the range outside it."""
+
+
+@runtime_checkable
 class ProcedureContext(Protocol):
     """What a procedure sees of the engine during one control cycle (engine implements).
 
@@ -124,23 +151,9 @@ class ProcedureContext(Protocol):
         """Shaft Hall pulses since the engine started, unwrapped (never decreases)."""
 
     @property
-    def rig_kind(self) -> str:
-        """``"granular"`` or ``"liquid"``: the configured rig. On the liquid rig only
-        :meth:`stop_motor`, :attr:`flow_m3_h`, :attr:`pump_max_m3_h`,
-        :meth:`command_pump_m3_h` and the bookkeeping members are available."""
-
-    @property
-    def flow_m3_h(self) -> float:
-        """Liquid rig: this cycle's flowmeter reading [m^3/h]."""
-
-    @property
-    def pump_max_m3_h(self) -> float:
-        """Liquid rig: the pump command at the drive's maximum frequency [m^3/h]."""
-
-    def command_pump_m3_h(self, command_m3_h: float) -> None:
-        """Liquid rig, open loop: hold the drive at the frequency of pump command
-        ``command_m3_h`` [m^3/h, the steady flow it gives with the line's gain 1], within
-        [0, pump_max_m3_h]."""
+    def true_shaft_speed_rpm(self) -> float | None:
+        """The simulator's true shaft speed [r/min] this cycle (what the Hall edges only
+        sample); ``None`` on a real bench. For judging a controller on the truth."""
 
     @property
     def hall_reading(self) -> HallReading | None:
@@ -152,6 +165,11 @@ class ProcedureContext(Protocol):
     @property
     def voltage_v(self) -> float:
         """Control voltage [V] actually applied to the drive during this cycle."""
+
+    @property
+    def liquid(self) -> LiquidLine | None:
+        """The liquid rig's line (flow, target) when the bench is the liquid rig, else
+        ``None``; on the liquid rig the granular members (shaft, calibration) raise."""
 
     @property
     def calibration(self) -> Calibration:

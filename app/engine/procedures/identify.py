@@ -160,7 +160,7 @@ class Identify(LiquidIdentify, Procedure):
 
     # -- plan ------------------------------------------------------------------------
     def _liquid(self) -> bool:
-        return self._ctx is not None and self.ctx.rig_kind == "liquid"
+        return self._ctx is not None and self.ctx.liquid is not None
 
     def _expected(self) -> list[tuple[str, int]]:
         if self._liquid():
@@ -171,7 +171,7 @@ class Identify(LiquidIdentify, Procedure):
         return keys
 
     def _check(self, ctx: ProcedureContext) -> None:
-        if ctx.rig_kind == "liquid":
+        if ctx.liquid is not None:
             return
         cal = ctx.calibration
         low = cal.stop_voltage_v + STEP_MARGIN_V

@@ -64,9 +64,9 @@ class LiquidIdentify:
         while ctx.now_s - since < o.standstill_s - 1e-9:
             yield
             ctx = self.ctx
-            if ctx.flow_m3_h > REST_FLOW_M3_H:
+            if ctx.liquid.flow_m3_h > REST_FLOW_M3_H:
                 since = ctx.now_s
-        top = ctx.pump_max_m3_h
+        top = ctx.liquid.max_flow_m3_h
         plan = [(2.0, 0.0)] + [(o.flow_hold_s, f * top) for f in o.flow_fractions] + \
             [(o.flow_hold_s, 0.0)]
         t0 = ctx.now_s
@@ -79,7 +79,7 @@ class LiquidIdentify:
             ctx = self.ctx
             t = ctx.now_s - t0
             ts.append(round(t, 4))
-            ys.append(ctx.flow_m3_h)
+            ys.append(ctx.liquid.flow_m3_h)
             if t >= end - 1e-9:
                 break
             acc, command = 0.0, 0.0
@@ -92,7 +92,7 @@ class LiquidIdentify:
                 ct.append(round(t, 4))
                 cu.append(command)
                 self._set_step(f"flow steps: pump command {command:.3f} m³/h")
-            ctx.command_pump_m3_h(command)
+            ctx.liquid.command_pump_m3_h(command)
             yield
         ctx.stop_motor()
         self._commit("flow-steps", 1, {"type": "flow-steps", "command_t_s": ct,

@@ -24,6 +24,7 @@ from app.config import MachineSection
 from app.engine.procedures import apply_coefficients, join_log_records
 from app.engine.procedures.base import ACTIVE_STATES
 from control.calibration import PAPER_CALIBRATION, Calibration
+from control.hall_control import HallReading
 from control.rates import per_motor_flow_g_min
 from devices.scale import ScaleReading
 from devices.sim.physics import GranularBench, GranularBenchSettings
@@ -143,6 +144,42 @@ class FakeContext:
         self._pending: list[str] = []  # log records since the last logged row
 
     # -- ProcedureContext ------------------------------------------------------------------
+
+    @property
+    def liquid(self) -> None:
+        """The fake is a granular bench."""
+        return None
+
+    @property
+    def true_shaft_speed_rpm(self) -> float | None:
+        """The bench physics' shaft speed [r/min] (the simulator's truth)."""
+        return float(self.bench.speed_rpm)
+
+    @property
+    def hall_reading(self) -> HallReading:
+        """The bench's shaft registers as the PLC gives them (clock [ms], count, period
+        and last edge time [0.1 ms])."""
+        sh = self.bench.shaft
+        return HallReading(round(self.now_s * 1000.0), sh.count, sh.period_raw, sh.edge_raw)
+
+    def compute(self, fn: Any) -> Any:
+        """Inline (the fake's clock stands still while it runs)."""
+        out: dict[str, Any] = {"done": True, "value": None, "error": None}
+        try:
+            out["value"] = fn()
+        except Exception as exc:
+            out["error"] = str(exc)
+        return type("Work", (), out)()
+
+    @property
+    def plant_model(self) -> dict[str, Any]:
+        cal = self.calibration
+        return {"rig": "granular", "gain_rpm_per_v": cal.speed.slope_rpm_per_v,
+                "offset_rpm": cal.speed.intercept_rpm, "lag_s": 1.0,
+                "dead_zone_v": cal.stop_voltage_v}
+
+    def activate_plant_model(self, version: int) -> None:
+        self.events.append(("plant_model_activated", version))
 
     def command_voltage(self, voltage_v: float) -> None:
         if not 0.0 <= voltage_v <= self.calibration.max_voltage_v:
