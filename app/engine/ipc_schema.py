@@ -218,7 +218,8 @@ COMMANDS: dict[str, Command] = {c.name: c for c in (
             "`{run_id}`; on a real bench every procedure but commission is refused until "
             "the device configuration is commissioned or overridden",
             (_a("procedure", "string", "calibrate-speed, calibrate-discharge, "
-                "flowmeter-accuracy, constant-speed or commission (not with resume_run_id)"),
+                "flowmeter-accuracy, constant-speed, commission or compare-bench (not with "
+                "resume_run_id)"),
              _a("options", "table", "the procedure's options (procedure docs)"),
              _a("resume_run_id", "string", "resume this interrupted run"),
              _a("operator", "string", "at most 80 printable characters"),
@@ -330,6 +331,7 @@ class LiquidTelemetry(TypedDict):
     error_m3_h: float
     vfd_output_hz: float | None
     comms_loss_stop: str | None
+    true_flow_m3_h: float | None
 
 
 #: Keys only the simulated granular bench adds.

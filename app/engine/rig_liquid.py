@@ -38,6 +38,7 @@ class LiquidState:
     command_m3_h: float = 0.0
     vfd_output_hz: float | None = None
     comms_loss_stop: str = "not checked yet"
+    true_flow_m3_h: float | None = None  # the simulated line's truth (None: real devices)
 
 
 class LiquidRig:
@@ -55,6 +56,7 @@ class LiquidRig:
     def __init__(self, cfg: Config, devices: DeviceSet) -> None:
         assert devices.flowmeter is not None and devices.vfd is not None
         self.cfg = cfg
+        self.sim = devices.sim
         self.flowmeter = devices.flowmeter
         self.vfd = devices.vfd
         self.line = LiquidLine()
@@ -119,6 +121,7 @@ class LiquidRig:
     def read(self, now_s: float = 0.0) -> None:
         """Read the flowmeter (``now_s``: engine time, unused here)."""
         self.state.flow_m3_h = self.flowmeter.read_flow_m3_h()
+        self.state.true_flow_m3_h = None if self.sim is None else self.sim.true_flow_m3_h()
 
     def keepalive(self) -> None:
         """First exchange of every cycle: the drive's output frequency (the VFD's
@@ -185,4 +188,5 @@ class LiquidRig:
         s = self.state
         return {"target_flow_m3_h": s.target_flow_m3_h, "flow_m3_h": s.flow_m3_h,
                 "frequency_hz": s.frequency_hz, "error_m3_h": s.target_flow_m3_h - s.flow_m3_h,
-                "vfd_output_hz": s.vfd_output_hz, "comms_loss_stop": s.comms_loss_stop}
+                "vfd_output_hz": s.vfd_output_hz, "comms_loss_stop": s.comms_loss_stop,
+                "true_flow_m3_h": s.true_flow_m3_h}

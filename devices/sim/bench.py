@@ -251,6 +251,14 @@ class SimulatedBench:
         n = float(physics.speed_rpm)
         return n, float(physics.true_flow_g_min(n))
 
+    def true_flow_m3_h(self) -> float | None:
+        """Liquid rig: the line's true flow [m^3/h] now (None on the granular rig)."""
+        physics = self.physics
+        if not isinstance(physics, LiquidBench):
+            return None
+        with self._lock:
+            return physics.true_flow_m3_h
+
     @property
     def hand_turning(self) -> bool:
         return isinstance(self.physics, GranularBench) and self.physics.hand_turning

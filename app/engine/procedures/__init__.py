@@ -5,7 +5,9 @@
 * ``flowmeter-accuracy`` -- :class:`FlowmeterAccuracy`: Hall-derived vs weighed (G Table 3);
 * ``constant-speed`` -- :class:`ConstantSpeed`: θ at fixed ground speeds (G §5.2, G17);
 * ``commission`` -- :class:`Commission`: the guided I/O check of a bench (PLC program,
-  watchdog, DA, sensors, motor thresholds, scale) that real benches need before a run.
+  watchdog, DA, sensors, motor thresholds, scale) that real benches need before a run;
+* ``compare-bench`` -- :class:`CompareBench`: controllers compared by steps from rest on
+  the bench (granular or liquid), measured and true metrics, a verdict.
 
 Engine use::
 
@@ -35,6 +37,7 @@ from app.engine.procedures.base import (
 )
 from app.engine.procedures.calibration_save import apply_coefficients, calibration_diff
 from app.engine.procedures.commission import Commission, CommissionOptions
+from app.engine.procedures.compare_bench import CompareBench, CompareBenchOptions
 from app.engine.procedures.constant_speed import ConstantSpeed, ConstantSpeedOptions
 from app.engine.procedures.discharge_calibration import (
     CalibrateDischarge,
@@ -53,11 +56,11 @@ __all__ = ["PROCEDURES", "create", "resume", "options_for", "run_meta", "join_lo
            "apply_coefficients", "CalibrateSpeed", "CalibrateSpeedOptions",
            "CalibrateDischarge", "CalibrateDischargeOptions", "FlowmeterAccuracy",
            "FlowmeterAccuracyOptions", "ConstantSpeed", "ConstantSpeedOptions", "Commission",
-           "CommissionOptions"]
+           "CommissionOptions", "CompareBench", "CompareBenchOptions"]
 
 PROCEDURES: dict[str, type[Procedure]] = {
     cls.name: cls for cls in (CalibrateSpeed, CalibrateDischarge, FlowmeterAccuracy,
-                              ConstantSpeed, Commission)}
+                              ConstantSpeed, Commission, CompareBench)}
 """Procedure name (the run's ``kind``) -> class."""
 
 
