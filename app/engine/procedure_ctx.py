@@ -315,12 +315,11 @@ class EngineProcedureContext:
             raise ValueError("controller: another controller is selected only with the "
                              "motor stopped (0 V / 0 Hz commanded)")
         old = e.cfg.controller
-        try:
-            section = dataclasses.replace(
-                old, kind=kind, schedule_preset=schedule_preset,
-                schedule_file="" if schedule_preset else old.schedule_file)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"controller.kind {kind!r}: {exc}") from None
+        from app.config import build
+
+        changed = {"kind": kind, "schedule_preset": schedule_preset,
+                   "schedule_file": "" if schedule_preset else old.schedule_file}
+        section = build(type(old), {**dataclasses.asdict(old), **changed}, "controller")
         cfg = dataclasses.replace(e.cfg, controller=section)
         schedule, record = resolve_schedule(cfg, e.runbook.store)
         if self._saved_controller is None:

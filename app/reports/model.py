@@ -15,6 +15,7 @@ from typing import Any
 
 from app.engine.procedures import PROCEDURES, options_for
 from app.engine.procedures.commission import summarize_commission
+from app.engine.procedures.compare_summary import summarize_compare
 from app.engine.procedures.constant_speed import summarize_constant_speed
 from app.engine.procedures.discharge_calibration import summarize_discharge
 from app.engine.procedures.flowmeter import summarize_flowmeter
@@ -28,6 +29,7 @@ TITLES = {
     "flowmeter-accuracy": "Flowmeter accuracy test (G Table 3)",
     "constant-speed": "Constant-speed bench test (G §5.2, precision θ G17)",
     "commission": "Commissioning: PLC program, watchdog, DA, sensors, motor, scale",
+    "compare-bench": "Controllers compared on the bench: steps from rest",
 }
 
 _RUN_FIELDS = ("id", "kind", "rig", "started_at", "ended_at", "status", "config_hash",
@@ -75,7 +77,12 @@ def _gate_text(kind: str, meta: dict[str, Any], options: Any) -> str:
     return "not recorded" if gate is None else f"{float(gate):g} mm"
 
 
-def _summarize(kind: str, points: list[dict[str, Any]], options: Any) -> dict[str, Any]:
+def _summarize(kind: str, points: list[dict[str, Any]], options: Any,
+               rig: str = "granular") -> dict[str, Any]:
+    if kind == "compare-bench":
+        rig = rig if rig in ("granular", "liquid") else "granular"
+        controllers, cases = options.plan(rig)
+        return summarize_compare(points, controllers, cases, rig, options.band_pct / 100.0)
     if kind == "calibrate-speed":
         return summarize_speed(points, options)[0]
     if kind == "calibrate-discharge":
@@ -92,6 +99,9 @@ def _reasons(kind: str, summary: dict[str, Any], options: Any) -> list[str]:
         return list(summary.get("problems") or [])
     if kind == "constant-speed":
         return list(summary.get("reasons") or [])
+    if kind == "compare-bench":
+        missing = summary.get("rows_missing") or 0
+        return [f"{missing} row(s) not run"] if missing > 0 else []
     if kind == "commission":
         out = [f"{st['title']}: {st['message']}" for st in summary.get("steps", [])
                if not st.get("passed")]
@@ -138,7 +148,7 @@ def build(run: Any, points: list[Any], result: Any,
         summary, passed = clean(_get(result, "summary")), bool(_get(result, "passed"))
         partial = False
     else:
-        summary = clean(_summarize(kind, data, options))
+        summary = clean(_summarize(kind, data, options, str(info["rig"])))
         passed, partial = False, True
     software = meta.get("software_version")
     if cycle_log is not None and software is None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from app.reports.compare import compare_plots
 from app.reports.model import Report
 from app.reports.svg import Series, chart
 
@@ -151,5 +152,5 @@ def plots(report: Report) -> list[str]:
     """The report's SVG charts, procedure plots first, then the cycle-log traces."""
     own = {"calibrate-speed": _speed, "calibrate-discharge": _discharge,
            "flowmeter-accuracy": _flowmeter, "constant-speed": _constant,
-           "commission": lambda _: []}[report.kind](report)
+           "commission": lambda _: [], "compare-bench": compare_plots}[report.kind](report)
     return own + _traces(report)

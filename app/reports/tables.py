@@ -121,6 +121,10 @@ def _commission(report: Report) -> list[Table]:
 
 def tables(report: Report) -> list[Table]:
     """The procedure's tables, in display order."""
+    if report.kind == "compare-bench":
+        from app.reports.compare import compare_tables  # it builds on this module
+
+        return compare_tables(report)
     return {"calibrate-speed": _speed, "calibrate-discharge": _discharge,
             "flowmeter-accuracy": _flowmeter, "constant-speed": _constant,
             "commission": _commission}[report.kind](report)
@@ -135,6 +139,10 @@ def _saved(s: dict[str, Any]) -> list[tuple[str, Any, str, str]]:
 def summary_items(report: Report) -> list[tuple[str, Any, str, str]]:
     """(label, raw value, unit, format) lines of the summary."""
     s, o, kind = report.summary, report.options, report.kind
+    if kind == "compare-bench":
+        from app.reports.compare import compare_summary_items
+
+        return compare_summary_items(report)
     if kind == "calibrate-speed":
         return [("Slope", s.get("slope"), "r/min/V", ".4f"),
                 ("Intercept", s.get("intercept"), "r/min", ".3f"), ("R²", s.get("r2"), "", ".6f"),

@@ -96,14 +96,20 @@ class CompareContext(ProcedureContext, Protocol):
 class CompareBenchOptions(opt.ProcedureOptions):
     """Options of ``compare-bench``; units in the names. ``controllers`` empty: the
     rig's defaults (module doc); ``speeds_rpm`` are the granular cases, ``flows_m3_h``
-    the liquid ones (each rig uses its own)."""
+    the liquid ones (each rig uses its own).
+
+    ``rest_s``: how long without a shaft edge counts as at rest. After the last edge less
+    than a quarter turn is left, so a shaft coasting down with the motor lag T (1 s)
+    turned at most ``15 / T`` r/min then and ``15 e^(-rest_s / T)`` r/min after
+    ``rest_s``: 0.005 r/min after the default 8 s (a real motor stops sooner: friction).
+    """
 
     controllers: tuple[str, ...] = ()
     speeds_rpm: tuple[float, ...] = bounded(SEGMENT_REFERENCE_RPM, 0.5, 100.0, "r/min")
     flows_m3_h: tuple[float, ...] = bounded(LIQUID_SETPOINTS_M3_H, 0.01, 1.0, "m³/h")
     speed_hold_s: float = bounded(20.0, 2.0, 600.0, "s")
     flow_hold_s: float = bounded(90.0, 10.0, 1200.0, "s")
-    rest_s: float = bounded(5.0, 1.0, 120.0, "s")
+    rest_s: float = bounded(8.0, 1.0, 120.0, "s")
     rest_timeout_s: float = bounded(120.0, 10.0, 1200.0, "s")
     rest_flow_m3_h: float = bounded(0.01, 0.001, 0.2, "m³/h")
     band_pct: float = bounded(2.0, 0.5, 10.0, "%")
@@ -174,7 +180,7 @@ class CompareBench(Procedure):
         if not _selects_controllers(ctx):
             raise ValueError("compare-bench runs in the engine (its context selects "
                              "controllers)")
-        self.rig = ctx.rig_name
+        self.rig = cast(CompareContext, ctx).rig_name
         allowed = CONTROLLERS[self.rig]
         for i, name in enumerate(self.options.controllers):
             if name not in allowed:
@@ -217,8 +223,7 @@ class CompareBench(Procedure):
             kind, preset = CONTROLLER_SETTINGS[self.rig][controller]
             record = self.cctx.select_controller(kind, preset)
             yield from self._run_step(key, controller, target, record, what)
-        self.cctx.stop_motor()
-        yield from self._rest("after the last step")
+        self.cctx.stop_motor()  # the engine's stop follows; no rest to wait for after the last
         self._finish()
 
     def _unreachable(self, target: float) -> str | None:
