@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from app.engine.procedures.compare_summary import DESCRIPTIONS
 from app.reports.model import Report
 from app.reports.svg import PALETTE, Series, chart
 from app.reports.tables import Column, Table
@@ -62,6 +63,7 @@ def compare_tables(report: Report) -> list[Table]:
                                       Column("basis", "on"), Column("ranking", "ranking")],
                  verdict),
            Table("Controllers run", [Column("controller", "controller"), Column("kind", "kind"),
+                                     Column("what", "what"),
                                      Column("source", "schedule / gains")], _controllers(report))]
     rig = report.summary.get("rig")
     for target in report.summary.get("cases") or []:
@@ -83,15 +85,18 @@ def compare_tables(report: Report) -> list[Table]:
 
 def _controllers(report: Report) -> list[dict[str, Any]]:
     seen: dict[str, dict[str, Any]] = {}
+    rig = report.summary.get("rig") or "granular"
+    what = DESCRIPTIONS.get(rig, {})
     for p in _points(report):
         rec = p.get("controller_record") or {}
         if p["controller"] in seen or not rec:
             continue
         source = rec.get("schedule_source")
-        if source is None and rec.get("gains"):
+        if source is None and rec.get("gains") and rig == "granular":
             g = rec["gains"]
             source = f"Kp {g['kp']:g}, Ki {g['ki_per_s']:g} 1/s, Kd {g['kd_s']:g} s"
         seen[p["controller"]] = {"controller": p["controller"], "kind": rec.get("kind"),
+                                 "what": what.get(p["controller"], "–"),
                                  "source": source or "–"}
     return list(seen.values())
 

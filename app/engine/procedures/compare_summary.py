@@ -32,7 +32,7 @@ import numpy as np
 from control.metrics import granular_fitness_j, liquid_itae, step_metrics
 
 __all__ = ["CONTROLLERS", "DEFAULT_CONTROLLERS", "METRIC_KEYS", "CRITERION",
-           "CONTROLLER_SETTINGS", "row_metrics", "decimate", "summarize_compare", "verdict",
+           "CONTROLLER_SETTINGS", "DESCRIPTIONS", "row_metrics", "decimate", "summarize_compare", "verdict",
            "case_label", "UNITS", "LIQUID_PLANT_NOTE"]
 
 #: The metric keys of ``fertibench simulate --json`` (app.commands.simulate.METRIC_KEYS).
@@ -56,6 +56,15 @@ CONTROLLER_SETTINGS: dict[str, dict[str, tuple[str, str]]] = {
         "ba-bp-pid": ("ba-bp-pid", ""),
     },
 }
+#: What each compared controller is, for the tables.
+DESCRIPTIONS: dict[str, dict[str, str]] = {
+    "granular": {"pid": "one PID on the edge-period speed, the runtime gains",
+                 "paper-table2": "G Table 2's schedule as printed (segmented PID)",
+                 "predictive": "the tuned Hall-predictive schedule"},
+    "liquid": {"pid": "incremental PID, Cohen-Coon gains from the formula (L9)",
+               "bp-pid": "BP-PID from random initial weights (simulator seed)",
+               "ba-bp-pid": "BP-PID from the bat algorithm's initial weights (seed)"},
+}
 CONTROLLERS: dict[str, tuple[str, ...]] = {rig: tuple(c) for rig, c in
                                            CONTROLLER_SETTINGS.items()}
 DEFAULT_CONTROLLERS = CONTROLLERS
@@ -66,7 +75,7 @@ CRITERION = ("best per case: lowest ITAE (∫ t·|e| dt over the hold) on the si
              "does not settle in the band within the hold ranks after every one that "
              "does. Overall: most per-case wins, a tie to the lower mean rank")
 
-LIQUID_PLANT_NOTE = ("plant: control.plants.LiquidLine, K = 1, T = 3.63 s, dead time τ = "
+LIQUID_PLANT_NOTE = ("control.plants.LiquidLine, K = 1, T = 3.63 s, dead time τ = "
                      "6 s -- the identified plant of L1; the liquid paper's simulation "
                      "section (L §4) uses τ = 11 s at a 1 ms sample, which this bench does "
                      "not: its controller runs at the engine's sample time")
