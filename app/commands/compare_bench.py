@@ -196,20 +196,22 @@ def _print(out: dict[str, Any]) -> None:
 
     console = Console()
     table = Table(box=box.SIMPLE_HEAD, title=f"{out['run_id']} ({out['status']}): "
-                  f"{out['rig']} rig, step metrics (times in s, 2 % band)")
-    for col in ("controller", "case", "signal", "rise", "peak", "settle", "OS %", "ss err",
+                  f"{out['rig']} rig, steps from rest to the target ({out['unit']}); times "
+                  "in s, 2 % band; meas = measured signal, true = simulator truth")
+    for col in ("controller", "target", "", "rise", "peak", "settle", "OS %", "ss err",
                 "ITAE"):
-        table.add_column(col, justify="left" if col in ("controller", "case", "signal")
-                         else "right", no_wrap=True)
+        table.add_column(col, justify="left" if col in ("controller", "") else "right",
+                         no_wrap=True)
     keys = (("rise_time_s", ".2f"), ("peak_time_s", ".1f"), ("settling_time_s", ".1f"),
-            ("overshoot_pct", ".2f"), ("steady_state_error", ".3f"), ("itae", ".4g"))
+            ("overshoot_pct", ".1f"), ("steady_state_error", ".3f"), ("itae", ".0f"))
     for r in out["rows"]:
+        target = f"{r['target']:g}"
         if r.get("unreachable"):
-            table.add_row(r["controller"], r["case"], f"unreachable: {r['unreachable']}")
+            table.add_row(r["controller"], target, "", f"unreachable: {r['unreachable']}")
             continue
-        for label, m in (("measured", r.get("metrics")), ("truth", r.get("truth_metrics"))):
+        for label, m in (("meas", r.get("metrics")), ("true", r.get("truth_metrics"))):
             if m:
-                table.add_row(r["controller"], r["case"], label,
+                table.add_row(r["controller"], target, label,
                               *(_fmt(m.get(k), s) for k, s in keys))
     console.print(table)
     v = out.get("verdict") or {}

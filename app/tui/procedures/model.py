@@ -36,7 +36,8 @@ PROCEDURE_NAMES = tuple(PROCEDURES)
 class OptionSpec:
     """One option field: ``key`` (the option's name), the ``label`` the operator reads,
     its ``unit`` and ``kind``: ``number`` | ``int`` | ``list`` (comma list of numbers) |
-    ``bool`` | ``choice`` (one of ``choices``)."""
+    ``names`` (comma list of names, empty for none) | ``bool`` | ``choice`` (one of
+    ``choices``)."""
 
     key: str
     label: str
@@ -76,6 +77,15 @@ OPTION_FIELDS: dict[str, tuple[OptionSpec, ...]] = {
         OptionSpec("da_tolerance_v", "DA ±", "V"),
         OptionSpec("test_mass_g", "Test mass", "g"),
         OptionSpec("scale_tolerance_g", "Scale ±", "g"),
+    ),
+    "compare-bench": (
+        # controllers empty: the rig's defaults; speeds on the granular rig, flows liquid
+        OptionSpec("controllers", "Controllers", kind="names"),
+        OptionSpec("speeds_rpm", "Speeds", "r/min", "list"),
+        OptionSpec("speed_hold_s", "Hold", "s"),
+        OptionSpec("flows_m3_h", "Flows", "m³/h", "list"),
+        OptionSpec("flow_hold_s", "Flow hold", "s"),
+        OptionSpec("rest_s", "Rest", "s"),
     ),
     "constant-speed": (
         OptionSpec("speeds_kmh", "Speeds", "km/h", "list"),
@@ -125,6 +135,8 @@ def parse_option(spec: OptionSpec, value: Any) -> Any:
             raise ValueError(f"options.{spec.key} must be on or off, got {value!r}")
         return value
     text = str(value).strip()
+    if spec.kind == "names":
+        return [p.strip() for p in text.split(",") if p.strip()]
     if spec.kind == "choice":
         if text not in spec.choices:
             raise ValueError(f"options.{spec.key} must be one of {', '.join(spec.choices)}, "
@@ -330,6 +342,10 @@ SPEED_COLUMNS = (("point", "point", 12), ("rep", "rep", 3), ("Vc [V]", "voltage"
                  ("n [r/min]", "speed", 9), ("from", "source", 10), ("notes", "notes", None))
 
 
+#: compare-bench: one row per controller and case (the truth's metrics on the simulator).
+COMPARE_COLUMNS = (("row", "point", 20), ("rep", "rep", 3), ("case", "case", 10),
+                   ("rise s", "rise", 6), ("settle s", "settle", 8), ("OS %", "overshoot", 6),
+                   ("ITAE", "itae", 6), ("notes", "notes", None))
 COMMISSION_COLUMNS = (("step", "point", 12), ("rep", "rep", 3), ("passed", "passed", 6),
                       ("result", "notes", None))
 
@@ -338,6 +354,8 @@ def table_columns(name: str | None) -> tuple[tuple[str, str, int | None], ...]:
     """The points table's columns for procedure ``name``."""
     if name == "commission":
         return COMMISSION_COLUMNS
+    if name == "compare-bench":
+        return COMPARE_COLUMNS
     return SPEED_COLUMNS if name == "calibrate-speed" else CATCH_COLUMNS
 
 
@@ -347,6 +365,13 @@ def table_row(name: str | None, data: Mapping[str, Any]) -> list[str]:
         message = str(data.get("message") or "")
         summary = str(data.get("summary") or "")
         return ["yes" if data.get("passed") else "NO", summary if message == "ok" else message]
+    if name == "compare-bench":
+        m = data.get("truth_metrics") or data.get("metrics") or {}
+        note = (f"unreachable: {data['unreachable']}" if data.get("unreachable") else
+                "on the truth" if data.get("truth_metrics") else "measured")
+        return [str(data.get("case") or ""), fmt(m.get("rise_time_s"), ".2f"),
+                fmt(m.get("settling_time_s"), ".1f"), fmt(m.get("overshoot_pct"), ".1f"),
+                fmt(m.get("itae"), ".0f"), note]
     if name == "calibrate-speed":
         notes = []
         if data.get("type") == "stop":

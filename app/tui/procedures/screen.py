@@ -9,7 +9,9 @@ continues at its first missing point), Report (^o: HTML into the data directory)
 While a procedure runs: its state, step, countdown of the timed catch [s], points done of
 planned, a progress bar, and the completed points (weighed and expected mass [g], θ and
 error [%]); a constant-speed run also draws θ of every catch against the pass line as the
-points arrive (:func:`app.tui.procedures.scatter.render_theta`). When it awaits an input the dialog
+points arrive (:func:`app.tui.procedures.scatter.render_theta`); a compare-bench run
+overlays the controllers' responses to its latest case (:mod:`app.tui.procedures.overlay`).
+When it awaits an input the dialog
 for it opens on this page (the weigh form for a catch mass; ^n reopens it). A procedure already running when the TUI attaches is
 shown from the telemetry, its earlier points read from the bench database.
 """
@@ -42,6 +44,7 @@ from app.tui.procedures.model import (
     table_columns,
     table_row,
 )
+from app.tui.procedures.overlay import overlay_rows, render_overlay
 from app.tui.procedures.scatter import render_theta
 from app.tui.screens.base import BenchScreen
 from app.tui.state import BenchState, fmt
@@ -294,6 +297,14 @@ class ProceduresScreen(BenchScreen):
         """θ of every catch of a constant-speed run, from its first weighed catch on
         (hidden before and for the other procedures: the table keeps the rows)."""
         plot = self.query_one("#proc-theta", PlotView)
+        if tracker.name == "compare-bench":  # the controllers' responses overlaid
+            rows = overlay_rows(tracker.points.values())
+            plot.display = bool(rows)
+            key = (tracker.run_id, "overlay", len(rows), rows[-1]["target"] if rows else None)
+            if key != self._theta_signature:
+                self._theta_signature = key
+                plot.set_draw(partial(render_overlay, rows))
+            return
         series = theta_series(tracker) if tracker.name == THETA_PROCEDURE else None
         plot.display = bool(series and series[0])
         signature = (tracker.run_id, *series) if series and plot.display else None

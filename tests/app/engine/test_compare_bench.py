@@ -11,6 +11,7 @@ import pytest
 
 from app.config import Config, loads
 from app.engine.ipc import IpcClient
+from app.engine.ipc_protocol import EngineError
 from app.engine.procedures.compare_summary import METRIC_KEYS
 from app.engine.rigs import GranularTarget
 from app.engine.service import EngineService
@@ -106,6 +107,12 @@ def test_a_controller_is_selected_only_with_the_motor_stopped(start):
         return "accepted"
 
     assert "only with the motor stopped" in engine.submit(running)
+    with IpcClient(svc.socket_path, timeout_s=30) as c:  # a liquid controller, refused
+        c.call("take_control")
+        with pytest.raises(EngineError, match=r"controllers: 'bp-pid' \(index 0\) does not "
+                           "run on the granular rig; it takes pid, paper-table2, predictive"):
+            c.call("procedure_start", procedure="compare-bench",
+                   options={"controllers": ["bp-pid"]})
     assert engine.submit(lambda: ctx.select_controller("segmented", "paper-table2"))[
         "schedule_source"] == "preset paper-table2"
     assert engine.submit(lambda: type(engine.rig.controller).__name__) == "GranularController"
