@@ -18,9 +18,9 @@ from typing import TYPE_CHECKING, Any
 
 from app.engine.clock import SteppedClock
 from app.engine.commission_io import EngineCommissionIO
+from app.engine.procedure_ctx_compare import CompareControls
 from app.engine.procedures import ProcedureEvent
 from app.engine.procedures.calibration_save import apply_coefficients
-from app.engine.rig_liquid import LiquidRig
 from app.engine.rigs import CommandRefused, GranularRig, GranularTarget
 from control.calibration import Calibration, OutOfRange
 from devices.errors import DeviceError
@@ -58,8 +58,9 @@ class _WeightRequest:
         return None if exc is None else " ".join(str(exc).split())
 
 
-class EngineProcedureContext:
-    """One per engine; the procedure sees the current cycle through it."""
+class EngineProcedureContext(CompareControls):
+    """One per engine; the procedure sees the current cycle through it (the
+    compare-bench additions are in :mod:`app.engine.procedure_ctx_compare`)."""
 
     def __init__(self, engine: Engine) -> None:
         self.engine = engine
@@ -70,9 +71,6 @@ class EngineProcedureContext:
         #: How the last procedure ended (``status``'s ``last_procedure``, see remember).
         self.last_procedure: dict[str, Any] | None = None
         self._commission_io: EngineCommissionIO | None = None
-        #: The configured controller section and record, kept by the first
-        #: select_controller (compare-bench) until restore_controller.
-        self._saved_controller: tuple[Any, dict[str, Any]] | None = None
 
     # helpers -------------------------------------------------------------------------
     @property
@@ -269,88 +267,6 @@ class EngineProcedureContext:
         e.runbook.calibration_version = max(version, e.runbook.calibration_version or 0)
         e.runbook.calibration_versions[row.kind] = version
         e.publish("event", "calibration_activated", {"version": version, "kind": row.kind})
-
-    # compare-bench (app.engine.procedures.compare_bench.CompareContext) ------------------
-    @property
-    def rig_name(self) -> str:
-        return self.engine.rig.rig
-
-    @property
-    def true_shaft_speed_rpm(self) -> float | None:
-        rig = self.engine.rig
-        return rig.state.true_shaft_speed_rpm if isinstance(rig, GranularRig) else None
-
-    @property
-    def flow_m3_h(self) -> float:
-        return self._liquid.state.flow_m3_h
-
-    @property
-    def true_flow_m3_h(self) -> float | None:
-        return self._liquid.state.true_flow_m3_h
-
-    @property
-    def _liquid(self) -> LiquidRig:
-        rig = self.engine.rig
-        if not isinstance(rig, LiquidRig):
-            raise CommandRefused("a flow [m³/h] is the liquid rig's")
-        return rig
-
-    def command_flow_m3_h(self, flow_m3_h: float) -> None:
-        try:
-            self._liquid.set_target("flow_m3_h", float(flow_m3_h))
-        except CommandRefused as exc:
-            raise ValueError(str(exc)) from None
-
-    def _motor_stopped(self) -> bool:
-        rig = self.engine.rig
-        if isinstance(rig, GranularRig):
-            return rig.target.kind in ("none", "voltage_v") and rig.target.value == 0.0
-        return rig.target_kind in ("none", "frequency_hz") and rig.target_value == 0.0
-
-    def select_controller(self, kind: str, schedule_preset: str = "") -> dict[str, Any]:
-        from app.engine.service import resolve_schedule
-
-        e = self.engine
-        if not self._motor_stopped():
-            raise ValueError("controller: another controller is selected only with the "
-                             "motor stopped (0 V / 0 Hz commanded)")
-        old = e.cfg.controller
-        from app.config import build
-
-        changed = {"kind": kind, "schedule_preset": schedule_preset,
-                   "schedule_file": "" if schedule_preset else old.schedule_file}
-        section = build(type(old), {**dataclasses.asdict(old), **changed}, "controller")
-        cfg = dataclasses.replace(e.cfg, controller=section)
-        schedule, record = resolve_schedule(cfg, e.runbook.store)
-        if self._saved_controller is None:
-            self._saved_controller = (old, dict(e.runbook.controller))
-        self._apply_controller(cfg, schedule, record)
-        return record
-
-    def _apply_controller(self, cfg: Any, schedule: Any, record: dict[str, Any]) -> None:
-        e, rig = self.engine, self.engine.rig
-        try:
-            if isinstance(rig, GranularRig):
-                rig.reconfigure(cfg, rig.calibration, schedule)
-            else:
-                rig.reconfigure(cfg, None, schedule)
-        except CommandRefused as exc:
-            raise ValueError(str(exc)) from None
-        rig.reset()  # the step starts from rest: no history, the feed-forward first
-        e.cfg = cfg
-        e.runbook.controller = record
-
-    def restore_controller(self) -> None:
-        if self._saved_controller is None:
-            return
-        from app.engine.service import resolve_schedule
-
-        section, record = self._saved_controller
-        self._saved_controller = None
-        e = self.engine
-        cfg = dataclasses.replace(e.cfg, controller=section)
-        schedule, _ = resolve_schedule(cfg, e.runbook.store)
-        self._apply_controller(cfg, schedule, record)
 
     def emit(self, event: ProcedureEvent) -> None:
         self.engine.publish("event", "procedure", event.to_dict())

@@ -87,6 +87,10 @@ class CompareContext(ProcedureContext, Protocol):
         commanded stopped. Returns the controller's record (kind, schedule source,
         gains). The first call remembers the configured controller."""
 
+    def check_controller(self, kind: str, schedule_preset: str = "") -> None:
+        """``ValueError`` naming the setting when :meth:`select_controller` would refuse
+        ``kind`` for another reason than a running motor."""
+
     def restore_controller(self) -> None:
         """Select the controller the configuration had before the first
         :meth:`select_controller` again (nothing when none was selected)."""
@@ -146,8 +150,8 @@ class CompareBenchOptions(opt.ProcedureOptions):
 def _selects_controllers(ctx: Any) -> bool:
     """The context is a :class:`CompareContext` (checked on the class: the engine's
     context raises for the other rig's measurements, so no runtime Protocol check)."""
-    return callable(getattr(type(ctx), "select_controller", None)) and callable(
-        getattr(type(ctx), "restore_controller", None))
+    return all(callable(getattr(type(ctx), name, None)) for name in
+               ("select_controller", "check_controller", "restore_controller"))
 
 
 def _key(controller: str, target: float) -> str:
@@ -186,6 +190,13 @@ class CompareBench(Procedure):
             if name not in allowed:
                 raise ValueError(f"controllers: {name!r} (index {i}) does not run on the "
                                  f"{self.rig} rig; it takes {', '.join(allowed)}")
+        controllers, _ = self.options.plan(self.rig)
+        for name in controllers:
+            kind, preset = CONTROLLER_SETTINGS[self.rig][name]
+            try:
+                cast(CompareContext, ctx).check_controller(kind, preset)
+            except ValueError as exc:
+                raise ValueError(f"controllers: {name!r} cannot run here: {exc}") from None
         if self.rig == "liquid":
             for x in self.options.flows_m3_h:
                 if not x < 1.0:

@@ -107,18 +107,23 @@ def test_a_controller_is_selected_only_with_the_motor_stopped(start):
         return "accepted"
 
     assert "only with the motor stopped" in engine.submit(running)
-    with IpcClient(svc.socket_path, timeout_s=30) as c:  # a liquid controller, refused
-        c.call("take_control")
-        with pytest.raises(EngineError, match=r"controllers: 'bp-pid' \(index 0\) does not "
-                           "run on the granular rig; it takes pid, paper-table2, predictive"):
-            c.call("procedure_start", procedure="compare-bench",
-                   options={"controllers": ["bp-pid"]})
     assert engine.submit(lambda: ctx.select_controller("segmented", "paper-table2"))[
         "schedule_source"] == "preset paper-table2"
     assert engine.submit(lambda: type(engine.rig.controller).__name__) == "GranularController"
     engine.submit(ctx.restore_controller)
     assert engine.submit(lambda: engine.rig.predictive) is True
     assert engine.cfg.controller.kind == "default"
+    with IpcClient(svc.socket_path, timeout_s=30) as c:  # a liquid controller, refused
+        c.call("take_control")
+        with pytest.raises(EngineError, match=r"controllers: 'bp-pid' \(index 0\) does not "
+                           "run on the granular rig; it takes pid, paper-table2, predictive"):
+            c.call("procedure_start", procedure="compare-bench",
+                   options={"controllers": ["bp-pid"]})
+        c.call("set_params", controller={"side": "plc"})  # the FX3U's PID: no predictive
+        with pytest.raises(EngineError, match="controllers: 'predictive' cannot run here: "
+                           "controller.side: must be 'pc' for kind 'predictive'"):
+            c.call("procedure_start", procedure="compare-bench")
+        assert c.call("status")["mode"] == "stop"  # refused before anything moved
 
 
 def test_liquid_step_shows_the_dead_time_in_the_truth(start, short_dir):

@@ -1,0 +1,121 @@
+"""What ``compare-bench`` needs of the engine beyond the procedure context (both rigs):
+the rig, the simulator's truth, a liquid flow target, and selecting the controller kind
+at runtime -- only with the motor commanded stopped, reset so the next step starts from
+its feed-forward, and the configured controller restored at the end
+(:class:`app.engine.procedures.compare_bench.CompareContext`).
+
+A mixin of :class:`app.engine.procedure_ctx.EngineProcedureContext` (``self.engine``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import TYPE_CHECKING, Any
+
+from app.engine.rig_liquid import LiquidRig
+from app.engine.rigs import CommandRefused, GranularRig
+
+if TYPE_CHECKING:
+    from app.engine.core import Engine
+
+__all__ = ["CompareControls"]
+
+
+class CompareControls:
+    """The compare-bench part of the engine's procedure context."""
+
+    engine: Engine
+    #: The configured controller section and record, kept by the first
+    #: select_controller until restore_controller.
+    _saved_controller: tuple[Any, dict[str, Any]] | None = None
+
+    @property
+    def rig_name(self) -> str:
+        return self.engine.rig.rig
+
+    @property
+    def true_shaft_speed_rpm(self) -> float | None:
+        rig = self.engine.rig
+        return rig.state.true_shaft_speed_rpm if isinstance(rig, GranularRig) else None
+
+    @property
+    def flow_m3_h(self) -> float:
+        return self._liquid.state.flow_m3_h
+
+    @property
+    def true_flow_m3_h(self) -> float | None:
+        return self._liquid.state.true_flow_m3_h
+
+    @property
+    def _liquid(self) -> LiquidRig:
+        rig = self.engine.rig
+        if not isinstance(rig, LiquidRig):
+            raise CommandRefused("a flow [m³/h] is the liquid rig's")
+        return rig
+
+    def command_flow_m3_h(self, flow_m3_h: float) -> None:
+        try:
+            self._liquid.set_target("flow_m3_h", float(flow_m3_h))
+        except CommandRefused as exc:
+            raise ValueError(str(exc)) from None
+
+    def _motor_stopped(self) -> bool:
+        rig = self.engine.rig
+        if isinstance(rig, GranularRig):
+            return rig.target.kind in ("none", "voltage_v") and rig.target.value == 0.0
+        return rig.target_kind in ("none", "frequency_hz") and rig.target_value == 0.0
+
+    def _controller_config(self, kind: str, schedule_preset: str) -> tuple[Any, Any, dict]:
+        """(config, schedule, record) with controller ``kind``; ``ValueError`` naming the
+        setting when it cannot run here (e.g. 'predictive' PLC-side)."""
+        from app.config import build
+        from app.engine.service import resolve_schedule
+
+        e = self.engine
+        old = e.cfg.controller
+        changed = {"kind": kind, "schedule_preset": schedule_preset,
+                   "schedule_file": "" if schedule_preset else old.schedule_file}
+        section = build(type(old), {**dataclasses.asdict(old), **changed}, "controller")
+        cfg = dataclasses.replace(e.cfg, controller=section)
+        schedule, record = resolve_schedule(cfg, e.runbook.store)
+        return cfg, schedule, record
+
+    def check_controller(self, kind: str, schedule_preset: str = "") -> None:
+        self._controller_config(kind, schedule_preset)
+
+    def select_controller(self, kind: str, schedule_preset: str = "") -> dict[str, Any]:
+        e = self.engine
+        if not self._motor_stopped():
+            raise ValueError("controller: another controller is selected only with the "
+                             "motor stopped (0 V / 0 Hz commanded)")
+        cfg, schedule, record = self._controller_config(kind, schedule_preset)
+        if self._saved_controller is None:
+            self._saved_controller = (e.cfg.controller, dict(e.runbook.controller))
+        self._apply_controller(cfg, schedule, record)
+        return record
+
+    def _apply_controller(self, cfg: Any, schedule: Any, record: dict[str, Any]) -> None:
+        e, rig = self.engine, self.engine.rig
+        try:
+            if isinstance(rig, GranularRig):
+                rig.reconfigure(cfg, rig.calibration, schedule)
+            else:
+                rig.reconfigure(cfg, None, schedule)
+        except CommandRefused as exc:
+            raise ValueError(str(exc)) from None
+        rig.reset()  # the step starts from rest: no history, the feed-forward first
+        e.cfg = cfg
+        e.runbook.controller = record
+
+    def restore_controller(self) -> None:
+        if self._saved_controller is None:
+            return
+        from app.engine.service import resolve_schedule
+
+        section, record = self._saved_controller
+        self._saved_controller = None
+        e = self.engine
+        cfg = dataclasses.replace(e.cfg, controller=section)
+        schedule, _ = resolve_schedule(cfg, e.runbook.store)
+        self._apply_controller(cfg, schedule, record)
+
