@@ -104,6 +104,11 @@ class CompareControls:
         except CommandRefused as exc:
             raise ValueError(str(exc)) from None
         rig.reset()  # the step starts from rest: no history, the feed-forward first
+        if isinstance(rig, LiquidRig):
+            # STOP to the drive, so the next step sends RUN again: building ba-bp-pid runs
+            # the bat algorithm (seconds of loop time), over which the drive's own
+            # comms-loss stop may have stopped it without the rig knowing.
+            rig.stop_drive()
         e.cfg = cfg
         e.runbook.controller = record
 
