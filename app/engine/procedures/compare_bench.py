@@ -19,7 +19,11 @@ selected) and each case, the procedure
 
 A case the calibration cannot hold (below the stop voltage, above the maximum) is
 stored as an *unreachable* row with the reason, not run. At the end (and on any abort)
-the configured controller is selected again.
+the motor stops and the configured controller is selected again; every controller is
+checked at startup, so one that cannot run here (``predictive`` PLC-side) refuses the
+run before anything moves. On the liquid rig, selecting ``ba-bp-pid`` runs the bat
+algorithm once (about 8 s of loop time, the pump stopped; at ``--time-scale max`` the
+bench clock waits for it) and the drive gets STOP, so the next step sends RUN again.
 
 Defaults: granular -- controllers ``pid`` (the runtime gains), ``paper-table2``
 (G Table 2), ``predictive`` (the tuned schedule); the four segment reference speeds
