@@ -25,6 +25,7 @@ from app.engine.plant_models import (
     plant_model,
     with_plant_model,
 )
+from app.engine.procedure_ctx_compare import CompareControls
 from app.engine.procedures import ProcedureEvent
 from app.engine.procedures.calibration_save import apply_coefficients
 from app.engine.rig_liquid import LiquidRig
@@ -102,7 +103,7 @@ class _EngineLiquidLine:
 
     @property
     def true_flow_m3_h(self) -> float | None:
-        return None if self._sim is None else self._sim.true_flow_m3_h
+        return None if self._sim is None else self._sim.true_flow_m3_h()
 
     @property
     def max_flow_m3_h(self) -> float:
@@ -120,8 +121,9 @@ class _EngineLiquidLine:
         rig.set_target("frequency_hz", command_m3_h / top * rig.max_hz)
 
 
-class EngineProcedureContext:
-    """One per engine; the procedure sees the current cycle through it."""
+class EngineProcedureContext(CompareControls):
+    """One per engine; the procedure sees the current cycle through it (the
+    compare-bench additions are in :mod:`app.engine.procedure_ctx_compare`)."""
 
     def __init__(self, engine: Engine) -> None:
         self.engine = engine

@@ -13,6 +13,7 @@ import math
 from typing import Any
 
 from app.reports import identify as _identify
+from app.reports.compare import compare_plots
 from app.reports.model import Report
 from app.reports.svg import Series, chart
 
@@ -190,5 +191,5 @@ def plots(report: Report) -> list[str]:
     own = {"calibrate-speed": _speed, "calibrate-discharge": _discharge,
            "flowmeter-accuracy": _flowmeter, "constant-speed": _constant,
            "commission": lambda _: [], "identify": _identify.plots,
-           "sequence": _sequence}[report.kind](report)
+           "sequence": _sequence, "compare-bench": compare_plots}[report.kind](report)
     return own + _traces(report)

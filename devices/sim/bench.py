@@ -251,11 +251,13 @@ class SimulatedBench:
         n = float(physics.speed_rpm)
         return n, float(physics.true_flow_g_min(n))
 
-    @property
     def true_flow_m3_h(self) -> float | None:
-        """The liquid line's true flow [m^3/h] now (None on the granular bench)."""
+        """Liquid rig: the line's true flow [m^3/h] now (None on the granular rig)."""
         physics = self.physics
-        return float(physics.true_flow_m3_h) if isinstance(physics, LiquidBench) else None
+        if not isinstance(physics, LiquidBench):
+            return None
+        with self._lock:
+            return physics.true_flow_m3_h
 
     @property
     def hand_turning(self) -> bool:

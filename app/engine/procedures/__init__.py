@@ -9,7 +9,9 @@
 * ``identify`` -- :class:`Identify`: the plant (motor gain, lag, dead zone; the liquid
   line's K, T, tau) from the rig's own records, saved as a plant-model version;
 * ``sequence`` -- :class:`Sequence`: a scripted sequence of targets, holds, ground-speed
-  traces and operator waits with per-step metrics (``fertibench sequence run FILE``).
+  traces and operator waits with per-step metrics (``fertibench sequence run FILE``);
+* ``compare-bench`` -- :class:`CompareBench`: controllers compared by steps from rest on
+  the bench (granular or liquid), measured and true metrics, a verdict.
 
 Engine use::
 
@@ -39,6 +41,7 @@ from app.engine.procedures.base import (
 )
 from app.engine.procedures.calibration_save import apply_coefficients, calibration_diff
 from app.engine.procedures.commission import Commission, CommissionOptions
+from app.engine.procedures.compare_bench import CompareBench, CompareBenchOptions
 from app.engine.procedures.constant_speed import ConstantSpeed, ConstantSpeedOptions
 from app.engine.procedures.discharge_calibration import (
     CalibrateDischarge,
@@ -60,11 +63,12 @@ __all__ = ["PROCEDURES", "create", "resume", "options_for", "run_meta", "join_lo
            "CalibrateDischarge", "CalibrateDischargeOptions", "FlowmeterAccuracy",
            "FlowmeterAccuracyOptions", "ConstantSpeed", "ConstantSpeedOptions", "Commission",
            "CommissionOptions", "Identify", "IdentifyOptions", "Sequence",
-           "SequenceOptions"]
+           "SequenceOptions", "CompareBench", "CompareBenchOptions"]
 
 PROCEDURES: dict[str, type[Procedure]] = {
     cls.name: cls for cls in (CalibrateSpeed, CalibrateDischarge, FlowmeterAccuracy,
-                              ConstantSpeed, Commission, Identify, Sequence)}
+                              ConstantSpeed, Commission, Identify, Sequence,
+                              CompareBench)}
 """Procedure name (the run's ``kind``) -> class."""
 
 
