@@ -106,10 +106,14 @@ class ControllerSection:
     * ``"segmented"``: a PID schedule on the edge-period speed; it needs a schedule:
       ``schedule_file`` or ``schedule_preset = "paper-table2"`` (G Table 2 as printed,
       which does not settle at 100 ms -- a reference you pick on purpose).
+    * ``"pid-positional"`` (liquid): the positional PID with derivative on the measurement
+      and conditional integration, Cohen-Coon gains (the fair baseline beside the
+      incremental ``"pid"``, issue 15).
     * ``"bp-pid"``, ``"ba-bp-pid"``: the liquid rig's controllers.
     """
 
-    kind: Literal["default", "predictive", "pid", "segmented", "bp-pid", "ba-bp-pid"] = "default"
+    kind: Literal["default", "predictive", "pid", "segmented", "pid-positional", "bp-pid",
+                  "ba-bp-pid"] = "default"
     side: Literal["pc", "plc"] = "pc"
     kp: float = bounded(0.05, 0.0, 100.0)
     ki_per_s: float = bounded(0.1, 0.0, 100.0, "1/s")

@@ -23,7 +23,7 @@ from app.engine.rigs import CommandRefused
 from control.bppid import BPPIDController, random_weights
 from control.calibration import Calibration
 from control.cohen_coon import cohen_coon_for
-from control.pid import IncrementalPID
+from control.pid import PID, IncrementalPID
 from control.plants import LiquidLine
 from control.schedule import GainSchedule
 from devices.errors import DeviceConfigError
@@ -44,7 +44,8 @@ class LiquidRig:
     """Flowmeter + VFD-driven hose pump; PID (Cohen-Coon from L9), BP-PID or BA-BP-PID.
 
     Controller decisions: ``pid`` uses the Cohen-Coon gains from the formula (the
-    printed ones are unstable, DOMAIN §2) as an incremental PID; ``bp-pid`` starts from
+    printed ones are unstable, DOMAIN §2) as an incremental PID, ``pid-positional`` the
+    same gains as a positional PID with derivative on the measurement; ``bp-pid`` starts from
     random weights drawn with the simulator seed; ``ba-bp-pid`` from the weights the bat
     algorithm finds for this seed at start-up (a few seconds at paper scale).
     """
@@ -87,6 +88,11 @@ class LiquidRig:
         if kind == "pid":
             kp, ki, kd = cohen_coon_for(self.line).gains.to_per_sample(ts)
             return IncrementalPID(kp, ki, kd, output_limits=limits)
+        if kind == "pid-positional":
+            # The fair baseline (control.liquid_loop.simulate_positional_pid): no
+            # derivative kick, no clamp cancelling the proportional action.
+            return PID(cohen_coon_for(self.line).gains, output_limits=limits,
+                       derivative_on="measurement", anti_windup="conditional")
         if kind in ("bp-pid", "ba-bp-pid"):
             if self._weights is None or self._weights_kind != kind:
                 if kind == "bp-pid":
@@ -99,7 +105,8 @@ class LiquidRig:
                 self._weights_kind = kind
             return BPPIDController(self._weights, sample_time_s=ts, output_limits=limits)
         raise CommandRefused(f"controller.kind: {kind!r} runs on the granular rig only; "
-                             "the liquid rig takes 'pid', 'bp-pid' or 'ba-bp-pid'")
+                             "the liquid rig takes 'pid', 'pid-positional', 'bp-pid' or "
+                             "'ba-bp-pid'")
 
     def reconfigure(self, cfg: Config, calibration: Calibration | None,
                     schedule: GainSchedule | None) -> None:
@@ -149,7 +156,10 @@ class LiquidRig:
             s.target_flow_m3_h = 0.0
             return self.target_value
         s.target_flow_m3_h = self.target_value
-        u = self.controller.update(self.target_value, s.flow_m3_h)
+        if isinstance(self.controller, PID):  # per-second gains: the cycle's own period
+            u = self.controller.update(self.target_value, s.flow_m3_h, dt_s)
+        else:
+            u = self.controller.update(self.target_value, s.flow_m3_h)
         s.command_m3_h = u
         return u / self.line.pump_max_m3_h * self.max_hz
 

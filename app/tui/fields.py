@@ -35,7 +35,7 @@ SECTION_CLASSES: dict[str, type] = {
 #: Controllers per rig (``controller.kind``).
 CONTROLLER_KINDS = {
     "granular": ("default", "predictive", "pid", "segmented"),
-    "liquid": ("default", "pid", "bp-pid", "ba-bp-pid"),
+    "liquid": ("default", "pid", "pid-positional", "bp-pid", "ba-bp-pid"),
 }
 
 #: Gain units per rig: error unit -> output unit (PIDGains are per second).

@@ -292,7 +292,7 @@ def test_liquid_bp_pid_runs_and_refuses_granular_controllers(env):
         svc.stop()
 
 
-@pytest.mark.parametrize("kind", ["pid", "ba-bp-pid"])
+@pytest.mark.parametrize("kind", ["pid", "pid-positional", "ba-bp-pid"])
 def test_liquid_controllers_hold_the_flow_they_are_asked_for(env, kind):
     """Behaviour, not ranges (issue 14): 0.3 m³/h from rest through the engine, within
     3 % of it after 60 s of bench time and staying there. (BP-PID from its random
