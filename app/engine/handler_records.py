@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 from app.engine import history
 from app.engine.ipc import CommandError
+from app.engine.plant_models import plant_model
 from app.engine.rigs import GranularRig
 from app.engine.schedules import describe_versions, schedule_diff, schedule_version
 from app.engine.store import NotFound
@@ -99,6 +100,27 @@ class RecordCommands:
                         "diff": diff})
         return {"live": e.runbook.controller.get("schedule_version"), "versions": out,
                 "kind": e.runbook.controller.get("kind")}
+
+    def cmd_plant_model_activate(self, args: dict) -> dict:
+        """Make a stored identified plant model live (store + the running controller's
+        model; app.engine.plant_models), with the motor stopped."""
+        version = args.get("version")
+        if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+            raise CommandError(f"version must be a plant-model version (integer >= 1), "
+                               f"got {version!r}")
+        e = self.engine
+        try:
+            model = plant_model(e.runbook.store, version)
+        except (NotFound, ValueError) as exc:
+            raise CommandError(f"version: {exc}") from None
+        if model.get("rig") != e.cfg.bench.rig:
+            raise CommandError(f"version: {version} is a model of the {model.get('rig')} "
+                               f"rig; this bench is {e.cfg.bench.rig}")
+        if e.mode != "stop":
+            raise CommandError(f"plant_model_activate: stop the {e.mode} run first (the "
+                               "controller's model changes)")
+        self._on_loop(lambda: e.procedure_context.activate_plant_model(version))
+        return {"version": version, "model": model}
 
     def cmd_schedule_activate(self, args: dict) -> dict:
         """Make a stored schedule version live (store + the running predictive controller)."""

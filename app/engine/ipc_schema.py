@@ -196,6 +196,10 @@ COMMANDS: dict[str, Command] = {c.name: c for c in (
     Command("schedule_activate", True,
             "`{controller_running}`; the predictive controller switches bumplessly",
             (_a("version", "integer", ">= 1, a stored schedule version", required=True),)),
+    Command("plant_model_activate", True,
+            "`{version, model}`; the controller's model becomes the identified plant (in "
+            "stop only)",
+            (_a("version", "integer", ">= 1, a stored plant-model version", required=True),)),
     Command("bump_rate", True, "`{target}` (the new rate)",
             (_a("steps", "integer", "+1 or -1 (± machine.rate_step_pct)", required=True),)),
     Command("ack_alarm", True, "`{acknowledged: [ids]}`",

@@ -28,7 +28,10 @@ bench clock waits for it) and the drive gets STOP, so the next step sends RUN ag
 Defaults: granular -- controllers ``pid`` (the runtime gains), ``paper-table2``
 (G Table 2), ``predictive`` (the tuned schedule); the four segment reference speeds
 50, 35, 19, 6.5 r/min (control.schedule.SEGMENT_REFERENCE_RPM). Liquid -- ``pid``
-(Cohen-Coon), ``bp-pid``, ``ba-bp-pid``; 0.3, 0.6, 0.8 m³/h (L Tables 2-4).
+(Cohen-Coon, incremental as the paper's), ``pid-positional`` (the same gains as a
+positional PID with derivative on the measurement: the fair baseline, without the
+incremental clamp that cancels the proportional action after the derivative kick),
+``bp-pid``, ``ba-bp-pid``; 0.3, 0.6, 0.8 m³/h (L Tables 2-4).
 """
 
 from __future__ import annotations

@@ -52,6 +52,8 @@ CONTROLLER_SETTINGS: dict[str, dict[str, tuple[str, str]]] = {
     },
     "liquid": {
         "pid": ("pid", ""),  # incremental PID, Cohen-Coon gains from the formula (L9)
+        # the fair baseline: positional, derivative on the measurement (issue 15)
+        "pid-positional": ("pid-positional", ""),
         "bp-pid": ("bp-pid", ""),
         "ba-bp-pid": ("ba-bp-pid", ""),
     },
@@ -62,6 +64,8 @@ DESCRIPTIONS: dict[str, dict[str, str]] = {
                  "paper-table2": "G Table 2's schedule as printed (segmented PID)",
                  "predictive": "the tuned Hall-predictive schedule"},
     "liquid": {"pid": "incremental PID, Cohen-Coon gains from the formula (L9)",
+               "pid-positional": "positional PID, derivative on the measurement, "
+                                 "conditional integration, the same Cohen-Coon gains",
                "bp-pid": "BP-PID from random initial weights (simulator seed)",
                "ba-bp-pid": "BP-PID from the bat algorithm's initial weights (seed)"},
 }

@@ -4,7 +4,8 @@ Choose calibrate-speed, calibrate-discharge, flowmeter-accuracy or constant-spee
 its main options (lists as ``1, 2, 3``; each field checked as typed with the engine's own
 option rules, the others keep their defaults); Start (^s, asks: the bench leaves STOP),
 Abort (^b: the motor stops, completed points stay stored), Resume (^r: an aborted run
-continues at its first missing point), Report (^o: HTML into the data directory).
+continues at its first missing point), Report (^o: HTML into the data directory),
+Identify→tune→verify (^g: the guided flow, :mod:`app.tui.procedures.guided`).
 
 While a procedure runs: its state, step, countdown of the timed catch [s], points done of
 planned, a progress bar, and the completed points (weighed and expected mass [g], θ and
@@ -31,6 +32,7 @@ from textual.widgets import Button, Checkbox, DataTable, Input, ProgressBar, Sel
 
 from app.tui.plot import PlotView
 from app.tui.procedures import flows
+from app.tui.procedures.guided import GuidedScreen, GuidedState, guided_step
 from app.tui.procedures.model import (
     OPTION_FIELDS,
     PROCEDURE_NAMES,
@@ -131,6 +133,7 @@ class ProceduresScreen(BenchScreen):
         Binding("ctrl+n", "answer", "Input", key_display="^n"),
         Binding("ctrl+r", "resume", "Resume", key_display="^r", show=False),
         Binding("ctrl+o", "report", "Report", key_display="^o", show=False),
+        Binding("ctrl+g", "guided", "Identify→tune→verify", key_display="^g", show=False),
     ]
 
     def __init__(self) -> None:
@@ -142,6 +145,7 @@ class ProceduresScreen(BenchScreen):
         self._theta_signature: tuple | None = None
         self._options_run: str | None = None  # the run whose options the fields show
         self._columns: tuple = ()  # the points table's current columns
+        self.guided = GuidedState()  # identify -> tune -> verify (app.tui.procedures.guided)
 
     def compose_body(self) -> ComposeResult:
         with Vertical(classes="page"):
@@ -372,6 +376,26 @@ class ProceduresScreen(BenchScreen):
             return
         self.bench.run_flow(flows.start_procedure(self.bench, self.procedure, options),
                             "procedure_start")
+
+    def action_guided(self) -> None:
+        """The identify -> tune -> verify flow: its steps, then the next one."""
+        tracker = self.bench.procedures
+        self.guided.take_identify(tracker.name, tracker.result)
+
+        async def flow() -> None:
+            action = await self.bench.push_screen_wait(GuidedScreen(self.guided))
+            if action is None:
+                return
+            await guided_step(self.bench, self.guided, action, start=self._start_named)
+
+        self.bench.run_flow(flow(), "guided")
+
+    async def _start_named(self, name: str, options: dict[str, Any]) -> str | None:
+        """Start ``name`` as Start does, with the page showing it."""
+        self.procedure = name
+        self.query_one("#proc-name", Select).value = name
+        self._show_options()
+        return await flows.start_procedure(self.bench, name, options)
 
     def action_abort(self) -> None:
         self.bench.run_flow(flows.abort_procedure(self.bench), "procedure_abort")

@@ -1,0 +1,216 @@
+"""F5's guided flow: identify -> tune -> verify on the bench (issue 15), ``^g`` on F5.
+
+:class:`GuidedScreen` shows where the flow is and offers the next step:
+
+1. **Identify** -- starts the ``identify`` procedure on F5 (its result dialog makes the
+   model live); done when the last procedure run was an identify with a saved model.
+2. **Make the model live** -- when it was saved but kept: the engine's
+   ``plant_model_activate`` (in stop only): what is tuned next must be what runs.
+3. **Tune on it** -- ``fertibench tune --method robust --seed 8 --plant VERSION --save
+   --json`` in a subprocess (the tuner uses both CPUs for seconds: never in the engine's
+   loop process, and the TUI never opens the store itself); the new schedule version is
+   saved, not live.
+4. **Make the schedule live** -- the engine's ``schedule_activate``.
+5. **Verify on the bench** -- starts ``compare-bench`` (steps from rest to the four
+   segment speeds with pid, paper-table2 and the predictive controller running the new
+   schedule), whose rows and overlays F5 then shows.
+
+The flow's state (:class:`GuidedState`) is the screen's: the identify result comes from
+the procedure tracker, the tuning's result from the subprocess's JSON. The screen
+dismisses with the action to run (``identify``, ``model``, ``tune``, ``schedule``,
+``verify``) or ``None``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from textual.app import ComposeResult
+from textual.binding import Binding
+from textual.containers import Horizontal, Vertical
+from textual.content import Content
+from textual.screen import ModalScreen
+from textual.widgets import Button, Static
+
+from app.tui.state import fmt
+from app.tui.widgets import PlainLabel
+
+if TYPE_CHECKING:
+    from app.tui.app import FertibenchApp
+
+#: The seed of the guided tuning: the built-in schedule's (control.hall_control).
+TUNE_SEED = 8
+#: Longest tuning the flow waits for [s] (the robust tuner takes 6-20 s on 2 CPUs).
+TUNE_TIMEOUT_S = 600.0
+
+
+@dataclass
+class GuidedState:
+    """Where the flow is: the identified model (version, live), the tuned schedule
+    (version, live), the verification run, and a running tune."""
+
+    model_version: int | None = None
+    model_live: bool = False
+    model: dict[str, Any] | None = None
+    schedule_version: int | None = None
+    schedule_live: bool = False
+    tuning: bool = False
+    tune_error: str = ""
+    verify_run: str | None = None
+
+    def take_identify(self, name: str | None, result: dict[str, Any] | None) -> None:
+        """Follow the tracker's last result when it is an identify run's."""
+        if name != "identify" or not result or result.get("plant_model_version") is None:
+            return
+        version = int(result["plant_model_version"])
+        if version != self.model_version:
+            self.schedule_version, self.schedule_live, self.verify_run = None, False, None
+        self.model_version, self.model = version, result
+        self.model_live = self.model_live or bool(result.get("activated"))
+
+    def next_action(self) -> str:
+        """The step the flow offers now."""
+        if self.model_version is None:
+            return "identify"
+        if not self.model_live:
+            return "model"
+        if self.schedule_version is None:
+            return "tune"
+        if not self.schedule_live:
+            return "schedule"
+        return "verify"
+
+    def lines(self) -> list[str]:
+        """One line per step: done (✓), next (→) or later."""
+        nxt = self.next_action()
+        order = ("identify", "model", "tune", "schedule", "verify")
+        m = self.model or {}
+        texts = {
+            "identify": "Identify the rig (procedure identify)" + (
+                f": model v{self.model_version}, gain {fmt(m.get('gain'), '.4g')}, lag "
+                f"{fmt(m.get('lag_s'), '.3f', 's')}" + (
+                    f", dead zone {fmt(m.get('dead_zone_v'), '.3f', 'V')}"
+                    if m.get("dead_zone_v") is not None else "")
+                if self.model_version is not None else ""),
+            "model": "Make the model live (the controller's model)",
+            "tune": "Tune the schedule on it (robust PSO-GA, seed "
+                    f"{TUNE_SEED})" + (f": schedule v{self.schedule_version} saved"
+                                       if self.schedule_version is not None else
+                                       " -- tuning…" if self.tuning else ""),
+            "schedule": "Make the schedule live",
+            "verify": "Verify on the bench (compare-bench: pid, paper-table2, predictive)"
+                      + (f": run {self.verify_run}" if self.verify_run else ""),
+        }
+        out = []
+        for key in order:
+            mark = "→" if key == nxt else ("✓" if order.index(key) < order.index(nxt)
+                                           else " ")
+            out.append(f"{mark} {texts[key]}")
+        if self.tune_error:
+            out.append(f"tuning failed: {self.tune_error}")
+        return out
+
+
+_LABELS = {"identify": "Identify", "model": "Make model live", "tune": "Tune",
+           "schedule": "Make schedule live", "verify": "Verify"}
+
+
+class GuidedScreen(ModalScreen[str | None]):
+    """The flow's steps and the next one (see the module doc)."""
+
+    BINDINGS = [Binding("enter", "next", "Next step", show=False),
+                Binding("escape", "cancel", "Close", show=False)]
+
+    def __init__(self, state: GuidedState) -> None:
+        super().__init__(classes="dialog")
+        self.state = state
+
+    def compose(self) -> ComposeResult:
+        nxt = self.state.next_action()
+        with Vertical(classes="dialog-box"):
+            yield PlainLabel("Identify → tune → verify", classes="dialog-title")
+            yield Static("\n".join(self.state.lines()), id="guided-lines")
+            with Horizontal(classes="dialog-buttons"):
+                yield Button(Content(f"{_LABELS[nxt]} [Enter]"), id="guided-next",
+                             variant="warning", disabled=self.state.tuning, compact=True)
+                yield Button(Content("Close [Esc]"), id="guided-close", compact=True)
+
+    def on_mount(self) -> None:
+        self.query_one("#guided-next", Button).focus()
+
+    def on_button_pressed(self, event: Button.Pressed) -> None:
+        event.stop()
+        if event.button.id == "guided-next":
+            self.action_next()
+        else:
+            self.dismiss(None)
+
+    def action_next(self) -> None:
+        if not self.state.tuning:
+            self.dismiss(self.state.next_action())
+
+    def action_cancel(self) -> None:
+        self.dismiss(None)
+
+
+async def run_tune(argv: Sequence[str]) -> tuple[int, str, str]:
+    """Run the tuner's command line; (exit code, stdout, stderr)."""
+    proc = await asyncio.create_subprocess_exec(
+        *argv, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
+    try:
+        out, err = await asyncio.wait_for(proc.communicate(), TUNE_TIMEOUT_S)
+    except TimeoutError:
+        proc.kill()
+        await proc.wait()
+        return 1, "", f"no result within {TUNE_TIMEOUT_S:g} s"
+    return proc.returncode or 0, out.decode(), err.decode()
+
+
+def tune_argv(model_version: int) -> list[str]:
+    return [sys.executable, "-m", "app.cli", "tune", "--method", "robust", "--seed",
+            str(TUNE_SEED), "--plant", str(model_version), "--save", "--json"]
+
+
+async def guided_step(app: FertibenchApp, state: GuidedState, action: str, *,
+                      start: Callable[[str, dict[str, Any]], Any],
+                      runner: Callable[[Sequence[str]], Any] | None = None) -> None:
+    """Carry out ``action`` (GuidedScreen's result). ``start(name, options)`` starts a
+    procedure the way F5's Start does (who, material, confirmation)."""
+    if action == "identify":
+        await start("identify", {})
+    elif action == "model" and state.model_version is not None:
+        reply = await app.command("plant_model_activate", control=True,
+                                  version=state.model_version)
+        if reply is not None:
+            state.model_live = True
+            app.notify(f"plant model v{state.model_version} is live", title="Guided")
+    elif action == "tune" and state.model_version is not None:
+        state.tuning, state.tune_error = True, ""
+        app.notify("tuning on the identified model (seconds)…", title="Guided")
+        try:
+            code, out, err = await (runner or run_tune)(tune_argv(state.model_version))
+        finally:
+            state.tuning = False
+        if code != 0:
+            state.tune_error = " ".join(err.split())[-300:] or f"exit code {code}"
+            app.report_error("tune", state.tune_error, code="TUNE")
+            return
+        result = json.loads(out)
+        state.schedule_version = int(result["saved_version"])
+        app.notify(f"schedule v{state.schedule_version} saved (not live yet)",
+                   title="Guided")
+    elif action == "schedule" and state.schedule_version is not None:
+        reply = await app.command("schedule_activate", control=True,
+                                  version=state.schedule_version)
+        if reply is not None:
+            state.schedule_live = True
+            app.notify(f"schedule v{state.schedule_version} is live", title="Guided")
+    elif action == "verify":
+        run_id = await start("compare-bench", {})
+        if run_id:
+            state.verify_run = str(run_id)
