@@ -71,7 +71,8 @@ def one_line_error(capsys, *argv: str) -> str:
     (["--rig", "liquid", "--targets", "1.0"], "--targets values must be within [0.01, 1) "
                                               "m³/h (below the pump limit) on the liquid rig"),
     (["--rig", "liquid", "--controllers", "predictive"], "--controllers must name pid, "
-                                                         "bp-pid, ba-bp-pid on the liquid rig"),
+                                                         "pid-positional, bp-pid, ba-bp-pid on "
+                                                         "the liquid rig"),
     (["--time-scale", "50"], "--time-scale"),
 ])
 def test_bad_input_names_the_option_and_range(env, capsys, argv, says):
@@ -95,7 +96,8 @@ def test_rig_disagreeing_with_the_config_is_refused(env, capsys, tmp_path):
                                 "got 200.0 at index 1"),
     ({"flows_m3_h": []}, "options.flows_m3_h: must list 1 to 12 values, got 0"),
     ({"controllers": ["pid", "x"]}, "options.controllers: must name ba-bp-pid, bp-pid, "
-                                    "paper-table2, pid, predictive, got 'x' at index 1"),
+                                    "paper-table2, pid, pid-positional, predictive, got 'x' "
+                                    "at index 1"),
     ({"controllers": "pid"}, "options.controllers: must be an array, got 'pid'"),
     ({"rest_s": 30, "rest_timeout_s": 20}, "options.rest_timeout_s: must be >= rest_s = 30 s, "
                                            "got 20"),
