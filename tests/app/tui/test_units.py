@@ -225,11 +225,12 @@ def test_every_numeric_option_field_reads_its_range_and_unit_from_the_options_cl
     """F5's option fields: the hint is the options field's bound (no probing), and the
     unit shown beside the field is the bound's."""
     from app.bounds import bound_of
-    from app.engine.procedures import options_for
+    from app.engine.procedures import PROCEDURES
     from app.tui.procedures.model import OPTION_FIELDS, allowed_range
 
     for name, specs in OPTION_FIELDS.items():
-        defaults = options_for(name, {})
+        # The class: a sequence's options have no defaults to build (its steps are a file).
+        defaults = PROCEDURES[name].options_type
         for spec in specs:
             if spec.kind not in ("number", "int", "list"):
                 continue
