@@ -138,9 +138,7 @@ def _config(args: argparse.Namespace, tmp: Path) -> tuple[config_mod.Config, str
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.commands.procedure import Responder, _follow
-    from app.engine.ipc import IpcClient
-    from app.engine.launcher import ensure_engine, stop_engine
+    from app.commands.procedure import Responder, run_headless
     from app.engine.store import Store
     from app.reports import default_store_path
 
@@ -148,28 +146,21 @@ def run(args: argparse.Namespace) -> int:
         cfg, config_path = _config(args, Path(tmp))
         rig = cfg.bench.rig
         options = build_options(rig, args.controllers, args.targets, args.hold_s)
-        scale = args.time_scale or ("max" if cfg.bench.simulated else None)
-        sock, started = ensure_engine(cfg, config_path, scale)
         responder = Responder(argparse.Namespace(yes=False, override_reason=None,
                                                  activate=False, allow_implausible=False),
                               None)
-        try:
-            with IpcClient(sock, timeout_s=60.0) as client:
-                status = client.call("status")
-                if status.get("rig") != rig:
-                    raise ValueError(f"--rig {rig}: the running engine of bench "
-                                     f"{cfg.bench.name!r} runs the {status.get('rig')} rig; "
-                                     "stop it first (fertibench stop)")
-                client.call("take_control")
-                client.subscribe()
-                run_id = client.call("procedure_start", procedure="compare-bench",
-                                     options=options,
-                                     operator=status.get("operator_default", ""),
-                                     material=status.get("material_default", ""))["run_id"]
-                _follow(client, run_id, responder, quiet=args.json)
-        finally:
-            if started:
-                stop_engine(cfg.bench.name)
+
+        def start(status: dict[str, Any]) -> dict[str, Any]:
+            if status.get("rig") != rig:
+                raise ValueError(f"--rig {rig}: the running engine of bench "
+                                 f"{cfg.bench.name!r} runs the {status.get('rig')} rig; "
+                                 "stop it first (fertibench stop)")
+            return {"procedure": "compare-bench", "options": options,
+                    "operator": status.get("operator_default", ""),
+                    "material": status.get("material_default", "")}
+
+        run_id = run_headless(cfg, config_path, args.time_scale, start, responder,
+                              quiet=args.json, timeout_s=60.0)
     with Store(default_store_path()) as store:
         result = store.result(run_id)
         status_text = store.run(run_id).status

@@ -21,6 +21,7 @@ import csv
 import json
 import math
 import re
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -228,9 +229,35 @@ class Responder:
         return reply
 
 
-def run_procedure(args: argparse.Namespace) -> int:
+def run_headless(cfg: Any, config_path: str | None, time_scale: Any,
+                 start: Callable[[dict[str, Any]], dict[str, Any]], responder: Responder,
+                 *, quiet: bool, line: Callable[[dict[str, Any]], str | None] | None = None,
+                 timeout_s: float = 30.0) -> str:
+    """A procedure run headless through the engine, the same for every command: start
+    the bench's engine (on the simulated bench at ``--time-scale max`` unless given) or
+    attach to the running one, take control, start the procedure with the
+    ``procedure_start`` arguments ``start(status)`` gives (the engine's status: its
+    rig, the offered operator and material), follow it answering its inputs with
+    ``responder``, and stop an engine this started. Returns the run id."""
     from app.engine.ipc import IpcClient
     from app.engine.launcher import ensure_engine, stop_engine
+
+    scale = time_scale or ("max" if cfg.bench.simulated else None)
+    sock, started = ensure_engine(cfg, config_path, scale)
+    try:
+        with IpcClient(sock, timeout_s=timeout_s) as client:
+            arguments = start(client.call("status"))
+            client.call("take_control")
+            client.subscribe()
+            run_id = str(client.call("procedure_start", **arguments)["run_id"])
+            _follow(client, run_id, responder, quiet=quiet, line=line or _event_line)
+    finally:
+        if started:  # an engine this command started (e.g. at max speed) ends with it
+            stop_engine(cfg.bench.name)
+    return run_id
+
+
+def run_procedure(args: argparse.Namespace) -> int:
     from app.engine.store import Store
     from app.reports import default_store_path
 
@@ -248,27 +275,20 @@ def run_procedure(args: argparse.Namespace) -> int:
         from app.engine.procedures import options_for
 
         options_for(args.name, options)
-    scale = args.time_scale or ("max" if cfg.bench.simulated else None)
-    sock, started = ensure_engine(cfg, args.config, scale)
     responder = Responder(args, weights)
-    try:
-        with IpcClient(sock, timeout_s=30.0) as client:
-            client.call("take_control")
-            client.subscribe()
-            if args.resume:
-                start = {"resume_run_id": args.resume}
-            else:  # given, else what the engine offers (the last recorded, the config's)
-                offered = client.call("status")
-                start = {"procedure": args.name, "options": options,
-                         "operator": args.operator if args.operator is not None
-                         else offered.get("operator_default", ""),
-                         "material": args.material if args.material is not None
-                         else offered.get("material_default", "")}
-            run_id = client.call("procedure_start", **start)["run_id"]
-            _follow(client, run_id, responder, quiet=args.json)
-    finally:
-        if started:  # an engine this command started (e.g. at max speed) ends with it
-            stop_engine(cfg.bench.name)
+
+    def start(offered: dict[str, Any]) -> dict[str, Any]:
+        if args.resume:
+            return {"resume_run_id": args.resume}
+        # given, else what the engine offers (the last recorded, the config's)
+        return {"procedure": args.name, "options": options,
+                "operator": args.operator if args.operator is not None
+                else offered.get("operator_default", ""),
+                "material": args.material if args.material is not None
+                else offered.get("material_default", "")}
+
+    run_id = run_headless(cfg, args.config, args.time_scale, start, responder,
+                          quiet=args.json)
     if responder.refused:  # the run was aborted before the bad weight was sent
         raise ValueError(f"{responder.problem} (run {run_id} aborted)")
     store = Store(default_store_path())

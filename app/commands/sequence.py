@@ -100,9 +100,7 @@ def _check_resume(run_id: str, file_options: dict[str, Any] | None) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from app.commands.procedure import Responder, _follow
-    from app.engine.ipc import IpcClient
-    from app.engine.launcher import ensure_engine, stop_engine
+    from app.commands.procedure import Responder, run_headless
     from app.engine.procedures import options_for
     from app.engine.store import Store
     from app.reports import default_store_path
@@ -114,27 +112,19 @@ def _run(args: argparse.Namespace) -> int:
         _check_resume(args.resume, options)
     else:
         options_for("sequence", options)
-    scale = args.time_scale or ("max" if cfg.bench.simulated else None)
-    sock, started = ensure_engine(cfg, args.config, scale)
     answers = argparse.Namespace(yes=args.yes, override_reason=None, activate=False,
                                  allow_implausible=False)
     responder = Responder(answers, None)
-    try:
-        with IpcClient(sock, timeout_s=30.0) as client:
-            client.call("take_control")
-            client.subscribe()
-            if args.resume:
-                start: dict[str, Any] = {"resume_run_id": args.resume}
-            else:
-                offered = client.call("status")
-                start = {"procedure": "sequence", "options": options,
-                         "operator": offered.get("operator_default", ""),
-                         "material": offered.get("material_default", "")}
-            run_id = client.call("procedure_start", **start)["run_id"]
-            _follow(client, run_id, responder, quiet=args.json)
-    finally:
-        if started:  # an engine this command started (e.g. at max speed) ends with it
-            stop_engine(cfg.bench.name)
+
+    def start(offered: dict[str, Any]) -> dict[str, Any]:
+        if args.resume:
+            return {"resume_run_id": args.resume}
+        return {"procedure": "sequence", "options": options,
+                "operator": offered.get("operator_default", ""),
+                "material": offered.get("material_default", "")}
+
+    run_id = run_headless(cfg, args.config, args.time_scale, start, responder,
+                          quiet=args.json)
     with Store(default_store_path()) as store:
         result = store.result(run_id)
         found = store.run(run_id)

@@ -67,28 +67,13 @@ class _WeightRequest:
         return None if exc is None else " ".join(str(exc).split())
 
 
-class _WorkRequest:
-    """A computation on the compute worker thread (see WorkRequest in .base)."""
-
-    def __init__(self, future: Future) -> None:
-        self._future = future
-
-    @property
-    def done(self) -> bool:
-        return self._future.done()
+class _WorkRequest(_WeightRequest):
+    """A computation on the compute worker thread (see WorkRequest in .base): the same
+    future, its return value named ``value``."""
 
     @property
     def value(self) -> Any:
-        if not self._future.done() or self._future.exception() is not None:
-            return None
-        return self._future.result()
-
-    @property
-    def error(self) -> str | None:
-        if not self._future.done():
-            return None
-        exc = self._future.exception()
-        return None if exc is None else " ".join(str(exc).split())
+        return self.result
 
 
 class _EngineLiquidLine:

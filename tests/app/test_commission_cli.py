@@ -10,23 +10,10 @@ import os
 import socket
 import subprocess
 import sys
-import tempfile
 import time
-
-import pytest
 
 from app.cli import main
 from app.engine.launcher import stop_engine
-
-
-@pytest.fixture
-def env(tmp_path, monkeypatch):
-    run = tempfile.mkdtemp(prefix="fb-", dir="/tmp")  # short: Unix socket path limit
-    monkeypatch.setenv("FERTIBENCH_RUNTIME_DIR", run)
-    monkeypatch.setenv("FERTIBENCH_DATA_DIR", str(tmp_path / "data"))
-    (tmp_path / "data").mkdir()
-    yield tmp_path
-    stop_engine("default")
 
 
 def test_commission_yes_json_on_the_simulated_bench(env, capsys):

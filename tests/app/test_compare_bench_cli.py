@@ -5,25 +5,13 @@ an engine is started."""
 from __future__ import annotations
 
 import json
-import tempfile
 
 import pytest
 
 from app.cli import main
-from app.engine.launcher import stop_engine
 from app.engine.paths import read_running
 from app.engine.procedures import options_for
 from app.engine.procedures.compare_summary import METRIC_KEYS
-
-
-@pytest.fixture
-def env(tmp_path, monkeypatch):
-    run = tempfile.mkdtemp(prefix="fb-", dir="/tmp")  # short: Unix socket path limit
-    monkeypatch.setenv("FERTIBENCH_RUNTIME_DIR", run)
-    monkeypatch.setenv("FERTIBENCH_DATA_DIR", str(tmp_path / "data"))
-    (tmp_path / "data").mkdir()
-    yield tmp_path
-    stop_engine("default")
 
 
 def test_json_rows_name_controller_case_and_both_metrics(env, capsys):

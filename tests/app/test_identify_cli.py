@@ -13,21 +13,9 @@ from app import config as config_mod
 from app.cli import main
 from app.engine.device_setup import make_simulator
 from app.engine.ipc import IpcClient
-from app.engine.launcher import ensure_engine, stop_engine
+from app.engine.launcher import ensure_engine
 from app.engine.plant_models import PLANT_KIND, active_plant_model
 from app.engine.store import Store
-
-
-@pytest.fixture
-def env(tmp_path, monkeypatch):
-    import tempfile
-
-    run = tempfile.mkdtemp(prefix="fb-", dir="/tmp")  # short: Unix socket path limit
-    monkeypatch.setenv("FERTIBENCH_RUNTIME_DIR", run)
-    monkeypatch.setenv("FERTIBENCH_DATA_DIR", str(tmp_path / "data"))
-    (tmp_path / "data").mkdir()
-    yield tmp_path
-    stop_engine("default")
 
 
 def identify(capsys, *args: str) -> tuple[int, dict]:

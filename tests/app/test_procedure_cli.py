@@ -12,19 +12,6 @@ import pytest
 
 from app.cli import main
 from app.commands.procedure import read_weights
-from app.engine.launcher import stop_engine
-
-
-@pytest.fixture
-def env(tmp_path, monkeypatch):
-    import tempfile
-
-    run = tempfile.mkdtemp(prefix="fb-", dir="/tmp")  # short: Unix socket path limit
-    monkeypatch.setenv("FERTIBENCH_RUNTIME_DIR", run)
-    monkeypatch.setenv("FERTIBENCH_DATA_DIR", str(tmp_path / "data"))
-    (tmp_path / "data").mkdir()
-    yield tmp_path
-    stop_engine("default")
 
 
 def run_json(capsys, *args) -> tuple[int, dict]:

@@ -7,24 +7,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import pytest
-
 from app.cli import main
-from app.engine.launcher import stop_engine
 
 DOCS = Path(__file__).parents[2] / "docs" / "sequences"
-
-
-@pytest.fixture
-def env(tmp_path, monkeypatch):
-    import tempfile
-
-    run = tempfile.mkdtemp(prefix="fb-", dir="/tmp")  # short: Unix socket path limit
-    monkeypatch.setenv("FERTIBENCH_RUNTIME_DIR", run)
-    monkeypatch.setenv("FERTIBENCH_DATA_DIR", str(tmp_path / "data"))
-    (tmp_path / "data").mkdir()
-    yield tmp_path
-    stop_engine("default")
 
 
 def run_json(capsys, *args) -> tuple[int, dict]:
