@@ -177,7 +177,8 @@ class MotorFit:
     """The identified motor: ``n_ss = gain_rpm_per_v * V + offset_rpm`` while on, lag
     ``lag_s`` [s], output latency ``delay_s`` [s]; ``ci`` the 95 % half-widths of
     ``gain_rpm_per_v``, ``offset_rpm``, ``lag_s``; ``r2`` of the interval speeds;
-    ``residual_rms_rpm`` the rms speed residual; ``intervals`` the edge intervals used."""
+    ``residual_rms_rpm`` the rms speed residual; ``intervals`` the edge intervals used;
+    ``residuals_rpm`` each interval's measured minus model speed."""
 
     gain_rpm_per_v: float
     offset_rpm: float
@@ -187,6 +188,8 @@ class MotorFit:
     ci: dict[str, float]
     residual_rms_rpm: float
     intervals: int
+    #: Measured minus model interval speed [r/min], per interval in record order.
+    residuals_rpm: tuple[float, ...] = ()
 
 
 def held_segments(t_s: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -267,7 +270,8 @@ def fit_motor(records: MotorRecord | Sequence[MotorRecord], *, on_voltage_v: flo
                     ci={"gain_rpm_per_v": float(ci[0]), "offset_rpm": float(ci[1]),
                         "lag_s": float(ci[2])},
                     residual_rms_rpm=float(np.sqrt(ss_res / obs_rpm.size)),
-                    intervals=int(obs_rpm.size))
+                    intervals=int(obs_rpm.size),
+                    residuals_rpm=tuple(float(x) for x in obs_rpm - mod_rpm))
 
 
 # --- the dead zone ------------------------------------------------------------------------
@@ -367,6 +371,8 @@ class LineFit:
     ci: dict[str, float]
     residual_rms_m3_h: float
     samples: int
+    #: Flowmeter minus model flow [m^3/h], per sample.
+    residuals_m3_h: tuple[float, ...] = ()
 
 
 def fopdt_response(command_t_s: np.ndarray, command_m3_h: np.ndarray, t_s: np.ndarray,
@@ -415,4 +421,5 @@ def fit_line(command_t_s: np.ndarray, command_m3_h: np.ndarray, t_s: np.ndarray,
     return LineFit(gain=k, lag_s=float(lag), delay_s=float(delay),
                    r2=1.0 - ss_res / ss_tot if ss_tot > 0 else 0.0,
                    ci={"gain": float(ci[0]), "lag_s": float(ci[1]), "delay_s": float(ci[2])},
-                   residual_rms_m3_h=float(np.sqrt(ss_res / y.size)), samples=int(y.size))
+                   residual_rms_m3_h=float(np.sqrt(ss_res / y.size)), samples=int(y.size),
+                   residuals_m3_h=tuple(float(x) for x in -res))

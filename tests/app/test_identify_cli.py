@@ -52,6 +52,12 @@ def test_identify_recovers_the_default_simulator(env, capsys):
         assert len(saved) == 1 and not saved[0].active
         assert saved[0].coefficients["gain_rpm_per_v"] == out["gain"]
         assert saved[0].data["run_id"] == out["run_id"]
+        # With its residuals (one per edge interval, measured - model [r/min]) and CIs.
+        residuals = saved[0].data["residuals_rpm"]
+        assert len(residuals) == out["intervals"] and "residuals_rpm" not in out
+        rms = (sum(r * r for r in residuals) / len(residuals)) ** 0.5
+        assert rms == pytest.approx(out["residual_rms_rpm"], rel=1e-3)
+        assert saved[0].data["ci"] == out["ci"]
     finally:
         store.close()
 

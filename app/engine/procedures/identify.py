@@ -125,14 +125,15 @@ def fit_granular(points: dict[str, dict[str, Any]], on_voltage_v: float) -> dict
     """The fit of stored records (``steps:<n>``, ``ramp-down``, ``ramp-up``): the summary's
     model keys -- ``gain`` [r/min/V], ``offset_rpm``, ``lag_s``, ``delay_s`` (output
     latency), ``dead_zone_v`` (the stop voltage), ``start_voltage_v``, ``r2``,
-    ``residual_rms_rpm``, ``intervals``, ``ci`` (95 % half-widths, same names). Pure (runs
-    on the compute thread)."""
+    ``residual_rms_rpm``, ``intervals``, ``residuals_rpm`` (per interval), ``ci`` (95 %
+    half-widths, same names). Pure (runs on the compute thread)."""
     steps = [_record(p) for k, p in sorted(points.items()) if k.startswith("steps")]
     fit = ident.fit_motor(steps, on_voltage_v=on_voltage_v)
     out: dict[str, Any] = {
         "rig": "granular", "gain": fit.gain_rpm_per_v, "offset_rpm": fit.offset_rpm,
         "lag_s": fit.lag_s, "delay_s": fit.delay_s, "r2": fit.r2,
         "residual_rms_rpm": fit.residual_rms_rpm, "intervals": fit.intervals,
+        "residuals_rpm": [round(x, 5) for x in fit.residuals_rpm],
         "ci": {"gain": fit.ci["gain_rpm_per_v"], "offset_rpm": fit.ci["offset_rpm"],
                "lag_s": fit.ci["lag_s"]},
         "dead_zone_v": None, "start_voltage_v": None}
@@ -193,7 +194,9 @@ class Identify(LiquidIdentify, Procedure):
                 for f in self.options.step_fractions]
 
     def summary(self) -> dict[str, Any]:
-        base = dict(self._model) if self._model is not None else {"rig": "granular"}
+        # The per-interval residuals go with the stored model, not into the summary.
+        base = ({k: v for k, v in self._model.items() if not k.startswith("residuals_")}
+                if self._model is not None else {"rig": "granular"})
         return {**base, "r2_min": self.options.r2_min, "records": len(self.points),
                 **self._saved}
 
@@ -338,7 +341,8 @@ class Identify(LiquidIdentify, Procedure):
         if m["rig"] == "liquid":
             coefficients = {k: m[k] for k in ("rig", "gain", "lag_s", "delay_s")}
             data = {"ci": m["ci"], "r2": m["r2"], "samples": m["samples"],
-                    "residual_rms_m3_h": m["residual_rms_m3_h"]}
+                    "residual_rms_m3_h": m["residual_rms_m3_h"],
+                    "residuals_m3_h": m["residuals_m3_h"]}
             self._saved = yield from save_and_activate_plant(self, coefficients, data,
                                                              m["r2"], problems, m["ci"])
             return
@@ -346,7 +350,7 @@ class Identify(LiquidIdentify, Procedure):
                         **{k: m[k] for k in ("rig", "offset_rpm", "lag_s", "dead_zone_v",
                                              "start_voltage_v", "delay_s")}}
         data = {"ci": m["ci"], "r2": m["r2"], "residual_rms_rpm": m["residual_rms_rpm"],
-                "intervals": m["intervals"]}
+                "intervals": m["intervals"], "residuals_rpm": m["residuals_rpm"]}
         self._saved = yield from save_and_activate_plant(self, coefficients, data, m["r2"],
                                                          problems,
                                                          {**m["ci"], "gain_rpm_per_v":

@@ -24,12 +24,14 @@ REST_FLOW_M3_H = 0.01
 
 def fit_liquid(record: dict[str, Any]) -> dict[str, Any]:
     """The summary's model keys from a ``flow-steps`` record: ``gain``, ``lag_s``,
-    ``delay_s``, ``r2``, ``residual_rms_m3_h``, ``samples``, ``ci`` (95 %). Pure."""
+    ``delay_s``, ``r2``, ``residual_rms_m3_h``, ``samples``, ``residuals_m3_h`` (per
+    sample), ``ci`` (95 %). Pure."""
     fit = ident.fit_line(record["command_t_s"], record["command_m3_h"], record["t_s"],
                          record["flow_m3_h"])
     return {"rig": "liquid", "gain": fit.gain, "lag_s": fit.lag_s, "delay_s": fit.delay_s,
             "r2": fit.r2, "residual_rms_m3_h": fit.residual_rms_m3_h,
-            "samples": fit.samples, "ci": dict(fit.ci)}
+            "samples": fit.samples, "ci": dict(fit.ci),
+            "residuals_m3_h": [round(x, 6) for x in fit.residuals_m3_h]}
 
 
 class LiquidIdentify:
