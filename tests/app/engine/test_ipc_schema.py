@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from app.config import BenchSection, Config
+from app.engine import ipc_doc
 from app.engine import ipc_schema as schema
 from app.engine.handler import EngineHandler
 from app.engine.ipc import EngineError, IpcClient
@@ -50,13 +51,13 @@ def test_every_published_event_is_declared():
 
 def test_the_document_is_generated_from_the_declarations():
     doc = (ROOT / "docs" / "engine-protocol.md").read_text(encoding="utf-8")
-    assert doc == schema.spliced(doc), (
-        "docs/engine-protocol.md is stale: python -m app.engine.ipc_schema --write "
+    assert doc == ipc_doc.spliced(doc), (
+        "docs/engine-protocol.md is stale: python -m app.engine.ipc_doc --write "
         "docs/engine-protocol.md")
     for name in schema.COMMANDS:
         assert f"| `{name}` |" in doc
     with pytest.raises(ValueError, match="markers"):
-        schema.spliced("no markers here")
+        ipc_doc.spliced("no markers here")
 
 
 def test_set_mode_arguments_follow_the_mode():
@@ -126,6 +127,6 @@ def test_argument_ranges_are_declared_once_and_read_by_handler_and_cli():
 
     b = arg_bound("set_mode", "rate_kg_h")
     assert (b.lo, b.hi, b.unit) == (0.0, 10_000.0, "kg/h") and _RATE_KG_H is b
-    assert "[0, 10000] kg/h" in schema._args_cell(schema.COMMANDS["set_mode"])
+    assert "[0, 10000] kg/h" in ipc_doc._args_cell(schema.COMMANDS["set_mode"])
     with pytest.raises(KeyError, match="declares no range"):
         arg_bound("set_mode", "speed_source")
