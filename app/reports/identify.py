@@ -15,6 +15,7 @@ import numpy as np
 
 from app.reports.svg import Series, chart
 from control import identify as ident
+from control.identify_line import fopdt_response
 
 if TYPE_CHECKING:
     from app.reports.model import Report
@@ -110,7 +111,7 @@ def _liquid_plots(report: Report) -> list[str]:
         if not isinstance(d, dict) or d.get("type") != "flow-steps" or s.get("r2") is None:
             continue
         t = np.asarray(d["t_s"], dtype=float)
-        y = ident.fopdt_response(np.asarray(d["command_t_s"], dtype=float),
+        y = fopdt_response(np.asarray(d["command_t_s"], dtype=float),
                                  np.asarray(d["command_m3_h"], dtype=float), t,
                                  s["lag_s"], s["delay_s"]) * s["gain"]
         step = max(1, t.size // 600)

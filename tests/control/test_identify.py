@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from control import identify as ident
+from control.identify_line import fit_line
 from control.plants import LiquidLine
 
 A, B, T, DELAY = 15.474, -20.015, 1.0, 0.03  # r/min/V, r/min, s, s
@@ -120,7 +121,7 @@ def test_line_fit_recovers_the_papers_line_with_meter_noise():
         sim.step(u, 0.1)
         t.append((k + 1) * 0.1)
         y.append(sim.flow_m3_h + 0.002 * rng.normal())
-    fit = ident.fit_line(ct, cu, np.array(t), np.array(y))
+    fit = fit_line(ct, cu, np.array(t), np.array(y))
     assert fit.gain == pytest.approx(1.0, rel=0.01)
     assert fit.lag_s == pytest.approx(3.63, rel=0.03)
     assert fit.delay_s == pytest.approx(6.0, abs=0.05)

@@ -1,6 +1,6 @@
 """The liquid rig's side of ``identify`` (a mixin of
 :class:`app.engine.procedures.identify.Identify`): K, T and the dead time tau of the line
-from pump-command steps and the flowmeter (:func:`control.identify.fit_line`).
+from pump-command steps and the flowmeter (:func:`control.identify_line.fit_line`).
 
 One record (point ``flow-steps``): the pump at rest (its flow below
 :data:`REST_FLOW_M3_H` for ``standstill_s``), then each of ``flow_fractions`` of the
@@ -16,7 +16,7 @@ from __future__ import annotations
 from typing import Any
 
 from app.engine.procedures.base import ProcedureFailed, Steps
-from control import identify as ident
+from control.identify_line import fit_line
 
 #: The line counts as at rest below this flow [m^3/h].
 REST_FLOW_M3_H = 0.01
@@ -26,7 +26,7 @@ def fit_liquid(record: dict[str, Any]) -> dict[str, Any]:
     """The summary's model keys from a ``flow-steps`` record: ``gain``, ``lag_s``,
     ``delay_s``, ``r2``, ``residual_rms_m3_h``, ``samples``, ``residuals_m3_h`` (per
     sample), ``ci`` (95 %). Pure."""
-    fit = ident.fit_line(record["command_t_s"], record["command_m3_h"], record["t_s"],
+    fit = fit_line(record["command_t_s"], record["command_m3_h"], record["t_s"],
                          record["flow_m3_h"])
     return {"rig": "liquid", "gain": fit.gain, "lag_s": fit.lag_s, "delay_s": fit.delay_s,
             "r2": fit.r2, "residual_rms_m3_h": fit.residual_rms_m3_h,
