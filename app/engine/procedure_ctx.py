@@ -26,6 +26,7 @@ from app.engine.plant_models import (
     with_plant_model,
 )
 from app.engine.procedure_ctx_compare import CompareControls
+from app.engine.procedure_ctx_liquid import EngineLiquidLine
 from app.engine.procedures import ProcedureEvent
 from app.engine.procedures.calibration_save import apply_coefficients
 from app.engine.rig_liquid import LiquidRig
@@ -74,36 +75,6 @@ class _WorkRequest(_WeightRequest):
     @property
     def value(self) -> Any:
         return self.result
-
-
-class _EngineLiquidLine:
-    """The liquid rig's line for a procedure (LiquidLine in .procedures.base)."""
-
-    def __init__(self, rig: LiquidRig, sim: SimulatedBench | None) -> None:
-        self._rig, self._sim = rig, sim
-
-    @property
-    def flow_m3_h(self) -> float:
-        return self._rig.state.flow_m3_h
-
-    @property
-    def true_flow_m3_h(self) -> float | None:
-        return None if self._sim is None else self._sim.true_flow_m3_h()
-
-    @property
-    def max_flow_m3_h(self) -> float:
-        return self._rig.line.pump_max_m3_h
-
-    def command_flow_m3_h(self, flow_m3_h: float) -> None:
-        self._rig.set_target("flow_m3_h", float(flow_m3_h))
-
-    def command_pump_m3_h(self, command_m3_h: float) -> None:
-        rig = self._rig
-        top = rig.line.pump_max_m3_h
-        if not 0.0 <= command_m3_h <= top:
-            raise ValueError(f"command_m3_h must be within [0, {top:g}] m^3/h, "
-                             f"got {command_m3_h:g}")
-        rig.set_target("frequency_hz", command_m3_h / top * rig.max_hz)
 
 
 class EngineProcedureContext(CompareControls):
@@ -180,11 +151,11 @@ class EngineProcedureContext(CompareControls):
         return self._rig.state.voltage_v
 
     @property
-    def liquid(self) -> _EngineLiquidLine | None:
+    def liquid(self) -> EngineLiquidLine | None:
         rig = self.engine.rig
         if not isinstance(rig, LiquidRig):
             return None
-        return _EngineLiquidLine(rig, self.engine.devices.sim)
+        return EngineLiquidLine(rig, self.engine.devices.sim)
 
     @property
     def calibration(self) -> Calibration:

@@ -1,0 +1,42 @@
+"""The liquid rig as a procedure sees it (``ProcedureContext.liquid``; the protocol is
+:class:`app.engine.procedures.base.LiquidLine`): the flowmeter, the simulator's truth,
+closed-loop flow targets and identify's open-loop pump commands."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from app.engine.rig_liquid import LiquidRig
+
+if TYPE_CHECKING:
+    from devices.sim.bench import SimulatedBench
+
+
+class EngineLiquidLine:
+    """The liquid rig's line for a procedure (LiquidLine in .procedures.base)."""
+
+    def __init__(self, rig: LiquidRig, sim: SimulatedBench | None) -> None:
+        self._rig, self._sim = rig, sim
+
+    @property
+    def flow_m3_h(self) -> float:
+        return self._rig.state.flow_m3_h
+
+    @property
+    def true_flow_m3_h(self) -> float | None:
+        return None if self._sim is None else self._sim.true_flow_m3_h()
+
+    @property
+    def max_flow_m3_h(self) -> float:
+        return self._rig.line.pump_max_m3_h
+
+    def command_flow_m3_h(self, flow_m3_h: float) -> None:
+        self._rig.set_target("flow_m3_h", float(flow_m3_h))
+
+    def command_pump_m3_h(self, command_m3_h: float) -> None:
+        rig = self._rig
+        top = rig.line.pump_max_m3_h
+        if not 0.0 <= command_m3_h <= top:
+            raise ValueError(f"command_m3_h must be within [0, {top:g}] m^3/h, "
+                             f"got {command_m3_h:g}")
+        rig.set_target("frequency_hz", command_m3_h / top * rig.max_hz)
