@@ -10,7 +10,14 @@ Liquid rig: control.liquid_loop at 0.1 s, tau = 6 s (L1) for the bench and the r
 tables, tau = 11 s only for the paper's own simulation (Table 1); the fair baseline
 (positional PID) beside the paper's incremental one.
 
-Deterministic: the same ``--seed`` gives the same bytes. The searches run at the
+``--engine`` adds the granular paper's controllers *through the engine* on the simulated
+bench (``fertibench compare-bench``: the start-gain PID, G Table 2 as printed and the
+predictive schedule, steps from rest to 50, 35, 19, 6.5 r/min, metrics on the
+simulator's truth), the column the Hall kernel cannot give for the paper's own gains;
+it adds the engine run's ~10 s and is recorded in a temporary bench store.
+
+Deterministic: the same ``--seed`` gives the same bytes (``--engine``'s table is the
+engine's, deterministic on the stepped clock for a given simulator seed). The searches run at the
 papers' budgets (GA 50 x 200, PSO 10 x 50, bat algorithm 50 x 1000, twice): 12-16 s on
 a 2-CPU machine with numba's compiled kernels cached, about 40 s the first time (when
 they compile); the command prints its own run time.
@@ -37,6 +44,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="html (default; md when FILE ends in .md) or md")
     p.add_argument("--seed", type=whole(0, 2**32 - 1), default=0,
                    help="seed of every search and random draw (default 0)")
+    p.add_argument("--engine", action="store_true",
+                   help="also run the granular paper's controllers through the engine on "
+                        "the simulated bench (compare-bench, ~10 s)")
     p.set_defaults(func=run)
 
 
@@ -48,6 +58,36 @@ def build(seed: int, *, ba_iterations: int = 1000) -> Reproduction:
     g, g_facts, g_budgets = paper_granular.section(seed)
     li, l_facts, l_budgets = paper_liquid.section(seed, ba_iterations=ba_iterations)
     return Reproduction(seed, [g, li], [*g_budgets, *l_budgets], {**g_facts, **l_facts})
+
+
+def engine_rows() -> list[dict]:
+    """``fertibench compare-bench --json``'s rows on the default simulated granular
+    bench, run in a temporary bench store (data and runtime directories)."""
+    import json
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="fb-reproduce-") as tmp:
+        env = {**os.environ, "FERTIBENCH_DATA_DIR": str(Path(tmp) / "data"),
+               "FERTIBENCH_RUNTIME_DIR": str(Path(tmp) / "run")}
+        done = subprocess.run([sys.executable, "-m", "app.cli", "compare-bench", "--json"],
+                              env=env, capture_output=True, text=True, check=False)
+    if done.returncode not in (0, 1):  # 1: a controller failed a case, still rows
+        raise ValueError(f"--engine: compare-bench failed: {done.stderr.strip()[-300:]}")
+    return list(json.loads(done.stdout)["rows"])
+
+
+def with_engine_table(rep: Reproduction, rows: list[dict]) -> Reproduction:
+    """``rep`` with the engine's table appended to the granular section."""
+    from dataclasses import replace
+
+    from app.reports.paper_granular import engine_table
+
+    sections = [replace(s, tables=[*s.tables, engine_table(rows)]) if s.id == "granular"
+                else s for s in rep.sections]
+    return replace(rep, sections=sections)
 
 
 def check_out(path: str) -> tuple[Path, bool]:
@@ -75,6 +115,8 @@ def run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     try:
         rep = build(args.seed)
+        if args.engine:
+            rep = with_engine_table(rep, engine_rows())
     except BaseException:
         if not existed:
             out.unlink(missing_ok=True)  # no empty report left behind

@@ -222,8 +222,12 @@ class Engine:
         self.mode, self.driving = "stop", False
         if self.procedure is not None:
             proc, self.procedure = self.procedure, None
+            # The reason an active procedure ends with: a STOP ends the run "completed",
+            # which is no reason to show ("identify aborted: completed").
+            reason = ("stopped by STOP" if status == "completed"
+                      else f"stopped ({status})")
             try:
-                proc.shutdown(self.procedure_context, status)
+                proc.shutdown(self.procedure_context, reason)
                 status = proc.run_status
             except Exception:  # noqa: BLE001 - stopping must go on
                 log.exception("procedure shutdown failed")

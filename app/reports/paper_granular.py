@@ -358,3 +358,40 @@ def _constant_speed(facts: dict[str, float]) -> PaperTable:
                       note="Bench: the engine's predictive controller on the Hall kernel, "
                            "nominal plant, mass from the true speed through G4 "
                            "(gate 10 mm).")
+
+
+ENGINE_COLUMNS = ("controller", "target [r/min]", "settling [s]", "overshoot [%]",
+                  "steady error [r/min]", "ITAE", "explanation")
+_ENGINE_WHY = {
+    "pid": "the engine's single PID with the configured runtime gains ([controller] kp, "
+           "ki_per_s, kd_s; not the paper's start gains) on the edge-period speed, which "
+           "is up to 2.3 s old at 6.5 r/min: the overshoot grows as the speed falls",
+    "paper-table2": "G Table 2 as printed: above the P-only limit at the 100 ms sample "
+                    "on this rig's gain (see the Table 2 row above); it never settles in "
+                    "the 2 % band within the hold at most speeds",
+    "predictive": "the engine's controller (the kernel's column above, here through the "
+                  "engine itself)",
+}
+
+
+def engine_table(rows: list[dict]) -> PaperTable:
+    """The granular controllers through the engine on the simulated bench (rows of
+    ``compare-bench --json``: metrics on the simulator's truth)."""
+    body = []
+    for r in rows:
+        m = r.get("truth_metrics") or r.get("metrics") or {}
+        if r.get("unreachable"):
+            body.append([r["controller"], f"{r['target']:g}", "unreachable", "–", "–", "–",
+                         str(r["unreachable"])])
+            continue
+        settle = m.get("settling_time_s")
+        body.append([r["controller"], f"{r['target']:g}",
+                     "not within the hold" if settle is None else f"{settle:.1f} s",
+                     _s(m.get("overshoot_pct")), _s(m.get("steady_state_error"), ".3f"),
+                     _s(m.get("itae"), ".1f"), _ENGINE_WHY.get(r["controller"], "")])
+    return PaperTable("granular-engine", "The paper's controllers through the engine on "
+                      "the simulated bench (compare-bench, truth, 2 % band)", body,
+                      columns=ENGINE_COLUMNS,
+                      note="fertibench compare-bench on the default simulated bench "
+                           "(noise on): each controller in turn, the motor at rest between "
+                           "them; metrics on the simulator's true shaft speed.")

@@ -15,10 +15,11 @@
    segment speeds with pid, paper-table2 and the predictive controller running the new
    schedule), whose rows and overlays F5 then shows.
 
-The flow's state (:class:`GuidedState`) is the screen's: the identify result comes from
-the procedure tracker, the tuning's result from the subprocess's JSON. The screen
-dismisses with the action to run (``identify``, ``model``, ``tune``, ``schedule``,
-``verify``) or ``None``.
+The flow's state (:class:`GuidedState`) is the screen's: the identify and compare-bench
+results come from the procedure tracker, the tuning's from the subprocess's JSON. The
+screen dismisses with the action to run (``identify``, ``model``, ``tune``,
+``schedule``, ``verify``) or ``None``; after a step that needs no procedure run the page
+opens it again on the next step.
 """
 
 from __future__ import annotations
@@ -62,6 +63,8 @@ class GuidedState:
     tuning: bool = False
     tune_error: str = ""
     verify_run: str | None = None
+    #: The verification's overall best controller once its run has a result.
+    verified: str | None = None
 
     def take_identify(self, name: str | None, result: dict[str, Any] | None) -> None:
         """Follow the tracker's last result when it is an identify run's."""
@@ -69,12 +72,21 @@ class GuidedState:
             return
         version = int(result["plant_model_version"])
         if version != self.model_version:
-            self.schedule_version, self.schedule_live, self.verify_run = None, False, None
+            self.schedule_version, self.schedule_live = None, False
+            self.verify_run = self.verified = None
         self.model_version, self.model = version, result
         self.model_live = self.model_live or bool(result.get("activated"))
 
+    def take_verify(self, run_id: str | None, result: dict[str, Any] | None) -> None:
+        """Follow the verification run's result (its verdict's overall best)."""
+        if run_id is None or run_id != self.verify_run or not result:
+            return
+        verdict = result.get("verdict")
+        overall = verdict.get("overall") if isinstance(verdict, dict) else None
+        self.verified = str(overall or "no verdict")
+
     def next_action(self) -> str:
-        """The step the flow offers now."""
+        """The step the flow offers now (``done`` once verified)."""
         if self.model_version is None:
             return "identify"
         if not self.model_live:
@@ -83,7 +95,7 @@ class GuidedState:
             return "tune"
         if not self.schedule_live:
             return "schedule"
-        return "verify"
+        return "done" if self.verified is not None else "verify"
 
     def lines(self) -> list[str]:
         """One line per step: done (✓), next (→) or later."""
@@ -92,7 +104,8 @@ class GuidedState:
         m = self.model or {}
         texts = {
             "identify": "Identify the rig (procedure identify)" + (
-                f": model v{self.model_version}, gain {fmt(m.get('gain'), '.4g')}, lag "
+                f": model v{self.model_version}, gain {fmt(m.get('gain'), '.4g')}"
+                f"{' r/min/V' if m.get('rig') == 'granular' else ''}, lag "
                 f"{fmt(m.get('lag_s'), '.3f', 's')}" + (
                     f", dead zone {fmt(m.get('dead_zone_v'), '.3f', 'V')}"
                     if m.get("dead_zone_v") is not None else "")
@@ -104,12 +117,13 @@ class GuidedState:
                                        " -- tuning…" if self.tuning else ""),
             "schedule": "Make the schedule live",
             "verify": "Verify on the bench (compare-bench: pid, paper-table2, predictive)"
-                      + (f": run {self.verify_run}" if self.verify_run else ""),
+                      + (f": run {self.verify_run}" if self.verify_run else "")
+                      + (f", best overall {self.verified}" if self.verified else ""),
         }
         out = []
+        at = len(order) if nxt == "done" else order.index(nxt)
         for key in order:
-            mark = "→" if key == nxt else ("✓" if order.index(key) < order.index(nxt)
-                                           else " ")
+            mark = "→" if key == nxt else ("✓" if order.index(key) < at else " ")
             out.append(f"{mark} {texts[key]}")
         if self.tune_error:
             out.append(f"tuning failed: {self.tune_error}")
@@ -117,7 +131,7 @@ class GuidedState:
 
 
 _LABELS = {"identify": "Identify", "model": "Make model live", "tune": "Tune",
-           "schedule": "Make schedule live", "verify": "Verify"}
+           "schedule": "Make schedule live", "verify": "Verify", "done": "Done"}
 
 
 class GuidedScreen(ModalScreen[str | None]):
@@ -152,7 +166,8 @@ class GuidedScreen(ModalScreen[str | None]):
 
     def action_next(self) -> None:
         if not self.state.tuning:
-            self.dismiss(self.state.next_action())
+            nxt = self.state.next_action()
+            self.dismiss(None if nxt == "done" else nxt)
 
     def action_cancel(self) -> None:
         self.dismiss(None)

@@ -266,7 +266,11 @@ class ProcedureTracker:
             self.add_point(str(body.get("point_key")), int(body.get("repetition") or 1),
                            body["data"])
         elif kind == "result":
-            self.result = dict(body)
+            # The same shape as a result read from the engine's status (apply_status):
+            # the verdict beside the summary's keys.
+            summary = body.get("summary")
+            self.result = {"passed": bool(body.get("passed")),
+                           **(summary if isinstance(summary, dict) else {})}
             return (f"{self.name}: {message}", "information" if body.get("passed")
                     else "warning")
         elif kind == "warning":

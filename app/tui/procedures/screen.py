@@ -133,7 +133,7 @@ class ProceduresScreen(BenchScreen):
         Binding("ctrl+n", "answer", "Input", key_display="^n"),
         Binding("ctrl+r", "resume", "Resume", key_display="^r", show=False),
         Binding("ctrl+o", "report", "Report", key_display="^o", show=False),
-        Binding("ctrl+g", "guided", "Identify→tune→verify", key_display="^g", show=False),
+        Binding("ctrl+g", "guided", "Guided", key_display="^g", show=False),
     ]
 
     def __init__(self) -> None:
@@ -149,8 +149,8 @@ class ProceduresScreen(BenchScreen):
 
     def compose_body(self) -> ComposeResult:
         with Vertical(classes="page"):
-            yield PlainLabel("F5 PROCEDURES · bench tests run by the engine (F10 stops)",
-                             classes="page-title")
+            yield PlainLabel("F5 PROCEDURES · run by the engine (F10 stops) · ^g identify→"
+                             "tune→verify", classes="page-title")
             with Horizontal(classes="form-row", id="proc-buttons"):
                 yield Select([(n, n) for n in PROCEDURE_NAMES], value=self.procedure,
                              allow_blank=False, id="proc-name", compact=True)
@@ -381,12 +381,16 @@ class ProceduresScreen(BenchScreen):
         """The identify -> tune -> verify flow: its steps, then the next one."""
         tracker = self.bench.procedures
         self.guided.take_identify(tracker.name, tracker.result)
+        self.guided.take_verify(tracker.run_id, tracker.result)
 
         async def flow() -> None:
-            action = await self.bench.push_screen_wait(GuidedScreen(self.guided))
-            if action is None:
-                return
-            await guided_step(self.bench, self.guided, action, start=self._start_named)
+            while True:
+                action = await self.bench.push_screen_wait(GuidedScreen(self.guided))
+                if action is None:
+                    return
+                await guided_step(self.bench, self.guided, action, start=self._start_named)
+                if action in ("identify", "verify"):  # a procedure runs now: F5 shows it
+                    return
 
         self.bench.run_flow(flow(), "guided")
 

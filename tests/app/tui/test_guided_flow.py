@@ -34,8 +34,15 @@ def test_the_flow_goes_step_by_step():
     s.schedule_live = True
     assert s.next_action() == "verify"
     lines = s.lines()
-    assert lines[0].startswith("✓ Identify") and "model v3" in lines[0]
+    assert lines[0].startswith("✓ Identify") and "model v3, gain 15.47 r/min/V" in lines[0]
     assert lines[-1].startswith("→ Verify")
+    s.verify_run = "compare-bench-1"
+    s.take_verify("other-run", {"verdict": {"overall": "pid"}})  # not the flow's run
+    assert s.next_action() == "verify"
+    s.take_verify("compare-bench-1", {"passed": True, "verdict": {"overall": "predictive"}})
+    assert s.next_action() == "done"
+    assert all(x.startswith("✓") for x in s.lines())
+    assert "best overall predictive" in s.lines()[-1]
     # A new identification restarts the flow after it.
     s.take_identify("identify", {**IDENTIFIED, "plant_model_version": 4, "activated": True})
     assert (s.schedule_version, s.next_action()) == (None, "tune")
@@ -54,10 +61,18 @@ async def test_guided_flow_on_f5(monkeypatch):
     async with app.run_test(size=(80, 24)) as pilot:
         await pilot.press("f5")
         await screen_is(pilot, app, ProceduresScreen)
-        app.procedures.name, app.procedures.result = "identify", dict(IDENTIFIED)
+        # The identify run's result arrives as the engine sends it (a procedure event).
+        summary = {k: v for k, v in IDENTIFIED.items() if k != "passed"}
+        link.event("procedure", {"run_id": "identify-1", "procedure": "identify",
+                                 "kind": "result", "state": "running", "step": "",
+                                 "progress": 1.0, "message": "passed",
+                                 "data": {"summary": summary, "passed": True}})
+        await pilot.pause(0.2)
 
         async def step(expected: str) -> None:
-            await pilot.press("ctrl+g")
+            await pilot.pause(0.2)
+            if not isinstance(app.screen, GuidedScreen):  # it reopens after quick steps
+                await pilot.press("ctrl+g")
             await screen_is(pilot, app, GuidedScreen)
             text = str(app.screen.query_one("#guided-lines", Static).render())
             assert f"→ {expected}" in text, text
