@@ -155,7 +155,7 @@ class EngineProcedureContext(CompareControls):
         rig = self.engine.rig
         if not isinstance(rig, LiquidRig):
             return None
-        return EngineLiquidLine(rig, self.engine.devices.sim)
+        return EngineLiquidLine(rig)
 
     @property
     def calibration(self) -> Calibration:

@@ -1,6 +1,5 @@
 """What ``compare-bench`` needs of the engine beyond the procedure context (both rigs):
-the rig, the simulator's truth, a liquid flow target, and selecting the controller kind
-at runtime -- only with the motor commanded stopped, reset so the next step starts from
+selecting the controller kind at runtime -- only with the motor commanded stopped, reset so the next step starts from
 its feed-forward, and the configured controller restored at the end
 (:class:`app.engine.procedures.compare_bench.CompareContext`).
 
@@ -28,36 +27,6 @@ class CompareControls:
     #: The configured controller section and record, kept by the first
     #: select_controller until restore_controller.
     _saved_controller: tuple[Any, dict[str, Any]] | None = None
-
-    @property
-    def rig_name(self) -> str:
-        return self.engine.rig.rig
-
-    @property
-    def true_shaft_speed_rpm(self) -> float | None:
-        rig = self.engine.rig
-        return rig.state.true_shaft_speed_rpm if isinstance(rig, GranularRig) else None
-
-    @property
-    def flow_m3_h(self) -> float:
-        return self._liquid.state.flow_m3_h
-
-    @property
-    def true_flow_m3_h(self) -> float | None:
-        return self._liquid.state.true_flow_m3_h
-
-    @property
-    def _liquid(self) -> LiquidRig:
-        rig = self.engine.rig
-        if not isinstance(rig, LiquidRig):
-            raise CommandRefused("a flow [m³/h] is the liquid rig's")
-        return rig
-
-    def command_flow_m3_h(self, flow_m3_h: float) -> None:
-        try:
-            self._liquid.set_target("flow_m3_h", float(flow_m3_h))
-        except CommandRefused as exc:
-            raise ValueError(str(exc)) from None
 
     def _motor_stopped(self) -> bool:
         rig = self.engine.rig

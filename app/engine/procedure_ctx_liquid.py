@@ -4,19 +4,15 @@ closed-loop flow targets and identify's open-loop pump commands."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from app.engine.rig_liquid import LiquidRig
-
-if TYPE_CHECKING:
-    from devices.sim.bench import SimulatedBench
+from app.engine.rigs import CommandRefused
 
 
 class EngineLiquidLine:
     """The liquid rig's line for a procedure (LiquidLine in .procedures.base)."""
 
-    def __init__(self, rig: LiquidRig, sim: SimulatedBench | None) -> None:
-        self._rig, self._sim = rig, sim
+    def __init__(self, rig: LiquidRig) -> None:
+        self._rig = rig
 
     @property
     def flow_m3_h(self) -> float:
@@ -24,14 +20,18 @@ class EngineLiquidLine:
 
     @property
     def true_flow_m3_h(self) -> float | None:
-        return None if self._sim is None else self._sim.true_flow_m3_h()
+        # Read with the meter in the same cycle (LiquidRig.read): one instant for both.
+        return self._rig.state.true_flow_m3_h
 
     @property
     def max_flow_m3_h(self) -> float:
         return self._rig.line.pump_max_m3_h
 
     def command_flow_m3_h(self, flow_m3_h: float) -> None:
-        self._rig.set_target("flow_m3_h", float(flow_m3_h))
+        try:
+            self._rig.set_target("flow_m3_h", float(flow_m3_h))
+        except CommandRefused as exc:  # the protocol's ValueError naming the pump limit
+            raise ValueError(str(exc)) from None
 
     def command_pump_m3_h(self, command_m3_h: float) -> None:
         rig = self._rig

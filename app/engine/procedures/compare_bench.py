@@ -42,7 +42,7 @@ from typing import Any, Protocol, cast
 
 from app.bounds import bounded
 from app.engine.procedures import _options as opt
-from app.engine.procedures.base import ProcedureContext, ProcedureFailed, Steps
+from app.engine.procedures.base import LiquidLine, ProcedureContext, ProcedureFailed, Steps
 from app.engine.procedures.compare_summary import (
     CONTROLLER_SETTINGS,
     CONTROLLERS,
@@ -68,25 +68,8 @@ class CompareContext(ProcedureContext, Protocol):
     """What ``compare-bench`` needs beyond :class:`ProcedureContext` (the engine's
     context implements it; both rigs)."""
 
-    @property
-    def rig_name(self) -> str:
-        """``granular`` or ``liquid``."""
-
-    @property
-    def true_shaft_speed_rpm(self) -> float | None:
-        """The simulator's true shaft speed [r/min] now (None: real bench or liquid)."""
-
-    @property
-    def flow_m3_h(self) -> float:
-        """Liquid rig: the flowmeter's reading [m³/h] this cycle."""
-
-    @property
-    def true_flow_m3_h(self) -> float | None:
-        """Liquid rig: the simulated line's true flow [m³/h] (None: real bench)."""
-
-    def command_flow_m3_h(self, flow_m3_h: float) -> None:
-        """Liquid rig: closed-loop flow target [m³/h] through the runtime controller
-        (``ValueError`` naming the pump limit when it cannot be commanded)."""
+    # The rig's kind, the liquid line and the simulator's truth are the procedure
+    # context's own (``liquid``, ``true_shaft_speed_rpm``): one way to reach them.
 
     def select_controller(self, kind: str, schedule_preset: str = "") -> dict[str, Any]:
         """Run controller ``kind`` (config ``controller.kind``, with ``schedule_preset``)
@@ -191,7 +174,7 @@ class CompareBench(Procedure):
         if not _selects_controllers(ctx):
             raise ValueError("compare-bench runs in the engine (its context selects "
                              "controllers)")
-        self.rig = cast(CompareContext, ctx).rig_name
+        self.rig = "granular" if ctx.liquid is None else "liquid"
         allowed = CONTROLLERS[self.rig]
         for i, name in enumerate(self.options.controllers):
             if name not in allowed:
@@ -253,10 +236,16 @@ class CompareBench(Procedure):
             return str(exc)
         return None
 
+    @property
+    def _line(self) -> LiquidLine:
+        line = self.ctx.liquid
+        assert line is not None, "the liquid rig's steps run on the liquid rig"
+        return line
+
     def _moving(self) -> bool:
         """This cycle shows motion: a new shaft edge / a flow above the rest level."""
         if self.rig == "liquid":
-            return self.cctx.flow_m3_h >= self.options.rest_flow_m3_h
+            return self._line.flow_m3_h >= self.options.rest_flow_m3_h
         pulses = self.ctx.shaft_pulses_total
         moved = pulses != self._last_pulses
         self._last_pulses = pulses
@@ -282,7 +271,7 @@ class CompareBench(Procedure):
         """(measured, truth) this cycle."""
         c = self.cctx
         if self.rig == "liquid":
-            return c.flow_m3_h, c.true_flow_m3_h
+            return self._line.flow_m3_h, self._line.true_flow_m3_h
         fresh = c.shaft_pulses_total > pulses0  # an edge since the step: a real period
         speed = c.shaft_speed_rpm if fresh else None
         return (speed or 0.0), c.true_shaft_speed_rpm
@@ -291,9 +280,10 @@ class CompareBench(Procedure):
                   what: str) -> Steps:
         o, c = self.options, self.cctx
         hold = o.hold_s(self.rig)
-        truth0 = c.true_flow_m3_h if self.rig == "liquid" else c.true_shaft_speed_rpm
+        truth0 = (self._line.true_flow_m3_h if self.rig == "liquid"
+                  else c.true_shaft_speed_rpm)
         if self.rig == "liquid":
-            c.command_flow_m3_h(target)
+            self._line.command_flow_m3_h(target)
         else:
             c.command_speed_rpm(target)
         t0 = c.now_s
