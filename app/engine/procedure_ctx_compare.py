@@ -11,7 +11,8 @@ from __future__ import annotations
 import dataclasses
 from typing import TYPE_CHECKING, Any
 
-from app.engine.rig_liquid import LiquidRig
+from app.engine.procedures.compare_bench import ControllerNotReady
+from app.engine.rig_liquid import ControllerPreparing, LiquidRig
 from app.engine.rigs import CommandRefused, GranularRig
 
 if TYPE_CHECKING:
@@ -51,6 +52,9 @@ class CompareControls:
 
     def check_controller(self, kind: str, schedule_preset: str = "") -> None:
         self._controller_config(kind, schedule_preset)
+        rig = self.engine.rig
+        if isinstance(rig, LiquidRig):
+            rig.prepare(kind)  # the bat algorithm starts off the loop now, not at its turn
 
     def select_controller(self, kind: str, schedule_preset: str = "") -> dict[str, Any]:
         e = self.engine
@@ -70,13 +74,15 @@ class CompareControls:
                 rig.reconfigure(cfg, rig.calibration, schedule)
             else:
                 rig.reconfigure(cfg, None, schedule)
+        except ControllerPreparing as exc:
+            raise ControllerNotReady(str(exc)) from None
         except CommandRefused as exc:
             raise ValueError(str(exc)) from None
         rig.reset()  # the step starts from rest: no history, the feed-forward first
         if isinstance(rig, LiquidRig):
-            # STOP to the drive, so the next step sends RUN again: building ba-bp-pid runs
-            # the bat algorithm (seconds of loop time), over which the drive's own
-            # comms-loss stop may have stopped it without the rig knowing.
+            # STOP to the drive, so the next step sends RUN again (on the stepped clock
+            # building ba-bp-pid runs the bat algorithm in the cycle, over which the
+            # drive's own comms-loss stop may have stopped it without the rig knowing).
             rig.stop_drive()
         e.cfg = cfg
         e.runbook.controller = record

@@ -12,6 +12,7 @@ runs out when the link is gone.
 
 from __future__ import annotations
 
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -41,6 +42,11 @@ class LiquidState:
     true_flow_m3_h: float | None = None  # the simulated line's truth (None: real devices)
 
 
+class ControllerPreparing(CommandRefused):
+    """The requested controller needs a computation still running off the loop; the
+    same request succeeds once it has finished."""
+
+
 class LiquidRig:
     """Flowmeter + VFD-driven hose pump; PID (Cohen-Coon from L9), BP-PID or BA-BP-PID.
 
@@ -48,14 +54,17 @@ class LiquidRig:
     printed ones are unstable, DOMAIN §2) as an incremental PID, ``pid-positional`` the
     same gains as a positional PID with derivative on the measurement; ``bp-pid`` starts from
     random weights drawn with the simulator seed; ``ba-bp-pid`` from the weights the bat
-    algorithm finds for this seed at start-up (a few seconds at paper scale).
+    algorithm finds for this seed -- at start-up when configured (a few seconds at paper
+    scale, before the loop runs), else the first time it is selected, off the loop
+    (:meth:`_bat_weights`: a control cycle is never late for it).
     """
 
     rig = "liquid"
     rebased = False  # no counters to re-base (the granular rig's control.sanity)
 
     def __init__(self, cfg: Config, devices: DeviceSet, *,
-                 plant_model: dict[str, Any] | None = None) -> None:
+                 plant_model: dict[str, Any] | None = None,
+                 blocking_compute: bool = False) -> None:
         assert devices.flowmeter is not None and devices.vfd is not None
         self.cfg = cfg
         self.sim = devices.sim
@@ -72,9 +81,17 @@ class LiquidRig:
         self._running = False
         self.program_ok = True  # no PLC program on this rig (app.engine.core checks it)
         self.expect: set[str] = set()
-        self._weights: np.ndarray | None = None  # initial BP weights (BA-tuned once)
-        self._weights_kind: str | None = None
+        self._bp_weights: np.ndarray | None = None  # BP-PID's random initial weights
+        self._ba_weights: np.ndarray | None = None  # the bat algorithm's (tuned once)
+        #: Engine time stands still while a computation runs (the stepped clock): the bat
+        #: algorithm may then run in the loop. Otherwise, after start-up, it runs on its
+        #: own worker thread and ba-bp-pid is refused until its weights exist.
+        self.blocking_compute = blocking_compute
+        self._ba_future: Future | None = None
+        self._ba_pool: ThreadPoolExecutor | None = None
+        self._started = False
         self.controller = self._make_controller()
+        self._started = True
 
     def _line(self) -> LiquidLine:
         m = self.plant_model
@@ -95,20 +112,57 @@ class LiquidRig:
             # derivative kick, no clamp cancelling the proportional action.
             return PID(cohen_coon_for(self.line).gains, output_limits=limits,
                        derivative_on="measurement", anti_windup="conditional")
-        if kind in ("bp-pid", "ba-bp-pid"):
-            if self._weights is None or self._weights_kind != kind:
-                if kind == "bp-pid":
-                    self._weights = random_weights(np.random.default_rng(self.cfg.simulator.seed))
-                else:
-                    from control.bat import tune_ba_bp_pid
-
-                    self._weights = tune_ba_bp_pid(self.cfg.simulator.seed,
-                                                   sample_time_s=ts).weights
-                self._weights_kind = kind
-            return BPPIDController(self._weights, sample_time_s=ts, output_limits=limits)
+        if kind == "bp-pid":
+            if self._bp_weights is None:
+                self._bp_weights = random_weights(np.random.default_rng(self.cfg.simulator.seed))
+            return BPPIDController(self._bp_weights, sample_time_s=ts, output_limits=limits)
+        if kind == "ba-bp-pid":
+            return BPPIDController(self._bat_weights(ts), sample_time_s=ts,
+                                   output_limits=limits)
         raise CommandRefused(f"controller.kind: {kind!r} runs on the granular rig only; "
                              "the liquid rig takes 'pid', 'pid-positional', 'bp-pid' or "
                              "'ba-bp-pid'")
+
+    def _bat_weights(self, ts: float) -> np.ndarray:
+        """The bat algorithm's initial weights (seed: the simulator's), tuned once: in the
+        caller at start-up or on the stepped clock; otherwise off the control loop (about
+        8 s of both CPUs), :class:`ControllerPreparing` until they exist."""
+        from control.bat import tune_ba_bp_pid
+
+        if self._ba_weights is not None:
+            return self._ba_weights
+        seed = self.cfg.simulator.seed
+        if not self._started or self.blocking_compute:
+            self._ba_weights = tune_ba_bp_pid(seed, sample_time_s=ts).weights
+            return self._ba_weights
+        self.prepare("ba-bp-pid")
+        assert self._ba_future is not None
+        if not self._ba_future.done():
+            raise ControllerPreparing(
+                "controller.kind: 'ba-bp-pid' needs the bat algorithm's initial weights, "
+                "now being computed off the control loop (about 10 s): select it again then")
+        future, self._ba_future = self._ba_future, None
+        self.close()
+        self._ba_weights = future.result().weights  # a failed tuning raises here
+        return self._ba_weights
+
+    def prepare(self, kind: str) -> None:
+        """Start what controller ``kind`` needs off the loop, if anything (the bat
+        algorithm's weights for ``ba-bp-pid``), so that selecting it later is quick."""
+        if kind != "ba-bp-pid" or self._ba_weights is not None or self.blocking_compute \
+                or self._ba_future is not None:
+            return
+        from control.bat import tune_ba_bp_pid
+
+        self._ba_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="bat")
+        self._ba_future = self._ba_pool.submit(tune_ba_bp_pid, self.cfg.simulator.seed,
+                                               sample_time_s=self.cfg.controller.sample_time_s)
+
+    def close(self) -> None:
+        """Wait for a bat-algorithm tuning still running (engine teardown)."""
+        if self._ba_pool is not None:
+            self._ba_pool.shutdown(wait=True, cancel_futures=True)
+            self._ba_pool = None
 
     def reconfigure(self, cfg: Config, calibration: Calibration | None,
                     schedule: GainSchedule | None) -> None:

@@ -219,7 +219,9 @@ class EngineService:
             rig = (GranularRig(cfg, self.devices, calibration, schedule,
                                latency_scale=latency_scale, plant_model=plant)
                    if cfg.bench.rig == "granular"
-                   else LiquidRig(cfg, self.devices, plant_model=plant))
+                   else LiquidRig(cfg, self.devices, plant_model=plant, blocking_compute=stepped))
+            if isinstance(rig, LiquidRig):
+                self._parts.append(rig)  # its teardown waits for a bat-algorithm tuning
             # Records name the newest active version; the run meta holds both kinds'.
             runbook = RunBook(cfg, self.store, self.data_dir,
                               calibration_version=max(versions.values()),

@@ -60,6 +60,16 @@ __all__ = ["CompareBench", "CompareBenchOptions", "CompareContext", "LIQUID_SETP
 
 #: The liquid paper's rig setpoints [m³/h] (L Tables 2-4).
 LIQUID_SETPOINTS_M3_H = (0.3, 0.6, 0.8)
+#: Longest wait [s of bench time] for a controller prepared off the loop (the bat
+#: algorithm's initial weights: about 8 s on 2 CPUs).
+PREPARE_TIMEOUT_S = 300.0
+
+
+class ControllerNotReady(ValueError):
+    """:meth:`CompareContext.select_controller`: the controller is still being prepared
+    off the control loop; the same call succeeds later."""
+
+
 #: At most this many samples of each trace are stored with a row (for the plots).
 TRACE_POINTS = 240
 
@@ -222,10 +232,24 @@ class CompareBench(Procedure):
                 continue
             yield from self._rest(what)
             kind, preset = CONTROLLER_SETTINGS[self.rig][controller]
-            record = self.cctx.select_controller(kind, preset)
+            record = yield from self._select(kind, preset, what)
             yield from self._run_step(key, controller, target, record, what)
         self.cctx.stop_motor()  # the engine's stop follows; no rest to wait for after the last
         self._finish()
+
+    def _select(self, kind: str, preset: str, what: str) -> Steps:
+        """Select the controller; one still being prepared off the loop (the bat
+        algorithm's weights) is waited for, the motor stopped, at most
+        ``PREPARE_TIMEOUT_S`` of bench time."""
+        start = self.ctx.now_s
+        while True:
+            try:
+                return self.cctx.select_controller(kind, preset)
+            except ControllerNotReady as exc:
+                if self.ctx.now_s - start > PREPARE_TIMEOUT_S:
+                    raise ProcedureFailed(f"{what}: {exc}") from None
+                self._set_step(f"{what}: waiting for the controller ({exc})")
+                yield
 
     def _unreachable(self, target: float) -> str | None:
         if self.rig == "liquid":
