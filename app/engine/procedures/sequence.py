@@ -153,6 +153,8 @@ class Sequence(Procedure):
             what = f"{step.index}/{total}: {step.describe().split(': ', 1)[1]}"
             if step.kind == "wait":
                 self.ctx.stop_motor()
+                self._set_step(f"{step.index}/{total}: waiting for the operator (motor "
+                               "stopped)")
                 yield from self._confirm(f"Sequence step {step.index}/{total}, motor stopped: "
                                          f"{step.prompt or 'confirm to go on'}",
                                          _key(step.index), 1)

@@ -37,6 +37,8 @@ def test_steps_are_points_and_resume_continues_at_the_first_unfinished(make, sto
     def operator(p, c):
         prompts.append(p.awaiting.prompt)
         assert c.mode == ("stop",)  # the wait stops the motor
+        # The step line says the same step as the prompt (not the last target step).
+        assert p.progress.step == "3/4: waiting for the operator (motor stopped)"
         p.submit_input("confirm", {})
 
     run(again, ctx2, operator=operator)
