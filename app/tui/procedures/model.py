@@ -297,12 +297,30 @@ COMPARE_COLUMNS = (("row", "point", 20), ("rep", "rep", 3), ("case", "case", 10)
                    ("ITAE", "itae", 6), ("notes", "notes", None))
 COMMISSION_COLUMNS = (("step", "point", 12), ("rep", "rep", 3), ("passed", "passed", 6),
                       ("result", "notes", None))
+#: identify: one row per record (the fit comes with the result and its dialog).
+IDENTIFY_COLUMNS = (("record", "point", 10), ("rep", "rep", 3), ("edges", "edges", 6),
+                    ("span s", "span", 7), ("command", "command", 16), ("notes", "notes", None))
+
+
+def identify_row(data: Mapping[str, Any]) -> list[str]:
+    """An identify record's cells: edges (or flow samples), its length [s] and the range
+    of what it commanded (V, or m³/h on the liquid rig)."""
+    if data.get("type") == "flow-steps":
+        t, u = data.get("t_s") or [0.0], data.get("command_m3_h") or [0.0]
+        return [str(len(t)), fmt(t[-1], ".1f"), f"{min(u):.2f}-{max(u):.2f} m³/h",
+                "flow samples"]
+    edges, volts = data.get("edge_t_s") or [], data.get("command_v") or [0.0]
+    times = (data.get("command_t_s") or [0.0]) + edges
+    return [str(len(edges)), fmt(max(times), ".1f"), f"{min(volts):.2f}-{max(volts):.2f} V",
+            "shaft edges"]
 
 
 def table_columns(name: str | None) -> tuple[tuple[str, str, int | None], ...]:
     """The points table's columns for procedure ``name``."""
     if name == "commission":
         return COMMISSION_COLUMNS
+    if name == "identify":
+        return IDENTIFY_COLUMNS
     if name == "sequence":
         return seq.SEQUENCE_COLUMNS
     if name == "compare-bench":
@@ -314,6 +332,8 @@ def table_row(name: str | None, data: Mapping[str, Any]) -> list[str]:
     """One point's cells (after the point key and repetition) for ``table_columns``."""
     if name == "sequence":
         return seq.sequence_row(data)
+    if name == "identify":
+        return identify_row(data)
     if name == "commission":
         message = str(data.get("message") or "")
         summary = str(data.get("summary") or "")

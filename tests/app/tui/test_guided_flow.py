@@ -90,3 +90,15 @@ async def test_guided_flow_on_f5(monkeypatch):
         await screen_is(pilot, app, PeopleScreen)  # started as F5's Start does
         page = next(s for s in app.screen_stack if isinstance(s, ProceduresScreen))
         assert page.procedure == "compare-bench"
+
+
+def test_identify_records_have_their_own_table_columns():
+    from app.tui.procedures.model import table_columns, table_row
+
+    assert [c[0] for c in table_columns("identify")][2:5] == ["edges", "span s", "command"]
+    steps = {"type": "steps", "command_t_s": [0.0, 0.5, 6.5], "command_v": [0.0, 2.9, 0.0],
+             "edge_t_s": [1.2, 1.9, 2.4], "edge_count": [1, 2, 3]}
+    assert table_row("identify", steps) == ["3", "6.5", "0.00-2.90 V", "shaft edges"]
+    flow = {"type": "flow-steps", "t_s": [0.0, 0.1, 42.0], "command_m3_h": [0.0, 0.6, 0.0],
+            "command_t_s": [0.0, 2.0, 22.0], "flow_m3_h": [0.0, 0.0, 0.1]}
+    assert table_row("identify", flow) == ["3", "42.0", "0.00-0.60 m³/h", "flow samples"]
