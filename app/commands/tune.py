@@ -209,34 +209,18 @@ def tune_granular(args: argparse.Namespace,
 
 def plant_for_tuning(args: argparse.Namespace) -> tuple[Any, float, dict]:
     """(calibration of the controller's model, model lag [s], what was tuned on) for
-    ``--plant``: the paper's nominal plant, or a stored identified model."""
-    choice = args.plant
-    if choice == "nominal":
+    ``--plant``: the paper's nominal plant, or a stored identified model (on the
+    segments' 0-5 V DA range, control.tuning.SEGMENT_EDGES_V)."""
+    if args.plant == "nominal":
         return PAPER_CALIBRATION, 1.0, {"source": "nominal"}
-    if choice != "identified" and not (choice.isdigit() and 1 <= int(choice) <= 2**31):
-        raise ValueError(f"--plant must be nominal, identified or a plant-model version "
-                         f"(a whole number >= 1), got {choice!r}")
     from app.engine.paths import data_dir
-    from app.engine.plant_models import active_plant_model, model_calibration, plant_model
+    from app.engine.plant_models import granular_model_for, model_calibration, plant_choice
     from app.engine.service import store_path
-    from app.engine.store import NotFound, Store
+    from app.engine.store import Store
 
+    choice = plant_choice(args.plant)  # a bad value is refused before the store opens
     with Store(store_path(data_dir())) as store:
-        if choice == "identified":
-            version, model = active_plant_model(store, "granular")
-            if model is None:
-                raise ValueError("--plant identified: the bench has no live granular plant "
-                                 "model (run fertibench procedure identify --activate, or "
-                                 "give --plant VERSION)")
-        else:
-            version = int(choice)
-            try:
-                model = plant_model(store, version)
-            except (NotFound, ValueError) as exc:
-                raise ValueError(f"--plant {choice}: {exc}") from None
-            if model.get("rig") != "granular":
-                raise ValueError(f"--plant {choice}: version {version} is a "
-                                 f"{model.get('rig')} model, not the granular rig's")
+        version, model = granular_model_for(store, choice)
     return (model_calibration(PAPER_CALIBRATION, model), float(model["lag_s"]),
             {"source": "identified", "version": version, **model})
 

@@ -27,7 +27,7 @@ import dataclasses
 from typing import Any
 
 from app.config import Config
-from app.engine.store import Store
+from app.engine.store import NotFound, Store
 from control.calibration import Calibration, SpeedFit
 
 PLANT_KIND = "plant"
@@ -69,6 +69,38 @@ def plant_model(store: Store, version: int) -> dict[str, Any]:
         raise ValueError(f"version: {version} is a {record.kind} calibration, "
                          "not a plant model")
     return dict(record.coefficients)
+
+
+def plant_choice(text: str) -> str | int:
+    """``--plant``'s value other than ``nominal``: ``"identified"`` or a version number;
+    ValueError naming ``--plant`` otherwise."""
+    if text == "identified":
+        return text
+    if not (text.isdigit() and 1 <= int(text) <= 2**31):
+        raise ValueError(f"--plant must be nominal, identified or a plant-model version "
+                         f"(a whole number >= 1), got {text!r}")
+    return int(text)
+
+
+def granular_model_for(store: Store, choice: str | int) -> tuple[int, dict[str, Any]]:
+    """(version, coefficients) of the granular plant model ``choice`` names
+    (:func:`plant_choice`): the active one or a version; ValueError naming ``--plant``."""
+    if choice == "identified":
+        version, model = active_plant_model(store, "granular")
+        if version is None or model is None:
+            raise ValueError("--plant identified: the bench has no live granular plant "
+                             "model (run fertibench procedure identify --activate, or give "
+                             "--plant VERSION)")
+        return version, model
+    version = int(choice)
+    try:
+        model = plant_model(store, version)
+    except (NotFound, ValueError) as exc:
+        raise ValueError(f"--plant {choice}: {exc}") from None
+    if model.get("rig") != "granular":
+        raise ValueError(f"--plant {choice}: version {version} is a {model.get('rig')} "
+                         "model, not the granular rig's")
+    return version, model
 
 
 def with_plant_model(cfg: Config, coefficients: dict[str, Any] | None) -> Config:

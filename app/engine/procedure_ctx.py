@@ -375,7 +375,7 @@ class EngineProcedureContext(CompareControls):
             "summary": None if result is None else result.summary,
             "points_done": proc.progress.points_done,
             "points_total": proc.progress.points_total, "ended_at_s": self.engine.now_s,
-            "options": proc.options.to_dict()}
+            "options": proc.options_dict}
 
     def describe(self) -> dict[str, Any] | None:
         """Telemetry of the running procedure (state, progress, the input it waits for)."""
@@ -394,4 +394,4 @@ class EngineProcedureContext(CompareControls):
         return {"name": proc.name, "run_id": self.engine.runbook.run_id, "state": proc.state,
                 "step": p.step, "fraction": p.fraction, "countdown_s": p.countdown_s,
                 "points_done": p.points_done, "points_total": p.points_total,
-                "awaiting": request, "options": proc.options.to_dict()}
+                "awaiting": request, "options": proc.options_dict}

@@ -170,7 +170,6 @@ class CompareBench(Procedure):
         super().__init__(store, run_id, options)
         rig = store.run(run_id).rig
         self.rig = rig if rig in CONTROLLERS else "granular"
-        self._last_pulses = 0
 
     @property
     def cctx(self) -> CompareContext:
@@ -266,30 +265,12 @@ class CompareBench(Procedure):
         assert line is not None, "the liquid rig's steps run on the liquid rig"
         return line
 
-    def _moving(self) -> bool:
-        """This cycle shows motion: a new shaft edge / a flow above the rest level."""
-        if self.rig == "liquid":
-            return self._line.flow_m3_h >= self.options.rest_flow_m3_h
-        pulses = self.ctx.shaft_pulses_total
-        moved = pulses != self._last_pulses
-        self._last_pulses = pulses
-        return moved
-
     def _rest(self, what: str) -> Steps:
         """Stop the motor and wait for ``rest_s`` without motion (module doc, step 1)."""
-        o, ctx = self.options, self.ctx
-        ctx.stop_motor()
-        self._last_pulses = ctx.shaft_pulses_total if self.rig == "granular" else 0
-        start = quiet_since = ctx.now_s
-        self._set_step(f"{what}: motor stopped, waiting for rest", start + o.rest_s)
-        while ctx.now_s - quiet_since < o.rest_s - 1e-9:
-            yield
-            if self._moving():
-                quiet_since = ctx.now_s
-                self._timer.ends_s = quiet_since + o.rest_s
-            if ctx.now_s - start > o.rest_timeout_s:
-                raise ProcedureFailed(f"rest_timeout_s: the rig did not come to rest within "
-                                      f"{o.rest_timeout_s:g} s of stopping ({what})")
+        o = self.options
+        yield from self._wait_at_rest(o.rest_s, f"{what}: motor stopped, waiting for rest",
+                                      rest_flow_m3_h=o.rest_flow_m3_h,
+                                      timeout_s=o.rest_timeout_s)
 
     def _sample(self, pulses0: int) -> tuple[float, float | None]:
         """(measured, truth) this cycle."""

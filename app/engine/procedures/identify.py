@@ -236,15 +236,8 @@ class Identify(LiquidIdentify, Procedure):
 
     def _standstill(self) -> Steps:
         """0 V until no edge came for ``standstill_s`` (the records start from rest)."""
-        ctx = self.ctx
-        ctx.stop_motor()
-        last, since = ctx.shaft_pulses_total, ctx.now_s
-        self._set_step("motor at 0 V: waiting for the shaft to rest")
-        while ctx.now_s - since < self.options.standstill_s - 1e-9:
-            yield
-            ctx = self.ctx
-            if ctx.shaft_pulses_total != last:
-                last, since = ctx.shaft_pulses_total, ctx.now_s
+        yield from self._wait_at_rest(self.options.standstill_s,
+                                      "motor at 0 V: waiting for the shaft to rest")
 
     def _record(self, key: str, rep: int, plan: list[tuple[float, float]], *,
                 ramp: tuple[float, float] | None = None, rest_after: bool) -> Steps:
@@ -256,8 +249,7 @@ class Identify(LiquidIdentify, Procedure):
         label = f"{key} #{rep}" if key == "steps" else key
         t_plan = sum(h for h, _ in plan)
         ramp_s = 0.0 if ramp is None else abs(ramp[1] - ramp[0]) / o.ramp_rate_v_s
-        end_s: float | None = None
-        rest_since: float | None = None
+        rest_since: float | None = None  # set when the plan ends: the 0 V rest runs
         first_edge_s: float | None = None
         while True:
             t = rec.fresh(self.ctx)
@@ -279,20 +271,18 @@ class Identify(LiquidIdentify, Procedure):
                 a, b = ramp
                 volts = a + (b - a) * (t - t_plan) / ramp_s
                 self._set_step(f"{label}: ramp {a:.2f} -> {b:.2f} V")
-            elif ramp is not None and key == "ramp-down" and end_s is None and \
-                    t < t_plan + ramp_s + o.hold_s:
+            elif ramp is not None and key == "ramp-down" and t < t_plan + ramp_s + o.hold_s:
                 volts = ramp[1]  # hold the bottom: the shaft must stop there
             else:
                 volts = 0.0
                 if not rest_after:
                     break
-                if end_s is None:
-                    end_s = t
+                if rest_since is None:
                     rest_since = t
                     self._set_step(f"{label}: 0 V, shaft coming to rest")
-                if rec.edge_t_s and rec.edge_t_s[-1] > (rest_since or t):
+                if rec.edge_t_s and rec.edge_t_s[-1] > rest_since:
                     rest_since = rec.edge_t_s[-1]
-                if t - (rest_since or t) >= o.standstill_s:
+                if t - rest_since >= o.standstill_s:
                     break
             rec.command(t, volts)
             self.ctx.command_voltage(volts)

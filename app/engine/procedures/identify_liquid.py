@@ -43,6 +43,7 @@ class LiquidIdentify:
     _is_done: Any
     _commit: Any
     _set_step: Any
+    _wait_at_rest: Any
     _done: dict[tuple[str, int], dict[str, Any]]
 
     def _liquid_steps(self) -> Steps:
@@ -59,15 +60,10 @@ class LiquidIdentify:
         self._model = req.value
 
     def _flow_record(self) -> Steps:
-        o, ctx = self.options, self.ctx
-        ctx.stop_motor()
-        since = ctx.now_s
-        self._set_step("pump stopped: waiting for the line to rest")
-        while ctx.now_s - since < o.standstill_s - 1e-9:
-            yield
-            ctx = self.ctx
-            if ctx.liquid.flow_m3_h > REST_FLOW_M3_H:
-                since = ctx.now_s
+        o = self.options
+        yield from self._wait_at_rest(o.standstill_s, "pump stopped: waiting for the line "
+                                      "to rest", rest_flow_m3_h=REST_FLOW_M3_H)
+        ctx = self.ctx
         top = ctx.liquid.max_flow_m3_h
         plan = [(2.0, 0.0)] + [(o.flow_hold_s, f * top) for f in o.flow_fractions] + \
             [(o.flow_hold_s, 0.0)]

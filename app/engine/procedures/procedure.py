@@ -7,6 +7,7 @@ The engine-facing contract (lifecycle, :class:`ProcedureContext`) is documented 
 from __future__ import annotations
 
 import abc
+import functools
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -151,6 +152,12 @@ class Procedure(abc.ABC):
         if self.state in ACTIVE_STATES or self.state == "idle":
             self._end("aborted", reason or "aborted")
 
+    @functools.cached_property
+    def options_dict(self) -> dict[str, Any]:
+        """The options as a JSON-ready dict, once (they are frozen; the telemetry sends
+        them with every snapshot, and a sequence's speed traces are long)."""
+        return self.options.to_dict()
+
     @property
     def run_status(self) -> str:
         """Status for ``Store.end_run``: completed | aborted | failed (running before)."""
@@ -267,6 +274,32 @@ class Procedure(abc.ABC):
         self._set_step(step, end)
         while self.ctx.now_s < end - 1e-9:
             yield
+
+    def _wait_at_rest(self, rest_s: float, what: str, *, rest_flow_m3_h: float = 0.01,
+                      timeout_s: float | None = None) -> Steps:
+        """Stop the motor (the pump) and wait until the rig has been at rest for
+        ``rest_s`` [s]: no new shaft edge (granular), the flow below ``rest_flow_m3_h``
+        [m^3/h] (liquid). ``timeout_s``: fail (naming ``rest_timeout_s``) when it has not
+        come to rest that long after the stop."""
+        ctx = self.ctx
+        ctx.stop_motor()
+        line = ctx.liquid
+        pulses = 0 if line is not None else ctx.shaft_pulses_total
+        start = quiet_since = ctx.now_s
+        self._set_step(what, start + rest_s)
+        while ctx.now_s - quiet_since < rest_s - 1e-9:
+            yield
+            ctx, line = self.ctx, self.ctx.liquid
+            if line is not None:
+                moving = line.flow_m3_h >= rest_flow_m3_h
+            else:
+                moving, pulses = ctx.shaft_pulses_total != pulses, ctx.shaft_pulses_total
+            if moving:
+                quiet_since = ctx.now_s
+                self._timer.ends_s = quiet_since + rest_s
+            if timeout_s is not None and ctx.now_s - start > timeout_s:
+                raise ProcedureFailed(f"rest_timeout_s: the rig did not come to rest within "
+                                      f"{timeout_s:g} s of stopping ({what})")
 
     def _ask(self, request: InputRequest,
              handler: Callable[[str, Mapping[str, Any]], dict[str, Any] | None] | None = None,

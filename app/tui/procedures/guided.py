@@ -229,3 +229,19 @@ async def guided_step(app: FertibenchApp, state: GuidedState, action: str, *,
         run_id = await start("compare-bench", {})
         if run_id:
             state.verify_run = str(run_id)
+
+
+async def guided_flow(app: FertibenchApp, state: GuidedState, *,
+                      start: Callable[[str, dict[str, Any]], Any]) -> None:
+    """F5's ``^g``: the dialog on the flow's state (taken from the last procedure result
+    first), then its step; again after a step that starts no procedure."""
+    tracker = app.procedures
+    state.take_identify(tracker.name, tracker.result)
+    state.take_verify(tracker.run_id, tracker.result)
+    while True:
+        action = await app.push_screen_wait(GuidedScreen(state))
+        if action is None:
+            return
+        await guided_step(app, state, action, start=start)
+        if action in ("identify", "verify"):  # a procedure runs now: F5 shows it
+            return

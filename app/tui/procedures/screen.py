@@ -32,7 +32,7 @@ from textual.widgets import Button, Checkbox, DataTable, Input, ProgressBar, Sel
 
 from app.tui.plot import PlotView
 from app.tui.procedures import flows
-from app.tui.procedures.guided import GuidedScreen, GuidedState, guided_step
+from app.tui.procedures.guided import GuidedState, guided_flow
 from app.tui.procedures.model import (
     OPTION_FIELDS,
     PROCEDURE_NAMES,
@@ -379,20 +379,8 @@ class ProceduresScreen(BenchScreen):
 
     def action_guided(self) -> None:
         """The identify -> tune -> verify flow: its steps, then the next one."""
-        tracker = self.bench.procedures
-        self.guided.take_identify(tracker.name, tracker.result)
-        self.guided.take_verify(tracker.run_id, tracker.result)
-
-        async def flow() -> None:
-            while True:
-                action = await self.bench.push_screen_wait(GuidedScreen(self.guided))
-                if action is None:
-                    return
-                await guided_step(self.bench, self.guided, action, start=self._start_named)
-                if action in ("identify", "verify"):  # a procedure runs now: F5 shows it
-                    return
-
-        self.bench.run_flow(flow(), "guided")
+        self.bench.run_flow(guided_flow(self.bench, self.guided, start=self._start_named),
+                            "guided")
 
     async def _start_named(self, name: str, options: dict[str, Any]) -> str | None:
         """Start ``name`` as Start does, with the page showing it."""
