@@ -24,7 +24,8 @@ from rich.table import Table
 
 from app import config as config_mod
 from app.commands._args import plain_help, time_scale
-from app.commands.procedure import Responder, _follow, _person, parse_options
+from app.commands._headless import Responder, follow
+from app.commands.procedure import _person, parse_options
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -110,7 +111,7 @@ def run_commission(args: argparse.Namespace) -> int:
                          "operator": args.operator if args.operator is not None
                          else offered.get("operator_default", "")}
             run_id = client.call("procedure_start", **start)["run_id"]
-            _follow(client, run_id, responder, quiet=args.json, line=_step_line)
+            follow(client, run_id, responder, quiet=args.json, line=_step_line)
             summary = client.call("status").get("last_procedure") or {}
     finally:
         if started:

@@ -138,7 +138,7 @@ def _config(args: argparse.Namespace, tmp: Path) -> tuple[config_mod.Config, str
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.commands.procedure import Responder, run_headless
+    from app.commands._headless import Responder, run_headless
     from app.engine.store import Store
     from app.reports import default_store_path
 

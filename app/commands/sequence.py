@@ -100,7 +100,7 @@ def _check_resume(run_id: str, file_options: dict[str, Any] | None) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from app.commands.procedure import Responder, run_headless
+    from app.commands._headless import Responder, run_headless
     from app.engine.procedures import options_for
     from app.engine.store import Store
     from app.reports import default_store_path
