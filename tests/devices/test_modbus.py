@@ -270,7 +270,13 @@ def test_nullmodem_relays_both_ways_and_survives_reopen(nullmodem: NullModem) ->
         with serial.Serial(nullmodem.port_b, timeout=0.5) as b:
             a.write(b"again")
             assert b.read(5) == b"again"
-    assert nullmodem.bytes_a_to_b == 8 and nullmodem.bytes_b_to_a == 256
+    # The relay counts a chunk after its write returns, so the reader can be ahead of the
+    # counters by one chunk: wait for them (bounded) instead of reading them at once.
+    deadline = time.monotonic() + 2.0
+    while (nullmodem.bytes_a_to_b, nullmodem.bytes_b_to_a) != (8, 256):
+        assert time.monotonic() < deadline, (nullmodem.bytes_a_to_b, nullmodem.bytes_b_to_a)
+        time.sleep(0.005)
+    assert nullmodem.bytes_dropped == 0
 
 
 # --- RTU on a pty: raw bytes from the spec against our server ---------------------------
