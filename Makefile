@@ -18,10 +18,15 @@ $(STAMP): pyproject.toml
 		|| { tail -n 40 $(VENV)/install.log; exit 1; }
 	@touch $(STAMP)
 
-run: $(STAMP)
+# The catalogs: .po (in the repository) -> .mo, at install and whenever a .po changes.
+MO := $(patsubst %.po,%.mo,$(wildcard app/i18n/locale/*/LC_MESSAGES/fertibench.po))
+$(MO): %.mo: %.po $(STAMP)
+	@$(BIN)/python -m app.i18n.catalog compile > /dev/null
+
+run: $(STAMP) $(MO)
 	$(BIN)/fertibench $(ARGS)
 
-test: $(STAMP)
+test: $(STAMP) $(MO)
 	$(BIN)/ruff check app devices control tests bench sample_logs
 	$(BIN)/python -m mypy
 	$(BIN)/python -m pytest

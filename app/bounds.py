@@ -17,6 +17,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
+from control.text import Msg
+
 T = TypeVar("T")
 
 _KEY = "bound"
@@ -50,7 +52,8 @@ class Bound:
         ``must be a whole number within``) unless :meth:`contains`."""
         if not self.contains(value):
             what = "a whole number within" if self.integer else "within"
-            raise ValueError(f"{name} must be {what} {self.text}, got {value!r}")
+            raise ValueError(Msg("{name} must be {what} {text}, got {value!r}",
+                                 name=name, what=what, text=self.text, value=value))
 
 
 def bounded(default: T, lo: float, hi: float, unit: str = "", *, integer: bool = False) -> T:

@@ -30,6 +30,7 @@ from typing import Any, Literal
 from app.bounds import Bound, bounded, check_fields
 from app.engine._checks import person_text
 from control.calibration import PAPER_DISCHARGE_FIT, PAPER_SPEED_FIT
+from control.text import Msg
 from devices.errors import DeviceConfigError
 from devices.factory import DevicesSettings
 from devices.fx3u import PROGRAM_VERSION
@@ -62,7 +63,8 @@ class BenchSection:
 
     def __post_init__(self) -> None:
         if not self.name or not all(c.isalnum() or c in "-_" for c in self.name):
-            raise ValueError(f"name must be letters, digits, '-' or '_', got {self.name!r}")
+            raise ValueError(Msg("name must be letters, digits, '-' or '_', got {name!r}",
+                                 name=self.name))
         # the defaults a procedure start offers (the last values used win over them)
         object.__setattr__(self, "operator", person_text("operator", self.operator))
         object.__setattr__(self, "material", person_text("material", self.material))
@@ -134,16 +136,18 @@ class ControllerSection:
     def __post_init__(self) -> None:
         check_fields(self, _rng_bound)
         if self.schedule_file and self.schedule_preset:
-            raise ValueError("schedule_preset must be empty when schedule_file is set "
-                             f"(got both {self.schedule_file!r} and {self.schedule_preset!r})")
+            raise ValueError(Msg("schedule_preset must be empty when schedule_file is set (got "
+                                 "both {schedule_file!r} and {schedule_preset!r})",
+                                 schedule_file=self.schedule_file,
+                                 schedule_preset=self.schedule_preset))
         if self.kind == "predictive" and self.side == "plc":
-            raise ValueError("side must be 'pc' for kind 'predictive' (it runs PC-side only: "
-                             "the FX3U's PID instruction works on the edge period); or use "
-                             "kind = 'pid' / 'segmented'")
+            raise ValueError(Msg("side must be 'pc' for kind 'predictive' (it runs PC-side "
+                                 "only: the FX3U's PID instruction works on the edge period); "
+                                 "or use kind = 'pid' / 'segmented'"))
         if self.kind == "segmented" and not (self.schedule_file or self.schedule_preset):
-            raise ValueError("schedule_file must name a schedule for kind 'segmented' (a file "
-                             "from 'fertibench tune --out'), or set schedule_preset = "
-                             "'paper-table2'")
+            raise ValueError(Msg("schedule_file must name a schedule for kind 'segmented' (a "
+                                 "file from 'fertibench tune --out'), or set schedule_preset = "
+                                 "'paper-table2'"))
 
 
 @dataclass(frozen=True)
@@ -277,7 +281,8 @@ def controller_kind(cfg: Config) -> str:
 def _rng(name: str, value: Any, lo: float, hi: float, unit: str = "") -> None:
     if isinstance(value, bool) or not isinstance(value, int | float) or not lo <= value <= hi:
         u = f" {unit}" if unit else ""
-        raise ValueError(f"{name} must be within [{lo:g}, {hi:g}]{u}, got {value!r}")
+        raise ValueError(Msg("{name} must be within [{lo:g}, {hi:g}]{u}, got {value!r}",
+                             name=name, lo=lo, hi=hi, u=u, value=value))
 
 
 def _type_name(tp: Any) -> str:
@@ -290,7 +295,8 @@ def _coerce(tp: Any, value: Any, key: str) -> Any:
     origin = typing.get_origin(tp)
     if origin is Literal:
         if value not in typing.get_args(tp):
-            raise ConfigError(f"{key}: must be {_type_name(tp)}, got {value!r}")
+            raise ConfigError(Msg("{key}: must be {arg1}, got {value!r}",
+                                  key=key, arg1=_type_name(tp), value=value))
         return value
     if origin in (types.UnionType, typing.Union):
         for arm in typing.get_args(tp):
@@ -300,35 +306,39 @@ def _coerce(tp: Any, value: Any, key: str) -> Any:
                 return _coerce(arm, value, key)
             except ConfigError:
                 continue
-        raise ConfigError(f"{key}: has the wrong type ({type(value).__name__}), got {value!r}")
+        raise ConfigError(Msg("{key}: has the wrong type ({arg1}), got {value!r}",
+                              key=key, arg1=type(value).__name__, value=value))
     if origin is dict or tp is dict or dataclasses.is_dataclass(tp):
         if not isinstance(value, Mapping):
-            raise ConfigError(f"{key}: must be a table, got {value!r}")
+            raise ConfigError(Msg("{key}: must be a table, got {value!r}", key=key, value=value))
         # tp is a class, never a dataclass instance: the isinstance says so to mypy
         if isinstance(tp, type) and dataclasses.is_dataclass(tp):
             return build(tp, value, key)
         return dict(value)
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{key}: must be true or false, got {value!r}")
+            raise ConfigError(Msg("{key}: must be true or false, got {value!r}",
+                                  key=key, value=value))
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key}: must be a whole number, got {value!r}")
+            raise ConfigError(Msg("{key}: must be a whole number, got {value!r}",
+                                  key=key, value=value))
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{key}: must be a number, got {value!r}")
+            raise ConfigError(Msg("{key}: must be a number, got {value!r}", key=key, value=value))
         if not math.isfinite(value):  # TOML's nan / inf: never a setting
-            raise ConfigError(f"{key}: must be a finite number, got {value!r}")
+            raise ConfigError(Msg("{key}: must be a finite number, got {value!r}",
+                                  key=key, value=value))
         return float(value)
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{key}: must be a string, got {value!r}")
+            raise ConfigError(Msg("{key}: must be a string, got {value!r}", key=key, value=value))
         return value
     if origin is tuple:
         if not isinstance(value, list | tuple):
-            raise ConfigError(f"{key}: must be an array, got {value!r}")
+            raise ConfigError(Msg("{key}: must be an array, got {value!r}", key=key, value=value))
         (arm, *_rest) = typing.get_args(tp)
         return tuple(_coerce(arm, x, f"{key}[{i}]") for i, x in enumerate(value))
     return value
@@ -341,8 +351,8 @@ def build(cls: type, data: Mapping[str, Any], path: str = "") -> Any:
     unknown = sorted(set(data) - set(names))
     prefix = f"{path}." if path else ""
     if unknown:
-        raise ConfigError(f"{prefix}{unknown[0]}: unknown key; allowed keys here: "
-                          f"{', '.join(names)}")
+        raise ConfigError(Msg("{prefix}{arg1}: unknown key; allowed keys here: {arg2}",
+                              prefix=prefix, arg1=unknown[0], arg2=', '.join(names)))
     kwargs = {k: _coerce(hints[k], v, f"{prefix}{k}") for k, v in data.items()}
     try:
         return cls(**kwargs)
@@ -351,7 +361,7 @@ def build(cls: type, data: Mapping[str, Any], path: str = "") -> Any:
         first = detail.split(" ", 1)[0]
         where = f"{prefix}{first}" if first in names else (path or "config")
         rest = detail.split(" ", 1)[1] if first in names and " " in detail else detail
-        raise ConfigError(f"{where}: {rest}") from None
+        raise ConfigError(Msg("{where}: {rest}", where=where, rest=rest)) from None
 
 
 #: Largest input file (bench config, schedule, weights) read [bytes]: a real one is a
@@ -372,26 +382,30 @@ def read_input_file(path: str | Path, what: str, max_bytes: int = MAX_INPUT_BYTE
     try:
         fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
     except OSError as exc:
-        raise ValueError(f"{what}: cannot read {p}: {exc.strerror}") from None
+        raise ValueError(Msg("{what}: cannot read {p}: {strerror}",
+                             what=what, p=p, strerror=exc.strerror)) from None
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
-            raise ValueError(f"{what}: {p} is not a regular file")
+            raise ValueError(Msg("{what}: {p} is not a regular file", what=what, p=p))
         if st.st_size > max_bytes:
-            raise ValueError(f"{what}: {p} is larger than {limit} ({st.st_size} bytes)")
+            raise ValueError(Msg("{what}: {p} is larger than {limit} ({st_size} bytes)",
+                                 what=what, p=p, limit=limit, st_size=st.st_size))
         with os.fdopen(os.dup(fd), "rb") as f:
             data = f.read(max_bytes + 1)
     except OSError as exc:
-        raise ValueError(f"{what}: cannot read {p}: {exc.strerror}") from None
+        raise ValueError(Msg("{what}: cannot read {p}: {strerror}",
+                             what=what, p=p, strerror=exc.strerror)) from None
     finally:
         os.close(fd)
     if len(data) > max_bytes:  # grew while we looked
-        raise ValueError(f"{what}: {p} is larger than {limit}")
+        raise ValueError(Msg("{what}: {p} is larger than {limit}", what=what, p=p, limit=limit))
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise ValueError(f"{what}: {p} is not UTF-8 text (byte 0x{data[exc.start]:02x} at "
-                         f"offset {exc.start})") from None
+        raise ValueError(Msg("{what}: {p} is not UTF-8 text (byte 0x{arg2:02x} at offset "
+                             "{start})",
+                             what=what, p=p, arg2=data[exc.start], start=exc.start)) from None
 
 
 def load(path: str | Path | None) -> Config:
@@ -409,6 +423,6 @@ def loads(text: str, source: str = "<string>") -> Config:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"config: {source} is not valid TOML: {exc}") from None
+        raise ConfigError(Msg("config: {source} is not valid TOML: {exc}", source=source, exc=exc)) from None
     cfg = build(Config, data)
     return dataclasses.replace(cfg, source=source)

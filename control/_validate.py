@@ -12,17 +12,19 @@ from typing import Any
 
 import numpy as np
 
+from control.text import Msg
+
 
 def finite(name: str, value: Any) -> float:
     """Return ``value`` as a float; reject NaN, infinities, booleans, strings, non-numbers."""
     if isinstance(value, bool | str | bytes):
-        raise ValueError(f"{name} must be a number, got {value!r}")
+        raise ValueError(Msg("{name} must be a number, got {value!r}", name=name, value=value))
     try:
         x = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
+        raise ValueError(Msg("{name} must be a number, got {value!r}", name=name, value=value)) from None
     if not math.isfinite(x):
-        raise ValueError(f"{name} must be finite, got {value!r}")
+        raise ValueError(Msg("{name} must be finite, got {value!r}", name=name, value=value))
     return x
 
 
@@ -30,7 +32,7 @@ def positive(name: str, value: Any) -> float:
     """A finite number > 0 (durations, periods, diameters)."""
     x = finite(name, value)
     if x <= 0.0:
-        raise ValueError(f"{name} must be > 0, got {x:g}")
+        raise ValueError(Msg("{name} must be > 0, got {x:g}", name=name, x=x))
     return x
 
 
@@ -38,7 +40,7 @@ def non_negative(name: str, value: Any) -> float:
     """A finite number >= 0."""
     x = finite(name, value)
     if x < 0.0:
-        raise ValueError(f"{name} must be >= 0, got {x:g}")
+        raise ValueError(Msg("{name} must be >= 0, got {x:g}", name=name, x=x))
     return x
 
 
@@ -47,7 +49,8 @@ def in_range(name: str, value: Any, lo: float, hi: float, unit: str = "") -> flo
     x = finite(name, value)
     if not lo <= x <= hi:
         u = f" {unit}" if unit else ""
-        raise ValueError(f"{name} must be within [{lo:g}, {hi:g}]{u}, got {x:g}{u}")
+        raise ValueError(Msg("{name} must be within [{lo:g}, {hi:g}]{u}, got {x:g}{u}",
+                             name=name, lo=lo, hi=hi, u=u, x=x))
     return x
 
 
@@ -57,10 +60,12 @@ def count(name: str, value: Any, minimum: int = 0) -> int:
         if isinstance(value, (float, np.floating)) and float(value).is_integer():
             value = int(value)
         else:
-            raise ValueError(f"{name} must be a whole number, got {value!r}")
+            raise ValueError(Msg("{name} must be a whole number, got {value!r}",
+                                 name=name, value=value))
     v = int(value)
     if v < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {v}")
+        raise ValueError(Msg("{name} must be >= {minimum}, got {v}",
+                             name=name, minimum=minimum, v=v))
     return v
 
 
@@ -69,12 +74,14 @@ def array(name: str, value: Any, *, ndim: int | None = 1, min_len: int = 1) -> n
     try:
         a = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be an array of numbers") from None
+        raise ValueError(Msg("{name} must be an array of numbers", name=name)) from None
     if ndim is not None and a.ndim != ndim:
-        raise ValueError(f"{name} must be {ndim}-dimensional, got shape {a.shape}")
+        raise ValueError(Msg("{name} must be {ndim}-dimensional, got shape {shape}",
+                             name=name, ndim=ndim, shape=a.shape))
     n = a.shape[0] if a.ndim else 1
     if n < min_len:
-        raise ValueError(f"{name} needs at least {min_len} value(s), got {n}")
+        raise ValueError(Msg("{name} needs at least {min_len} value(s), got {n}",
+                             name=name, min_len=min_len, n=n))
     if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} contains NaN or infinite values")
+        raise ValueError(Msg("{name} contains NaN or infinite values", name=name))
     return a

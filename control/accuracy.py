@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from control import _validate as v
+from control.text import Msg
 
 __all__ = [
     "precision_theta_pct",
@@ -55,11 +56,11 @@ G_TABLE3_WEIGHED_G = _frozen([59.67, 249.50, 480.01, 705.42, 885.08, 1081.45, 12
 def _masses(name: str, value: ArrayLike, *, strictly_positive: bool) -> np.ndarray:
     a = v.array(name, value, ndim=None)
     if a.size == 0:
-        raise ValueError(f"{name} needs at least 1 value(s), got 0")
+        raise ValueError(Msg("{name} needs at least 1 value(s), got 0", name=name))
     if strictly_positive and np.any(a <= 0.0):
-        raise ValueError(f"{name} must be > 0 g")
+        raise ValueError(Msg("{name} must be > 0 g", name=name))
     if not strictly_positive and np.any(a < 0.0):
-        raise ValueError(f"{name} must be >= 0 g")
+        raise ValueError(Msg("{name} must be >= 0 g", name=name))
     return a
 
 
@@ -78,7 +79,8 @@ def precision_theta_pct(actual_g: ArrayLike, theoretical_g: ArrayLike) -> float 
         diff = np.abs(g1 - g2)
     except ValueError:
         raise ValueError(
-            f"actual_g shape {g1.shape} and theoretical_g shape {g2.shape} do not match"
+            Msg("actual_g shape {shape} and theoretical_g shape {shape2} do not match",
+                shape=g1.shape, shape2=g2.shape)
         ) from None
     return _out((1.0 - diff / g2) * 100.0)
 
@@ -94,7 +96,8 @@ def error_pct(measured_g: ArrayLike, weighed_g: ArrayLike) -> float | np.ndarray
         diff = np.abs(m - w)
     except ValueError:
         raise ValueError(
-            f"measured_g shape {m.shape} and weighed_g shape {w.shape} do not match"
+            Msg("measured_g shape {shape} and weighed_g shape {shape2} do not match",
+                shape=m.shape, shape2=w.shape)
         ) from None
     return _out(diff / w * 100.0)
 
@@ -128,7 +131,7 @@ def repetition_stats(values: Sequence[float] | np.ndarray) -> RepetitionStats:
     if sd == 0.0:
         cv = 0.0
     elif mean == 0.0:
-        raise ValueError("values have a zero mean: coefficient of variation undefined")
+        raise ValueError(Msg("values have a zero mean: coefficient of variation undefined"))
     else:
         cv = sd / abs(mean) * 100.0
     return RepetitionStats(mean=mean, sd=sd, cv_pct=cv, min=float(a.min()), max=float(a.max()), n=n)
@@ -169,7 +172,8 @@ def evaluate(
     the thetas themselves; with fewer than ``limits.min_repetitions`` values it fails.
     """
     if not isinstance(limits, AccuracyLimits):
-        raise ValueError(f"limits must be an AccuracyLimits, got {type(limits).__name__}")
+        raise ValueError(Msg("limits must be an AccuracyLimits, got {arg0}",
+                             arg0=type(limits).__name__))
     th = v.array("thetas_pct", thetas_pct)
     reasons: list[str] = []
     low = np.flatnonzero(th < limits.theta_min_pct)
@@ -182,7 +186,7 @@ def evaluate(
     if masses_g is not None:
         cv_values, cv_what = v.array("masses_g", masses_g), "masses"
         if np.any(cv_values < 0.0):
-            raise ValueError("masses_g must be >= 0 g")
+            raise ValueError(Msg("masses_g must be >= 0 g"))
     else:
         cv_values, cv_what = th, "thetas"
     stats = repetition_stats(cv_values)

@@ -56,6 +56,7 @@ from control import _validate as v
 from control.bppid import N_WEIGHTS, BPSettings, bp_pid_population
 from control.liquid_loop import DEFAULT_SAMPLE_TIME_S, check_target, horizon_steps
 from control.plants import LiquidLine
+from control.text import Msg
 
 __all__ = ["BatResult", "BatSettings", "tune_ba_bp_pid"]
 
@@ -77,7 +78,8 @@ class BatSettings:
         v.in_range("pulse_rate", self.pulse_rate, 0.0, 1.0)
         v.finite("f_min", self.f_min)
         if v.finite("f_max", self.f_max) < self.f_min:
-            raise ValueError(f"f_max must be >= f_min ({self.f_min:g}), got {self.f_max:g}")
+            raise ValueError(Msg("f_max must be >= f_min ({f_min:g}), got {f_max:g}",
+                                 f_min=self.f_min, f_max=self.f_max))
         v.in_range("alpha", self.alpha, 0.0, 1.0)
         v.positive("gamma", self.gamma)
         v.positive("weight_bound", self.weight_bound)
@@ -110,7 +112,7 @@ def _targets(target_m3_h: float | Sequence[float], plant: LiquidLine) -> tuple[f
     values = ([cast(float, target_m3_h)] if np.ndim(target_m3_h) == 0
               else list(cast(Sequence[float], target_m3_h)))
     if not values:
-        raise ValueError("target_m3_h needs at least one setpoint")
+        raise ValueError(Msg("target_m3_h needs at least one setpoint"))
     return tuple(check_target(r, plant) for r in values)
 
 

@@ -81,6 +81,7 @@ from control.liquid_loop import (
 )
 from control.pid import IncrementalPID
 from control.plants import LiquidLine
+from control.text import Msg
 
 __all__ = ["N_HIDDEN", "N_INPUTS", "N_OUTPUTS", "N_WEIGHTS", "BPNetwork", "BPPIDController",
            "BPSettings", "bp_pid_population", "random_weights", "simulate_bp_pid",
@@ -103,7 +104,8 @@ class BPSettings:
         v.non_negative("learning_rate", self.learning_rate)
         v.in_range("momentum", self.momentum, 0.0, 0.999)
         if len(self.gain_scale) != 3:
-            raise ValueError(f"gain_scale must have 3 values, got {len(self.gain_scale)}")
+            raise ValueError(Msg("gain_scale must have 3 values, got {arg0}",
+                                 arg0=len(self.gain_scale)))
         for name, s in zip(("kp", "ki", "kd"), self.gain_scale, strict=True):
             v.positive(f"gain_scale[{name}]", s)
 
@@ -117,7 +119,7 @@ class BPSettings:
 def random_weights(rng: np.random.Generator, count: int | None = None) -> np.ndarray:
     """Initial weights uniform in [-1, 1]: shape (35,), or (count, 35) for a population."""
     if not isinstance(rng, np.random.Generator):
-        raise ValueError("rng must be a numpy.random.Generator (seeded by the caller)")
+        raise ValueError(Msg("rng must be a numpy.random.Generator (seeded by the caller)"))
     shape = (N_WEIGHTS,) if count is None else (v.count("count", count, 1), N_WEIGHTS)
     return rng.uniform(-1.0, 1.0, size=shape)
 
@@ -125,7 +127,8 @@ def random_weights(rng: np.random.Generator, count: int | None = None) -> np.nda
 def _check_weights(weights: npt.ArrayLike, ndim: int) -> np.ndarray:
     w = v.array("weights", weights, ndim=ndim)
     if w.shape[-1] != N_WEIGHTS:
-        raise ValueError(f"weights must have {N_WEIGHTS} values per network, got {w.shape[-1]}")
+        raise ValueError(Msg("weights must have {N_WEIGHTS} values per network, got {arg1}",
+                             N_WEIGHTS=N_WEIGHTS, arg1=w.shape[-1]))
     return w
 
 
@@ -384,10 +387,11 @@ def bp_pid_population(weights: np.ndarray, targets_m3_h: npt.ArrayLike, *,
         check_target(x, plant)
     c = np.ones(r.size) if target_weights is None else v.array("target_weights", target_weights)
     if c.shape != r.shape or np.any(c <= 0):
-        raise ValueError(f"target_weights must be {r.size} positive values")
+        raise ValueError(Msg("target_weights must be {size} positive values", size=r.size))
     thr = np.full(w.shape[0], np.inf) if thresholds is None else np.asarray(thresholds, float)
     if thr.shape != (w.shape[0],):
-        raise ValueError(f"thresholds must have shape ({w.shape[0]},), got {thr.shape}")
+        raise ValueError(Msg("thresholds must have shape ({arg0},), got {shape}",
+                             arg0=w.shape[0], shape=thr.shape))
     sp, si, sd = settings.per_sample_scale(line.sample_time_s)
     out = np.empty(w.shape[0])
     _bp_population(w, r, c, n, line.sample_time_s, sp, si, sd, settings.learning_rate,

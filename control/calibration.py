@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from control import _validate as v
+from control.text import Msg
 
 __all__ = [
     "LinearFit", "SpeedFit", "DischargeFit", "Calibration", "OutOfRange", "Reachable",
@@ -98,18 +99,22 @@ def fit_linear(
     thr = v.positive("outlier_threshold", outlier_threshold)
     n, p = x.shape
     if len(names) != p:
-        raise ValueError(f"names needs {p} name(s), got {len(names)}")
+        raise ValueError(Msg("names needs {p} name(s), got {names_len}",
+                             p=p, names_len=len(names)))
     if yy.shape[0] != n:
-        raise ValueError(f"y has {yy.shape[0]} value(s) but regressors has {n} row(s)")
+        raise ValueError(Msg("y has {arg0} value(s) but regressors has {n} row(s)",
+                             arg0=yy.shape[0], n=n))
     k = p + 1
     if n <= k:
-        raise ValueError(f"too few points: {k} coefficients need at least {k + 1}, got {n}")
+        raise ValueError(Msg("too few points: {k} coefficients need at least {arg1}, got {n}",
+                             k=k, arg1=k + 1, n=n))
     design = np.column_stack([np.ones(n), x])
     coef, _, rank, _ = np.linalg.lstsq(design, yy, rcond=None)
     if rank < k:
         raise ValueError(
-            f"degenerate design: rank {rank} < {k} coefficients "
-            f"({', '.join(names)} constant or collinear)"
+            Msg("degenerate design: rank {rank} < {k} coefficients ({arg2} constant or "
+                "collinear)",
+                rank=rank, k=k, arg2=', '.join(names))
         )
     resid = yy - design @ coef
     dof = n - k
@@ -172,13 +177,17 @@ def fit_speed_voltage(
     vc = v.array("voltage_v", voltage_v)
     n = v.array("speed_rpm", speed_rpm)
     if vc.shape != n.shape:
-        raise ValueError(f"voltage_v has {vc.size} value(s) but speed_rpm has {n.size}")
+        raise ValueError(Msg("voltage_v has {size} value(s) but speed_rpm has {size2}",
+                             size=vc.size, size2=n.size))
     if vc.size < 3:
-        raise ValueError(f"voltage_v: too few points for the speed fit, need >= 3, got {vc.size}")
+        raise ValueError(Msg("voltage_v: too few points for the speed fit, need >= 3, got "
+                             "{size}",
+                             size=vc.size))
     if np.ptp(vc) == 0.0:
-        raise ValueError(f"voltage_v: all voltages are equal ({vc[0]:g} V), no slope to fit")
+        raise ValueError(Msg("voltage_v: all voltages are equal ({arg0:g} V), no slope to fit",
+                             arg0=vc[0]))
     if np.any(vc < 0.0):
-        raise ValueError("voltage_v must be >= 0 V")
+        raise ValueError(Msg("voltage_v must be >= 0 V"))
     lf = fit_linear(vc[:, None], n, ("voltage_v",), outlier_threshold=outlier_threshold)
     return SpeedFit(slope_rpm_per_v=lf.coef[1], intercept_rpm=lf.coef[0], r2=lf.r2, fit=lf)
 
@@ -220,22 +229,24 @@ def fit_discharge(
     q = v.array("flow_g_min", flow_g_min)
     if not n.shape == gate.shape == q.shape:
         raise ValueError(
-            f"speed_rpm, gate_mm, flow_g_min must have equal lengths, "
-            f"got {n.size}, {gate.size}, {q.size}"
+            Msg("speed_rpm, gate_mm, flow_g_min must have equal lengths, got {size}, {size2}, "
+                "{size3}",
+                size=n.size, size2=gate.size, size3=q.size)
         )
     if n.size < 4:
         raise ValueError(
-            f"speed_rpm: too few points for the discharge fit, need >= 4, got {n.size}"
+            Msg("speed_rpm: too few points for the discharge fit, need >= 4, got {size}",
+                size=n.size)
         )
     if np.unique(gate).size < 2:
-        raise ValueError("gate_mm: needs at least 2 distinct gate widths (all equal)")
+        raise ValueError(Msg("gate_mm: needs at least 2 distinct gate widths (all equal)"))
     if np.unique(n).size < 2:
-        raise ValueError("speed_rpm: needs at least 2 distinct speeds (all equal)")
+        raise ValueError(Msg("speed_rpm: needs at least 2 distinct speeds (all equal)"))
     if np.any(n < 0.0) or np.any(gate < 0.0):
-        raise ValueError("speed_rpm and gate_mm must be >= 0")
+        raise ValueError(Msg("speed_rpm and gate_mm must be >= 0"))
     x = np.column_stack([n, gate])
     if np.linalg.matrix_rank(np.column_stack([np.ones(n.size), x])) < 3:
-        raise ValueError("speed_rpm, gate_mm: degenerate design (speed and gate collinear)")
+        raise ValueError(Msg("speed_rpm, gate_mm: degenerate design (speed and gate collinear)"))
     lf = fit_linear(x, q, ("speed_rpm", "gate_mm"), outlier_threshold=outlier_threshold)
     c0, cn, cl = lf.coef
     return DischargeFit(c0_g_min=c0, cn_g_min_per_rpm=cn, cl_g_min_per_mm=cl, r2=lf.r2, fit=lf)

@@ -37,6 +37,7 @@ import numpy as np
 
 from control import _validate as v
 from control._types import FloatArray
+from control.text import Msg
 
 Objective = Callable[[np.ndarray], np.ndarray]
 #: The search box: (low, high) per dimension, as pairs or a [D, 2] array.
@@ -74,9 +75,10 @@ def check_bounds(bounds: Bounds) -> tuple[np.ndarray, np.ndarray]:
     """``bounds`` as (low[D], high[D]) from a [D, 2] array-like of (low, high) rows."""
     b = np.asarray(bounds, dtype=float)
     if b.ndim != 2 or b.shape[1] != 2 or b.shape[0] < 1:
-        raise ValueError(f"bounds must be a sequence of (low, high) pairs, got shape {b.shape}")
+        raise ValueError(Msg("bounds must be a sequence of (low, high) pairs, got shape {shape}",
+                             shape=b.shape))
     if not np.all(np.isfinite(b)) or np.any(b[:, 0] >= b[:, 1]):
-        raise ValueError("bounds must be finite with low < high in every dimension")
+        raise ValueError(Msg("bounds must be finite with low < high in every dimension"))
     return b[:, 0].copy(), b[:, 1].copy()
 
 
@@ -84,9 +86,10 @@ def evaluate(objective: Objective, x: np.ndarray) -> np.ndarray:
     """Call ``objective`` and check it returned one finite value >= 0 per row."""
     f = np.asarray(objective(x), dtype=float)
     if f.shape != (x.shape[0],):
-        raise ValueError(f"objective must return shape ({x.shape[0]},), got {f.shape}")
+        raise ValueError(Msg("objective must return shape ({arg0},), got {shape}",
+                             arg0=x.shape[0], shape=f.shape))
     if not (f.min() >= 0.0 and f.max() < np.inf):  # NaN fails both comparisons
-        raise ValueError("objective must return finite values >= 0")
+        raise ValueError(Msg("objective must return finite values >= 0"))
     return f
 
 
@@ -131,7 +134,7 @@ def ga(objective: Objective, bounds: Bounds, rng: np.random.Generator, *, popula
     mutation 0.1. ``progress(done, total)`` is called after each generation.
     """
     if not isinstance(rng, np.random.Generator):
-        raise ValueError("rng must be a numpy.random.Generator (np.random.default_rng(seed))")
+        raise ValueError(Msg("rng must be a numpy.random.Generator (np.random.default_rng(seed))"))
     lo, hi = check_bounds(bounds)
     n = v.count("population", population, 2)
     gens = v.count("generations", generations, 0)
@@ -140,7 +143,8 @@ def ga(objective: Objective, bounds: Bounds, rng: np.random.Generator, *, popula
     scale = (hi - lo) * v.non_negative("mutation_scale", mutation_scale)
     n_elite = v.count("elite", elite, 0)
     if n_elite >= n:
-        raise ValueError(f"elite must be < population ({n}), got {n_elite}")
+        raise ValueError(Msg("elite must be < population ({n}), got {n_elite}",
+                             n=n, n_elite=n_elite))
     n_keep = v.count("keep", keep, 1)
     d = lo.size
 

@@ -30,6 +30,7 @@ from control.calibration import PAPER_CALIBRATION, Calibration
 from control.pid import PID, PIDGains, PIDTerms
 from control.plants import GranularMotor
 from control.schedule import GainSchedule
+from control.text import Msg
 
 #: Ideal-sensor gains (V per r/min, 1/s, s): feed-forward + near-deadbeat PI at 100 ms --
 #: the papers' setting (exact speed every sample), *not* what the engine runs on Hall
@@ -94,14 +95,15 @@ class GranularController:
     def update(self, measured_rpm: float, dt_s: float) -> float:
         """One control step: measured shaft speed [r/min], measured dt [s] -> volts."""
         if self.target_rpm is None:
-            raise ValueError("target_rpm must be set before update (call set_target_rpm)")
+            raise ValueError(Msg("target_rpm must be set before update (call set_target_rpm)"))
         ff = self.target_voltage_v if self.feedforward else 0.0
         return self.pid.update(self.target_rpm, measured_rpm, dt_s, feedforward=ff)
 
     def bumpless_start(self, output_v: float, measured_rpm: float) -> None:
         """Take over from a manual output [V] without a jump (manual -> auto)."""
         if self.target_rpm is None:
-            raise ValueError("target_rpm must be set before bumpless_start (call set_target_rpm)")
+            raise ValueError(Msg("target_rpm must be set before bumpless_start (call "
+                                 "set_target_rpm)"))
         ff = self.target_voltage_v if self.feedforward else 0.0
         self.pid.bumpless_start(output_v, self.target_rpm, measured_rpm, feedforward=ff)
 
@@ -139,7 +141,7 @@ class EdgeTriggeredUpdate:
              dt_s: float, target_changed: bool) -> float:
         """The voltage [V] for this cycle; ``pulses`` the unwrapped shaft pulse count."""
         if controller.target_rpm is None:
-            raise ValueError("target_rpm must be set before an update")
+            raise ValueError(Msg("target_rpm must be set before an update"))
         self.since_update_s += v.non_negative("dt_s", dt_s)
         fresh = pulses != self.pulses_at_update
         expected = 60.0 / (4.0 * max(controller.target_rpm, 1.0))
@@ -174,7 +176,9 @@ def simulate_granular(controller: GranularController, target_rpm: float, *,
     horizon = v.positive("horizon_s", horizon_s)
     steps = int(round(horizon / ts))
     if steps < 2:
-        raise ValueError(f"horizon_s must cover at least 2 samples of {ts:g} s, got {horizon:g}")
+        raise ValueError(Msg("horizon_s must cover at least 2 samples of {ts:g} s, got "
+                             "{horizon:g}",
+                             ts=ts, horizon=horizon))
     motor = motor or GranularMotor()
     controller.set_target_rpm(target_rpm)
     n = v.non_negative("speed0_rpm", speed0_rpm)
@@ -203,12 +207,13 @@ def minimum_time_bound_s(target_rpm: float, *, sample_time_s: float = 0.1, band:
     b = v.in_range("band", band, 1e-6, 0.5)
     n_max = motor.max_speed_rpm
     if n_max < target * (1 - b):
-        raise ValueError(f"target_rpm {target:g} is above the {n_max:.2f} r/min reachable at "
-                         f"{motor.max_voltage_v:g} V")
+        raise ValueError(Msg("target_rpm {target:g} is above the {n_max:.2f} r/min reachable "
+                             "at {max_voltage_v:g} V",
+                             target=target, n_max=n_max, max_voltage_v=motor.max_voltage_v))
     # n(t) = n_max (1 - exp(-t/T)) first reaches target (1 - band) at t*.
     t_star = -motor.lag_s * np.log(1.0 - target * (1 - b) / n_max)
     k = int(np.ceil(t_star / ts - 1e-9))
     bound = round(k * ts, 9)
     if bound > limit_s:
-        raise ValueError(f"bound exceeds limit_s = {limit_s:g} s")
+        raise ValueError(Msg("bound exceeds limit_s = {limit_s:g} s", limit_s=limit_s))
     return float(bound)

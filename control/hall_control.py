@@ -30,6 +30,7 @@ from control import hall_kernel as hk
 from control.calibration import PAPER_CALIBRATION, Calibration
 from control.pid import PIDGains
 from control.schedule import GainSchedule, GainSegment
+from control.text import Msg
 
 
 @dataclass(frozen=True)
@@ -93,7 +94,7 @@ def model_vector(calibration: Calibration, lag_s: float = 1.0, *, d_max_rpm: flo
 def segment_params(segment: GainSegment) -> tuple[float, float, float, float]:
     """(kp, ki_per_s, kd_s, correction) of a predictive segment."""
     if segment.correction is None:
-        raise ValueError("segment has no correction gain: not a Hall-predictive schedule")
+        raise ValueError(Msg("segment has no correction gain: not a Hall-predictive schedule"))
     g = segment.gains
     return g.kp, g.ki_per_s, g.kd_s, segment.correction
 
@@ -105,8 +106,8 @@ class HallController:
     def __init__(self, schedule: GainSchedule, *, calibration: Calibration = PAPER_CALIBRATION,
                  model_lag_s: float = 1.0, feedforward: bool = True) -> None:
         if not schedule.predictive:
-            raise ValueError("schedule: every segment needs a correction gain for the "
-                             "Hall-predictive controller")
+            raise ValueError(Msg("schedule: every segment needs a correction gain for the "
+                                 "Hall-predictive controller"))
         self.schedule = schedule
         self.calibration = calibration
         self.model_lag_s = model_lag_s
@@ -134,7 +135,7 @@ class HallController:
         (towards the target set with :meth:`set_target_rpm`).
         """
         if mode == hk.MODE_CLOSED and self.target_rpm is None:
-            raise ValueError("target_rpm must be set before a closed-loop cycle")
+            raise ValueError(Msg("target_rpm must be set before a closed-loop cycle"))
         kp, ki, kd, kappa = self._params
         return float(hk.hall_cycle(
             self.state, self.istate, self.hist, self.model, int(reading.clock_ms),

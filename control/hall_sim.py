@@ -39,6 +39,7 @@ import numpy as np
 
 from control import _validate as v
 from control import hall_kernel as hk
+from control.text import Msg
 
 SCAN_S = 0.02
 METRIC_NAMES = ("settling_s", "overshoot_pct", "steady_error_pct", "tail_pp_pct", "itae",
@@ -66,7 +67,7 @@ class HallPlant:
         v.in_range("dead_zone_v", self.dead_zone_v, -1.0, 1.0, "V")
         v.in_range("lag_factor", self.lag_factor, 0.2, 5.0)
         if len(self.magnet_offsets) != 4:
-            raise ValueError("magnet_offsets must hold 4 values (one per magnet)")
+            raise ValueError(Msg("magnet_offsets must hold 4 values (one per magnet)"))
         for i, x in enumerate(self.magnet_offsets):
             v.in_range(f"magnet_offsets[{i}]", x, -0.3, 0.3)
         v.in_range("phase", self.phase, 0.0, 0.999999)
@@ -138,11 +139,11 @@ def simulate_sequence(model: np.ndarray, plant: HallPlant, gains: np.ndarray,
     cycle (shape (K, 4)), e.g. the segment of each cycle's target."""
     tg = np.ascontiguousarray(np.asarray(targets, dtype=np.float64))
     if tg.ndim != 1 or not np.all(np.isfinite(tg)):
-        raise ValueError("targets must be a 1-D array of finite speeds [r/min]")
+        raise ValueError(Msg("targets must be a 1-D array of finite speeds [r/min]"))
     g = np.asarray(gains, dtype=np.float64)
     g = np.ascontiguousarray(np.broadcast_to(g, (tg.size, 4)) if g.ndim == 1 else g)
     if g.shape != (tg.size, 4) or not np.all(np.isfinite(g)) or g.min() < 0.0:
-        raise ValueError("gains must be 4 values >= 0 or one such row per target")
+        raise ValueError(Msg("gains must be 4 values >= 0 or one such row per target"))
     n = np.empty(tg.size)
     u = np.empty(tg.size)
     hk.sim_run(model, plant.row(), g, tg,
@@ -166,8 +167,8 @@ def population_metrics(model: np.ndarray, plants: list[HallPlant], params: np.nd
     """Metrics [N, P, 6] (:data:`METRIC_NAMES`) of N parameter rows on P plants."""
     x = np.ascontiguousarray(np.asarray(params, dtype=np.float64))
     if x.ndim != 2 or x.shape[1] != 4 or not np.all(np.isfinite(x)) or x.min() < 0.0:
-        raise ValueError("params must have shape (N, 4) (kp, ki_per_s, kd_s, correction) "
-                         "of finite values >= 0")
+        raise ValueError(Msg("params must have shape (N, 4) (kp, ki_per_s, kd_s, correction) "
+                             "of finite values >= 0"))
     rows = np.array([p.row() for p in plants])
     out = np.empty((x.shape[0], rows.shape[0], N_METRICS))
     hk.sim_population(model, rows, x, case.targets(), case.warm_cycles, case.speed0_rpm,

@@ -47,6 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from control import _validate as v
+from control.text import Msg
 
 #: Shaft magnets (DOMAIN §3): one edge-to-edge interval is 1/4 turn.
 PULSES_PER_REV = 4
@@ -130,9 +131,9 @@ class MotorRecord:
         et = v.array("edge_t_s", self.edge_t_s, min_len=0)
         ec = v.array("edge_count", self.edge_count, min_len=0)
         if ct.size != cv.size or et.size != ec.size:
-            raise ValueError("command_t_s/command_v and edge_t_s/edge_count must pair up")
+            raise ValueError(Msg("command_t_s/command_v and edge_t_s/edge_count must pair up"))
         if np.any(np.diff(ct) <= 0) or np.any(np.diff(et) <= 0) or np.any(np.diff(ec) <= 0):
-            raise ValueError("record times and counts must increase")
+            raise ValueError(Msg("record times and counts must increase"))
         object.__setattr__(self, "command_t_s", ct)
         object.__setattr__(self, "command_v", cv)
         object.__setattr__(self, "edge_t_s", et)
@@ -237,8 +238,9 @@ def fit_motor(records: MotorRecord | Sequence[MotorRecord], *, on_voltage_v: flo
     d_max = v.non_negative("delay_max_s", delay_max_s)
     n_int = sum(max(r.edge_t_s.size - 1, 0) for r in recs)
     if n_int < 8:
-        raise ValueError(f"the records hold {n_int} edge intervals; a motor fit needs at "
-                         "least 8")
+        raise ValueError(Msg("the records hold {n_int} edge intervals; a motor fit needs at "
+                             "least 8",
+                             n_int=n_int))
 
     def cost(lag: float, delay: float) -> float:
         res = _motor_ls(recs, on_v, lag, delay)[1]
@@ -301,8 +303,8 @@ def stop_voltage(ramp: MotorRecord, fit: MotorFit, *, align_edges: int = 6) -> T
     of the last edges align the model's position (its speed drift moves a longer
     alignment off)."""
     if ramp.edge_t_s.size < 2:
-        raise ValueError("the ramp record has fewer than 2 shaft edges: it did not start "
-                         "above the stop voltage")
+        raise ValueError(Msg("the ramp record has fewer than 2 shaft edges: it did not start "
+                             "above the stop voltage"))
     v_lo, v_hi = float(ramp.command_v.min()), float(ramp.command_v.max())
     tail_t = ramp.edge_t_s[-align_edges:]
     tail_pos = (ramp.edge_count[-align_edges:] - ramp.edge_count[-1]) / PULSES_PER_REV
@@ -326,7 +328,7 @@ def start_voltage(ramp: MotorRecord, fit: MotorFit) -> Threshold:
     comes after at most a quarter turn; the start lies between the voltage at which the
     model turns exactly 1/4 turn by the first edge and the voltage at the first edge."""
     if ramp.edge_t_s.size < 1:
-        raise ValueError("the ramp record has no shaft edge: the motor never started")
+        raise ValueError(Msg("the ramp record has no shaft edge: the motor never started"))
     t_first = float(ramp.edge_t_s[0])
     v_first = _voltage_at(ramp, t_first, fit.delay_s)
     v_lo = float(ramp.command_v.min())

@@ -16,6 +16,7 @@ import numpy as np
 
 from control import _validate as v
 from control.identify import ci95, grid_then_golden
+from control.text import Msg
 
 
 @dataclass(frozen=True)
@@ -54,7 +55,7 @@ def fit_line(command_t_s: np.ndarray, command_m3_h: np.ndarray, t_s: np.ndarray,
     t = v.array("t_s", t_s, min_len=10)
     y = v.array("flow_m3_h", flow_m3_h, min_len=10)
     if ct.size != cu.size or t.size != y.size:
-        raise ValueError("command_t_s/command_m3_h and t_s/flow_m3_h must pair up")
+        raise ValueError(Msg("command_t_s/command_m3_h and t_s/flow_m3_h must pair up"))
 
     def ls(lag: float, delay: float) -> tuple[float, np.ndarray, np.ndarray]:
         x = fopdt_response(ct, cu, t, lag, delay)

@@ -65,6 +65,7 @@ from control._types import FloatArray
 from control.metrics import liquid_itae, settling_time_s
 from control.pid import PID, IncrementalPID, PIDGains
 from control.plants import LiquidLine
+from control.text import Msg
 
 __all__ = [
     "DEFAULT_SAMPLE_TIME_S",
@@ -130,8 +131,9 @@ def horizon_steps(horizon_s: float, sample_time_s: float) -> int:
     h = v.positive("horizon_s", horizon_s)
     n = round(h / ts)
     if abs(n * ts - h) > _WHOLE_TOL * max(1.0, h) or n < 2:
-        raise ValueError(f"horizon_s must be a whole number (>= 2) of sample_time_s = {ts:g} s, "
-                         f"got {h:g} s")
+        raise ValueError(Msg("horizon_s must be a whole number (>= 2) of sample_time_s = "
+                             "{ts:g} s, got {h:g} s",
+                             ts=ts, h=h))
     return int(n)
 
 
@@ -140,7 +142,8 @@ def check_target(target_m3_h: float, plant: LiquidLine) -> float:
     r = v.finite("target_m3_h", target_m3_h)
     top = plant.gain * plant.pump_max_m3_h
     if not 0.0 < r < top:
-        raise ValueError(f"target_m3_h must be within (0, {top:g}) m^3/h, got {r:g} m^3/h")
+        raise ValueError(Msg("target_m3_h must be within (0, {top:g}) m^3/h, got {r:g} m^3/h",
+                             top=top, r=r))
     return r
 
 
@@ -326,10 +329,12 @@ def pid_population(gains_per_s: np.ndarray, targets_m3_h: np.ndarray, *,
     plant = plant or LiquidLine()
     g = v.array("gains_per_s", gains_per_s, ndim=2)
     if g.shape[1] != 3 or np.any(g < 0):
-        raise ValueError(f"gains_per_s must be (P, 3) non-negative, got shape {g.shape}")
+        raise ValueError(Msg("gains_per_s must be (P, 3) non-negative, got shape {shape}",
+                             shape=g.shape))
     r = v.array("targets_m3_h", targets_m3_h)
     if r.shape[0] != g.shape[0]:
-        raise ValueError(f"targets_m3_h must have {g.shape[0]} rows, got {r.shape[0]}")
+        raise ValueError(Msg("targets_m3_h must have {arg0} rows, got {arg1}",
+                             arg0=g.shape[0], arg1=r.shape[0]))
     for x in r:
         check_target(x, plant)
     n = horizon_steps(horizon_s, sample_time_s)

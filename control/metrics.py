@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from control import _validate as v
+from control.text import Msg
 
 __all__ = [
     "PAPER_J_WEIGHTS",
@@ -56,13 +57,15 @@ _RISE_LO, _RISE_HI = 0.1, 0.9
 def _times(t_s: Any) -> np.ndarray:
     t = v.array("t_s", t_s, min_len=2)
     if t[0] < 0.0:
-        raise ValueError(f"t_s must be non-negative (elapsed seconds), got t_s[0] = {t[0]:g}")
+        raise ValueError(Msg("t_s must be non-negative (elapsed seconds), got t_s[0] = {arg0:g}",
+                             arg0=t[0]))
     dt = np.diff(t)
     if not np.all(dt > 0.0):
         k = int(np.argmax(dt <= 0.0))
         raise ValueError(
-            f"t_s must be strictly increasing, got t_s[{k}] = {t[k]:g} "
-            f"and t_s[{k + 1}] = {t[k + 1]:g}"
+            Msg("t_s must be strictly increasing, got t_s[{k}] = {arg1:g} and t_s[{arg2}] = "
+                "{arg3:g}",
+                k=k, arg1=t[k], arg2=k + 1, arg3=t[k + 1])
         )
     return t
 
@@ -71,7 +74,8 @@ def _series(t_s: Any, name: str, values: Any) -> tuple[np.ndarray, np.ndarray]:
     t = _times(t_s)
     x = v.array(name, values, min_len=2)
     if x.shape != t.shape:
-        raise ValueError(f"{name} must have the same length as t_s ({t.size}), got {x.size}")
+        raise ValueError(Msg("{name} must have the same length as t_s ({size}), got {size2}",
+                             name=name, size=t.size, size2=x.size))
     return t, x
 
 
@@ -84,8 +88,9 @@ def _step(
     y0 = float(yy[0]) if initial is None else v.finite("initial", initial)
     if r == y0:
         raise ValueError(
-            f"target must differ from the initial value (zero step change): "
-            f"target = {r:g}, initial = {y0:g}"
+            Msg("target must differ from the initial value (zero step change): target = {r:g}, "
+                "initial = {y0:g}",
+                r=r, y0=y0)
         )
     return t, yy, r, y0
 
@@ -93,7 +98,7 @@ def _step(
 def _band(band: Any) -> float:
     b = v.positive("band", band)
     if b >= 1.0:
-        raise ValueError(f"band must be a fraction in (0, 1), got {b:g}")
+        raise ValueError(Msg("band must be a fraction in (0, 1), got {b:g}", b=b))
     return b
 
 

@@ -33,6 +33,7 @@ import math
 from dataclasses import dataclass
 
 from control import _validate as v
+from control.text import Msg
 
 
 @dataclass(frozen=True)
@@ -98,20 +99,22 @@ def to_fx3u(gains: PIDGains, sample_time_s: float, *, pv_counts_per_unit: float,
     k = mv / pv  # raw MV counts per raw PV count, per unit of kp
     kp_pct = round(100.0 * gains.kp * k)
     if not 1 <= kp_pct <= 32767:
-        raise ValueError(f"kp must be within [{0.005 / k:.5g}, {32767.5 / 100 / k:.5g}] to fit "
-                         f"FX3U KP 1..32767 %, got {gains.kp!r}")
+        raise ValueError(Msg("kp must be within [{arg0:.5g}, {arg1:.5g}] to fit FX3U KP "
+                             "1..32767 %, got {kp!r}",
+                             arg0=0.005 / k, arg1=32767.5 / 100 / k, kp=gains.kp))
     ti = 0 if gains.ki_per_s == 0 else round(10.0 * gains.kp / gains.ki_per_s)
     if gains.ki_per_s and not 1 <= ti <= 32767:
         # TI = 0 would silently switch the integral off: refuse instead.
-        raise ValueError(f"ki_per_s gives Ti = {gains.kp / gains.ki_per_s:.4g} s; FX3U TI fits "
-                         "0.1..3276.7 s")
+        raise ValueError(Msg("ki_per_s gives Ti = {arg0:.4g} s; FX3U TI fits 0.1..3276.7 s",
+                             arg0=gains.kp / gains.ki_per_s))
     td = round(100.0 * gains.kd_s / gains.kp)
     if not 0 <= td <= 32767:
-        raise ValueError(f"kd_s gives Td = {gains.kd_s / gains.kp:.4g} s; FX3U TD fits "
-                         "0..327.67 s")
+        raise ValueError(Msg("kd_s gives Td = {arg0:.4g} s; FX3U TD fits 0..327.67 s",
+                             arg0=gains.kd_s / gains.kp))
     sample_ms = round(ts * 1000.0)
     if not 1 <= sample_ms <= 32767:
-        raise ValueError(f"sample time must be within [1, 32767] ms, got {sample_ms}")
+        raise ValueError(Msg("sample time must be within [1, 32767] ms, got {sample_ms}",
+                             sample_ms=sample_ms))
     return Fx3uPid(kp_pct, ti, td, sample_ms)
 
 
@@ -142,7 +145,8 @@ def _limits(output_limits: tuple[float, float]) -> tuple[float, float]:
     lo = v.finite("output_limits[0]", output_limits[0])
     hi = v.finite("output_limits[1]", output_limits[1])
     if lo >= hi:
-        raise ValueError(f"output_limits must satisfy low < high, got ({lo:g}, {hi:g})")
+        raise ValueError(Msg("output_limits must satisfy low < high, got ({lo:g}, {hi:g})",
+                             lo=lo, hi=hi))
     return lo, hi
 
 
@@ -156,10 +160,14 @@ class PID:
                  derivative_on: str = "measurement", anti_windup: str = "conditional",
                  tracking_time_s: float | None = None) -> None:
         if derivative_on not in ("measurement", "error"):
-            raise ValueError(f"derivative_on must be 'measurement' or 'error', got {derivative_on!r}")
+            raise ValueError(Msg("derivative_on must be 'measurement' or 'error', got "
+                                 "{derivative_on!r}",
+                                 derivative_on=derivative_on))
         if anti_windup not in ("conditional", "back-calculation"):
             raise ValueError(
-                f"anti_windup must be 'conditional' or 'back-calculation', got {anti_windup!r}")
+                Msg("anti_windup must be 'conditional' or 'back-calculation', got "
+                    "{anti_windup!r}",
+                    anti_windup=anti_windup))
         self.gains = gains
         self.output_limits = _limits(output_limits)
         self.derivative_on = derivative_on

@@ -34,6 +34,7 @@ from typing import overload
 import numpy as np
 
 from control import _validate as v
+from control.text import Msg
 
 ArrayLike = float | np.ndarray
 
@@ -41,12 +42,13 @@ ArrayLike = float | np.ndarray
 def _check_inputs(name: str, value: ArrayLike, lo: float, hi: float, unit: str) -> np.ndarray:
     a = np.asarray(value, dtype=float)
     if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} contains NaN or infinite values")
+        raise ValueError(Msg("{name} contains NaN or infinite values", name=name))
     if a.size and (a.min() < lo or a.max() > hi):
         bad = a.min() if a.min() < lo else a.max()
         raise ValueError(
-            f"{name} must be within [{lo:g}, {hi:g}] {unit} (the plant's physical range), "
-            f"got {bad:g} {unit}"
+            Msg("{name} must be within [{lo:g}, {hi:g}] {unit} (the plant's physical range), "
+                "got {bad:g} {unit}",
+                name=name, lo=lo, hi=hi, unit=unit, bad=bad)
         )
     return a
 
@@ -74,8 +76,9 @@ class GranularMotor:
         v.positive("max_voltage_v", self.max_voltage_v)
         if self.stop_voltage_v >= self.max_voltage_v:
             raise ValueError(
-                f"stop_voltage_v must be < max_voltage_v ({self.max_voltage_v:g} V), "
-                f"got {self.stop_voltage_v:g} V"
+                Msg("stop_voltage_v must be < max_voltage_v ({max_voltage_v:g} V), got "
+                    "{stop_voltage_v:g} V",
+                    max_voltage_v=self.max_voltage_v, stop_voltage_v=self.stop_voltage_v)
             )
 
     def static_speed_rpm(self, voltage_v: ArrayLike) -> ArrayLike:
@@ -108,9 +111,9 @@ class GranularMotor:
         dt = v.positive("dt_s", dt_s)
         n = np.asarray(speed_rpm, dtype=float)
         if not np.all(np.isfinite(n)):
-            raise ValueError("speed_rpm contains NaN or infinite values")
+            raise ValueError(Msg("speed_rpm contains NaN or infinite values"))
         if n.size and n.min() < 0.0:
-            raise ValueError(f"speed_rpm must be >= 0 r/min, got {n.min():g}")
+            raise ValueError(Msg("speed_rpm must be >= 0 r/min, got {arg0:g}", arg0=n.min()))
         n_ss = np.asarray(self.static_speed_rpm(voltage_v))
         out = n_ss + (n - n_ss) * np.exp(-dt / self.lag_s)
         return float(out) if out.ndim == 0 else out
@@ -120,7 +123,7 @@ class GranularMotor:
         """Analytic response to a voltage step applied at t = 0 from ``speed0_rpm``."""
         t = np.asarray(t_s, dtype=float)
         if np.any(t < 0) or not np.all(np.isfinite(t)):
-            raise ValueError("t_s must be finite and >= 0 s")
+            raise ValueError(Msg("t_s must be finite and >= 0 s"))
         n_ss = self.static_speed_rpm(voltage_v)
         return n_ss + (v.non_negative("speed0_rpm", speed0_rpm) - n_ss) * np.exp(-t / self.lag_s)
 

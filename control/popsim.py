@@ -68,6 +68,7 @@ from control._types import FloatArray
 from control.calibration import PAPER_CALIBRATION, Calibration
 from control.metrics import PAPER_J_WEIGHTS
 from control.plants import GranularMotor
+from control.text import Msg
 
 __all__ = [
     "FITNESS_NAMES", "TERM_NAMES", "ClosedLoop", "FitnessSpec", "PopulationRun",
@@ -106,7 +107,8 @@ class FitnessSpec:
 
     def __post_init__(self) -> None:
         if self.name not in _MODE:
-            raise ValueError(f"fitness must be one of {list(FITNESS_NAMES)}, got {self.name!r}")
+            raise ValueError(Msg("fitness must be one of {FITNESS_NAMES}, got {name!r}",
+                                 FITNESS_NAMES=list(FITNESS_NAMES), name=self.name))
         for i, w in enumerate(self.weights):
             v.non_negative(f"weights[{i}]", w)
         if self.unsettled_penalty_s is not None:
@@ -142,14 +144,16 @@ class ClosedLoop:
         ts = v.positive("sample_time_s", self.sample_time_s)
         horizon = v.positive("horizon_s", self.horizon_s)
         if int(round(horizon / ts)) < 2:
-            raise ValueError(f"horizon_s must cover at least 2 samples of {ts:g} s, "
-                             f"got {horizon:g}")
+            raise ValueError(Msg("horizon_s must cover at least 2 samples of {ts:g} s, got "
+                                 "{horizon:g}",
+                                 ts=ts, horizon=horizon))
         v.non_negative("speed0_rpm", self.speed0_rpm)
         if not 0.0 < v.finite("band", self.band) < 1.0:
-            raise ValueError(f"band must be a fraction in (0, 1), got {self.band:g}")
+            raise ValueError(Msg("band must be a fraction in (0, 1), got {band:g}",
+                                 band=self.band))
         reach = self.calibration.check_reachable_speed(self.target_rpm)
         if reach.speed_rpm == self.speed0_rpm:
-            raise ValueError("target_rpm must differ from speed0_rpm (zero step change)")
+            raise ValueError(Msg("target_rpm must differ from speed0_rpm (zero step change)"))
         object.__setattr__(self, "_ff_v", reach.voltage_v)
 
     @property
@@ -309,12 +313,13 @@ def _gain_arrays(kp: npt.ArrayLike, ki: npt.ArrayLike,
     for name, x in (("kp", kp), ("ki_per_s", ki), ("kd_s", kd)):
         a = np.ascontiguousarray(np.atleast_1d(np.asarray(x, dtype=np.float64)))
         if a.ndim != 1 or not np.all(np.isfinite(a)) or (a.size and a.min() < 0.0):
-            raise ValueError(f"{name} must be a 1-D array of finite gains >= 0")
+            raise ValueError(Msg("{name} must be a 1-D array of finite gains >= 0", name=name))
         arrays.append(a)
     n = {a.size for a in arrays}
     if len(n) != 1 or 0 in n:
-        raise ValueError(f"kp, ki_per_s, kd_s must be non-empty and of equal length, got "
-                         f"{[a.size for a in arrays]}")
+        raise ValueError(Msg("kp, ki_per_s, kd_s must be non-empty and of equal length, got "
+                             "{arg0}",
+                             arg0=[a.size for a in arrays]))
     return arrays[0], arrays[1], arrays[2]
 
 
@@ -374,9 +379,10 @@ class PopulationObjective:
     def __call__(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=np.float64)
         if x.ndim != 2 or x.shape[1] != 3:
-            raise ValueError(f"X must have shape (N, 3) (kp, ki_per_s, kd_s), got {x.shape}")
+            raise ValueError(Msg("X must have shape (N, 3) (kp, ki_per_s, kd_s), got {shape}",
+                                 shape=x.shape))
         if x.size and not (x.min() >= 0.0 and x.max() < np.inf):  # NaN fails both
-            raise ValueError("X must hold finite gains >= 0")
+            raise ValueError(Msg("X must hold finite gains >= 0"))
         n = x.shape[0]
         terms = np.empty((n, len(TERM_NAMES)))
         out = np.empty(n)

@@ -40,6 +40,7 @@ from control.ga import (
     evaluate,
     ga,
 )
+from control.text import Msg
 
 
 def pso(objective: Objective, bounds: Bounds, rng: np.random.Generator, *, particles: int = 10,
@@ -53,7 +54,7 @@ def pso(objective: Objective, bounds: Bounds, rng: np.random.Generator, *, parti
     their known objective values. ``progress(done, total)`` is called per iteration.
     """
     if not isinstance(rng, np.random.Generator):
-        raise ValueError("rng must be a numpy.random.Generator (np.random.default_rng(seed))")
+        raise ValueError(Msg("rng must be a numpy.random.Generator (np.random.default_rng(seed))"))
     lo, hi = check_bounds(bounds)
     d = lo.size
     k_max = v.count("iterations", iterations, 0)
@@ -67,9 +68,10 @@ def pso(objective: Objective, bounds: Bounds, rng: np.random.Generator, *, parti
     else:
         x = v.array("init_x", init_x, ndim=2).copy()
         if x.shape[1] != d:
-            raise ValueError(f"init_x must have {d} columns (one per bound), got {x.shape[1]}")
+            raise ValueError(Msg("init_x must have {d} columns (one per bound), got {arg1}",
+                                 d=d, arg1=x.shape[1]))
         if np.any(x < lo) or np.any(x > hi):
-            raise ValueError("init_x must lie inside the bounds")
+            raise ValueError(Msg("init_x must lie inside the bounds"))
         n = x.shape[0]
     if init_values is None:
         f = evaluate(objective, x)
@@ -77,7 +79,8 @@ def pso(objective: Objective, bounds: Bounds, rng: np.random.Generator, *, parti
     else:
         f = v.array("init_values", init_values).copy()
         if f.shape != (n,):
-            raise ValueError(f"init_values must have shape ({n},), got {f.shape}")
+            raise ValueError(Msg("init_values must have shape ({n},), got {shape}",
+                                 n=n, shape=f.shape))
         evaluations = 0
     vel = np.zeros((n, d))
     p_x, p_f = x.copy(), f.copy()

@@ -20,6 +20,7 @@ from typing import Any
 
 from control import _validate as v
 from control.pid import PIDGains
+from control.text import Msg
 
 KEYS = {"voltage_v": "V", "speed_rpm": "r/min"}
 
@@ -41,7 +42,8 @@ class GainSegment:
         v.finite("low", self.low)
         v.finite("high", self.high)
         if self.low >= self.high:
-            raise ValueError(f"segment low must be < high, got [{self.low:g}, {self.high:g}]")
+            raise ValueError(Msg("segment low must be < high, got [{low:g}, {high:g}]",
+                                 low=self.low, high=self.high))
         if self.reference_rpm is not None:
             v.non_negative("reference_rpm", self.reference_rpm)
         if self.correction is not None:
@@ -53,17 +55,20 @@ class GainSchedule:
 
     def __init__(self, segments: Iterable[GainSegment], key: str = "voltage_v") -> None:
         if key not in KEYS:
-            raise ValueError(f"key must be one of {sorted(KEYS)}, got {key!r}")
+            raise ValueError(Msg("key must be one of {KEYS}, got {key!r}",
+                                 KEYS=sorted(KEYS), key=key))
         segs = sorted(segments, key=lambda s: s.low)
         if not segs:
-            raise ValueError("segments must contain at least one segment")
+            raise ValueError(Msg("segments must contain at least one segment"))
         for a, b in zip(segs, segs[1:], strict=False):
             if b.low < a.high:
                 raise ValueError(
-                    f"segments overlap: [{a.low:g}, {a.high:g}) and [{b.low:g}, {b.high:g})")
+                    Msg("segments overlap: [{low:g}, {high:g}) and [{low2:g}, {high2:g})",
+                        low=a.low, high=a.high, low2=b.low, high2=b.high))
             if b.low > a.high:
                 raise ValueError(
-                    f"segments leave a gap between {a.high:g} and {b.low:g} {KEYS[key]}")
+                    Msg("segments leave a gap between {high:g} and {low:g} {arg2}",
+                        high=a.high, low=b.low, arg2=KEYS[key]))
         self.key = key
         self.segments: tuple[GainSegment, ...] = tuple(segs)
 
@@ -81,8 +86,9 @@ class GainSchedule:
         unit = KEYS[self.key]
         if not self.low <= x <= self.high:
             raise ValueError(
-                f"target must be within the schedule's range [{self.low:g}, {self.high:g}] "
-                f"{unit}, got {x:g} {unit}")
+                Msg("target must be within the schedule's range [{low:g}, {high:g}] {unit}, "
+                    "got {x:g} {unit}",
+                    low=self.low, high=self.high, unit=unit, x=x))
         for i, s in enumerate(self.segments):
             if s.low <= x < s.high:
                 return i
@@ -110,22 +116,25 @@ class GainSchedule:
         allowed = {"key", "segments"}
         extra = set(data) - allowed
         if extra:
-            raise ValueError(f"unknown schedule key(s) {sorted(extra)}; allowed {sorted(allowed)}")
+            raise ValueError(Msg("unknown schedule key(s) {extra}; allowed {allowed}",
+                                 extra=sorted(extra), allowed=sorted(allowed)))
         rows = data.get("segments")
         if not isinstance(rows, list) or not rows:
-            raise ValueError("segments must be a non-empty list of tables")
+            raise ValueError(Msg("segments must be a non-empty list of tables"))
         row_keys = {"low", "high", "kp", "ki_per_s", "kd_s", "reference_rpm", "correction"}
         segs = []
         for i, row in enumerate(rows):
             if not isinstance(row, Mapping):
-                raise ValueError(f"segments[{i}] must be a table")
+                raise ValueError(Msg("segments[{i}] must be a table", i=i))
             bad = set(row) - row_keys
             if bad:
-                raise ValueError(f"segments[{i}] has unknown key(s) {sorted(bad)}; "
-                                 f"allowed {sorted(row_keys)}")
+                raise ValueError(Msg("segments[{i}] has unknown key(s) {bad}; allowed "
+                                     "{row_keys}",
+                                     i=i, bad=sorted(bad), row_keys=sorted(row_keys)))
             missing = {"low", "high", "kp"} - set(row)
             if missing:
-                raise ValueError(f"segments[{i}] is missing {sorted(missing)}")
+                raise ValueError(Msg("segments[{i}] is missing {missing}",
+                                     i=i, missing=sorted(missing)))
             gains = PIDGains(row["kp"], row.get("ki_per_s", 0.0), row.get("kd_s", 0.0))
             segs.append(GainSegment(row["low"], row["high"], gains, row.get("reference_rpm"),
                                     row.get("correction")))

@@ -25,6 +25,7 @@ from collections import deque
 from dataclasses import dataclass
 
 from control.rates import ROLLER_MAGNETS, SHAFT_MAGNETS
+from control.text import Msg
 
 WHEEL_MAGNETS = ROLLER_MAGNETS
 
@@ -34,7 +35,8 @@ def count_delta(new: int, old: int, bits: int = 32) -> int:
     mod = 1 << bits
     for name, value in (("new", new), ("old", old)):
         if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < mod:
-            raise ValueError(f"{name} must be an integer in [0, {mod - 1}], got {value!r}")
+            raise ValueError(Msg("{name} must be an integer in [0, {arg1}], got {value!r}",
+                                 name=name, arg1=mod - 1, value=value))
     return (new - old) % mod
 
 

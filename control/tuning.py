@@ -55,6 +55,7 @@ from control.plants import GranularMotor
 from control.popsim import ClosedLoop, FitnessSpec, PopulationObjective
 from control.pso import pso, pso_ga
 from control.schedule import SEGMENT_REFERENCE_RPM, GainSchedule, GainSegment
+from control.text import Msg
 
 __all__ = [
     "METHODS", "PAPER_GAIN_BOUNDS", "RASTRIGIN_BOUNDS", "SEGMENT_EDGES_V", "TUNING_HORIZON_S",
@@ -115,7 +116,8 @@ class SearchSettings:
             history = np.concatenate([hybrid.ga.history, pso_stage.history[1:]])
             return SearchResult(pso_stage.best_x, pso_stage.best_value, history,
                                 pso_stage.top_x, pso_stage.top_values, hybrid.evaluations)
-        raise ValueError(f"method must be one of {list(METHODS)}, got {method!r}")
+        raise ValueError(Msg("method must be one of {METHODS}, got {method!r}",
+                             METHODS=list(METHODS), method=method))
 
 
 def _seed(seed: int) -> int:
@@ -149,7 +151,8 @@ def tune_pid(target_rpm: float, *, seed: int, method: str = "pso-ga",
     PID loop), the paper's box and search sizes, at the PLC's 100 ms.
     """
     if method not in METHODS:
-        raise ValueError(f"method must be one of {list(METHODS)}, got {method!r}")
+        raise ValueError(Msg("method must be one of {METHODS}, got {method!r}",
+                             METHODS=list(METHODS), method=method))
     s = _seed(seed)
     loop = ClosedLoop(target_rpm, sample_time_s=sample_time_s, horizon_s=horizon_s,
                       feedforward=feedforward, motor=motor or GranularMotor(),
@@ -207,8 +210,9 @@ def tune_segmented(seed: int, *, fitness: str | FitnessSpec = "j", feedforward: 
     edges = [v.finite(f"edges_v[{i}]", e) for i, e in enumerate(edges_v)]
     refs = [v.positive(f"references_rpm[{i}]", r) for i, r in enumerate(references_rpm)]
     if len(edges) != len(refs) + 1 or any(a <= b for a, b in zip(edges, edges[1:], strict=False)):
-        raise ValueError("edges_v must be strictly decreasing with one more entry than "
-                         f"references_rpm ({len(refs)} references, {len(edges)} edges)")
+        raise ValueError(Msg("edges_v must be strictly decreasing with one more entry than "
+                             "references_rpm ({refs_len} references, {edges_len} edges)",
+                             refs_len=len(refs), edges_len=len(edges)))
     settings = settings or SearchSettings()
     motor = motor or GranularMotor()
     total = len(refs) * n_runs * (settings.generations + settings.iterations)
@@ -218,8 +222,9 @@ def tune_segmented(seed: int, *, fitness: str | FitnessSpec = "j", feedforward: 
         high, low = edges[i], edges[i + 1]
         volts = calibration.check_reachable_speed(ref).voltage_v
         if not (low <= volts < high or (i == 0 and volts == high)):
-            raise ValueError(f"references_rpm[{i}] = {ref:g} r/min needs {volts:.3f} V, "
-                             f"outside its segment [{low:g}, {high:g}) V")
+            raise ValueError(Msg("references_rpm[{i}] = {ref:g} r/min needs {volts:.3f} V, "
+                                 "outside its segment [{low:g}, {high:g}) V",
+                                 i=i, ref=ref, volts=volts, low=low, high=high))
         loop = ClosedLoop(ref, sample_time_s=sample_time_s, horizon_s=horizon_s,
                           feedforward=feedforward, motor=motor, calibration=calibration)
         objective = PopulationObjective(loop, fitness)
@@ -257,7 +262,7 @@ def rastrigin(x: np.ndarray) -> np.ndarray:
     """
     z = np.asarray(x, dtype=float)
     if z.ndim != 2:
-        raise ValueError(f"x must have shape (N, D), got {z.shape}")
+        raise ValueError(Msg("x must have shape (N, D), got {shape}", shape=z.shape))
     f: FloatArray = 10.0 * z.shape[1] + np.sum(z * z - 10.0 * np.cos(2.0 * np.pi * z), axis=1)
     return np.maximum(f, 0.0)
 

@@ -19,6 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from control.text import Msg
 from devices.errors import DeviceConfigError, DeviceError
 from devices.flowmeter import Flowmeter, FlowmeterSettings
 from devices.fx3u import (
@@ -58,7 +59,7 @@ class PlcSettings:
         w = self.watchdog_ms
         if isinstance(w, bool) or not isinstance(w, int) or not (
                 WATCHDOG_MIN_MS <= w <= WATCHDOG_MAX_MS):
-            raise DeviceConfigError("devices.plc", f"watchdog_ms must be an integer in "
+            raise DeviceConfigError(Msg("devices.plc"), f"watchdog_ms must be an integer in "
                                     f"[{WATCHDOG_MIN_MS}, {WATCHDOG_MAX_MS}] ms, got {w!r}")
 
 
@@ -217,9 +218,9 @@ def build_device_set(settings: DevicesSettings, *, rig: str, simulated: bool,
     raise the comms alarm); only configuration errors raise here.
     """
     if rig not in ("granular", "liquid"):
-        raise ValueError(f"rig must be 'granular' or 'liquid', got {rig!r}")
+        raise ValueError(Msg("rig must be 'granular' or 'liquid', got {rig!r}", rig=rig))
     if simulated and sim is None:
-        raise ValueError("simulated device sets need a started SimulatedBench (sim=...)")
+        raise ValueError(Msg("simulated device sets need a started SimulatedBench (sim=...)"))
     devices = DeviceSet(rig=rig, simulated=simulated, sim=sim)
     try:
         if rig == "granular":

@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+from control.text import Msg
 from devices.errors import DeviceConfigError, DeviceProtocolError
 from devices.modbus import ModbusLink, WordOrder, decode_float32, decode_uint32
 
@@ -39,26 +40,32 @@ class FlowmeterSettings:
 
         if isinstance(self.device_id, bool) or not isinstance(self.device_id, int) or not (
                 1 <= self.device_id <= 247):
-            raise bad(f"device_id must be in [1, 247], got {self.device_id!r}")
+            raise bad(Msg("device_id must be in [1, 247], got {device_id!r}",
+                          device_id=self.device_id))
         regs = {"flow_register": self.flow_register,
                 "total_int_register": self.total_int_register,
                 "total_frac_register": self.total_frac_register}
         for name, reg in regs.items():
             if isinstance(reg, bool) or not isinstance(reg, int) or not 0 <= reg <= 65534:
-                raise bad(f"{name} must be in [0, 65534] (2 registers), got {reg!r}")
+                raise bad(Msg("{name} must be in [0, 65534] (2 registers), got {reg!r}",
+                              name=name, reg=reg))
         ordered = sorted((reg, name) for name, reg in regs.items())
         for (a, name_a), (b, name_b) in zip(ordered, ordered[1:], strict=False):
             if b - a < 2:
-                raise bad(f"{name_b} (0x{b:04X}) overlaps {name_a} (0x{a:04X}, 2 registers)")
+                raise bad(Msg("{name_b} (0x{b:04X}) overlaps {name_a} (0x{a:04X}, 2 registers)",
+                              name_b=name_b, b=b, name_a=name_a, a=a))
         for name in ("flow_word_order", "total_int_word_order", "total_frac_word_order"):
             if getattr(self, name) not in ("big", "little"):
-                raise bad(f"{name} must be 'big' or 'little', got {getattr(self, name)!r}")
+                raise bad(Msg("{name} must be 'big' or 'little', got {arg1!r}",
+                              name=name, arg1=getattr(self, name)))
         if self.register_kind not in ("holding", "input"):
-            raise bad(f"register_kind must be 'holding' or 'input', got {self.register_kind!r}")
+            raise bad(Msg("register_kind must be 'holding' or 'input', got {register_kind!r}",
+                          register_kind=self.register_kind))
         for name in ("flow_scale_m3_h", "total_scale_m3"):
             value = getattr(self, name)
             if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
-                raise bad(f"{name} must be a finite number > 0, got {value!r}")
+                raise bad(Msg("{name} must be a finite number > 0, got {value!r}",
+                              name=name, value=value))
 
 
 class Flowmeter:

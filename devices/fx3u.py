@@ -48,6 +48,7 @@ from enum import IntEnum
 
 # ``name as name``: re-exported, part of the driver's public names.
 from control.sensors import count_delta as count_delta
+from control.text import Msg
 from devices.errors import DeviceConfigError, DeviceError, DeviceProtocolError
 from devices.fx3u_params import DaScaling as DaScaling
 from devices.fx3u_params import Fx3uPidParams as Fx3uPidParams
@@ -108,7 +109,7 @@ class Fx3uRegisterMap:
 
     def __post_init__(self) -> None:
         if self.word_order not in ("big", "little"):
-            raise DeviceConfigError("fx3u register map",
+            raise DeviceConfigError(Msg("fx3u register map"),
                                     f"word_order must be 'big' or 'little', got {self.word_order!r}")
         spans = []
         for f in fields(self):
@@ -117,13 +118,13 @@ class Fx3uRegisterMap:
             start, width = getattr(self, f.name), _WIDTHS.get(f.name, 1)
             if isinstance(start, bool) or not isinstance(start, int) or not (
                     0 <= start <= 8000 - width):
-                raise DeviceConfigError("fx3u register map", f"{f.name} must be a D address in "
+                raise DeviceConfigError(Msg("fx3u register map"), f"{f.name} must be a D address in "
                                         f"[0, {8000 - width}] ({width} words), got {start!r}")
             spans.append((start, start + width - 1, f.name))
         spans.sort()
         for (_, end, name), (start, _, other) in zip(spans, spans[1:], strict=False):
             if start <= end:
-                raise DeviceConfigError("fx3u register map",
+                raise DeviceConfigError(Msg("fx3u register map"),
                                         f"{other} (D{start}) overlaps {name} (ends D{end})")
 
     def width(self, item: str) -> int:
@@ -280,8 +281,10 @@ class Fx3uPlc:
         """Set the ladder's heartbeat watchdog time [ms] (D104; 50-2000)."""
         if isinstance(watchdog_ms, bool) or not isinstance(watchdog_ms, int) or not (
                 WATCHDOG_MIN_MS <= watchdog_ms <= WATCHDOG_MAX_MS):
-            raise ValueError(f"watchdog_ms must be an integer in [{WATCHDOG_MIN_MS}, "
-                             f"{WATCHDOG_MAX_MS}] ms, got {watchdog_ms!r}")
+            raise ValueError(Msg("watchdog_ms must be an integer in [{WATCHDOG_MIN_MS}, "
+                                 "{WATCHDOG_MAX_MS}] ms, got {watchdog_ms!r}",
+                                 WATCHDOG_MIN_MS=WATCHDOG_MIN_MS, WATCHDOG_MAX_MS=WATCHDOG_MAX_MS,
+                                 watchdog_ms=watchdog_ms))
         self.link.write_register(self.map.watchdog_ms, watchdog_ms, self.device_id)
 
     def read_watchdog_ms(self) -> int:
@@ -314,8 +317,8 @@ class Fx3uPlc:
         try:
             mode = ControlMode(mode)
         except ValueError:
-            raise ValueError(f"mode must be one of {[int(m) for m in ControlMode]}, "
-                             f"got {mode!r}") from None
+            raise ValueError(Msg("mode must be one of {arg0}, got {mode!r}",
+                                 arg0=[int(m) for m in ControlMode], mode=mode)) from None
         self.link.write_register(self.map.control_mode, int(mode), self.device_id)
 
     def read_mode(self) -> ControlMode:
@@ -331,8 +334,9 @@ class Fx3uPlc:
         """PID SV in r/min (stored as PV counts, 0..32767); returns the raw value."""
         hi = 32767 / self.pv_counts_per_rpm
         if not isinstance(setpoint_rpm, int | float) or not 0 <= setpoint_rpm <= hi:
-            raise ValueError(f"setpoint_rpm must be within [0, {hi:g}] r/min, "
-                             f"got {setpoint_rpm!r}")
+            raise ValueError(Msg("setpoint_rpm must be within [0, {hi:g}] r/min, got "
+                                 "{setpoint_rpm!r}",
+                                 hi=hi, setpoint_rpm=setpoint_rpm))
         raw = round(setpoint_rpm * self.pv_counts_per_rpm)
         self.link.write_register(self.map.pid_setpoint, raw, self.device_id)
         return raw

@@ -9,6 +9,7 @@ import math
 from dataclasses import dataclass
 
 from control.pid import Fx3uPid, PIDGains, from_fx3u, to_fx3u
+from control.text import Msg
 from devices.errors import DeviceConfigError
 
 
@@ -27,12 +28,12 @@ class DaScaling:
     def __post_init__(self) -> None:
         if not (isinstance(self.raw_min, int) and isinstance(self.raw_max, int)
                 and 0 <= self.raw_min < self.raw_max <= 32767):
-            raise DeviceConfigError("da scaling", "raw_min/raw_max must be integers with "
+            raise DeviceConfigError(Msg("da scaling"), "raw_min/raw_max must be integers with "
                                     f"0 <= raw_min < raw_max <= 32767, got {self.raw_min!r}, "
                                     f"{self.raw_max!r}")
         if not (math.isfinite(self.voltage_min_v) and math.isfinite(self.voltage_max_v)
                 and 0.0 <= self.voltage_min_v < self.voltage_max_v <= 10.0):
-            raise DeviceConfigError("da scaling", "voltage_min_v/voltage_max_v must satisfy "
+            raise DeviceConfigError(Msg("da scaling"), "voltage_min_v/voltage_max_v must satisfy "
                                     "0 <= min < max <= 10 V, got "
                                     f"{self.voltage_min_v!r}, {self.voltage_max_v!r}")
 
@@ -45,7 +46,9 @@ class DaScaling:
         lo, hi = self.voltage_min_v, self.voltage_max_v
         if isinstance(voltage_v, bool) or not isinstance(voltage_v, int | float) or not (
                 lo <= voltage_v <= hi):
-            raise ValueError(f"voltage_v must be within [{lo:g}, {hi:g}] V, got {voltage_v!r}")
+            raise ValueError(Msg("voltage_v must be within [{lo:g}, {hi:g}] V, got "
+                                 "{voltage_v!r}",
+                                 lo=lo, hi=hi, voltage_v=voltage_v))
         return self.raw_min + round((voltage_v - lo) * self.counts_per_volt)
 
     def to_voltage_v(self, raw: int) -> float:
@@ -85,11 +88,14 @@ class Fx3uPidParams:
         for name, (lo, hi) in _PID_LIMITS.items():
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-                raise ValueError(f"FX3U PID {name} must be an integer in [{lo}, {hi}], "
-                                 f"got {value!r}")
+                raise ValueError(Msg("FX3U PID {name} must be an integer in [{lo}, {hi}], got "
+                                     "{value!r}",
+                                     name=name, lo=lo, hi=hi, value=value))
         if self.output_lower_raw >= self.output_upper_raw:
-            raise ValueError("FX3U PID output_lower_raw must be < output_upper_raw, got "
-                             f"{self.output_lower_raw} >= {self.output_upper_raw}")
+            raise ValueError(Msg("FX3U PID output_lower_raw must be < output_upper_raw, got "
+                                 "{output_lower_raw} >= {output_upper_raw}",
+                                 output_lower_raw=self.output_lower_raw,
+                                 output_upper_raw=self.output_upper_raw))
 
     @property
     def act_word(self) -> int:

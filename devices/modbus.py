@@ -29,6 +29,7 @@ from pymodbus.client import ModbusSerialClient, ModbusTcpClient
 from pymodbus.exceptions import ConnectionException, ModbusIOException
 from pymodbus.framer import FramerType
 
+from control.text import Msg
 from devices.errors import DeviceConfigError, DeviceDisconnected, DeviceProtocolError, DeviceTimeout
 
 WordOrder = Literal["big", "little"]
@@ -57,13 +58,15 @@ _EXCEPTION_NAMES = {1: "illegal function", 2: "illegal data address", 3: "illega
 def _int_in(name: str, value: object, lo: int, hi: int) -> int:
     """``value`` if it is an int in [lo, hi], else ValueError naming field and range."""
     if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-        raise ValueError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
+        raise ValueError(Msg("{name} must be an integer in [{lo}, {hi}], got {value!r}",
+                             name=name, lo=lo, hi=hi, value=value))
     return value
 
 
 def _word_order(name: str, value: str) -> WordOrder:
     if value not in ("big", "little"):
-        raise ValueError(f"{name} must be 'big' or 'little', got {value!r}")
+        raise ValueError(Msg("{name} must be 'big' or 'little', got {value!r}",
+                             name=name, value=value))
     return value  # type: ignore[return-value]
 
 
@@ -78,7 +81,7 @@ def decode_float32(registers: Sequence[int], word_order: WordOrder = "big") -> f
 def encode_float32(value: float, word_order: WordOrder = "big") -> list[int]:
     """Two registers holding FLOAT32 ``value`` (must be finite)."""
     if not math.isfinite(value):
-        raise ValueError(f"value must be a finite float, got {value!r}")
+        raise ValueError(Msg("value must be a finite float, got {value!r}", value=value))
     return ModbusTcpClient.convert_to_registers(
         float(value), _DT.FLOAT32, word_order=_word_order("word_order", word_order))
 
@@ -121,23 +124,28 @@ class ModbusSettings:
         name = self.name or "modbus"
         try:
             if not isinstance(self.name, str) or not self.name:
-                raise ValueError(f"name must be a non-empty string, got {self.name!r}")
+                raise ValueError(Msg("name must be a non-empty string, got {name!r}",
+                                     name=self.name))
             if self.transport not in ("tcp", "rtu"):
-                raise ValueError(f"transport must be 'tcp' or 'rtu', got {self.transport!r}")
+                raise ValueError(Msg("transport must be 'tcp' or 'rtu', got {transport!r}",
+                                     transport=self.transport))
             if self.transport == "tcp":
                 if not self.host:
-                    raise ValueError("host must be a non-empty host name or address")
+                    raise ValueError(Msg("host must be a non-empty host name or address"))
                 _int_in("port", self.port, 1, 65535)
             elif not isinstance(self.serial_port, str) or not self.serial_port:
-                raise ValueError("serial_port must name the serial port (pyserial URL)")
+                raise ValueError(Msg("serial_port must name the serial port (pyserial URL)"))
             if self.baudrate not in _BAUDRATES:
-                raise ValueError(f"baudrate must be one of {_BAUDRATES}, got {self.baudrate!r}")
+                raise ValueError(Msg("baudrate must be one of {_BAUDRATES}, got {baudrate!r}",
+                                     _BAUDRATES=_BAUDRATES, baudrate=self.baudrate))
             if self.parity not in ("N", "E", "O"):
-                raise ValueError(f"parity must be 'N', 'E' or 'O', got {self.parity!r}")
+                raise ValueError(Msg("parity must be 'N', 'E' or 'O', got {parity!r}",
+                                     parity=self.parity))
             _int_in("bytesize", self.bytesize, 7, 8)
             _int_in("stopbits", self.stopbits, 1, 2)
             if not isinstance(self.timeout_s, int | float) or not 0.01 <= self.timeout_s <= 10:
-                raise ValueError(f"timeout_s must be in [0.01, 10] s, got {self.timeout_s!r}")
+                raise ValueError(Msg("timeout_s must be in [0.01, 10] s, got {timeout_s!r}",
+                                     timeout_s=self.timeout_s))
             _int_in("retries", self.retries, 0, 5)
         except ValueError as exc:
             raise DeviceConfigError(name, str(exc)) from None

@@ -21,6 +21,7 @@ from types import MappingProxyType
 
 import serial
 
+from control.text import Msg
 from devices.errors import (
     DeviceConfigError,
     DeviceDisconnected,
@@ -64,10 +65,11 @@ _MTSICS_REPLY_ID = {"S": "S", "SI": "S", "T": "T", "Z": "Z"}  # SI is answered a
 def _positive(name: str, value: object, hi: float = math.inf) -> float:
     """``value`` as a float in (0, ``hi``], else ``ValueError`` naming the argument."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{name} must be a number, got {value!r}")
+        raise ValueError(Msg("{name} must be a number, got {value!r}", name=name, value=value))
     if not (math.isfinite(value) and 0.0 < value <= hi):
         allowed = f"within (0, {hi:g}]" if math.isfinite(hi) else "finite and > 0"
-        raise ValueError(f"{name} must be {allowed}, got {value!r}")
+        raise ValueError(Msg("{name} must be {allowed}, got {value!r}",
+                             name=name, allowed=allowed, value=value))
     return float(value)
 
 
@@ -91,20 +93,22 @@ class ScaleSettings:
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name.strip():
-            raise DeviceConfigError("scale", f"name must be a non-empty string, got {self.name!r}")
+            raise DeviceConfigError(Msg("scale"), f"name must be a non-empty string, got {self.name!r}")
 
         def bad(message: str) -> DeviceConfigError:
             return DeviceConfigError(self.name, message)
 
         if not isinstance(self.port, str) or not self.port.strip():
-            raise bad(f"port must be a non-empty string, got {self.port!r}")
+            raise bad(Msg("port must be a non-empty string, got {port!r}", port=self.port))
         if self.protocol not in PROTOCOLS:
-            raise bad(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
+            raise bad(Msg("protocol must be one of {PROTOCOLS}, got {protocol!r}",
+                          PROTOCOLS=PROTOCOLS, protocol=self.protocol))
         for field, allowed in _LINE_OPTIONS.items():
             value = getattr(self, field)
             # exact type: True == 1 and 1.0 == 1 must not pass as a stop bit count
             if type(value) is not type(allowed[0]) or value not in allowed:
-                raise bad(f"{field} must be one of {allowed}, got {value!r}")
+                raise bad(Msg("{field} must be one of {allowed}, got {value!r}",
+                              field=field, allowed=allowed, value=value))
         try:
             object.__setattr__(self, "capacity_g", _positive("capacity_g", self.capacity_g))
             object.__setattr__(self, "timeout_s", _positive("timeout_s", self.timeout_s, 60.0))
@@ -130,7 +134,7 @@ class ScaleReading:
 def _decode(line: bytes, command: str, device: str) -> str:
     """The reply text without its CR LF / LF; control or non-ASCII bytes are malformed."""
     if not isinstance(line, (bytes, bytearray)):
-        raise TypeError(f"line must be bytes, got {type(line).__name__}")
+        raise TypeError(Msg("line must be bytes, got {arg0}", arg0=type(line).__name__))
     body = bytes(line)
     body = body[:-2] if body.endswith(b"\r\n") else body[:-1] if body.endswith(b"\n") else body
     try:
@@ -188,7 +192,8 @@ def parse_mtsics_line(line: bytes, *, command: str = "SI",
     """
     reply_id = _MTSICS_REPLY_ID.get(command)
     if reply_id is None:
-        raise ValueError(f"command must be one of {tuple(_MTSICS_REPLY_ID)}, got {command!r}")
+        raise ValueError(Msg("command must be one of {arg0}, got {command!r}",
+                             arg0=tuple(_MTSICS_REPLY_ID), command=command))
     text = _decode(line, command, device)
     tokens = text.split()
     if len(tokens) == 1 and tokens[0] in _MTSICS_ERRORS:
@@ -224,7 +229,8 @@ class Scale:
 
     def __init__(self, settings: ScaleSettings) -> None:
         if not isinstance(settings, ScaleSettings):
-            raise TypeError(f"settings must be ScaleSettings, got {type(settings).__name__}")
+            raise TypeError(Msg("settings must be ScaleSettings, got {arg0}",
+                                arg0=type(settings).__name__))
         self._settings = settings
         self._ser: serial.SerialBase | None = None
         self._wanted = False  # connect() called and close() not: reopen on demand

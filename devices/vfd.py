@@ -22,6 +22,7 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+from control.text import Msg
 from devices.errors import DeviceConfigError
 from devices.modbus import ModbusLink
 
@@ -56,7 +57,8 @@ class VfdSettings:
 
         def check_int(name: str, value: object, lo: int, hi: int) -> None:
             if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-                raise bad(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
+                raise bad(Msg("{name} must be an integer in [{lo}, {hi}], got {value!r}",
+                              name=name, lo=lo, hi=hi, value=value))
 
         check_int("device_id", self.device_id, 1, 247)
         for name in ("frequency_register", "command_register", "run_forward_value",
@@ -68,36 +70,43 @@ class VfdSettings:
             if getattr(self, name) is not None:
                 check_int(name, getattr(self, name), 0, 0xFFFF)
         if (self.comms_fault_register is None) != (self.comms_timeout_register is None):
-            raise bad("comms_fault_register and comms_timeout_register are set together "
-                      "(both, or neither for a drive without a comms-loss stop)")
+            raise bad(Msg("comms_fault_register and comms_timeout_register are set together "
+                          "(both, or neither for a drive without a comms-loss stop)"))
         check_int("comms_fault_value", self.comms_fault_value, 0, 0xFFFF)
         if self.comms_fault_value not in self.comms_fault_stop_values:
-            raise bad(f"comms_fault_value must be one of the stop treatments "
-                      f"{list(self.comms_fault_stop_values)}, got {self.comms_fault_value!r}")
+            raise bad(Msg("comms_fault_value must be one of the stop treatments {arg0}, got "
+                          "{comms_fault_value!r}",
+                          arg0=list(self.comms_fault_stop_values),
+                          comms_fault_value=self.comms_fault_value))
         t, sc = self.comms_timeout_s, self.comms_timeout_scale_s
         if not isinstance(sc, int | float) or not math.isfinite(sc) or not 0 < sc <= 10:
-            raise bad(f"comms_timeout_scale_s must be within (0, 10] s per count, got {sc!r}")
+            raise bad(Msg("comms_timeout_scale_s must be within (0, 10] s per count, got {sc!r}",
+                          sc=sc))
         if isinstance(t, bool) or not isinstance(t, int | float) or not (
                 math.isfinite(t) and sc <= t <= 60.0):
-            raise bad(f"comms_timeout_s must be within [{sc:g}, 60] s, got {t!r}")
+            raise bad(Msg("comms_timeout_s must be within [{sc:g}, 60] s, got {t!r}", sc=sc, t=t))
         if self.frequency_register == self.command_register:
-            raise bad("frequency_register and command_register must differ")
+            raise bad(Msg("frequency_register and command_register must differ"))
         if self.run_forward_value == self.stop_value:
-            raise bad("run_forward_value and stop_value must differ")
+            raise bad(Msg("run_forward_value and stop_value must differ"))
         if self.output_frequency_kind not in ("holding", "input"):
-            raise bad("output_frequency_kind must be 'holding' or 'input', "
-                      f"got {self.output_frequency_kind!r}")
+            raise bad(Msg("output_frequency_kind must be 'holding' or 'input', got "
+                          "{output_frequency_kind!r}",
+                          output_frequency_kind=self.output_frequency_kind))
         for name in ("frequency_scale_hz", "output_frequency_scale_hz"):
             value = getattr(self, name)
             if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
-                raise bad(f"{name} must be a finite number > 0 Hz per count, got {value!r}")
+                raise bad(Msg("{name} must be a finite number > 0 Hz per count, got {value!r}",
+                              name=name, value=value))
         m = self.max_frequency_hz
         if not isinstance(m, int | float) or not 0 < m <= MAX_DRIVE_FREQUENCY_HZ:
-            raise bad(f"max_frequency_hz must be within (0, {MAX_DRIVE_FREQUENCY_HZ:g}] Hz, "
-                      f"got {m!r}")
+            raise bad(Msg("max_frequency_hz must be within (0, {MAX_DRIVE_FREQUENCY_HZ:g}] Hz, "
+                          "got {m!r}",
+                          MAX_DRIVE_FREQUENCY_HZ=MAX_DRIVE_FREQUENCY_HZ, m=m))
         if round(m / self.frequency_scale_hz) > 0xFFFF:
-            raise bad(f"max_frequency_hz {m:g} Hz does not fit one register at "
-                      f"{self.frequency_scale_hz:g} Hz per count")
+            raise bad(Msg("max_frequency_hz {m:g} Hz does not fit one register at "
+                          "{frequency_scale_hz:g} Hz per count",
+                          m=m, frequency_scale_hz=self.frequency_scale_hz))
 
 
 @dataclass(frozen=True)
@@ -133,8 +142,9 @@ class Vfd:
         s = self.settings
         if isinstance(frequency_hz, bool) or not isinstance(frequency_hz, int | float) or not (
                 0.0 <= frequency_hz <= s.max_frequency_hz):
-            raise ValueError(f"frequency_hz must be within [0, {s.max_frequency_hz:g}] Hz, "
-                             f"got {frequency_hz!r}")
+            raise ValueError(Msg("frequency_hz must be within [0, {max_frequency_hz:g}] Hz, "
+                                 "got {frequency_hz!r}",
+                                 max_frequency_hz=s.max_frequency_hz, frequency_hz=frequency_hz))
         raw = round(frequency_hz / s.frequency_scale_hz)
         self.link.write_register(s.frequency_register, raw, s.device_id)
         return raw

@@ -20,6 +20,7 @@ import re
 from collections.abc import Callable
 
 from app.engine.clock import parse_time_scale
+from control.text import Msg
 
 __all__ = ["DURATION_MAX_S", "number", "time_scale", "whole"]
 
@@ -41,10 +42,12 @@ def number(lo: float, hi: float, unit: str = "", *,
         try:
             x = float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{allowed}, got {text!r}") from None
+            raise argparse.ArgumentTypeError(Msg("{allowed}, got {text!r}",
+                                                 allowed=allowed, text=text)) from None
         inside = lo < x <= hi if lo_open else lo <= x <= hi
         if not (math.isfinite(x) and inside):
-            raise argparse.ArgumentTypeError(f"{allowed}, got {text!r}")
+            raise argparse.ArgumentTypeError(Msg("{allowed}, got {text!r}",
+                                                 allowed=allowed, text=text))
         return x
 
     parse.__name__ = "number"  # argparse names the type in some messages
@@ -59,9 +62,11 @@ def whole(lo: int, hi: int) -> Callable[[str], int]:
         try:
             n = int(text.strip())
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{allowed}, got {text!r}") from None
+            raise argparse.ArgumentTypeError(Msg("{allowed}, got {text!r}",
+                                                 allowed=allowed, text=text)) from None
         if not lo <= n <= hi:
-            raise argparse.ArgumentTypeError(f"{allowed}, got {text!r}")
+            raise argparse.ArgumentTypeError(Msg("{allowed}, got {text!r}",
+                                                 allowed=allowed, text=text))
         return n
 
     parse.__name__ = "whole"

@@ -51,6 +51,7 @@ from control.liquid_loop import (
 from control.metrics import liquid_itae, step_metrics
 from control.pid import PIDGains
 from control.plants import LiquidLine
+from control.text import Msg
 
 CONTROLLERS = ("pid", "pid-positional", "bp-pid", "ba-bp-pid")
 #: Controllers whose gains are PID gains (Cohen-Coon by default, or --kp/--ki/--kd).
@@ -65,7 +66,8 @@ PLANT = LiquidLine()
 # --------------------------------------------------------------------------- checks
 def _choice(name: str, value: str, allowed: tuple[str, ...]) -> str:
     if value not in allowed:
-        raise ValueError(f"{name} must be one of {', '.join(allowed)}; got {value!r}")
+        raise ValueError(Msg("{name} must be one of {arg1}; got {value!r}",
+                             name=name, arg1=', '.join(allowed), value=value))
     return value
 
 
@@ -175,8 +177,9 @@ def simulate(controller: str, target_m3_h: float, *, kp: float | None = None,
     if controller not in PID_CONTROLLERS:
         for name, value in (("kp", kp), ("ki", ki), ("kd", kd)):
             if value is not None:
-                raise ValueError(f"{name} applies only to controllers 'pid' and "
-                                 f"'pid-positional', not {controller!r}")
+                raise ValueError(Msg("{name} applies only to controllers 'pid' and "
+                                     "'pid-positional', not {controller!r}",
+                                     name=name, controller=controller))
     gains = _pid_gains(kp, ki, kd) if controller in PID_CONTROLLERS else None
     res, info = _run(controller, target, gains=gains, sample_time_s=sample_time_s,
                      horizon_s=horizon_s, seed=seed, iterations=iterations,

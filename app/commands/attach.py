@@ -11,6 +11,7 @@ import argparse
 
 from app import config as config_mod
 from app.commands._args import plain_help
+from control.text import Msg
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,8 +28,9 @@ def engine_socket(bench: str) -> str:
 
     info = read_running(bench)
     if info is None:
-        raise ValueError(f"no engine is running for bench {bench!r}; start one with "
-                         "`fertibench` (opens the TUI) or `fertibench engine`")
+        raise ValueError(Msg("no engine is running for bench {bench!r}; start one with "
+                             "`fertibench` (opens the TUI) or `fertibench engine`",
+                             bench=bench))
     return info.socket
 
 

@@ -14,6 +14,7 @@ from rich.console import Console
 
 from app import config as config_mod
 from app.commands._args import DURATION_MAX_S, number, whole
+from control.text import Msg
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -51,7 +52,7 @@ def run_init(args: argparse.Namespace) -> int:
 
     path = Path(args.path)
     if path.exists() and not args.force:
-        raise ValueError(f"path {path} exists; use --force to overwrite")
+        raise ValueError(Msg("path {path} exists; use --force to overwrite", path=path))
     path.write_text(template(), encoding="utf-8")
     print(f"wrote {path}")
     return 0
@@ -94,8 +95,9 @@ def _hands(sim) -> None:
             continue
         try:
             if words[0] != "turn" or not 2 <= len(words) <= 4:
-                raise ValueError(f"expected 'turn SENSOR [REVOLUTIONS] [SECONDS]', got "
-                                 f"{line.strip()!r}")
+                raise ValueError(Msg("expected 'turn SENSOR [REVOLUTIONS] [SECONDS]', got "
+                                     "{arg0!r}",
+                                     arg0=line.strip()))
             revolutions = float(words[2]) if len(words) > 2 else 1.0
             seconds = float(words[3]) if len(words) > 3 else 2.0
             sim.hand_turn(words[1], revolutions, seconds)
@@ -108,10 +110,10 @@ def run_sim_plc(args: argparse.Namespace) -> int:
     from app.engine.device_setup import make_simulator
 
     if not 1 <= args.port <= 65535:
-        raise ValueError(f"--port must be within [1, 65535], got {args.port}")
+        raise ValueError(Msg("--port must be within [1, 65535], got {port}", port=args.port))
     cfg = config_mod.load(args.config)
     if cfg.bench.rig != "granular":
-        raise ValueError("sim-plc serves the granular rig's FX3U; bench.rig is 'liquid'")
+        raise ValueError(Msg("sim-plc serves the granular rig's FX3U; bench.rig is 'liquid'"))
     sim = make_simulator(cfg, time.monotonic, plc_port=args.port)
     done = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: done.set())

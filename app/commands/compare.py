@@ -39,6 +39,7 @@ from app.commands.tune import progress_bar
 from control.granular import GranularController
 from control.pid import PAPER_START_GAINS, PIDGains
 from control.schedule import PAPER_TABLE2, SEGMENT_REFERENCE_RPM, GainSchedule
+from control.text import Msg
 from control.tuning import tune_pid, tune_segmented
 
 CONTROLLERS = ("pid", "ga-pid", "pso-pid", "pso-ga-pid", "segmented", "paper-table2")
@@ -91,7 +92,7 @@ def granular_rows(seed: int, progress=None) -> list[dict]:
 def run(args: argparse.Namespace) -> int:
     rig = check_choice("--rig", args.rig, RIGS)
     if args.seed < 0:
-        raise ValueError(f"--seed must be >= 0, got {args.seed}")
+        raise ValueError(Msg("--seed must be >= 0, got {seed}", seed=args.seed))
     if rig == "granular":
         with progress_bar(not args.json, "tuning the compared controllers") as tick:
             result = {"rows": granular_rows(args.seed, tick)}

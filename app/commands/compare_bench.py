@@ -40,6 +40,7 @@ from app.bounds import bound_of
 from app.commands._args import plain_help, time_scale
 from app.engine.procedures.compare_bench import CompareBenchOptions
 from app.engine.procedures.compare_summary import CONTROLLERS, UNITS
+from control.text import Msg
 
 RIGS = ("granular", "liquid")
 #: Per rig: the option holding the step targets and the one holding the hold time.
@@ -70,7 +71,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _list(option: str, text: str) -> list[str]:
     items = [x.strip() for x in text.split(",")]
     if not text.strip() or any(not x for x in items):
-        raise ValueError(f"{option} must be a comma-separated list, got {text!r}")
+        raise ValueError(Msg("{option} must be a comma-separated list, got {text!r}",
+                             option=option, text=text))
     return items
 
 
@@ -84,10 +86,12 @@ def build_options(rig: str, controllers: str | None, targets: str | None,
         allowed = CONTROLLERS[rig]
         for name in names:
             if name not in allowed:
-                raise ValueError(f"--controllers must name {', '.join(allowed)} on the {rig} "
-                                 f"rig, got {name!r}")
+                raise ValueError(Msg("--controllers must name {arg0} on the {rig} rig, got "
+                                     "{name!r}",
+                                     arg0=', '.join(allowed), rig=rig, name=name))
         if len(set(names)) != len(names):
-            raise ValueError(f"--controllers must not repeat a name, got {controllers!r}")
+            raise ValueError(Msg("--controllers must not repeat a name, got {controllers!r}",
+                                 controllers=controllers))
         options["controllers"] = names
     field, hold_field = _FIELDS[rig]
     if targets is not None:
@@ -101,11 +105,13 @@ def build_options(rig: str, controllers: str | None, targets: str | None,
                 v = math.nan
             if not b.contains(v) or (rig == "liquid" and not v < 1.0):
                 hi = "1) m³/h (below the pump limit)" if rig == "liquid" else f"{b.hi:g}] {b.unit}"
-                raise ValueError(f"--targets values must be within [{b.lo:g}, {hi} on the "
-                                 f"{rig} rig, got {x!r}")
+                raise ValueError(Msg("--targets values must be within [{lo:g}, {hi} on the "
+                                     "{rig} rig, got {x!r}",
+                                     lo=b.lo, hi=hi, rig=rig, x=x))
             values.append(v)
         if len(values) > 12 or len(set(values)) != len(values):
-            raise ValueError(f"--targets must list 1 to 12 distinct values, got {targets!r}")
+            raise ValueError(Msg("--targets must list 1 to 12 distinct values, got {targets!r}",
+                                 targets=targets))
         options[field] = values
     if hold_s is not None:
         b = bound_of(CompareBenchOptions, hold_field)
@@ -115,8 +121,9 @@ def build_options(rig: str, controllers: str | None, targets: str | None,
         except ValueError:
             v = math.nan
         if not b.contains(v):
-            raise ValueError(f"--hold-s must be within {b.text} on the {rig} rig, "
-                             f"got {hold_s!r}")
+            raise ValueError(Msg("--hold-s must be within {text} on the {rig} rig, got "
+                                 "{hold_s!r}",
+                                 text=b.text, rig=rig, hold_s=hold_s))
         options[hold_field] = v
     CompareBenchOptions.from_dict(options)  # the procedure's own checks, before any engine
     return options
@@ -129,9 +136,9 @@ def _config(args: argparse.Namespace, tmp: Path) -> tuple[config_mod.Config, str
     if args.rig is None or args.rig == cfg.bench.rig:
         return cfg, args.config
     if args.config is not None:
-        raise ValueError(f"--rig {args.rig}: the config {args.config} is for the "
-                         f"{cfg.bench.rig} rig (bench.rig); drop --rig or give a config of "
-                         f"the {args.rig} rig")
+        raise ValueError(Msg("--rig {rig}: the config {config} is for the {rig2} rig "
+                             "(bench.rig); drop --rig or give a config of the {rig} rig",
+                             rig=args.rig, config=args.config, rig2=cfg.bench.rig))
     path = tmp / f"{args.rig}.toml"
     path.write_text(f'[bench]\nrig = "{args.rig}"\n', encoding="utf-8")
     return config_mod.load(path), str(path)
@@ -152,9 +159,9 @@ def run(args: argparse.Namespace) -> int:
 
         def start(status: dict[str, Any]) -> dict[str, Any]:
             if status.get("rig") != rig:
-                raise ValueError(f"--rig {rig}: the running engine of bench "
-                                 f"{cfg.bench.name!r} runs the {status.get('rig')} rig; "
-                                 "stop it first (fertibench stop)")
+                raise ValueError(Msg("--rig {rig}: the running engine of bench {name!r} runs "
+                                     "the {arg2} rig; stop it first (fertibench stop)",
+                                     rig=rig, name=cfg.bench.name, arg2=status.get('rig')))
             return {"procedure": "compare-bench", "options": options,
                     "operator": status.get("operator_default", ""),
                     "material": status.get("material_default", "")}

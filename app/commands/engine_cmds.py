@@ -13,6 +13,7 @@ from rich.table import Table
 from app import config as config_mod
 from app.commands._args import DURATION_MAX_S, number, time_scale
 from app.engine.ipc_schema import arg_bound
+from control.text import Msg
 
 #: Ranges of ``run``'s targets (the engine checks what the calibration can reach).
 #: The flags take the engine's declared ranges (app.engine.ipc_schema), so the command
@@ -144,14 +145,15 @@ def run_stop_engine(args: argparse.Namespace) -> int:
 
 def _mode_args(args: argparse.Namespace) -> dict:
     if args.duration_s is None or not args.duration_s > 0:
-        raise ValueError(f"--duration-s must be > 0 s, got {args.duration_s}")
+        raise ValueError(Msg("--duration-s must be > 0 s, got {duration_s}",
+                             duration_s=args.duration_s))
     if args.mode == "manual":
         given = [a for a in ("rate_kg_h", "voltage_v") if getattr(args, a) is not None]
         if len(given) != 1:
-            raise ValueError("--mode manual needs exactly one of --rate-kg-h or --voltage-v")
+            raise ValueError(Msg("--mode manual needs exactly one of --rate-kg-h or --voltage-v"))
         return {"mode": "manual", given[0]: getattr(args, given[0])}
     if args.rate_kg_h is not None or args.voltage_v is not None:
-        raise ValueError("--mode auto takes --rate-kg-ha and optionally --speed-kmh")
+        raise ValueError(Msg("--mode auto takes --rate-kg-ha and optionally --speed-kmh"))
     out: dict = {"mode": "auto"}
     if args.rate_kg_ha is not None:
         out["rate_kg_ha"] = args.rate_kg_ha

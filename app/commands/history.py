@@ -20,6 +20,7 @@ from rich.text import Text
 from app.commands._args import plain_help
 from app.engine.store import Store
 from app.reports import default_store_path
+from control.text import Msg
 
 #: Summary keys shown per procedure, with their display format.
 HEADLINES = {
@@ -46,9 +47,9 @@ def _limit(text: str) -> int:
     try:
         n = int(text)
     except ValueError:
-        raise ValueError(f"--limit must be a whole number >= 1, got {text!r}") from None
+        raise ValueError(Msg("--limit must be a whole number >= 1, got {text!r}", text=text)) from None
     if not 1 <= n <= 100_000:
-        raise ValueError(f"--limit must be a whole number within [1, 100000], got {n}")
+        raise ValueError(Msg("--limit must be a whole number within [1, 100000], got {n}", n=n))
     return n
 
 

@@ -30,6 +30,7 @@ from rich.table import Table
 from app import config as config_mod
 from app.commands._args import plain_help, time_scale, whole
 from app.commands._headless import PLAUSIBLE_FACTOR, Responder, run_headless
+from control.text import Msg
 
 NAMES = ("calibrate-speed", "calibrate-discharge", "flowmeter-accuracy", "constant-speed",
          "identify")
@@ -85,14 +86,17 @@ def _person(option: str):
 def _weight(text: str, where: str) -> float:
     """``weighed_g`` of one line: a finite number in (0, MAX_WEIGHT_G] g."""
     if "," in text:  # quoted "60,5": a decimal comma, or 1,234 -- refused, not guessed
-        raise ValueError(f"{where}: {text.strip()!r} is not a number (use a decimal point)")
+        raise ValueError(Msg("{where}: {arg1!r} is not a number (use a decimal point)",
+                             where=where, arg1=text.strip()))
     allowed = f"weighed_g must be a number within (0, {MAX_WEIGHT_G:g}] g"
     try:
         mass = float(text)
     except ValueError:
-        raise ValueError(f"{where}: {allowed}, got {text!r}") from None
+        raise ValueError(Msg("{where}: {allowed}, got {text!r}",
+                             where=where, allowed=allowed, text=text)) from None
     if not (math.isfinite(mass) and 0.0 < mass <= MAX_WEIGHT_G):
-        raise ValueError(f"{where}: {allowed}, got {text.strip()!r}")
+        raise ValueError(Msg("{where}: {allowed}, got {arg2!r}",
+                             where=where, allowed=allowed, arg2=text.strip()))
     return mass
 
 
@@ -102,15 +106,19 @@ def parse_weights(text: str, source: str = "--weights") -> list[dict[str, Any]]:
     lines = [(n, line) for n, line in enumerate(text.removeprefix("\ufeff").splitlines(),
                                                 start=1) if line.strip()]
     if not lines:
-        raise ValueError(f"{source}: empty; it needs a header with a weighed_g column")
+        raise ValueError(Msg("{source}: empty; it needs a header with a weighed_g column",
+                             source=source))
     header = [h.strip() for h in next(csv.reader([lines[0][1]]))]
     if "weighed_g" not in header:
-        raise ValueError(f"{source}: line {lines[0][0]}: needs a header with a weighed_g "
-                         f"column, got {lines[0][1].strip()!r}")
+        raise ValueError(Msg("{source}: line {arg1}: needs a header with a weighed_g column, "
+                             "got {arg2!r}",
+                             source=source, arg1=lines[0][0], arg2=lines[0][1].strip()))
     for name in header:
         if name not in WEIGHT_COLUMNS or header.count(name) > 1:
-            raise ValueError(f"{source}: line {lines[0][0]}: column {name!r} is unknown or "
-                             f"repeated; allowed once each: {', '.join(WEIGHT_COLUMNS)}")
+            raise ValueError(Msg("{source}: line {arg1}: column {name!r} is unknown or "
+                                 "repeated; allowed once each: {arg3}",
+                                 source=source, arg1=lines[0][0], name=name,
+                                 arg3=', '.join(WEIGHT_COLUMNS)))
     col = header.index("weighed_g")
     out = []
     for n, line in lines[1:]:
@@ -120,17 +128,20 @@ def parse_weights(text: str, source: str = "--weights") -> list[dict[str, Any]]:
             # 60,5 under a weighed_g header: a decimal comma split the number in two
             joined = ",".join(fields[col:col + 1 + len(fields) - len(header)])
             if len(fields) > len(header) and _DECIMAL_COMMA.match(joined):
-                raise ValueError(f"{where}: {joined.strip()!r} is not a number "
-                                 "(use a decimal point)")
-            raise ValueError(f"{where}: {len(fields)} field(s), the header has "
-                             f"{len(header)} ({','.join(header)})")
+                raise ValueError(Msg("{where}: {arg1!r} is not a number (use a decimal point)",
+                                     where=where, arg1=joined.strip()))
+            raise ValueError(Msg("{where}: {fields_len} field(s), the header has {header_len} "
+                                 "({arg3})",
+                                 where=where, fields_len=len(fields), header_len=len(header),
+                                 arg3=','.join(header)))
         row = dict(zip(header, (f.strip() for f in fields), strict=True))
         rep_text = row.get("repetition") or None
         rep: int | None = None
         if rep_text is not None:
             if not (rep_text.isdigit() and 1 <= int(rep_text) <= 100):
-                raise ValueError(f"{where}: repetition must be a whole number within "
-                                 f"[1, 100], got {rep_text!r}")
+                raise ValueError(Msg("{where}: repetition must be a whole number within [1, "
+                                     "100], got {rep_text!r}",
+                                     where=where, rep_text=rep_text))
             rep = int(rep_text)
         out.append({"point_key": row.get("point_key") or None, "repetition": rep,
                     "weighed_g": _weight(fields[col], where), "line": n})
@@ -175,7 +186,8 @@ def run_procedure(args: argparse.Namespace) -> int:
     run_id = run_headless(cfg, args.config, args.time_scale, start, responder,
                           quiet=args.json)
     if responder.refused:  # the run was aborted before the bad weight was sent
-        raise ValueError(f"{responder.problem} (run {run_id} aborted)")
+        raise ValueError(Msg("{problem} (run {run_id} aborted)",
+                             problem=responder.problem, run_id=run_id))
     store = Store(default_store_path())
     try:
         result = store.result(run_id)
@@ -202,13 +214,15 @@ def parse_options(text: str | None) -> dict[str, Any]:
     try:
         options = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise ValueError(f"--options: not valid JSON ({exc.msg} at column {exc.colno})") \
+        raise ValueError(Msg("--options: not valid JSON ({msg} at column {colno})",
+                             msg=exc.msg, colno=exc.colno)) \
             from None
     if not isinstance(options, dict):
-        raise ValueError("--options must be a JSON object")
+        raise ValueError(Msg("--options must be a JSON object"))
     found = non_finite_arg(options)
     if found is not None:
-        raise ValueError(f"--options: {found[0]} must be a finite number, got {found[1]!r}")
+        raise ValueError(Msg("--options: {arg0} must be a finite number, got {arg1!r}",
+                             arg0=found[0], arg1=found[1]))
     return options
 
 
@@ -220,11 +234,12 @@ def _check_resume(args: argparse.Namespace, store_path: Path) -> None:
         try:
             run = store.run(args.resume)
         except NotFound:
-            raise ValueError(f"--resume: unknown run id {args.resume!r} (fertibench history "
-                             "lists the runs)") from None
+            raise ValueError(Msg("--resume: unknown run id {resume!r} (fertibench history "
+                                 "lists the runs)",
+                                 resume=args.resume)) from None
     if run.kind != args.name:
-        raise ValueError(f"--resume: run {args.resume!r} is a {run.kind} run, not "
-                         f"{args.name}")
+        raise ValueError(Msg("--resume: run {resume!r} is a {kind} run, not {name}",
+                             resume=args.resume, kind=run.kind, name=args.name))
 
 
 def _print(out: dict) -> None:

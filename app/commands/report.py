@@ -18,6 +18,7 @@ from app.engine.recorder import read_cycle_log
 from app.engine.store import NotFound, Store
 from app.reports import FORMATS, default_store_path, render, render_from_log
 from app.reports.fromlog import report_inputs_from_log
+from control.text import Msg
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -34,14 +35,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _from_store(run_id: str, fmt: str) -> str:
     path = default_store_path()
     if not path.exists():
-        raise ValueError(f"no bench database at {path}; run a procedure first "
-                         "(or set FERTIBENCH_DATA_DIR)")
+        raise ValueError(Msg("no bench database at {path}; run a procedure first (or set "
+                             "FERTIBENCH_DATA_DIR)",
+                             path=path))
     with Store(path) as store:
         try:
             run_rec = store.run(run_id)
         except NotFound:
-            raise ValueError(f"RUN_ID {run_id!r}: no such run in {path} "
-                             "(see fertibench history)") from None
+            raise ValueError(Msg("RUN_ID {run_id!r}: no such run in {path} (see fertibench "
+                                 "history)",
+                                 run_id=run_id, path=path)) from None
         points, result = store.points(run_id), store.result(run_id)
     log = None
     if run_rec.log_path and Path(run_rec.log_path).is_file():
@@ -52,26 +55,29 @@ def _from_store(run_id: str, fmt: str) -> str:
 def run(args: argparse.Namespace) -> int:
     fmt = args.format
     if fmt not in FORMATS:
-        raise ValueError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+        raise ValueError(Msg("--format must be one of {arg0}, got {fmt!r}",
+                             arg0=', '.join(FORMATS), fmt=fmt))
     if args.from_log:
         log = Path(args.from_log)
         if not log.is_file():
-            raise ValueError(f"--from-log: no such file {log}")
+            raise ValueError(Msg("--from-log: no such file {log}", log=log))
         if args.run_id is not None:
             logged = report_inputs_from_log(log)[0]["id"]
             if logged != args.run_id:
-                raise ValueError(f"--from-log: {log} is the log of run {logged!r}, "
-                                 f"not {args.run_id!r}")
+                raise ValueError(Msg("--from-log: {log} is the log of run {logged!r}, not "
+                                     "{run_id!r}",
+                                     log=log, logged=logged, run_id=args.run_id))
         text = render_from_log(log, fmt)
     elif args.run_id is None:
-        raise ValueError("RUN_ID is required (or give --from-log FILE)")
+        raise ValueError(Msg("RUN_ID is required (or give --from-log FILE)"))
     else:
         text = _from_store(args.run_id, fmt)
     if args.out:
         try:
             Path(args.out).write_text(text, encoding="utf-8")
         except OSError as exc:
-            raise ValueError(f"--out: cannot write {args.out}: {exc.strerror}") from None
+            raise ValueError(Msg("--out: cannot write {out}: {strerror}",
+                                 out=args.out, strerror=exc.strerror)) from None
     else:
         sys.stdout.write(text)
     return 0

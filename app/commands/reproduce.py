@@ -31,6 +31,7 @@ from pathlib import Path
 
 from app.commands._args import plain_help, whole
 from app.reports.reproduce import Reproduction, render_html, render_md
+from control.text import Msg
 
 FORMATS = ("html", "md")
 
@@ -75,7 +76,8 @@ def engine_rows() -> list[dict]:
         done = subprocess.run([sys.executable, "-m", "app.cli", "compare-bench", "--json"],
                               env=env, capture_output=True, text=True, check=False)
     if done.returncode not in (0, 1):  # 1: a controller failed a case, still rows
-        raise ValueError(f"--engine: compare-bench failed: {done.stderr.strip()[-300:]}")
+        raise ValueError(Msg("--engine: compare-bench failed: {arg0}",
+                             arg0=done.stderr.strip()[-300:]))
     return list(json.loads(done.stdout)["rows"])
 
 
@@ -96,16 +98,18 @@ def check_out(path: str) -> tuple[Path, bool]:
     existing report is not truncated yet). Returns the path and whether it existed."""
     out = Path(path)
     if out.is_dir():
-        raise ValueError(f"--out {path}: is a directory, give a file name")
+        raise ValueError(Msg("--out {path}: is a directory, give a file name", path=path))
     parent = out.parent if str(out.parent) else Path(".")
     if not parent.is_dir():
-        raise ValueError(f"--out {path}: directory {parent} does not exist")
+        raise ValueError(Msg("--out {path}: directory {parent} does not exist",
+                             path=path, parent=parent))
     existed = out.exists()
     try:
         with out.open("a", encoding="utf-8"):
             pass
     except OSError as exc:
-        raise ValueError(f"--out {path}: cannot write ({exc.strerror or exc})") from None
+        raise ValueError(Msg("--out {path}: cannot write ({arg1})",
+                             path=path, arg1=exc.strerror or exc)) from None
     return out, existed
 
 
@@ -125,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         out.write_text(text, encoding="utf-8")
     except OSError as exc:
-        raise ValueError(f"--out {args.out}: {exc.strerror or exc}") from None
+        raise ValueError(Msg("--out {out}: {arg1}", out=args.out, arg1=exc.strerror or exc)) from None
     tables = sum(len(s.tables) for s in rep.sections)
     figures = sum(len(s.figures) for s in rep.sections)
     print(f"wrote {out} ({fmt}, {tables} tables, {figures} figures, seed {args.seed}) in "

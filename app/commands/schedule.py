@@ -15,6 +15,7 @@ import sys
 
 from app import config as config_mod
 from app.commands._args import plain_help, whole
+from control.text import Msg
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -44,10 +45,10 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = config_mod.load(args.config)
     if args.action != "list" and args.version is None:
-        raise ValueError(f"schedule {args.action} needs a VERSION (see: fertibench "
-                         "schedule list)")
+        raise ValueError(Msg("schedule {action} needs a VERSION (see: fertibench schedule list)",
+                             action=args.action))
     if args.version is not None and args.version < 1:
-        raise ValueError(f"VERSION must be >= 1, got {args.version}")
+        raise ValueError(Msg("VERSION must be >= 1, got {version}", version=args.version))
     with Store(store_path(data_dir())) as store:
         if args.action == "list":
             out: dict = {"versions": describe_versions(store)}
@@ -57,8 +58,9 @@ def run(args: argparse.Namespace) -> int:
         try:
             schedule = schedule_version(store, args.version)
         except NotFound:
-            raise ValueError(f"VERSION: no schedule version {args.version} (see: fertibench "
-                             "schedule list)") from None
+            raise ValueError(Msg("VERSION: no schedule version {version} (see: fertibench "
+                                 "schedule list)",
+                                 version=args.version)) from None
         if args.action == "show":
             return _emit(args, {"version": args.version, "schedule": schedule.to_dict()})
         live_version, live = active_schedule(store)
@@ -67,8 +69,8 @@ def run(args: argparse.Namespace) -> int:
            "diff": diff, "active": False}
     if not args.yes:
         if not sys.stdin.isatty():
-            raise ValueError("activate needs --yes off a terminal (the diff is printed "
-                             "with --json)")
+            raise ValueError(Msg("activate needs --yes off a terminal (the diff is printed "
+                                 "with --json)"))
         _print_diff(out)
         if input(f"make schedule version {args.version} live? [y/N] ").strip().lower() \
                 not in ("y", "yes"):

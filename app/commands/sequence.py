@@ -27,6 +27,7 @@ from rich.table import Table
 
 from app import config as config_mod
 from app.commands._args import plain_help, time_scale
+from control.text import Msg
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -54,10 +55,10 @@ def _load(path: str) -> dict[str, Any]:
 def run(args: argparse.Namespace) -> int:
     if args.action == "check":
         if not args.file:
-            raise ValueError("sequence check needs FILE")
+            raise ValueError(Msg("sequence check needs FILE"))
         return _check(args)
     if not args.file and not args.resume:
-        raise ValueError("sequence run needs FILE (or --resume RUN_ID)")
+        raise ValueError(Msg("sequence run needs FILE (or --resume RUN_ID)"))
     return _run(args)
 
 
@@ -88,15 +89,19 @@ def _check_resume(run_id: str, file_options: dict[str, Any] | None) -> None:
         try:
             found = store.run(run_id)
         except NotFound:
-            raise ValueError(f"--resume: unknown run id {run_id!r} (fertibench history lists "
-                             "the runs)") from None
+            raise ValueError(Msg("--resume: unknown run id {run_id!r} (fertibench history "
+                                 "lists the runs)",
+                                 run_id=run_id)) from None
     if found.kind != "sequence":
-        raise ValueError(f"--resume: run {run_id!r} is a {found.kind} run, not a sequence")
+        raise ValueError(Msg("--resume: run {run_id!r} is a {kind} run, not a sequence",
+                             run_id=run_id, kind=found.kind))
     stored = (found.meta or {}).get("procedure_options")
     if file_options is not None and options_for("sequence", file_options) != \
             options_for("sequence", stored):
-        raise ValueError(f"--resume: the file's steps differ from those run {run_id} started "
-                         "with (give --resume without FILE to continue the stored steps)")
+        raise ValueError(Msg("--resume: the file's steps differ from those run {run_id} "
+                             "started with (give --resume without FILE to continue the stored "
+                             "steps)",
+                             run_id=run_id))
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -51,6 +51,7 @@ from control.hall_control import HALL_DEFAULT, model_vector, segment_params
 from control.metrics import granular_fitness_j, step_metrics
 from control.pid import PIDGains
 from control.schedule import PAPER_TABLE2, GainSchedule
+from control.text import Msg
 
 RIGS = ("granular", "liquid")
 CONTROLLERS = ("predictive", "pid", "segmented", "pid-positional", "bp-pid", "ba-bp-pid")
@@ -111,7 +112,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 # ----------------------------------------------------------------------------- helpers
 def check_choice(flag: str, value: str, choices: tuple[str, ...]) -> str:
     if value not in choices:
-        raise ValueError(f"{flag} must be one of {', '.join(choices)}, got {value!r}")
+        raise ValueError(Msg("{flag} must be one of {arg1}, got {value!r}",
+                             flag=flag, arg1=', '.join(choices), value=value))
     return value
 
 
@@ -119,7 +121,7 @@ def positive_option(flag: str, value: float | None, default: float) -> float:
     if value is None:
         return default
     if not value > 0.0:  # NaN fails too
-        raise ValueError(f"{flag} must be > 0, got {value:g}")
+        raise ValueError(Msg("{flag} must be > 0, got {value:g}", flag=flag, value=value))
     return float(value)
 
 
@@ -128,11 +130,11 @@ def load_schedule(path: str) -> GainSchedule:
     try:
         data = tomllib.loads(read_input_file(path, "--schedule"))
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"--schedule {path}: not valid TOML ({exc})") from None
+        raise ValueError(Msg("--schedule {path}: not valid TOML ({exc})", path=path, exc=exc)) from None
     try:
         return GainSchedule.from_dict(data)
     except (ValueError, TypeError) as exc:
-        raise ValueError(f"--schedule {path}: {exc}") from None
+        raise ValueError(Msg("--schedule {path}: {exc}", path=path, exc=exc)) from None
 
 
 def granular_metrics(controller: GranularController, target_rpm: float, *,
@@ -159,7 +161,7 @@ def write_csv(path: str, header: list[str], rows) -> None:
             w.writerow(header)
             w.writerows(rows)
     except OSError as exc:
-        raise ValueError(f"--csv {path}: {exc.strerror or exc}") from None
+        raise ValueError(Msg("--csv {path}: {arg1}", path=path, arg1=exc.strerror or exc)) from None
 
 
 def fmt(x: float | None, spec: str = ".3f") -> str:
@@ -171,15 +173,15 @@ def _granular_controller(args: argparse.Namespace, feedforward: bool) -> Granula
     gains_given = [x is not None for x in (args.kp, args.ki, args.kd)]
     if args.controller == "pid":
         if args.schedule:
-            raise ValueError("--schedule applies to --controller segmented only")
+            raise ValueError(Msg("--schedule applies to --controller segmented only"))
         d = DEFAULT_GAINS
         gains = PIDGains(d.kp if args.kp is None else args.kp,
                          d.ki_per_s if args.ki is None else args.ki,
                          d.kd_s if args.kd is None else args.kd)
         return GranularController(gains, feedforward=feedforward)
     if any(gains_given):
-        raise ValueError("--kp/--ki/--kd apply to --controller pid only "
-                         "(segmented takes its gains from the schedule)")
+        raise ValueError(Msg("--kp/--ki/--kd apply to --controller pid only (segmented takes "
+                             "its gains from the schedule)"))
     schedule = load_schedule(args.schedule) if args.schedule else PAPER_TABLE2
     return GranularController(schedule, feedforward=feedforward)
 
@@ -188,18 +190,19 @@ def _predictive(args: argparse.Namespace, ts: float,
                 horizon: float) -> tuple[dict, list[list[float]]]:
     """The engine's controller on the sensor-faithful loop (module docstring)."""
     if any(x is not None for x in (args.kp, args.ki, args.kd)):
-        raise ValueError("--kp/--ki/--kd apply to --controller pid; the predictive "
-                         "controller takes its gains from the schedule (--schedule)")
+        raise ValueError(Msg("--kp/--ki/--kd apply to --controller pid; the predictive "
+                             "controller takes its gains from the schedule (--schedule)"))
     if args.feedforward is False:
-        raise ValueError("--no-feedforward does not apply to --controller predictive "
-                         "(its feed-forward is the model it predicts with)")
+        raise ValueError(Msg("--no-feedforward does not apply to --controller predictive (its "
+                             "feed-forward is the model it predicts with)"))
     if ts != SAMPLE_TIME_S:
-        raise ValueError("--sample-time-s: the predictive controller runs at the PLC's "
-                         f"{SAMPLE_TIME_S:g} s")
+        raise ValueError(Msg("--sample-time-s: the predictive controller runs at the PLC's "
+                             "{SAMPLE_TIME_S:g} s",
+                             SAMPLE_TIME_S=SAMPLE_TIME_S))
     schedule = load_schedule(args.schedule) if args.schedule else HALL_DEFAULT
     if not schedule.predictive:
-        raise ValueError("--schedule: every segment needs a correction gain for the "
-                         "predictive controller (a schedule from tune --method robust)")
+        raise ValueError(Msg("--schedule: every segment needs a correction gain for the "
+                             "predictive controller (a schedule from tune --method robust)"))
     plant = hs.HallPlant(
         v.in_range("--plant-gain", 1.0 if args.plant_gain is None else args.plant_gain,
                    *PLANT_GAIN_RANGE),
@@ -234,13 +237,15 @@ def simulate_granular_args(args: argparse.Namespace) -> tuple[dict, list[list[fl
     args.controller = args.controller or "predictive"
     check_choice("--controller", args.controller, CONTROLLERS)
     if args.controller not in GRANULAR_CONTROLLERS:
-        raise ValueError(f"--controller {args.controller} is a liquid-rig controller; the "
-                         f"granular rig takes {' or '.join(GRANULAR_CONTROLLERS)}")
+        raise ValueError(Msg("--controller {controller} is a liquid-rig controller; the "
+                             "granular rig takes {arg1}",
+                             controller=args.controller, arg1=' or '.join(GRANULAR_CONTROLLERS)))
     ts = positive_option("--sample-time-s", args.sample_time_s, SAMPLE_TIME_S)
     horizon = positive_option("--horizon-s", args.horizon_s, GRANULAR_HORIZON_S)
     if horizon > MAX_HORIZON_S:
-        raise ValueError(f"--horizon-s must be within (0, {MAX_HORIZON_S:g}] s, "
-                         f"got {horizon:g}")
+        raise ValueError(Msg("--horizon-s must be within (0, {MAX_HORIZON_S:g}] s, got "
+                             "{horizon:g}",
+                             MAX_HORIZON_S=MAX_HORIZON_S, horizon=horizon))
     if not SAMPLE_TIME_RANGE_S[0] <= ts <= SAMPLE_TIME_RANGE_S[1]:
         raise ValueError("--sample-time-s must be within [{:g}, {:g}] s, got {:g}".format(
             *SAMPLE_TIME_RANGE_S, ts))
@@ -250,7 +255,8 @@ def simulate_granular_args(args: argparse.Namespace) -> tuple[dict, list[list[fl
                         ("--plant-dead-zone-v", args.plant_dead_zone_v),
                         ("--plant-lag", args.plant_lag)):
         if given is not None:
-            raise ValueError(f"{flag} applies to --controller predictive (the Hall loop)")
+            raise ValueError(Msg("{flag} applies to --controller predictive (the Hall loop)",
+                                 flag=flag))
     feedforward = True if args.feedforward is None else bool(args.feedforward)
     controller = _granular_controller(args, feedforward)
     res, metrics = granular_metrics(controller, args.target, sample_time_s=ts,
@@ -290,17 +296,17 @@ def call_liquid(name: str, args: argparse.Namespace, *positional, **options) -> 
 def _liquid(args: argparse.Namespace) -> tuple[dict, list[list[float]] | None]:
     args.controller = args.controller or "pid"
     if args.controller == "predictive":
-        raise ValueError("--controller predictive is the granular rig's; the liquid rig "
-                         "takes pid, pid-positional, bp-pid, ba-bp-pid")
+        raise ValueError(Msg("--controller predictive is the granular rig's; the liquid rig "
+                             "takes pid, pid-positional, bp-pid, ba-bp-pid"))
     for flag, given in (("--plant-gain", args.plant_gain),
                         ("--plant-dead-zone-v", args.plant_dead_zone_v),
                         ("--plant-lag", args.plant_lag)):
         if given is not None:
-            raise ValueError(f"{flag} applies to the granular rig only")
+            raise ValueError(Msg("{flag} applies to the granular rig only", flag=flag))
     if args.feedforward is not None:
-        raise ValueError("--feedforward/--no-feedforward apply to the granular rig only")
+        raise ValueError(Msg("--feedforward/--no-feedforward apply to the granular rig only"))
     if args.schedule:
-        raise ValueError("--schedule applies to the granular rig only")
+        raise ValueError(Msg("--schedule applies to the granular rig only"))
     result = call_liquid("simulate", args, args.controller, args.target, kp=args.kp,
                          ki=args.ki, kd=args.kd, sample_time_s=args.sample_time_s,
                          horizon_s=args.horizon_s)

@@ -64,6 +64,7 @@ from control.granular import GranularController, minimum_time_bound_s
 from control.popsim import FITNESS_NAMES
 from control.robust_tuning import ROBUST_SEARCH, tune_robust_segmented
 from control.schedule import GainSchedule
+from control.text import Msg
 from control.tuning import (
     METHODS,
     TUNING_HORIZON_S,
@@ -174,8 +175,8 @@ def tune_granular(args: argparse.Namespace,
     settings = _settings(args)
     if method == "segmented":
         if args.target is not None:
-            raise ValueError("--target does not apply to --method segmented "
-                             "(each segment is tuned at its reference speed)")
+            raise ValueError(Msg("--target does not apply to --method segmented (each segment "
+                                 "is tuned at its reference speed)"))
         ff = True if args.feedforward is None else bool(args.feedforward)
         runs = 5 if args.runs is None else args.runs
         st = tune_segmented(args.seed, fitness=fitness, feedforward=ff, runs=runs,
@@ -233,8 +234,9 @@ def tune_robust(args: argparse.Namespace,
                         ("--horizon-s", args.horizon_s),
                         ("--sample-time-s", args.sample_time_s)):
         if given is not None:
-            raise ValueError(f"{flag} does not apply to --method robust (the robust "
-                             "fitness and its windows are fixed: control.robust_tuning)")
+            raise ValueError(Msg("{flag} does not apply to --method robust (the robust fitness "
+                                 "and its windows are fixed: control.robust_tuning)",
+                                 flag=flag))
     d = ROBUST_SEARCH
     settings = SearchSettings(
         population=d.population if args.population is None else args.population,
@@ -325,14 +327,14 @@ def _write_out(path: str, result: dict) -> None:
             {"low": cal.stop_voltage_v, "high": cal.max_voltage_v, **result["gains"],
              "reference_rpm": result["target"]}]}
     else:
-        raise ValueError("--out needs a granular tuning result (gains or a schedule)")
+        raise ValueError(Msg("--out needs a granular tuning result (gains or a schedule)"))
     header = (f"fertibench tune --method {result['method']} --seed {result['seed']} "
               f"--fitness {result['fitness']}; feed-forward "
               f"{'on' if result['feedforward'] else 'off'}; Ts {result['sample_time_s']} s")
     try:
         Path(path).write_text(toml_with_header(data, header), encoding="utf-8")
     except OSError as exc:
-        raise ValueError(f"--out {path}: {exc.strerror or exc}") from None
+        raise ValueError(Msg("--out {path}: {arg1}", path=path, arg1=exc.strerror or exc)) from None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -340,22 +342,22 @@ def run(args: argparse.Namespace) -> int:
                and args.method == "cohen-coon")
     if args.seed is None:
         if not formula:
-            raise ValueError("--seed is required (0 to 2**32-1): the search draws random "
-                             "numbers; only --rig liquid --method cohen-coon, a formula, "
-                             "takes none")
+            raise ValueError(Msg("--seed is required (0 to 2**32-1): the search draws random "
+                                 "numbers; only --rig liquid --method cohen-coon, a formula, "
+                                 "takes none"))
         args.seed = 0  # unused by the formula
     if args.seed < 0:
-        raise ValueError(f"--seed must be >= 0, got {args.seed}")
+        raise ValueError(Msg("--seed must be >= 0, got {seed}", seed=args.seed))
     if args.plant != "nominal" and args.method != "robust":
-        raise ValueError("--plant applies to --method robust (the schedule the engine runs)")
+        raise ValueError(Msg("--plant applies to --method robust (the schedule the engine runs)"))
     if args.rastrigin:
         if args.out:
-            raise ValueError("--out applies to granular PID tuning, not --rastrigin")
+            raise ValueError(Msg("--out applies to granular PID tuning, not --rastrigin"))
         result = rastrigin_summary(args.seed)
     else:
         rig = check_choice("--rig", args.rig, RIGS)
         if args.method is None:
-            raise ValueError("--method is required (or --rastrigin)")
+            raise ValueError(Msg("--method is required (or --rastrigin)"))
         if rig == "liquid":
             check_choice("--method", args.method, LIQUID_METHODS)
             for flag, given in (("--fitness", args.fitness), ("--target", args.target),
@@ -364,17 +366,17 @@ def run(args: argparse.Namespace) -> int:
                                 ("--generations", args.generations),
                                 ("--particles", args.particles), ("--runs", args.runs)):
                 if given is not None:
-                    raise ValueError(f"{flag} applies to the granular rig only")
+                    raise ValueError(Msg("{flag} applies to the granular rig only", flag=flag))
             result = call_liquid("tune", args, args.method, seed=args.seed,
                                  iterations=args.iterations, population=args.population,
                                  sample_time_s=args.sample_time_s)
         else:
             if (args.save or args.activate) and args.method != "robust":
-                raise ValueError("--save/--activate apply to --method robust (the schedule "
-                                 "the engine runs); other methods write --out files")
+                raise ValueError(Msg("--save/--activate apply to --method robust (the schedule "
+                                     "the engine runs); other methods write --out files"))
             if args.activate and not args.save:
-                raise ValueError("--activate needs --save (or: fertibench schedule "
-                                 "activate VERSION)")
+                raise ValueError(Msg("--activate needs --save (or: fertibench schedule "
+                                     "activate VERSION)"))
             with progress_bar(not args.json, f"tuning ({args.method})") as tick:
                 result = tune_granular(args, tick)
             if args.out:

@@ -12,6 +12,8 @@ import json
 import math
 from typing import Any
 
+from control.text import Msg
+
 
 def _default(obj: Any) -> Any:
     tolist = getattr(obj, "tolist", None)
@@ -19,7 +21,7 @@ def _default(obj: Any) -> Any:
         return tolist()
     if isinstance(obj, (set, frozenset, tuple)):
         return list(obj)
-    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
+    raise TypeError(Msg("{arg0} is not JSON serialisable", arg0=type(obj).__name__))
 
 
 def dumps(value: Any, field: str = "value") -> str:
@@ -28,7 +30,7 @@ def dumps(value: Any, field: str = "value") -> str:
         return json.dumps(value, default=_default, allow_nan=False, separators=(",", ":"),
                           ensure_ascii=False)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"{field} is not JSON-serialisable: {exc}") from None
+        raise ValueError(Msg("{field} is not JSON-serialisable: {exc}", field=field, exc=exc)) from None
 
 
 def _finite_only(value: Any) -> Any:

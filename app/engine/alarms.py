@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from app.engine.store import Store
+from control.text import Msg
 
 CODES = {
     "COMMS_LOST": "stop",
@@ -72,10 +73,12 @@ class AlarmManager:
         even while one of the same code waits for acknowledgement -- the once-per-episode
         rule is for conditions that persist cycle after cycle."""
         if code not in CODES:
-            raise ValueError(f"code must be one of {sorted(CODES)}, got {code!r}")
+            raise ValueError(Msg("code must be one of {CODES}, got {code!r}",
+                                 CODES=sorted(CODES), code=code))
         severity = severity or CODES[code]
         if severity not in ("stop", "warning"):
-            raise ValueError(f"severity must be 'stop' or 'warning', got {severity!r}")
+            raise ValueError(Msg("severity must be 'stop' or 'warning', got {severity!r}",
+                                 severity=severity))
         if not repeat:
             seen, self._seen[code] = self._seen.get(code), time_s
             if any(a.code == code and not a.acknowledged for a in self.alarms):
@@ -94,7 +97,7 @@ class AlarmManager:
         """Acknowledge one alarm (or all with ``None``); returns the ids acknowledged."""
         done = []
         if alarm_id is not None and not any(a.id == alarm_id for a in self.alarms):
-            raise ValueError(f"id: no open alarm {alarm_id}")
+            raise ValueError(Msg("id: no open alarm {alarm_id}", alarm_id=alarm_id))
         for a in self.alarms:
             if not a.acknowledged and (alarm_id is None or a.id == alarm_id):
                 a.acknowledged = True

@@ -29,6 +29,7 @@ from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 
 from app.engine._checks import finite, positive
+from control.text import Msg
 
 __all__ = [
     "Clock",
@@ -153,14 +154,16 @@ class SteppedClock:
         """Move time forward by ``dt_s`` seconds (>= 0), notifying listeners if it moved."""
         dt_s = finite("dt_s", dt_s)
         if dt_s < 0.0:
-            raise ValueError(f"dt_s must be >= 0 (time never goes backwards), got {dt_s:g}")
+            raise ValueError(Msg("dt_s must be >= 0 (time never goes backwards), got {dt_s:g}",
+                                 dt_s=dt_s))
         if dt_s > 0.0:
             self._move_to(self._now_s + dt_s)
 
     def add_listener(self, on_advance: Callable[[float], None]) -> None:
         """Register ``on_advance(t_s)``, called after every forward step with the new time."""
         if not callable(on_advance):
-            raise TypeError(f"on_advance must be callable, got {on_advance!r}")
+            raise TypeError(Msg("on_advance must be callable, got {on_advance!r}",
+                                on_advance=on_advance))
         with self._lock:
             self._listeners.append(on_advance)
 
@@ -170,12 +173,13 @@ class SteppedClock:
             try:
                 self._listeners.remove(on_advance)
             except ValueError:
-                raise ValueError(f"on_advance {on_advance!r} is not registered") from None
+                raise ValueError(Msg("on_advance {on_advance!r} is not registered",
+                                     on_advance=on_advance)) from None
 
     def _move_to(self, t_s: float) -> None:
         with self._lock:
             if self._advancing:
-                raise RuntimeError("an on_advance listener tried to move the SteppedClock")
+                raise RuntimeError(Msg("an on_advance listener tried to move the SteppedClock"))
             self._advancing = True
             listeners = list(self._listeners)
         try:
@@ -202,14 +206,16 @@ def make_clock(time_scale: float | str | None, simulated: bool) -> Clock:
     ``simulated=True``: real devices always run in real time.
     """
     if not isinstance(simulated, bool):
-        raise ValueError(f"simulated must be True or False, got {simulated!r}")
+        raise ValueError(Msg("simulated must be True or False, got {simulated!r}",
+                             simulated=simulated))
     scale = parse_time_scale(time_scale)
     if scale == 1.0:
         return RealClock()
     if not simulated:
         raise ValueError(
-            f"Real devices always run in real time: time_scale={time_scale!r} needs the "
-            "simulated bench (use time_scale 1 or omit it)"
+            Msg("Real devices always run in real time: time_scale={time_scale!r} needs the "
+                "simulated bench (use time_scale 1 or omit it)",
+                time_scale=time_scale)
         )
     if scale == "max":
         return SteppedClock()
@@ -231,11 +237,14 @@ def parse_time_scale(time_scale: float | str | None, name: str = "time_scale") -
         try:
             scale = float(word)
         except ValueError:
-            raise ValueError(f"{allowed}, got {time_scale!r}") from None
+            raise ValueError(Msg("{allowed}, got {time_scale!r}",
+                                 allowed=allowed, time_scale=time_scale)) from None
     elif isinstance(time_scale, bool) or not isinstance(time_scale, int | float):
-        raise ValueError(f"{allowed}, got {time_scale!r}")
+        raise ValueError(Msg("{allowed}, got {time_scale!r}",
+                             allowed=allowed, time_scale=time_scale))
     else:
         scale = float(time_scale)
     if not (math.isfinite(scale) and lo <= scale <= hi):
-        raise ValueError(f"{allowed}, got {time_scale!r}")
+        raise ValueError(Msg("{allowed}, got {time_scale!r}",
+                             allowed=allowed, time_scale=time_scale))
     return scale

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 from app.engine.rig_liquid import LiquidRig
 from app.engine.rigs import CommandRefused, GranularRig
+from control.text import Msg
 from devices.fx3u import PROGRAM_VERSION, format_version
 
 if TYPE_CHECKING:
@@ -143,7 +144,7 @@ class EngineCommissionIO:
     def _liquid(self) -> LiquidRig:
         rig = self.engine.rig
         if not isinstance(rig, LiquidRig):
-            raise CommandRefused("commission: these steps are the liquid rig's")
+            raise CommandRefused(Msg("commission: these steps are the liquid rig's"))
         return rig
 
     def flowmeter_identity(self) -> dict[str, Any]:

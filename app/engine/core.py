@@ -52,6 +52,7 @@ from app.engine.rig_liquid import LiquidRig
 from app.engine.rigs import CommandRefused, GranularRig, GranularTarget, ReadingRejected
 from app.engine.safety import check_granular_safety, sensor_sanity, supervise_simulator
 from app.engine.scheduler import Scheduler
+from control.text import Msg
 from devices.errors import DeviceError
 from devices.factory import DeviceSet
 from devices.fx3u import ProgramMismatch
@@ -142,15 +143,19 @@ class Engine:
         """Switch mode on the loop thread; leaving stop starts a run. Returns the run id."""
         if mode != "stop" and self.alarms.latched:
             codes = ", ".join(sorted({a.code for a in self.alarms.latched}))
-            raise CommandRefused(f"mode: refused until the alarm(s) {codes} are acknowledged")
+            raise CommandRefused(Msg("mode: refused until the alarm(s) {codes} are acknowledged",
+                                     codes=codes))
         sim = self.devices.sim
         if mode != "stop" and sim is not None and sim.failure is not None:
-            raise CommandRefused(f"mode: the simulated bench is down ({sim.failure}); "
-                                 "restart the engine")
+            raise CommandRefused(Msg("mode: the simulated bench is down ({failure}); restart "
+                                     "the engine",
+                                     failure=sim.failure))
         if mode != "stop" and not self.comms_ok:
-            raise CommandRefused(f"mode: devices not reachable ({self.last_error})")
+            raise CommandRefused(Msg("mode: devices not reachable ({last_error})",
+                                     last_error=self.last_error))
         if mode != "stop" and self.program_refusal is not None:
-            raise CommandRefused(f"mode: {self.program_refusal}")
+            raise CommandRefused(Msg("mode: {program_refusal}",
+                                     program_refusal=self.program_refusal))
         if mode != "stop":
             try:
                 commissioning.check_gate(self.commissioning, kind or mode)
@@ -184,7 +189,7 @@ class Engine:
         (``lease_client``) when that IPC client disconnects -- whatever happens to the
         client that started it. Replaces earlier limits of the run."""
         if self.mode == "stop":
-            raise CommandRefused("mode: no run to limit")
+            raise CommandRefused(Msg("mode: no run to limit"))
         self.deadline_s = None if duration_s is None else self.now_s + duration_s
         self.lease_client = lease_client
 
@@ -293,15 +298,16 @@ class Engine:
         ``operator``/``material`` (``None``: the config's) are recorded with the run; a
         resumed run keeps those it was started with."""
         if self.mode != "stop":
-            raise CommandRefused(f"mode: stop the current {self.mode} run first")
+            raise CommandRefused(Msg("mode: stop the current {mode} run first", mode=self.mode))
         if resume_run_id is not None:
             run = self.runbook.store.run(resume_run_id)
             if run.kind not in procedures.PROCEDURES:
-                raise CommandRefused(f"resume_run_id: run {resume_run_id!r} is a {run.kind} "
-                                     "run, not a procedure")
+                raise CommandRefused(Msg("resume_run_id: run {resume_run_id!r} is a {kind} "
+                                         "run, not a procedure",
+                                         resume_run_id=resume_run_id, kind=run.kind))
             name, meta = run.kind, {}
         elif name is None:
-            raise CommandRefused("procedure: name a procedure, or give resume_run_id")
+            raise CommandRefused(Msg("procedure: name a procedure, or give resume_run_id"))
         else:
             meta = procedures.run_meta(name, procedures.options_for(name, options))
         if isinstance(self.rig, GranularRig):  # nothing moves until the procedure says so

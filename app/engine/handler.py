@@ -23,6 +23,7 @@ from app.engine.store import NotFound
 from control.calibration import OutOfRange
 from control.rates import MANUAL_PRESETS_KG_H
 from control.schedule import GainSchedule
+from control.text import Msg
 
 if TYPE_CHECKING:
     from app.engine.core import Engine
@@ -35,9 +36,11 @@ def _num(args: dict, name: str, lo: float = -math.inf, hi: float = math.inf) -> 
     allowed = f"a finite number within [{lo:g}, {hi:g}]" if math.isfinite(hi) \
         else f"a finite number >= {lo:g}"
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise CommandError(f"{name} must be {allowed}, got {value!r}")
+        raise CommandError(Msg("{name} must be {allowed}, got {value!r}",
+                               name=name, allowed=allowed, value=value))
     if not lo <= value <= hi:
-        raise CommandError(f"{name} must be {allowed}, got {value:g}")
+        raise CommandError(Msg("{name} must be {allowed}, got {value:g}",
+                               name=name, allowed=allowed, value=value))
     return float(value)
 
 
@@ -50,7 +53,8 @@ def _declared_only(cmd: str, args: dict[str, Any]) -> None:
     if extra:
         label = f"{cmd} {args['mode']}" if spec.variants and isinstance(
             args.get("mode"), str) and args["mode"] in dict(spec.variants) else cmd
-        raise CommandError(f"{label}: unknown argument(s) {extra}; allowed: {sorted(allowed)}")
+        raise CommandError(Msg("{label}: unknown argument(s) {extra}; allowed: {allowed}",
+                               label=label, extra=extra, allowed=sorted(allowed)))
 
 
 #: The manual target arguments per rig and the target kind each sets.
@@ -70,17 +74,19 @@ def _run_limits(args: dict, caller: int | None) -> tuple[float | None, int | Non
     if "duration_s" not in args and "stop_on_disconnect" not in args:
         return None
     if args.get("mode") == "stop":
-        raise CommandError("set_mode stop: duration_s and stop_on_disconnect limit a run")
+        raise CommandError(Msg("set_mode stop: duration_s and stop_on_disconnect limit a run"))
     duration = args.pop("duration_s", None)
     if duration is not None:
         if isinstance(duration, bool) or not isinstance(duration, int | float) or not (
                 math.isfinite(duration) and 0.0 < duration <= MAX_RUN_DURATION_S):
-            raise CommandError(f"duration_s must be a number in (0, {MAX_RUN_DURATION_S:g}] "
-                               f"s, got {duration!r}")
+            raise CommandError(Msg("duration_s must be a number in (0, {MAX_RUN_DURATION_S:g}] "
+                                   "s, got {duration!r}",
+                                   MAX_RUN_DURATION_S=MAX_RUN_DURATION_S, duration=duration))
         duration = float(duration)
     lease = args.pop("stop_on_disconnect", False)
     if not isinstance(lease, bool):
-        raise CommandError(f"stop_on_disconnect must be true or false, got {lease!r}")
+        raise CommandError(Msg("stop_on_disconnect must be true or false, got {lease!r}",
+                               lease=lease))
     return duration, (caller if lease else None)
 
 
@@ -108,7 +114,8 @@ class EngineHandler(RecordCommands):
         method = getattr(self, f"cmd_{cmd}", None)
         if method is None:
             known = sorted(n[4:] for n in dir(self) if n.startswith("cmd_"))
-            raise CommandError(f"unknown command {cmd!r}; known: {', '.join(known)}")
+            raise CommandError(Msg("unknown command {cmd!r}; known: {arg1}",
+                                   cmd=cmd, arg1=', '.join(known)))
         _declared_only(cmd, args)
         try:
             return method(args) or {}
@@ -159,7 +166,7 @@ class EngineHandler(RecordCommands):
         rig = self.engine.rig
         kind = args.get("kind")
         if not isinstance(rig, GranularRig):
-            raise CommandError("check_target: the liquid rig checks flow targets in set_mode")
+            raise CommandError(Msg("check_target: the liquid rig checks flow targets in set_mode"))
         value = _num(args, "value", 0.0)
         flow = None  # a voltage target has no flow to report, reachable or not
         try:
@@ -171,14 +178,16 @@ class EngineHandler(RecordCommands):
             elif kind == "voltage_v":
                 vmax = rig.calibration.max_voltage_v
                 if value > vmax:
-                    raise CommandRefused(f"voltage_v must be within [0, {vmax:g}] V "
-                                         f"(calibration.max_voltage_v), got {value:g} V")
+                    raise CommandRefused(Msg("voltage_v must be within [0, {vmax:g}] V "
+                                             "(calibration.max_voltage_v), got {value:g} V",
+                                             vmax=vmax, value=value))
                 speed = rig.calibration.speed_for_voltage_rpm(value)
                 return {"reachable": True, "reason": None, "target_speed_rpm": speed,
                         "target_voltage_v": value, "target_flow_g_min": None}
             else:
-                raise CommandError("kind must be one of preset, rate_kg_h, rate_kg_ha, "
-                                   f"voltage_v; got {kind!r}")
+                raise CommandError(Msg("kind must be one of preset, rate_kg_h, rate_kg_ha, "
+                                       "voltage_v; got {kind!r}",
+                                       kind=kind))
             speed, volts = rig.check_flow(flow)
         except CommandRefused as exc:
             return {"reachable": False, "reason": str(exc), "target_speed_rpm": None,
@@ -207,18 +216,20 @@ class EngineHandler(RecordCommands):
             given = [k for k in ("preset_kg_h", "rate_kg_h", "voltage_v", "speed_rpm",
                                  "flow_m3_h", "frequency_hz") if k in args]
             if len(given) != 1:
-                raise CommandError("set_mode manual needs exactly one of preset_kg_h, "
-                                   "rate_kg_h, voltage_v, speed_rpm (granular) or flow_m3_h, "
-                                   f"frequency_hz (liquid); got {given}")
+                raise CommandError(Msg("set_mode manual needs exactly one of preset_kg_h, "
+                                       "rate_kg_h, voltage_v, speed_rpm (granular) or "
+                                       "flow_m3_h, frequency_hz (liquid); got {given}",
+                                       given=given))
             key = given[0]
             b = arg_bound("set_mode", key)
             value = _num(args, key, b.lo, b.hi)
             if key == "preset_kg_h" and value not in MANUAL_PRESETS_KG_H:
-                raise CommandError(f"preset_kg_h must be one of {list(MANUAL_PRESETS_KG_H)}, "
-                                   f"got {value:g}")
+                raise CommandError(Msg("preset_kg_h must be one of {MANUAL_PRESETS_KG_H}, got "
+                                       "{value:g}",
+                                       MANUAL_PRESETS_KG_H=list(MANUAL_PRESETS_KG_H), value=value))
             if isinstance(rig, GranularRig):
                 if key not in GRANULAR_MANUAL:
-                    raise CommandError(f"{key} is for the liquid rig")
+                    raise CommandError(Msg("{key} is for the liquid rig", key=key))
                 target = GranularTarget(GRANULAR_MANUAL[key], value)
 
                 def apply() -> str | None:
@@ -226,7 +237,7 @@ class EngineHandler(RecordCommands):
                     return self.engine.enter_mode("manual")
             else:
                 if key not in LIQUID_MANUAL:
-                    raise CommandError(f"{key} is for the granular rig")
+                    raise CommandError(Msg("{key} is for the granular rig", key=key))
                 liquid_kind = LIQUID_MANUAL[key]
 
                 def apply() -> str | None:
@@ -235,13 +246,15 @@ class EngineHandler(RecordCommands):
             return {"mode": "manual", "run_id": self._on_loop(apply)}
         if mode == "auto":
             if not isinstance(rig, GranularRig):
-                raise CommandError("mode 'auto' follows the ground speed: granular rig only")
+                raise CommandError(Msg("mode 'auto' follows the ground speed: granular rig only"))
             b = arg_bound("set_mode", "rate_kg_ha")
             rate = (_num(args, "rate_kg_ha", b.lo, b.hi) if "rate_kg_ha" in args
                     else self.engine.cfg.machine.target_rate_kg_ha)
             source = args.get("speed_source", "sensors")
             if source not in ("sensors", "fixed"):
-                raise CommandError(f"speed_source must be 'sensors' or 'fixed', got {source!r}")
+                raise CommandError(Msg("speed_source must be 'sensors' or 'fixed', got "
+                                       "{source!r}",
+                                       source=source))
             b = arg_bound("set_mode", "speed_kmh")
             speed = _num(args, "speed_kmh", b.lo, b.hi) if source == "fixed" else 0.0
             target = GranularTarget("auto", rate, source, speed)
@@ -250,15 +263,16 @@ class EngineHandler(RecordCommands):
                 rig.set_target(target)
                 return self.engine.enter_mode("auto")
             return {"mode": "auto", "run_id": self._on_loop(apply_auto)}
-        raise CommandError(f"mode must be one of 'stop', 'manual', 'auto'; got {mode!r}")
+        raise CommandError(Msg("mode must be one of 'stop', 'manual', 'auto'; got {mode!r}",
+                               mode=mode))
 
     def cmd_bump_rate(self, args: dict) -> dict:
         steps = args.get("steps")
         if steps not in (1, -1):
-            raise CommandError(f"steps must be +1 or -1, got {steps!r}")
+            raise CommandError(Msg("steps must be +1 or -1, got {steps!r}", steps=steps))
         rig = self.engine.rig
         if not isinstance(rig, GranularRig) or rig.target.kind not in ("auto", "rate_kg_h"):
-            raise CommandError("bump_rate needs a rate target (manual rate or auto mode)")
+            raise CommandError(Msg("bump_rate needs a rate target (manual rate or auto mode)"))
         pct = self.engine.cfg.machine.rate_step_pct
 
         def apply() -> float:
@@ -273,7 +287,9 @@ class EngineHandler(RecordCommands):
             return {"acknowledged": self._on_loop(lambda: self.engine.alarms.acknowledge())}
         alarm_id = args.get("id")
         if isinstance(alarm_id, bool) or not isinstance(alarm_id, int):
-            raise CommandError(f"id must be an alarm id (integer) or all=true, got {alarm_id!r}")
+            raise CommandError(Msg("id must be an alarm id (integer) or all=true, got "
+                                   "{alarm_id!r}",
+                                   alarm_id=alarm_id))
         return {"acknowledged": self._on_loop(lambda: self.engine.alarms.acknowledge(alarm_id))}
 
     def cmd_set_params(self, args: dict) -> dict:
@@ -286,7 +302,7 @@ class EngineHandler(RecordCommands):
                 continue
             part = args[section]
             if not isinstance(part, dict):
-                raise CommandError(f"{section} must be a table of keys")
+                raise CommandError(Msg("{section} must be a table of keys", section=section))
             old = getattr(cfg, section)
             merged = {**dataclasses.asdict(old), **part}
             new = build(type(old), merged, section)
@@ -300,8 +316,8 @@ class EngineHandler(RecordCommands):
             changes["schedule"] = ["(previous)", schedule.to_dict()]
         new_cfg = dataclasses.replace(cfg, **new_sections)
         if new_cfg.controller.sample_time_s != cfg.controller.sample_time_s:
-            raise CommandError("controller.sample_time_s: changes need an engine restart "
-                               "(the schedule and the records are set up for the period)")
+            raise CommandError(Msg("controller.sample_time_s: changes need an engine restart "
+                                   "(the schedule and the records are set up for the period)"))
 
         meta = None
         if "schedule" not in args and controller_kind(new_cfg) != controller_kind(cfg):
@@ -337,8 +353,9 @@ class EngineHandler(RecordCommands):
         sim = self._sim()
         if "clear" in args:
             if args["clear"] is not True or len(args) > 1:
-                raise CommandError("sim_faults: clear must be true and given alone "
-                                   f"(clear every fault), got {args!r}")
+                raise CommandError(Msg("sim_faults: clear must be true and given alone (clear "
+                                       "every fault), got {args!r}",
+                                       args=args))
             self._on_loop(sim.clear_faults)
             return {"faults": sim.describe_faults()}
         return {"faults": self._on_loop(lambda: sim.set_faults(**args))}
@@ -346,7 +363,8 @@ class EngineHandler(RecordCommands):
     def _sim(self) -> Any:
         sim = self.engine.devices.sim
         if sim is None:
-            raise CommandError("sim commands need the simulated bench (bench.simulated = true)")
+            raise CommandError(Msg("sim commands need the simulated bench (bench.simulated = "
+                                   "true)"))
         return sim
 
     def cmd_procedure_start(self, args: dict) -> dict:
@@ -362,30 +380,31 @@ class EngineHandler(RecordCommands):
         if resume is None and not isinstance(name, str):
             from app.engine.procedures import PROCEDURES
 
-            raise CommandError("procedure must name a procedure ("
-                               f"{', '.join(PROCEDURES)})")
+            raise CommandError(Msg("procedure must name a procedure ({arg0})",
+                                   arg0=', '.join(PROCEDURES)))
         if options is not None and not isinstance(options, dict):
-            raise CommandError("options must be a table of procedure options")
+            raise CommandError(Msg("options must be a table of procedure options"))
         try:
             run_id = self._on_loop(lambda: self.engine.start_procedure(name, options, resume,
                                                                        **people))
         except NotFound:
-            raise CommandError(f"resume_run_id: unknown run id {resume!r} (not in this "
-                               "bench's store)") from None
+            raise CommandError(Msg("resume_run_id: unknown run id {resume!r} (not in this "
+                                   "bench's store)",
+                                   resume=resume)) from None
         return {"run_id": run_id}
 
     def _procedure(self, args: dict) -> Any:
         proc = self.engine.procedure
         run_id = args.get("run_id")
         if proc is None or run_id != self.engine.runbook.run_id:
-            raise CommandError(f"run_id: no procedure {run_id!r} is running")
+            raise CommandError(Msg("run_id: no procedure {run_id!r} is running", run_id=run_id))
         return proc
 
     def cmd_procedure_input(self, args: dict) -> dict:
         kind, data = args.get("kind"), args.get("data") or {}
         if not isinstance(kind, str) or not isinstance(data, dict):
-            raise CommandError("procedure_input needs kind (weight, confirm, tachometer, "
-                               "override, activate) and a data table")
+            raise CommandError(Msg("procedure_input needs kind (weight, confirm, tachometer, "
+                                   "override, activate) and a data table"))
 
         def apply() -> dict:
             from app.engine.procedures import ConfirmRequired
@@ -414,7 +433,7 @@ class EngineHandler(RecordCommands):
         except ValueError as exc:
             raise CommandError(str(exc)) from None
         if not reason:
-            raise CommandError("reason must say why commissioning is overridden")
+            raise CommandError(Msg("reason must say why commissioning is overridden"))
         e = self.engine
 
         def apply() -> dict:

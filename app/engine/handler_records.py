@@ -19,6 +19,7 @@ from app.engine.plant_models import plant_model
 from app.engine.rigs import GranularRig
 from app.engine.schedules import describe_versions, schedule_diff, schedule_version
 from app.engine.store import NotFound
+from control.text import Msg
 
 if TYPE_CHECKING:
     from app.engine.core import Engine
@@ -29,7 +30,7 @@ T = TypeVar("T")
 def _run_id(args: dict[str, Any]) -> str:
     run_id = args.get("run_id")
     if not isinstance(run_id, str) or not run_id:
-        raise CommandError(f"run_id must be a run id (text), got {run_id!r}")
+        raise CommandError(Msg("run_id must be a run id (text), got {run_id!r}", run_id=run_id))
     return run_id
 
 
@@ -46,11 +47,13 @@ class RecordCommands:
         limit = args.get("limit", 30)
         if isinstance(limit, bool) or not isinstance(limit, int) or not (
                 1 <= limit <= history.MAX_RUNS):
-            raise CommandError(f"limit must be a whole number within [1, "
-                               f"{history.MAX_RUNS}], got {limit!r}")
+            raise CommandError(Msg("limit must be a whole number within [1, {MAX_RUNS}], got "
+                                   "{limit!r}",
+                                   MAX_RUNS=history.MAX_RUNS, limit=limit))
         resumable = args.get("resumable", True)
         if not isinstance(resumable, bool):
-            raise CommandError(f"resumable must be true or false, got {resumable!r}")
+            raise CommandError(Msg("resumable must be true or false, got {resumable!r}",
+                                   resumable=resumable))
         return {"runs": history.procedure_runs(self.engine.runbook.store, limit, resumable)}
 
     def cmd_run_points(self, args: dict) -> dict:
@@ -59,7 +62,8 @@ class RecordCommands:
         try:
             return {"points": history.run_points(self.engine.runbook.store, run_id)}
         except NotFound:
-            raise CommandError(f"run_id: no run {run_id!r} in this bench's store") from None
+            raise CommandError(Msg("run_id: no run {run_id!r} in this bench's store",
+                                   run_id=run_id)) from None
 
     def cmd_write_report(self, args: dict) -> dict:
         """Render a procedure run's HTML report into ``<data dir>/reports`` (the newest
@@ -70,7 +74,7 @@ class RecordCommands:
         else:
             latest = history.latest_procedure_run(store)
             if latest is None:
-                raise CommandError("no procedure run yet: start one first")
+                raise CommandError(Msg("no procedure run yet: start one first"))
             run_id = latest
         path = history.write_report(store, run_id, Path(store.path).parent / "reports")
         return {"run_id": run_id, "path": str(path)}
@@ -80,7 +84,8 @@ class RecordCommands:
         summary = (self.engine.runbook.summaries.get(run_id) if isinstance(run_id, str)
                    else None)  # not a run id (an unhashable one would raise TypeError)
         if summary is None:
-            raise CommandError(f"run_id: no finished run {run_id!r} in this engine session")
+            raise CommandError(Msg("run_id: no finished run {run_id!r} in this engine session",
+                                   run_id=run_id))
         return summary
 
     def cmd_schedule_versions(self, args: dict) -> dict:
@@ -106,19 +111,22 @@ class RecordCommands:
         model; app.engine.plant_models), with the motor stopped."""
         version = args.get("version")
         if isinstance(version, bool) or not isinstance(version, int) or version < 1:
-            raise CommandError(f"version must be a plant-model version (integer >= 1), "
-                               f"got {version!r}")
+            raise CommandError(Msg("version must be a plant-model version (integer >= 1), got "
+                                   "{version!r}",
+                                   version=version))
         e = self.engine
         try:
             model = plant_model(e.runbook.store, version)
         except (NotFound, ValueError) as exc:
-            raise CommandError(f"version: {exc}") from None
+            raise CommandError(Msg("version: {exc}", exc=exc)) from None
         if model.get("rig") != e.cfg.bench.rig:
-            raise CommandError(f"version: {version} is a model of the {model.get('rig')} "
-                               f"rig; this bench is {e.cfg.bench.rig}")
+            raise CommandError(Msg("version: {version} is a model of the {arg1} rig; this "
+                                   "bench is {rig}",
+                                   version=version, arg1=model.get('rig'), rig=e.cfg.bench.rig))
         if e.mode != "stop":
-            raise CommandError(f"plant_model_activate: stop the {e.mode} run first (the "
-                               "controller's model changes)")
+            raise CommandError(Msg("plant_model_activate: stop the {mode} run first (the "
+                                   "controller's model changes)",
+                                   mode=e.mode))
         self._on_loop(lambda: e.procedure_context.activate_plant_model(version))
         return {"version": version, "model": model}
 
@@ -126,20 +134,22 @@ class RecordCommands:
         """Make a stored schedule version live (store + the running predictive controller)."""
         version = args.get("version")
         if isinstance(version, bool) or not isinstance(version, int) or version < 1:
-            raise CommandError(f"version must be a schedule version (integer >= 1), "
-                               f"got {version!r}")
+            raise CommandError(Msg("version must be a schedule version (integer >= 1), got "
+                                   "{version!r}",
+                                   version=version))
         e = self.engine
         store = e.runbook.store
         try:
             schedule = schedule_version(store, version)
         except (NotFound, ValueError) as exc:
-            raise CommandError(f"version: {exc}") from None
+            raise CommandError(Msg("version: {exc}", exc=exc)) from None
         if not schedule.predictive:
-            raise CommandError(f"version: {version} has segments without a correction gain")
+            raise CommandError(Msg("version: {version} has segments without a correction gain",
+                                   version=version))
         rig = e.rig
         if not (isinstance(rig, GranularRig) and rig.predictive):
-            raise CommandError("schedule_activate: the running controller is not the "
-                               "predictive one (controller.kind)")
+            raise CommandError(Msg("schedule_activate: the running controller is not the "
+                                   "predictive one (controller.kind)"))
 
         def apply() -> dict:
             store.activate_calibration(version)

@@ -17,6 +17,7 @@ from app.engine.procedures.catch import CATCH_SUFFIX
 from app.engine.recorder import read_cycle_log
 from app.engine.store import NotFound, Store
 from app.reports import render
+from control.text import Msg
 
 #: Statuses a run can be resumed from.
 RESUMABLE = ("aborted", "failed")
@@ -65,9 +66,11 @@ def write_report(store: Store, run_id: str, reports_dir: Path) -> Path:
     try:
         run = store.run(run_id)
     except NotFound:
-        raise ValueError(f"run_id: no run {run_id!r} in {store.path}") from None
+        raise ValueError(Msg("run_id: no run {run_id!r} in {path}",
+                             run_id=run_id, path=store.path)) from None
     if run.kind not in PROCEDURES:
-        raise ValueError(f"run_id: {run_id!r} is a {run.kind} run, not a procedure")
+        raise ValueError(Msg("run_id: {run_id!r} is a {kind} run, not a procedure",
+                             run_id=run_id, kind=run.kind))
     points, result = store.points(run_id), store.result(run_id)
     log = None
     if run.log_path and Path(run.log_path).is_file():

@@ -30,6 +30,7 @@ from app.engine.ipc_protocol import (
     Message,
     request_message,
 )
+from control.text import Msg
 
 __all__ = ["IpcClient"]
 
@@ -65,12 +66,12 @@ class IpcClient:
             sock.connect(os.fspath(self.socket_path))
         except (FileNotFoundError, ConnectionRefusedError) as exc:
             sock.close()
-            raise EngineUnavailable(f"no engine is listening on {self.socket_path} "
-                                    f"({exc.strerror})") from None
+            raise EngineUnavailable(Msg("no engine is listening on {socket_path} ({strerror})",
+                                        socket_path=self.socket_path, strerror=exc.strerror)) from None
         except OSError as exc:
             sock.close()
-            raise EngineUnavailable(f"cannot connect to the engine at {self.socket_path}: "
-                                    f"{exc}") from None
+            raise EngineUnavailable(Msg("cannot connect to the engine at {socket_path}: {exc}",
+                                        socket_path=self.socket_path, exc=exc)) from None
         self._sock = sock
         self._reader = threading.Thread(target=self._read_loop, daemon=True,
                                         name="fertibench-ipc-client")
@@ -90,10 +91,10 @@ class IpcClient:
                 timeout_s: float | None = None) -> dict[str, Any]:
         """Like ``call`` with ``args`` as a dict and an optional per-call ``timeout_s``."""
         if not isinstance(cmd, str) or not cmd.strip():
-            raise ValueError(f"cmd must be a non-empty string, got {cmd!r}")
+            raise ValueError(Msg("cmd must be a non-empty string, got {cmd!r}", cmd=cmd))
         args = {} if args is None else args
         if not isinstance(args, dict):
-            raise ValueError(f"args must be a dict, got {type(args).__name__}")
+            raise ValueError(Msg("args must be a dict, got {arg0}", arg0=type(args).__name__))
         wait_s = self.timeout_s if timeout_s is None else positive("timeout_s", timeout_s)
         request_id = next(self._ids)
         line = request_message(request_id, cmd, args)
@@ -117,7 +118,8 @@ class IpcClient:
                         raise EngineUnavailable(self._closed_reason)
                     remaining_s = deadline - time.monotonic()
                     if remaining_s <= 0.0:
-                        raise EngineTimeout(f"no reply to {cmd!r} within {wait_s:g} s")
+                        raise EngineTimeout(Msg("no reply to {cmd!r} within {wait_s:g} s",
+                                                cmd=cmd, wait_s=wait_s))
                     self._cond.wait(remaining_s)
                 reply = self._replies.pop(request_id)
         finally:
@@ -212,7 +214,7 @@ class IpcClient:
         try:
             msg = json.loads(line)
             if not isinstance(msg, dict) or msg.get("v") != PROTOCOL_VERSION:
-                raise ValueError("not a version-1 object")
+                raise ValueError(Msg("not a version-1 object"))
         except ValueError as exc:
             log.warning("ignoring malformed message from the engine: %s", exc)
             return

@@ -21,6 +21,7 @@ from app.engine.ipc_protocol import (
     ok_reply,
 )
 from app.engine.ipc_schema import COMMANDS
+from control.text import Msg
 
 __all__ = ["ClientState", "CommandDispatcher", "Handler"]
 
@@ -57,20 +58,21 @@ class CommandDispatcher:
                  lock: threading.Lock,
                  publish_event: Callable[[str, dict[str, Any]], None]) -> None:
         if not callable(handler):
-            raise ValueError(f"handler must be callable, got {handler!r}")
+            raise ValueError(Msg("handler must be callable, got {handler!r}", handler=handler))
         self.handler = handler
         if control_commands is None:
             control_commands = getattr(handler, "CONTROL_COMMANDS", ())
         if isinstance(control_commands, str):
-            raise ValueError("control_commands must be a set of command names, not a string")
+            raise ValueError(Msg("control_commands must be a set of command names, not a string"))
         self.control_commands = frozenset(control_commands)
         for name in self.control_commands:
             if not isinstance(name, str):
-                raise ValueError(f"control_commands entries must be strings, got {name!r}")
+                raise ValueError(Msg("control_commands entries must be strings, got {name!r}",
+                                     name=name))
         reserved = self.control_commands & SERVER_COMMANDS
         if reserved:
-            raise ValueError(f"control_commands must not contain server commands: "
-                             f"{', '.join(sorted(reserved))}")
+            raise ValueError(Msg("control_commands must not contain server commands: {arg0}",
+                                 arg0=', '.join(sorted(reserved))))
         self._lock = lock
         self._publish_event = publish_event
         self._controller: int | None = None
@@ -89,13 +91,15 @@ class CommandDispatcher:
             else:
                 if cmd in self.control_commands and self._controller != conn.id:
                     if self._controller is None:
-                        raise CommandError(f"{cmd} needs control: send take_control first")
-                    raise CommandError(f"control is held by client {self._controller}")
+                        raise CommandError(Msg("{cmd} needs control: send take_control first",
+                                               cmd=cmd))
+                    raise CommandError(Msg("control is held by client {arg0}",
+                                           arg0=self._controller))
                 handled = self.handler(conn.id, cmd, args)
                 result = {} if handled is None else handled
                 if not isinstance(result, dict):
-                    raise TypeError(f"handler returned {type(result).__name__} for {cmd!r}, "
-                                    "expected a dict")
+                    raise TypeError(Msg("handler returned {arg0} for {cmd!r}, expected a dict",
+                                        arg0=type(result).__name__, cmd=cmd))
             return ok_reply(req_id, result)
         except CommandError as exc:
             return error_reply(req_id, exc)
@@ -108,15 +112,17 @@ class CommandDispatcher:
         allowed = COMMANDS[cmd].allowed(args)  # app.engine.ipc_schema declares them
         unknown = sorted(set(args) - allowed)
         if unknown:
-            raise CommandError(f"unknown argument(s) for {cmd}: {', '.join(unknown)}")
+            raise CommandError(Msg("unknown argument(s) for {cmd}: {arg1}",
+                                   cmd=cmd, arg1=', '.join(unknown)))
         for name, value in args.items():
             if not isinstance(value, bool):
-                raise CommandError(f"{cmd} argument {name!r} must be true or false, "
-                                   f"got {value!r}")
+                raise CommandError(Msg("{cmd} argument {name!r} must be true or false, got "
+                                       "{value!r}",
+                                       cmd=cmd, name=name, value=value))
         if cmd == "take_control":
             previous = self._controller
             if previous not in (None, conn.id) and not args.get("force", False):
-                raise CommandError(f"control is held by client {previous}")
+                raise CommandError(Msg("control is held by client {previous}", previous=previous))
             if previous != conn.id:
                 self._set_controller(conn.id, previous, "take_control",
                                      forced=previous is not None)

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from app.engine import _json
+from control.text import Msg
 
 __all__ = [
     "MAX_LINE_BYTES",
@@ -186,41 +187,46 @@ def event_message(name: str, data: dict[str, Any]) -> bytes:
 def parse_request(line: bytes) -> Request:
     """Validate one request line (without its ``\\n``); ``ProtocolError`` says what is wrong."""
     if len(line) > MAX_LINE_BYTES:
-        raise ProtocolError(f"request line is longer than {MAX_LINE_BYTES} bytes")
+        raise ProtocolError(Msg("request line is longer than {MAX_LINE_BYTES} bytes",
+                                MAX_LINE_BYTES=MAX_LINE_BYTES))
     try:
         text = line.decode("utf-8")
     except UnicodeDecodeError:
-        raise ProtocolError("request is not valid UTF-8") from None
+        raise ProtocolError(Msg("request is not valid UTF-8")) from None
     try:
         msg = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise ProtocolError(f"malformed JSON: {exc.msg} at column {exc.colno}") from None
+        raise ProtocolError(Msg("malformed JSON: {msg} at column {colno}",
+                                msg=exc.msg, colno=exc.colno)) from None
     except RecursionError:
-        raise ProtocolError("malformed JSON: nested too deeply") from None
+        raise ProtocolError(Msg("malformed JSON: nested too deeply")) from None
     if not isinstance(msg, dict):
-        raise ProtocolError(f"request must be a JSON object, got {type(msg).__name__}")
+        raise ProtocolError(Msg("request must be a JSON object, got {arg0}",
+                                arg0=type(msg).__name__))
     raw_id = msg.get("id")
     request_id = raw_id if isinstance(raw_id, int) and not isinstance(raw_id, bool) else None
     if "v" not in msg:
-        raise ProtocolError("missing field 'v' (protocol version)", request_id)
+        raise ProtocolError(Msg("missing field 'v' (protocol version)"), request_id)
     if type(msg["v"]) is not int or msg["v"] != PROTOCOL_VERSION:
-        raise ProtocolError(f"unsupported protocol version {msg['v']!r} "
-                            f"(this engine speaks v{PROTOCOL_VERSION})", request_id)
+        raise ProtocolError(Msg("unsupported protocol version {arg0!r} (this engine speaks "
+                                "v{PROTOCOL_VERSION})",
+                                arg0=msg['v'], PROTOCOL_VERSION=PROTOCOL_VERSION), request_id)
     unknown = sorted(set(msg) - _REQUEST_FIELDS)
     if unknown:
-        raise ProtocolError(f"unknown field(s) {', '.join(map(repr, unknown))}", request_id)
+        raise ProtocolError(Msg("unknown field(s) {arg0}", arg0=', '.join(map(repr, unknown))), request_id)
     if "id" not in msg:
-        raise ProtocolError("missing field 'id'")
+        raise ProtocolError(Msg("missing field 'id'"))
     if request_id is None:
-        raise ProtocolError(f"field 'id' must be an integer, got {raw_id!r}")
+        raise ProtocolError(Msg("field 'id' must be an integer, got {raw_id!r}", raw_id=raw_id))
     cmd = msg.get("cmd")
     if "cmd" not in msg:
-        raise ProtocolError("missing field 'cmd'", request_id)
+        raise ProtocolError(Msg("missing field 'cmd'"), request_id)
     if not isinstance(cmd, str) or not cmd.strip():
-        raise ProtocolError(f"field 'cmd' must be a non-empty string, got {cmd!r}", request_id)
+        raise ProtocolError(Msg("field 'cmd' must be a non-empty string, got {cmd!r}", cmd=cmd), request_id)
     args = msg.get("args", {})
     if not isinstance(args, dict):
-        raise ProtocolError(f"field 'args' must be an object, got {type(args).__name__}",
+        raise ProtocolError(Msg("field 'args' must be an object, got {arg0}",
+                                arg0=type(args).__name__),
                             request_id)
     problem = _finite_args_message(cmd, args)
     if problem is not None:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from typing import Any, Literal, TypedDict
 
 from app.bounds import Bound
+from control.text import Msg
 
 ArgType = Literal["number", "integer", "bool", "string", "table", "list", "any"]
 
@@ -89,7 +90,7 @@ def arg_bound(cmd: str, name: str) -> Bound:
     for a in (*c.args, *(x for _, v in c.variants for x in v)):
         if a.name == name and a.bound is not None:
             return a.bound
-    raise KeyError(f"{cmd}.{name} declares no range")
+    raise KeyError(Msg("{cmd}.{name} declares no range", cmd=cmd, name=name))
 
 
 _RUN_LIMITS = (

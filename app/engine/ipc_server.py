@@ -53,6 +53,7 @@ from app.engine.ipc_protocol import (
     parse_request,
     telemetry_message,
 )
+from control.text import Msg
 
 __all__ = ["Handler", "IpcServer", "SocketInUse"]
 
@@ -71,9 +72,11 @@ class IpcServer:
                  max_pending: int = 32, send_buffer_bytes: int = 64 * 1024) -> None:
         self.socket_path = Path(socket_path)
         if len(os.fsencode(self.socket_path)) > MAX_SOCKET_PATH_BYTES:
-            raise ValueError(f"socket_path is {len(os.fsencode(self.socket_path))} bytes, "
-                             f"longer than the {MAX_SOCKET_PATH_BYTES} a Unix socket allows: "
-                             f"{self.socket_path}")
+            raise ValueError(Msg("socket_path is {arg0} bytes, longer than the "
+                                 "{MAX_SOCKET_PATH_BYTES} a Unix socket allows: {socket_path}",
+                                 arg0=len(os.fsencode(self.socket_path)),
+                                 MAX_SOCKET_PATH_BYTES=MAX_SOCKET_PATH_BYTES,
+                                 socket_path=self.socket_path))
         self.event_queue_len = whole("event_queue_len", event_queue_len, minimum=1)
         self.max_pending = whole("max_pending", max_pending, minimum=1)
         self.send_buffer_bytes = whole("send_buffer_bytes", send_buffer_bytes, minimum=4096)
@@ -96,7 +99,7 @@ class IpcServer:
     def start(self) -> IpcServer:
         """Bind the socket and start the I/O and command threads."""
         if self._threads:
-            raise RuntimeError("IpcServer already started")
+            raise RuntimeError(Msg("IpcServer already started"))
         self._bind()
         self._sel = selectors.DefaultSelector()
         self._wake_r, self._wake_w = socket.socketpair()
@@ -121,7 +124,9 @@ class IpcServer:
             os.chmod(path.parent, 0o700)  # mkdir's mode is filtered by the umask
         if os.path.lexists(path):
             if not stat.S_ISSOCK(os.lstat(path).st_mode):
-                raise SocketInUse(f"{path} exists and is not a socket; refusing to replace it")
+                raise SocketInUse(Msg("{path} exists and is not a socket; refusing to replace "
+                                      "it",
+                                      path=path))
             probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
             probe.settimeout(1.0)
             try:
@@ -130,9 +135,10 @@ class IpcServer:
                 log.info("removing stale engine socket %s", path)
                 path.unlink(missing_ok=True)
             except OSError as exc:
-                raise SocketInUse(f"cannot tell whether {path} is in use: {exc}") from None
+                raise SocketInUse(Msg("cannot tell whether {path} is in use: {exc}",
+                                      path=path, exc=exc)) from None
             else:
-                raise SocketInUse(f"another engine is already listening on {path}")
+                raise SocketInUse(Msg("another engine is already listening on {path}", path=path))
             finally:
                 probe.close()
         listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
@@ -182,7 +188,8 @@ class IpcServer:
     def publish_telemetry(self, data: dict[str, Any]) -> None:
         """Offer a snapshot to every telemetry subscriber (replacing any unsent one)."""
         if not isinstance(data, dict):
-            raise ValueError(f"telemetry data must be a dict, got {type(data).__name__}")
+            raise ValueError(Msg("telemetry data must be a dict, got {arg0}",
+                                 arg0=type(data).__name__))
         with self._lock:
             targets = [c for c in self._conns.values() if c.sub_telemetry]
         if not targets:
@@ -200,7 +207,8 @@ class IpcServer:
         if data is None:
             data = {}
         if not isinstance(data, dict):
-            raise ValueError(f"event {name!r} data must be a dict, got {type(data).__name__}")
+            raise ValueError(Msg("event {name!r} data must be a dict, got {arg1}",
+                                 name=name, arg1=type(data).__name__))
         payload = event_message(name, data)
         with self._lock:
             for c in self._conns.values():

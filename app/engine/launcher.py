@@ -17,6 +17,7 @@ from pathlib import Path
 from app.config import Config
 from app.engine.ipc import EngineUnavailable, IpcClient
 from app.engine.paths import data_dir, read_running, socket_path
+from control.text import Msg
 
 
 def engine_command(config_path: str | None, time_scale: str | float | None) -> list[str]:
@@ -33,14 +34,16 @@ def wait_for_socket(path: Path, timeout_s: float, proc: subprocess.Popen | None 
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if proc is not None and proc.poll() is not None:
-            raise RuntimeError(f"engine exited with code {proc.returncode}: {_log_tail()}")
+            raise RuntimeError(Msg("engine exited with code {returncode}: {arg1}",
+                                   returncode=proc.returncode, arg1=_log_tail()))
         try:
             with IpcClient(path, timeout_s=1.0) as client:
                 client.call("status")
                 return
         except (EngineUnavailable, OSError):
             time.sleep(0.05)
-    raise RuntimeError(f"engine did not answer on {path} within {timeout_s:g} s: {_log_tail()}")
+    raise RuntimeError(Msg("engine did not answer on {path} within {timeout_s:g} s: {arg2}",
+                           path=path, timeout_s=timeout_s, arg2=_log_tail()))
 
 
 def _log_tail() -> str:
@@ -83,4 +86,5 @@ def stop_engine(bench: str, timeout_s: float = 15.0) -> bool:
         if read_running(bench) is None:
             return True
         time.sleep(0.05)
-    raise RuntimeError(f"engine pid {running.pid} did not exit within {timeout_s:g} s")
+    raise RuntimeError(Msg("engine pid {pid} did not exit within {timeout_s:g} s",
+                           pid=running.pid, timeout_s=timeout_s))

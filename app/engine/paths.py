@@ -33,6 +33,7 @@ import platformdirs
 
 from app.engine._checks import identifier
 from app.engine.ipc_protocol import MAX_SOCKET_PATH_BYTES
+from control.text import Msg
 
 __all__ = [
     "DATA_DIR_ENV",
@@ -60,11 +61,12 @@ def _private_dir(path: Path, *, must_be_private: bool = False) -> Path:
         os.chmod(path, 0o700)  # mkdir's mode is filtered by the umask
     st = os.lstat(path)
     if not stat.S_ISDIR(st.st_mode):
-        raise RuntimeError(f"{path} exists and is not a directory")
+        raise RuntimeError(Msg("{path} exists and is not a directory", path=path))
     if must_be_private and (st.st_uid != os.getuid() or st.st_mode & 0o077):
-        raise RuntimeError(f"{path} is not a private directory of user {os.getuid()} "
-                           f"(owner {st.st_uid}, mode {stat.S_IMODE(st.st_mode):o}); remove it "
-                           f"or set {RUNTIME_DIR_ENV}")
+        raise RuntimeError(Msg("{path} is not a private directory of user {arg1} (owner "
+                               "{st_uid}, mode {arg3:o}); remove it or set {RUNTIME_DIR_ENV}",
+                               path=path, arg1=os.getuid(), st_uid=st.st_uid,
+                               arg3=stat.S_IMODE(st.st_mode), RUNTIME_DIR_ENV=RUNTIME_DIR_ENV))
     return path
 
 
@@ -93,14 +95,17 @@ def _runtime_private(path: Path) -> Path:
     naming it and what to do (module docstring)."""
     st = os.stat(path)
     if st.st_uid != os.getuid():
-        raise RuntimeError(f"runtime dir {path} is owned by user {st.st_uid}, not by you "
-                           f"({os.getuid()}): its owner could replace the engine's socket; "
-                           f"set {RUNTIME_DIR_ENV} to a directory of your own")
+        raise RuntimeError(Msg("runtime dir {path} is owned by user {st_uid}, not by you "
+                               "({arg2}): its owner could replace the engine's socket; set "
+                               "{RUNTIME_DIR_ENV} to a directory of your own",
+                               path=path, st_uid=st.st_uid, arg2=os.getuid(),
+                               RUNTIME_DIR_ENV=RUNTIME_DIR_ENV))
     if st.st_mode & 0o022:
-        raise RuntimeError(f"runtime dir {path} is writable by group or others (mode "
-                           f"{stat.S_IMODE(st.st_mode):o}): they could replace the engine's "
-                           f"socket; run 'chmod go-w {path}' or set {RUNTIME_DIR_ENV} to a "
-                           "private directory")
+        raise RuntimeError(Msg("runtime dir {path} is writable by group or others (mode "
+                               "{arg1:o}): they could replace the engine's socket; run 'chmod "
+                               "go-w {path}' or set {RUNTIME_DIR_ENV} to a private directory",
+                               path=path, arg1=stat.S_IMODE(st.st_mode),
+                               RUNTIME_DIR_ENV=RUNTIME_DIR_ENV))
     return path
 
 
@@ -126,8 +131,10 @@ def socket_path(bench_name: str = "default") -> Path:
     """The engine socket of bench ``bench_name`` (letters, digits, '_', '.', '-')."""
     path = runtime_dir() / f"{_bench(bench_name)}.sock"
     if len(os.fsencode(path)) > MAX_SOCKET_PATH_BYTES:
-        raise ValueError(f"socket path {path} is longer than {MAX_SOCKET_PATH_BYTES} bytes; "
-                         f"set {RUNTIME_DIR_ENV} to a shorter directory")
+        raise ValueError(Msg("socket path {path} is longer than {MAX_SOCKET_PATH_BYTES} bytes; "
+                             "set {RUNTIME_DIR_ENV} to a shorter directory",
+                             path=path, MAX_SOCKET_PATH_BYTES=MAX_SOCKET_PATH_BYTES,
+                             RUNTIME_DIR_ENV=RUNTIME_DIR_ENV))
     return path
 
 
@@ -204,7 +211,8 @@ class EngineLock:
     def acquire(self) -> LockInfo:
         """Take the lock and write our info; ``EngineAlreadyRunning`` if another holds it."""
         if self._fd is not None:
-            raise RuntimeError(f"EngineLock for bench {self.bench!r} is already held")
+            raise RuntimeError(Msg("EngineLock for bench {bench!r} is already held",
+                                   bench=self.bench))
         fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o600)
         try:
             for attempt in range(3):

@@ -29,6 +29,7 @@ from typing import Any
 from app.config import Config
 from app.engine.store import NotFound, Store
 from control.calibration import Calibration, SpeedFit
+from control.text import Msg
 
 PLANT_KIND = "plant"
 
@@ -46,10 +47,12 @@ def save_plant_model(store: Store, coefficients: dict[str, Any], data: dict[str,
     rig = coefficients.get("rig")
     keys = GRANULAR_KEYS if rig == "granular" else LIQUID_KEYS if rig == "liquid" else None
     if keys is None:
-        raise ValueError(f"plant model: rig must be 'granular' or 'liquid', got {rig!r}")
+        raise ValueError(Msg("plant model: rig must be 'granular' or 'liquid', got {rig!r}",
+                             rig=rig))
     missing = [k for k in keys if k not in coefficients]
     if missing:
-        raise ValueError(f"plant model: {rig} coefficients lack {', '.join(missing)}")
+        raise ValueError(Msg("plant model: {rig} coefficients lack {arg1}",
+                             rig=rig, arg1=', '.join(missing)))
     return store.save_calibration(PLANT_KIND, coefficients, data, r2=r2, note=note,
                                   override_reason=override_reason, activate=activate)
 
@@ -66,8 +69,8 @@ def plant_model(store: Store, version: int) -> dict[str, Any]:
     """Stored plant model ``version``; ValueError naming it when it is not one."""
     record = store.calibration(version)
     if record.kind != PLANT_KIND:
-        raise ValueError(f"version: {version} is a {record.kind} calibration, "
-                         "not a plant model")
+        raise ValueError(Msg("version: {version} is a {kind} calibration, not a plant model",
+                             version=version, kind=record.kind))
     return dict(record.coefficients)
 
 
@@ -77,8 +80,9 @@ def plant_choice(text: str) -> str | int:
     if text == "identified":
         return text
     if not (text.isdigit() and 1 <= int(text) <= 2**31):
-        raise ValueError(f"--plant must be nominal, identified or a plant-model version "
-                         f"(a whole number >= 1), got {text!r}")
+        raise ValueError(Msg("--plant must be nominal, identified or a plant-model version (a "
+                             "whole number >= 1), got {text!r}",
+                             text=text))
     return int(text)
 
 
@@ -88,18 +92,19 @@ def granular_model_for(store: Store, choice: str | int) -> tuple[int, dict[str, 
     if choice == "identified":
         version, model = active_plant_model(store, "granular")
         if version is None or model is None:
-            raise ValueError("--plant identified: the bench has no live granular plant "
-                             "model (run fertibench procedure identify --activate, or give "
-                             "--plant VERSION)")
+            raise ValueError(Msg("--plant identified: the bench has no live granular plant "
+                                 "model (run fertibench procedure identify --activate, or give "
+                                 "--plant VERSION)"))
         return version, model
     version = int(choice)
     try:
         model = plant_model(store, version)
     except (NotFound, ValueError) as exc:
-        raise ValueError(f"--plant {choice}: {exc}") from None
+        raise ValueError(Msg("--plant {choice}: {exc}", choice=choice, exc=exc)) from None
     if model.get("rig") != "granular":
-        raise ValueError(f"--plant {choice}: version {version} is a {model.get('rig')} "
-                         "model, not the granular rig's")
+        raise ValueError(Msg("--plant {choice}: version {version} is a {arg2} model, not the "
+                             "granular rig's",
+                             choice=choice, version=version, arg2=model.get('rig')))
     return version, model
 
 

@@ -33,6 +33,7 @@ from app.engine.rig_liquid import LiquidRig
 from app.engine.rigs import CommandRefused, GranularRig, GranularTarget
 from control.calibration import Calibration, OutOfRange
 from control.hall_control import HallReading
+from control.text import Msg
 from devices.errors import DeviceError
 
 if TYPE_CHECKING:
@@ -102,7 +103,7 @@ class EngineProcedureContext(CompareControls):
     def _rig(self) -> GranularRig:
         rig = self.engine.rig
         if not isinstance(rig, GranularRig):
-            raise CommandRefused("procedures run on the granular rig")
+            raise CommandRefused(Msg("procedures run on the granular rig"))
         return rig
 
     @property
@@ -248,9 +249,9 @@ class EngineProcedureContext(CompareControls):
         if scale is None:
             return None
         if action not in ("zero", "tare"):
-            raise ValueError(f"action must be 'zero' or 'tare', got {action!r}")
+            raise ValueError(Msg("action must be 'zero' or 'tare', got {action!r}", action=action))
         if self._pending is not None and not self._pending.done:
-            raise ValueError("a scale exchange is still running")
+            raise ValueError(Msg("a scale exchange is still running"))
         self._pending = None
         return self._on_scale_worker(getattr(scale, action))
 

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 from app.engine.procedures.compare_bench import ControllerNotReady
 from app.engine.rig_liquid import ControllerPreparing, LiquidRig
 from app.engine.rigs import CommandRefused, GranularRig
+from control.text import Msg
 
 if TYPE_CHECKING:
     from app.engine.core import Engine
@@ -59,8 +60,8 @@ class CompareControls:
     def select_controller(self, kind: str, schedule_preset: str = "") -> dict[str, Any]:
         e = self.engine
         if not self._motor_stopped():
-            raise ValueError("controller: another controller is selected only with the "
-                             "motor stopped (0 V / 0 Hz commanded)")
+            raise ValueError(Msg("controller: another controller is selected only with the "
+                                 "motor stopped (0 V / 0 Hz commanded)"))
         cfg, schedule, record = self._controller_config(kind, schedule_preset)
         if self._saved_controller is None:
             self._saved_controller = (e.cfg.controller, dict(e.runbook.controller))

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from app.engine.rig_liquid import LiquidRig
 from app.engine.rigs import CommandRefused
+from control.text import Msg
 
 
 class EngineLiquidLine:
@@ -37,6 +38,7 @@ class EngineLiquidLine:
         rig = self._rig
         top = rig.line.pump_max_m3_h
         if not 0.0 <= command_m3_h <= top:
-            raise ValueError(f"command_m3_h must be within [0, {top:g}] m^3/h, "
-                             f"got {command_m3_h:g}")
+            raise ValueError(Msg("command_m3_h must be within [0, {top:g}] m^3/h, got "
+                                 "{command_m3_h:g}",
+                                 top=top, command_m3_h=command_m3_h))
         rig.set_target("frequency_hz", command_m3_h / top * rig.max_hz)

@@ -48,6 +48,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from app.engine._checks import identifier, positive, text
+from control.text import Msg
 
 __all__ = ["REQUIRED_META", "Column", "CycleRecorder", "read_cycle_log"]
 
@@ -75,10 +76,11 @@ class Column:
         text(f"Column {self.name!r} unit", self.unit)
         text(f"Column {self.name!r} description", self.description)
         if "|" in self.unit:
-            raise ValueError(f"Column {self.name!r} unit must not contain '|', got {self.unit!r}")
+            raise ValueError(Msg("Column {name!r} unit must not contain '|', got {unit!r}",
+                                 name=self.name, unit=self.unit))
         if self.kind not in _KINDS:
-            raise ValueError(f"Column {self.name!r} kind must be one of {_KINDS}, "
-                             f"got {self.kind!r}")
+            raise ValueError(Msg("Column {name!r} kind must be one of {_KINDS}, got {kind!r}",
+                                 name=self.name, _KINDS=_KINDS, kind=self.kind))
 
 
 def _format(column: Column, value: Any) -> str:
@@ -90,20 +92,24 @@ def _format(column: Column, value: Any) -> str:
         value = value.item()
     if kind == "float":
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f"column {column.name!r} expects a number, got {value!r}")
+            raise ValueError(Msg("column {name!r} expects a number, got {value!r}",
+                                 name=column.name, value=value))
         return repr(float(value))
     if kind == "int":
         if isinstance(value, bool) or not isinstance(value, int):
             if isinstance(value, float) and value.is_integer():
                 return str(int(value))
-            raise ValueError(f"column {column.name!r} expects a whole number, got {value!r}")
+            raise ValueError(Msg("column {name!r} expects a whole number, got {value!r}",
+                                 name=column.name, value=value))
         return str(value)
     if kind == "bool":
         if value is True or value is False or (isinstance(value, int) and value in (0, 1)):
             return "1" if value else "0"
-        raise ValueError(f"column {column.name!r} expects a boolean, got {value!r}")
+        raise ValueError(Msg("column {name!r} expects a boolean, got {value!r}",
+                             name=column.name, value=value))
     if not isinstance(value, str):
-        raise ValueError(f"column {column.name!r} expects a string, got {value!r}")
+        raise ValueError(Msg("column {name!r} expects a string, got {value!r}",
+                             name=column.name, value=value))
     return value
 
 
@@ -117,11 +123,11 @@ def _parse(column: Column, field: str, line_no: int) -> Any:
             return int(field)
         if column.kind == "bool":
             if field not in ("0", "1"):
-                raise ValueError("not 0 or 1")
+                raise ValueError(Msg("not 0 or 1"))
             return field == "1"
     except ValueError:
-        raise ValueError(f"line {line_no}: column {column.name!r} ({column.kind}) "
-                         f"cannot parse {field!r}") from None
+        raise ValueError(Msg("line {line_no}: column {name!r} ({kind}) cannot parse {field!r}",
+                             line_no=line_no, name=column.name, kind=column.kind, field=field)) from None
     return field
 
 
@@ -131,8 +137,9 @@ def _check_started_at(value: Any) -> None:
     except ValueError:
         stamp = None
     if stamp is None or stamp.utcoffset() != timedelta(0):
-        raise ValueError(f"meta started_at must be an ISO 8601 UTC time such as "
-                         f"'2025-03-01T08:00:00+00:00', got {value!r}")
+        raise ValueError(Msg("meta started_at must be an ISO 8601 UTC time such as "
+                             "'2025-03-01T08:00:00+00:00', got {value!r}",
+                             value=value))
 
 
 class CycleRecorder:
@@ -161,18 +168,20 @@ class CycleRecorder:
         self.path = Path(path)
         self.columns = list(columns)
         if not self.columns:
-            raise ValueError("columns must list at least one Column")
+            raise ValueError(Msg("columns must list at least one Column"))
         for i, col in enumerate(self.columns):
             if not isinstance(col, Column):
-                raise ValueError(f"columns[{i}] must be a Column, got {col!r}")
+                raise ValueError(Msg("columns[{i}] must be a Column, got {col!r}", i=i, col=col))
         names = [c.name for c in self.columns]
         duplicates = sorted({n for n in names if names.count(n) > 1})
         if duplicates:
-            raise ValueError(f"columns has duplicate names: {', '.join(duplicates)}")
+            raise ValueError(Msg("columns has duplicate names: {arg0}",
+                                 arg0=', '.join(duplicates)))
         self.run_id = text("run_id", run_id)
         self.meta = self._check_meta(meta)
         if not callable(now_s):
-            raise ValueError(f"now_s must be a callable returning seconds, got {now_s!r}")
+            raise ValueError(Msg("now_s must be a callable returning seconds, got {now_s!r}",
+                                 now_s=now_s))
         self._now_s = now_s
         self.flush_interval_s = positive("flush_interval_s", flush_interval_s)
         self.fsync = bool(fsync)
@@ -200,20 +209,20 @@ class CycleRecorder:
 
     def _check_meta(self, meta: Mapping[str, Any]) -> dict[str, Any]:
         if not isinstance(meta, Mapping):
-            raise ValueError(f"meta must be a dict, got {meta!r}")
+            raise ValueError(Msg("meta must be a dict, got {meta!r}", meta=meta))
         missing = [k for k in REQUIRED_META if k not in meta]
         if missing:
-            raise ValueError(f"meta is missing {', '.join(missing)}")
+            raise ValueError(Msg("meta is missing {arg0}", arg0=', '.join(missing)))
         _check_started_at(meta["started_at"])
         out: dict[str, Any] = {}
         for key, value in meta.items():
             identifier("meta key", key)
             if key in ("run_id", "column"):
-                raise ValueError(f"meta key {key!r} is reserved")
+                raise ValueError(Msg("meta key {key!r} is reserved", key=key))
             try:
                 json.dumps(value, allow_nan=False)
             except (TypeError, ValueError) as exc:
-                raise ValueError(f"meta {key!r} must be a JSON value: {exc}") from None
+                raise ValueError(Msg("meta {key!r} must be a JSON value: {exc}", key=key, exc=exc)) from None
             out[key] = value
         return out
 
@@ -238,20 +247,22 @@ class CycleRecorder:
         """Buffer one row: a dict by column name (missing names -> empty) or a sequence in
         column order. Flushes if ``flush_interval_s`` has passed since the last flush."""
         if self._file is None:
-            raise ValueError(f"cycle log {self.path} is closed")
+            raise ValueError(Msg("cycle log {path} is closed", path=self.path))
         fields = [""] * len(self.columns)
         if isinstance(row, Mapping):
             for name, value in row.items():
                 i = self._index.get(name)
                 if i is None:
-                    raise ValueError(f"row has unknown column {name!r}")
+                    raise ValueError(Msg("row has unknown column {name!r}", name=name))
                 fields[i] = _format(self.columns[i], value)
         elif isinstance(row, Sequence) and not isinstance(row, (str, bytes)):
             if len(row) != len(self.columns):
-                raise ValueError(f"row has {len(row)} values, expected {len(self.columns)}")
+                raise ValueError(Msg("row has {row_len} values, expected {arg1}",
+                                     row_len=len(row), arg1=len(self.columns)))
             fields = [_format(c, v) for c, v in zip(self.columns, row, strict=True)]
         else:
-            raise ValueError(f"row must be a dict or a sequence, got {type(row).__name__}")
+            raise ValueError(Msg("row must be a dict or a sequence, got {arg0}",
+                                 arg0=type(row).__name__))
         self._writer.writerow(fields)
         self._pending.append(self._take_line())
         self.rows_written += 1
@@ -309,11 +320,12 @@ class CycleRecorder:
 def _parse_column(value: str, line_no: int) -> Column:
     parts = [p.strip() for p in value.split("|", 3)]
     if len(parts) != 4:
-        raise ValueError(f"line {line_no}: column needs 'name | unit | kind | description'")
+        raise ValueError(Msg("line {line_no}: column needs 'name | unit | kind | description'",
+                             line_no=line_no))
     try:
         return Column(parts[0], parts[1], parts[3], parts[2])  # type: ignore[arg-type]
     except ValueError as exc:
-        raise ValueError(f"line {line_no}: {exc}") from None
+        raise ValueError(Msg("line {line_no}: {exc}", line_no=line_no, exc=exc)) from None
 
 
 def _read_text(path: Path) -> str:
@@ -330,7 +342,7 @@ def _read_text(path: Path) -> str:
     try:
         data = inflate.decompress(raw)
     except zlib.error as exc:
-        raise ValueError(f"{path} is not a readable gzip file ({exc})") from None
+        raise ValueError(Msg("{path} is not a readable gzip file ({exc})", path=path, exc=exc)) from None
     if not inflate.eof:  # no end-of-stream marker: the writer did not close it
         data = data[:data.rfind(b"\n") + 1]
     return data.decode("utf-8")
@@ -351,40 +363,46 @@ def read_cycle_log(
     content = _read_text(path)
     lines = content.split("\n")
     if not lines[0].startswith(MAGIC):
-        raise ValueError(f"{path} is not a fertibench cycle log (first line {lines[0]!r})")
+        raise ValueError(Msg("{path} is not a fertibench cycle log (first line {arg1!r})",
+                             path=path, arg1=lines[0]))
     meta: dict[str, Any] = {}
     columns: list[Column] = []
     n = 1
     while n < len(lines) and lines[n].startswith("# "):
         key, sep, value = lines[n][2:].partition(": ")
         if not sep:
-            raise ValueError(f"{path} line {n + 1}: expected '# key: value'")
+            raise ValueError(Msg("{path} line {arg1}: expected '# key: value'",
+                                 path=path, arg1=n + 1))
         if key == "column":
             columns.append(_parse_column(value, n + 1))
         else:
             try:
                 meta[key] = json.loads(value)
             except json.JSONDecodeError:
-                raise ValueError(f"{path} line {n + 1}: {key} is not JSON: {value!r}") from None
+                raise ValueError(Msg("{path} line {arg1}: {key} is not JSON: {value!r}",
+                                     path=path, arg1=n + 1, key=key, value=value)) from None
         n += 1
     if not columns:
-        raise ValueError(f"{path}: header documents no columns")
+        raise ValueError(Msg("{path}: header documents no columns", path=path))
     body = "\n".join(lines[n:])
     records = list(csv.reader(io.StringIO(body, newline=""), strict=False))
     if not body.endswith("\n") and records:
         records.pop()  # torn final line from a crash mid-write
     if not records:
-        raise ValueError(f"{path}: CSV header row is missing")
+        raise ValueError(Msg("{path}: CSV header row is missing", path=path))
     names = [c.name for c in columns]
     if records[0] != names:
-        raise ValueError(f"{path}: CSV header {records[0]} does not match the documented "
-                         f"columns {names}")
+        raise ValueError(Msg("{path}: CSV header {arg1} does not match the documented columns "
+                             "{names}",
+                             path=path, arg1=records[0], names=names))
     rows: list[dict[str, Any]] = []
     for i, record in enumerate(records[1:]):
         line_no = n + 2 + i  # approximate when text fields span lines
         if len(record) != len(columns):
-            raise ValueError(f"{path} row {i + 1} (line ~{line_no}): {len(record)} fields, "
-                             f"expected {len(columns)}")
+            raise ValueError(Msg("{path} row {arg1} (line ~{line_no}): {record_len} fields, "
+                                 "expected {columns_len}",
+                                 path=path, arg1=i + 1, line_no=line_no, record_len=len(record),
+                                 columns_len=len(columns)))
         rows.append({c.name: _parse(c, fld, line_no) for c, fld in
                      zip(columns, record, strict=True)})
     return meta, columns, rows

@@ -27,6 +27,7 @@ from control.cohen_coon import cohen_coon_for
 from control.pid import PID, IncrementalPID
 from control.plants import LiquidLine
 from control.schedule import GainSchedule
+from control.text import Msg
 from devices.errors import DeviceConfigError
 from devices.factory import DeviceSet
 
@@ -119,9 +120,10 @@ class LiquidRig:
         if kind == "ba-bp-pid":
             return BPPIDController(self._bat_weights(ts), sample_time_s=ts,
                                    output_limits=limits)
-        raise CommandRefused(f"controller.kind: {kind!r} runs on the granular rig only; "
-                             "the liquid rig takes 'pid', 'pid-positional', 'bp-pid' or "
-                             "'ba-bp-pid'")
+        raise CommandRefused(Msg("controller.kind: {kind!r} runs on the granular rig only; the "
+                                 "liquid rig takes 'pid', 'pid-positional', 'bp-pid' or "
+                                 "'ba-bp-pid'",
+                                 kind=kind))
 
     def _bat_weights(self, ts: float) -> np.ndarray:
         """The bat algorithm's initial weights (seed: the simulator's), tuned once: in the
@@ -139,8 +141,8 @@ class LiquidRig:
         assert self._ba_future is not None
         if not self._ba_future.done():
             raise ControllerPreparing(
-                "controller.kind: 'ba-bp-pid' needs the bat algorithm's initial weights, "
-                "now being computed off the control loop (about 10 s): select it again then")
+                Msg("controller.kind: 'ba-bp-pid' needs the bat algorithm's initial weights, "
+                    "now being computed off the control loop (about 10 s): select it again then"))
         future, self._ba_future = self._ba_future, None
         self.close()
         self._ba_weights = future.result().weights  # a failed tuning raises here
@@ -181,14 +183,16 @@ class LiquidRig:
         if kind == "flow_m3_h":
             hi = self.line.pump_max_m3_h
             if not 0.0 < value < hi:
-                raise CommandRefused(f"flow_m3_h must be within (0, {hi:g}) m^3/h (pump "
-                                     f"limit), got {value:g}")
+                raise CommandRefused(Msg("flow_m3_h must be within (0, {hi:g}) m^3/h (pump "
+                                         "limit), got {value:g}",
+                                         hi=hi, value=value))
         elif kind == "frequency_hz":
             if not 0.0 <= value <= self.max_hz:
-                raise CommandRefused(f"frequency_hz must be within [0, {self.max_hz:g}] Hz, "
-                                     f"got {value:g}")
+                raise CommandRefused(Msg("frequency_hz must be within [0, {max_hz:g}] Hz, got "
+                                         "{value:g}",
+                                         max_hz=self.max_hz, value=value))
         else:
-            raise CommandRefused(f"unknown target kind {kind!r}")
+            raise CommandRefused(Msg("unknown target kind {kind!r}", kind=kind))
         self.target_kind, self.target_value = kind, value
 
     def read(self, now_s: float = 0.0) -> None:
@@ -238,8 +242,9 @@ class LiquidRig:
             got = self.vfd.configure_comms_loss_stop()
         except DeviceConfigError as exc:
             self.state.comms_loss_stop = str(exc)
-            raise CommandRefused(f"{exc}; the run is refused (a pulled cable would leave "
-                                 "the pump running)") from None
+            raise CommandRefused(Msg("{exc}; the run is refused (a pulled cable would leave "
+                                     "the pump running)",
+                                     exc=exc)) from None
         self.state.comms_loss_stop = got.describe()
 
     def verify_program(self) -> None:

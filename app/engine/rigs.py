@@ -41,6 +41,7 @@ from control.pid import PIDGains
 from control.sanity import RawRead, ReadingSanity, SanityLimits
 from control.schedule import GainSchedule
 from control.sensors import GroundSpeedEstimator, ShaftSpeedEstimator
+from control.text import Msg
 from devices.factory import DeviceSet
 from devices.fx3u import ControlMode, PlcInputs
 from devices.fx3u_params import to_fx3u_pid
@@ -160,22 +161,23 @@ class GranularRig:
         kind = controller_kind(self.cfg)
         if kind == "predictive":
             if self.schedule is None or not self.schedule.predictive:
-                raise CommandRefused("controller.kind: 'predictive' needs a schedule whose "
-                                     "segments carry a correction gain")
+                raise CommandRefused(Msg("controller.kind: 'predictive' needs a schedule whose "
+                                         "segments carry a correction gain"))
             return HallController(self.schedule,
                                   calibration=model_calibration(self.calibration,
                                                                 self.plant_model),
                                   model_lag_s=c.model_lag_s, feedforward=c.feedforward)
         if kind == "segmented":
             if self.schedule is None:
-                raise CommandRefused("controller.schedule_file: kind 'segmented' needs a "
-                                     "schedule (a file or schedule_preset)")
+                raise CommandRefused(Msg("controller.schedule_file: kind 'segmented' needs a "
+                                         "schedule (a file or schedule_preset)"))
             gains: PIDGains | GainSchedule = self.schedule
         elif kind == "pid":
             gains = PIDGains(c.kp, c.ki_per_s, c.kd_s)
         else:
-            raise CommandRefused(f"controller.kind: {kind!r} runs on the liquid rig only; "
-                                 "the granular rig takes 'predictive', 'pid' or 'segmented'")
+            raise CommandRefused(Msg("controller.kind: {kind!r} runs on the liquid rig only; "
+                                     "the granular rig takes 'predictive', 'pid' or 'segmented'",
+                                     kind=kind))
         return GranularController(gains, calibration=self.calibration,
                                   feedforward=c.feedforward,
                                   delay_scaling_rpm=DELAY_SCALING_RPM)
@@ -237,8 +239,9 @@ class GranularRig:
         if target.kind == "voltage_v":
             vmax = self.calibration.max_voltage_v
             if not 0.0 <= target.value <= vmax:
-                raise CommandRefused(f"voltage_v must be within [0, {vmax:g}] V, "
-                                     f"got {target.value:g}")
+                raise CommandRefused(Msg("voltage_v must be within [0, {vmax:g}] V, got "
+                                         "{value:g}",
+                                         vmax=vmax, value=target.value))
         elif target.kind == "rate_kg_h":
             self.check_flow(self.flow_for_rate_kg_h(target.value))
         elif target.kind == "speed_rpm":
@@ -253,7 +256,7 @@ class GranularRig:
                     self.cfg.machine.min_speed_kmh:
                 self.check_flow(self.flow_for_rate_kg_ha(target.value, target.fixed_speed_kmh))
         else:
-            raise CommandRefused(f"unknown target kind {target.kind!r}")
+            raise CommandRefused(Msg("unknown target kind {kind!r}", kind=target.kind))
         self.target = target
 
     # cycle ---------------------------------------------------------------------------
@@ -269,7 +272,8 @@ class GranularRig:
             # The controller does not see this read; the engine writes the output it
             # already has (heartbeat and DA held).
             self._rejected = True
-            raise ReadingRejected(f"{self.plc.name}: {verdict.reason}")
+            raise ReadingRejected(Msg("{name}: {reason}",
+                                      name=self.plc.name, reason=verdict.reason))
         self.rebased = verdict.rebased
         if verdict.rebased:
             self._rebase(r)

@@ -22,6 +22,7 @@ import numpy as np
 
 from app.engine._checks import finite, positive, whole
 from app.engine.clock import Clock
+from control.text import Msg
 
 __all__ = ["CycleTiming", "LatenessStats", "LatenessSummary", "Scheduler"]
 
@@ -100,7 +101,8 @@ class LatenessStats:
         """Record one cycle's lateness in seconds (>= 0) and whether it overran."""
         lateness_s = finite("lateness_s", lateness_s)
         if lateness_s < 0.0:
-            raise ValueError(f"lateness_s must be >= 0, got {lateness_s:g}")
+            raise ValueError(Msg("lateness_s must be >= 0, got {lateness_s:g}",
+                                 lateness_s=lateness_s))
         self._buf_s[self._next] = lateness_s
         self._next = (self._next + 1) % self.window
         self._filled = min(self._filled + 1, self.window)
@@ -144,7 +146,8 @@ class Scheduler:
         if not callable(getattr(clock, "now_s", None)) or not callable(
             getattr(clock, "sleep_until", None)
         ):
-            raise TypeError(f"clock must provide now_s() and sleep_until(t_s), got {clock!r}")
+            raise TypeError(Msg("clock must provide now_s() and sleep_until(t_s), got {clock!r}",
+                                clock=clock))
         self.clock = clock
         self.period_s = positive("period_s", period_s)
         self.stats = LatenessStats(stats_window)

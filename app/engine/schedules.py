@@ -17,6 +17,7 @@ from typing import Any
 from app.engine.store import Store
 from control.hall_control import HALL_DEFAULT
 from control.schedule import GainSchedule
+from control.text import Msg
 
 SCHEDULE_KIND = "schedule"
 _FIELDS = ("kp", "ki_per_s", "kd_s", "correction")
@@ -26,8 +27,8 @@ def save_schedule(store: Store, schedule: GainSchedule, data: dict[str, Any], *,
                   note: str = "", activate: bool = False) -> int:
     """Store ``schedule`` as a new version (active only with ``activate``)."""
     if not schedule.predictive:
-        raise ValueError("schedule: every segment needs a correction gain (a schedule "
-                         "from 'fertibench tune --method robust')")
+        raise ValueError(Msg("schedule: every segment needs a correction gain (a schedule from "
+                             "'fertibench tune --method robust')"))
     return store.save_calibration(SCHEDULE_KIND, schedule.to_dict(), data, note=note,
                                   activate=activate)
 
@@ -45,7 +46,8 @@ def schedule_version(store: Store, version: int) -> GainSchedule:
     """The stored schedule ``version``; ValueError naming it when it is not a schedule."""
     record = store.calibration(version)
     if record.kind != SCHEDULE_KIND:
-        raise ValueError(f"version: {version} is a {record.kind} calibration, not a schedule")
+        raise ValueError(Msg("version: {version} is a {kind} calibration, not a schedule",
+                             version=version, kind=record.kind))
     return GainSchedule.from_dict(record.coefficients)
 
 

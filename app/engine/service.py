@@ -44,6 +44,7 @@ from control.calibration import Calibration, DischargeFit, SpeedFit
 from control.hall_control import HALL_DEFAULT
 from control.hall_control import warm_up as warm_up_hall
 from control.schedule import PAPER_TABLE2, GainSchedule
+from control.text import Msg
 from devices.errors import DeviceError
 from devices.fx3u import ProgramMismatch
 
@@ -100,15 +101,16 @@ def mark_interrupted(store: Store, bench: str) -> list[str]:
 def load_schedule(path: str) -> GainSchedule:
     """A schedule TOML written by ``fertibench tune --out``."""
     if not path:
-        raise ValueError("controller.schedule_file: no schedule file given")
+        raise ValueError(Msg("controller.schedule_file: no schedule file given"))
     try:
         data = tomllib.loads(read_input_file(path, "controller.schedule_file"))
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"controller.schedule_file: {path} is not valid TOML: {exc}") from None
+        raise ValueError(Msg("controller.schedule_file: {path} is not valid TOML: {exc}",
+                             path=path, exc=exc)) from None
     try:
         return GainSchedule.from_dict(data)
     except ValueError as exc:
-        raise ValueError(f"controller.schedule_file: {path}: {exc}") from None
+        raise ValueError(Msg("controller.schedule_file: {path}: {exc}", path=path, exc=exc)) from None
 
 
 def resolve_schedule(cfg: Config, store: Store) -> tuple[GainSchedule | None, dict[str, Any]]:
@@ -144,12 +146,13 @@ def resolve_schedule(cfg: Config, store: Store) -> tuple[GainSchedule | None, di
         schedule = HALL_DEFAULT
         meta.update(schedule_source="built-in HALL_DEFAULT", schedule_version=None)
     if schedule is None:
-        raise ValueError("controller.schedule_file: kind 'segmented' needs a schedule "
-                         "(schedule_file or schedule_preset = 'paper-table2')")
+        raise ValueError(Msg("controller.schedule_file: kind 'segmented' needs a schedule "
+                             "(schedule_file or schedule_preset = 'paper-table2')"))
     if kind == "predictive" and not schedule.predictive:
-        raise ValueError(f"controller.schedule_file: {meta['schedule_source']} has segments "
-                         "without a correction gain; kind 'predictive' needs a schedule from "
-                         "'fertibench tune --method robust'")
+        raise ValueError(Msg("controller.schedule_file: {arg0} has segments without a "
+                             "correction gain; kind 'predictive' needs a schedule from "
+                             "'fertibench tune --method robust'",
+                             arg0=meta['schedule_source']))
     meta["schedule"] = schedule.to_dict()
     return schedule, meta
 
@@ -163,7 +166,7 @@ def _refuse_foreign_program(devices: Any) -> None:
     try:
         devices.plc.check_program()
     except ProgramMismatch as exc:
-        raise ValueError(f"connect refused: {exc}") from None
+        raise ValueError(Msg("connect refused: {exc}", exc=exc)) from None
     except DeviceError:
         pass
 

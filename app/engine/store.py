@@ -51,6 +51,7 @@ from app.engine.store_schema import (
     StoreError,
     record,
 )
+from control.text import Msg
 
 __all__ = ["FROM_RUN", "MIGRATIONS", "RUN_STATUSES", "Alarm", "Calibration", "Commissioning",
            "DuplicatePoint", "NotFound", "Point", "Result", "Run", "Store", "StoreError"]
@@ -68,7 +69,8 @@ def _opt_int(name: str, value: Any, maximum: int = _SEED_MAX) -> int | None:
         return None
     whole(name, value)
     if value > maximum:
-        raise ValueError(f"{name} must be <= {maximum} (SQLite INTEGER), got {value}")
+        raise ValueError(Msg("{name} must be <= {maximum} (SQLite INTEGER), got {value}",
+                             name=name, maximum=maximum, value=value))
     return value
 
 
@@ -100,7 +102,7 @@ class Store:
                  utc_now: Callable[[], datetime] = _utc_now) -> None:
         self.path = Path(path)
         if not callable(utc_now):
-            raise ValueError(f"utc_now must be callable, got {utc_now!r}")
+            raise ValueError(Msg("utc_now must be callable, got {utc_now!r}", utc_now=utc_now))
         self._utc_now = utc_now
         self._lock = threading.RLock()
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -110,8 +112,9 @@ class Store:
             self._db.row_factory = sqlite3.Row
             mode = self._db.execute("PRAGMA journal_mode=WAL").fetchone()[0]
             if mode.lower() != "wal":
-                raise StoreError(f"{self.path}: cannot enable WAL mode (got {mode!r}); "
-                                 "is it on a network file system?")
+                raise StoreError(Msg("{path}: cannot enable WAL mode (got {mode!r}); is it on "
+                                     "a network file system?",
+                                     path=self.path, mode=mode))
             self._db.execute("PRAGMA synchronous=FULL")
             self._db.execute("PRAGMA foreign_keys=ON")
             self._db.execute("PRAGMA busy_timeout=5000")
@@ -145,8 +148,9 @@ class Store:
             current = current or 0
             latest = max(MIGRATIONS)
             if current > latest:
-                raise StoreError(f"{self.path}: schema version {current} is newer than this "
-                                 f"fertibench supports ({latest}); upgrade fertibench")
+                raise StoreError(Msg("{path}: schema version {current} is newer than this "
+                                     "fertibench supports ({latest}); upgrade fertibench",
+                                     path=self.path, current=current, latest=latest))
             for version in range(current + 1, latest + 1):
                 for statement in MIGRATIONS[version]:
                     db.execute(statement)
@@ -161,9 +165,11 @@ class Store:
             try:
                 value = datetime.fromisoformat(value)
             except ValueError:
-                raise ValueError(f"{name} must be an ISO 8601 UTC time, got {value!r}") from None
+                raise ValueError(Msg("{name} must be an ISO 8601 UTC time, got {value!r}",
+                                     name=name, value=value)) from None
         if not isinstance(value, datetime) or value.utcoffset() != timedelta(0):
-            raise ValueError(f"{name} must be an ISO 8601 UTC time, got {value!r}")
+            raise ValueError(Msg("{name} must be an ISO 8601 UTC time, got {value!r}",
+                                 name=name, value=value))
         return value.isoformat(timespec="milliseconds")
 
     def _provenance(self, run_id: str | None, config_hash: Any, calibration_version: Any,
@@ -210,17 +216,19 @@ class Store:
                     "calibration_version, seed, operator, material, meta_json, log_path) "
                     "VALUES (?, ?, ?, ?, 'running', ?, ?, ?, ?, ?, ?, ?)", row)
         except sqlite3.IntegrityError:
-            raise StoreError(f"a run with id {run_id!r} already exists") from None
+            raise StoreError(Msg("a run with id {run_id!r} already exists", run_id=run_id)) from None
         return self.run(run_id)
 
     def end_run(self, run_id: str, status: str, ended_at: str | datetime | None = None) -> Run:
         """Close a running run with a final ``status`` (not ``running``)."""
         if status not in RUN_STATUSES[1:]:
-            raise ValueError(f"status must be one of {RUN_STATUSES[1:]}, got {status!r}")
+            raise ValueError(Msg("status must be one of {arg0}, got {status!r}",
+                                 arg0=RUN_STATUSES[1:], status=status))
         with self._tx() as db:
             run = self.run(run_id)
             if run.status != "running":
-                raise StoreError(f"run {run_id!r} already ended with status {run.status!r}")
+                raise StoreError(Msg("run {run_id!r} already ended with status {status!r}",
+                                     run_id=run_id, status=run.status))
             db.execute("UPDATE runs SET status = ?, ended_at = ? WHERE id = ?",
                        (status, self._stamp("ended_at", ended_at), run_id))
         return self.run(run_id)
@@ -231,7 +239,7 @@ class Store:
         with self._tx() as db:
             run = self.run(run_id)
             if run.status == "running":
-                raise StoreError(f"run {run_id!r} is still running")
+                raise StoreError(Msg("run {run_id!r} is still running", run_id=run_id))
             db.execute("UPDATE runs SET status = 'running', ended_at = NULL WHERE id = ?",
                        (run_id,))
         return self.run(run_id)
@@ -240,7 +248,7 @@ class Store:
         """The run ``run_id``; ``NotFound`` if there is none."""
         rows = self._q("SELECT * FROM runs WHERE id = ?", (run_id,))
         if not rows:
-            raise NotFound(f"no run with id {run_id!r}")
+            raise NotFound(Msg("no run with id {run_id!r}", run_id=run_id))
         return record(Run, rows[0])
 
     def runs(self, limit: int = 50) -> list[Run]:
@@ -274,8 +282,9 @@ class Store:
                     "data_json, created_at, config_hash, calibration_version, seed) "
                     "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)" + upsert, values)
         except sqlite3.IntegrityError:
-            raise DuplicatePoint(f"run {run_id!r} already has point {point_key!r} "
-                                 f"repetition {repetition}") from None
+            raise DuplicatePoint(Msg("run {run_id!r} already has point {point_key!r} "
+                                     "repetition {repetition}",
+                                     run_id=run_id, point_key=point_key, repetition=repetition)) from None
         rows = self._q("SELECT * FROM procedure_points WHERE run_id = ? AND point_key = ? "
                        "AND repetition = ?", (run_id, point_key, repetition))
         return record(Point, rows[0])
@@ -305,8 +314,9 @@ class Store:
                   and isinstance(item[1], int) and not isinstance(item[1], bool)):
                 absent = item not in stored
             else:
-                raise ValueError("expected_keys items must be point_key strings or "
-                                 f"(point_key, repetition) pairs, got {item!r}")
+                raise ValueError(Msg("expected_keys items must be point_key strings or "
+                                     "(point_key, repetition) pairs, got {item!r}",
+                                     item=item))
             if absent and item not in seen:
                 missing.append(item)
                 seen.add(item)
@@ -316,7 +326,7 @@ class Store:
                    created_at: str | datetime | None = None) -> Result:
         """Store (or replace) the run's summary and verdict."""
         if not isinstance(passed, bool):
-            raise ValueError(f"passed must be True or False, got {passed!r}")
+            raise ValueError(Msg("passed must be True or False, got {passed!r}", passed=passed))
         self.run(run_id)
         self._q("INSERT OR REPLACE INTO procedure_results VALUES (?, ?, ?, ?)",
                 (run_id, _json.dumps(summary, "summary"), int(passed),
@@ -351,7 +361,7 @@ class Store:
         """Store a calibration (``kind`` e.g. ``speed``, ``discharge``); returns its version.
         With ``activate`` it becomes the active one of its kind in the same transaction."""
         if r2 is not None and finite("r2", r2) > 1.0:
-            raise ValueError(f"r2 must be <= 1, got {r2:g}")
+            raise ValueError(Msg("r2 must be <= 1, got {r2:g}", r2=r2))
         values = (self._stamp("created_at", created_at), identifier("kind", kind),
                   _json.dumps(coefficients, "coefficients"), _json.dumps(data, "data"),
                   None if r2 is None else float(r2), text("note", note, allow_empty=True),
@@ -384,7 +394,7 @@ class Store:
         rows = self._q("SELECT * FROM calibrations WHERE version = ?",
                        (whole("version", version, minimum=1),))
         if not rows:
-            raise NotFound(f"no calibration with version {version}")
+            raise NotFound(Msg("no calibration with version {version}", version=version))
         return record(Calibration, rows[0])
 
     def active_calibration(self, kind: str) -> Calibration | None:
@@ -422,7 +432,7 @@ class Store:
         stamp = self._stamp("ack_time", ack_time)
         with self._tx() as db:
             if not self._alarms("WHERE id = ?", (whole("alarm_id", alarm_id),)):
-                raise NotFound(f"no alarm with id {alarm_id}")
+                raise NotFound(Msg("no alarm with id {alarm_id}", alarm_id=alarm_id))
             cur = db.execute("UPDATE alarms SET acknowledged = 1, ack_time = ? "
                              "WHERE id = ? AND acknowledged = 0", (stamp, alarm_id))
             return cur.rowcount == 1
@@ -450,9 +460,10 @@ class Store:
         """Record a commissioning verdict (``passed``/``failed`` of run ``run_id``) or an
         ``overridden`` one (``reason`` required) for ``devices_hash`` of ``bench``."""
         if state not in ("passed", "failed", "overridden"):
-            raise ValueError(f"state must be passed, failed or overridden, got {state!r}")
+            raise ValueError(Msg("state must be passed, failed or overridden, got {state!r}",
+                                 state=state))
         if state == "overridden" and not (reason and reason.strip()):
-            raise ValueError("reason must say why commissioning is overridden")
+            raise ValueError(Msg("reason must say why commissioning is overridden"))
         if run_id is not None:
             self.run(run_id)
         with self._tx() as db:

@@ -25,6 +25,7 @@ from app.reports.fromlog import report_inputs_from_log
 from app.reports.html import render_html
 from app.reports.model import build
 from app.reports.text import render_csv, render_json, render_md
+from control.text import Msg
 
 __all__ = ["FORMATS", "default_store_path", "render", "render_from_log"]
 
@@ -42,7 +43,8 @@ def render(run: Any, points: list[Any], result: Any, cycle_log: Any = None,
     """The report of ``run`` as text in ``format`` (html | md | csv | json)."""
     renderer = _RENDERERS.get(format)
     if renderer is None:
-        raise ValueError(f"format must be one of {', '.join(FORMATS)}, got {format!r}")
+        raise ValueError(Msg("format must be one of {arg0}, got {format!r}",
+                             arg0=', '.join(FORMATS), format=format))
     return renderer(build(run, points, result, cycle_log))
 
 

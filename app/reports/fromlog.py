@@ -25,6 +25,7 @@ import os
 from typing import Any
 
 from app.engine.recorder import read_cycle_log
+from control.text import Msg
 
 __all__ = ["report_inputs_from_log", "RECORD_COLUMN"]
 
@@ -38,10 +39,12 @@ def report_inputs_from_log(path: str | os.PathLike[str]
     meta, columns, rows = read_cycle_log(path)
     kind = meta.get("kind", meta.get("procedure"))
     if not isinstance(kind, str):
-        raise ValueError(f"{path}: the log header has no 'kind' (procedure name) meta entry")
+        raise ValueError(Msg("{path}: the log header has no 'kind' (procedure name) meta entry",
+                             path=path))
     if RECORD_COLUMN not in {c.name for c in columns}:
-        raise ValueError(f"{path}: the log has no {RECORD_COLUMN!r} column, so it holds no "
-                         "procedure points")
+        raise ValueError(Msg("{path}: the log has no {RECORD_COLUMN!r} column, so it holds no "
+                             "procedure points",
+                             path=path, RECORD_COLUMN=RECORD_COLUMN))
     points: dict[tuple[str, int], dict[str, Any]] = {}
     result = None
     for i, row in enumerate(rows):
@@ -51,11 +54,14 @@ def report_inputs_from_log(path: str | os.PathLike[str]
         try:
             records = json.loads(text)
         except json.JSONDecodeError:
-            raise ValueError(f"{path}: row {i + 1} {RECORD_COLUMN} is not JSON") from None
+            raise ValueError(Msg("{path}: row {arg1} {RECORD_COLUMN} is not JSON",
+                                 path=path, arg1=i + 1, RECORD_COLUMN=RECORD_COLUMN)) from None
         for record in records if isinstance(records, list) else [records]:
             if not isinstance(record, dict):
-                raise ValueError(f"{path}: row {i + 1} {RECORD_COLUMN} holds {record!r}, "
-                                 "not a point or result record")
+                raise ValueError(Msg("{path}: row {arg1} {RECORD_COLUMN} holds {record!r}, not "
+                                     "a point or result record",
+                                     path=path, arg1=i + 1, RECORD_COLUMN=RECORD_COLUMN,
+                                     record=record))
             if "point" in record:
                 p = record["point"]
                 points[(p["point_key"], p["repetition"])] = p

@@ -21,6 +21,7 @@ from app.engine.procedures.discharge_calibration import summarize_discharge
 from app.engine.procedures.flowmeter import summarize_flowmeter
 from app.engine.procedures.sequence import SequenceOptions, summarize_sequence
 from app.engine.procedures.speed_calibration import summarize_speed
+from control.text import Msg
 
 __all__ = ["Report", "build", "TITLES"]
 
@@ -150,8 +151,8 @@ def build(run: Any, points: list[Any], result: Any,
     info = {f: _get(run, f) for f in _RUN_FIELDS}
     kind = info["kind"]
     if kind not in PROCEDURES:
-        raise ValueError(f"run {info['id']!r} is a {kind!r} run; reports exist for "
-                         f"{', '.join(PROCEDURES)}")
+        raise ValueError(Msg("run {arg0!r} is a {kind!r} run; reports exist for {arg2}",
+                             arg0=info['id'], kind=kind, arg2=', '.join(PROCEDURES)))
     meta = info["meta"] if isinstance(info["meta"], dict) else {}
     try:
         options = options_for(kind, meta.get("procedure_options"))

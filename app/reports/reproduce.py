@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from html import escape
 
 from app.reports.svg import Series, chart
+from control.text import Msg
 
 __all__ = ["PAPER_COLUMNS", "Figure", "PaperTable", "Reproduction", "render_html",
            "render_md"]
@@ -42,8 +43,9 @@ class PaperTable:
     def __post_init__(self) -> None:
         for row in self.rows:
             if len(row) != len(self.columns):
-                raise ValueError(f"table {self.id}: row {row!r} has {len(row)} cells, "
-                                 f"expected {len(self.columns)}")
+                raise ValueError(Msg("table {id}: row {row!r} has {row_len} cells, expected "
+                                     "{arg3}",
+                                     id=self.id, row=row, row_len=len(row), arg3=len(self.columns)))
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,7 @@ from textual.validation import ValidationResult, Validator
 from app.bounds import Bound, bound_of
 from app.config import AlarmsSection, ControllerSection, MachineSection, read_input_file
 from control.schedule import GainSchedule
+from control.text import Msg
 
 SECTION_CLASSES: dict[str, type] = {
     "machine": MachineSection,
@@ -59,7 +60,7 @@ class FieldSpec:
     def bound(self) -> Bound:
         b = bound_of(SECTION_CLASSES[self.section], self.key)
         if b is None:  # every parameter field is a bounded config field (a test checks)
-            raise KeyError(f"{self.path} has no range in app.config")
+            raise KeyError(Msg("{path} has no range in app.config", path=self.path))
         return b
 
     @property
@@ -202,11 +203,11 @@ def load_schedule_file(path: str | Path) -> dict[str, Any]:
     try:
         data = tomllib.loads(read_input_file(p, "schedule file"))
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{p} is not valid TOML: {exc}") from None
+        raise ValueError(Msg("{p} is not valid TOML: {exc}", p=p, exc=exc)) from None
     try:
         schedule = GainSchedule.from_dict(data)
     except (ValueError, TypeError) as exc:
-        raise ValueError(f"{p}: {exc}") from None
+        raise ValueError(Msg("{p}: {exc}", p=p, exc=exc)) from None
     return schedule.to_dict()
 
 

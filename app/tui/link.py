@@ -31,6 +31,7 @@ from textual.app import App
 from textual.message import Message
 
 from app.engine.ipc import EngineUnavailable, IpcClient
+from control.text import Msg
 
 __all__ = [
     "EngineConnectionLost",
@@ -147,7 +148,7 @@ class EngineLink:
         """Send ``cmd`` with ``args`` and return the engine's result (see module doc)."""
         client = self._client
         if client is None or not client.connected:
-            raise EngineUnavailable("not connected to the engine (reconnecting)")
+            raise EngineUnavailable(Msg("not connected to the engine (reconnecting)"))
         return await asyncio.to_thread(client.call, cmd, **args)
 
     # -- thread --------------------------------------------------------------------------

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from control.text import Msg
 from devices.fx3u import PROGRAM_VERSION
 from devices.sim.faults import ModbusFaults, check_faults
 from devices.sim.liquid import SimulatedLiquidBus
@@ -53,7 +54,7 @@ class SimulatedBench:
                  scale_stable_noise_g: float = 0.005, scale_capacity_g: float = 6200.0,
                  plc_port: int = 0, plc_program_version: int = PROGRAM_VERSION) -> None:
         if rig not in ("granular", "liquid"):
-            raise ValueError(f"rig must be 'granular' or 'liquid', got {rig!r}")
+            raise ValueError(Msg("rig must be 'granular' or 'liquid', got {rig!r}", rig=rig))
         self.rig = rig
         self.now_s = now_s
         root = np.random.default_rng(seed)
@@ -280,7 +281,8 @@ class SimulatedBench:
         """Put a check weight of ``mass_g`` [g] on the scale pan (0: take it off)."""
         if isinstance(mass_g, bool) or not isinstance(mass_g, int | float) or not (
                 0.0 <= mass_g <= 100_000.0):
-            raise ValueError(f"mass_g must be within [0, 100000] g, got {mass_g!r}")
+            raise ValueError(Msg("mass_g must be within [0, 100000] g, got {mass_g!r}",
+                                 mass_g=mass_g))
         with self._lock:
             if isinstance(self.physics, GranularBench):
                 self.physics.test_mass_g = float(mass_g)

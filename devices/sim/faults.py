@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from control.text import Msg
+
 #: Numeric faults: (lowest, highest, unit). ``wheel_1_slip`` is the fraction of the true
 #: travel the wheel-1 roller sees (1 = no slip).
 FAULT_RANGES: dict[str, tuple[float, float, str]] = {
@@ -38,7 +40,8 @@ def fault_number(name: str, value: Any) -> float:
     lo, hi, unit = FAULT_RANGES[name]
     if isinstance(value, bool) or not isinstance(value, int | float) \
             or not (math.isfinite(value) and lo <= value <= hi):
-        raise ValueError(f"{name} must be in [{lo:g}, {hi:g}]{unit}, got {value!r}")
+        raise ValueError(Msg("{name} must be in [{lo:g}, {hi:g}]{unit}, got {value!r}",
+                             name=name, lo=lo, hi=hi, unit=unit, value=value))
     return float(value)
 
 
@@ -52,16 +55,19 @@ def check_faults(faults: Mapping[str, Any]) -> dict[str, Any]:
             out[name] = fault_number(name, value)
         elif name in FLAG_FAULTS:
             if not isinstance(value, bool):
-                raise ValueError(f"{name} must be true or false, got {value!r}")
+                raise ValueError(Msg("{name} must be true or false, got {value!r}",
+                                     name=name, value=value))
             out[name] = value
         elif name in TEXT_FAULTS:
             if value is not None and not (isinstance(value, str) and value.isalpha()
                                           and len(value) == 2):
-                raise ValueError(f"{name} must be a scale error code such as 'ES', or "
-                                 f"null, got {value!r}")
+                raise ValueError(Msg("{name} must be a scale error code such as 'ES', or null, "
+                                     "got {value!r}",
+                                     name=name, value=value))
             out[name] = value
         else:
-            raise ValueError(f"unknown fault {name!r}; known: {', '.join(known)}")
+            raise ValueError(Msg("unknown fault {name!r}; known: {arg1}",
+                                 name=name, arg1=', '.join(known)))
     return out
 
 

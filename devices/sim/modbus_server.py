@@ -18,6 +18,7 @@ from typing import Any, Protocol, TypeVar
 from pymodbus.framer import FramerType
 from pymodbus.simulator import DataType, SimData, SimDevice
 
+from control.text import Msg
 from devices.errors import DeviceConfigError, DeviceDisconnected
 from devices.modbus import _int_in
 from devices.sim.faults import ModbusFaults
@@ -51,7 +52,7 @@ class SimDeviceSpec:
                     _int_in(f"{kind} count", count, 1, 65535 - start)
                     end = start + count - 1
         except ValueError as exc:
-            raise DeviceConfigError(f"sim device {self.device_id}", str(exc)) from None
+            raise DeviceConfigError(Msg("sim device {device_id}", device_id=self.device_id), str(exc)) from None
 
     def build(self) -> SimDevice:
         def block(ranges: tuple[tuple[int, int], ...]) -> list[SimData]:
@@ -148,7 +149,8 @@ class ModbusSimServer:
                 pass
         thread.join(timeout_s)
         if thread.is_alive():
-            raise RuntimeError(f"{self.name}: server thread did not stop in {timeout_s} s")
+            raise RuntimeError(Msg("{name}: server thread did not stop in {timeout_s} s",
+                                   name=self.name, timeout_s=timeout_s))
         self._thread = None
 
     def __enter__(self) -> ModbusSimServer:
@@ -230,7 +232,7 @@ class ModbusSimServer:
                                      Coroutine[Any, Any, _R]]) -> _R:
         loop, server = self._loop, self._server
         if loop is None or server is None or not self.running:
-            raise RuntimeError(f"{self.name}: server is not running")
+            raise RuntimeError(Msg("{name}: server is not running", name=self.name))
         return asyncio.run_coroutine_threadsafe(coro_fn(server), loop).result(5.0)
 
     def get_registers(self, address: int, count: int = 1, device_id: int = 1, *,
@@ -242,8 +244,9 @@ class ModbusSimServer:
         try:
             return list(self._run(lambda s: s.async_getValues(device_id, fc, address, count)))
         except (TypeError, KeyError):
-            raise ValueError(f"registers {address}..{address + count - 1} are not served by "
-                             f"device {device_id}") from None
+            raise ValueError(Msg("registers {address}..{arg1} are not served by device "
+                                 "{device_id}",
+                                 address=address, arg1=address + count - 1, device_id=device_id)) from None
 
     def set_registers(self, address: int, values: Sequence[int], device_id: int = 1, *,
                       input_registers: bool = False) -> None:
@@ -256,5 +259,7 @@ class ModbusSimServer:
         try:
             self._run(lambda s: s.async_setValues(device_id, fc, address, vals))
         except (TypeError, KeyError):
-            raise ValueError(f"registers {address}..{address + len(vals) - 1} are not served "
-                             f"by device {device_id}") from None
+            raise ValueError(Msg("registers {address}..{arg1} are not served by device "
+                                 "{device_id}",
+                                 address=address, arg1=address + len(vals) - 1,
+                                 device_id=device_id)) from None

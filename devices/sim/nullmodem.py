@@ -19,6 +19,8 @@ import select
 import threading
 import tty
 
+from control.text import Msg
+
 
 class NullModem:
     """A pair of connected serial-port paths; use as a context manager or start()/stop()."""
@@ -47,7 +49,7 @@ class NullModem:
 
     def _require_paths(self) -> tuple[str, str]:
         if self._paths is None:
-            raise RuntimeError(f"{self.name}: not started")
+            raise RuntimeError(Msg("{name}: not started", name=self.name))
         return self._paths
 
     @property
@@ -85,7 +87,7 @@ class NullModem:
             os.write(self._wake[1], b"x")
             self._thread.join(timeout_s)
             if self._thread.is_alive():
-                raise RuntimeError(f"{self.name}: relay thread did not stop")
+                raise RuntimeError(Msg("{name}: relay thread did not stop", name=self.name))
         self._thread = None
         self._close_fds()
 

@@ -27,6 +27,7 @@ import math
 import time
 
 from control.pid import PID
+from control.text import Msg
 from devices.fx3u import (
     PID_BLOCK_WORDS,
     PROGRAM_VERSION,
@@ -61,8 +62,9 @@ class SimulatedPlc:
         another program: the engine must refuse it)."""
         if isinstance(program_version, bool) or not isinstance(program_version, int) or \
                 not 0 <= program_version <= 0xFFFF:
-            raise ValueError("program_version must be a whole number within [0, 65535], "
-                             f"got {program_version!r}")
+            raise ValueError(Msg("program_version must be a whole number within [0, 65535], "
+                                 "got {program_version!r}",
+                                 program_version=program_version))
         self.program_version = program_version
         self.bench = bench
         self.map = register_map or Fx3uRegisterMap()

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from control.text import Msg
 from devices.scale import GRAMS_PER_UNIT, PROTOCOLS
 
 _TICK_S = 0.02  # select timeout: how often the mass is sampled and stop() is noticed
@@ -57,9 +58,10 @@ class _Faults:
 def _number(name: str, value: object, *, positive: bool = False) -> float:
     """A finite float >= 0 (> 0 when ``positive``), else ValueError naming it."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{name} must be a number, got {value!r}")
+        raise ValueError(Msg("{name} must be a number, got {value!r}", name=name, value=value))
     if not math.isfinite(value) or value < 0 or (positive and value == 0):
-        raise ValueError(f"{name} must be finite and {'>' if positive else '>='} 0, got {value!r}")
+        raise ValueError(Msg("{name} must be finite and {arg1} 0, got {value!r}",
+                             name=name, arg1='>' if positive else '>=', value=value))
     return float(value)
 
 
@@ -76,19 +78,24 @@ class ScaleSim:
                  transport: str = "pty", link_path: str | os.PathLike[str] | None = None,
                  tcp_port: int = 0) -> None:
         if protocol not in PROTOCOLS:
-            raise ValueError(f"protocol must be one of {PROTOCOLS}, got {protocol!r}")
+            raise ValueError(Msg("protocol must be one of {PROTOCOLS}, got {protocol!r}",
+                                 PROTOCOLS=PROTOCOLS, protocol=protocol))
         if not callable(mass_source) or not callable(clock):
-            raise TypeError("mass_source and clock must be callables")
+            raise TypeError(Msg("mass_source and clock must be callables"))
         if rng is not None and not isinstance(rng, np.random.Generator):
-            raise TypeError(f"rng must be a numpy Generator, got {type(rng).__name__}")
+            raise TypeError(Msg("rng must be a numpy Generator, got {arg0}",
+                                arg0=type(rng).__name__))
         if unit not in GRAMS_PER_UNIT:
-            raise ValueError(f"unit must be one of {tuple(GRAMS_PER_UNIT)}, got {unit!r}")
+            raise ValueError(Msg("unit must be one of {arg0}, got {unit!r}",
+                                 arg0=tuple(GRAMS_PER_UNIT), unit=unit))
         if transport not in ("pty", "tcp"):
-            raise ValueError(f"transport must be 'pty' or 'tcp', got {transport!r}")
+            raise ValueError(Msg("transport must be 'pty' or 'tcp', got {transport!r}",
+                                 transport=transport))
         if link_path is not None and transport != "pty":
-            raise ValueError("link_path is only meaningful with transport='pty'")
+            raise ValueError(Msg("link_path is only meaningful with transport='pty'"))
         if type(tcp_port) is not int or not 0 <= tcp_port <= 65535:
-            raise ValueError(f"tcp_port must be an integer in [0, 65535], got {tcp_port!r}")
+            raise ValueError(Msg("tcp_port must be an integer in [0, 65535], got {tcp_port!r}",
+                                 tcp_port=tcp_port))
         self.protocol = protocol
         self._mass_source = mass_source
         self._rng = rng if rng is not None else np.random.default_rng(0)
@@ -125,7 +132,7 @@ class ScaleSim:
         """What to give pyserial: the pty slave (or its stable ``link_path``), or
         ``socket://127.0.0.1:<port>`` for TCP."""
         if self._thread is None:
-            raise RuntimeError("simulator not started")
+            raise RuntimeError(Msg("simulator not started"))
         if self._transport == "tcp":
             return f"socket://127.0.0.1:{self._tcp_port}"
         return self._link_path or self._slave_path
@@ -146,10 +153,11 @@ class ScaleSim:
         answered to every command: ``ES``/``ET``/``EL`` (MT-SICS) or ``ES`` (OHAUS)."""
         for name, flag in (("unstable", unstable), ("no_reply", no_reply), ("garbage", garbage)):
             if not isinstance(flag, bool):
-                raise TypeError(f"{name} must be a bool, got {flag!r}")
+                raise TypeError(Msg("{name} must be a bool, got {flag!r}", name=name, flag=flag))
         if error_reply is not None and error_reply not in _ERROR_CODES[self.protocol]:
             raise ValueError(
-                f"error_reply must be one of {_ERROR_CODES[self.protocol]}, got {error_reply!r}"
+                Msg("error_reply must be one of {arg0}, got {error_reply!r}",
+                    arg0=_ERROR_CODES[self.protocol], error_reply=error_reply)
             )
         # one immutable object swapped in: the protocol thread never sees a half-update
         self._faults = _Faults(unstable, no_reply, error_reply, garbage)
@@ -158,7 +166,7 @@ class ScaleSim:
         """Open a fresh pty (or bind the TCP port) and serve it; tare and zero start at 0
         like a scale switched on with an empty zero memory."""
         if self._thread is not None:
-            raise RuntimeError("simulator already started")
+            raise RuntimeError(Msg("simulator already started"))
         self._reset_physics()
         self._stop = threading.Event()
         self._failure = None
@@ -186,7 +194,7 @@ class ScaleSim:
         self._close_all()
         failure, self._failure = self._failure, None
         if failure is not None:
-            raise RuntimeError(f"scale simulator thread failed: {failure!r}") from failure
+            raise RuntimeError(Msg("scale simulator thread failed: {failure!r}", failure=failure)) from failure
 
     def __enter__(self) -> ScaleSim:
         return self.start()
@@ -366,7 +374,7 @@ class ScaleSim:
         now = float(self._clock())
         gross = float(self._mass_source())
         if not math.isfinite(gross):
-            raise ValueError(f"mass_source returned {gross!r}")
+            raise ValueError(Msg("mass_source returned {gross!r}", gross=gross))
         if self._last_gross is None or abs(gross - self._last_gross) > self.resolution_g / 2:
             if self._last_gross is not None:
                 self._changed_at = now

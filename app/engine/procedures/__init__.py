@@ -54,6 +54,7 @@ from app.engine.procedures.sequence import Sequence, SequenceOptions
 from app.engine.procedures.speed_calibration import CalibrateSpeed, CalibrateSpeedOptions
 from app.engine.procedures.weighing import WeightCheck, validate_weight
 from app.engine.store import NotFound, Store
+from control.text import Msg
 
 __all__ = ["PROCEDURES", "create", "resume", "options_for", "run_meta", "join_log_records",
            "Procedure",
@@ -75,7 +76,8 @@ PROCEDURES: dict[str, type[Procedure]] = {
 def _cls(name: str) -> type[Procedure]:
     cls = PROCEDURES.get(name)
     if cls is None:
-        raise ValueError(f"procedure must be one of {', '.join(PROCEDURES)}, got {name!r}")
+        raise ValueError(Msg("procedure must be one of {arg0}, got {name!r}",
+                             arg0=', '.join(PROCEDURES), name=name))
     return cls
 
 
@@ -99,5 +101,5 @@ def resume(store: Store, run_id: str) -> Procedure:
     try:
         kind = store.run(run_id).kind
     except NotFound:
-        raise ValueError(f"run_id {run_id!r}: no such run in the store") from None
+        raise ValueError(Msg("run_id {run_id!r}: no such run in the store", run_id=run_id)) from None
     return create(kind, store, run_id, None)

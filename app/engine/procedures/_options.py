@@ -16,6 +16,7 @@ from typing import Any, TypeVar
 
 from app.bounds import bound_of, bounds
 from app.config import build
+from control.text import Msg
 
 __all__ = ["ProcedureOptions", "bounded_numbers", "check_bounded", "number", "numbers",
            "one_of", "set_field", "typed_number", "whole_number"]
@@ -30,18 +31,21 @@ def _unit(unit: str) -> str:
 def number(name: str, value: Any, lo: float, hi: float, unit: str = "") -> float:
     """A finite number (not a bool) within the closed interval [lo, hi]."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{name} must be a number within [{lo:g}, {hi:g}]{_unit(unit)}, "
-                         f"got {value!r}")
+        raise ValueError(Msg("{name} must be a number within [{lo:g}, {hi:g}]{arg3}, got "
+                             "{value!r}",
+                             name=name, lo=lo, hi=hi, arg3=_unit(unit), value=value))
     x = float(value)
     if not math.isfinite(x) or not lo <= x <= hi:
-        raise ValueError(f"{name} must be within [{lo:g}, {hi:g}]{_unit(unit)}, got {value!r}")
+        raise ValueError(Msg("{name} must be within [{lo:g}, {hi:g}]{arg3}, got {value!r}",
+                             name=name, lo=lo, hi=hi, arg3=_unit(unit), value=value))
     return x
 
 
 def whole_number(name: str, value: Any, lo: int, hi: int) -> int:
     """An ``int`` (not a bool) within [lo, hi]."""
     if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-        raise ValueError(f"{name} must be a whole number within [{lo}, {hi}], got {value!r}")
+        raise ValueError(Msg("{name} must be a whole number within [{lo}, {hi}], got {value!r}",
+                             name=name, lo=lo, hi=hi, value=value))
     return value
 
 
@@ -49,19 +53,23 @@ def numbers(name: str, values: Any, lo: float, hi: float, unit: str = "", *,
             min_len: int = 1, max_len: int = 100, distinct: bool = True) -> tuple[float, ...]:
     """A list of numbers each within [lo, hi], ``min_len``..``max_len`` long."""
     if isinstance(values, (str, bytes)) or not isinstance(values, Sequence):
-        raise ValueError(f"{name} must be a list of numbers, got {values!r}")
+        raise ValueError(Msg("{name} must be a list of numbers, got {values!r}",
+                             name=name, values=values))
     if not min_len <= len(values) <= max_len:
-        raise ValueError(f"{name} must list {min_len} to {max_len} values, got {len(values)}")
+        raise ValueError(Msg("{name} must list {min_len} to {max_len} values, got {values_len}",
+                             name=name, min_len=min_len, max_len=max_len, values_len=len(values)))
     out = []
     for i, x in enumerate(values):
         if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) \
                 or not lo <= x <= hi:
-            raise ValueError(f"{name} values must be within [{lo:g}, {hi:g}]{_unit(unit)}, "
-                             f"got {x!r} at index {i}")
+            raise ValueError(Msg("{name} values must be within [{lo:g}, {hi:g}]{arg3}, got "
+                                 "{x!r} at index {i}",
+                                 name=name, lo=lo, hi=hi, arg3=_unit(unit), x=x, i=i))
         out.append(float(x))
     if distinct and len(set(out)) != len(out):
         dup = next(x for x in out if out.count(x) > 1)
-        raise ValueError(f"{name} must not repeat a value, got {dup:g}{_unit(unit)} twice")
+        raise ValueError(Msg("{name} must not repeat a value, got {dup:g}{arg2} twice",
+                             name=name, dup=dup, arg2=_unit(unit)))
     return tuple(out)
 
 
@@ -84,14 +92,15 @@ def bounded_numbers(options: Any, name: str, **kwargs: Any) -> tuple[float, ...]
     ``min_len``, ``max_len``, ``distinct``)."""
     b = bound_of(options, name)
     if b is None:
-        raise TypeError(f"option {name} has no bound (app.bounds.bounded)")
+        raise TypeError(Msg("option {name} has no bound (app.bounds.bounded)", name=name))
     return numbers(name, getattr(options, name), b.lo, b.hi, b.unit, **kwargs)
 
 
 def one_of(name: str, value: Any, allowed: Sequence[str]) -> str:
     """One of the ``allowed`` strings."""
     if value not in allowed:
-        raise ValueError(f"{name} must be one of {', '.join(map(repr, allowed))}, got {value!r}")
+        raise ValueError(Msg("{name} must be one of {arg1}, got {value!r}",
+                             name=name, arg1=', '.join(map(repr, allowed)), value=value))
     return value
 
 
@@ -119,7 +128,7 @@ class ProcedureOptions:
         if data is None:
             return cls()
         if not isinstance(data, Mapping):
-            raise ValueError(f"options must be a dict, got {data!r}")
+            raise ValueError(Msg("options must be a dict, got {data!r}", data=data))
         return build(cls, data, "options")
 
 
@@ -129,6 +138,7 @@ def typed_number(name: str, value: Any, lo: float, hi: float, unit: str = "") ->
         try:
             value = float(value.strip())
         except ValueError:
-            raise ValueError(f"{name} must be a number within [{lo:g}, {hi:g}]{_unit(unit)}, "
-                             f"got {value!r}") from None
+            raise ValueError(Msg("{name} must be a number within [{lo:g}, {hi:g}]{arg3}, got "
+                                 "{value!r}",
+                                 name=name, lo=lo, hi=hi, arg3=_unit(unit), value=value)) from None
     return number(name, value, lo, hi, unit)

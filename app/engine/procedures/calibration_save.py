@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 from app.engine.procedures.base import InputRequest, Steps
 from control.calibration import Calibration, DischargeFit, LinearFit, OutOfRange, SpeedFit
+from control.text import Msg
 
 if TYPE_CHECKING:
     from app.engine.procedures.procedure import Procedure
@@ -100,7 +101,9 @@ def fit_plot(rows: list[dict[str, Any]], *, x: Column, y: Column, fitted: str, r
 def _num(kind: str, coefficients: Mapping[str, Any], name: str) -> float:
     value = coefficients.get(name)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{kind} calibration coefficient {name} must be a number, got {value!r}")
+        raise ValueError(Msg("{kind} calibration coefficient {name} must be a number, got "
+                             "{value!r}",
+                             kind=kind, name=name, value=value))
     return float(value)
 
 
@@ -119,7 +122,8 @@ def apply_coefficients(base: Calibration, kind: str, coefficients: Mapping[str, 
                                  _num(kind, coefficients, "cl_g_min_per_mm"),
                                  _num(kind, coefficients, "r2"))
         return dataclasses.replace(base, discharge=discharge, version=version or base.version)
-    raise ValueError(f"kind must be {SPEED_KIND!r} or {DISCHARGE_KIND!r}, got {kind!r}")
+    raise ValueError(Msg("kind must be {SPEED_KIND!r} or {DISCHARGE_KIND!r}, got {kind!r}",
+                         SPEED_KIND=SPEED_KIND, DISCHARGE_KIND=DISCHARGE_KIND, kind=kind))
 
 
 def _operating_point(cal: Calibration, flow_g_min: float, gate_mm: float) -> dict[str, Any]:
@@ -147,12 +151,14 @@ def calibration_diff(old: Calibration, new: Calibration, at_flow_g_min: float,
     """
     for cal, name in ((old, "old"), (new, "new")):
         if not isinstance(cal, Calibration):
-            raise ValueError(f"{name} must be a Calibration, got {type(cal).__name__}")
+            raise ValueError(Msg("{name} must be a Calibration, got {arg1}",
+                                 name=name, arg1=type(cal).__name__))
     if isinstance(at_flow_g_min, bool) or not isinstance(at_flow_g_min, (int, float)) \
             or not at_flow_g_min > 0:
-        raise ValueError(f"at_flow_g_min must be > 0 g/min, got {at_flow_g_min!r}")
+        raise ValueError(Msg("at_flow_g_min must be > 0 g/min, got {at_flow_g_min!r}",
+                             at_flow_g_min=at_flow_g_min))
     if isinstance(gate_mm, bool) or not isinstance(gate_mm, (int, float)) or not gate_mm > 0:
-        raise ValueError(f"gate_mm must be > 0 mm, got {gate_mm!r}")
+        raise ValueError(Msg("gate_mm must be > 0 mm, got {gate_mm!r}", gate_mm=gate_mm))
     rows = []
     for name, unit, get in _ROWS:
         a, b = float(get(old)), float(get(new))
@@ -181,29 +187,35 @@ def check_reason(data: Mapping[str, Any]) -> str:
     """The ``override`` input's ``reason``: a non-empty single line of <= 500 characters."""
     unknown = sorted(set(data) - {"reason"})
     if unknown:
-        raise ValueError(f"override input has unknown field {unknown[0]!r}; allowed: reason")
+        raise ValueError(Msg("override input has unknown field {arg0!r}; allowed: reason",
+                             arg0=unknown[0]))
     reason = data.get("reason")
     if not isinstance(reason, str) or not reason.strip():
-        raise ValueError(f"reason must be a non-empty text explaining the override, got {reason!r}")
+        raise ValueError(Msg("reason must be a non-empty text explaining the override, got "
+                             "{reason!r}",
+                             reason=reason))
     if "\n" in reason or "\r" in reason or len(reason) > _MAX_REASON:
-        raise ValueError(f"reason must be a single line of at most {_MAX_REASON} characters")
+        raise ValueError(Msg("reason must be a single line of at most {_MAX_REASON} characters",
+                             _MAX_REASON=_MAX_REASON))
     return reason.strip()
 
 
 def check_activate(data: Mapping[str, Any]) -> bool:
     unknown = sorted(set(data) - {"activate"})
     if unknown:
-        raise ValueError(f"activate input has unknown field {unknown[0]!r}; allowed: activate")
+        raise ValueError(Msg("activate input has unknown field {arg0!r}; allowed: activate",
+                             arg0=unknown[0]))
     value = data.get("activate")
     if not isinstance(value, bool):
-        raise ValueError(f"activate must be true or false, got {value!r}")
+        raise ValueError(Msg("activate must be true or false, got {value!r}", value=value))
     return value
 
 
 def _check_repeat(data: Mapping[str, Any]) -> None:
     """The ``repeat`` input takes no fields (it repeats every outlier point)."""
     if data:
-        raise ValueError(f"repeat input has unknown field {sorted(data)[0]!r}; it takes none")
+        raise ValueError(Msg("repeat input has unknown field {arg0!r}; it takes none",
+                             arg0=sorted(data)[0]))
 
 
 def save_and_activate(proc: Procedure, *, kind: str, coefficients: dict[str, Any],

@@ -30,6 +30,7 @@ from app.engine.procedures import _options as opt
 from app.engine.procedures.base import Steps
 from app.engine.procedures.measure import PulseWindow, SettleDetector
 from app.engine.procedures.weighing import WeightCheck, weigh
+from control.text import Msg
 
 if TYPE_CHECKING:
     from app.engine.procedures.procedure import Procedure
@@ -77,9 +78,11 @@ class CatchOptions(opt.ProcedureOptions):
         opt.number("settle_timeout_s", self.settle_timeout_s, max(1.0, self.settle_min_s),
                    600.0, "s")
         if not isinstance(self.align_to_edges, bool):
-            raise ValueError(f"align_to_edges must be true or false, got {self.align_to_edges!r}")
+            raise ValueError(Msg("align_to_edges must be true or false, got {align_to_edges!r}",
+                                 align_to_edges=self.align_to_edges))
         if not isinstance(self.use_scale, bool):
-            raise ValueError(f"use_scale must be true or false, got {self.use_scale!r}")
+            raise ValueError(Msg("use_scale must be true or false, got {use_scale!r}",
+                                 use_scale=self.use_scale))
 
     def catch_settings(self) -> CatchSettings:
         return CatchSettings(self.settle_band_pct, self.settle_window_s, self.settle_min_s,

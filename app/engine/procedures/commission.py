@@ -58,6 +58,7 @@ from app.engine.procedures.commission_steps import (
     step_summary,
 )
 from app.engine.procedures.procedure import Procedure
+from control.text import Msg
 from devices.errors import DeviceError
 
 __all__ = ["Commission", "CommissionOptions", "summarize_commission"]
@@ -149,16 +150,20 @@ class Commission(MotorAndScaleSteps, LiquidSteps, Procedure):
             return
         o, cal = self.options, ctx.calibration
         if o.watchdog_test_v >= cal.stop_voltage_v:
-            raise ValueError(f"watchdog_test_v must be below the stop voltage "
-                             f"{cal.stop_voltage_v:g} V (nothing may turn), got "
-                             f"{o.watchdog_test_v:g} V")
+            raise ValueError(Msg("watchdog_test_v must be below the stop voltage "
+                                 "{stop_voltage_v:g} V (nothing may turn), got "
+                                 "{watchdog_test_v:g} V",
+                                 stop_voltage_v=cal.stop_voltage_v,
+                                 watchdog_test_v=o.watchdog_test_v))
         high = [v for v in o.da_points_v if v > cal.max_voltage_v]
         if high:
-            raise ValueError(f"da_points_v must be within [0, {cal.max_voltage_v:g}] V, "
-                             f"got {high[0]:g} V")
+            raise ValueError(Msg("da_points_v must be within [0, {max_voltage_v:g}] V, got "
+                                 "{arg1:g} V",
+                                 max_voltage_v=cal.max_voltage_v, arg1=high[0]))
         if ctx.scale_capacity_g is not None and o.test_mass_g > ctx.scale_capacity_g:
-            raise ValueError(f"test_mass_g must be within [1, {ctx.scale_capacity_g:g}] g "
-                             f"(the scale's capacity), got {o.test_mass_g:g}")
+            raise ValueError(Msg("test_mass_g must be within [1, {scale_capacity_g:g}] g (the "
+                                 "scale's capacity), got {test_mass_g:g}",
+                                 scale_capacity_g=ctx.scale_capacity_g, test_mass_g=o.test_mass_g))
 
     @property
     def io(self) -> Any:
@@ -319,8 +324,8 @@ class Commission(MotorAndScaleSteps, LiquidSteps, Procedure):
                       ) -> None:
                 unknown = sorted(set(data) - {"value"})
                 if unknown:
-                    raise ValueError(f"reading has unknown field {unknown[0]!r}; allowed: "
-                                     "value")
+                    raise ValueError(Msg("reading has unknown field {arg0!r}; allowed: value",
+                                         arg0=unknown[0]))
                 box["v"] = opt.typed_number("value", data.get("value"), -1.0, 12.0, "V")
 
             simulated = io.voltmeter_v()

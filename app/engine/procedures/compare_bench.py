@@ -55,6 +55,7 @@ from app.engine.procedures.procedure import Procedure
 from app.engine.store import Store
 from control.calibration import OutOfRange
 from control.schedule import SEGMENT_REFERENCE_RPM
+from control.text import Msg
 
 __all__ = ["CompareBench", "CompareBenchOptions", "CompareContext", "LIQUID_SETPOINTS_M3_H"]
 
@@ -125,18 +126,20 @@ class CompareBenchOptions(opt.ProcedureOptions):
         known = sorted({c for names in CONTROLLERS.values() for c in names})
         names = tuple(self.controllers)
         if len(names) > 6:
-            raise ValueError(f"controllers must list 0 to 6 names, got {len(names)}")
+            raise ValueError(Msg("controllers must list 0 to 6 names, got {names_len}",
+                                 names_len=len(names)))
         for i, name in enumerate(names):
             if name not in known:
-                raise ValueError(f"controllers must name {', '.join(known)}, got {name!r} "
-                                 f"at index {i}")
+                raise ValueError(Msg("controllers must name {arg0}, got {name!r} at index {i}",
+                                     arg0=', '.join(known), name=name, i=i))
         if len(set(names)) != len(names):
             dup = next(n for n in names if names.count(n) > 1)
-            raise ValueError(f"controllers must not repeat a name, got {dup!r} twice")
+            raise ValueError(Msg("controllers must not repeat a name, got {dup!r} twice", dup=dup))
         opt.set_field(self, "controllers", names)
         if self.rest_timeout_s < self.rest_s:
-            raise ValueError(f"rest_timeout_s must be >= rest_s = {self.rest_s:g} s, "
-                             f"got {self.rest_timeout_s:g}")
+            raise ValueError(Msg("rest_timeout_s must be >= rest_s = {rest_s:g} s, got "
+                                 "{rest_timeout_s:g}",
+                                 rest_s=self.rest_s, rest_timeout_s=self.rest_timeout_s))
 
     def plan(self, rig: str) -> tuple[tuple[str, ...], tuple[float, ...]]:
         """(controllers, case targets) on ``rig``."""
@@ -181,26 +184,29 @@ class CompareBench(Procedure):
 
     def _check(self, ctx: ProcedureContext) -> None:
         if not _selects_controllers(ctx):
-            raise ValueError("compare-bench runs in the engine (its context selects "
-                             "controllers)")
+            raise ValueError(Msg("compare-bench runs in the engine (its context selects "
+                                 "controllers)"))
         self.rig = "granular" if ctx.liquid is None else "liquid"
         allowed = CONTROLLERS[self.rig]
         for i, name in enumerate(self.options.controllers):
             if name not in allowed:
-                raise ValueError(f"controllers: {name!r} (index {i}) does not run on the "
-                                 f"{self.rig} rig; it takes {', '.join(allowed)}")
+                raise ValueError(Msg("controllers: {name!r} (index {i}) does not run on the "
+                                     "{rig} rig; it takes {arg3}",
+                                     name=name, i=i, rig=self.rig, arg3=', '.join(allowed)))
         controllers, _ = self.options.plan(self.rig)
         for name in controllers:
             kind, preset = CONTROLLER_SETTINGS[self.rig][name]
             try:
                 cast(CompareContext, ctx).check_controller(kind, preset)
             except ValueError as exc:
-                raise ValueError(f"controllers: {name!r} cannot run here: {exc}") from None
+                raise ValueError(Msg("controllers: {name!r} cannot run here: {exc}",
+                                     name=name, exc=exc)) from None
         if self.rig == "liquid":
             for x in self.options.flows_m3_h:
                 if not x < 1.0:
-                    raise ValueError(f"flows_m3_h values must be below the pump limit "
-                                     f"1 m³/h, got {x:g}")
+                    raise ValueError(Msg("flows_m3_h values must be below the pump limit 1 "
+                                         "m³/h, got {x:g}",
+                                         x=x))
 
     def summary(self) -> dict[str, Any]:
         controllers, cases = self.options.plan(self.rig)
@@ -246,7 +252,7 @@ class CompareBench(Procedure):
                 return self.cctx.select_controller(kind, preset)
             except ControllerNotReady as exc:
                 if self.ctx.now_s - start > PREPARE_TIMEOUT_S:
-                    raise ProcedureFailed(f"{what}: {exc}") from None
+                    raise ProcedureFailed(Msg("{what}: {exc}", what=what, exc=exc)) from None
                 self._set_step(f"{what}: waiting for the controller ({exc})")
                 yield
 

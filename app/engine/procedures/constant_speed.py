@@ -31,6 +31,7 @@ from app.engine.procedures.procedure import Procedure
 from control.accuracy import AccuracyLimits, evaluate, repetition_stats
 from control.calibration import OutOfRange
 from control.rates import rate_kg_ha
+from control.text import Msg
 
 __all__ = ["ConstantSpeed", "ConstantSpeedOptions", "summarize_constant_speed"]
 
@@ -126,13 +127,14 @@ class ConstantSpeed(Procedure):
         o = self.options
         slow = [v for v in o.speeds_kmh if v < ctx.machine.min_speed_kmh]
         if slow:  # auto mode stops the meter below the machine's minimum speed
-            raise ValueError(f"speeds_kmh values must be >= machine.min_speed_kmh = "
-                             f"{ctx.machine.min_speed_kmh:g} km/h, got {slow[0]:g} km/h")
+            raise ValueError(Msg("speeds_kmh values must be >= machine.min_speed_kmh = "
+                                 "{min_speed_kmh:g} km/h, got {arg1:g} km/h",
+                                 min_speed_kmh=ctx.machine.min_speed_kmh, arg1=slow[0]))
         for q in o.targets_g_min:
             try:
                 ctx.calibration.check_reachable_flow(q, o.gate_mm, motors=ctx.machine.motors)
             except OutOfRange as exc:
-                raise ValueError(f"targets_g_min: {exc}") from None
+                raise ValueError(Msg("targets_g_min: {exc}", exc=exc)) from None
 
     def summary(self) -> dict[str, Any]:
         return summarize_constant_speed(self.points, self.options)

@@ -33,6 +33,7 @@ from app.engine.procedures.calibration_save import (
 from app.engine.procedures.catch import CatchOptions, catch_and_weigh
 from app.engine.procedures.procedure import Procedure
 from control.calibration import DischargeFit, OutOfRange, fit_discharge
+from control.text import Msg
 
 __all__ = ["CalibrateDischarge", "CalibrateDischargeOptions", "summarize_discharge"]
 
@@ -130,7 +131,7 @@ class CalibrateDischarge(Procedure):
             try:
                 ctx.calibration.check_reachable_speed(n, what=f"speeds_rpm value {n:g} r/min")
             except OutOfRange as exc:
-                raise ValueError(f"speeds_rpm: {exc}") from None
+                raise ValueError(Msg("speeds_rpm: {exc}", exc=exc)) from None
 
     def summary(self) -> dict[str, Any]:
         return {**summarize_discharge(self.points, self.options)[0], **self._saved}
@@ -195,7 +196,8 @@ class CalibrateDischarge(Procedure):
         try:
             new = apply_coefficients(cal, DISCHARGE_KIND, coefficients)
         except ValueError as exc:
-            raise ProcedureFailed(f"the new discharge calibration is not usable: {exc}") from None
+            raise ProcedureFailed(Msg("the new discharge calibration is not usable: {exc}",
+                                      exc=exc)) from None
         data = {"points": self.points, "residuals": summary["residuals"],
                 "std_errors": summary["std_errors"], "outliers": summary["outliers"],
                 "problems": problems}

@@ -36,6 +36,7 @@ from app.engine.procedures.identify_liquid import LiquidIdentify
 from app.engine.procedures.plant_save import save_and_activate_plant
 from app.engine.procedures.procedure import Procedure
 from control import identify as ident
+from control.text import Msg
 
 __all__ = ["Identify", "IdentifyOptions", "fit_granular"]
 
@@ -69,7 +70,8 @@ class IdentifyOptions(opt.ProcedureOptions):
         opt.set_field(self, "flow_fractions", opt.bounded_numbers(
             self, "flow_fractions", min_len=1, max_len=12, distinct=False))
         if not isinstance(self.dead_zone, bool):
-            raise ValueError(f"dead_zone must be true or false, got {self.dead_zone!r}")
+            raise ValueError(Msg("dead_zone must be true or false, got {dead_zone!r}",
+                                 dead_zone=self.dead_zone))
 
 
 class Recorder:
@@ -177,14 +179,19 @@ class Identify(LiquidIdentify, Procedure):
         cal = ctx.calibration
         low = cal.stop_voltage_v + STEP_MARGIN_V
         if low >= cal.max_voltage_v:
-            raise ValueError(f"the calibration's stop voltage {cal.stop_voltage_v:g} V leaves "
-                             f"no step range below the maximum {cal.max_voltage_v:g} V")
+            raise ValueError(Msg("the calibration's stop voltage {stop_voltage_v:g} V leaves "
+                                 "no step range below the maximum {max_voltage_v:g} V",
+                                 stop_voltage_v=cal.stop_voltage_v,
+                                 max_voltage_v=cal.max_voltage_v))
         top = cal.stop_voltage_v + self.options.ramp_above_v
         if self.options.dead_zone and top > cal.max_voltage_v:
-            raise ValueError(f"ramp_above_v must be <= {cal.max_voltage_v - cal.stop_voltage_v:g}"
-                             f" V (the stop voltage {cal.stop_voltage_v:g} V plus it must stay "
-                             f"within the drive's {cal.max_voltage_v:g} V), got "
-                             f"{self.options.ramp_above_v:g} V")
+            raise ValueError(Msg("ramp_above_v must be <= {arg0:g} V (the stop voltage "
+                                 "{stop_voltage_v:g} V plus it must stay within the drive's "
+                                 "{max_voltage_v:g} V), got {ramp_above_v:g} V",
+                                 arg0=cal.max_voltage_v - cal.stop_voltage_v,
+                                 stop_voltage_v=cal.stop_voltage_v,
+                                 max_voltage_v=cal.max_voltage_v,
+                                 ramp_above_v=self.options.ramp_above_v))
 
     def step_voltages_v(self) -> list[float]:
         """The step record's voltages [V] from the calibration's range."""
@@ -296,21 +303,22 @@ class Identify(LiquidIdentify, Procedure):
         """Fail (naming the option to change) when a record cannot carry its fit."""
         edges = data["edge_t_s"]
         if key == "ramp-up" and not edges:
-            raise ProcedureFailed("ramp-up: the motor never started up to the stop voltage "
-                                  "+ ramp_above_v; raise ramp_above_v")
+            raise ProcedureFailed(Msg("ramp-up: the motor never started up to the stop voltage "
+                                      "+ ramp_above_v; raise ramp_above_v"))
         if key == "ramp-down":
             # The shaft coasts less than a quarter turn after the crossing: more than one
             # edge a second after the ramp's end means it kept turning at the bottom.
             late = [t for t in edges if t > ramp_end_s + 1.0]
             if len(edges) < 2:
-                raise ProcedureFailed("ramp-down: the motor did not turn at the ramp's "
-                                      "top; raise ramp_above_v")
+                raise ProcedureFailed(Msg("ramp-down: the motor did not turn at the ramp's "
+                                          "top; raise ramp_above_v"))
             if len(late) > 1:
-                raise ProcedureFailed("ramp-down: the shaft still turned at the ramp's "
-                                      "bottom; raise ramp_below_v")
+                raise ProcedureFailed(Msg("ramp-down: the shaft still turned at the ramp's "
+                                          "bottom; raise ramp_below_v"))
         if key == "steps" and len(edges) < 9:
-            raise ProcedureFailed(f"steps: only {len(edges)} shaft edges were seen; is the "
-                                  "motor turning?")
+            raise ProcedureFailed(Msg("steps: only {edges_len} shaft edges were seen; is the "
+                                      "motor turning?",
+                                      edges_len=len(edges)))
 
     def _fit(self) -> Steps:
         points = {(f"{k}:{r}" if k == "steps" else k): d for (k, r), d in self._done.items()}
@@ -320,7 +328,7 @@ class Identify(LiquidIdentify, Procedure):
         while not req.done:
             yield
         if req.error is not None:
-            raise ProcedureFailed(f"the fit failed: {req.error}")
+            raise ProcedureFailed(Msg("the fit failed: {error}", error=req.error))
         self._model = req.value
 
     def _save(self) -> Steps:

@@ -17,6 +17,7 @@ from typing import Any
 
 from app.engine.procedures.base import ProcedureFailed, Steps
 from control.identify_line import fit_line
+from control.text import Msg
 
 #: The line counts as at rest below this flow [m^3/h].
 REST_FLOW_M3_H = 0.01
@@ -56,7 +57,7 @@ class LiquidIdentify:
         while not req.done:
             yield
         if req.error is not None:
-            raise ProcedureFailed(f"the fit failed: {req.error}")
+            raise ProcedureFailed(Msg("the fit failed: {error}", error=req.error))
         self._model = req.value
 
     def _flow_record(self) -> Steps:

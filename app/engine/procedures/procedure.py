@@ -26,6 +26,7 @@ from app.engine.procedures.base import (
     Steps,
 )
 from app.engine.store import DuplicatePoint, NotFound, Store
+from control.text import Msg
 
 __all__ = ["Procedure"]
 
@@ -62,18 +63,20 @@ class Procedure(abc.ABC):
         try:
             run = store.run(run_id)
         except NotFound:
-            raise ValueError(f"run_id {run_id!r}: no such run in the store") from None
+            raise ValueError(Msg("run_id {run_id!r}: no such run in the store", run_id=run_id)) from None
         if run.kind != self.name:
-            raise ValueError(f"run {run_id!r} is a {run.kind!r} run, not {self.name!r}")
+            raise ValueError(Msg("run {run_id!r} is a {kind!r} run, not {name!r}",
+                                 run_id=run_id, kind=run.kind, name=self.name))
         stored = run.meta.get("procedure_options") if isinstance(run.meta, dict) else None
         if options is None:
             options = self.options_type.from_dict(stored)
         elif not isinstance(options, self.options_type):
-            raise ValueError(f"options must be {self.options_type.__name__}, "
-                             f"got {type(options).__name__}")
+            raise ValueError(Msg("options must be {arg0}, got {arg1}",
+                                 arg0=self.options_type.__name__, arg1=type(options).__name__))
         elif stored is not None and self.options_type.from_dict(stored) != options:
-            raise ValueError(f"options differ from those stored with run {run_id!r}; "
-                             "a resumed run keeps its options (pass options=None)")
+            raise ValueError(Msg("options differ from those stored with run {run_id!r}; a "
+                                 "resumed run keeps its options (pass options=None)",
+                                 run_id=run_id))
         self.store, self.run_id, self.options = store, run_id, options
         self._done: dict[tuple[str, int], dict[str, Any]] = {
             (p.point_key, p.repetition): p.data for p in store.points(run_id, self.name)}
@@ -99,7 +102,7 @@ class Procedure(abc.ABC):
         """Check the options against the rig and start; ``ValueError`` if impossible
         (the procedure is then ``failed`` and nothing was commanded)."""
         if self.state != "idle":
-            raise ValueError(f"startup: procedure is already {self.state}")
+            raise ValueError(Msg("startup: procedure is already {state}", state=self.state))
         self._ctx = ctx
         try:
             self._check(ctx)
@@ -181,18 +184,18 @@ class Procedure(abc.ABC):
         """
         data = {} if data is None else data
         if not isinstance(data, Mapping):
-            raise ValueError(f"input data must be a dict, got {data!r}")
+            raise ValueError(Msg("input data must be a dict, got {data!r}", data=data))
         pending = self._await
         if self.state not in ACTIVE_STATES or pending is None or pending.done:
-            raise ValueError(f"no input expected now (procedure {self.state})")
+            raise ValueError(Msg("no input expected now (procedure {state})", state=self.state))
         req = pending.request
         if kind not in req.accepts:
-            raise ValueError(f"input kind {kind!r} not expected now; expected "
-                             f"{' or '.join(req.accepts)}")
+            raise ValueError(Msg("input kind {kind!r} not expected now; expected {arg1}",
+                                 kind=kind, arg1=' or '.join(req.accepts)))
         for name in ("point_key", "repetition"):
             if name in data and data[name] != getattr(req, name):
-                raise ValueError(f"{name} {data[name]!r} is not the one awaiting input "
-                                 f"({getattr(req, name)!r})")
+                raise ValueError(Msg("{name} {arg1!r} is not the one awaiting input ({arg2!r})",
+                                     name=name, arg1=data[name], arg2=getattr(req, name)))
         body = {k: v for k, v in data.items() if k not in ("point_key", "repetition")}
         result = pending.handler(kind, body)
         pending.done = True
@@ -252,8 +255,9 @@ class Procedure(abc.ABC):
                 config_hash=ctx.config_hash, calibration_version=ctx.calibration_version,
                 seed=ctx.seed)
         except DuplicatePoint:
-            raise ProcedureFailed(f"point {key!r} repetition {repetition} is already stored "
-                                  "(another process is writing this run?)") from None
+            raise ProcedureFailed(Msg("point {key!r} repetition {repetition} is already stored "
+                                      "(another process is writing this run?)",
+                                      key=key, repetition=repetition)) from None
         self._done[(key, repetition)] = point.data
         self._timer.extra = 0.0
         self._emit("point", f"{key} #{repetition} stored",
@@ -298,8 +302,9 @@ class Procedure(abc.ABC):
                 quiet_since = ctx.now_s
                 self._timer.ends_s = quiet_since + rest_s
             if timeout_s is not None and ctx.now_s - start > timeout_s:
-                raise ProcedureFailed(f"rest_timeout_s: the rig did not come to rest within "
-                                      f"{timeout_s:g} s of stopping ({what})")
+                raise ProcedureFailed(Msg("rest_timeout_s: the rig did not come to rest within "
+                                          "{timeout_s:g} s of stopping ({what})",
+                                          timeout_s=timeout_s, what=what))
 
     def _ask(self, request: InputRequest,
              handler: Callable[[str, Mapping[str, Any]], dict[str, Any] | None] | None = None,

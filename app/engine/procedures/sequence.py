@@ -38,6 +38,7 @@ from app.engine.procedures.sequence_metrics import (
 )
 from app.engine.procedures.sequence_steps import Step, check_reachable, parse_steps
 from control.rates import per_motor_flow_from_kg_h, per_motor_flow_g_min
+from control.text import Msg
 
 __all__ = ["Sequence", "SequenceOptions", "summarize_sequence"]
 
@@ -59,17 +60,19 @@ class SequenceOptions(ProcedureOptions):
         if data is None:
             return cls()
         if not isinstance(data, Mapping):
-            raise ValueError(f"options must be a dict, got {data!r}")
+            raise ValueError(Msg("options must be a dict, got {data!r}", data=data))
         unknown = sorted(set(data) - {"steps", "source"})
         if unknown:
-            raise ValueError(f"options.{unknown[0]} is not an option of sequence (allowed: "
-                             "steps, source)")
+            raise ValueError(Msg("options.{arg0} is not an option of sequence (allowed: steps, "
+                                 "source)",
+                                 arg0=unknown[0]))
         if "steps" not in data:
-            raise ValueError("options.steps is missing (the [[step]] tables)")
+            raise ValueError(Msg("options.steps is missing (the [[step]] tables)"))
         source = data.get("source", "")
         if not isinstance(source, str) or len(source) > 200:
-            raise ValueError(f"options.source must be text of at most 200 characters, "
-                             f"got {source!r}")
+            raise ValueError(Msg("options.source must be text of at most 200 characters, got "
+                                 "{source!r}",
+                                 source=source))
         return cls(parse_steps(data["steps"]), source)
 
 
@@ -131,7 +134,7 @@ class Sequence(Procedure):
 
     def _check(self, ctx: ProcedureContext) -> None:
         if not self.options.steps:
-            raise ValueError("options.steps is missing (the [[step]] tables)")
+            raise ValueError(Msg("options.steps is missing (the [[step]] tables)"))
         line = ctx.liquid
         if line is not None:
             check_reachable(self.options.steps, None, ctx.machine, "liquid",

@@ -38,6 +38,7 @@ import numpy as np
 from app.config import read_input_file
 from control.calibration import OutOfRange
 from control.rates import per_motor_flow_from_kg_h, per_motor_flow_g_min
+from control.text import Msg
 
 if TYPE_CHECKING:
     from app.config import MachineSection
@@ -144,81 +145,98 @@ def _number(where: str, key: str, value: Any, bounds: tuple[float, float, str] |
     lo, hi, unit = bounds or BOUNDS[key]
     allowed = f"{key} must be within [{lo:g}, {hi:g}] {unit}"
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{where}: {allowed}, got {value!r} (not a number)")
+        raise ValueError(Msg("{where}: {allowed}, got {value!r} (not a number)",
+                             where=where, allowed=allowed, value=value))
     x = float(value)
     if not (math.isfinite(x) and lo <= x <= hi):
-        raise ValueError(f"{where}: {allowed}, got {value!r}")
+        raise ValueError(Msg("{where}: {allowed}, got {value!r}",
+                             where=where, allowed=allowed, value=value))
     return x
 
 
 def _text(where: str, key: str, value: Any) -> str:
     if not isinstance(value, str) or len(value) > MAX_TEXT_CHARS \
             or not all(c.isprintable() for c in value):
-        raise ValueError(f"{where}: {key} must be text of at most {MAX_TEXT_CHARS} printable "
-                         f"characters, got {value!r}")
+        raise ValueError(Msg("{where}: {key} must be text of at most {MAX_TEXT_CHARS} "
+                             "printable characters, got {value!r}",
+                             where=where, key=key, MAX_TEXT_CHARS=MAX_TEXT_CHARS, value=value))
     return value
 
 
 def _trace(where: str, value: Any) -> SpeedTrace:
     if isinstance(value, str):
-        raise ValueError(f"{where}: speed_trace {value!r} is a file: the sequence file loader "
-                         "reads it (over the engine socket give {source, t_s, speed_kmh})")
+        raise ValueError(Msg("{where}: speed_trace {value!r} is a file: the sequence file "
+                             "loader reads it (over the engine socket give {{source, t_s, "
+                             "speed_kmh}})",
+                             where=where, value=value))
     if not isinstance(value, Mapping) or set(value) != {"source", "t_s", "speed_kmh"}:
-        raise ValueError(f"{where}: speed_trace must be a table with exactly source, t_s and "
-                         f"speed_kmh, got {value!r:.80}")
+        raise ValueError(Msg("{where}: speed_trace must be a table with exactly source, t_s "
+                             "and speed_kmh, got {value!r:.80}",
+                             where=where, value=value))
     source = _text(where, "speed_trace.source", value["source"])
     t, v = value["t_s"], value["speed_kmh"]
     for name, col in (("t_s", t), ("speed_kmh", v)):
         if isinstance(col, (str, bytes)) or not isinstance(col, Sequence):
-            raise ValueError(f"{where}: speed_trace.{name} must be a list of numbers")
+            raise ValueError(Msg("{where}: speed_trace.{name} must be a list of numbers",
+                                 where=where, name=name))
     if not 2 <= len(t) <= MAX_TRACE_ROWS or len(v) != len(t):
-        raise ValueError(f"{where}: speed_trace needs 2 to {MAX_TRACE_ROWS} rows with a time "
-                         f"and a speed each, got {len(t)} times and {len(v)} speeds")
+        raise ValueError(Msg("{where}: speed_trace needs 2 to {MAX_TRACE_ROWS} rows with a "
+                             "time and a speed each, got {t_len} times and {v_len} speeds",
+                             where=where, MAX_TRACE_ROWS=MAX_TRACE_ROWS, t_len=len(t),
+                             v_len=len(v)))
     ts = [_number(f"{where}: speed_trace row {i + 1}", "t_s", x, (0.0, TRACE_T_MAX_S, "s"))
           for i, x in enumerate(t)]
     vs = [_number(f"{where}: speed_trace row {i + 1}", "speed_kmh", x,
                   (0.0, TRACE_SPEED_MAX_KMH, "km/h")) for i, x in enumerate(v)]
     for i in range(1, len(ts)):
         if ts[i] <= ts[i - 1]:
-            raise ValueError(f"{where}: speed_trace row {i + 1}: t_s must increase, got "
-                             f"{ts[i]:g} s after {ts[i - 1]:g} s")
+            raise ValueError(Msg("{where}: speed_trace row {arg1}: t_s must increase, got "
+                                 "{arg2:g} s after {arg3:g} s",
+                                 where=where, arg1=i + 1, arg2=ts[i], arg3=ts[i - 1]))
     if ts[-1] - ts[0] < BOUNDS["hold_s"][0]:
-        raise ValueError(f"{where}: speed_trace must last at least {BOUNDS['hold_s'][0]:g} s, "
-                         f"got {ts[-1] - ts[0]:g} s")
+        raise ValueError(Msg("{where}: speed_trace must last at least {arg1:g} s, got {arg2:g} "
+                             "s",
+                             where=where, arg1=BOUNDS['hold_s'][0], arg2=ts[-1] - ts[0]))
     return SpeedTrace(source, tuple(ts), tuple(vs))
 
 
 def _step(index: int, raw: Any) -> Step:
     where = f"step {index}"
     if not isinstance(raw, Mapping):
-        raise ValueError(f"{where}: must be a table, got {raw!r:.80}")
+        raise ValueError(Msg("{where}: must be a table, got {raw!r:.80}", where=where, raw=raw))
     label = _text(where, "label", raw["label"]) if "label" in raw else ""
     if "wait" in raw:
         unknown = sorted(set(raw) - {"wait", "prompt", *_COMMON})
         if unknown:
-            raise ValueError(f"{where}: {unknown[0]} is not allowed in a wait step (allowed: "
-                             "wait, prompt, label)")
+            raise ValueError(Msg("{where}: {arg1} is not allowed in a wait step (allowed: "
+                                 "wait, prompt, label)",
+                                 where=where, arg1=unknown[0]))
         if raw["wait"] != "operator":
-            raise ValueError(f"{where}: wait must be 'operator', got {raw['wait']!r}")
+            raise ValueError(Msg("{where}: wait must be 'operator', got {arg1!r}",
+                                 where=where, arg1=raw['wait']))
         prompt = _text(where, "prompt", raw["prompt"]) if "prompt" in raw else ""
         return Step(index, "wait", label=label, prompt=prompt)
     targets = [k for k in TARGET_KEYS if k in raw]
     if len(targets) != 1:
-        raise ValueError(f"{where}: needs exactly one of {', '.join(TARGET_KEYS)} or "
-                         f"wait = \"operator\", got {', '.join(targets) or 'none'}")
+        raise ValueError(Msg("{where}: needs exactly one of {arg1} or wait = \"operator\", got "
+                             "{arg2}",
+                             where=where, arg1=', '.join(TARGET_KEYS),
+                             arg2=', '.join(targets) or 'none'))
     kind = targets[0]
     allowed = {kind, "hold_s", *_COMMON} | ({"speed_kmh", "speed_trace"}
                                             if kind == "rate_kg_ha" else set())
     unknown = sorted(set(raw) - allowed)
     if unknown:
-        raise ValueError(f"{where}: {unknown[0]} is not allowed in a {kind} step (allowed: "
-                         f"{', '.join(sorted(allowed))})")
+        raise ValueError(Msg("{where}: {arg1} is not allowed in a {kind} step (allowed: {arg3})",
+                             where=where, arg1=unknown[0], kind=kind,
+                             arg3=', '.join(sorted(allowed))))
     value = _number(where, kind, raw[kind])
     speed, trace = None, None
     if kind == "rate_kg_ha":
         if ("speed_kmh" in raw) == ("speed_trace" in raw):
-            raise ValueError(f"{where}: rate_kg_ha needs exactly one of speed_kmh or "
-                             "speed_trace")
+            raise ValueError(Msg("{where}: rate_kg_ha needs exactly one of speed_kmh or "
+                                 "speed_trace",
+                                 where=where))
         if "speed_kmh" in raw:
             speed = _number(where, "speed_kmh", raw["speed_kmh"])
         else:
@@ -226,14 +244,17 @@ def _step(index: int, raw: Any) -> Step:
     if "hold_s" in raw:
         hold = _number(where, "hold_s", raw["hold_s"])
         if trace is not None and hold > trace.duration_s + 1e-9:
-            raise ValueError(f"{where}: hold_s must be within [{BOUNDS['hold_s'][0]:g}, "
-                             f"{trace.duration_s:g}] s (the speed trace's length), got "
-                             f"{raw['hold_s']!r}")
+            raise ValueError(Msg("{where}: hold_s must be within [{arg1:g}, {duration_s:g}] s "
+                                 "(the speed trace's length), got {arg3!r}",
+                                 where=where, arg1=BOUNDS['hold_s'][0],
+                                 duration_s=trace.duration_s, arg3=raw['hold_s']))
     elif trace is not None:
         hold = trace.duration_s
     else:
-        raise ValueError(f"{where}: hold_s is missing (how long to hold {kind}, within "
-                         f"[{BOUNDS['hold_s'][0]:g}, {BOUNDS['hold_s'][1]:g}] s)")
+        raise ValueError(Msg("{where}: hold_s is missing (how long to hold {kind}, within "
+                             "[{arg2:g}, {arg3:g}] s)",
+                             where=where, kind=kind, arg2=BOUNDS['hold_s'][0],
+                             arg3=BOUNDS['hold_s'][1]))
     return Step(index, kind, value, hold, speed, trace, label)
 
 
@@ -241,16 +262,19 @@ def parse_steps(raw: Any) -> tuple[Step, ...]:
     """The steps of a sequence from a list of tables (TOML ``[[step]]`` or the
     procedure's ``steps`` option); ``ValueError`` naming the step and the key."""
     if isinstance(raw, (str, bytes, Mapping)) or not isinstance(raw, Sequence):
-        raise ValueError("steps must be a list of [[step]] tables")
+        raise ValueError(Msg("steps must be a list of [[step]] tables"))
     if not 1 <= len(raw) <= MAX_STEPS:
-        raise ValueError(f"a sequence needs 1 to {MAX_STEPS} steps, got {len(raw)}")
+        raise ValueError(Msg("a sequence needs 1 to {MAX_STEPS} steps, got {raw_len}",
+                             MAX_STEPS=MAX_STEPS, raw_len=len(raw)))
     steps = tuple(_step(i, s) for i, s in enumerate(raw, start=1))
     rows = sum(len(s.trace.t_s) for s in steps if s.trace is not None)
     if rows > MAX_TOTAL_TRACE_ROWS:
-        raise ValueError(f"the speed traces hold {rows} rows together, more than "
-                         f"{MAX_TOTAL_TRACE_ROWS}: thin them out (one row a second is plenty)")
+        raise ValueError(Msg("the speed traces hold {rows} rows together, more than "
+                             "{MAX_TOTAL_TRACE_ROWS}: thin them out (one row a second is "
+                             "plenty)",
+                             rows=rows, MAX_TOTAL_TRACE_ROWS=MAX_TOTAL_TRACE_ROWS))
     if all(s.kind == "wait" for s in steps):
-        raise ValueError("a sequence needs at least one target step besides the waits")
+        raise ValueError(Msg("a sequence needs at least one target step besides the waits"))
     return steps
 
 
@@ -262,31 +286,36 @@ def parse_trace_csv(text: str, source: str) -> dict[str, Any]:
     lines = [(n, line) for n, line in enumerate(text.removeprefix("\ufeff").splitlines(), 1)
              if line.strip()]
     if not lines:
-        raise ValueError(f"{source}: empty; it needs a header t_s,speed_kmh")
+        raise ValueError(Msg("{source}: empty; it needs a header t_s,speed_kmh", source=source))
     header = [h.strip() for h in next(csv.reader([lines[0][1]]))]
     if sorted(header) != ["speed_kmh", "t_s"]:
-        raise ValueError(f"{source}: line {lines[0][0]}: the header must be t_s,speed_kmh, "
-                         f"got {lines[0][1].strip()!r}")
+        raise ValueError(Msg("{source}: line {arg1}: the header must be t_s,speed_kmh, got "
+                             "{arg2!r}",
+                             source=source, arg1=lines[0][0], arg2=lines[0][1].strip()))
     cols: dict[str, list[float]] = {"t_s": [], "speed_kmh": []}
     if len(lines) - 1 > MAX_TRACE_ROWS:
-        raise ValueError(f"{source}: {len(lines) - 1} rows, at most {MAX_TRACE_ROWS}")
+        raise ValueError(Msg("{source}: {arg1} rows, at most {MAX_TRACE_ROWS}",
+                             source=source, arg1=len(lines) - 1, MAX_TRACE_ROWS=MAX_TRACE_ROWS))
     for n, line in lines[1:]:
         fields = [f.strip() for f in next(csv.reader([line]))]
         if len(fields) != 2:
-            raise ValueError(f"{source}: line {n}: {len(fields)} field(s), the header has 2 "
-                             "(a decimal comma? use a decimal point)")
+            raise ValueError(Msg("{source}: line {n}: {fields_len} field(s), the header has 2 "
+                                 "(a decimal comma? use a decimal point)",
+                                 source=source, n=n, fields_len=len(fields)))
         for name, text_value in zip(header, fields, strict=True):
             try:
                 x = float(text_value)
             except ValueError:
-                raise ValueError(f"{source}: line {n}: {name} must be a number, got "
-                                 f"{text_value!r}") from None
+                raise ValueError(Msg("{source}: line {n}: {name} must be a number, got "
+                                     "{text_value!r}",
+                                     source=source, n=n, name=name, text_value=text_value)) from None
             if not math.isfinite(x):
-                raise ValueError(f"{source}: line {n}: {name} must be finite, got "
-                                 f"{text_value!r}")
+                raise ValueError(Msg("{source}: line {n}: {name} must be finite, got "
+                                     "{text_value!r}",
+                                     source=source, n=n, name=name, text_value=text_value))
             cols[name].append(x)
     if len(cols["t_s"]) < 2:
-        raise ValueError(f"{source}: needs at least 2 rows after the header")
+        raise ValueError(Msg("{source}: needs at least 2 rows after the header", source=source))
     return {"source": source, **cols}
 
 
@@ -299,14 +328,15 @@ def load_sequence_file(path: str | Path) -> dict[str, Any]:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"sequence: {p} is not valid TOML: {exc}") from None
+        raise ValueError(Msg("sequence: {p} is not valid TOML: {exc}", p=p, exc=exc)) from None
     unknown = sorted(set(data) - {"step"})
     if unknown:
-        raise ValueError(f"sequence {p}: {unknown[0]} is not allowed at the top level (only "
-                         "[[step]] tables)")
+        raise ValueError(Msg("sequence {p}: {arg1} is not allowed at the top level (only "
+                             "[[step]] tables)",
+                             p=p, arg1=unknown[0]))
     raw = data.get("step")
     if not isinstance(raw, list):
-        raise ValueError(f"sequence {p}: needs [[step]] tables")
+        raise ValueError(Msg("sequence {p}: needs [[step]] tables", p=p))
     steps = []
     for i, s in enumerate(raw, start=1):
         if isinstance(s, dict) and isinstance(s.get("speed_trace"), str):
@@ -319,7 +349,7 @@ def load_sequence_file(path: str | Path) -> dict[str, Any]:
     try:
         parse_steps(steps)
     except ValueError as exc:
-        raise ValueError(f"sequence {p}: {exc}") from None
+        raise ValueError(Msg("sequence {p}: {exc}", p=p, exc=exc)) from None
     return options
 
 
@@ -338,21 +368,24 @@ def check_reachable(steps: Sequence[Step], calibration: Calibration | None,
         where = s.describe().split(" for ")[0]
         if (s.kind == "flow_m3_h") != (rig == "liquid"):
             other = "granular" if rig == "liquid" else "liquid"
-            raise ValueError(f"{where}: a {s.kind} step runs on the {other} rig, this bench "
-                             f"is the {rig} rig")
+            raise ValueError(Msg("{where}: a {kind} step runs on the {other} rig, this bench "
+                                 "is the {rig} rig",
+                                 where=where, kind=s.kind, other=other, rig=rig))
         if s.kind == "flow_m3_h":
             top = float("inf") if max_flow_m3_h is None else max_flow_m3_h
             if not float(s.value or 0.0) < top:
-                raise ValueError(f"{where} cannot be reached: flow_m3_h must be below the "
-                                 f"pump's {top:g} m^3/h")
+                raise ValueError(Msg("{where} cannot be reached: flow_m3_h must be below the "
+                                     "pump's {top:g} m^3/h",
+                                     where=where, top=top))
             continue
         assert calibration is not None, "granular steps need the calibration"
         try:
             if s.kind == "voltage_v":
                 vmax = calibration.max_voltage_v
                 if s.value is not None and s.value > vmax:
-                    raise ValueError(f"voltage_v must be within [0, {vmax:g}] V (the "
-                                     f"calibration's maximum), got {s.value:g}")
+                    raise ValueError(Msg("voltage_v must be within [0, {vmax:g}] V (the "
+                                         "calibration's maximum), got {value:g}",
+                                         vmax=vmax, value=s.value))
             elif s.kind == "speed_rpm":
                 calibration.check_reachable_speed(float(s.value or 0.0))
             elif s.kind == "rate_kg_h":
@@ -362,18 +395,20 @@ def check_reachable(steps: Sequence[Step], calibration: Calibration | None,
                 speeds = [s.speed_kmh] if s.speed_kmh is not None else \
                     [v for v in (s.trace.speed_kmh if s.trace else ()) if v >= m.min_speed_kmh]
                 if s.speed_kmh is not None and s.speed_kmh < m.min_speed_kmh:
-                    raise ValueError(f"speed_kmh must be >= machine.min_speed_kmh = "
-                                     f"{m.min_speed_kmh:g} km/h (the meter stops below), got "
-                                     f"{s.speed_kmh:g}")
+                    raise ValueError(Msg("speed_kmh must be >= machine.min_speed_kmh = "
+                                         "{min_speed_kmh:g} km/h (the meter stops below), got "
+                                         "{speed_kmh:g}",
+                                         min_speed_kmh=m.min_speed_kmh, speed_kmh=s.speed_kmh))
                 if not speeds:
-                    raise ValueError(f"the speed trace never reaches machine.min_speed_kmh = "
-                                     f"{m.min_speed_kmh:g} km/h: the meter would not turn")
+                    raise ValueError(Msg("the speed trace never reaches machine.min_speed_kmh "
+                                         "= {min_speed_kmh:g} km/h: the meter would not turn",
+                                         min_speed_kmh=m.min_speed_kmh))
                 for v in (min(speeds), max(speeds)):  # the flow grows with the speed
                     flow = per_motor_flow_g_min(float(s.value or 0.0), float(v),
                                                 m.width_per_motor_m, motors=m.motors,
                                                 slip=m.slip)
                     calibration.check_reachable_flow(flow, m.gate_mm, motors=m.motors)
         except OutOfRange as exc:
-            raise ValueError(f"{where} cannot be reached: {exc}") from None
+            raise ValueError(Msg("{where} cannot be reached: {exc}", where=where, exc=exc)) from None
         except ValueError as exc:
-            raise ValueError(f"{where}: {exc}") from None
+            raise ValueError(Msg("{where}: {exc}", where=where, exc=exc)) from None

@@ -38,6 +38,7 @@ from app.engine.procedures.calibration_save import (
 from app.engine.procedures.measure import PulseWindow, SettleDetector
 from app.engine.procedures.procedure import Procedure
 from control.calibration import G_TABLE1_VOLTAGE_V, SpeedFit, fit_speed_voltage
+from control.text import Msg
 
 __all__ = ["CalibrateSpeed", "CalibrateSpeedOptions", "summarize_speed"]
 
@@ -79,7 +80,8 @@ class CalibrateSpeedOptions(opt.ProcedureOptions):
                    600.0, "s")
         opt.number("measure_max_s", self.measure_max_s, self.measure_s, 3600.0, "s")
         if not isinstance(self.stop_search, bool):
-            raise ValueError(f"stop_search must be true or false, got {self.stop_search!r}")
+            raise ValueError(Msg("stop_search must be true or false, got {stop_search!r}",
+                                 stop_search=self.stop_search))
         opt.number("stop_search_floor_v", self.stop_search_floor_v, 0.0,
                    self.stop_search_start_v, "V")
 
@@ -176,11 +178,13 @@ class CalibrateSpeed(Procedure):
         o = self.options
         high = [v for v in o.voltages_v if v > vmax]
         if high:
-            raise ValueError(f"voltages_v must be within [0.1, {vmax:g}] V (the drive's "
-                             f"maximum), got {high[0]:g} V")
+            raise ValueError(Msg("voltages_v must be within [0.1, {vmax:g}] V (the drive's "
+                                 "maximum), got {arg1:g} V",
+                                 vmax=vmax, arg1=high[0]))
         if o.stop_search and o.stop_search_start_v > vmax:
-            raise ValueError(f"stop_search_start_v must be <= {vmax:g} V, "
-                             f"got {o.stop_search_start_v:g} V")
+            raise ValueError(Msg("stop_search_start_v must be <= {vmax:g} V, got "
+                                 "{stop_search_start_v:g} V",
+                                 vmax=vmax, stop_search_start_v=o.stop_search_start_v))
 
     def summary(self) -> dict[str, Any]:
         s = summarize_speed(self.points, self.options)[0]
@@ -242,8 +246,9 @@ class CalibrateSpeed(Procedure):
         def typed(kind: str, data: Any) -> dict[str, Any]:
             unknown = sorted(set(data) - {"speed_rpm"})
             if unknown:
-                raise ValueError(f"tachometer input has unknown field {unknown[0]!r}; "
-                                 "allowed: speed_rpm")
+                raise ValueError(Msg("tachometer input has unknown field {arg0!r}; allowed: "
+                                     "speed_rpm",
+                                     arg0=unknown[0]))
             n = opt.typed_number("speed_rpm", data.get("speed_rpm"), 0.0, 1000.0, "r/min")
             return self._commit(key, 1, {**base, "speed_rpm": n, "source": "tachometer"})
 
@@ -285,8 +290,9 @@ class CalibrateSpeed(Procedure):
             if not turned:
                 if i == 0:
                     raise ProcedureFailed(
-                        f"the motor does not turn at stop_search_start_v = {v:g} V: check "
-                        "the drive or raise stop_search_start_v")
+                        Msg("the motor does not turn at stop_search_start_v = {v:g} V: check "
+                            "the drive or raise stop_search_start_v",
+                            v=v))
                 return
         self._emit("warning", f"the motor still turns at stop_search_floor_v = "
                    f"{o.stop_search_floor_v:g} V; stop voltage set to the floor")
@@ -304,7 +310,7 @@ class CalibrateSpeed(Procedure):
         try:
             new = apply_coefficients(cal, SPEED_KIND, coefficients)
         except ValueError as exc:
-            raise ProcedureFailed(f"the new speed calibration is not usable: {exc}") from None
+            raise ProcedureFailed(Msg("the new speed calibration is not usable: {exc}", exc=exc)) from None
         lf = fit.fit
         data = {"points": self.points, "residuals": summary["residuals"],
                 "std_errors": list(lf.std_errors) if lf else None,

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from app.engine.procedures.base import ConfirmRequired, InputRequest, Steps
+from control.text import Msg
 
 if TYPE_CHECKING:
     from app.engine.procedures.procedure import Procedure
@@ -57,28 +58,34 @@ def validate_weight(value: Any, unit: str = "g", expected_g: float | None = None
     """Check a weight ``value`` in ``unit`` (``g`` | ``kg``); ``ValueError`` naming
     ``field`` if it is not a positive number within ``capacity_g`` [g]."""
     if unit not in UNIT_G:
-        raise ValueError(f"unit must be 'g' or 'kg', got {unit!r}")
+        raise ValueError(Msg("unit must be 'g' or 'kg', got {unit!r}", unit=unit))
     if isinstance(value, str):
         text = value.strip()
         if "," in text:
-            raise ValueError(f"{field} must be a number such as 251.3 (decimal point, no "
-                             f"thousands separator), got {value!r}")
+            raise ValueError(Msg("{field} must be a number such as 251.3 (decimal point, no "
+                                 "thousands separator), got {value!r}",
+                                 field=field, value=value))
         try:
             number = float(text)
         except ValueError:
-            raise ValueError(f"{field} must be a number of {unit}, got {value!r}") from None
+            raise ValueError(Msg("{field} must be a number of {unit}, got {value!r}",
+                                 field=field, unit=unit, value=value)) from None
     elif isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{field} must be a number of {unit}, got {value!r}")
+        raise ValueError(Msg("{field} must be a number of {unit}, got {value!r}",
+                             field=field, unit=unit, value=value))
     else:
         number = float(value)
     if not math.isfinite(number):
-        raise ValueError(f"{field} must be a finite number of {unit}, got {value!r}")
+        raise ValueError(Msg("{field} must be a finite number of {unit}, got {value!r}",
+                             field=field, unit=unit, value=value))
     if number <= 0.0:
-        raise ValueError(f"{field} must be > 0 {unit}, got {number:g} {unit}")
+        raise ValueError(Msg("{field} must be > 0 {unit}, got {number:g} {unit}",
+                             field=field, unit=unit, number=number))
     mass_g = number * UNIT_G[unit]
     if capacity_g is not None and mass_g > capacity_g:
-        raise ValueError(f"{field} must be within (0, {capacity_g:g}] g (the scale's "
-                         f"capacity), got {mass_g:g} g")
+        raise ValueError(Msg("{field} must be within (0, {capacity_g:g}] g (the scale's "
+                             "capacity), got {mass_g:g} g",
+                             field=field, capacity_g=capacity_g, mass_g=mass_g))
     if expected_g is None or not expected_g > 0.0:
         return WeightCheck(mass_g, None, None, None, None)
     deviation_pct = (mass_g - expected_g) / expected_g * 100.0
@@ -101,13 +108,14 @@ def parse_weight_input(data: Mapping[str, Any], expected_g: float | None,
     """
     unknown = sorted(set(data) - {"value", "unit", "confirm"})
     if unknown:
-        raise ValueError(f"weight input has unknown field {unknown[0]!r}; "
-                         "allowed: value, unit, confirm")
+        raise ValueError(Msg("weight input has unknown field {arg0!r}; allowed: value, unit, "
+                             "confirm",
+                             arg0=unknown[0]))
     if "value" not in data:
-        raise ValueError("weight input needs 'value' (the catch mass)")
+        raise ValueError(Msg("weight input needs 'value' (the catch mass)"))
     confirm = data.get("confirm", False)
     if not isinstance(confirm, bool):
-        raise ValueError(f"confirm must be true or false, got {confirm!r}")
+        raise ValueError(Msg("confirm must be true or false, got {confirm!r}", confirm=confirm))
     check = validate_weight(data["value"], data.get("unit", "g"), expected_g, capacity_g)
     if check.warning and not confirm:
         raise ConfirmRequired(check.warning + " (send again with confirm)", check)

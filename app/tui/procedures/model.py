@@ -27,6 +27,7 @@ from app.engine.procedures.catch import CATCH_SUFFIX
 from app.tui.procedures import sequence_fields as seq
 from app.tui.procedures.options import OPTION_FIELDS, OptionSpec
 from app.tui.state import fmt, subtable
+from control.text import Msg
 
 PROCEDURE_NAMES = tuple(PROCEDURES)
 """calibrate-speed, calibrate-discharge, flowmeter-accuracy, constant-speed, commission,
@@ -55,10 +56,12 @@ def _number(spec: OptionSpec, text: str, what: str) -> float:
     try:
         value = float(text)
     except ValueError:
-        raise ValueError(f"options.{spec.key} must be {what}{_unit(spec)}, got {text!r}") \
+        raise ValueError(Msg("options.{key} must be {what}{arg2}, got {text!r}",
+                             key=spec.key, what=what, arg2=_unit(spec), text=text)) \
             from None
     if not math.isfinite(value):
-        raise ValueError(f"options.{spec.key} must be a finite number{_unit(spec)}, got {text!r}")
+        raise ValueError(Msg("options.{key} must be a finite number{arg1}, got {text!r}",
+                             key=spec.key, arg1=_unit(spec), text=text))
     return value
 
 
@@ -71,7 +74,8 @@ def parse_option(spec: OptionSpec, value: Any) -> Any:
     naming ``options.<key>`` when it is not of the right form (ranges: :func:`check_option`)."""
     if spec.kind == "bool":
         if not isinstance(value, bool):
-            raise ValueError(f"options.{spec.key} must be on or off, got {value!r}")
+            raise ValueError(Msg("options.{key} must be on or off, got {value!r}",
+                                 key=spec.key, value=value))
         return value
     text = str(value).strip()
     if spec.kind == "file":
@@ -80,27 +84,30 @@ def parse_option(spec: OptionSpec, value: Any) -> Any:
         return [p.strip() for p in text.split(",") if p.strip()]
     if spec.kind == "choice":
         if text not in spec.choices:
-            raise ValueError(f"options.{spec.key} must be one of {', '.join(spec.choices)}, "
-                             f"got {text!r}")
+            raise ValueError(Msg("options.{key} must be one of {arg1}, got {text!r}",
+                                 key=spec.key, arg1=', '.join(spec.choices), text=text))
         return text
     if spec.kind == "int":
         try:
             return int(text)
         except ValueError:
-            raise ValueError(f"options.{spec.key} must be a whole number, got {text!r}") \
+            raise ValueError(Msg("options.{key} must be a whole number, got {text!r}",
+                                 key=spec.key, text=text)) \
                 from None
     if spec.kind == "list":
         parts = [p.strip() for p in text.split(",")]
         if not text or any(not p for p in parts):
-            raise ValueError(f"options.{spec.key} must be a comma list of numbers"
-                             f"{_unit(spec)} such as 3, 5, got {text!r}")
+            raise ValueError(Msg("options.{key} must be a comma list of numbers{arg1} such as "
+                                 "3, 5, got {text!r}",
+                                 key=spec.key, arg1=_unit(spec), text=text))
         values = []
         for i, part in enumerate(parts):
             try:
                 values.append(_number(spec, part, "a comma list of numbers"))
             except ValueError:
-                raise ValueError(f"options.{spec.key} must be a comma list of numbers"
-                                 f"{_unit(spec)}, got {part!r} at position {i + 1}") from None
+                raise ValueError(Msg("options.{key} must be a comma list of numbers{arg1}, got "
+                                     "{part!r} at position {arg3}",
+                                     key=spec.key, arg1=_unit(spec), part=part, arg3=i + 1)) from None
         return values
     return _number(spec, text, "a number")
 

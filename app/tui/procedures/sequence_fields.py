@@ -14,6 +14,7 @@ from typing import Any
 
 from app.engine.procedures.sequence_steps import load_sequence_file
 from app.tui.state import fmt
+from control.text import Msg
 
 __all__ = ["SEQUENCE_COLUMNS", "check_sequence_file", "sequence_options", "sequence_row"]
 
@@ -27,8 +28,8 @@ def sequence_options(path: Any) -> dict[str, Any]:
     naming the file, the step and the key."""
     text = str(path).strip()
     if not text:
-        raise ValueError("options.file: give the path of a sequence TOML "
-                         "(e.g. docs/sequences/steps.toml)")
+        raise ValueError(Msg("options.file: give the path of a sequence TOML (e.g. "
+                             "docs/sequences/steps.toml)"))
     return load_sequence_file(text)
 
 
