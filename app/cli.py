@@ -7,6 +7,11 @@ Subcommands live in :mod:`app.commands` and are discovered at start-up.
 
 Exit codes: 0 success, 1 a run that failed its own check, 2 bad arguments or input
 (one line on stderr, never a traceback).
+
+``--lang en|zh`` may stand anywhere on the line (``fertibench report RUN --lang zh``):
+it is the language of the HMI, the messages, the errors and the reports, before the
+configuration's ``[ui] language`` and ``LC_ALL`` / ``LC_MESSAGES`` / ``LANG``
+(:func:`app.i18n.resolve_language`). ``--help`` stays English.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from typing import NoReturn
 
 from app import __version__, commands
 from app.engine.ipc_protocol import IpcError
+from app.i18n import LanguageError, _, render, resolve_language, set_language
 
 
 class ArgumentError(Exception):
@@ -47,6 +53,10 @@ def _parser() -> argparse.ArgumentParser:
         description="Bench-test precision fertilization controllers (granular and liquid rigs).",
     )
     parser.add_argument("--version", action="version", version=f"fertibench {__version__}")
+    parser.add_argument("--lang", metavar="LANG",
+                        help="language: en or zh (中文); anywhere on the line, also after a "
+                             "command; default: the config's [ui] language, then "
+                             "LC_ALL / LC_MESSAGES / LANG")
     parser.add_argument("--config", dest="tui_config", metavar="FILE",
                         help="bench config for the HMI (default: embedded simulated bench)")
     parser.add_argument("--time-scale", dest="tui_time_scale", metavar="X", type=time_scale,
@@ -74,10 +84,71 @@ def _default(args: argparse.Namespace) -> int:
     return run_demo(args)
 
 
+def _take_lang(argv: list[str]) -> tuple[str | None, list[str]]:
+    """``--lang X`` / ``--lang=X`` wherever it stands, and the line without it."""
+    rest, lang, i = [], None, 0
+    while i < len(argv):
+        arg = argv[i]
+        if arg == "--lang":
+            if i + 1 == len(argv):
+                raise LanguageError("--lang needs a value: en or zh")
+            lang, i = argv[i + 1], i + 2
+            continue
+        if arg.startswith("--lang="):
+            lang = arg.split("=", 1)[1]
+        elif arg == "--":
+            rest += argv[i:]
+            break
+        else:
+            rest.append(arg)
+        i += 1
+    return lang, rest
+
+
+def _config_language(argv: list[str]) -> str | None:
+    """The ``[ui] language`` of the ``--config FILE`` on the line, read leniently (the
+    command's own load reports a bad file): the errors before it follow it too."""
+    import tomllib
+
+    from app.config import read_input_file
+
+    for i, arg in enumerate(argv):
+        path = argv[i + 1] if arg == "--config" and i + 1 < len(argv) else (
+            arg.split("=", 1)[1] if arg.startswith("--config=") else None)
+        if path:
+            try:  # the config's own reader: regular files of at most 1 MiB only
+                ui = tomllib.loads(read_input_file(path, "config")).get("ui", {})
+            except (OSError, ValueError):
+                return None
+            value = ui.get("language") if isinstance(ui, dict) else None
+            return value if isinstance(value, str) and value else None
+    return None
+
+
+def choose_language(argv: list[str], environ: dict[str, str] | None = None
+                    ) -> tuple[str, list[str]]:
+    """The process's language (``--lang``, the config's, the environment's) and the
+    command line without ``--lang``; :class:`LanguageError` for a bad one."""
+    lang, rest = _take_lang(argv)
+    config = _config_language(rest)
+    try:
+        return resolve_language(lang, config, environ), rest
+    except LanguageError:
+        if lang is None:  # a bad [ui] language: the config's own load names it
+            return resolve_language(None, None, environ), rest
+        raise
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        lang, line = choose_language(list(sys.argv[1:] if argv is None else argv))
+    except LanguageError as exc:
+        print(f"fertibench: error: {exc}", file=sys.stderr)
+        return 2
+    set_language(lang)
     parser = _parser()
     try:
-        args = parser.parse_args(argv)
+        args = parser.parse_args(line)
     except SystemExit as exc:  # --help / --version (0) or a bad argument (2, one line)
         return exc.code if isinstance(exc.code, int) else 2
     func = getattr(args, "func", None)
@@ -87,8 +158,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(func(args) or 0)
     except (ArgumentError, ValueError, IpcError, RuntimeError, OSError) as exc:
         # Bad input, an engine that refused or is unreachable: one line, exit code 2.
-        print(f"fertibench {args.command or ''}: error: {exc}".replace("  ", " "),
-              file=sys.stderr)
+        print(f"fertibench {args.command or ''}: {_('error')}: {render(exc)}"
+              .replace("  ", " "), file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

@@ -30,7 +30,7 @@ from typing import Any, Literal
 from app.bounds import Bound, bounded, check_fields
 from app.engine._checks import person_text
 from control.calibration import PAPER_DISCHARGE_FIT, PAPER_SPEED_FIT
-from control.text import Msg
+from control.text import Msg, text_of
 from devices.errors import DeviceConfigError
 from devices.factory import DevicesSettings
 from devices.fx3u import PROGRAM_VERSION
@@ -234,6 +234,20 @@ class SimulatorSection:
 
 
 @dataclass(frozen=True)
+class UiSection:
+    """The user's side: ``language`` of the HMI, the messages and the reports (``"en"``,
+    ``"zh"``; empty: ``LC_ALL`` / ``LC_MESSAGES`` / ``LANG``). ``--lang`` wins over it."""
+
+    language: str = ""
+
+    def __post_init__(self) -> None:
+        if self.language:
+            from app.i18n import check_language
+
+            check_language(self.language, "language")
+
+
+@dataclass(frozen=True)
 class Config:
     """The whole file; ``[devices]`` uses the drivers' own settings classes."""
 
@@ -244,6 +258,7 @@ class Config:
     alarms: AlarmsSection = field(default_factory=AlarmsSection)
     simulator: SimulatorSection = field(default_factory=SimulatorSection)
     devices: DevicesSettings = field(default_factory=DevicesSettings)
+    ui: UiSection = field(default_factory=UiSection)
     source: str = "<embedded default>"
 
     def as_dict(self) -> dict[str, Any]:
@@ -253,8 +268,11 @@ class Config:
 
     @property
     def hash(self) -> str:
-        """Short SHA-256 of the canonical content: recorded with every run and point."""
-        blob = json.dumps(self.as_dict(), sort_keys=True, default=str).encode()
+        """Short SHA-256 of the canonical content: recorded with every run and point.
+        Without ``[ui]``: the language a result is read in is not a bench setting."""
+        content = self.as_dict()
+        content.pop("ui")
+        blob = json.dumps(content, sort_keys=True, default=str).encode()
         return hashlib.sha256(blob).hexdigest()[:12]
 
     @property
@@ -415,7 +433,7 @@ def load(path: str | Path | None) -> Config:
     try:
         text = read_input_file(path, "config")
     except ValueError as exc:
-        raise ConfigError(str(exc)) from None
+        raise ConfigError(text_of(exc)) from None
     return loads(text, source=str(path))
 
 

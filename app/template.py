@@ -41,6 +41,8 @@ SECTION_HELP = {
     "devices.bus.link": "Liquid rig RS-485 bus shared by the flowmeter and the VFD.",
     "devices.bus.flowmeter": "LDG-type flowmeter registers (flow float at 0x1010 = 4112).",
     "devices.bus.vfd": "VFD registers and frequency scale.",
+    "ui": "language of the HMI, messages and reports: \"en\" | \"zh\" (中文); empty: from\n"
+          "LC_ALL / LC_MESSAGES / LANG. fertibench --lang zh overrides it.",
 }
 
 

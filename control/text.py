@@ -96,3 +96,10 @@ def message_of(value: object) -> Msg | None:
     if isinstance(value, BaseException) and value.args and isinstance(value.args[0], Msg):
         return value.args[0]
     return None
+
+
+def text_of(value: object) -> str:
+    """What to pass on when re-raising or forwarding ``value``: its :class:`Msg` (the
+    code travels on) or, without one, its text. ``str(exc)`` would drop the code
+    (``str()`` of a ``str`` subclass is a plain ``str``)."""
+    return message_of(value) or str(value)

@@ -21,7 +21,7 @@ from types import MappingProxyType
 
 import serial
 
-from control.text import Msg
+from control.text import Msg, text_of
 from devices.errors import (
     DeviceConfigError,
     DeviceDisconnected,
@@ -113,7 +113,7 @@ class ScaleSettings:
             object.__setattr__(self, "capacity_g", _positive("capacity_g", self.capacity_g))
             object.__setattr__(self, "timeout_s", _positive("timeout_s", self.timeout_s, 60.0))
         except ValueError as exc:
-            raise bad(str(exc)) from None
+            raise bad(text_of(exc)) from None
 
 
 @dataclass(frozen=True)

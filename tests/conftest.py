@@ -8,6 +8,8 @@ it they are skipped: CI and the developers' machines have no hardware.
 
 from __future__ import annotations
 
+import pytest
+
 
 def pytest_addoption(parser) -> None:
     parser.addoption("--device-port", default=None,
@@ -35,3 +37,20 @@ def pytest_configure(config) -> None:
             path = tempfile.mkdtemp(prefix=prefix, dir="/tmp")  # short: socket paths
             os.environ[name] = path
             atexit.register(shutil.rmtree, path, True)
+
+    # The suite's texts are English whatever the machine's locale (the language tests set
+    # theirs): a zh_CN LANG on a developer's machine must not turn every message Chinese.
+    from app.i18n import normalize
+
+    for name in ("LC_ALL", "LC_MESSAGES", "LANG"):
+        if os.environ.get(name) and normalize(os.environ[name]) != "en":
+            os.environ[name] = "C.UTF-8"
+
+
+@pytest.fixture(autouse=True)
+def _english_after_each_test():
+    """A test that switches the process's language (a TUI in 中文) leaves it English."""
+    yield
+    from app.i18n import set_language
+
+    set_language("en")

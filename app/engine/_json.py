@@ -24,10 +24,32 @@ def _default(obj: Any) -> Any:
     raise TypeError(Msg("{arg0} is not JSON serialisable", arg0=type(obj).__name__))
 
 
+def with_codes(value: Any) -> Any:
+    """``value`` with each message that has a code (a :class:`Msg` under key ``k`` of a
+    dict) sent twice: as its English text under ``k`` (what every reader understands) and
+    as its code and arguments under ``k_msg`` (what a client renders in its language; a
+    list of messages gets a list, ``None`` where an item has no code)."""
+    if isinstance(value, dict):
+        out: dict[Any, Any] = {}
+        for k, v in value.items():
+            out[k] = with_codes(v)
+            if isinstance(v, Msg):
+                out[f"{k}_msg"] = v.payload()
+            elif isinstance(v, list | tuple) and any(isinstance(i, Msg) for i in v):
+                out[f"{k}_msg"] = [i.payload() if isinstance(i, Msg) else None for i in v]
+        return out
+    if isinstance(value, list | tuple):
+        return [with_codes(v) for v in value]
+    if isinstance(value, Msg):
+        return str(value)
+    return value
+
+
 def dumps(value: Any, field: str = "value") -> str:
-    """Compact strict JSON text of ``value``; ``ValueError`` naming ``field`` if impossible."""
+    """Compact strict JSON text of ``value`` (messages with their codes:
+    :func:`with_codes`); ``ValueError`` naming ``field`` if impossible."""
     try:
-        return json.dumps(value, default=_default, allow_nan=False, separators=(",", ":"),
+        return json.dumps(with_codes(value), default=_default, allow_nan=False, separators=(",", ":"),
                           ensure_ascii=False)
     except (TypeError, ValueError) as exc:
         raise ValueError(Msg("{field} is not JSON-serialisable: {exc}", field=field, exc=exc)) from None

@@ -52,7 +52,7 @@ from app.engine.rig_liquid import LiquidRig
 from app.engine.rigs import CommandRefused, GranularRig, GranularTarget, ReadingRejected
 from app.engine.safety import check_granular_safety, sensor_sanity, supervise_simulator
 from app.engine.scheduler import Scheduler
-from control.text import Msg
+from control.text import Msg, text_of
 from devices.errors import DeviceError
 from devices.factory import DeviceSet
 from devices.fx3u import ProgramMismatch
@@ -160,7 +160,7 @@ class Engine:
             try:
                 commissioning.check_gate(self.commissioning, kind or mode)
             except ValueError as exc:
-                raise CommandRefused(str(exc)) from None
+                raise CommandRefused(text_of(exc)) from None
         if mode == "stop":
             self._to_stop("completed")
             return None

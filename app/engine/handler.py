@@ -23,7 +23,7 @@ from app.engine.store import NotFound
 from control.calibration import OutOfRange
 from control.rates import MANUAL_PRESETS_KG_H
 from control.schedule import GainSchedule
-from control.text import Msg
+from control.text import Msg, text_of
 
 if TYPE_CHECKING:
     from app.engine.core import Engine
@@ -120,7 +120,7 @@ class EngineHandler(RecordCommands):
         try:
             return method(args) or {}
         except (CommandRefused, OutOfRange, ConfigError, ValueError) as exc:
-            raise CommandError(str(exc)) from None
+            raise CommandError(text_of(exc)) from None
 
     # read commands ---------------------------------------------------------------
     def cmd_status(self, args: dict) -> dict:
@@ -327,7 +327,7 @@ class EngineHandler(RecordCommands):
             try:
                 schedule, meta = resolve_schedule(new_cfg, e.runbook.store)
             except ValueError as exc:
-                raise CommandError(str(exc)) from None
+                raise CommandError(text_of(exc)) from None
 
         def apply() -> None:
             rig = e.rig
@@ -376,7 +376,7 @@ class EngineHandler(RecordCommands):
                 try:
                     people[key] = person_text(key, args[key])
                 except ValueError as exc:
-                    raise CommandError(str(exc)) from None
+                    raise CommandError(text_of(exc)) from None
         if resume is None and not isinstance(name, str):
             from app.engine.procedures import PROCEDURES
 
@@ -431,7 +431,7 @@ class EngineHandler(RecordCommands):
             reason = person_text("reason", args.get("reason"), max_len=400)
             operator = person_text("operator", args.get("operator") or "")
         except ValueError as exc:
-            raise CommandError(str(exc)) from None
+            raise CommandError(text_of(exc)) from None
         if not reason:
             raise CommandError(Msg("reason must say why commissioning is overridden"))
         e = self.engine

@@ -129,7 +129,7 @@ class IpcClient:
         if reply.get("ok") is True:
             result = reply.get("result", {})
             return result if isinstance(result, dict) else {"value": result}
-        raise EngineError(str(reply.get("error", "engine refused the command")))
+        raise EngineError(_error_text(reply))
 
     def subscribe(self, telemetry: bool = True, events: bool = True) -> dict[str, Any]:
         """Opt in to telemetry and/or events (a new connection receives neither)."""
@@ -264,3 +264,16 @@ class IpcClient:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _error_text(reply: dict[str, Any]) -> str:
+    """The refusal as the engine sent it: its code and arguments when it has them (a
+    :class:`Msg`, rendered in the client's language), else its text."""
+    text = str(reply.get("error", "engine refused the command"))
+    payload = reply.get("error_msg")
+    if isinstance(payload, dict):
+        try:
+            return Msg.from_payload(payload)
+        except ValueError:
+            pass
+    return text

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from app.engine import _json
-from control.text import Msg
+from control.text import Msg, message_of
 
 __all__ = [
     "MAX_LINE_BYTES",
@@ -168,9 +168,14 @@ def ok_reply(request_id: int, result: dict[str, Any]) -> bytes:
 
 
 def error_reply(request_id: int | None, error: Any) -> bytes:
-    """Encoded failure reply with a one-line error text."""
-    return encode({"v": PROTOCOL_VERSION, "id": request_id, "ok": False,
-                   "error": one_line(error)})
+    """Encoded failure reply with a one-line error text and, when the error carries a
+    code (:class:`control.text.Msg`), ``error_msg``: its code and arguments."""
+    reply: dict[str, Any] = {"v": PROTOCOL_VERSION, "id": request_id, "ok": False,
+                             "error": one_line(error)}
+    code = message_of(error)
+    if code is not None:
+        reply["error_msg"] = code.payload()
+    return encode(reply)
 
 
 def telemetry_message(data: dict[str, Any]) -> bytes:

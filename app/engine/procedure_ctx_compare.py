@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 from app.engine.procedures.compare_bench import ControllerNotReady
 from app.engine.rig_liquid import ControllerPreparing, LiquidRig
 from app.engine.rigs import CommandRefused, GranularRig
-from control.text import Msg
+from control.text import Msg, text_of
 
 if TYPE_CHECKING:
     from app.engine.core import Engine
@@ -76,9 +76,9 @@ class CompareControls:
             else:
                 rig.reconfigure(cfg, None, schedule)
         except ControllerPreparing as exc:
-            raise ControllerNotReady(str(exc)) from None
+            raise ControllerNotReady(text_of(exc)) from None
         except CommandRefused as exc:
-            raise ValueError(str(exc)) from None
+            raise ValueError(text_of(exc)) from None
         rig.reset()  # the step starts from rest: no history, the feed-forward first
         if isinstance(rig, LiquidRig):
             # STOP to the drive, so the next step sends RUN again (on the stepped clock

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from app.engine.rig_liquid import LiquidRig
 from app.engine.rigs import CommandRefused
-from control.text import Msg
+from control.text import Msg, text_of
 
 
 class EngineLiquidLine:
@@ -32,7 +32,7 @@ class EngineLiquidLine:
         try:
             self._rig.set_target("flow_m3_h", float(flow_m3_h))
         except CommandRefused as exc:  # the protocol's ValueError naming the pump limit
-            raise ValueError(str(exc)) from None
+            raise ValueError(text_of(exc)) from None
 
     def command_pump_m3_h(self, command_m3_h: float) -> None:
         rig = self._rig

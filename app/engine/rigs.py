@@ -41,7 +41,7 @@ from control.pid import PIDGains
 from control.sanity import RawRead, ReadingSanity, SanityLimits
 from control.schedule import GainSchedule
 from control.sensors import GroundSpeedEstimator, ShaftSpeedEstimator
-from control.text import Msg
+from control.text import Msg, text_of
 from devices.factory import DeviceSet
 from devices.fx3u import ControlMode, PlcInputs
 from devices.fx3u_params import to_fx3u_pid
@@ -231,7 +231,7 @@ class GranularRig:
         try:
             r = self.calibration.check_reachable_flow(flow_g_min, m.gate_mm, motors=m.motors)
         except OutOfRange as exc:
-            raise CommandRefused(str(exc)) from None
+            raise CommandRefused(text_of(exc)) from None
         return r.speed_rpm, r.voltage_v
 
     def set_target(self, target: GranularTarget) -> None:
@@ -248,7 +248,7 @@ class GranularRig:
             try:
                 self.calibration.check_reachable_speed(target.value)
             except OutOfRange as exc:
-                raise CommandRefused(str(exc)) from None
+                raise CommandRefused(text_of(exc)) from None
         elif target.kind == "flow_g_min":
             self.check_flow(target.value)
         elif target.kind == "auto":

@@ -10,9 +10,9 @@ needs no lookup and a missing translation shows English, never a code.
 - :func:`render` renders a :class:`control.text.Msg` (or its JSON payload, as the engine
   sends it) in the current language: the engine sends codes and arguments, each client
   renders them in its own.
-- The current language is a context variable: a client sets it once
-  (:func:`set_language`); a report rendered in the other language uses
-  ``with language("zh"):`` without touching anyone else's.
+- The current language is the process's (a client sets it: :func:`set_language`); a
+  report rendered in another language uses ``with language("zh"):``, which holds for
+  that thread or task only.
 - :func:`resolve_language`: ``--lang``, then the configuration, then ``LC_ALL`` /
   ``LC_MESSAGES`` / ``LANG`` (the first that is set), else English.
 """
@@ -42,8 +42,12 @@ LANGUAGES: dict[str, tuple[str, str, str]] = {
 }
 DEFAULT = "en"
 
-_current: contextvars.ContextVar[str] = contextvars.ContextVar("fertibench_language",
-                                                               default=DEFAULT)
+#: The process's language (a TUI or CLI process serves one user) ...
+_process_language = DEFAULT
+#: ... and an override for one block of code (a report rendered in the other language in
+#: a worker thread must not switch the whole process).
+_override: contextvars.ContextVar[str | None] = contextvars.ContextVar(
+    "fertibench_language", default=None)
 
 
 class LanguageError(ValueError):
@@ -87,24 +91,29 @@ def resolve_language(cli: str | None = None, config: str | None = None,
     return DEFAULT
 
 
-def set_language(lang: str) -> None:
-    """Make ``lang`` (a short code) the current language of this context and of the
-    threads and tasks started from it afterwards."""
-    _current.set(check_language(lang))
+def set_language(lang: str) -> str:
+    """Make ``lang`` the process's language (a short code or locale name; returns the
+    short code). Process-wide on purpose: Textual's tasks each copy the context, so a
+    context variable set in a palette callback would not reach the pages."""
+    global _process_language
+    _process_language = check_language(lang)
+    return _process_language
 
 
 def current_language() -> str:
-    return _current.get()
+    return _override.get() or _process_language
 
 
 @contextlib.contextmanager
 def language(lang: str) -> Iterator[str]:
-    """``with language("zh"):`` -- render in ``lang`` inside the block only."""
-    token = _current.set(check_language(lang))
+    """``with language("zh"):`` -- render in ``lang`` inside the block only (this thread
+    or task; the process's language elsewhere)."""
+    code = check_language(lang)
+    token = _override.set(code)
     try:
-        yield lang
+        yield code
     finally:
-        _current.reset(token)
+        _override.reset(token)
 
 
 def tag(lang: str | None = None) -> str:
@@ -140,7 +149,7 @@ def translations(lang: str) -> gettext.NullTranslations:
 
 def _(text: str) -> str:
     """``text`` (an English msgid) in the current language."""
-    lang = _current.get()
+    lang = current_language()
     return text if lang == DEFAULT else translations(lang).gettext(text)
 
 
@@ -150,7 +159,7 @@ def N_(text: str) -> str:
 
 
 def ngettext(singular: str, plural: str, n: int) -> str:
-    lang = _current.get()
+    lang = current_language()
     if lang == DEFAULT:
         return singular if n == 1 else plural
     return translations(lang).ngettext(singular, plural, n)
@@ -189,7 +198,18 @@ def _render_arg(value: Any) -> Any:
     return value
 
 
-def render_payload(text: str, payload: Mapping[str, Any] | None) -> str:
+def render_payload(text: Any, payload: Mapping[str, Any] | None) -> str:
     """What a client shows for an engine text field sent with its code: the payload
     rendered in the current language, else the text as sent."""
-    return render(payload) if payload else text
+    return render(payload) if payload else ("" if text is None else str(text))
+
+
+def field(data: Mapping[str, Any], key: str, default: str = "") -> str:
+    """The text field ``key`` of an engine message (telemetry, event, record) in the
+    current language: ``data[key + "_msg"]`` (its code, see
+    :func:`app.engine._json.with_codes`) rendered, else ``data[key]`` as sent."""
+    payload = data.get(f"{key}_msg")
+    if isinstance(payload, Mapping):
+        return render(payload)
+    value = data.get(key)
+    return default if value is None else str(value)

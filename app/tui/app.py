@@ -20,6 +20,8 @@ from textual.binding import Binding
 from textual.screen import ModalScreen
 
 from app.engine.ipc import EngineError, EngineTimeout, EngineUnavailable
+from app.i18n import _, language_name, set_language
+from app.tui.i18n import recompose_all, translate_bindings
 from app.tui.link import (
     EngineConnectionLost,
     EngineConnectionRestored,
@@ -68,8 +70,13 @@ class FertibenchApp(Operations, App[None]):
         Binding("ctrl+t", "take_control", "Take control", show=False),
     ]
 
-    def __init__(self, link: Link) -> None:
+    def __init__(self, link: Link, lang: str | None = None) -> None:
+        """``lang``: the client's language (``None``: the process's, see
+        :mod:`app.i18n`); switchable later with :meth:`switch_language`."""
+        if lang is not None:
+            set_language(lang)
         super().__init__()
+        translate_bindings(self)
         self.link = link
         self.state = BenchState()
         self.procedures = ProcedureTracker()
@@ -221,6 +228,18 @@ class FertibenchApp(Operations, App[None]):
         """F5 (on the app, so every page has it; not under a dialog)."""
         if not isinstance(self.screen, ModalScreen):
             self.switch_mode("procedures")
+
+    async def switch_language(self, lang: str) -> None:
+        """Show the HMI in ``lang`` from now on: every page recomposed and redrawn from
+        the mirrored state; the engine and the run are not touched."""
+        set_language(lang)
+        await recompose_all(self)
+        for mode in PAGES:
+            for screen in self._screen_stacks.get(mode, []):
+                if isinstance(screen, BenchScreen) and screen.ready:
+                    screen.params_changed(self.state)
+        self.refresh_screen()
+        self.notify(_("Language: {name}").format(name=language_name()), timeout=3)
 
     def action_take_control(self) -> None:
         self.run_flow(self.take_control(), "take_control")

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, cast
 
 from textual.command import DiscoveryHit, Hit, Hits, Provider
 
+from app.i18n import LANGUAGES, current_language
 from control.rates import MANUAL_PRESETS_KG_H
 
 if TYPE_CHECKING:
@@ -51,6 +52,10 @@ def entries(app: FertibenchApp) -> Iterator[tuple[str, str, Callable[[], object]
     yield ("Take control (Ctrl+T)", "control commands need it; offers to take over",
            app.action_take_control)
     yield ("Quit (Ctrl+Q)", "close the TUI; asks about an active run", app.action_quit)
+    for code, (_locale, name, _tag) in LANGUAGES.items():
+        if code != current_language():
+            yield (f"Language: {name}", "the HMI in this language (the engine and the run "
+                   "go on)", partial(_switch_language, app, code))
 
 
 class BenchCommands(Provider):
@@ -73,6 +78,10 @@ class BenchCommands(Provider):
 
 def _start_preset(app: FertibenchApp, kg_h: int) -> None:
     app.run_flow(app.start_manual("preset", kg_h, f"preset {kg_h} kg/h"), "set_mode")
+
+
+def _switch_language(app: FertibenchApp, code: str) -> None:
+    app.run_flow(app.switch_language(code), "language")
 
 
 def _on_procedures(app: FertibenchApp, action: str) -> None:

@@ -28,7 +28,7 @@ def run_app(socket_path: str | os.PathLike[str]) -> int:
     from app.tui.link import EngineLink
 
     link = EngineLink(Path(socket_path))
-    app = FertibenchApp(link)
+    app = FertibenchApp(link)  # in the process's language (cli.main set it)
     try:
         app.run()
     finally:

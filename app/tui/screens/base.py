@@ -15,6 +15,7 @@ from textual.css.query import NoMatches
 from textual.screen import Screen
 from textual.widgets import Footer
 
+from app.tui.i18n import TranslatedBindings
 from app.tui.state import BenchState
 from app.tui.widgets import StatusBar
 
@@ -31,7 +32,7 @@ PAGE_BINDINGS: list[BindingType] = [
 ]
 
 
-class BenchScreen(Screen[None]):
+class BenchScreen(TranslatedBindings, Screen[None]):
     """Base of the four pages; subclasses implement ``compose_body`` and ``show_body``."""
 
     BINDINGS = PAGE_BINDINGS
