@@ -158,8 +158,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(func(args) or 0)
     except (ArgumentError, ValueError, IpcError, RuntimeError, OSError) as exc:
         # Bad input, an engine that refused or is unreachable: one line, exit code 2.
-        print(f"fertibench {args.command or ''}: {_('error')}: {render(exc)}"
-              .replace("  ", " "), file=sys.stderr)
+        error = _("error")
+        print(f"fertibench {args.command or ''}: {error}: {render(exc)}".replace("  ", " "),
+              file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
