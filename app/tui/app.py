@@ -11,16 +11,17 @@ Ctrl+P opens the command palette with the same actions.
 from __future__ import annotations
 
 import logging
-from collections.abc import Coroutine
+from collections.abc import Coroutine, Iterable
 from pathlib import Path
 from typing import Any, ClassVar
 
-from textual.app import App, ScreenStackError
+from textual.app import App, ScreenStackError, SystemCommand
 from textual.binding import Binding
-from textual.screen import ModalScreen
+from textual.command import CommandPalette
+from textual.screen import ModalScreen, Screen
 
 from app.engine.ipc import EngineError, EngineTimeout, EngineUnavailable
-from app.i18n import _, language_name, set_language
+from app.i18n import N_, _, language_name, set_language
 from app.tui.i18n import recompose_all, translate_bindings
 from app.tui.link import (
     EngineConnectionLost,
@@ -41,6 +42,17 @@ from app.tui.screens.parameters import ParametersScreen
 from app.tui.state import BenchState
 
 log = logging.getLogger(__name__)
+
+#: Textual's own palette entries (title, help), marked for the catalog.
+SYSTEM_TITLES = {"Keys": N_("Keys"), "Minimize": N_("Minimize"),
+                 "Maximize": N_("Maximize"), "Screenshot": N_("Screenshot")}
+SYSTEM_HELP = {text: text for text in (
+    N_("Hide the keys and widget help panel"),
+    N_("Show help for the focused widget and a summary of available keys"),
+    N_("Minimize the widget and restore to normal size"),
+    N_("Maximize the focused widget"),
+    N_("Save an SVG 'screenshot' of the current screen"),
+)}
 
 PAGES = {"auto": "Auto", "manual": "Manual", "parameters": "Parameters",
          "monitoring": "Monitoring", "procedures": "Procedures"}
@@ -82,6 +94,25 @@ class FertibenchApp(Operations, App[None]):
         self.procedures = ProcedureTracker()
         self._ever_connected = False
         self._last_draw_error: str | None = None
+
+    # -- the palette's own entries, in the client's language -----------------------------
+
+    def get_system_commands(self, screen: Screen[Any]) -> Iterable[SystemCommand]:
+        """Textual's palette entries, translated; without its theme picker (theme names
+        are not words a technician reads, and the bench's colours are fixed) and its
+        "Quit as soon as possible" (our Quit asks about an active run first)."""
+        for command in super().get_system_commands(screen):
+            if command.callback in (self.action_change_theme, self.action_quit):
+                continue
+            yield SystemCommand(_(SYSTEM_TITLES.get(command.title, command.title)),
+                                _(SYSTEM_HELP.get(command.help, command.help)),
+                                command.callback, command.discover)
+
+    def action_command_palette(self) -> None:
+        """The palette with its prompt in the client's language."""
+        if self.use_command_palette and not CommandPalette.is_open(self):  # type: ignore[arg-type]
+            self.push_screen(CommandPalette(placeholder=_("Search for commands…"),
+                                            id="--command-palette"))
 
     # -- lifecycle -----------------------------------------------------------------------
 
