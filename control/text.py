@@ -63,7 +63,8 @@ class Msg(str):
         """Inverse of :meth:`payload`; ``ValueError`` naming what is malformed."""
         template, args = data.get("t"), data.get("a", {})
         if not isinstance(template, str) or not isinstance(args, Mapping):
-            raise ValueError(f"message payload needs 't' (text) and 'a' (object), got {data!r}")
+            raise ValueError(Msg("message payload needs 't' (text) and 'a' (object), got "
+                                 "{data!r}", data=repr(data)))
         return cls(template, **{str(k): _arg_from_payload(v) for k, v in args.items()})
 
 
