@@ -64,7 +64,7 @@ class Msg(str):
         template, args = data.get("t"), data.get("a", {})
         if not isinstance(template, str) or not isinstance(args, Mapping):
             raise ValueError(Msg("message payload needs 't' (text) and 'a' (object), got "
-                                 "{data!r}", data=repr(data)))
+                                 "{data}", data=repr(data)))
         return cls(template, **{str(k): _arg_from_payload(v) for k, v in args.items()})
 
 
