@@ -9,9 +9,11 @@ from __future__ import annotations
 
 from html import escape
 
+from app.i18n import _, current_language, tag
 from app.reports.model import Report
 from app.reports.plots import plots
-from app.reports.tables import Table, cell, summary_items, tables
+from app.reports.tables import Table, cell, show, summary_items, tables
+from app.reports.words import LANGUAGE_META, language_line
 
 __all__ = ["render_html"]
 
@@ -47,11 +49,11 @@ def _table(t: Table) -> str:
     head = "".join(f"<th{_cls(c.key, t)}>{escape(c.label)}</th>" for c in t.columns)
     body = []
     for row in t.rows:
-        tds = "".join(f"<td{_cls(c.key, t)}>{escape(cell(row.get(c.key), c.format))}</td>"
+        tds = "".join(f"<td{_cls(c.key, t)}>{escape(show(row, c))}</td>"
                       for c in t.columns)
         body.append(f"<tr>{tds}</tr>")
     rows = "\n".join(body) if body else (f'<tr><td colspan="{len(t.columns)}" class="text">'
-                                         "no points yet</td></tr>")
+                                         f"{escape(_('no points yet'))}</td></tr>")
     return (f"<h2>{escape(t.title)}</h2>\n<table>\n<thead><tr>{head}</tr></thead>\n"
             f"<tbody>\n{rows}\n</tbody>\n</table>")
 
@@ -63,25 +65,30 @@ def _cls(key: str, t: Table) -> str:
 
 def render_html(report: Report) -> str:
     """The report as one HTML document (text)."""
-    title = f"fertibench report {report.run.get('id')}: {report.title}"
+    title = _("fertibench report {run_id}: {title}").format(run_id=report.run.get("id"),
+                                                            title=report.title)
     meta = "\n".join(f'<tr><th>{escape(k)}</th><td class="text">{escape(v)}</td></tr>'
                      for k, v in report.header)
     verdict_cls = "pass" if report.passed else "fail"
-    verdict = "PASSED" if report.passed else "NOT PASSED"
-    partial = ('<p class="partial">No stored result: the run is incomplete or was aborted; '
-               "the summary below is computed from the points stored so far.</p>"
-               if report.partial else "")
+    verdict = _("PASSED") if report.passed else _("NOT PASSED")
+    partial_text = _("No stored result: the run is incomplete or was aborted; the summary "
+                     "below is computed from the points stored so far.")
+    partial = f'<p class="partial">{escape(partial_text)}</p>' if report.partial else ""
     reasons = "".join(f"<li>{escape(r)}</li>" for r in report.reasons)
     summary = "\n".join(
         f'<tr><th class="text">{escape(label)}</th><td>{escape(cell(value, spec))}</td>'
         f'<td class="text">{escape(unit)}</td></tr>'
         for label, value, unit, spec in summary_items(report))
     charts = "\n".join(plots(report))
+    footer = _("fertibench report, run {run_id}; values as stored with the run (masses in g, "
+               "speeds in r/min, flows in g/min per motor).").format(
+                   run_id=report.run.get("id"))
     parts = [
         "<!DOCTYPE html>",
-        '<html lang="en">',
+        f'<html lang="{tag()}">',
         "<head>",
         '<meta charset="utf-8">',
+        f'<meta name="{LANGUAGE_META}" content="{current_language()}">',
         '<meta http-equiv="Content-Security-Policy" content="default-src \'none\'; '
         "style-src 'unsafe-inline'; img-src data:\">",
         f"<title>{escape(title)}</title>",
@@ -89,19 +96,19 @@ def render_html(report: Report) -> str:
         "</head>",
         "<body>",
         f"<h1>{escape(report.title)}</h1>",
+        f'<p class="language">{escape(language_line())}</p>',
         f'<table class="meta">\n{meta}\n</table>',
-        "<h2>Verdict</h2>",
+        f"<h2>{escape(_('Verdict'))}</h2>",
         f'<p><span class="verdict {verdict_cls}">{verdict}</span></p>',
         partial,
         f"<ul>{reasons}</ul>" if reasons else "",
-        "<h2>Summary</h2>",
+        f"<h2>{escape(_('Summary'))}</h2>",
         f"<table>\n{summary}\n</table>",
         *(_table(t) for t in tables(report)),
-        "<h2>Plots</h2>",
-        f'<div class="charts">\n{charts}\n</div>' if charts else "<p>No data to plot.</p>",
-        f"<footer>fertibench report, run {escape(str(report.run.get('id')))}; values as "
-        "stored with the run (masses in g, speeds in r/min, flows in g/min per motor)."
-        "</footer>",
+        f"<h2>{escape(_('Plots'))}</h2>",
+        f'<div class="charts">\n{charts}\n</div>' if charts
+        else f"<p>{escape(_('No data to plot.'))}</p>",
+        f"<footer>{escape(footer)}</footer>",
         "</body>",
         "</html>",
     ]

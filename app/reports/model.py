@@ -21,19 +21,21 @@ from app.engine.procedures.discharge_calibration import summarize_discharge
 from app.engine.procedures.flowmeter import summarize_flowmeter
 from app.engine.procedures.sequence import SequenceOptions, summarize_sequence
 from app.engine.procedures.speed_calibration import summarize_speed
+from app.i18n import N_, _
+from app.reports.words import date_text, text_field, texts, word
 from control.text import Msg
 
 __all__ = ["Report", "build", "TITLES"]
 
 TITLES = {
-    "calibrate-speed": "Speed calibration n(Vc) (G3) and stop threshold",
-    "calibrate-discharge": "Discharge calibration q(n, L) (G4)",
-    "flowmeter-accuracy": "Flowmeter accuracy test (G Table 3)",
-    "constant-speed": "Constant-speed bench test (G §5.2, precision θ G17)",
-    "commission": "Commissioning: PLC program, watchdog, DA, sensors, motor, scale",
-    "identify": "Plant identification: the rig's model from its own records",
-    "sequence": "Scripted sequence: targets, holds, speed traces, per-step metrics",
-    "compare-bench": "Controllers compared on the bench: steps from rest",
+    "calibrate-speed": N_("Speed calibration n(Vc) (G3) and stop threshold"),
+    "calibrate-discharge": N_("Discharge calibration q(n, L) (G4)"),
+    "flowmeter-accuracy": N_("Flowmeter accuracy test (G Table 3)"),
+    "constant-speed": N_("Constant-speed bench test (G §5.2, precision θ G17)"),
+    "commission": N_("Commissioning: PLC program, watchdog, DA, sensors, motor, scale"),
+    "identify": N_("Plant identification: the rig's model from its own records"),
+    "sequence": N_("Scripted sequence: targets, holds, speed traces, per-step metrics"),
+    "compare-bench": N_("Controllers compared on the bench: steps from rest"),
 }
 
 _RUN_FIELDS = ("id", "kind", "rig", "started_at", "ended_at", "status", "config_hash",
@@ -68,17 +70,18 @@ def _get(obj: Any, name: str, default: Any = None) -> Any:
 
 def _text(value: Any) -> str:
     if value is None or value == "":
-        return "not recorded"
+        return _("not recorded")
     return str(value)
 
 
 def _gate_text(kind: str, meta: dict[str, Any], options: Any) -> str:
     if kind == "calibrate-discharge":
-        return ", ".join(f"{g:g}" for g in options.gates_mm) + " mm (grid)"
+        return _("{gates} mm (grid)").format(
+            gates=", ".join(f"{g:g}" for g in options.gates_mm))
     gate = getattr(options, "gate_mm", None)
     if gate is None:
         gate = meta.get("gate_mm")
-    return "not recorded" if gate is None else f"{float(gate):g} mm"
+    return _("not recorded") if gate is None else f"{float(gate):g} mm"
 
 
 def _summarize(kind: str, points: list[dict[str, Any]], options: Any,
@@ -110,27 +113,31 @@ def _reasons(kind: str, summary: dict[str, Any], options: Any) -> list[str]:
 
         return identify.reasons(summary, options)
     if kind in ("calibrate-speed", "calibrate-discharge"):
-        return list(summary.get("problems") or [])
+        return texts(summary, "problems")
     if kind == "constant-speed":
-        return list(summary.get("reasons") or [])
+        return texts(summary, "reasons")
     if kind == "compare-bench":
         missing = summary.get("rows_missing") or 0
-        return [f"{missing} row(s) not run"] if missing > 0 else []
+        return [_("{missing} row(s) not run").format(missing=missing)] if missing > 0 else []
     if kind == "commission":
-        out = [f"{st['title']}: {st['message']}" for st in summary.get("steps", [])
-               if not st.get("passed")]
+        out = [_("{title}: {message}").format(title=text_field(st, "title"),
+                                               message=text_field(st, "message"))
+               for st in summary.get("steps", []) if not st.get("passed")]
         missing = summary.get("steps_planned", 0) - len(summary.get("steps", []))
-        return out + ([f"{missing} step(s) not done"] if missing > 0 else [])
+        return out + ([_("{missing} step(s) not done").format(missing=missing)]
+                      if missing > 0 else [])
     if kind == "sequence":
         missing = summary.get("steps_planned", 0) - summary.get("steps_done", 0)
-        return [f"{missing} step(s) not done"] if missing > 0 else []
+        return [_("{missing} step(s) not done").format(missing=missing)] if missing > 0 else []
     limit = summary.get("error_limit_pct", options.error_limit_pct)
-    out = [f"error {p['error_pct']:.2f} % > {limit:g} % at {p['speed']:g} r/min "
-           f"(repetition {p['repetition']})" for p in summary.get("points", [])
+    out = [_("error {error_pct:.2f} % > {limit:g} % at {speed_rpm:g} r/min (repetition "
+             "{repetition})").format(error_pct=p["error_pct"], limit=limit,
+                                     speed_rpm=p["speed"], repetition=p["repetition"])
+           for p in summary.get("points", [])
            if p.get("error_pct") is not None and p["error_pct"] > limit]
     missing = len(options.speeds_rpm) * options.repetitions - len(summary.get("points", []))
     if missing > 0:
-        out.append(f"{missing} run(s) missing")
+        out.append(_("{missing} run(s) missing").format(missing=missing))
     return out
 
 
@@ -170,15 +177,17 @@ def build(run: Any, points: list[Any], result: Any,
     software = meta.get("software_version")
     if cycle_log is not None and software is None:
         software = cycle_log[0].get("software_version")
-    header = [("Procedure", TITLES[kind]), ("Run", _text(info["id"])),
-              ("Status", _text(info["status"])), ("Rig", _text(info["rig"])),
-              ("Date (UTC)", _text(info["started_at"])), ("Ended (UTC)", _text(info["ended_at"])),
-              ("Operator", _text(info["operator"])), ("Material", _text(info["material"])),
-              ("Gate width", _gate_text(kind, meta, options)),
-              ("Calibration version", _text(info["calibration_version"])),
-              ("Config hash", _text(info["config_hash"])), ("Seed", _text(info["seed"])),
-              ("Software version", _text(software))]
-    return Report(kind=kind, title=TITLES[kind], run=clean(info), header=header, points=pts,
+    title = _(TITLES[kind])
+    header = [(_("Procedure"), title), (_("Run"), _text(info["id"])),
+              (_("Status"), _text(word(info["status"]))), (_("Rig"), _text(word(info["rig"]))),
+              (_("Date (UTC)"), _text(date_text(info["started_at"]))),
+              (_("Ended (UTC)"), _text(date_text(info["ended_at"]))),
+              (_("Operator"), _text(info["operator"])), (_("Material"), _text(info["material"])),
+              (_("Gate width"), _gate_text(kind, meta, options)),
+              (_("Calibration version"), _text(info["calibration_version"])),
+              (_("Config hash"), _text(info["config_hash"])), (_("Seed"), _text(info["seed"])),
+              (_("Software version"), _text(software))]
+    return Report(kind=kind, title=title, run=clean(info), header=header, points=pts,
                   summary=summary, passed=passed, reasons=_reasons(kind, summary, options),
                   partial=partial, options=options,
                   log_rows=None if cycle_log is None else cycle_log[2])

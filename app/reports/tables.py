@@ -10,10 +10,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from app.i18n import N_, _
 from app.reports import identify as _identify
 from app.reports.model import Report
+from app.reports.words import text_field, word
 
-__all__ = ["Column", "Table", "tables", "summary_items", "cell"]
+__all__ = ["Column", "Table", "tables", "summary_items", "cell", "show"]
 
 
 @dataclass(frozen=True)
@@ -23,6 +25,8 @@ class Column:
     key: str
     label: str
     format: str = ""
+    #: The values are machine words (a status, a weight's source) shown translated.
+    words: bool = False
 
 
 @dataclass(frozen=True)
@@ -37,7 +41,7 @@ def cell(value: Any, spec: str = "") -> str:
     if value is None:
         return "–"
     if isinstance(value, bool):
-        return "yes" if value else "no"
+        return _("yes") if value else _("no")
     if isinstance(value, (int, float)) and spec:
         try:
             return format(value, spec)
@@ -48,6 +52,13 @@ def cell(value: Any, spec: str = "") -> str:
     return str(value)
 
 
+def show(row: dict[str, Any], column: Column) -> str:
+    """The display text of ``row``'s value in ``column`` (:func:`cell`; a machine word
+    translated when the column holds words)."""
+    value = row.get(column.key)
+    return cell(word(value) if column.words else value, column.format)
+
+
 def _data(report: Report, kind: str) -> list[dict[str, Any]]:
     return [p["data"] for p in report.points
             if isinstance(p["data"], dict) and p["data"].get("type") == kind]
@@ -55,13 +66,14 @@ def _data(report: Report, kind: str) -> list[dict[str, Any]]:
 
 def _speed(report: Report) -> list[Table]:
     s = report.summary
-    cols = [Column("voltage_v", "Vc [V]", ".2f"), Column("speed_rpm", "speed [r/min]", ".3f"),
-            Column("source", "source"), Column("fitted_rpm", "fitted [r/min]", ".3f"),
-            Column("residual_rpm", "residual [r/min]", "+.3f"), Column("settled", "settled"),
-            Column("outlier", "outlier")]
-    stop = [Column("voltage_v", "Vc [V]", ".2f"), Column("turned", "motor turned")]
-    return [Table("n(Vc) points", cols, list(s.get("points") or [])),
-            Table("Stop-threshold search", stop, list(s.get("stop_search") or []))]
+    cols = [Column("voltage_v", "Vc [V]", ".2f"), Column("speed_rpm", _("speed [r/min]"), ".3f"),
+            Column("source", _("source"), words=True),
+            Column("fitted_rpm", _("fitted [r/min]"), ".3f"),
+            Column("residual_rpm", _("residual [r/min]"), "+.3f"), Column("settled", _("settled")),
+            Column("outlier", _("outlier"))]
+    stop = [Column("voltage_v", "Vc [V]", ".2f"), Column("turned", _("motor turned"))]
+    return [Table(_("n(Vc) points"), cols, list(s.get("points") or [])),
+            Table(_("Stop-threshold search"), stop, list(s.get("stop_search") or []))]
 
 
 def _discharge(report: Report) -> list[Table]:
@@ -71,102 +83,116 @@ def _discharge(report: Report) -> list[Table]:
         f = fits[i] if i < len(fits) else {}
         rows.append({**d, "fitted_g_min": f.get("fitted_g_min"),
                      "residual_g_min": f.get("residual_g_min"), "outlier": f.get("outlier")})
-    cols = [Column("gate_mm", "gate [mm]", "g"), Column("speed_target_rpm", "target [r/min]", "g"),
-            Column("speed_rpm", "speed (G5) [r/min]", ".3f"), Column("catch_s", "catch [s]", ".1f"),
-            Column("weighed_g", "weighed [g]", ".2f"), Column("flow_g_min", "flow [g/min]", ".2f"),
-            Column("fitted_g_min", "fitted [g/min]", ".2f"),
-            Column("residual_g_min", "residual [g/min]", "+.2f"), Column("outlier", "outlier"),
-            Column("weight_source", "weight")]
-    return [Table("Catches", cols, rows)]
+    cols = [Column("gate_mm", _("gate [mm]"), "g"),
+            Column("speed_target_rpm", _("target [r/min]"), "g"),
+            Column("speed_rpm", _("speed (G5) [r/min]"), ".3f"),
+            Column("catch_s", _("catch [s]"), ".1f"),
+            Column("weighed_g", _("weighed [g]"), ".2f"),
+            Column("flow_g_min", _("flow [g/min]"), ".2f"),
+            Column("fitted_g_min", _("fitted [g/min]"), ".2f"),
+            Column("residual_g_min", _("residual [g/min]"), "+.2f"),
+            Column("outlier", _("outlier")),
+            Column("weight_source", _("weight"), words=True)]
+    return [Table(_("Catches"), cols, rows)]
 
 
 def _flowmeter(report: Report) -> list[Table]:
-    cols = [Column("speed", "speed [r/min]", "g"), Column("repetition", "rep.", "d"),
-            Column("speed_rpm", "speed (G5) [r/min]", ".3f"), Column("catch_s", "catch [s]", ".1f"),
-            Column("pulses", "pulses", "d"), Column("measured_g", "measured [g]", ".2f"),
-            Column("weighed_g", "weighed [g]", ".2f"), Column("error_pct", "error [%]", ".2f"),
-            Column("weight_source", "weight"), Column("note", "note")]
-    stats = [Column("speed", "speed [r/min]", "g"), Column("n", "n", "d"),
-             Column("flow_mean_g_min", "mean q [g/min]", ".2f"),
-             Column("flow_sd_g_min", "SD [g/min]", ".3f"), Column("flow_cv_pct", "CV [%]", ".3f"),
-             Column("error_mean_pct", "mean error [%]", ".2f")]
-    return [Table("Runs", cols, _data(report, "flowmeter")),
-            Table("Repetition statistics per speed", stats,
+    cols = [Column("speed", _("speed [r/min]"), "g"), Column("repetition", _("rep."), "d"),
+            Column("speed_rpm", _("speed (G5) [r/min]"), ".3f"),
+            Column("catch_s", _("catch [s]"), ".1f"),
+            Column("pulses", _("pulses"), "d"), Column("measured_g", _("measured [g]"), ".2f"),
+            Column("weighed_g", _("weighed [g]"), ".2f"),
+            Column("error_pct", _("error [%]"), ".2f"),
+            Column("weight_source", _("weight"), words=True), Column("note", _("note"))]
+    stats = [Column("speed", _("speed [r/min]"), "g"), Column("n", "n", "d"),
+             Column("flow_mean_g_min", _("mean q [g/min]"), ".2f"),
+             Column("flow_sd_g_min", _("SD [g/min]"), ".3f"),
+             Column("flow_cv_pct", "CV [%]", ".3f"),
+             Column("error_mean_pct", _("mean error [%]"), ".2f")]
+    return [Table(_("Runs"), cols, _data(report, "flowmeter")),
+            Table(_("Repetition statistics per speed"), stats,
                   list(report.summary.get("speeds") or []))]
 
 
 def _constant(report: Report) -> list[Table]:
-    cols = [Column("speed_kmh", "speed [km/h]", "g"), Column("target_g_min", "target [g/min]", "g"),
-            Column("repetition", "rep.", "d"), Column("rate_kg_ha", "rate [kg/ha]", ".1f"),
-            Column("catch_s", "catch [s]", ".1f"), Column("target_g", "theoretical [g]", ".2f"),
-            Column("weighed_g", "weighed [g]", ".2f"), Column("theta_pct", "θ [%]", ".2f"),
-            Column("weight_source", "weight")]
-    stats = [Column("speed_kmh", "speed [km/h]", "g"),
-             Column("target_g_min", "target [g/min]", "g"),
-             Column("n", "n", "d"), Column("mean_g_min", "mean [g/min]", ".2f"),
-             Column("sd_g_min", "SD [g/min]", ".3f"), Column("cv_pct", "CV [%]", ".3f"),
-             Column("theta_mean_pct", "mean θ [%]", ".2f")]
-    return [Table("Runs", cols, _data(report, "constant_speed")),
-            Table("Repetition statistics per setting", stats,
+    cols = [Column("speed_kmh", _("speed [km/h]"), "g"),
+            Column("target_g_min", _("target [g/min]"), "g"),
+            Column("repetition", _("rep."), "d"), Column("rate_kg_ha", _("rate [kg/ha]"), ".1f"),
+            Column("catch_s", _("catch [s]"), ".1f"),
+            Column("target_g", _("theoretical [g]"), ".2f"),
+            Column("weighed_g", _("weighed [g]"), ".2f"), Column("theta_pct", "θ [%]", ".2f"),
+            Column("weight_source", _("weight"), words=True)]
+    stats = [Column("speed_kmh", _("speed [km/h]"), "g"),
+             Column("target_g_min", _("target [g/min]"), "g"),
+             Column("n", "n", "d"), Column("mean_g_min", _("mean [g/min]"), ".2f"),
+             Column("sd_g_min", _("SD [g/min]"), ".3f"), Column("cv_pct", "CV [%]", ".3f"),
+             Column("theta_mean_pct", _("mean θ [%]"), ".2f")]
+    return [Table(_("Runs"), cols, _data(report, "constant_speed")),
+            Table(_("Repetition statistics per setting"), stats,
                   list(report.summary.get("settings") or []))]
 
 
 def _commission(report: Report) -> list[Table]:
-    rows = [{"title": s["title"], "passed": s["passed"],
+    rows = [{"title": text_field(s, "title"), "passed": s["passed"],
              "measured": ", ".join(f"{k} {cell(v)}" for k, v in (s["measured"] or {}).items()),
-             "message": s["message"]} for s in report.summary.get("steps") or []]
-    return [Table("Steps", [Column("title", "step"), Column("passed", "passed"),
-                            Column("measured", "measured"), Column("message", "result")],
+             "message": text_field(s, "message")} for s in report.summary.get("steps") or []]
+    return [Table(_("Steps"), [Column("title", _("step")), Column("passed", _("passed")),
+                            Column("measured", _("measured")), Column("message", _("result"))],
                   rows)]
 
 
 #: Sequence tables: (title, step filter, metric columns); each metric once as measured
 #: and once on the simulator's truth (``truth.<key>``).
 _SEQUENCE_GROUPS = (
-    ("Step responses (shaft speed toward the target speed)",
+    (N_("Step responses (shaft speed toward the target speed)"),
      lambda s: s["kind"] in ("speed_rpm", "rate_kg_h", "rate_kg_ha") and "lag_s" not in s["m"],
-     [Column("rise_time_s", "rise [s]", ".2f"), Column("settling_time_s", "settling [s]", ".2f"),
-      Column("overshoot_pct", "overshoot [%]", ".2f"),
-      Column("steady_state_error", "steady error [r/min]", "+.3f"),
+     [Column("rise_time_s", N_("rise [s]"), ".2f"),
+      Column("settling_time_s", N_("settling [s]"), ".2f"),
+      Column("overshoot_pct", N_("overshoot [%]"), ".2f"),
+      Column("steady_state_error", N_("steady error [r/min]"), "+.3f"),
       Column("iae", "IAE [r/min·s]", ".3g"), Column("j", "J", ".4g")]),
-    ("Flow steps (line flow toward the target, liquid rig)",
+    (N_("Flow steps (line flow toward the target, liquid rig)"),
      lambda s: s["kind"] == "flow_m3_h",
-     [Column("rise_time_s", "rise [s]", ".2f"), Column("settling_time_s", "settling [s]", ".2f"),
-      Column("overshoot_pct", "overshoot [%]", ".2f"),
-      Column("steady_state_error", "steady error [m³/h]", "+.4f"),
-      Column("j", "ITAE (L31)", ".4g")]),
-    ("Voltage holds (speed over the hold's second half)",
+     [Column("rise_time_s", N_("rise [s]"), ".2f"),
+      Column("settling_time_s", N_("settling [s]"), ".2f"),
+      Column("overshoot_pct", N_("overshoot [%]"), ".2f"),
+      Column("steady_state_error", N_("steady error [m³/h]"), "+.4f"),
+      Column("j", N_("ITAE (L31)"), ".4g")]),
+    (N_("Voltage holds (speed over the hold's second half)"),
      lambda s: s["kind"] == "voltage_v",
-     [Column("speed_mean_rpm", "mean [r/min]", ".3f"),
-      Column("speed_std_rpm", "SD [r/min]", ".3f")]),
-    ("Speed-trace tracking (rate error in % of the target)",
+     [Column("speed_mean_rpm", N_("mean [r/min]"), ".3f"),
+      Column("speed_std_rpm", N_("SD [r/min]"), ".3f")]),
+    (N_("Speed-trace tracking (rate error in % of the target)"),
      lambda s: "lag_s" in s["m"],
-     [Column("lag_s", "lag [s]", ".2f"), Column("mean_error_pct", "mean [%]", "+.2f"),
-      Column("mean_abs_error_pct", "mean |e| [%]", ".2f"),
-      Column("max_abs_error_pct", "max |e| [%]", ".2f"),
-      Column("stopped_s", "stopped [s]", ".1f")]),
+     [Column("lag_s", N_("lag [s]"), ".2f"), Column("mean_error_pct", N_("mean [%]"), "+.2f"),
+      Column("mean_abs_error_pct", N_("mean |e| [%]"), ".2f"),
+      Column("max_abs_error_pct", N_("max |e| [%]"), ".2f"),
+      Column("stopped_s", N_("stopped [s]"), ".1f")]),
 )
 
 
 def _sequence(report: Report) -> list[Table]:
     steps = [{**s, "m": s.get("metrics") or {}} for s in report.summary.get("steps") or []]
-    base = [Column("index", "step", "d"), Column("label", "label"),
-            Column("target", "target", "g"), Column("unit", "unit")]
-    extra = [c for c in (Column("initial_rpm", "start [r/min]", ".2f"),
-                         Column("target_speed_rpm", "target speed [r/min]", ".2f"),
-                         Column("initial_m3_h", "start [m³/h]", ".3f"))
+    base = [Column("index", _("step"), "d"), Column("label", _("label")),
+            Column("target", _("target"), "g"), Column("unit", _("unit"))]
+    extra = [c for c in (Column("initial_rpm", _("start [r/min]"), ".2f"),
+                         Column("target_speed_rpm", _("target speed [r/min]"), ".2f"),
+                         Column("initial_m3_h", _("start [m³/h]"), ".3f"))
              if any(s.get(c.key) is not None for s in steps)]  # one rig's columns
-    out = [Table("Steps", [*base, Column("kind", "kind"), Column("hold_s", "hold [s]", "g"),
+    out = [Table(_("Steps"), [*base, Column("kind", _("kind")),
+                                     Column("hold_s", _("hold [s]"), "g"),
                            *extra], steps)]
-    for title, keep, cols in _SEQUENCE_GROUPS:
+    for title, keep, marked in _SEQUENCE_GROUPS:
+        cols = [Column(c.key, _(c.label), c.format) for c in marked]
         rows = []
         for s in (s for s in steps if keep(s)):
             truth = s["m"].get("truth") or {}
             rows.append({**s, **{c.key: s["m"].get(c.key) for c in cols},
                          **{f"truth.{c.key}": truth.get(c.key) for c in cols}})
         if rows:
-            true_cols = [Column(f"truth.{c.key}", f"true {c.label}", c.format) for c in cols]
-            out.append(Table(title, [*base, *cols, *true_cols], rows))
+            true_cols = [Column(f"truth.{c.key}", _("true {label}").format(label=c.label),
+                                c.format) for c in cols]
+            out.append(Table(_(title), [*base, *cols, *true_cols], rows))
     return out
 
 
@@ -183,9 +209,9 @@ def tables(report: Report) -> list[Table]:
 
 
 def _saved(s: dict[str, Any]) -> list[tuple[str, Any, str, str]]:
-    return [("Saved as calibration version", s.get("calibration_version"), "", "d"),
-            ("Activated", s.get("activated"), "", ""),
-            ("Override reason", s.get("override_reason"), "", "")]
+    return [(_("Saved as calibration version"), s.get("calibration_version"), "", "d"),
+            (_("Activated"), s.get("activated"), "", ""),
+            (_("Override reason"), s.get("override_reason"), "", "")]
 
 
 def summary_items(report: Report) -> list[tuple[str, Any, str, str]]:
@@ -196,46 +222,47 @@ def summary_items(report: Report) -> list[tuple[str, Any, str, str]]:
 
         return compare_summary_items(report)
     if kind == "calibrate-speed":
-        return [("Slope", s.get("slope"), "r/min/V", ".4f"),
-                ("Intercept", s.get("intercept"), "r/min", ".3f"), ("R²", s.get("r2"), "", ".6f"),
-                ("R² required", s.get("r2_min", o.r2_min), "", "g"),
-                ("Stop voltage", s.get("stop_voltage_v"), "V", ".2f"), *_saved(s)]
+        return [(_("Slope"), s.get("slope"), "r/min/V", ".4f"),
+                (_("Intercept"), s.get("intercept"), "r/min", ".3f"),
+                ("R²", s.get("r2"), "", ".6f"),
+                (_("R² required"), s.get("r2_min", o.r2_min), "", "g"),
+                (_("Stop voltage"), s.get("stop_voltage_v"), "V", ".2f"), *_saved(s)]
     if kind == "calibrate-discharge":
         se = s.get("std_errors") or {}
-        return [("Intercept c0", s.get("intercept"), "g/min", ".3f"),
-                ("  standard error", se.get("intercept"), "g/min", ".3f"),
-                ("Coefficient of n", s.get("coef_n"), "g/min per r/min", ".4f"),
-                ("  standard error", se.get("coef_n"), "g/min per r/min", ".4f"),
-                ("Coefficient of L", s.get("coef_l"), "g/min per mm", ".4f"),
-                ("  standard error", se.get("coef_l"), "g/min per mm", ".4f"),
+        return [(_("Intercept c0"), s.get("intercept"), "g/min", ".3f"),
+                ("  " + _("standard error"), se.get("intercept"), "g/min", ".3f"),
+                (_("Coefficient of n"), s.get("coef_n"), _("g/min per r/min"), ".4f"),
+                ("  " + _("standard error"), se.get("coef_n"), _("g/min per r/min"), ".4f"),
+                (_("Coefficient of L"), s.get("coef_l"), _("g/min per mm"), ".4f"),
+                ("  " + _("standard error"), se.get("coef_l"), _("g/min per mm"), ".4f"),
                 ("R²", s.get("r2"), "", ".6f"),
-                ("R² required", s.get("r2_min", o.r2_min), "", "g"),
+                (_("R² required"), s.get("r2_min", o.r2_min), "", "g"),
                 *_saved(s)]
     if kind == "flowmeter-accuracy":
-        return [("Maximum error", s.get("error_max_pct"), "%", ".2f"),
-                ("Minimum error", s.get("error_min_pct"), "%", ".2f"),
-                ("Mean error", s.get("error_mean_pct"), "%", ".2f"),
-                ("Error limit (our default, paper max 1.57 %)",
+        return [(_("Maximum error"), s.get("error_max_pct"), "%", ".2f"),
+                (_("Minimum error"), s.get("error_min_pct"), "%", ".2f"),
+                (_("Mean error"), s.get("error_mean_pct"), "%", ".2f"),
+                (_("Error limit (our default, paper max 1.57 %)"),
                  s.get("error_limit_pct", o.error_limit_pct), "%", "g")]
     if kind == "identify":
         return _identify.summary_items(report)
     if kind == "sequence":
-        return [("Sequence file", s.get("source"), "", ""),
-                ("Steps done", s.get("steps_done"), "", "d"),
-                ("Steps planned", s.get("steps_planned"), "", "d")]
+        return [(_("Sequence file"), s.get("source"), "", ""),
+                (_("Steps done"), s.get("steps_done"), "", "d"),
+                (_("Steps planned"), s.get("steps_planned"), "", "d")]
     if kind == "commission":
-        return [("Program version", s.get("program_version"), "", ""),
-                ("Watchdog trip (PLC clock)", s.get("watchdog_trip_ms"), "ms", "g"),
-                ("Watchdog configured", s.get("configured_watchdog_ms"), "ms", "g"),
-                ("Steps passed", sum(1 for x in s.get("steps") or [] if x["passed"]), "", "d"),
-                ("Steps planned", s.get("steps_planned"), "", "d"),
-                ("Devices hash", s.get("devices_hash"), "", ""),
-                ("Simulated bench", s.get("simulated"), "", "")]
+        return [(_("Program version"), s.get("program_version"), "", ""),
+                (_("Watchdog trip (PLC clock)"), s.get("watchdog_trip_ms"), "ms", "g"),
+                (_("Watchdog configured"), s.get("configured_watchdog_ms"), "ms", "g"),
+                (_("Steps passed"), sum(1 for x in s.get("steps") or [] if x["passed"]), "", "d"),
+                (_("Steps planned"), s.get("steps_planned"), "", "d"),
+                (_("Devices hash"), s.get("devices_hash"), "", ""),
+                (_("Simulated bench"), s.get("simulated"), "", "")]
     limits = s.get("limits") or {}
-    return [("Mean θ", s.get("theta_mean_pct"), "%", ".2f"),
-            ("Minimum θ", s.get("theta_min_pct"), "%", ".2f"),
-            ("Maximum θ", s.get("theta_max_pct"), "%", ".2f"),
-            ("Worst CV (per setting)", s.get("cv_pct"), "%", ".3f"),
-            ("θ limit (every run)", limits.get("theta_min_pct", o.theta_min_pct), "%", "g"),
-            ("CV limit (NY/T 1003 default, editable)", limits.get("cv_max_pct", o.cv_max_pct),
+    return [(_("Mean θ"), s.get("theta_mean_pct"), "%", ".2f"),
+            (_("Minimum θ"), s.get("theta_min_pct"), "%", ".2f"),
+            (_("Maximum θ"), s.get("theta_max_pct"), "%", ".2f"),
+            (_("Worst CV (per setting)"), s.get("cv_pct"), "%", ".3f"),
+            (_("θ limit (every run)"), limits.get("theta_min_pct", o.theta_min_pct), "%", "g"),
+            (_("CV limit (NY/T 1003 default, editable)"), limits.get("cv_max_pct", o.cv_max_pct),
              "%", "g")]

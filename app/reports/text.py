@@ -18,8 +18,10 @@ import io
 import json
 from typing import Any
 
+from app.i18n import _, current_language
 from app.reports.model import Report, clean
-from app.reports.tables import cell, summary_items, tables
+from app.reports.tables import cell, show, summary_items, tables
+from app.reports.words import language_line
 
 __all__ = ["render_md", "render_csv", "render_json"]
 
@@ -39,21 +41,26 @@ def _md_table(head: list[str], rows: list[list[str]]) -> list[str]:
 
 
 def render_md(report: Report) -> str:
-    lines = [f"# {_md(report.title)}", ""]
-    lines += _md_table(["Field", "Value"], [[k, v] for k, v in report.header])
-    lines += ["", "## Verdict", "", "**PASSED**" if report.passed else "**NOT PASSED**"]
+    """The report as Markdown in the current language; its first line after the title
+    says which (``Language: English``), an HTML comment names the code for tools."""
+    lines = [f"# {_md(report.title)}", "", _md(language_line()),
+             f"<!-- fertibench-language: {current_language()} -->", ""]
+    lines += _md_table([_("Field"), _("Value")], [[k, v] for k, v in report.header])
+    lines += ["", f"## {_md(_('Verdict'))}", "",
+              f"**{_md(_('PASSED') if report.passed else _('NOT PASSED'))}**"]
     if report.partial:
-        lines += ["", "No stored result: the summary is computed from the points stored so far."]
+        lines += ["", _md(_("No stored result: the summary is computed from the points "
+                            "stored so far."))]
     if report.reasons:
         lines += [""] + [f"- {_md(r)}" for r in report.reasons]
-    lines += ["", "## Summary", ""]
-    lines += _md_table(["Quantity", "Value", "Unit"],
+    lines += ["", f"## {_md(_('Summary'))}", ""]
+    lines += _md_table([_("Quantity"), _("Value"), _("Unit")],
                        [[label, cell(v, spec), unit] for label, v, unit, spec
                         in summary_items(report)])
     for t in tables(report):
         lines += ["", f"## {_md(t.title)}", ""]
         lines += _md_table([c.label for c in t.columns],
-                           [[cell(r.get(c.key), c.format) for c in t.columns] for r in t.rows])
+                           [[show(r, c) for c in t.columns] for r in t.rows])
     return "\n".join(lines) + "\n"
 
 
