@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from app.i18n import _
 from app.reports import identify as _identify
 from app.reports.compare import compare_plots
 from app.reports.model import Report
@@ -41,19 +42,20 @@ def _column(rows: list[dict[str, Any]], key: str) -> bool:
 def _speed(report: Report) -> list[str]:
     s = report.summary
     pts = [p for p in s.get("points") or [] if p.get("speed_rpm") is not None]
-    series = [Series("measured", [(p["voltage_v"], p["speed_rpm"]) for p in pts], "scatter")]
+    series = [Series(_("measured"), [(p["voltage_v"], p["speed_rpm"]) for p in pts], "scatter")]
     if s.get("slope") is not None and pts:
         vs = [p["voltage_v"] for p in pts]
         lo, hi = min(vs), max(vs)
-        series.append(Series(f"fit n = {s['slope']:.3f} Vc {s['intercept']:+.2f}",
+        series.append(Series(_("fit n = {slope:.3f} Vc {intercept:+.2f}").format(
+                                 slope=s["slope"], intercept=s["intercept"]),
                              [(lo, s["slope"] * lo + s["intercept"]),
                               (hi, s["slope"] * hi + s["intercept"])], dashed=True))
-    out = [chart("Shaft speed against control voltage", "control voltage Vc [V]",
-                 "shaft speed [r/min]", series)]
+    out = [chart(_("Shaft speed against control voltage"), _("control voltage Vc [V]"),
+                 _("shaft speed [r/min]"), series)]
     res = [(p["voltage_v"], p["residual_rpm"]) for p in pts if p.get("residual_rpm") is not None]
     if res:
-        out.append(chart("Residuals of the n(Vc) fit", "control voltage Vc [V]",
-                         "residual [r/min]", [Series("residual", res, "scatter")],
+        out.append(chart(_("Residuals of the n(Vc) fit"), _("control voltage Vc [V]"),
+                         _("residual [r/min]"), [Series(_("residual"), res, "scatter")],
                          hlines=[(0.0, "0")], y_zero=True))
     return out
 
@@ -61,22 +63,24 @@ def _speed(report: Report) -> list[str]:
 def _discharge(report: Report) -> list[str]:
     s, pts = report.summary, _data(report, "discharge")
     gates = sorted({p["gate_mm"] for p in pts})
-    series = [Series(f"gate {g:g} mm", [(p["speed_rpm"], p["flow_g_min"]) for p in pts
-                                        if p["gate_mm"] == g], "scatter") for g in gates]
+    series = [Series(_("gate {gate_mm:g} mm").format(gate_mm=g),
+                     [(p["speed_rpm"], p["flow_g_min"]) for p in pts if p["gate_mm"] == g],
+                     "scatter") for g in gates]
     if s.get("coef_n") is not None and pts:
         ns = [p["speed_rpm"] for p in pts]
         lo, hi = min(ns), max(ns)
         for i, g in enumerate(gates):
             f = [(n, s["intercept"] + s["coef_n"] * n + s["coef_l"] * g) for n in (lo, hi)]
-            series.append(Series(f"fit at {g:g} mm", f, dashed=True,
+            series.append(Series(_("fit at {gate_mm:g} mm").format(gate_mm=g), f, dashed=True,
                                  color=("#1f77b4", "#d62728", "#2ca02c", "#9467bd")[i % 4]))
-    out = [chart("Discharge against shaft speed", "shaft speed [r/min]", "flow [g/min]", series)]
+    out = [chart(_("Discharge against shaft speed"), _("shaft speed [r/min]"),
+                 _("flow [g/min]"), series)]
     rows = s.get("points") or []
     res = [(r["speed_rpm"], r["residual_g_min"]) for r in rows
            if r.get("residual_g_min") is not None]
     if res:
-        out.append(chart("Residuals of the q(n, L) fit", "shaft speed [r/min]",
-                         "residual [g/min]", [Series("residual", res, "scatter")],
+        out.append(chart(_("Residuals of the q(n, L) fit"), _("shaft speed [r/min]"),
+                         _("residual [g/min]"), [Series(_("residual"), res, "scatter")],
                          hlines=[(0.0, "0")], y_zero=True))
     return out
 
@@ -87,13 +91,16 @@ def _flowmeter(report: Report) -> list[str]:
         return []
     both = [v for p in pts for v in (p["measured_g"], p["weighed_g"])]
     lo, hi = min(both), max(both)
-    out = [chart("Hall-derived (measured) against weighed mass", "weighed [g]", "measured [g]",
-                 [Series("runs", [(p["weighed_g"], p["measured_g"]) for p in pts], "scatter"),
-                  Series("measured = weighed", [(lo, lo), (hi, hi)], dashed=True)])]
+    out = [chart(_("Hall-derived (measured) against weighed mass"), _("weighed [g]"),
+                 _("measured [g]"),
+                 [Series(_("runs"), [(p["weighed_g"], p["measured_g"]) for p in pts], "scatter"),
+                  Series(_("measured = weighed"), [(lo, lo), (hi, hi)], dashed=True)])]
     limit = report.summary.get("error_limit_pct", report.options.error_limit_pct)
-    out.append(chart("Error against shaft speed", "shaft speed (G5) [r/min]", "error [%]",
-                     [Series("error", [(p["speed_rpm"], p["error_pct"]) for p in pts],
-                             "scatter")], hlines=[(limit, f"limit {limit:g} %")], y_zero=True))
+    out.append(chart(_("Error against shaft speed"), _("shaft speed (G5) [r/min]"),
+                     _("error [%]"),
+                     [Series(_("error"), [(p["speed_rpm"], p["error_pct"]) for p in pts],
+                             "scatter")],
+                     hlines=[(limit, _("limit {limit:g} %").format(limit=limit))], y_zero=True))
     return out
 
 
@@ -106,8 +113,8 @@ def _constant(report: Report) -> list[str]:
                                       if p["target_g_min"] == q], "scatter") for q in targets]
     limit = (report.summary.get("limits") or {}).get("theta_min_pct",
                                                      report.options.theta_min_pct)
-    return [chart("Precision θ of every run", "simulated ground speed [km/h]", "θ [%]", series,
-                  hlines=[(limit, f"limit {limit:g} %")])]
+    return [chart(_("Precision θ of every run"), _("simulated ground speed [km/h]"), "θ [%]",
+                  series, hlines=[(limit, _("limit {limit:g} %").format(limit=limit))])]
 
 
 def _traces(report: Report) -> list[str]:
@@ -120,18 +127,19 @@ def _traces(report: Report) -> list[str]:
     out = []
     if _column(rows, "flow_g_min"):
         trace = _decimate(rows, MAX_TRACE_POINTS)
-        series = [Series("flow (Hall, G4)", [(r["t_s"], r.get("flow_g_min")) for r in trace])]
+        series = [Series(_("flow (Hall, G4)"), [(r["t_s"], r.get("flow_g_min")) for r in trace])]
         if _column(rows, "target_flow_g_min"):
-            series.append(Series("target flow", [(r["t_s"], r.get("target_flow_g_min"))
+            series.append(Series(_("target flow"), [(r["t_s"], r.get("target_flow_g_min"))
                                                  for r in trace], dashed=True))
-        out.append(chart("Flow against time (whole run; catches shaded)", "time [s]",
-                         "flow per motor [g/min]", series,
-                         shade=[(a, b) for a, b, _ in windows]))
+        out.append(chart(_("Flow against time (whole run; catches shaded)"), _("time [s]"),
+                         _("flow per motor [g/min]"), series,
+                         shade=[(a, b) for a, b, _point in windows]))
     if _column(rows, "shaft_speed_rpm"):
         trace = _decimate(rows, MAX_TRACE_POINTS)
-        series = [Series("shaft speed", [(r["t_s"], r.get("shaft_speed_rpm")) for r in trace])]
-        out.append(chart("Shaft speed against time (whole run)", "time [s]",
-                         "shaft speed [r/min]", series, shade=[(a, b) for a, b, _ in windows]))
+        series = [Series(_("shaft speed"), [(r["t_s"], r.get("shaft_speed_rpm")) for r in trace])]
+        out.append(chart(_("Shaft speed against time (whole run)"), _("time [s]"),
+                         _("shaft speed [r/min]"), series,
+                         shade=[(a, b) for a, b, _point in windows]))
     if not _column(rows, "flow_g_min"):
         return out
     for a, b, p in windows:
@@ -139,12 +147,14 @@ def _traces(report: Report) -> list[str]:
         if not cut:
             continue
         cut = _decimate(cut, _PER_CATCH_POINTS)
-        series = [Series("flow", [(r["t_s"], r.get("flow_g_min")) for r in cut])]
+        series = [Series(_("flow"), [(r["t_s"], r.get("flow_g_min")) for r in cut])]
         if _column(cut, "target_flow_g_min"):
-            series.append(Series("target", [(r["t_s"], r.get("target_flow_g_min")) for r in cut],
+            series.append(Series(_("target"), [(r["t_s"], r.get("target_flow_g_min"))
+                                                 for r in cut],
                                  dashed=True))
-        out.append(chart(f"{p['point_key']} #{p['repetition']}: flow during the catch",
-                         "time [s]", "flow [g/min]", series, shade=[(a, b)], width=520,
+        out.append(chart(_("{point_key} #{repetition}: flow during the catch").format(
+                             point_key=p["point_key"], repetition=p["repetition"]),
+                         _("time [s]"), _("flow [g/min]"), series, shade=[(a, b)], width=520,
                          height=220))
     return out
 
@@ -163,25 +173,27 @@ def _sequence(report: Report) -> list[str]:
     if not _column(rows, "shaft_speed_rpm"):  # the liquid rig: the line flow
         if not _column(rows, "flow_m3_h"):
             return []
-        flow = [Series("flowmeter", [(r["t_s"], r.get("flow_m3_h")) for r in trace])]
+        flow = [Series(_("flowmeter"), [(r["t_s"], r.get("flow_m3_h")) for r in trace])]
         if _column(rows, "target_flow_m3_h"):
-            flow.append(Series("target", [(r["t_s"], r.get("target_flow_m3_h"))
+            flow.append(Series(_("target"), [(r["t_s"], r.get("target_flow_m3_h"))
                                           for r in trace], dashed=True))
-        return [chart("Sequence: line flow against time (steps shaded)", "time [s]",
-                      "flow [m³/h]", flow, shade=shade)]
-    series = [Series("measured (Hall)", [(r["t_s"], r.get("shaft_speed_rpm")) for r in trace])]
+        return [chart(_("Sequence: line flow against time (steps shaded)"), _("time [s]"),
+                      _("flow [m³/h]"), flow, shade=shade)]
+    series = [Series(_("measured (Hall)"), [(r["t_s"], r.get("shaft_speed_rpm")) for r in trace])]
     if _column(rows, "true_shaft_speed_rpm"):
-        series.append(Series("true (simulator)", [(r["t_s"], r.get("true_shaft_speed_rpm"))
+        series.append(Series(_("true (simulator)"), [(r["t_s"], r.get("true_shaft_speed_rpm"))
                                                   for r in trace]))
     if _column(rows, "target_speed_rpm"):
-        series.append(Series("target", [(r["t_s"], r.get("target_speed_rpm")) for r in trace],
+        series.append(Series(_("target"), [(r["t_s"], r.get("target_speed_rpm"))
+                                            for r in trace],
                              dashed=True))
-    out = [chart("Sequence: shaft speed against time (steps shaded)", "time [s]",
-                 "shaft speed [r/min]", series, shade=shade)]
+    out = [chart(_("Sequence: shaft speed against time (steps shaded)"), _("time [s]"),
+                 _("shaft speed [r/min]"), series, shade=shade)]
     if any(d.get("speed_trace") or d.get("speed_kmh") for d in steps) \
             and _column(rows, "speed_kmh"):
-        out.append(chart("Ground speed fed to auto mode", "time [s]", "ground speed [km/h]",
-                         [Series("ground speed", [(r["t_s"], r.get("speed_kmh"))
+        out.append(chart(_("Ground speed fed to auto mode"), _("time [s]"),
+                         _("ground speed [km/h]"),
+                         [Series(_("ground speed"), [(r["t_s"], r.get("speed_kmh"))
                                                   for r in trace])], shade=shade, y_zero=True))
     return out
 
@@ -190,6 +202,6 @@ def plots(report: Report) -> list[str]:
     """The report's SVG charts, procedure plots first, then the cycle-log traces."""
     own = {"calibrate-speed": _speed, "calibrate-discharge": _discharge,
            "flowmeter-accuracy": _flowmeter, "constant-speed": _constant,
-           "commission": lambda _: [], "identify": _identify.plots,
+           "commission": lambda _report: [], "identify": _identify.plots,
            "sequence": _sequence, "compare-bench": compare_plots}[report.kind](report)
     return own + _traces(report)

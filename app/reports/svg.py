@@ -9,6 +9,7 @@ always gives the same bytes. Colours are attributes (not CSS) so printing keeps 
 from __future__ import annotations
 
 import math
+import unicodedata
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from html import escape
@@ -156,8 +157,23 @@ def chart(title: str, x_label: str, y_label: str, series: Sequence[Series], *,
 
 
 def _short(name: str, limit: int = 30) -> str:
-    """Legend text cut to fit the legend column (the full name stays in the table)."""
-    return name if len(name) <= limit else name[: limit - 1] + "…"
+    """Legend text cut to fit the legend column (the full name stays in the table);
+    ``limit`` in Latin character widths, a CJK character counting two."""
+    if _width(name) <= limit:
+        return name
+    out, used = [], 0
+    for ch in name:
+        w = _width(ch)
+        if used + w > limit - 1:
+            break
+        out.append(ch)
+        used += w
+    return "".join(out) + "…"
+
+
+def _width(text: str) -> int:
+    """Display width in Latin character widths (East Asian wide/full-width: two)."""
+    return sum(2 if unicodedata.east_asian_width(c) in ("W", "F") else 1 for c in text)
 
 
 def _runs(points: Sequence[tuple[float | None, float | None]]) -> list[list[tuple[float, float]]]:

@@ -35,7 +35,7 @@ def _md(text: str) -> str:
 
 def _md_table(head: list[str], rows: list[list[str]]) -> list[str]:
     out = ["| " + " | ".join(_md(h) for h in head) + " |",
-           "|" + "|".join("---" for _ in head) + "|"]
+           "|" + "|".join("---" for _col in head) + "|"]
     out += ["| " + " | ".join(_md(c) for c in r) + " |" for r in rows]
     return out
 
@@ -106,7 +106,7 @@ def render_json(report: Report) -> str:
                     "reasons": report.reasons},
         "summary": report.summary,
         "summary_items": [{"label": label, "value": v, "unit": unit}
-                          for label, v, unit, _ in summary_items(report)],
+                          for label, v, unit, _spec in summary_items(report)],
         "tables": [{"title": t.title,
                     "columns": [{"key": c.key, "label": c.label} for c in t.columns],
                     "rows": [{c.key: r.get(c.key) for c in t.columns} for r in t.rows]}
