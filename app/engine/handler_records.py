@@ -19,6 +19,7 @@ from app.engine.plant_models import plant_model
 from app.engine.rigs import GranularRig
 from app.engine.schedules import describe_versions, schedule_diff, schedule_version
 from app.engine.store import NotFound
+from app.i18n import DEFAULT, LANGUAGES, normalize
 from control.text import Msg
 
 if TYPE_CHECKING:
@@ -67,7 +68,8 @@ class RecordCommands:
 
     def cmd_write_report(self, args: dict) -> dict:
         """Render a procedure run's HTML report into ``<data dir>/reports`` (the newest
-        procedure run without ``run_id``); the path is the engine machine's."""
+        procedure run without ``run_id``) in ``lang`` (the client's; default English);
+        the path is the engine machine's."""
         store = self.engine.runbook.store
         if "run_id" in args:
             run_id = _run_id(args)
@@ -76,7 +78,12 @@ class RecordCommands:
             if latest is None:
                 raise CommandError(Msg("no procedure run yet: start one first"))
             run_id = latest
-        path = history.write_report(store, run_id, Path(store.path).parent / "reports")
+        lang = args.get("lang", DEFAULT)
+        if not isinstance(lang, str) or normalize(lang) is None:
+            raise CommandError(Msg("lang must be one of {choices}, got {lang!r}",
+                                   choices=", ".join(LANGUAGES), lang=lang))
+        path = history.write_report(store, run_id, Path(store.path).parent / "reports",
+                                    normalize(lang) or DEFAULT)
         return {"run_id": run_id, "path": str(path)}
 
     def cmd_run_summary(self, args: dict) -> dict:

@@ -16,6 +16,7 @@ from app.engine.procedures import PROCEDURES
 from app.engine.procedures.catch import CATCH_SUFFIX
 from app.engine.recorder import read_cycle_log
 from app.engine.store import NotFound, Store
+from app.i18n import DEFAULT
 from app.reports import render
 from control.text import Msg
 
@@ -53,16 +54,18 @@ def latest_procedure_run(store: Store) -> str | None:
     return runs[0]["id"] if runs else None
 
 
-def report_path(reports_dir: Path, run_id: str) -> Path:
-    """Where the HTML report of ``run_id`` goes: ``<reports_dir>/<run_id>.html`` (the id
-    reduced to a safe file name)."""
+def report_path(reports_dir: Path, run_id: str, lang: str = DEFAULT) -> Path:
+    """Where the HTML report of ``run_id`` goes: ``<reports_dir>/<run_id>.html`` in
+    English, ``<run_id>.<lang>.html`` in another language (two clients in two languages
+    each get theirs); the id reduced to a safe file name."""
     safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in run_id)
-    return reports_dir / f"{safe}.html"
+    return reports_dir / (f"{safe}.html" if lang == DEFAULT else f"{safe}.{lang}.html")
 
 
-def write_report(store: Store, run_id: str, reports_dir: Path) -> Path:
+def write_report(store: Store, run_id: str, reports_dir: Path, lang: str = DEFAULT) -> Path:
     """Render the HTML report of procedure run ``run_id`` (its records and, while it
-    exists, its cycle log) into :func:`report_path`; ``ValueError`` with one line."""
+    exists, its cycle log) in ``lang`` (``en``/``zh``: the asking client's) into
+    :func:`report_path`; ``ValueError`` with one line."""
     try:
         run = store.run(run_id)
     except NotFound:
@@ -75,8 +78,8 @@ def write_report(store: Store, run_id: str, reports_dir: Path) -> Path:
     log = None
     if run.log_path and Path(run.log_path).is_file():
         log = read_cycle_log(run.log_path)
-    text = render(run, points, result, log, "html")
-    out = report_path(reports_dir, run_id)
+    text = render(run, points, result, log, "html", lang)
+    out = report_path(reports_dir, run_id, lang)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text, encoding="utf-8")
     return out

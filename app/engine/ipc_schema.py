@@ -173,7 +173,9 @@ COMMANDS: dict[str, Command] = {c.name: c for c in (
     Command("write_report", False,
             "`{run_id, path}`: the HTML report written into the engine's "
             "`<data dir>/reports/` (a path on the engine's machine)",
-            (_a("run_id", "string", "a procedure run; default the newest one"),)),
+            (_a("run_id", "string", "a procedure run; default the newest one"),
+             _a("lang", "string", "the report's language, en or zh (the client's); default "
+                "en; a zh report goes to `<run_id>.zh.html`"))),
     Command("schedule_versions", False,
             "`{live, kind, versions:[{version, created_at, note, active, diff:[{segment, "
             "field, old, new}]}]}` (diff against the schedule that runs)"),

@@ -53,7 +53,7 @@ def _table(t: Table) -> str:
                       for c in t.columns)
         body.append(f"<tr>{tds}</tr>")
     rows = "\n".join(body) if body else (f'<tr><td colspan="{len(t.columns)}" class="text">'
-                                         f"{escape(_('no points yet'))}</td></tr>")
+                                         + escape(_("no points yet")) + "</td></tr>")
     return (f"<h2>{escape(t.title)}</h2>\n<table>\n<thead><tr>{head}</tr></thead>\n"
             f"<tbody>\n{rows}\n</tbody>\n</table>")
 
@@ -98,16 +98,16 @@ def render_html(report: Report) -> str:
         f"<h1>{escape(report.title)}</h1>",
         f'<p class="language">{escape(language_line())}</p>',
         f'<table class="meta">\n{meta}\n</table>',
-        f"<h2>{escape(_('Verdict'))}</h2>",
+        "<h2>" + escape(_("Verdict")) + "</h2>",
         f'<p><span class="verdict {verdict_cls}">{verdict}</span></p>',
         partial,
         f"<ul>{reasons}</ul>" if reasons else "",
-        f"<h2>{escape(_('Summary'))}</h2>",
+        "<h2>" + escape(_("Summary")) + "</h2>",
         f"<table>\n{summary}\n</table>",
         *(_table(t) for t in tables(report)),
-        f"<h2>{escape(_('Plots'))}</h2>",
+        "<h2>" + escape(_("Plots")) + "</h2>",
         f'<div class="charts">\n{charts}\n</div>' if charts
-        else f"<p>{escape(_('No data to plot.'))}</p>",
+        else "<p>" + escape(_("No data to plot.")) + "</p>",
         f"<footer>{escape(footer)}</footer>",
         "</body>",
         "</html>",

@@ -158,8 +158,8 @@ def build(run: Any, points: list[Any], result: Any,
     info = {f: _get(run, f) for f in _RUN_FIELDS}
     kind = info["kind"]
     if kind not in PROCEDURES:
-        raise ValueError(Msg("run {arg0!r} is a {kind!r} run; reports exist for {arg2}",
-                             arg0=info['id'], kind=kind, arg2=', '.join(PROCEDURES)))
+        raise ValueError(Msg("run {run_id!r} is a {kind!r} run; reports exist for {procedures}",
+                             run_id=info['id'], kind=kind, procedures=', '.join(PROCEDURES)))
     meta = info["meta"] if isinstance(info["meta"], dict) else {}
     try:
         options = options_for(kind, meta.get("procedure_options"))

@@ -113,7 +113,7 @@ def _constant(report: Report) -> list[str]:
                                       if p["target_g_min"] == q], "scatter") for q in targets]
     limit = (report.summary.get("limits") or {}).get("theta_min_pct",
                                                      report.options.theta_min_pct)
-    return [chart(_("Precision θ of every run"), _("simulated ground speed [km/h]"), "θ [%]",
+    return [chart(_("Precision θ of every run"), _("simulated ground speed [km/h]"), _("θ [%]"),
                   series, hlines=[(limit, _("limit {limit:g} %").format(limit=limit))])]
 
 

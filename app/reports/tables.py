@@ -107,9 +107,10 @@ def _flowmeter(report: Report) -> list[Table]:
     stats = [Column("speed", _("speed [r/min]"), "g"), Column("n", "n", "d"),
              Column("flow_mean_g_min", _("mean q [g/min]"), ".2f"),
              Column("flow_sd_g_min", _("SD [g/min]"), ".3f"),
-             Column("flow_cv_pct", "CV [%]", ".3f"),
+             Column("flow_cv_pct", _("CV [%]"), ".3f"),
              Column("error_mean_pct", _("mean error [%]"), ".2f")]
-    return [Table(_("Runs"), cols, _data(report, "flowmeter")),
+    runs = [{**d, "note": text_field(d, "note") or None} for d in _data(report, "flowmeter")]
+    return [Table(_("Runs"), cols, runs),
             Table(_("Repetition statistics per speed"), stats,
                   list(report.summary.get("speeds") or []))]
 
@@ -120,12 +121,12 @@ def _constant(report: Report) -> list[Table]:
             Column("repetition", _("rep."), "d"), Column("rate_kg_ha", _("rate [kg/ha]"), ".1f"),
             Column("catch_s", _("catch [s]"), ".1f"),
             Column("target_g", _("theoretical [g]"), ".2f"),
-            Column("weighed_g", _("weighed [g]"), ".2f"), Column("theta_pct", "θ [%]", ".2f"),
+            Column("weighed_g", _("weighed [g]"), ".2f"), Column("theta_pct", _("θ [%]"), ".2f"),
             Column("weight_source", _("weight"), words=True)]
     stats = [Column("speed_kmh", _("speed [km/h]"), "g"),
              Column("target_g_min", _("target [g/min]"), "g"),
              Column("n", "n", "d"), Column("mean_g_min", _("mean [g/min]"), ".2f"),
-             Column("sd_g_min", _("SD [g/min]"), ".3f"), Column("cv_pct", "CV [%]", ".3f"),
+             Column("sd_g_min", _("SD [g/min]"), ".3f"), Column("cv_pct", _("CV [%]"), ".3f"),
              Column("theta_mean_pct", _("mean θ [%]"), ".2f")]
     return [Table(_("Runs"), cols, _data(report, "constant_speed")),
             Table(_("Repetition statistics per setting"), stats,

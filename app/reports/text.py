@@ -46,14 +46,14 @@ def render_md(report: Report) -> str:
     lines = [f"# {_md(report.title)}", "", _md(language_line()),
              f"<!-- fertibench-language: {current_language()} -->", ""]
     lines += _md_table([_("Field"), _("Value")], [[k, v] for k, v in report.header])
-    lines += ["", f"## {_md(_('Verdict'))}", "",
-              f"**{_md(_('PASSED') if report.passed else _('NOT PASSED'))}**"]
+    verdict = _("PASSED") if report.passed else _("NOT PASSED")
+    lines += ["", "## " + _md(_("Verdict")), "", f"**{_md(verdict)}**"]
     if report.partial:
         lines += ["", _md(_("No stored result: the summary is computed from the points "
                             "stored so far."))]
     if report.reasons:
         lines += [""] + [f"- {_md(r)}" for r in report.reasons]
-    lines += ["", f"## {_md(_('Summary'))}", ""]
+    lines += ["", "## " + _md(_("Summary")), ""]
     lines += _md_table([_("Quantity"), _("Value"), _("Unit")],
                        [[label, cell(v, spec), unit] for label, v, unit, spec
                         in summary_items(report)])

@@ -24,6 +24,7 @@ from textual.screen import ModalScreen
 from app.config import load
 from app.engine.ipc import EngineError, EngineTimeout, EngineUnavailable
 from app.engine.procedures import options_for
+from app.i18n import current_language
 from app.tui.dialogs import ConfirmScreen, PeopleScreen
 from app.tui.procedures import model
 from app.tui.procedures.activate import ActivateScreen
@@ -309,7 +310,7 @@ async def make_report(app: FertibenchApp) -> Path | None:
     ``<data dir>/reports`` (the engine renders it from its store)."""
     run_id = app.procedures.run_id
     try:
-        reply = await app.link.call("write_report",
+        reply = await app.link.call("write_report", lang=current_language(),
                                     **({} if run_id is None else {"run_id": run_id}))
         run_id, path = str(reply["run_id"]), Path(reply["path"])
     except Exception as exc:  # noqa: BLE001 - never a traceback: the reason is shown

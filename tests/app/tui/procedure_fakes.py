@@ -72,12 +72,12 @@ class ProcedureFakeLink(FakeLink):
     def _store(self) -> Store:
         return Store(default_store_path())
 
-    def _write_report(self, run_id: str | None = None) -> dict[str, Any]:
+    def _write_report(self, run_id: str | None = None, lang: str = "en") -> dict[str, Any]:
         with self._store() as store:
             run_id = run_id or history.latest_procedure_run(store)
             if run_id is None:
                 raise EngineError("no procedure run yet: start one first")
-            path = history.write_report(store, run_id, data_dir() / "reports")
+            path = history.write_report(store, run_id, data_dir() / "reports", lang)
         return {"run_id": run_id, "path": str(path)}
 
     def _procedure_runs(self, limit: int = 30, resumable: bool = True) -> dict[str, Any]:
