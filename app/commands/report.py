@@ -55,8 +55,8 @@ def _from_store(run_id: str, fmt: str) -> str:
 def run(args: argparse.Namespace) -> int:
     fmt = args.format
     if fmt not in FORMATS:
-        raise ValueError(Msg("--format must be one of {arg0}, got {fmt!r}",
-                             arg0=', '.join(FORMATS), fmt=fmt))
+        raise ValueError(Msg("--format must be one of {formats}, got {fmt!r}",
+                             formats=', '.join(FORMATS), fmt=fmt))
     if args.from_log:
         log = Path(args.from_log)
         if not log.is_file():

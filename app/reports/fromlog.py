@@ -42,9 +42,9 @@ def report_inputs_from_log(path: str | os.PathLike[str]
         raise ValueError(Msg("{path}: the log header has no 'kind' (procedure name) meta entry",
                              path=path))
     if RECORD_COLUMN not in {c.name for c in columns}:
-        raise ValueError(Msg("{path}: the log has no {RECORD_COLUMN!r} column, so it holds no "
+        raise ValueError(Msg("{path}: the log has no {column!r} column, so it holds no "
                              "procedure points",
-                             path=path, RECORD_COLUMN=RECORD_COLUMN))
+                             path=path, column=RECORD_COLUMN))
     points: dict[tuple[str, int], dict[str, Any]] = {}
     result = None
     for i, row in enumerate(rows):
@@ -54,13 +54,13 @@ def report_inputs_from_log(path: str | os.PathLike[str]
         try:
             records = json.loads(text)
         except json.JSONDecodeError:
-            raise ValueError(Msg("{path}: row {arg1} {RECORD_COLUMN} is not JSON",
-                                 path=path, arg1=i + 1, RECORD_COLUMN=RECORD_COLUMN)) from None
+            raise ValueError(Msg("{path}: row {row} {column} is not JSON",
+                                 path=path, row=i + 1, column=RECORD_COLUMN)) from None
         for record in records if isinstance(records, list) else [records]:
             if not isinstance(record, dict):
-                raise ValueError(Msg("{path}: row {arg1} {RECORD_COLUMN} holds {record!r}, not "
+                raise ValueError(Msg("{path}: row {row} {column} holds {record!r}, not "
                                      "a point or result record",
-                                     path=path, arg1=i + 1, RECORD_COLUMN=RECORD_COLUMN,
+                                     path=path, row=i + 1, column=RECORD_COLUMN,
                                      record=record))
             if "point" in record:
                 p = record["point"]
