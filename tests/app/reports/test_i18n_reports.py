@@ -233,3 +233,50 @@ def test_part_translations_keep_placeholders_and_the_glossary():
         for en, zh in strict:
             if re.search(rf"\b{re.escape(en)}\b", msgid, re.I):
                 assert zh in msgstr, (msgid, msgstr, zh)
+
+
+def test_compare_bench_report_in_chinese():
+    from app.engine.procedures.compare_summary import summarize_compare
+    from tests.app.reports.test_compare_report import liquid_run
+
+    run, points = liquid_run()
+    summary = summarize_compare([p["data"] for p in points], ("pid", "bp-pid", "ba-bp-pid"),
+                                (0.3, 0.6, 0.8), "liquid", 0.02)
+    result = {"summary": summary, "passed": summary["passed"]}
+    md = render(run, points, result, None, "md", "zh")
+    lines = md.splitlines()
+    assert "# 台架控制器对比：从静止开始的阶跃" in lines
+    assert ("| 控制器 | 工况 | 信号 | 上升时间 [s] | 峰值时间 [s] | 调节时间 [s] | 超调量 [%] | "
+            "稳态误差 [m³/h] | IAE | ITAE | J | 备注 |") in lines
+    assert "## 阶跃 0 → 0.3 m³/h（L 表2 格式）" in lines
+    assert "| 0.3 m³/h | ba-bp-pid | 真值 | ba-bp-pid, pid, bp-pid |" in lines
+    assert "| 总体最优 | ba-bp-pid |  |" in lines
+    names = [run["id"], run["operator"], run["material"], "cfg-sample", "0.1.0", "ba-bp-pid",
+             "bp-pid", "pid", "Cohen-Coon", "control.plants.LiquidLine", "∫ t·|e| dt"]
+    for fmt, text in (("md", md), ("html", render(run, points, result, None, "html", "zh"))):
+        assert untranslated(text, fmt, names) == [], fmt
+    html = render(run, points, result, None, "html", "zh")
+    assert "阶跃 0 → 0.6 m³/h：响应叠加" in html and "阶跃后时间 [s]" in html
+
+
+def _identify_run() -> dict:
+    return {"id": "I-1", "kind": "identify", "rig": "granular",
+            "started_at": "2025-03-01T08:00:00+00:00", "ended_at": None, "status": "completed",
+            "config_hash": "cfg-id", "calibration_version": 2, "seed": 1, "operator": None,
+            "material": None, "meta": {}, "log_path": None}
+
+
+def test_identify_report_in_chinese():
+    summary = {"rig": "granular", "gain": 20.5, "offset_rpm": -10.25, "lag_s": 0.3125,
+               "dead_zone_v": 0.5, "start_voltage_v": 0.625, "delay_s": 0.05, "r2": 0.99912,
+               "ci": {"gain": 0.125}, "records": 3, "r2_min": 0.99, "plant_model_version": 2,
+               "activated": True, "override_reason": None}
+    md = render(_identify_run(), [], {"summary": summary, "passed": True}, None, "md", "zh")
+    lines = md.splitlines()
+    assert "## 辨识的被控对象模型" in lines and "| 参数 | 辨识值 | ± 95 % | 单位 |" in lines
+    assert "| n(Vc) 增益 | 20.5 | 0.12 | r/min/V |" in lines
+    assert "| 死区（停转电压） | 0.5 | – | V |" in lines and "| 已投入使用 | 是 |  |" in lines
+    assert untranslated(md, "md", ["I-1", "cfg-id"]) == []
+    partial = render(_identify_run(), [], None, None, "md", "zh").splitlines()
+    assert "**不合格**" in partial and "- 未拟合模型（试验未完成其记录）" in partial
+    assert "无已保存的结果：汇总由目前已保存的数据点计算。" in partial
