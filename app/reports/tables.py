@@ -180,7 +180,7 @@ def _sequence(report: Report) -> list[Table]:
                          Column("target_speed_rpm", _("target speed [r/min]"), ".2f"),
                          Column("initial_m3_h", _("start [m³/h]"), ".3f"))
              if any(s.get(c.key) is not None for s in steps)]  # one rig's columns
-    out = [Table(_("Steps"), [*base, Column("kind", _("kind")),
+    out = [Table(_("Steps"), [*base, Column("kind", _("kind"), words=True),
                                      Column("hold_s", _("hold [s]"), "g"),
                            *extra], steps)]
     for title, keep, marked in _SEQUENCE_GROUPS:

@@ -22,6 +22,8 @@ WORDS = frozenset((
     N_("running"), N_("completed"), N_("aborted"), N_("failed"), N_("interrupted"),
     N_("incomplete"), N_("granular"), N_("liquid"), N_("scale"), N_("typed"), N_("hall"),
     N_("tachometer"), N_("measured"), N_("truth"), N_("unreachable"),
+    # a sequence step's kind: what it commands
+    N_("speed_rpm"), N_("voltage_v"), N_("rate_kg_h"), N_("rate_kg_ha"), N_("flow_m3_h"),
 ))
 
 #: ``<meta name=...>`` of the HTML report that carries its language's short code.

@@ -280,3 +280,21 @@ def test_identify_report_in_chinese():
     partial = render(_identify_run(), [], None, None, "md", "zh").splitlines()
     assert "**不合格**" in partial and "- 未拟合模型（试验未完成其记录）" in partial
     assert "无已保存的结果：汇总由目前已保存的数据点计算。" in partial
+
+
+def test_sequence_report_in_chinese():
+    from tests.app.reports.test_sequence_report import POINTS, ROWS, RUN
+
+    md = render(RUN, POINTS, None, ({}, [], ROWS), "md", "zh")
+    lines = md.splitlines()
+    assert "| 步骤 | 标签 | 目标 | 单位 | 类型 | 保持 [s] | 起始 [r/min] | 目标转速 [r/min] |" in lines
+    assert "| 1 |  | 30 | r/min | 转速 | 2 | 0.00 | 30.00 |" in lines
+    assert "## 阶跃响应（转速趋向目标转速）" in lines and "- 1 步未完成" in lines
+    assert "| 2 |  | 3 | V | 26.430 | 0.185 | – | – |" in lines
+    html = render(RUN, POINTS, None, ({}, [], ROWS), "html", "zh")
+    assert "序列：转速随时间变化（阴影为各步）" in html and "真值（模拟器）" in html
+    for fmt, text in (("md", md), ("html", html)):
+        assert untranslated(text, fmt, [RUN["id"], "s.toml"]) == [], fmt
+    # English: the step kind stays the machine name it always showed
+    assert "| 1 |  | 30 | r/min | speed\\_rpm | 2 | 0.00 | 30.00 |" in render(
+        RUN, POINTS, None, ({}, [], ROWS), "md", "en")
