@@ -20,14 +20,18 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from html import escape
 
+from app.i18n import N_, _, current_language, tag
 from app.reports.svg import Series, chart
+from app.reports.words import LANGUAGE_META, language_line
 from control.text import Msg
 
 __all__ = ["PAPER_COLUMNS", "Figure", "PaperTable", "Reproduction", "render_html",
            "render_md"]
 
-PAPER_COLUMNS = ("quantity", "paper", "ours: paper's model", "ours: simulated bench",
-                 "explanation")
+PAPER_COLUMNS = (N_("quantity"), N_("paper"), N_("ours: paper's model"),
+                 N_("ours: simulated bench"), N_("explanation"))
+#: The budgets table's columns.
+BUDGET_COLUMNS = (N_("search"), N_("paper"), N_("ours"))
 
 
 @dataclass(frozen=True)
@@ -44,8 +48,9 @@ class PaperTable:
         for row in self.rows:
             if len(row) != len(self.columns):
                 raise ValueError(Msg("table {id}: row {row!r} has {row_len} cells, expected "
-                                     "{arg3}",
-                                     id=self.id, row=row, row_len=len(row), arg3=len(self.columns)))
+                                     "{columns}",
+                                     id=self.id, row=row, row_len=len(row),
+                                     columns=len(self.columns)))
 
 
 @dataclass(frozen=True)
@@ -105,7 +110,7 @@ figcaption { font-size: 0.9em; color: #333; max-width: 720px; }
 
 
 def _html_table(t: PaperTable) -> str:
-    head = "".join(f"<th>{escape(c)}</th>" for c in t.columns)
+    head = "".join(f"<th>{escape(_(c))}</th>" for c in t.columns)
     body = []
     for row in t.rows:
         cells = []
@@ -126,28 +131,36 @@ def _html_figure(f: Figure) -> str:
     return f'<figure id="{escape(f.id)}" data-figure="{escape(f.id)}">\n{svg}\n{cap}</figure>'
 
 
+def _budgets(rep: Reproduction) -> PaperTable:
+    return PaperTable("budgets", _("Search budgets: the paper's and ours"),
+                      [list(b) for b in rep.budgets], columns=BUDGET_COLUMNS)
+
+
 def render_html(rep: Reproduction) -> str:
-    """The reproduction as one HTML document (text)."""
+    """The reproduction as one HTML document (text), in the current language (its
+    frame: headings, column headers, footer), which it names."""
+    intro = _("Seed {seed}. Every value below is computed by this program's code "
+              "(control/, the same functions the engine and the tuners run); the paper's "
+              "values are as printed.").format(seed=rep.seed)
     parts = [
-        "<!DOCTYPE html>", '<html lang="en">', "<head>", '<meta charset="utf-8">',
+        "<!DOCTYPE html>", f'<html lang="{tag()}">', "<head>", '<meta charset="utf-8">',
+        f'<meta name="{LANGUAGE_META}" content="{current_language()}">',
         '<meta http-equiv="Content-Security-Policy" content="default-src \'none\'; '
         "style-src 'unsafe-inline'; img-src data:\">",
-        "<title>fertibench: the papers reproduced</title>", f"<style>{_CSS}</style>",
-        "</head>", "<body>", "<h1>The papers reproduced</h1>",
-        f"<p>Seed {rep.seed}. Every value below is computed by this program's code "
-        "(control/, the same functions the engine and the tuners run); the paper's "
-        "values are as printed.</p>",
-        _html_table(PaperTable("budgets", "Search budgets: the paper's and ours",
-                               [list(b) for b in rep.budgets],
-                               columns=("search", "paper", "ours"))),
+        "<title>" + escape(_("fertibench: the papers reproduced")) + "</title>",
+        f"<style>{_CSS}</style>", "</head>", "<body>",
+        "<h1>" + escape(_("The papers reproduced")) + "</h1>",
+        f'<p class="language">{escape(language_line())}</p>',
+        f"<p>{escape(intro)}</p>",
+        _html_table(_budgets(rep)),
     ]
     for s in rep.sections:
         parts.append(f'<h2 id="{escape(s.id)}">{escape(s.title)}</h2>')
         parts.append("<ul>" + "".join(f"<li>{escape(x)}</li>" for x in s.setting) + "</ul>")
         parts += [_html_table(t) for t in s.tables]
         parts += [_html_figure(f) for f in s.figures]
-    parts += ["<footer>fertibench reproduce; deterministic for a given seed.</footer>",
-              "</body>", "</html>"]
+    footer = _("fertibench reproduce; deterministic for a given seed.")
+    parts += [f"<footer>{escape(footer)}</footer>", "</body>", "</html>"]
     return "\n".join(parts) + "\n"
 
 
@@ -159,7 +172,7 @@ def _md_table(t: PaperTable) -> str:
     lines = [f"### {t.title}", ""]
     if t.note:
         lines += [t.note, ""]
-    lines.append("| " + " | ".join(_md_cell(c) for c in t.columns) + " |")
+    lines.append("| " + " | ".join(_md_cell(_(c)) for c in t.columns) + " |")
     lines.append("|" + "---|" * len(t.columns))
     lines += ["| " + " | ".join(_md_cell(c) for c in row) + " |" for row in t.rows]
     return "\n".join(lines)
@@ -167,22 +180,24 @@ def _md_table(t: PaperTable) -> str:
 
 def _md_figure(f: Figure) -> str:
     """A figure in Markdown: its caption and the series' end points (no image)."""
-    lines = [f"**Figure: {f.title}** ({f.x_label} vs {f.y_label}). {f.caption}".rstrip(), ""]
+    head = _("**Figure: {title}** ({x_label} vs {y_label}). {caption}").format(
+        title=f.title, x_label=f.x_label, y_label=f.y_label, caption=f.caption)
+    lines = [head.rstrip(), ""]
     for s in f.series:
         pts = [(x, y) for x, y in s.points if x is not None and y is not None]
         if pts:
-            lines.append(f"- {s.name}: {len(pts)} points, last ({pts[-1][0]:.4g}, "
-                         f"{pts[-1][1]:.4g})")
+            lines.append(_("- {name}: {count} points, last ({x:.4g}, {y:.4g})").format(
+                name=s.name, count=len(pts), x=pts[-1][0], y=pts[-1][1]))
     return "\n".join(lines)
 
 
 def render_md(rep: Reproduction) -> str:
     """The reproduction as Markdown (tables; figures as captions with their series)."""
-    out = ["# The papers reproduced", "", f"Seed {rep.seed}. The HTML variant draws the "
-           "figures (`fertibench reproduce --format html`).", "",
-           _md_table(PaperTable("budgets", "Search budgets: the paper's and ours",
-                                [list(b) for b in rep.budgets],
-                                columns=("search", "paper", "ours")))]
+    intro = _("Seed {seed}. The HTML variant draws the figures (`fertibench reproduce "
+              "--format html`).").format(seed=rep.seed)
+    out = ["# " + _("The papers reproduced"), "", language_line(),
+           f"<!-- fertibench-language: {current_language()} -->", "", intro, "",
+           _md_table(_budgets(rep))]
     for s in rep.sections:
         out += ["", f"## {s.title}", ""] + [f"- {x}" for x in s.setting]
         for t in s.tables:

@@ -298,3 +298,29 @@ def test_sequence_report_in_chinese():
     # English: the step kind stays the machine name it always showed
     assert "| 1 |  | 30 | r/min | speed\\_rpm | 2 | 0.00 | 30.00 |" in render(
         RUN, POINTS, None, ({}, [], ROWS), "md", "en")
+
+
+def _reproduction():
+    from app.reports.reproduce import PaperTable, Reproduction, Section
+
+    table = PaperTable("granular-table-1", "G Table 1", [["θ", "98.1 %", "98.0 %", "97.9 %", "–"]])
+    return Reproduction(seed=3, sections=[Section("granular", "G", ["seed 3"], [table], [])],
+                        budgets=[("BA", "1000", "5")])
+
+
+def test_reproduce_frame_in_chinese():
+    from app.reports.reproduce import render_html, render_md
+
+    with language("zh"):
+        html = render_html(_reproduction())
+        md = render_md(_reproduction())
+    assert '<html lang="zh-CN">' in html and '<p class="language">语言：中文</p>' in html
+    assert "<h1>论文复现</h1>" in html and "寻优预算：论文与本软件" in html
+    assert ("<thead><tr><th>量</th><th>论文</th><th>本软件：论文模型</th>"
+            "<th>本软件：模拟试验台</th><th>说明</th></tr></thead>") in html
+    assert "<footer>fertibench 复现；同一随机种子结果确定。</footer>" in html
+    assert md.splitlines()[:3] == ["# 论文复现", "", "语言：中文"]
+    assert "| 寻优 | 论文 | 本软件 |" in md.splitlines()
+    english = render_html(_reproduction())
+    assert '<html lang="en">' in english and "<h1>The papers reproduced</h1>" in english
+    assert "<th>quantity</th>" in english and "Language: English" in english
