@@ -5,6 +5,11 @@ Reads the run, its points and result from the bench database
 traces for the flow-vs-time plots. ``--from-log FILE`` renders from a cycle log alone
 (no database needed; RUN_ID may then be omitted, and must match the log if given).
 Output goes to stdout or ``--out FILE``; the report is deterministic.
+
+HTML and Markdown are rendered in the language of ``--lang en|zh`` (anywhere on the
+line: ``fertibench report RUN --lang zh``), else the config's ``[ui] language``, else
+the environment's, and say which; render the same run again with the other ``--lang``
+for the other language. CSV and JSON keep their English machine headers.
 """
 
 from __future__ import annotations

@@ -10,6 +10,7 @@ visible text but units, symbols, formula/table references and machine names.
 from __future__ import annotations
 
 import html as html_lib
+import json
 import re
 import tomllib
 from pathlib import Path
@@ -324,3 +325,28 @@ def test_reproduce_frame_in_chinese():
     english = render_html(_reproduction())
     assert '<html lang="en">' in english and "<h1>The papers reproduced</h1>" in english
     assert "<th>quantity</th>" in english and "Language: English" in english
+
+
+def test_engine_texts_stored_with_their_code_render_in_the_reports_language(samples):
+    """A stored summary's reasons (and a commission step's title/message) carry their
+    code (``*_msg``, app.engine._json.with_codes): the report renders them in its
+    language; a text stored without one is shown as stored."""
+    from app.engine._json import loads, with_codes
+    from control.text import Msg
+
+    sample = samples["constant-speed"]
+    run, points, result = sample.inputs()
+    summary = loads(json.dumps(with_codes(
+        {**result.summary, "passed": False,
+         "reasons": [Msg("{missing} run(s) missing", missing=3), "as stored"]})))
+    failed = {"summary": summary, "passed": False}
+    md = render(run, points, failed, None, "md", "zh").splitlines()
+    assert "- 缺少 3 次试验" in md and "- as stored" in md and "**不合格**" in md
+    assert "- 3 run(s) missing" in render(run, points, failed, None, "md", "en").splitlines()
+    commission = {"id": "K-1", "kind": "commission", "rig": "granular", "status": "failed",
+                  "meta": {}}
+    step = with_codes({"key": "link", "title": Msg("Steps"), "passed": False, "measured": {},
+                       "message": Msg("{missing} step(s) not done", missing=2)})
+    result = {"summary": {"steps": [step], "steps_planned": 1}, "passed": False}
+    text = render(commission, [], result, None, "md", "zh").splitlines()
+    assert "- 步骤：2 步未完成" in text and "| 步骤 | 否 |  | 2 步未完成 |" in text
