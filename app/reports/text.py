@@ -18,8 +18,10 @@ import io
 import json
 from typing import Any
 
+from app.i18n import _, current_language
 from app.reports.model import Report, clean
-from app.reports.tables import cell, summary_items, tables
+from app.reports.tables import cell, show, summary_items, tables
+from app.reports.words import language_line
 
 __all__ = ["render_md", "render_csv", "render_json"]
 
@@ -33,27 +35,32 @@ def _md(text: str) -> str:
 
 def _md_table(head: list[str], rows: list[list[str]]) -> list[str]:
     out = ["| " + " | ".join(_md(h) for h in head) + " |",
-           "|" + "|".join("---" for _ in head) + "|"]
+           "|" + "|".join("---" for _col in head) + "|"]
     out += ["| " + " | ".join(_md(c) for c in r) + " |" for r in rows]
     return out
 
 
 def render_md(report: Report) -> str:
-    lines = [f"# {_md(report.title)}", ""]
-    lines += _md_table(["Field", "Value"], [[k, v] for k, v in report.header])
-    lines += ["", "## Verdict", "", "**PASSED**" if report.passed else "**NOT PASSED**"]
+    """The report as Markdown in the current language; its first line after the title
+    says which (``Language: English``), an HTML comment names the code for tools."""
+    lines = [f"# {_md(report.title)}", "", _md(language_line()),
+             f"<!-- fertibench-language: {current_language()} -->", ""]
+    lines += _md_table([_("Field"), _("Value")], [[k, v] for k, v in report.header])
+    verdict = _("PASSED") if report.passed else _("NOT PASSED")
+    lines += ["", "## " + _md(_("Verdict")), "", f"**{_md(verdict)}**"]
     if report.partial:
-        lines += ["", "No stored result: the summary is computed from the points stored so far."]
+        lines += ["", _md(_("No stored result: the summary is computed from the points "
+                            "stored so far."))]
     if report.reasons:
         lines += [""] + [f"- {_md(r)}" for r in report.reasons]
-    lines += ["", "## Summary", ""]
-    lines += _md_table(["Quantity", "Value", "Unit"],
+    lines += ["", "## " + _md(_("Summary")), ""]
+    lines += _md_table([_("Quantity"), _("Value"), _("Unit")],
                        [[label, cell(v, spec), unit] for label, v, unit, spec
                         in summary_items(report)])
     for t in tables(report):
         lines += ["", f"## {_md(t.title)}", ""]
         lines += _md_table([c.label for c in t.columns],
-                           [[cell(r.get(c.key), c.format) for c in t.columns] for r in t.rows])
+                           [[show(r, c) for c in t.columns] for r in t.rows])
     return "\n".join(lines) + "\n"
 
 
@@ -99,7 +106,7 @@ def render_json(report: Report) -> str:
                     "reasons": report.reasons},
         "summary": report.summary,
         "summary_items": [{"label": label, "value": v, "unit": unit}
-                          for label, v, unit, _ in summary_items(report)],
+                          for label, v, unit, _spec in summary_items(report)],
         "tables": [{"title": t.title,
                     "columns": [{"key": c.key, "label": c.label} for c in t.columns],
                     "rows": [{c.key: r.get(c.key) for c in t.columns} for r in t.rows]}
