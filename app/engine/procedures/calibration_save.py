@@ -23,9 +23,10 @@ import math
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
+from app.engine.procedures._text import joined
 from app.engine.procedures.base import InputRequest, Steps
 from control.calibration import Calibration, DischargeFit, LinearFit, OutOfRange, SpeedFit
-from control.text import Msg
+from control.text import Msg, text_of
 
 if TYPE_CHECKING:
     from app.engine.procedures.procedure import Procedure
@@ -133,7 +134,7 @@ def _operating_point(cal: Calibration, flow_g_min: float, gate_mm: float) -> dic
                 "reachable": True, "reason": None}
     except OutOfRange as exc:
         return {"speed_rpm": exc.needed_rpm, "voltage_v": exc.needed_voltage_v,
-                "reachable": False, "reason": str(exc)}
+                "reachable": False, "reason": text_of(exc)}
 
 
 def calibration_diff(old: Calibration, new: Calibration, at_flow_g_min: float,
@@ -151,8 +152,8 @@ def calibration_diff(old: Calibration, new: Calibration, at_flow_g_min: float,
     """
     for cal, name in ((old, "old"), (new, "new")):
         if not isinstance(cal, Calibration):
-            raise ValueError(Msg("{name} must be a Calibration, got {arg1}",
-                                 name=name, arg1=type(cal).__name__))
+            raise ValueError(Msg("{name} must be a Calibration, got {type_name}",
+                                 name=name, type_name=type(cal).__name__))
     if isinstance(at_flow_g_min, bool) or not isinstance(at_flow_g_min, (int, float)) \
             or not at_flow_g_min > 0:
         raise ValueError(Msg("at_flow_g_min must be > 0 g/min, got {at_flow_g_min!r}",
@@ -187,24 +188,24 @@ def check_reason(data: Mapping[str, Any]) -> str:
     """The ``override`` input's ``reason``: a non-empty single line of <= 500 characters."""
     unknown = sorted(set(data) - {"reason"})
     if unknown:
-        raise ValueError(Msg("override input has unknown field {arg0!r}; allowed: reason",
-                             arg0=unknown[0]))
+        raise ValueError(Msg("override input has unknown field {name!r}; allowed: reason",
+                             name=unknown[0]))
     reason = data.get("reason")
     if not isinstance(reason, str) or not reason.strip():
         raise ValueError(Msg("reason must be a non-empty text explaining the override, got "
                              "{reason!r}",
                              reason=reason))
     if "\n" in reason or "\r" in reason or len(reason) > _MAX_REASON:
-        raise ValueError(Msg("reason must be a single line of at most {_MAX_REASON} characters",
-                             _MAX_REASON=_MAX_REASON))
+        raise ValueError(Msg("reason must be a single line of at most {max_chars} characters",
+                             max_chars=_MAX_REASON))
     return reason.strip()
 
 
 def check_activate(data: Mapping[str, Any]) -> bool:
     unknown = sorted(set(data) - {"activate"})
     if unknown:
-        raise ValueError(Msg("activate input has unknown field {arg0!r}; allowed: activate",
-                             arg0=unknown[0]))
+        raise ValueError(Msg("activate input has unknown field {name!r}; allowed: activate",
+                             name=unknown[0]))
     value = data.get("activate")
     if not isinstance(value, bool):
         raise ValueError(Msg("activate must be true or false, got {value!r}", value=value))
@@ -214,8 +215,8 @@ def check_activate(data: Mapping[str, Any]) -> bool:
 def _check_repeat(data: Mapping[str, Any]) -> None:
     """The ``repeat`` input takes no fields (it repeats every outlier point)."""
     if data:
-        raise ValueError(Msg("repeat input has unknown field {arg0!r}; it takes none",
-                             arg0=sorted(data)[0]))
+        raise ValueError(Msg("repeat input has unknown field {name!r}; it takes none",
+                             name=sorted(data)[0]))
 
 
 def save_and_activate(proc: Procedure, *, kind: str, coefficients: dict[str, Any],
@@ -233,13 +234,17 @@ def save_and_activate(proc: Procedure, *, kind: str, coefficients: dict[str, Any
              if isinstance(c.data, dict) and c.data.get("run_id") == run_id]
     reason = saved[0].override_reason if saved else None
     if problems and not saved:
-        text = "; ".join(problems)
-        proc._set_step("fit needs an override to be saved")
+        text = joined(problems)
+        proc._set_step(Msg("fit needs an override to be saved"))
         proc._emit("warning", text)
         accepts: tuple[str, ...] = ("override", "repeat") if repeatable else ("override",)
-        prompt = f"{text}. Saving needs an override with a reason (or abort to discard)"
         if repeatable:
-            prompt += f"; or repeat the point(s) {', '.join(repeatable)}: catch and weigh again"
+            prompt = Msg("{problems}. Saving needs an override with a reason (or abort to "
+                         "discard); or repeat the point(s) {points}: catch and weigh again",
+                         problems=text, points=", ".join(repeatable))
+        else:
+            prompt = Msg("{problems}. Saving needs an override with a reason (or abort to "
+                         "discard)", problems=text)
 
         def validate(kind_in: str, fields: Mapping[str, Any]) -> None:
             """Reject a bad input in submit_input (nothing is committed here)."""
@@ -259,7 +264,8 @@ def save_and_activate(proc: Procedure, *, kind: str, coefficients: dict[str, Any
         version = saved[0].version
     else:
         version = store.save_calibration(kind, coefficients, {**data, "run_id": run_id},
-                                         r2=r2, note=f"{proc.name} run {run_id}",
+                                         r2=r2, note=Msg("{procedure} run {run_id}",
+                                                         procedure=proc.name, run_id=run_id),
                                          override_reason=reason)
     activated = store.calibration(version).active
     if not activated:
@@ -267,10 +273,12 @@ def save_and_activate(proc: Procedure, *, kind: str, coefficients: dict[str, Any
         diff["version"] = version
         if plot is not None:
             diff["fit"] = plot
-        proc._set_step(f"calibration version {version} saved: activate it?")
+        proc._set_step(Msg("calibration version {version} saved: activate it?",
+                           version=version))
         _, body = yield from proc._ask(
-            InputRequest(("activate",), f"Calibration saved as version {version} (not active). "
-                         "Compare old and new, then activate it or keep the current one",
+            InputRequest(("activate",), Msg("Calibration saved as version {version} (not "
+                                            "active). Compare old and new, then activate it "
+                                            "or keep the current one", version=version),
                          proposed=diff),
             lambda k, d: (check_activate(d), None)[1])
         if check_activate(body):

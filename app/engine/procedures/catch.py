@@ -139,7 +139,7 @@ def run_catch(proc: Procedure, *, what: str, command: Callable[[], None],
         detector = SettleDetector(s.settle_band_pct, s.settle_window_s)
         timeout_end = t0 + s.settle_timeout_s
         band = s.settle_band_pct / 100.0
-        proc._set_step(f"{what}: settling", timeout_end)
+        proc._set_step(Msg("{what}: settling", what=what), timeout_end)
         while True:
             c = proc.ctx
             steady = detector.update(c.now_s, c.shaft_speed_rpm, c.shaft_pulses_total)
@@ -152,36 +152,41 @@ def run_catch(proc: Procedure, *, what: str, command: Callable[[], None],
                 if at_max and mean < target_rpm:
                     saturated = settled = True
                     c.command_voltage(c.calibration.max_voltage_v)
-                    note = (f"target {target_rpm:.2f} r/min not reachable on this bench: "
-                            f"{mean:.2f} r/min at {c.calibration.max_voltage_v:g} V (the "
-                            "highest reachable) used instead")
-                    proc._emit("warning", f"{what}: {note}")
+                    note = Msg("target {target_rpm:.2f} r/min not reachable on this bench: "
+                               "{speed_rpm:.2f} r/min at {max_voltage_v:g} V (the highest "
+                               "reachable) used instead", target_rpm=target_rpm,
+                               speed_rpm=mean, max_voltage_v=c.calibration.max_voltage_v)
+                    proc._emit("warning", Msg("{what}: {note}", what=what, note=note))
                     break
             if c.now_s >= timeout_end:
-                note = f"speed not steady within {s.settle_timeout_s:g} s (flagged unsettled)"
-                proc._emit("warning", f"{what}: {note}")
+                note = Msg("speed not steady within {timeout_s:g} s (flagged unsettled)",
+                           timeout_s=s.settle_timeout_s)
+                proc._emit("warning", Msg("{what}: {note}", what=what, note=note))
                 break
             yield
     settle_s = proc.ctx.now_s - t0
     if s.align_to_edges:
-        yield from _until_edge(proc, f"{what}: waiting for a shaft edge to start the catch")
+        yield from _until_edge(proc, Msg("{what}: waiting for a shaft edge to start the catch",
+                                         what=what))
     if not proc.ctx.begin_catch():
         proc._catch_open = True
-        yield from proc._confirm(f"{what}: place the empty container under the outlet; "
-                                 "confirm the moment it is in place", key, repetition)
+        yield from proc._confirm(Msg("{what}: place the empty container under the outlet; "
+                                     "confirm the moment it is in place", what=what),
+                                 key, repetition)
     proc._catch_open = True
     c = proc.ctx
     window = PulseWindow(c.now_s, c.shaft_pulses_total)
     end = c.now_s + s.catch_s
     fresh = False
     while c.now_s < end - 1e-9:
-        proc._set_step(f"{what}: catching", end, (c.now_s - window.t0_s) / s.catch_s * 0.9)
+        proc._set_step(Msg("{what}: catching", what=what), end,
+                       (c.now_s - window.t0_s) / s.catch_s * 0.9)
         yield
         c = proc.ctx
         fresh = window.update(c.now_s, c.shaft_speed_rpm, c.shaft_pulses_total)
     if s.align_to_edges and not fresh:
         limit = c.now_s + min(_MAX_ALIGN_S, 2.0 * _period_s(c.shaft_speed_rpm) + 1.0)
-        proc._set_step(f"{what}: catching (ending on a shaft edge)", limit, 0.9)
+        proc._set_step(Msg("{what}: catching (ending on a shaft edge)", what=what), limit, 0.9)
         while not fresh and c.now_s < limit:
             yield
             c = proc.ctx
@@ -189,8 +194,8 @@ def run_catch(proc: Procedure, *, what: str, command: Callable[[], None],
     if not c.end_catch():
         # By hand the catch lasts until the operator confirms the container is out; the
         # count and the time run to that cycle.
-        yield from proc._confirm(f"{what}: remove the container; confirm the moment it is "
-                                 "out", key, repetition)
+        yield from proc._confirm(Msg("{what}: remove the container; confirm the moment it "
+                                     "is out", what=what), key, repetition)
         c = proc.ctx
         window.update(c.now_s, c.shaft_speed_rpm, c.shaft_pulses_total)
     proc._catch_open = False
@@ -237,7 +242,8 @@ def catch_and_weigh(proc: Procedure, *, key: str, repetition: int, what: str,
             # Taken before an interruption and never weighed: weigh it now if it is still
             # there, otherwise it is repeated.
             result = CatchResult.from_point(earlier)
-            proc._emit("warning", f"{what}: weighing the catch taken before the interruption")
+            proc._emit("warning", Msg("{what}: weighing the catch taken before the "
+                                      "interruption", what=what))
         else:
             result = yield from run_catch(proc, what=what, command=command,
                                           target_rpm=target_rpm,

@@ -94,10 +94,12 @@ def summarize_constant_speed(points: list[dict[str, Any]], options: ConstantSpee
                          "theta_mean_pct": sum(th) / len(th)})
         worst_cv = stats.cv_pct if worst_cv is None else max(worst_cv, stats.cv_pct)
         ok, why = evaluate(th, limits, masses_g=[p["flow_g_min"] for p in runs])
-        reasons += [f"{v:g} km/h, {q:g} g/min: {r}" for r in why]
+        reasons += [Msg("{speed_kmh:g} km/h, {target_g_min:g} g/min: {reason}",
+                        speed_kmh=v, target_g_min=q, reason=r) for r in why]
     expected = len(options.settings()) * options.repetitions
     if len(pts) < expected:
-        reasons.append(f"{expected - len(pts)} of {expected} run(s) missing")
+        reasons.append(Msg("{missing} of {expected} run(s) missing",
+                           missing=expected - len(pts), expected=expected))
     return {"points": rows,
             "theta_mean_pct": sum(thetas) / len(thetas) if thetas else None,
             "theta_min_pct": min(thetas) if thetas else None,
@@ -105,7 +107,7 @@ def summarize_constant_speed(points: list[dict[str, Any]], options: ConstantSpee
             "cv_pct": worst_cv, "settings": settings, "passed": not reasons and bool(pts),
             "reasons": reasons,
             "limits": {"theta_min_pct": limits.theta_min_pct, "cv_max_pct": limits.cv_max_pct,
-                       "cv_max_source": "NY/T 1003 default (editable)",
+                       "cv_max_source": Msg("NY/T 1003 default (editable)"),
                        "min_repetitions": limits.min_repetitions}}
 
 
@@ -128,8 +130,8 @@ class ConstantSpeed(Procedure):
         slow = [v for v in o.speeds_kmh if v < ctx.machine.min_speed_kmh]
         if slow:  # auto mode stops the meter below the machine's minimum speed
             raise ValueError(Msg("speeds_kmh values must be >= machine.min_speed_kmh = "
-                                 "{min_speed_kmh:g} km/h, got {arg1:g} km/h",
-                                 min_speed_kmh=ctx.machine.min_speed_kmh, arg1=slow[0]))
+                                 "{min_speed_kmh:g} km/h, got {speed_kmh:g} km/h",
+                                 min_speed_kmh=ctx.machine.min_speed_kmh, speed_kmh=slow[0]))
         for q in o.targets_g_min:
             try:
                 ctx.calibration.check_reachable_flow(q, o.gate_mm, motors=ctx.machine.motors)
@@ -170,7 +172,9 @@ class ConstantSpeed(Procedure):
             target_rpm = self.ctx.calibration.speed_for_flow_rpm(q, o.gate_mm)
             yield from catch_and_weigh(
                 self, key=key, repetition=rep,
-                what=f"run {i + 1}/{total} ({v:g} km/h, {q:g} g/min, #{rep})", command=command,
+                what=Msg("run {run}/{total} ({speed_kmh:g} km/h, {target_g_min:g} g/min, "
+                         "#{repetition})", run=i + 1, total=total, speed_kmh=v,
+                         target_g_min=q, repetition=rep), command=command,
                 target_rpm=target_rpm, options=o, settle=(q, v) != last, expected_g=target_g,
                 build=build)
             last = (q, v)

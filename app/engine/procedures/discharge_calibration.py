@@ -22,6 +22,7 @@ from typing import Any
 
 from app.bounds import bounded
 from app.engine.procedures import _options as opt
+from app.engine.procedures._text import joined
 from app.engine.procedures.base import ProcedureContext, ProcedureFailed, Steps
 from app.engine.procedures.calibration_save import (
     DISCHARGE_KIND,
@@ -76,7 +77,7 @@ def summarize_discharge(points: list[dict[str, Any]], options: CalibrateDischarg
                             [p["flow_g_min"] for p in pts],
                             outlier_threshold=options.outlier_threshold)
     except ValueError as exc:
-        problems.append(f"fit impossible: {exc}")
+        problems.append(Msg("fit impossible: {exc}", exc=exc))
     rows, outliers = [], []
     flags = (flag_outliers(fit.fit, options.outlier_threshold, options.outlier_min_g_min)[1]
              if fit is not None and fit.fit is not None else [])
@@ -94,9 +95,10 @@ def summarize_discharge(points: list[dict[str, Any]], options: CalibrateDischarg
         rows.append(row)
     if fit is not None:
         if fit.r2 < options.r2_min:
-            problems.append(f"R² {fit.r2:.5f} is below the required {options.r2_min:g}")
+            problems.append(Msg("R² {r2:.5f} is below the required {r2_min:g}", r2=fit.r2,
+                                r2_min=options.r2_min))
         if outliers:
-            problems.append("outlier(s) at " + ", ".join(outliers))
+            problems.append(Msg("outlier(s) at {points}", points=", ".join(outliers)))
     se = fit.fit.std_errors if fit is not None and fit.fit is not None else None
     return ({"intercept": fit.c0_g_min if fit else None,
              "coef_n": fit.cn_g_min_per_rpm if fit else None,
@@ -160,7 +162,7 @@ class CalibrateDischarge(Procedure):
             # the operator chose to catch and weigh the outliers again, not to override
             todo = [(i, g, n) for i, (g, n) in enumerate(grid) if _key(g, n) in repeat]
             replace = True
-            self._emit("warning", f"repeating {', '.join(repeat)}")
+            self._emit("warning", Msg("repeating {points}", points=", ".join(repeat)))
         self._finish()
 
     def _point(self, i: int, total: int, gate: float, speed: float, settle: bool,
@@ -179,8 +181,9 @@ class CalibrateDischarge(Procedure):
             return cal.flow_for_speed_g_min(result.speed_rpm, gate) * result.catch_s / 60.0
 
         yield from catch_and_weigh(
-            self, key=_key(gate, speed), repetition=1, what=f"point {i + 1}/{total} "
-            f"({speed:g} r/min, gate {gate:g} mm)", command=command, target_rpm=speed,
+            self, key=_key(gate, speed), repetition=1, what=Msg("point {point}/{total} "
+            "({speed_rpm:g} r/min, gate {gate_mm:g} mm)", point=i + 1, total=total,
+                                                        speed_rpm=speed, gate_mm=gate), command=command, target_rpm=speed,
             options=self.options, settle=settle, expected_g=expected, build=build,
             replace=replace)
 
@@ -189,7 +192,7 @@ class CalibrateDischarge(Procedure):
         the operator chose that for the outliers, else ``None``."""
         summary, fit, problems = summarize_discharge(self.points, self.options)
         if fit is None:
-            raise ProcedureFailed("; ".join(problems))
+            raise ProcedureFailed(joined(problems))
         coefficients = {"c0_g_min": fit.c0_g_min, "cn_g_min_per_rpm": fit.cn_g_min_per_rpm,
                         "cl_g_min_per_mm": fit.cl_g_min_per_mm, "r2": fit.r2}
         cal = self.ctx.calibration
@@ -205,10 +208,10 @@ class CalibrateDischarge(Procedure):
             self, kind=DISCHARGE_KIND, coefficients=coefficients, data=data, r2=fit.r2,
             problems=problems, new=new, at_flow_g_min=self.options.compare_at_flow_g_min,
             gate_mm=self._configured_gate_mm(),
-            plot=fit_plot(summary["points"], x=("speed_rpm", "shaft speed n", "r/min"),
-                          y=("flow_g_min", "discharge q", "g/min"), fitted="fitted_g_min",
+            plot=fit_plot(summary["points"], x=("speed_rpm", Msg("shaft speed n"), "r/min"),
+                          y=("flow_g_min", Msg("discharge q"), "g/min"), fitted="fitted_g_min",
                           residual="residual_g_min", r2=fit.r2,
-                          group=("gate_mm", "gate L", "mm")),
+                          group=("gate_mm", Msg("gate L"), "mm")),
             repeatable=list(summary["outliers"]))
         if "repeat" in saved:
             return list(saved["repeat"])

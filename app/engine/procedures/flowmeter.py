@@ -23,11 +23,13 @@ from typing import Any
 
 from app.bounds import bounded
 from app.engine.procedures import _options as opt
+from app.engine.procedures._text import joined
 from app.engine.procedures.base import ProcedureContext, Steps
 from app.engine.procedures.catch import CatchOptions, CatchResult, catch_and_weigh
 from app.engine.procedures.procedure import Procedure
 from control.accuracy import G_TABLE3_GATE_MM, G_TABLE3_SPEED_RPM
 from control.calibration import OutOfRange
+from control.text import Msg
 
 __all__ = ["FlowmeterAccuracy", "FlowmeterAccuracyOptions", "summarize_flowmeter"]
 
@@ -112,11 +114,14 @@ class FlowmeterAccuracy(Procedure):
             except OutOfRange as exc:
                 low = exc.limit_name == "min"
                 used = cal.min_speed_rpm if low else cal.max_speed_rpm
-                self._plan[n] = (used, (
-                    f"{n:g} r/min needs {exc.needed_voltage_v:.2f} V, "
-                    f"{'below the stop' if low else 'above the maximum'} voltage "
-                    f"{exc.limit_voltage_v:g} V; ran at {used:.2f} r/min, the "
-                    f"{'lowest' if low else 'highest'} reachable"))
+                template = (
+                    "{speed_rpm:g} r/min needs {needed_v:.2f} V, below the stop voltage "
+                    "{limit_v:g} V; ran at {used_rpm:.2f} r/min, the lowest reachable" if low
+                    else "{speed_rpm:g} r/min needs {needed_v:.2f} V, above the maximum "
+                    "voltage {limit_v:g} V; ran at {used_rpm:.2f} r/min, the highest reachable")
+                self._plan[n] = (used, Msg(template, speed_rpm=n,
+                                           needed_v=exc.needed_voltage_v,
+                                           limit_v=exc.limit_voltage_v, used_rpm=used))
 
     def summary(self) -> dict[str, Any]:
         return summarize_flowmeter(self.points, self.options)
@@ -153,17 +158,18 @@ class FlowmeterAccuracy(Procedure):
                       rep: int = rep) -> dict[str, Any]:
                 notes = [x for x in (note, result.note) if x]
                 if target in saturated and result.note is None:
-                    notes.append(f"ran at the maximum voltage: {target:.2f} r/min is not "
-                                 "reachable on this bench")
+                    notes.append(Msg("ran at the maximum voltage: {target_rpm:.2f} r/min is "
+                                     "not reachable on this bench", target_rpm=target))
                 measured_g = check.expected_g
                 return {"type": "flowmeter", "speed": speed, "speed_target_rpm": target,
                         "repetition": rep, "gate_mm": o.gate_mm,
                         "speed_resolution_rpm": 15.0 / result.catch_s,
                         "measured_g": measured_g, "error_pct": check.error_pct,
-                        "note": "; ".join(notes) or None}
+                        "note": joined(notes) or None}
 
             data = yield from catch_and_weigh(
-                self, key=key, repetition=rep, what=f"run {i + 1}/{total} ({speed:g} r/min)",
+                self, key=key, repetition=rep, what=Msg("run {run}/{total} ({speed_rpm:g} r/min)", run=i + 1, total=total,
+                                                  speed_rpm=speed),
                 command=command, target_rpm=target, options=o, settle=target != last,
                 expected_g=measured, build=build)
             if data["saturated"] or target in saturated:

@@ -26,7 +26,7 @@ from app.engine.procedures.base import (
     Steps,
 )
 from app.engine.store import DuplicatePoint, NotFound, Store
-from control.text import Msg
+from control.text import Msg, text_of
 
 __all__ = ["Procedure"]
 
@@ -41,7 +41,7 @@ class _Await:
 
 @dataclass
 class _Timer:
-    step: str = "starting"
+    step: str = Msg("starting")
     ends_s: float | None = None
     extra: float = 0.0  # fraction of the current point done, for the progress bar
     last_progress_s: float = field(default=-math.inf)
@@ -71,8 +71,9 @@ class Procedure(abc.ABC):
         if options is None:
             options = self.options_type.from_dict(stored)
         elif not isinstance(options, self.options_type):
-            raise ValueError(Msg("options must be {arg0}, got {arg1}",
-                                 arg0=self.options_type.__name__, arg1=type(options).__name__))
+            raise ValueError(Msg("options must be {expected}, got {actual}",
+                                 expected=self.options_type.__name__,
+                                 actual=type(options).__name__))
         elif stored is not None and self.options_type.from_dict(stored) != options:
             raise ValueError(Msg("options differ from those stored with run {run_id!r}; a "
                                  "resumed run keeps its options (pass options=None)",
@@ -107,12 +108,13 @@ class Procedure(abc.ABC):
         try:
             self._check(ctx)
         except ValueError as exc:
-            self._end("failed", str(exc))
+            self._end("failed", text_of(exc))
             raise
         self._gen = self._steps()
         self.state = "running"
         resumed = len(self._done)
-        self._emit("state", f"resumed with {resumed} point(s) done" if resumed else "started")
+        self._emit("state", Msg("resumed with {points} point(s) done", points=resumed)
+                   if resumed else Msg("started"))
 
     def step(self, ctx: ProcedureContext) -> None:
         """Advance by one control cycle (no-op unless running or waiting_input)."""
@@ -122,10 +124,10 @@ class Procedure(abc.ABC):
         try:
             next(self._gen)
         except StopIteration:
-            self._end("done", self.message or "completed")
+            self._end("done", self.message or Msg("completed"))
             return
         except (ProcedureFailed, ValueError) as exc:
-            self._end("failed", str(exc))
+            self._end("failed", text_of(exc))
             return
         t = self._timer
         if ctx.now_s - t.last_progress_s >= PROGRESS_EVENT_INTERVAL_S:
@@ -142,18 +144,20 @@ class Procedure(abc.ABC):
             self._catch_open = False
         if self._gate_changed and ctx.machine.gate_mm != self._gate_at_start:
             if not ctx.set_gate_mm(self._gate_at_start):
-                self._emit("warning", f"the gate is at {ctx.machine.gate_mm:g} mm; set it back "
-                           f"to the configured {self._gate_at_start:g} mm")
+                self._emit("warning", Msg("the gate is at {gate_mm:g} mm; set it back to the "
+                                          "configured {configured_mm:g} mm",
+                                          gate_mm=ctx.machine.gate_mm,
+                                          configured_mm=self._gate_at_start))
         if self.state in ACTIVE_STATES or self.state == "idle":
             self._end("aborted", reason)
         if self._gen is not None:
             self._gen.close()
 
-    def abort(self, reason: str = "aborted by the operator") -> None:
+    def abort(self, reason: str = Msg("aborted by the operator")) -> None:
         """End now in state ``aborted`` (the engine then calls :meth:`shutdown`, which
         stops the motor); completed points stay stored, the point in progress is lost."""
         if self.state in ACTIVE_STATES or self.state == "idle":
-            self._end("aborted", reason or "aborted")
+            self._end("aborted", reason or Msg("aborted"))
 
     @functools.cached_property
     def options_dict(self) -> dict[str, Any]:
@@ -190,12 +194,13 @@ class Procedure(abc.ABC):
             raise ValueError(Msg("no input expected now (procedure {state})", state=self.state))
         req = pending.request
         if kind not in req.accepts:
-            raise ValueError(Msg("input kind {kind!r} not expected now; expected {arg1}",
-                                 kind=kind, arg1=' or '.join(req.accepts)))
+            raise ValueError(Msg("input kind {kind!r} not expected now; expected {accepted}",
+                                 kind=kind, accepted=' or '.join(req.accepts)))
         for name in ("point_key", "repetition"):
             if name in data and data[name] != getattr(req, name):
-                raise ValueError(Msg("{name} {arg1!r} is not the one awaiting input ({arg2!r})",
-                                     name=name, arg1=data[name], arg2=getattr(req, name)))
+                raise ValueError(Msg("{name} {given!r} is not the one awaiting input "
+                                     "({awaited!r})",
+                                     name=name, given=data[name], awaited=getattr(req, name)))
         body = {k: v for k, v in data.items() if k not in ("point_key", "repetition")}
         result = pending.handler(kind, body)
         pending.done = True
@@ -260,7 +265,7 @@ class Procedure(abc.ABC):
                                       key=key, repetition=repetition)) from None
         self._done[(key, repetition)] = point.data
         self._timer.extra = 0.0
-        self._emit("point", f"{key} #{repetition} stored",
+        self._emit("point", Msg("{key} #{repetition} stored", key=key, repetition=repetition),
                    {"point_key": key, "repetition": repetition, "data": point.data})
         return point.data
 
@@ -361,8 +366,9 @@ class Procedure(abc.ABC):
             return
         self._gate_changed = True
         ctx.stop_motor()  # hands near the meter: the motor must not turn
-        yield from self._confirm(f"Motor stopped. Set the gate (opening) from "
-                                 f"{ctx.machine.gate_mm:g} to {gate_mm:g} mm, then confirm")
+        yield from self._confirm(Msg("Motor stopped. Set the gate (opening) from "
+                                     "{from_mm:g} to {to_mm:g} mm, then confirm",
+                                     from_mm=ctx.machine.gate_mm, to_mm=gate_mm))
         ctx.set_gate_mm(gate_mm)
 
     def _configured_gate_mm(self) -> float:
@@ -373,7 +379,7 @@ class Procedure(abc.ABC):
         """Store the summary and verdict (``Store.set_result``); emits ``result``."""
         summary, passed = self.summary(), self.passed()
         self.store.set_result(self.run_id, summary, passed)
-        self._emit("result", "passed" if passed else "did not pass",
+        self._emit("result", Msg("passed") if passed else Msg("did not pass"),
                    {"summary": summary, "passed": passed})
 
     def _end(self, state: State, message: str) -> None:

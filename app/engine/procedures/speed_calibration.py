@@ -27,6 +27,7 @@ from typing import Any, Literal
 
 from app.bounds import bounded
 from app.engine.procedures import _options as opt
+from app.engine.procedures._text import joined
 from app.engine.procedures.base import InputRequest, ProcedureContext, ProcedureFailed, Steps
 from app.engine.procedures.calibration_save import (
     SPEED_KIND,
@@ -118,9 +119,10 @@ def summarize_speed(points: list[dict[str, Any]], options: CalibrateSpeedOptions
             fit = fit_speed_voltage([p["voltage_v"] for p in used], [p["speed_rpm"] for p in used],
                                     outlier_threshold=options.outlier_threshold)
         except ValueError as exc:
-            problems.append(f"fit impossible: {exc}")
+            problems.append(Msg("fit impossible: {exc}", exc=exc))
     else:
-        problems.append(f"fit needs >= 3 points with a turning motor, got {len(used)}")
+        problems.append(Msg("fit needs >= 3 points with a turning motor, got {points}",
+                            points=len(used)))
     outliers: list[float] = []
     if fit is not None and fit.fit is not None:
         _, flags = flag_outliers(fit.fit, options.outlier_threshold, options.outlier_min_rpm)
@@ -130,9 +132,11 @@ def summarize_speed(points: list[dict[str, Any]], options: CalibrateSpeedOptions
             if flagged:
                 outliers.append(p["voltage_v"])
         if fit.r2 < options.r2_min:
-            problems.append(f"R² {fit.r2:.5f} is below the required {options.r2_min:g}")
+            problems.append(Msg("R² {r2:.5f} is below the required {r2_min:g}", r2=fit.r2,
+                                r2_min=options.r2_min))
         if outliers:
-            problems.append("outlier(s) at " + ", ".join(f"{v:g} V" for v in outliers))
+            problems.append(Msg("outlier(s) at {points}",
+                                points=", ".join(f"{v:g} V" for v in outliers)))
     rows = []
     for p in speed:
         f = fitted.get(p["voltage_v"])
@@ -209,7 +213,7 @@ class CalibrateSpeed(Procedure):
         detector = SettleDetector(o.settle_band_pct, o.settle_window_s)
         t0 = self.ctx.now_s
         timeout = t0 + o.settle_timeout_s
-        self._set_step(f"{what}: settling", timeout)
+        self._set_step(Msg("{what}: settling", what=what), timeout)
         settled = False
         while True:
             c = self.ctx
@@ -218,14 +222,15 @@ class CalibrateSpeed(Procedure):
                 settled = True
                 break
             if c.now_s >= timeout:
-                self._emit("warning", f"{what}: speed not steady within "
-                           f"{o.settle_timeout_s:g} s (flagged unsettled)")
+                note = Msg("speed not steady within {timeout_s:g} s (flagged unsettled)",
+                           timeout_s=o.settle_timeout_s)
+                self._emit("warning", Msg("{what}: {note}", what=what, note=note))
                 break
             yield
         settle_s = self.ctx.now_s - t0
         window = PulseWindow(self.ctx.now_s, self.ctx.shaft_pulses_total)
         end, hard_end = window.t0_s + o.measure_s, window.t0_s + o.measure_max_s
-        self._set_step(f"{what}: measuring", end, 0.5)
+        self._set_step(Msg("{what}: measuring", what=what), end, 0.5)
         while True:
             yield
             c = self.ctx
@@ -246,16 +251,17 @@ class CalibrateSpeed(Procedure):
         def typed(kind: str, data: Any) -> dict[str, Any]:
             unknown = sorted(set(data) - {"speed_rpm"})
             if unknown:
-                raise ValueError(Msg("tachometer input has unknown field {arg0!r}; allowed: "
+                raise ValueError(Msg("tachometer input has unknown field {name!r}; allowed: "
                                      "speed_rpm",
-                                     arg0=unknown[0]))
+                                     name=unknown[0]))
             n = opt.typed_number("speed_rpm", data.get("speed_rpm"), 0.0, 1000.0, "r/min")
             return self._commit(key, 1, {**base, "speed_rpm": n, "source": "tachometer"})
 
-        self._set_step(f"{what}: type the tachometer reading")
+        self._set_step(Msg("{what}: type the tachometer reading", what=what))
         yield from self._ask(InputRequest(
-            ("tachometer",), f"{what}: read the shaft speed with the tachometer and type it "
-            f"(Hall says {hall:.2f} r/min)", True, key, 1), typed)
+            ("tachometer",), Msg("{what}: read the shaft speed with the tachometer and type "
+                                 "it (Hall says {hall_rpm:.2f} r/min)", what=what, hall_rpm=hall),
+            True, key, 1), typed)
 
     def _stop_search(self) -> Steps:
         o = self.options
@@ -271,13 +277,16 @@ class CalibrateSpeed(Procedure):
                 # Resuming mid-search from rest: run down from the start voltage again so
                 # the remaining steps approach the threshold from a turning motor.
                 self.ctx.command_voltage(o.stop_search_start_v)
-                yield from self._wait(o.stop_settle_s, "stop search: spinning up to resume")
+                yield from self._wait(o.stop_settle_s,
+                                      Msg("stop search: spinning up to resume"))
             spun_up = True
             self.ctx.command_voltage(v)
-            yield from self._wait(o.stop_settle_s, f"stop search {v:.2f} V: settling")
+            yield from self._wait(o.stop_settle_s,
+                                  Msg("stop search {voltage_v:.2f} V: settling", voltage_v=v))
             p0, t0 = self.ctx.shaft_pulses_total, self.ctx.now_s
             end = t0 + o.stop_timeout_s
-            self._set_step(f"stop search {v:.2f} V: watching for a pulse", end)
+            self._set_step(Msg("stop search {voltage_v:.2f} V: watching for a pulse",
+                               voltage_v=v), end)
             turned = False
             while self.ctx.now_s < end - 1e-9:
                 yield
@@ -290,18 +299,19 @@ class CalibrateSpeed(Procedure):
             if not turned:
                 if i == 0:
                     raise ProcedureFailed(
-                        Msg("the motor does not turn at stop_search_start_v = {v:g} V: check "
-                            "the drive or raise stop_search_start_v",
-                            v=v))
+                        Msg("the motor does not turn at stop_search_start_v = {voltage_v:g} V: "
+                            "check the drive or raise stop_search_start_v",
+                            voltage_v=v))
                 return
-        self._emit("warning", f"the motor still turns at stop_search_floor_v = "
-                   f"{o.stop_search_floor_v:g} V; stop voltage set to the floor")
+        self._emit("warning", Msg("the motor still turns at stop_search_floor_v = "
+                                  "{floor_v:g} V; stop voltage set to the floor",
+                                  floor_v=o.stop_search_floor_v))
 
     def _save(self) -> Steps:
         summary, fit, problems = summarize_speed(self.points, self.options)
         self.ctx.stop_motor()
         if fit is None:
-            raise ProcedureFailed("; ".join(problems))
+            raise ProcedureFailed(joined(problems))
         cal = self.ctx.calibration
         stop = summary["stop_voltage_v"] if self.options.stop_search else cal.stop_voltage_v
         coefficients = {"slope_rpm_per_v": fit.slope_rpm_per_v,
@@ -319,6 +329,6 @@ class CalibrateSpeed(Procedure):
             self, kind=SPEED_KIND, coefficients=coefficients, data=data, r2=fit.r2,
             problems=problems, new=new, at_flow_g_min=self.options.compare_at_flow_g_min,
             gate_mm=self._configured_gate_mm(),
-            plot=fit_plot(summary["points"], x=("voltage_v", "control voltage Vc", "V"),
-                          y=("speed_rpm", "shaft speed n", "r/min"), fitted="fitted_rpm",
+            plot=fit_plot(summary["points"], x=("voltage_v", Msg("control voltage Vc"), "V"),
+                          y=("speed_rpm", Msg("shaft speed n"), "r/min"), fitted="fitted_rpm",
                           residual="residual_rpm", r2=fit.r2))

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from app.engine.procedures.base import ConfirmRequired, InputRequest, Steps
-from control.text import Msg
+from control.text import Msg, text_of
 
 if TYPE_CHECKING:
     from app.engine.procedures.procedure import Procedure
@@ -93,9 +93,11 @@ def validate_weight(value: Any, unit: str = "g", expected_g: float | None = None
     error = abs(expected_g - mass_g) / mass_g * 100.0
     warning = None
     if abs(deviation_pct) > tolerance_pct:
-        warning = (f"{field} {mass_g:.6g} g is {deviation_pct:+.0f} % off the expected "
-                   f"{expected_g:.1f} g (beyond ±{tolerance_pct:g} %): check the unit "
-                   "(g or kg) and the catch, then confirm")
+        warning = Msg("{field} {mass_g:.6g} g is {deviation_pct:+.0f} % off the expected "
+                      "{expected_g:.1f} g (beyond ±{tolerance_pct:g} %): check the unit "
+                      "(g or kg) and the catch, then confirm",
+                      field=field, mass_g=mass_g, deviation_pct=deviation_pct,
+                      expected_g=expected_g, tolerance_pct=tolerance_pct)
     return WeightCheck(mass_g, expected_g, theta, error, warning)
 
 
@@ -108,9 +110,9 @@ def parse_weight_input(data: Mapping[str, Any], expected_g: float | None,
     """
     unknown = sorted(set(data) - {"value", "unit", "confirm"})
     if unknown:
-        raise ValueError(Msg("weight input has unknown field {arg0!r}; allowed: value, unit, "
+        raise ValueError(Msg("weight input has unknown field {name!r}; allowed: value, unit, "
                              "confirm",
-                             arg0=unknown[0]))
+                             name=unknown[0]))
     if "value" not in data:
         raise ValueError(Msg("weight input needs 'value' (the catch mass)"))
     confirm = data.get("confirm", False)
@@ -118,7 +120,8 @@ def parse_weight_input(data: Mapping[str, Any], expected_g: float | None,
         raise ValueError(Msg("confirm must be true or false, got {confirm!r}", confirm=confirm))
     check = validate_weight(data["value"], data.get("unit", "g"), expected_g, capacity_g)
     if check.warning and not confirm:
-        raise ConfirmRequired(check.warning + " (send again with confirm)", check)
+        raise ConfirmRequired(Msg("{warning} (send again with confirm)",
+                                  warning=check.warning), check)
     return check
 
 
@@ -165,21 +168,25 @@ def weigh(proc: Procedure, *, key: str, repetition: int, expected_g: float | Non
         return InputRequest(accepts, prompt, required, key, repetition, expected_g, proposed)
 
     scale = proc.ctx.request_weight() if use_scale else None
-    why = "no scale configured" if use_scale else "typed weights ('Use the scale' is off)"
+    why: str = Msg("no scale configured") if use_scale \
+        else Msg("typed weights ('Use the scale' is off)")
     if scale is not None:
         deadline = proc.ctx.now_s + timeout_s
-        proc._set_step(f"{what}: weighing (waiting for a stable reading)", deadline)
-        proc._offer(request(f"{what}: weighing on the scale; or type the mass", False), typed)
+        proc._set_step(Msg("{what}: weighing (waiting for a stable reading)", what=what),
+                       deadline)
+        proc._offer(request(Msg("{what}: weighing on the scale; or type the mass", what=what),
+                            False), typed)
         last = None
         while "data" not in box:
             if scale.done:
                 reading = scale.result
                 if reading is None:
-                    last = f"scale error: {scale.error}"
+                    last = Msg("scale error: {error}", error=scale.error)
                 elif reading.stable and reweigh and expected_g \
                         and reading.mass_g < EMPTY_FRACTION * expected_g:
-                    proc._emit("warning", f"{what}: the scale reads {reading.mass_g:.6g} g, "
-                               "the earlier catch is gone; repeating it")
+                    proc._emit("warning", Msg("{what}: the scale reads {mass_g:.6g} g, the "
+                                              "earlier catch is gone; repeating it",
+                                              what=what, mass_g=reading.mass_g))
                     box["data"] = None
                     break
                 elif reading.stable:
@@ -187,7 +194,7 @@ def weigh(proc: Procedure, *, key: str, repetition: int, expected_g: float | Non
                         check = validate_weight(reading.mass_g, "g", expected_g, capacity,
                                                 field="scale reading")
                     except ValueError as exc:
-                        why = f"{exc}"
+                        why = text_of(exc)
                         break
                     if check.warning is None:
                         box["data"] = finish(check, "scale")
@@ -195,24 +202,28 @@ def weigh(proc: Procedure, *, key: str, repetition: int, expected_g: float | Non
                     yield from _confirm_reading(proc, check, request, typed, finish, box)
                     break
                 else:
-                    last = f"unstable (last {reading.mass_g:.6g} g)"
+                    last = Msg("unstable (last {mass_g:.6g} g)", mass_g=reading.mass_g)
                 if proc.ctx.now_s >= deadline:
-                    why = f"no stable reading within {timeout_s:g} s ({last})"
+                    why = Msg("no stable reading within {timeout_s:g} s ({last})",
+                              timeout_s=timeout_s, last=last)
                     break
                 scale = proc.ctx.request_weight() or scale
             elif proc.ctx.now_s >= deadline + timeout_s:  # the request itself hangs
-                why = f"the scale did not answer within {2 * timeout_s:g} s"
+                why = Msg("the scale did not answer within {timeout_s:g} s",
+                          timeout_s=2 * timeout_s)
                 break
             yield
             if "data" in box:
                 break
         proc._withdraw()
     if "data" not in box:
-        proc._emit("warning", f"{what}: {why}; type the weight")
-        proc._set_step(f"{what}: type the catch mass ({why})")
-        prompt = f"{what}: {why}. Type the catch mass"
+        proc._emit("warning", Msg("{what}: {why}; type the weight", what=what, why=why))
+        proc._set_step(Msg("{what}: type the catch mass ({why})", what=what, why=why))
         if reweigh:
-            prompt += " (of the catch taken before the interruption), or confirm to repeat it"
+            prompt = Msg("{what}: {why}. Type the catch mass (of the catch taken before the "
+                         "interruption), or confirm to repeat it", what=what, why=why)
+        else:
+            prompt = Msg("{what}: {why}. Type the catch mass", what=what, why=why)
         yield from proc._ask(request(prompt, True, None, ("weight", "confirm") if reweigh
                                      else ("weight",)), typed)
     return box["data"]
@@ -229,7 +240,8 @@ def _confirm_reading(proc: Procedure, check: WeightCheck, request: Callable[...,
         box["data"] = finish(check, "scale")
         return box["data"]
 
-    proc._set_step(f"scale reading {check.mass_g:.6g} g needs a confirmation")
+    proc._set_step(Msg("scale reading {mass_g:.6g} g needs a confirmation",
+                       mass_g=check.mass_g))
     yield from proc._ask(request(check.warning, True, {"mass_g": check.mass_g,
                                                        "warning": check.warning},
                                  ("confirm", "weight")), handle)
