@@ -33,7 +33,7 @@ from app.engine.rig_liquid import LiquidRig
 from app.engine.rigs import CommandRefused, GranularRig, GranularTarget
 from control.calibration import Calibration, OutOfRange
 from control.hall_control import HallReading
-from control.text import Msg
+from control.text import Msg, message_of
 from devices.errors import DeviceError
 
 if TYPE_CHECKING:
@@ -66,7 +66,9 @@ class _WeightRequest:
         if not self._future.done():
             return None
         exc = self._future.exception()
-        return None if exc is None else " ".join(str(exc).split())
+        if exc is None:
+            return None
+        return message_of(exc) or " ".join(str(exc).split())  # a code travels on
 
 
 class _WorkRequest(_WeightRequest):

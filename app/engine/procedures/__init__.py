@@ -76,8 +76,8 @@ PROCEDURES: dict[str, type[Procedure]] = {
 def _cls(name: str) -> type[Procedure]:
     cls = PROCEDURES.get(name)
     if cls is None:
-        raise ValueError(Msg("procedure must be one of {arg0}, got {name!r}",
-                             arg0=', '.join(PROCEDURES), name=name))
+        raise ValueError(Msg("procedure must be one of {choices}, got {name!r}",
+                             choices=', '.join(PROCEDURES), name=name))
     return cls
 
 

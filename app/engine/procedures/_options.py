@@ -25,19 +25,23 @@ T = TypeVar("T", bound="ProcedureOptions")
 
 
 def _unit(unit: str) -> str:
+    """The unit symbol as the messages append it to a range (`` kg/h``; none: empty)."""
     return f" {unit}" if unit else ""
 
 
 def number(name: str, value: Any, lo: float, hi: float, unit: str = "") -> float:
     """A finite number (not a bool) within the closed interval [lo, hi]."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(Msg("{name} must be a number within [{lo:g}, {hi:g}]{arg3}, got "
+        raise ValueError(Msg("{name} must be a number within [{lo:g}, {hi:g}]{unit}, got "
                              "{value!r}",
-                             name=name, lo=lo, hi=hi, arg3=_unit(unit), value=value))
+                             name=name, lo=lo, hi=hi, unit=_unit(unit), value=value))
     x = float(value)
-    if not math.isfinite(x) or not lo <= x <= hi:
-        raise ValueError(Msg("{name} must be within [{lo:g}, {hi:g}]{arg3}, got {value!r}",
-                             name=name, lo=lo, hi=hi, arg3=_unit(unit), value=value))
+    if not math.isfinite(x):  # NaN/inf are no JSON: the message carries their text
+        raise ValueError(Msg("{name} must be within [{lo:g}, {hi:g}]{unit}, got {value}",
+                             name=name, lo=lo, hi=hi, unit=_unit(unit), value=repr(value)))
+    if not lo <= x <= hi:
+        raise ValueError(Msg("{name} must be within [{lo:g}, {hi:g}]{unit}, got {value!r}",
+                             name=name, lo=lo, hi=hi, unit=_unit(unit), value=value))
     return x
 
 
@@ -62,14 +66,18 @@ def numbers(name: str, values: Any, lo: float, hi: float, unit: str = "", *,
     for i, x in enumerate(values):
         if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) \
                 or not lo <= x <= hi:
-            raise ValueError(Msg("{name} values must be within [{lo:g}, {hi:g}]{arg3}, got "
-                                 "{x!r} at index {i}",
-                                 name=name, lo=lo, hi=hi, arg3=_unit(unit), x=x, i=i))
+            if isinstance(x, float) and not math.isfinite(x):
+                raise ValueError(Msg("{name} values must be within [{lo:g}, {hi:g}]{unit}, got "
+                                     "{value} at index {index}", name=name, lo=lo, hi=hi,
+                                     unit=_unit(unit), value=repr(x), index=i))
+            raise ValueError(Msg("{name} values must be within [{lo:g}, {hi:g}]{unit}, got "
+                                 "{value!r} at index {index}",
+                                 name=name, lo=lo, hi=hi, unit=_unit(unit), value=x, index=i))
         out.append(float(x))
     if distinct and len(set(out)) != len(out):
         dup = next(x for x in out if out.count(x) > 1)
-        raise ValueError(Msg("{name} must not repeat a value, got {dup:g}{arg2} twice",
-                             name=name, dup=dup, arg2=_unit(unit)))
+        raise ValueError(Msg("{name} must not repeat a value, got {value:g}{unit} twice",
+                             name=name, value=dup, unit=_unit(unit)))
     return tuple(out)
 
 
@@ -99,8 +107,8 @@ def bounded_numbers(options: Any, name: str, **kwargs: Any) -> tuple[float, ...]
 def one_of(name: str, value: Any, allowed: Sequence[str]) -> str:
     """One of the ``allowed`` strings."""
     if value not in allowed:
-        raise ValueError(Msg("{name} must be one of {arg1}, got {value!r}",
-                             name=name, arg1=', '.join(map(repr, allowed)), value=value))
+        raise ValueError(Msg("{name} must be one of {choices}, got {value!r}",
+                             name=name, choices=', '.join(map(repr, allowed)), value=value))
     return value
 
 
@@ -138,7 +146,7 @@ def typed_number(name: str, value: Any, lo: float, hi: float, unit: str = "") ->
         try:
             value = float(value.strip())
         except ValueError:
-            raise ValueError(Msg("{name} must be a number within [{lo:g}, {hi:g}]{arg3}, got "
+            raise ValueError(Msg("{name} must be a number within [{lo:g}, {hi:g}]{unit}, got "
                                  "{value!r}",
-                                 name=name, lo=lo, hi=hi, arg3=_unit(unit), value=value)) from None
+                                 name=name, lo=lo, hi=hi, unit=_unit(unit), value=value)) from None
     return number(name, value, lo, hi, unit)

@@ -49,6 +49,7 @@ from typing import Any
 
 from app.bounds import bounded
 from app.engine.procedures import _options as opt
+from app.engine.procedures._text import joined
 from app.engine.procedures.base import InputRequest, ProcedureContext, Steps
 from app.engine.procedures.commission_liquid import LIQUID_STEPS, LIQUID_TITLES, LiquidSteps
 from app.engine.procedures.commission_steps import (
@@ -158,8 +159,8 @@ class Commission(MotorAndScaleSteps, LiquidSteps, Procedure):
         high = [v for v in o.da_points_v if v > cal.max_voltage_v]
         if high:
             raise ValueError(Msg("da_points_v must be within [0, {max_voltage_v:g}] V, got "
-                                 "{arg1:g} V",
-                                 max_voltage_v=cal.max_voltage_v, arg1=high[0]))
+                                 "{voltage_v:g} V",
+                                 max_voltage_v=cal.max_voltage_v, voltage_v=high[0]))
         if ctx.scale_capacity_g is not None and o.test_mass_g > ctx.scale_capacity_g:
             raise ValueError(Msg("test_mass_g must be within [1, {scale_capacity_g:g}] g (the "
                                  "scale's capacity), got {test_mass_g:g}",
@@ -187,7 +188,8 @@ class Commission(MotorAndScaleSteps, LiquidSteps, Procedure):
 
     def _step(self, key: str, passed: bool, measured: dict[str, Any], message: str
               ) -> dict[str, Any]:
-        title = TITLES.get(key) or LIQUID_TITLES.get(key) or f"DA at {float(key[3:]):g} V"
+        title = TITLES.get(key) or LIQUID_TITLES.get(key) or Msg(
+            "DA at {voltage_v:g} V", voltage_v=float(key[3:]))
         measured = {k: round(v, 6) if isinstance(v, float) else v for k, v in measured.items()}
         return self._commit(key, 1, {"name": key, "title": title, "passed": bool(passed),
                                      "measured": measured, "message": message,
@@ -214,35 +216,39 @@ class Commission(MotorAndScaleSteps, LiquidSteps, Procedure):
 
     # -- link ------------------------------------------------------------------------
     def _link(self) -> Steps:
-        self._set_step("link: reading the PLC and the scale")
-        yield from self._wait(0.5, "link: reading the PLC and the scale")
+        reading = Msg("link: reading the PLC and the scale")
+        self._set_step(reading)
+        yield from self._wait(0.5, reading)
         try:
             first = self.io.identity()
             t0 = self.ctx.now_s
-            yield from self._wait(1.0, "link: is the PLC clock running?")
+            yield from self._wait(1.0, Msg("link: is the PLC clock running?"))
             second = self.io.identity()
         except DeviceError as exc:
-            self._step("link", False, {}, f"the PLC did not answer: {exc}")
+            self._step("link", False, {}, Msg("the PLC did not answer: {exc}", exc=exc))
             return
         elapsed_ms = (self.ctx.now_s - t0) * 1000.0
         advance = (second["plc_clock_ms"] - first["plc_clock_ms"]) % 2**32
         problems = []
         if second["program_version"] != second["expected_version"]:
-            problems.append(f"program version {second['program_version']}, needs "
-                            f"{second['expected_version']}")
+            problems.append(Msg("program version {version}, needs {expected}",
+                                version=second["program_version"],
+                                expected=second["expected_version"]))
         configured = self.io.configured_watchdog_ms
         if second["watchdog_ms"] != configured:
-            problems.append(f"D104 holds {second['watchdog_ms']} ms, configured "
-                            f"{configured} ms")
+            problems.append(Msg("D104 holds {watchdog_ms} ms, configured {configured_ms} ms",
+                                watchdog_ms=second["watchdog_ms"], configured_ms=configured))
         if abs(advance - elapsed_ms) > CLOCK_TOLERANCE * elapsed_ms:
-            problems.append(f"the PLC clock advanced {advance} ms in {elapsed_ms:.0f} ms")
+            problems.append(Msg("the PLC clock advanced {advance_ms} ms in {elapsed_ms:.0f} ms",
+                                advance_ms=advance, elapsed_ms=elapsed_ms))
         scale_reply = None
         if self._has_scale():
             request = self.ctx.request_weight()
             while request is not None and not request.done:
                 yield
             if request is None or request.error is not None:
-                problems.append(f"the scale did not answer ({request.error if request else ''})")
+                problems.append(Msg("the scale did not answer ({error})",
+                                    error=request.error if request else ""))
             else:
                 scale_reply = f"{request.result.mass_g:g} g"
         measured = {"program_version": second["program_version"],
@@ -250,19 +256,20 @@ class Commission(MotorAndScaleSteps, LiquidSteps, Procedure):
                     "watchdog_ms": second["watchdog_ms"], "configured_watchdog_ms": configured,
                     "plc_clock_advance_ms": advance, "engine_elapsed_ms": round(elapsed_ms, 1),
                     "scale": second["scale"], "scale_reply": scale_reply}
-        self._step("link", not problems, measured, "; ".join(problems) or "ok")
+        self._step("link", not problems, measured, joined(problems) or Msg("ok"))
 
     # -- watchdog ----------------------------------------------------------------------
     def _watchdog(self) -> Steps:
         o, io, ctx = self.options, self.io, self.ctx
         configured = io.configured_watchdog_ms
         ctx.command_voltage(o.watchdog_test_v)
-        yield from self._wait(1.0, f"watchdog: DA at {o.watchdog_test_v:g} V")
+        yield from self._wait(1.0, Msg("watchdog: DA at {voltage_v:g} V",
+                                       voltage_v=o.watchdog_test_v))
         before_v = io.da_applied_v
         io.hold_heartbeat(True)
         held_s = ctx.now_s
         limit_s = held_s + (configured + o.watchdog_tolerance_ms + 1000.0) / 1000.0
-        self._set_step("watchdog: heartbeat stopped, waiting for the PLC to trip", limit_s)
+        self._set_step(Msg("watchdog: heartbeat stopped, waiting for the PLC to trip"), limit_s)
         while not io.tripped and ctx.now_s < limit_s:
             yield
         tripped, seen_s = io.tripped, ctx.now_s
@@ -271,11 +278,11 @@ class Commission(MotorAndScaleSteps, LiquidSteps, Procedure):
             ident = io.identity()
         except DeviceError as exc:
             ident = None
-            problem = f"the PLC did not answer after the test: {exc}"
+            problem = Msg("the PLC did not answer after the test: {exc}", exc=exc)
         io.rearm()
         ctx.command_voltage(0.0)
         end = ctx.now_s + 3.0
-        self._set_step("watchdog: re-arming (mode stop, heartbeat)", end)
+        self._set_step(Msg("watchdog: re-arming (mode stop, heartbeat)"), end)
         while not io.rearmed() and ctx.now_s < end:
             yield
         rearmed = io.rearmed()
@@ -284,31 +291,37 @@ class Commission(MotorAndScaleSteps, LiquidSteps, Procedure):
             trip_ms = (ident["watchdog_trip_ms"] - ident["heartbeat_seen_ms"]) % 2**32
         problems = []
         if abs(before_v - o.watchdog_test_v) > 0.05:
-            problems.append(f"the DA held {before_v:.2f} V, not {o.watchdog_test_v:g} V")
+            problems.append(Msg("the DA held {held_v:.2f} V, not {test_v:g} V",
+                                held_v=before_v, test_v=o.watchdog_test_v))
         if not tripped:
-            problems.append(f"the PLC did not trip within {(limit_s - held_s) * 1000:.0f} ms: "
-                            "its watchdog does not work; do not run this bench")
+            problems.append(Msg("the PLC did not trip within {limit_ms:.0f} ms: its watchdog "
+                                "does not work; do not run this bench",
+                                limit_ms=(limit_s - held_s) * 1000))
         elif ident is None:
             problems.append(problem)
         elif abs(trip_ms - configured) > o.watchdog_tolerance_ms:
-            problems.append(f"tripped after {trip_ms} ms, configured {configured} ms "
-                            f"(allowed ±{o.watchdog_tolerance_ms:g} ms)")
+            problems.append(Msg("tripped after {trip_ms} ms, configured {configured_ms} ms "
+                                "(allowed ±{tolerance_ms:g} ms)", trip_ms=trip_ms,
+                                configured_ms=configured, tolerance_ms=o.watchdog_tolerance_ms))
         if tripped and after_v != 0.0:
-            problems.append(f"the DA read {after_v:.2f} V after the trip, not 0 V")
+            problems.append(Msg("the DA read {after_v:.2f} V after the trip, not 0 V",
+                                after_v=after_v))
         if not rearmed:
-            problems.append("the trip did not re-arm (mode stop with a live heartbeat)")
+            problems.append(Msg("the trip did not re-arm (mode stop with a live heartbeat)"))
         self._step("watchdog", not problems, {
             "trip_ms": trip_ms, "configured_ms": configured,
             "tolerance_ms": o.watchdog_tolerance_ms,
             "pc_observed_ms": round((seen_s - held_s) * 1000.0, 1) if tripped else None,
             "da_before_v": before_v, "da_after_v": after_v, "rearmed": rearmed},
-            "; ".join(problems) or "ok")
+            joined(problems) or Msg("ok"))
 
-    def _repeat(self, failure: str) -> Steps:
-        """Ask to repeat a failed step (True) or to record the failure (False)."""
-        self._set_step(f"{failure.split(':', 1)[0]}: did not pass")
+    def _repeat(self, step: str, failure: str) -> Steps:
+        """Ask to repeat a failed step (True) or to record the failure (False); ``step``
+        names it, ``failure`` says what failed (``"<step>: <problems>"``)."""
+        self._set_step(Msg("{step}: did not pass", step=step))
         kind, _ = yield from self._ask(InputRequest(
-            ("repeat", "confirm"), f"{failure}. Repeat the step, or record it as failed"))
+            ("repeat", "confirm"), Msg("{failure}. Repeat the step, or record it as failed",
+                                       failure=failure)))
         return kind == "repeat"
 
     # -- DA --------------------------------------------------------------------------------
@@ -317,38 +330,42 @@ class Commission(MotorAndScaleSteps, LiquidSteps, Procedure):
         turns = voltage_v >= ctx.calibration.stop_voltage_v
         while True:
             ctx.command_voltage(voltage_v)
-            yield from self._wait(1.5, f"DA at {voltage_v:g} V")
+            da_step = Msg("DA at {voltage_v:g} V", voltage_v=voltage_v)
+            yield from self._wait(1.5, da_step)
             box: dict[str, float] = {}
 
             def typed(kind: str, data: Mapping[str, Any], box: dict[str, float] = box
                       ) -> None:
                 unknown = sorted(set(data) - {"value"})
                 if unknown:
-                    raise ValueError(Msg("reading has unknown field {arg0!r}; allowed: value",
-                                         arg0=unknown[0]))
+                    raise ValueError(Msg("reading has unknown field {name!r}; allowed: value",
+                                         name=unknown[0]))
                 box["v"] = opt.typed_number("value", data.get("value"), -1.0, 12.0, "V")
 
             simulated = io.voltmeter_v()
             proposed = {"unit": "V", "field": "value", "range": [-1.0, 12.0]}
             if simulated is not None:
                 proposed.update(value=simulated, source="simulated voltmeter")
-            yield from self._ask(InputRequest(("reading",), (
-                f"The DA outputs {voltage_v:g} V"
-                f"{' (the motor turns)' if turns else ''}: read the voltmeter at the "
-                "drive's control input and type the reading [V]"), point_key=key,
+            prompt = Msg("The DA outputs {voltage_v:g} V (the motor turns): read the voltmeter "
+                         "at the drive's control input and type the reading [V]",
+                         voltage_v=voltage_v) if turns else \
+                Msg("The DA outputs {voltage_v:g} V: read the voltmeter at the drive's "
+                    "control input and type the reading [V]", voltage_v=voltage_v)
+            yield from self._ask(InputRequest(("reading",), prompt, point_key=key,
                 proposed=proposed), typed)
             readback, meter = io.da_applied_v, box["v"]
             problems = []
             if abs(meter - voltage_v) > o.da_tolerance_v:
-                problems.append(f"voltmeter {meter:g} V, commanded {voltage_v:g} V")
+                problems.append(Msg("voltmeter {meter_v:g} V, commanded {voltage_v:g} V",
+                                    meter_v=meter, voltage_v=voltage_v))
             if abs(readback - voltage_v) > o.da_tolerance_v:
-                problems.append(f"PLC read-back {readback:g} V")
-            if not problems or not (yield from self._repeat(
-                    f"DA at {voltage_v:g} V: {'; '.join(problems)} "
-                    f"(allowed ±{o.da_tolerance_v:g} V)")):
+                problems.append(Msg("PLC read-back {readback_v:g} V", readback_v=readback))
+            if not problems or not (yield from self._repeat(da_step, Msg(
+                    "{step}: {problems} (allowed ±{tolerance_v:g} V)", step=da_step,
+                    problems=joined(problems), tolerance_v=o.da_tolerance_v))):
                 break
         ctx.command_voltage(0.0)
         self._step(key, not problems, {
             "commanded_v": voltage_v, "voltmeter_v": meter, "readback_v": readback,
             "error_v": round(meter - voltage_v, 6), "tolerance_v": o.da_tolerance_v},
-            "; ".join(problems) or "ok")
+            joined(problems) or Msg("ok"))

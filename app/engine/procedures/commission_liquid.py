@@ -17,14 +17,16 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from app.engine.procedures._text import joined
 from app.engine.procedures.base import Steps
+from control.text import Msg, text_of
 from devices.errors import DeviceError
 
 LIQUID_STEPS = ("flowmeter", "vfd_link", "vfd_comms_loss", "vfd_run_stop")
-LIQUID_TITLES = {"flowmeter": "flowmeter address, baud and reading",
-                 "vfd_link": "drive link and output frequency",
-                 "vfd_comms_loss": "drive comms-loss stop read back",
-                 "vfd_run_stop": "drive run and stop, the meter sees the flow"}
+LIQUID_TITLES = {"flowmeter": Msg("flowmeter address, baud and reading"),
+                 "vfd_link": Msg("drive link and output frequency"),
+                 "vfd_comms_loss": Msg("drive comms-loss stop read back"),
+                 "vfd_run_stop": Msg("drive run and stop, the meter sees the flow")}
 #: The drive counts as stopped below this output frequency [Hz].
 STOPPED_HZ = 1.0
 
@@ -49,38 +51,41 @@ class LiquidSteps:
         self.io.stop_drive()
 
     def _flowmeter(self) -> Steps:
-        yield from self._wait(0.5, "flowmeter: reading")
+        yield from self._wait(0.5, Msg("flowmeter: reading"))
         try:
             got = self.io.flowmeter_identity()
         except DeviceError as exc:
-            self._step("flowmeter", False, {}, f"the flowmeter did not answer: {exc}")
+            self._step("flowmeter", False, {}, Msg("the flowmeter did not answer: {exc}",
+                                                   exc=exc))
             return
-        problems = [f"{k} {got[k]!r} is not a reading" for k in ("flow_m3_h", "total_m3")
+        problems = [Msg("{name} {value!r} is not a reading", name=k, value=got[k])
+                    for k in ("flow_m3_h", "total_m3")
                     if not (math.isfinite(got[k]) and got[k] >= 0.0)]
-        self._step("flowmeter", not problems, got, "; ".join(problems) or "ok")
+        self._step("flowmeter", not problems, got, joined(problems) or Msg("ok"))
 
     def _vfd_link(self) -> Steps:
-        yield from self._wait(0.5, "drive: reading its output frequency")
+        yield from self._wait(0.5, Msg("drive: reading its output frequency"))
         try:
             hz = self.io.vfd_output_hz()
         except DeviceError as exc:
-            self._step("vfd_link", False, {}, f"the drive did not answer: {exc}")
+            self._step("vfd_link", False, {}, Msg("the drive did not answer: {exc}", exc=exc))
             return
-        problems = [] if hz < STOPPED_HZ else [f"output {hz:g} Hz with the pump stopped"]
+        problems = [] if hz < STOPPED_HZ else [
+            Msg("output {output_hz:g} Hz with the pump stopped", output_hz=hz)]
         self._step("vfd_link", not problems, {"output_hz": hz, **self.io.vfd_identity()},
-                   "; ".join(problems) or "ok")
+                   joined(problems) or Msg("ok"))
 
     def _vfd_comms_loss(self) -> Steps:
-        yield from self._wait(0.2, "drive: comms-loss stop")
+        yield from self._wait(0.2, Msg("drive: comms-loss stop"))
         try:
             stop = self.io.arm_comms_loss_stop()
         except DeviceError as exc:
-            self._step("vfd_comms_loss", False, {}, str(exc))
+            self._step("vfd_comms_loss", False, {}, text_of(exc))
             return
         measured = {"supported": stop.supported, "treatment": stop.treatment,
                     "timeout_s": stop.timeout_s, "stops": stop.stops}
         self._step("vfd_comms_loss", stop.stops, measured,
-                   "ok" if stop.stops else stop.describe())
+                   Msg("ok") if stop.stops else stop.describe())
 
     def _vfd_run_stop(self) -> Steps:
         o, ctx, io = self.options, self.ctx, self.io
@@ -88,7 +93,7 @@ class LiquidSteps:
         io.command_frequency_hz(hz)
         t0 = ctx.now_s
         end = t0 + o.vfd_timeout_s
-        self._set_step(f"drive: RUN at {hz:g} Hz", end)
+        self._set_step(Msg("drive: RUN at {frequency_hz:g} Hz", frequency_hz=hz), end)
         rise_s = flow_s = None
         while ctx.now_s < end and (rise_s is None or flow_s is None):
             yield
@@ -100,7 +105,7 @@ class LiquidSteps:
         io.stop_drive()
         t1 = ctx.now_s
         end = t1 + o.vfd_timeout_s
-        self._set_step("drive: STOP", end)
+        self._set_step(Msg("drive: STOP"), end)
         stop_s = None
         while ctx.now_s < end:
             yield
@@ -109,11 +114,14 @@ class LiquidSteps:
                 break
         problems = []
         if rise_s is None:
-            problems.append(f"the drive's output reached {output or 0:g} Hz, not {hz:g} Hz")
+            problems.append(Msg("the drive's output reached {output_hz:g} Hz, not "
+                                "{frequency_hz:g} Hz", output_hz=output or 0, frequency_hz=hz))
         if flow_s is None:
-            problems.append(f"the meter showed {flow:g} m³/h, needs {o.flow_min_m3_h:g}")
+            problems.append(Msg("the meter showed {flow_m3_h:g} m³/h, needs {min_m3_h:g}",
+                                flow_m3_h=flow, min_m3_h=o.flow_min_m3_h))
         if stop_s is None:
-            problems.append(f"the drive did not stop within {o.vfd_timeout_s:g} s")
+            problems.append(Msg("the drive did not stop within {timeout_s:g} s",
+                                timeout_s=o.vfd_timeout_s))
         self._step("vfd_run_stop", not problems, {
             "commanded_hz": hz, "output_hz": output, "rise_s": rise_s, "flow_m3_h": flow,
-            "flow_after_s": flow_s, "stop_s": stop_s}, "; ".join(problems) or "ok")
+            "flow_after_s": flow_s, "stop_s": stop_s}, joined(problems) or Msg("ok"))

@@ -55,7 +55,7 @@ from app.engine.procedures.procedure import Procedure
 from app.engine.store import Store
 from control.calibration import OutOfRange
 from control.schedule import SEGMENT_REFERENCE_RPM
-from control.text import Msg
+from control.text import Msg, text_of
 
 __all__ = ["CompareBench", "CompareBenchOptions", "CompareContext", "LIQUID_SETPOINTS_M3_H"]
 
@@ -130,8 +130,8 @@ class CompareBenchOptions(opt.ProcedureOptions):
                                  names_len=len(names)))
         for i, name in enumerate(names):
             if name not in known:
-                raise ValueError(Msg("controllers must name {arg0}, got {name!r} at index {i}",
-                                     arg0=', '.join(known), name=name, i=i))
+                raise ValueError(Msg("controllers must name {choices}, got {name!r} at index {i}",
+                                     choices=', '.join(known), name=name, i=i))
         if len(set(names)) != len(names):
             dup = next(n for n in names if names.count(n) > 1)
             raise ValueError(Msg("controllers must not repeat a name, got {dup!r} twice", dup=dup))
@@ -191,8 +191,8 @@ class CompareBench(Procedure):
         for i, name in enumerate(self.options.controllers):
             if name not in allowed:
                 raise ValueError(Msg("controllers: {name!r} (index {i}) does not run on the "
-                                     "{rig} rig; it takes {arg3}",
-                                     name=name, i=i, rig=self.rig, arg3=', '.join(allowed)))
+                                     "{rig} rig; it takes {choices}",
+                                     name=name, i=i, rig=self.rig, choices=', '.join(allowed)))
         controllers, _ = self.options.plan(self.rig)
         for name in controllers:
             kind, preset = CONTROLLER_SETTINGS[self.rig][name]
@@ -230,7 +230,8 @@ class CompareBench(Procedure):
                 continue
             controller = controllers[i // len(cases)]
             target = cases[i % len(cases)]
-            what = f"{i + 1}/{len(plan)}: {controller}, {case_label(target, self.rig)}"
+            what = Msg("{index}/{total}: {controller}, {case}", index=i + 1, total=len(plan),
+                       controller=controller, case=case_label(target, self.rig))
             reason = self._unreachable(target)
             if reason is not None:
                 self._commit(key, 1, self._row(controller, target, {}, unreachable=reason))
@@ -253,7 +254,8 @@ class CompareBench(Procedure):
             except ControllerNotReady as exc:
                 if self.ctx.now_s - start > PREPARE_TIMEOUT_S:
                     raise ProcedureFailed(Msg("{what}: {exc}", what=what, exc=exc)) from None
-                self._set_step(f"{what}: waiting for the controller ({exc})")
+                self._set_step(Msg("{what}: waiting for the controller ({exc})", what=what,
+                                   exc=exc))
                 yield
 
     def _unreachable(self, target: float) -> str | None:
@@ -262,7 +264,7 @@ class CompareBench(Procedure):
         try:
             self.ctx.calibration.check_reachable_speed(target)
         except OutOfRange as exc:
-            return str(exc)
+            return text_of(exc)
         return None
 
     @property
@@ -274,7 +276,8 @@ class CompareBench(Procedure):
     def _rest(self, what: str) -> Steps:
         """Stop the motor and wait for ``rest_s`` without motion (module doc, step 1)."""
         o = self.options
-        yield from self._wait_at_rest(o.rest_s, f"{what}: motor stopped, waiting for rest",
+        yield from self._wait_at_rest(o.rest_s, Msg("{what}: motor stopped, waiting for rest",
+                                                    what=what),
                                       rest_flow_m3_h=o.rest_flow_m3_h,
                                       timeout_s=o.rest_timeout_s)
 
@@ -302,7 +305,7 @@ class CompareBench(Procedure):
         ts: list[float] = [0.0]
         measured: list[float] = [0.0]  # the step instant: at rest
         truth: list[float | None] = [truth0]
-        self._set_step(f"{what}: step from rest", t0 + hold)
+        self._set_step(Msg("{what}: step from rest", what=what), t0 + hold)
         while c.now_s - t0 < hold - 1e-9:
             yield
             y, yt = self._sample(pulses0)

@@ -114,14 +114,14 @@ class FlowmeterAccuracy(Procedure):
             except OutOfRange as exc:
                 low = exc.limit_name == "min"
                 used = cal.min_speed_rpm if low else cal.max_speed_rpm
-                template = (
+                args = {"speed_rpm": n, "needed_v": exc.needed_voltage_v,
+                        "limit_v": exc.limit_voltage_v, "used_rpm": used}
+                self._plan[n] = (used, Msg(
                     "{speed_rpm:g} r/min needs {needed_v:.2f} V, below the stop voltage "
-                    "{limit_v:g} V; ran at {used_rpm:.2f} r/min, the lowest reachable" if low
-                    else "{speed_rpm:g} r/min needs {needed_v:.2f} V, above the maximum "
-                    "voltage {limit_v:g} V; ran at {used_rpm:.2f} r/min, the highest reachable")
-                self._plan[n] = (used, Msg(template, speed_rpm=n,
-                                           needed_v=exc.needed_voltage_v,
-                                           limit_v=exc.limit_voltage_v, used_rpm=used))
+                    "{limit_v:g} V; ran at {used_rpm:.2f} r/min, the lowest reachable", **args)
+                    if low else Msg(
+                    "{speed_rpm:g} r/min needs {needed_v:.2f} V, above the maximum voltage "
+                    "{limit_v:g} V; ran at {used_rpm:.2f} r/min, the highest reachable", **args))
 
     def summary(self) -> dict[str, Any]:
         return summarize_flowmeter(self.points, self.options)

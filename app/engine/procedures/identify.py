@@ -46,6 +46,10 @@ STEP_MARGIN_V = 0.3
 _U32 = 2**32
 
 
+#: The records' names as the step texts show them (``steps`` has its repetition).
+_RECORD_LABELS = {"ramp-up": Msg("ramp-up"), "ramp-down": Msg("ramp-down")}
+
+
 @dataclass(frozen=True)
 class IdentifyOptions(opt.ProcedureOptions):
     """Options of ``identify``; units in the names."""
@@ -185,10 +189,10 @@ class Identify(LiquidIdentify, Procedure):
                                  max_voltage_v=cal.max_voltage_v))
         top = cal.stop_voltage_v + self.options.ramp_above_v
         if self.options.dead_zone and top > cal.max_voltage_v:
-            raise ValueError(Msg("ramp_above_v must be <= {arg0:g} V (the stop voltage "
+            raise ValueError(Msg("ramp_above_v must be <= {limit_v:g} V (the stop voltage "
                                  "{stop_voltage_v:g} V plus it must stay within the drive's "
                                  "{max_voltage_v:g} V), got {ramp_above_v:g} V",
-                                 arg0=cal.max_voltage_v - cal.stop_voltage_v,
+                                 limit_v=cal.max_voltage_v - cal.stop_voltage_v,
                                  stop_voltage_v=cal.stop_voltage_v,
                                  max_voltage_v=cal.max_voltage_v,
                                  ramp_above_v=self.options.ramp_above_v))
@@ -244,7 +248,7 @@ class Identify(LiquidIdentify, Procedure):
     def _standstill(self) -> Steps:
         """0 V until no edge came for ``standstill_s`` (the records start from rest)."""
         yield from self._wait_at_rest(self.options.standstill_s,
-                                      "motor at 0 V: waiting for the shaft to rest")
+                                      Msg("motor at 0 V: waiting for the shaft to rest"))
 
     def _record(self, key: str, rep: int, plan: list[tuple[float, float]], *,
                 ramp: tuple[float, float] | None = None, rest_after: bool) -> Steps:
@@ -253,7 +257,8 @@ class Identify(LiquidIdentify, Procedure):
         o = self.options
         yield from self._standstill()
         rec = Recorder()
-        label = f"{key} #{rep}" if key == "steps" else key
+        label = _RECORD_LABELS[key] if key != "steps" else Msg("steps #{repetition}",
+                                                                repetition=rep)
         t_plan = sum(h for h, _ in plan)
         ramp_s = 0.0 if ramp is None else abs(ramp[1] - ramp[0]) / o.ramp_rate_v_s
         rest_since: float | None = None  # set when the plan ends: the 0 V rest runs
@@ -272,12 +277,14 @@ class Identify(LiquidIdentify, Procedure):
                         volts = vv
                         break
                     acc += hold
-                self._set_step(f"{label}: {volts:.2f} V")
+                self._set_step(Msg("{record}: {voltage_v:.2f} V", record=label,
+                                   voltage_v=volts))
             elif ramp is not None and t < t_plan + ramp_s and (
                     first_edge_s is None or t < first_edge_s + 2.0):
                 a, b = ramp
                 volts = a + (b - a) * (t - t_plan) / ramp_s
-                self._set_step(f"{label}: ramp {a:.2f} -> {b:.2f} V")
+                self._set_step(Msg("{record}: ramp {from_v:.2f} -> {to_v:.2f} V",
+                                   record=label, from_v=a, to_v=b))
             elif ramp is not None and key == "ramp-down" and t < t_plan + ramp_s + o.hold_s:
                 volts = ramp[1]  # hold the bottom: the shaft must stop there
             else:
@@ -286,7 +293,7 @@ class Identify(LiquidIdentify, Procedure):
                     break
                 if rest_since is None:
                     rest_since = t
-                    self._set_step(f"{label}: 0 V, shaft coming to rest")
+                    self._set_step(Msg("{record}: 0 V, shaft coming to rest", record=label))
                 if rec.edge_t_s and rec.edge_t_s[-1] > rest_since:
                     rest_since = rec.edge_t_s[-1]
                 if t - rest_since >= o.standstill_s:
@@ -323,7 +330,7 @@ class Identify(LiquidIdentify, Procedure):
     def _fit(self) -> Steps:
         points = {(f"{k}:{r}" if k == "steps" else k): d for (k, r), d in self._done.items()}
         on_v = self.ctx.calibration.stop_voltage_v + 0.5 * STEP_MARGIN_V
-        self._set_step("fitting the model")
+        self._set_step(Msg("fitting the model"))
         req = self.ctx.compute(lambda: fit_granular(points, on_v))
         while not req.done:
             yield
@@ -335,7 +342,8 @@ class Identify(LiquidIdentify, Procedure):
         m = self._model
         assert m is not None
         problems = [] if m["r2"] >= self.options.r2_min else [
-            f"R² {m['r2']:.5f} is below the required {self.options.r2_min:g}"]
+            Msg("R² {r2:.5f} is below the required {r2_min:g}", r2=m["r2"],
+                r2_min=self.options.r2_min)]
         if m["rig"] == "liquid":
             coefficients = {k: m[k] for k in ("rig", "gain", "lag_s", "delay_s")}
             data = {"ci": m["ci"], "r2": m["r2"], "samples": m["samples"],

@@ -52,7 +52,7 @@ class LiquidIdentify:
             yield from self._flow_record()
         self.ctx.stop_motor()
         record = self._done[("flow-steps", 1)]
-        self._set_step("fitting the model")
+        self._set_step(Msg("fitting the model"))
         req = self.ctx.compute(lambda: fit_liquid(record))
         while not req.done:
             yield
@@ -62,8 +62,9 @@ class LiquidIdentify:
 
     def _flow_record(self) -> Steps:
         o = self.options
-        yield from self._wait_at_rest(o.standstill_s, "pump stopped: waiting for the line "
-                                      "to rest", rest_flow_m3_h=REST_FLOW_M3_H)
+        yield from self._wait_at_rest(o.standstill_s, Msg("pump stopped: waiting for the line "
+                                                          "to rest"),
+                                      rest_flow_m3_h=REST_FLOW_M3_H)
         ctx = self.ctx
         top = ctx.liquid.max_flow_m3_h
         plan = [(2.0, 0.0)] + [(o.flow_hold_s, f * top) for f in o.flow_fractions] + \
@@ -90,7 +91,8 @@ class LiquidIdentify:
             if not cu or cu[-1] != command:
                 ct.append(round(t, 4))
                 cu.append(command)
-                self._set_step(f"flow steps: pump command {command:.3f} m³/h")
+                self._set_step(Msg("flow steps: pump command {command_m3_h:.3f} m³/h",
+                                   command_m3_h=command))
             ctx.liquid.command_pump_m3_h(command)
             yield
         ctx.stop_motor()

@@ -63,9 +63,9 @@ class SequenceOptions(ProcedureOptions):
             raise ValueError(Msg("options must be a dict, got {data!r}", data=data))
         unknown = sorted(set(data) - {"steps", "source"})
         if unknown:
-            raise ValueError(Msg("options.{arg0} is not an option of sequence (allowed: steps, "
+            raise ValueError(Msg("options.{key} is not an option of sequence (allowed: steps, "
                                  "source)",
-                                 arg0=unknown[0]))
+                                 key=unknown[0]))
         if "steps" not in data:
             raise ValueError(Msg("options.steps is missing (the [[step]] tables)"))
         source = data.get("source", "")
@@ -153,13 +153,15 @@ class Sequence(Procedure):
         for step in self.options.steps:
             if self._is_done(_key(step.index)):
                 continue
-            what = f"{step.index}/{total}: {step.describe().split(': ', 1)[1]}"
+            what = Msg("{index}/{total}: {action}", index=step.index, total=total,
+                       action=step.action())
             if step.kind == "wait":
                 self.ctx.stop_motor()
-                self._set_step(f"{step.index}/{total}: waiting for the operator (motor "
-                               "stopped)")
-                yield from self._confirm(f"Sequence step {step.index}/{total}, motor stopped: "
-                                         f"{step.prompt or 'confirm to go on'}",
+                self._set_step(Msg("{index}/{total}: waiting for the operator (motor "
+                                   "stopped)", index=step.index, total=total))
+                yield from self._confirm(Msg("Sequence step {index}/{total}, motor stopped: "
+                                             "{prompt}", index=step.index, total=total,
+                                             prompt=step.prompt or Msg("confirm to go on")),
                                          _key(step.index), 1)
                 self._commit(_key(step.index), 1, self._point(step, {}, None, None))
             else:

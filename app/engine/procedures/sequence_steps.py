@@ -112,14 +112,40 @@ class Step:
 
     def describe(self) -> str:
         """One line: ``step 2: speed_rpm 30 r/min for 20 s``."""
+        return Msg("step {index}: {action}", index=self.index, action=self.action())
+
+    def target(self) -> str:
+        """Where the step goes, without its hold: ``step 2: speed_rpm 30 r/min``."""
+        return Msg("step {index}: {action}", index=self.index, action=self.action(hold=False))
+
+    def action(self, hold: bool = True) -> str:
+        """What the step does: ``speed_rpm 30 r/min for 20 s`` (``hold``: with its
+        duration), ``wait for the operator``."""
         if self.kind == "wait":
-            return f"step {self.index}: wait for the operator"
-        what = f"step {self.index}: {self.kind} {self.value:g} {self.unit}"
-        if self.speed_kmh is not None:
-            what += f" at {self.speed_kmh:g} km/h"
-        if self.trace is not None:
-            what += f" on the speed trace {self.trace.source}"
-        return f"{what} for {self.hold_s:g} s"
+            return Msg("wait for the operator")
+        args = {"kind": self.kind, "value": self.value, "unit": self.unit,
+                "speed_kmh": self.speed_kmh, "hold_s": self.hold_s,
+                "source": self.trace.source if self.trace is not None else None}
+        at, trace = self.speed_kmh is not None, self.trace is not None
+        if hold:
+            if at and trace:
+                return Msg("{kind} {value:g} {unit} at {speed_kmh:g} km/h on the speed trace "
+                           "{source} for {hold_s:g} s", **args)
+            if at:
+                return Msg("{kind} {value:g} {unit} at {speed_kmh:g} km/h for {hold_s:g} s",
+                           **args)
+            if trace:
+                return Msg("{kind} {value:g} {unit} on the speed trace {source} for "
+                           "{hold_s:g} s", **args)
+            return Msg("{kind} {value:g} {unit} for {hold_s:g} s", **args)
+        if at and trace:
+            return Msg("{kind} {value:g} {unit} at {speed_kmh:g} km/h on the speed trace "
+                       "{source}", **args)
+        if at:
+            return Msg("{kind} {value:g} {unit} at {speed_kmh:g} km/h", **args)
+        if trace:
+            return Msg("{kind} {value:g} {unit} on the speed trace {source}", **args)
+        return Msg("{kind} {value:g} {unit}", **args)
 
     def to_dict(self) -> dict[str, Any]:
         """The step as options (the form :func:`parse_steps` reads back)."""
@@ -143,23 +169,26 @@ class Step:
 def _number(where: str, key: str, value: Any, bounds: tuple[float, float, str] | None = None
             ) -> float:
     lo, hi, unit = bounds or BOUNDS[key]
-    allowed = f"{key} must be within [{lo:g}, {hi:g}] {unit}"
+    args = {"where": where, "key": key, "lo": lo, "hi": hi, "unit": unit}
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(Msg("{where}: {allowed}, got {value!r} (not a number)",
-                             where=where, allowed=allowed, value=value))
+        raise ValueError(Msg("{where}: {key} must be within [{lo:g}, {hi:g}] {unit}, got "
+                             "{value!r} (not a number)", value=value, **args))
     x = float(value)
-    if not (math.isfinite(x) and lo <= x <= hi):
-        raise ValueError(Msg("{where}: {allowed}, got {value!r}",
-                             where=where, allowed=allowed, value=value))
+    if not math.isfinite(x):  # NaN/inf are no JSON: the message carries their text
+        raise ValueError(Msg("{where}: {key} must be within [{lo:g}, {hi:g}] {unit}, got "
+                             "{value}", value=repr(value), **args))
+    if not lo <= x <= hi:
+        raise ValueError(Msg("{where}: {key} must be within [{lo:g}, {hi:g}] {unit}, got "
+                             "{value!r}", value=value, **args))
     return x
 
 
 def _text(where: str, key: str, value: Any) -> str:
     if not isinstance(value, str) or len(value) > MAX_TEXT_CHARS \
             or not all(c.isprintable() for c in value):
-        raise ValueError(Msg("{where}: {key} must be text of at most {MAX_TEXT_CHARS} "
+        raise ValueError(Msg("{where}: {key} must be text of at most {max_chars} "
                              "printable characters, got {value!r}",
-                             where=where, key=key, MAX_TEXT_CHARS=MAX_TEXT_CHARS, value=value))
+                             where=where, key=key, max_chars=MAX_TEXT_CHARS, value=value))
     return value
 
 
@@ -180,56 +209,56 @@ def _trace(where: str, value: Any) -> SpeedTrace:
             raise ValueError(Msg("{where}: speed_trace.{name} must be a list of numbers",
                                  where=where, name=name))
     if not 2 <= len(t) <= MAX_TRACE_ROWS or len(v) != len(t):
-        raise ValueError(Msg("{where}: speed_trace needs 2 to {MAX_TRACE_ROWS} rows with a "
-                             "time and a speed each, got {t_len} times and {v_len} speeds",
-                             where=where, MAX_TRACE_ROWS=MAX_TRACE_ROWS, t_len=len(t),
-                             v_len=len(v)))
-    ts = [_number(f"{where}: speed_trace row {i + 1}", "t_s", x, (0.0, TRACE_T_MAX_S, "s"))
-          for i, x in enumerate(t)]
-    vs = [_number(f"{where}: speed_trace row {i + 1}", "speed_kmh", x,
-                  (0.0, TRACE_SPEED_MAX_KMH, "km/h")) for i, x in enumerate(v)]
+        raise ValueError(Msg("{where}: speed_trace needs 2 to {max_rows} rows with a "
+                             "time and a speed each, got {times} times and {speeds} speeds",
+                             where=where, max_rows=MAX_TRACE_ROWS, times=len(t),
+                             speeds=len(v)))
+    ts = [_number(Msg("{where}: speed_trace row {row}", where=where, row=i + 1), "t_s", x,
+                  (0.0, TRACE_T_MAX_S, "s")) for i, x in enumerate(t)]
+    vs = [_number(Msg("{where}: speed_trace row {row}", where=where, row=i + 1), "speed_kmh",
+                  x, (0.0, TRACE_SPEED_MAX_KMH, "km/h")) for i, x in enumerate(v)]
     for i in range(1, len(ts)):
         if ts[i] <= ts[i - 1]:
-            raise ValueError(Msg("{where}: speed_trace row {arg1}: t_s must increase, got "
-                                 "{arg2:g} s after {arg3:g} s",
-                                 where=where, arg1=i + 1, arg2=ts[i], arg3=ts[i - 1]))
+            raise ValueError(Msg("{where}: speed_trace row {row}: t_s must increase, got "
+                                 "{t_s:g} s after {previous_s:g} s",
+                                 where=where, row=i + 1, t_s=ts[i], previous_s=ts[i - 1]))
     if ts[-1] - ts[0] < BOUNDS["hold_s"][0]:
-        raise ValueError(Msg("{where}: speed_trace must last at least {arg1:g} s, got {arg2:g} "
-                             "s",
-                             where=where, arg1=BOUNDS['hold_s'][0], arg2=ts[-1] - ts[0]))
+        raise ValueError(Msg("{where}: speed_trace must last at least {min_s:g} s, got "
+                             "{duration_s:g} s",
+                             where=where, min_s=BOUNDS['hold_s'][0], duration_s=ts[-1] - ts[0]))
     return SpeedTrace(source, tuple(ts), tuple(vs))
 
 
 def _step(index: int, raw: Any) -> Step:
-    where = f"step {index}"
+    where = Msg("step {index}", index=index)
     if not isinstance(raw, Mapping):
         raise ValueError(Msg("{where}: must be a table, got {raw!r:.80}", where=where, raw=raw))
     label = _text(where, "label", raw["label"]) if "label" in raw else ""
     if "wait" in raw:
         unknown = sorted(set(raw) - {"wait", "prompt", *_COMMON})
         if unknown:
-            raise ValueError(Msg("{where}: {arg1} is not allowed in a wait step (allowed: "
+            raise ValueError(Msg("{where}: {key} is not allowed in a wait step (allowed: "
                                  "wait, prompt, label)",
-                                 where=where, arg1=unknown[0]))
+                                 where=where, key=unknown[0]))
         if raw["wait"] != "operator":
-            raise ValueError(Msg("{where}: wait must be 'operator', got {arg1!r}",
-                                 where=where, arg1=raw['wait']))
+            raise ValueError(Msg("{where}: wait must be 'operator', got {value!r}",
+                                 where=where, value=raw['wait']))
         prompt = _text(where, "prompt", raw["prompt"]) if "prompt" in raw else ""
         return Step(index, "wait", label=label, prompt=prompt)
     targets = [k for k in TARGET_KEYS if k in raw]
     if len(targets) != 1:
-        raise ValueError(Msg("{where}: needs exactly one of {arg1} or wait = \"operator\", got "
-                             "{arg2}",
-                             where=where, arg1=', '.join(TARGET_KEYS),
-                             arg2=', '.join(targets) or 'none'))
+        raise ValueError(Msg("{where}: needs exactly one of {keys} or wait = \"operator\", got "
+                             "{given}",
+                             where=where, keys=', '.join(TARGET_KEYS),
+                             given=', '.join(targets) or 'none'))
     kind = targets[0]
     allowed = {kind, "hold_s", *_COMMON} | ({"speed_kmh", "speed_trace"}
                                             if kind == "rate_kg_ha" else set())
     unknown = sorted(set(raw) - allowed)
     if unknown:
-        raise ValueError(Msg("{where}: {arg1} is not allowed in a {kind} step (allowed: {arg3})",
-                             where=where, arg1=unknown[0], kind=kind,
-                             arg3=', '.join(sorted(allowed))))
+        raise ValueError(Msg("{where}: {key} is not allowed in a {kind} step (allowed: {keys})",
+                             where=where, key=unknown[0], kind=kind,
+                             keys=', '.join(sorted(allowed))))
     value = _number(where, kind, raw[kind])
     speed, trace = None, None
     if kind == "rate_kg_ha":
@@ -244,17 +273,17 @@ def _step(index: int, raw: Any) -> Step:
     if "hold_s" in raw:
         hold = _number(where, "hold_s", raw["hold_s"])
         if trace is not None and hold > trace.duration_s + 1e-9:
-            raise ValueError(Msg("{where}: hold_s must be within [{arg1:g}, {duration_s:g}] s "
-                                 "(the speed trace's length), got {arg3!r}",
-                                 where=where, arg1=BOUNDS['hold_s'][0],
-                                 duration_s=trace.duration_s, arg3=raw['hold_s']))
+            raise ValueError(Msg("{where}: hold_s must be within [{min_s:g}, {duration_s:g}] s "
+                                 "(the speed trace's length), got {value!r}",
+                                 where=where, min_s=BOUNDS['hold_s'][0],
+                                 duration_s=trace.duration_s, value=raw['hold_s']))
     elif trace is not None:
         hold = trace.duration_s
     else:
         raise ValueError(Msg("{where}: hold_s is missing (how long to hold {kind}, within "
-                             "[{arg2:g}, {arg3:g}] s)",
-                             where=where, kind=kind, arg2=BOUNDS['hold_s'][0],
-                             arg3=BOUNDS['hold_s'][1]))
+                             "[{min_s:g}, {max_s:g}] s)",
+                             where=where, kind=kind, min_s=BOUNDS['hold_s'][0],
+                             max_s=BOUNDS['hold_s'][1]))
     return Step(index, kind, value, hold, speed, trace, label)
 
 
@@ -289,13 +318,13 @@ def parse_trace_csv(text: str, source: str) -> dict[str, Any]:
         raise ValueError(Msg("{source}: empty; it needs a header t_s,speed_kmh", source=source))
     header = [h.strip() for h in next(csv.reader([lines[0][1]]))]
     if sorted(header) != ["speed_kmh", "t_s"]:
-        raise ValueError(Msg("{source}: line {arg1}: the header must be t_s,speed_kmh, got "
-                             "{arg2!r}",
-                             source=source, arg1=lines[0][0], arg2=lines[0][1].strip()))
+        raise ValueError(Msg("{source}: line {line}: the header must be t_s,speed_kmh, got "
+                             "{header!r}",
+                             source=source, line=lines[0][0], header=lines[0][1].strip()))
     cols: dict[str, list[float]] = {"t_s": [], "speed_kmh": []}
     if len(lines) - 1 > MAX_TRACE_ROWS:
-        raise ValueError(Msg("{source}: {arg1} rows, at most {MAX_TRACE_ROWS}",
-                             source=source, arg1=len(lines) - 1, MAX_TRACE_ROWS=MAX_TRACE_ROWS))
+        raise ValueError(Msg("{source}: {rows} rows, at most {max_rows}",
+                             source=source, rows=len(lines) - 1, max_rows=MAX_TRACE_ROWS))
     for n, line in lines[1:]:
         fields = [f.strip() for f in next(csv.reader([line]))]
         if len(fields) != 2:
@@ -331,9 +360,9 @@ def load_sequence_file(path: str | Path) -> dict[str, Any]:
         raise ValueError(Msg("sequence: {p} is not valid TOML: {exc}", p=p, exc=exc)) from None
     unknown = sorted(set(data) - {"step"})
     if unknown:
-        raise ValueError(Msg("sequence {p}: {arg1} is not allowed at the top level (only "
+        raise ValueError(Msg("sequence {p}: {key} is not allowed at the top level (only "
                              "[[step]] tables)",
-                             p=p, arg1=unknown[0]))
+                             p=p, key=unknown[0]))
     raw = data.get("step")
     if not isinstance(raw, list):
         raise ValueError(Msg("sequence {p}: needs [[step]] tables", p=p))
@@ -365,7 +394,7 @@ def check_reachable(steps: Sequence[Step], calibration: Calibration | None,
     for s in steps:
         if s.kind == "wait":
             continue
-        where = s.describe().split(" for ")[0]
+        where = s.target()
         if (s.kind == "flow_m3_h") != (rig == "liquid"):
             other = "granular" if rig == "liquid" else "liquid"
             raise ValueError(Msg("{where}: a {kind} step runs on the {other} rig, this bench "

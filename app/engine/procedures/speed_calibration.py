@@ -183,8 +183,8 @@ class CalibrateSpeed(Procedure):
         high = [v for v in o.voltages_v if v > vmax]
         if high:
             raise ValueError(Msg("voltages_v must be within [0.1, {vmax:g}] V (the drive's "
-                                 "maximum), got {arg1:g} V",
-                                 vmax=vmax, arg1=high[0]))
+                                 "maximum), got {voltage_v:g} V",
+                                 vmax=vmax, voltage_v=high[0]))
         if o.stop_search and o.stop_search_start_v > vmax:
             raise ValueError(Msg("stop_search_start_v must be <= {vmax:g} V, got "
                                  "{stop_search_start_v:g} V",
