@@ -172,7 +172,7 @@ class MotorAndScaleSteps:
                     ) -> tuple[dict[str, Any], list[str]]:
         lo, hi = HAND_PERIOD_RANGE_S
         period = self.io.shaft_period_s if key == "shaft" else watch.mean_period_s()
-        problems = []
+        problems: list[str] = []
         if watch.pulses != expected:
             problems.append(Msg("{pulses} pulses, expected {expected}", pulses=watch.pulses,
                                 expected=expected))

@@ -71,7 +71,8 @@ def summarize_discharge(points: list[dict[str, Any]], options: CalibrateDischarg
     (their point keys), ``r2_min``, ``problems``.
     """
     pts = [p for p in points if p.get("type") == "discharge"]
-    fit, problems = None, []
+    fit = None
+    problems: list[str] = []
     try:
         fit = fit_discharge([p["speed_rpm"] for p in pts], [p["gate_mm"] for p in pts],
                             [p["flow_g_min"] for p in pts],

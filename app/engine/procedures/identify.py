@@ -341,7 +341,7 @@ class Identify(LiquidIdentify, Procedure):
     def _save(self) -> Steps:
         m = self._model
         assert m is not None
-        problems = [] if m["r2"] >= self.options.r2_min else [
+        problems: list[str] = [] if m["r2"] >= self.options.r2_min else [
             Msg("R² {r2:.5f} is below the required {r2_min:g}", r2=m["r2"],
                 r2_min=self.options.r2_min)]
         if m["rig"] == "liquid":

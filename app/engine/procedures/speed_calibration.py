@@ -113,7 +113,8 @@ def summarize_speed(points: list[dict[str, Any]], options: CalibrateSpeedOptions
     """
     speed = [p for p in points if p.get("type") == "speed"]
     used = [p for p in speed if p["speed_rpm"] > 0.0]
-    fit, problems, fitted = None, [], {}
+    fit, fitted = None, {}
+    problems: list[str] = []
     if len(used) >= 3:
         try:
             fit = fit_speed_voltage([p["voltage_v"] for p in used], [p["speed_rpm"] for p in used],
