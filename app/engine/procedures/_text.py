@@ -7,11 +7,12 @@ client renders in its language (the separator is translated too).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 from control.text import Msg, message_of
 
-__all__ = ["joined"]
+__all__ = ["joined", "stored"]
 
 
 def joined(items: Sequence[str]) -> str:
@@ -24,3 +25,16 @@ def joined(items: Sequence[str]) -> str:
     for part in reversed(parts[:-1]):
         out = Msg("{first}; {rest}", first=part, rest=out)
     return out
+
+
+def stored(data: Mapping[str, Any], key: str) -> Any:
+    """Text field ``key`` of a stored point as a message again: the store keeps a
+    message's code under ``key + "_msg"`` (:func:`app.engine._json.with_codes`); a summary
+    built from points passes it on with this (``data[key]`` as it is without a code)."""
+    payload = data.get(f"{key}_msg")
+    if isinstance(payload, Mapping):
+        try:
+            return Msg.from_payload(payload)
+        except ValueError:
+            pass
+    return data.get(key)

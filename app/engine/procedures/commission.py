@@ -49,7 +49,7 @@ from typing import Any
 
 from app.bounds import bounded
 from app.engine.procedures import _options as opt
-from app.engine.procedures._text import joined
+from app.engine.procedures._text import joined, stored
 from app.engine.procedures.base import InputRequest, ProcedureContext, Steps
 from app.engine.procedures.commission_liquid import LIQUID_STEPS, LIQUID_TITLES, LiquidSteps
 from app.engine.procedures.commission_steps import (
@@ -106,9 +106,9 @@ def summarize_commission(points: list[dict[str, Any]], planned: int | None = Non
     """``steps`` ({name, title, passed, measured, message}), ``passed`` (every planned
     step stored and passed), ``failed_steps``, ``watchdog_trip_ms`` [ms] (PLC clock),
     ``configured_watchdog_ms``, ``program_version``."""
-    steps = [{"name": p["name"], "title": p["title"], "passed": p["passed"],
-              "measured": p["measured"], "message": p["message"],
-              "summary": p.get("summary") or step_summary(p["name"], p["measured"])}
+    steps = [{"name": p["name"], "title": stored(p, "title"), "passed": p["passed"],
+              "measured": p["measured"], "message": stored(p, "message"),
+              "summary": stored(p, "summary") or step_summary(p["name"], p["measured"])}
              for p in points]
     by_name = {s["name"]: s for s in steps}
     wd = by_name.get("watchdog", {}).get("measured", {})

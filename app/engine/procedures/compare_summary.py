@@ -30,7 +30,6 @@ from typing import Any
 import numpy as np
 
 from control.metrics import granular_fitness_j, liquid_itae, step_metrics
-from control.text import Msg
 
 __all__ = ["CONTROLLERS", "DEFAULT_CONTROLLERS", "METRIC_KEYS", "CRITERION",
            "CONTROLLER_SETTINGS", "DESCRIPTIONS", "row_metrics", "decimate", "summarize_compare", "verdict",
@@ -61,26 +60,26 @@ CONTROLLER_SETTINGS: dict[str, dict[str, tuple[str, str]]] = {
 }
 #: What each compared controller is, for the tables.
 DESCRIPTIONS: dict[str, dict[str, str]] = {
-    "granular": {"pid": Msg("one PID on the edge-period speed, the runtime gains"),
-                 "paper-table2": Msg("G Table 2's schedule as printed (segmented PID)"),
-                 "predictive": Msg("the tuned Hall-predictive schedule")},
-    "liquid": {"pid": Msg("incremental PID, Cohen-Coon gains from the formula (L9)"),
-               "pid-positional": Msg("positional PID, derivative on the measurement, "
-                                     "conditional integration, the same Cohen-Coon gains"),
-               "bp-pid": Msg("BP-PID from random initial weights (simulator seed)"),
-               "ba-bp-pid": Msg("BP-PID from the bat algorithm's initial weights (seed)")},
+    "granular": {"pid": "one PID on the edge-period speed, the runtime gains",
+                 "paper-table2": "G Table 2's schedule as printed (segmented PID)",
+                 "predictive": "the tuned Hall-predictive schedule"},
+    "liquid": {"pid": "incremental PID, Cohen-Coon gains from the formula (L9)",
+               "pid-positional": "positional PID, derivative on the measurement, "
+                                 "conditional integration, the same Cohen-Coon gains",
+               "bp-pid": "BP-PID from random initial weights (simulator seed)",
+               "ba-bp-pid": "BP-PID from the bat algorithm's initial weights (seed)"},
 }
 CONTROLLERS: dict[str, tuple[str, ...]] = {rig: tuple(c) for rig, c in
                                            CONTROLLER_SETTINGS.items()}
 DEFAULT_CONTROLLERS = CONTROLLERS
 UNITS = {"granular": "r/min", "liquid": "m³/h"}
 
-CRITERION = Msg("best per case: lowest ITAE (∫ t·|e| dt over the hold) on the simulator's "
+CRITERION = ("best per case: lowest ITAE (∫ t·|e| dt over the hold) on the simulator's "
              "truth (on the measured signal where there is no truth); a response that "
              "does not settle in the band within the hold ranks after every one that "
              "does. Overall: most per-case wins, a tie to the lower mean rank")
 
-LIQUID_PLANT_NOTE = Msg("control.plants.LiquidLine, K = 1, T = 3.63 s, dead time τ = "
+LIQUID_PLANT_NOTE = ("control.plants.LiquidLine, K = 1, T = 3.63 s, dead time τ = "
                      "6 s -- the identified plant of L1; the liquid paper's simulation "
                      "section (L §4) uses τ = 11 s at a 1 ms sample, which this bench does "
                      "not: its controller runs at the engine's sample time")

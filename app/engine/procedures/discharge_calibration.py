@@ -132,7 +132,8 @@ class CalibrateDischarge(Procedure):
     def _check(self, ctx: ProcedureContext) -> None:
         for n in self.options.speeds_rpm:
             try:
-                ctx.calibration.check_reachable_speed(n, what=f"speeds_rpm value {n:g} r/min")
+                ctx.calibration.check_reachable_speed(
+                    n, what=Msg("speeds_rpm value {speed_rpm:g} r/min", speed_rpm=n))
             except OutOfRange as exc:
                 raise ValueError(Msg("speeds_rpm: {exc}", exc=exc)) from None
 

@@ -23,7 +23,7 @@ from typing import Any
 
 from app.bounds import bounded
 from app.engine.procedures import _options as opt
-from app.engine.procedures._text import joined
+from app.engine.procedures._text import joined, stored
 from app.engine.procedures.base import ProcedureContext, Steps
 from app.engine.procedures.catch import CatchOptions, CatchResult, catch_and_weigh
 from app.engine.procedures.procedure import Procedure
@@ -81,7 +81,7 @@ def summarize_flowmeter(points: list[dict[str, Any]], options: FlowmeterAccuracy
     errors = [p["error_pct"] for p in pts]
     rows = [{"speed": p["speed"], "speed_rpm": p["speed_rpm"], "repetition": p["repetition"],
              "measured_g": p["measured_g"], "weighed_g": p["weighed_g"],
-             "error_pct": p["error_pct"], "note": p["note"]} for p in pts]
+             "error_pct": p["error_pct"], "note": stored(p, "note")} for p in pts]
     complete = len(pts) == len(options.speeds_rpm) * options.repetitions
     return {"points": rows, "speeds": _per_speed(pts),
             "error_max_pct": max(errors) if errors else None,

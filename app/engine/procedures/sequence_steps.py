@@ -370,7 +370,7 @@ def load_sequence_file(path: str | Path) -> dict[str, Any]:
     for i, s in enumerate(raw, start=1):
         if isinstance(s, dict) and isinstance(s.get("speed_trace"), str):
             csv_path = p.parent / s["speed_trace"]
-            what = f"sequence {p}: step {i}: speed_trace"
+            what = Msg("sequence {p}: step {index}: speed_trace", p=str(p), index=i)
             s = {**s, "speed_trace": parse_trace_csv(read_input_file(csv_path, what),
                                                      s["speed_trace"])}
         steps.append(s)

@@ -162,3 +162,24 @@ def test_joined_problems_keep_their_codes_and_their_english():
     with language("zh"):
         assert render(text) == "R² 0.90000 低于要求的 0.98；离群点：1 V"
     assert joined([]) == ""
+
+
+def test_a_summary_built_from_stored_points_keeps_their_codes(tmp_path):
+    from app.engine.procedures.commission import summarize_commission
+    from app.engine.store import Store
+
+    with Store(tmp_path / "fb.sqlite") as store:
+        store.create_run("R-1", "commission", rig="granular", config_hash="c", seed=1)
+        store.add_point("R-1", "commission", "scale_zero", 1, {
+            "name": "scale_zero", "title": Msg("scale zero"), "passed": False,
+            "measured": {"empty_g": 1.25},
+            "message": Msg("zero refused: {error}", error="busy"),
+            "summary": Msg("empty pan reads {mass_g} g", mass_g="1.25")})
+        points = [p.data for p in store.points("R-1")]
+    sent = _json.loads(_json.dumps(summarize_commission(points)))
+    step = sent["steps"][0]
+    with language("zh"):
+        assert [field(step, k) for k in ("title", "message", "summary")] == [
+            "电子秤清零", "清零被拒绝：busy", "空秤盘读数 1.25 g"]
+    with language("en"):
+        assert field(step, "title") == "scale zero" and step["summary"] == "empty pan reads 1.25 g"
