@@ -183,3 +183,38 @@ def test_a_summary_built_from_stored_points_keeps_their_codes(tmp_path):
             "电子秤清零", "清零被拒绝：busy", "空秤盘读数 1.25 g"]
     with language("en"):
         assert field(step, "title") == "scale zero" and step["summary"] == "empty pan reads 1.25 g"
+
+
+def test_a_sequence_operator_wait_and_its_steps_render_in_the_readers_language(tmp_path):
+    from app.engine.procedures import create, options_for, run_meta
+    from app.engine.store import Store
+    from tests.app.procedures.fake_ctx import FakeContext, run
+
+    steps = {"source": "t.toml", "steps": [
+        {"speed_rpm": 30, "hold_s": 4}, {"wait": "operator"}]}
+    seen: list[tuple[str, str]] = []
+    with Store(tmp_path / "fb.sqlite") as store:
+        store.create_run("R-1", "sequence", rig="granular", config_hash="c", seed=1,
+                         meta=run_meta("sequence", options_for("sequence", steps)))
+        proc, ctx = create("sequence", store, "R-1"), FakeContext(store)
+
+        def operator(p, c):
+            sent = _json.loads(_json.dumps({"step": p.progress.step,
+                                            **p.awaiting.to_dict()}))
+            for lang in ("zh", "en"):
+                with language(lang):
+                    seen.append((field(sent, "step"), field(sent, "prompt")))
+            p.submit_input("confirm", {})
+
+        run(proc, ctx, operator=operator)
+        assert proc.state == "done"
+        first_step = next(e for e in ctx.events
+                          if getattr(e, "kind", None) == "step").to_dict()
+    assert seen == [
+        ("2/2：等待操作员（电机已停止）", "序列第 2/2 步，电机已停止：确认后继续"),
+        ("2/2: waiting for the operator (motor stopped)",
+         "Sequence step 2/2, motor stopped: confirm to go on")]
+    sent = _json.loads(_json.dumps(first_step))
+    with language("zh"):
+        assert field(sent, "step") == "1/2：speed_rpm 30 r/min，保持 4 s"
+    assert sent["step"] == "1/2: speed_rpm 30 r/min for 4 s"
