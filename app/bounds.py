@@ -51,9 +51,15 @@ class Bound:
         """``ValueError`` ``<name> must be within <range>, got <value>`` (whole numbers:
         ``must be a whole number within``) unless :meth:`contains`."""
         if not self.contains(value):
-            what = "a whole number within" if self.integer else "within"
-            raise ValueError(Msg("{name} must be {what} {text}, got {value!r}",
-                                 name=name, what=what, text=self.text, value=value))
+            raise ValueError(self.refusal(name, value))
+
+    def refusal(self, name: str, value: Any) -> Msg:
+        """The message of :meth:`check` for ``value`` (a whole sentence per variant)."""
+        if self.integer:
+            return Msg("{name} must be a whole number within {range}, got {value!r}",
+                       name=name, range=self.text, value=value)
+        return Msg("{name} must be within {range}, got {value!r}",
+                   name=name, range=self.text, value=value)
 
 
 def bounded(default: T, lo: float, hi: float, unit: str = "", *, integer: bool = False) -> T:

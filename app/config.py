@@ -63,8 +63,8 @@ class BenchSection:
 
     def __post_init__(self) -> None:
         if not self.name or not all(c.isalnum() or c in "-_" for c in self.name):
-            raise ValueError(Msg("name must be letters, digits, '-' or '_', got {name!r}",
-                                 name=self.name))
+            raise ValueError(Msg("{field} must be letters, digits, '-' or '_', got {value!r}",
+                                 field="name", value=self.name))
         # the defaults a procedure start offers (the last values used win over them)
         object.__setattr__(self, "operator", person_text("operator", self.operator))
         object.__setattr__(self, "material", person_text("material", self.material))
@@ -136,18 +136,19 @@ class ControllerSection:
     def __post_init__(self) -> None:
         check_fields(self, _rng_bound)
         if self.schedule_file and self.schedule_preset:
-            raise ValueError(Msg("schedule_preset must be empty when schedule_file is set (got "
+            raise ValueError(Msg("{field} must be empty when schedule_file is set (got "
                                  "both {schedule_file!r} and {schedule_preset!r})",
+                                 field="schedule_preset",
                                  schedule_file=self.schedule_file,
                                  schedule_preset=self.schedule_preset))
         if self.kind == "predictive" and self.side == "plc":
-            raise ValueError(Msg("side must be 'pc' for kind 'predictive' (it runs PC-side "
+            raise ValueError(Msg("{field} must be 'pc' for kind 'predictive' (it runs PC-side "
                                  "only: the FX3U's PID instruction works on the edge period); "
-                                 "or use kind = 'pid' / 'segmented'"))
+                                 "or use kind = 'pid' / 'segmented'", field="side"))
         if self.kind == "segmented" and not (self.schedule_file or self.schedule_preset):
-            raise ValueError(Msg("schedule_file must name a schedule for kind 'segmented' (a "
+            raise ValueError(Msg("{field} must name a schedule for kind 'segmented' (a "
                                  "file from 'fertibench tune --out'), or set schedule_preset = "
-                                 "'paper-table2'"))
+                                 "'paper-table2'", field="schedule_file"))
 
 
 @dataclass(frozen=True)
@@ -298,23 +299,24 @@ def controller_kind(cfg: Config) -> str:
 
 def _rng(name: str, value: Any, lo: float, hi: float, unit: str = "") -> None:
     if isinstance(value, bool) or not isinstance(value, int | float) or not lo <= value <= hi:
-        u = f" {unit}" if unit else ""
-        raise ValueError(Msg("{name} must be within [{lo:g}, {hi:g}]{u}, got {value!r}",
-                             name=name, lo=lo, hi=hi, u=u, value=value))
+        if unit:
+            raise ValueError(Msg("{name} must be within [{lo:g}, {hi:g}] {unit}, got {value!r}",
+                                 name=name, lo=lo, hi=hi, unit=unit, value=value))
+        raise ValueError(Msg("{name} must be within [{lo:g}, {hi:g}], got {value!r}",
+                             name=name, lo=lo, hi=hi, value=value))
 
 
-def _type_name(tp: Any) -> str:
-    if typing.get_origin(tp) is Literal:
-        return "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
-    return getattr(tp, "__name__", str(tp))
+def _choices(tp: Any) -> str:
+    """The values of a ``Literal`` type, as a message lists them: ``'pc', 'plc'``."""
+    return ", ".join(repr(a) for a in typing.get_args(tp))
 
 
 def _coerce(tp: Any, value: Any, key: str) -> Any:
     origin = typing.get_origin(tp)
     if origin is Literal:
         if value not in typing.get_args(tp):
-            raise ConfigError(Msg("{key}: must be {arg1}, got {value!r}",
-                                  key=key, arg1=_type_name(tp), value=value))
+            raise ConfigError(Msg("{key}: must be one of {choices}, got {value!r}",
+                                  key=key, choices=_choices(tp), value=value))
         return value
     if origin in (types.UnionType, typing.Union):
         for arm in typing.get_args(tp):
@@ -324,8 +326,8 @@ def _coerce(tp: Any, value: Any, key: str) -> Any:
                 return _coerce(arm, value, key)
             except ConfigError:
                 continue
-        raise ConfigError(Msg("{key}: has the wrong type ({arg1}), got {value!r}",
-                              key=key, arg1=type(value).__name__, value=value))
+        raise ConfigError(Msg("{key}: has the wrong type ({type}), got {value!r}",
+                              key=key, type=type(value).__name__, value=value))
     if origin is dict or tp is dict or dataclasses.is_dataclass(tp):
         if not isinstance(value, Mapping):
             raise ConfigError(Msg("{key}: must be a table, got {value!r}", key=key, value=value))
@@ -369,17 +371,34 @@ def build(cls: type, data: Mapping[str, Any], path: str = "") -> Any:
     unknown = sorted(set(data) - set(names))
     prefix = f"{path}." if path else ""
     if unknown:
-        raise ConfigError(Msg("{prefix}{arg1}: unknown key; allowed keys here: {arg2}",
-                              prefix=prefix, arg1=unknown[0], arg2=', '.join(names)))
+        raise ConfigError(Msg("{key}: unknown key; allowed keys here: {allowed}",
+                              key=f"{prefix}{unknown[0]}", allowed=', '.join(names)))
     kwargs = {k: _coerce(hints[k], v, f"{prefix}{k}") for k, v in data.items()}
     try:
         return cls(**kwargs)
     except (ValueError, TypeError, DeviceConfigError) as exc:
-        detail = getattr(exc, "detail", None) or str(exc)
-        first = detail.split(" ", 1)[0]
-        where = f"{prefix}{first}" if first in names else (path or "config")
-        rest = detail.split(" ", 1)[1] if first in names and " " in detail else detail
-        raise ConfigError(Msg("{where}: {rest}", where=where, rest=rest)) from None
+        raise ConfigError(_located(exc, names, prefix, path)) from None
+
+
+def _located(exc: BaseException, names: list[str], prefix: str, path: str) -> Msg:
+    """``exc``'s message under its dotted key: ``controller.kp: must be within [0, 100],
+    got -1`` from ``kp must be within ...``. The field's own message (its code) is kept
+    as a nested :class:`Msg`, rendered in the reader's language: its field-name argument
+    is left empty, since the key in front names the field."""
+    found = getattr(exc, "detail", None)
+    detail: str = found if isinstance(found, str) and found else text_of(exc)
+    first = str(detail).split(" ", 1)[0]
+    if first not in names:
+        return Msg("{key}: {detail}", key=path or "config", detail=detail)
+    key = f"{prefix}{first}"
+    if isinstance(detail, Msg):
+        for arg, value in detail.args.items():
+            if value == first and detail.template.startswith(f"{{{arg}}} "):
+                # Translators: {detail} starts with a space (the field's name is {key})
+                return Msg("{key}:{detail}", key=key,
+                           detail=Msg(detail.template, **{**detail.args, arg: ""}))
+    rest = str(detail).split(" ", 1)[1] if " " in str(detail) else ""
+    return Msg("{key}: {detail}", key=key, detail=rest)
 
 
 #: Largest input file (bench config, schedule, weights) read [bytes]: a real one is a
@@ -400,30 +419,30 @@ def read_input_file(path: str | Path, what: str, max_bytes: int = MAX_INPUT_BYTE
     try:
         fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
     except OSError as exc:
-        raise ValueError(Msg("{what}: cannot read {p}: {strerror}",
-                             what=what, p=p, strerror=exc.strerror)) from None
+        raise ValueError(Msg("{what}: cannot read {path}: {strerror}",
+                             what=what, path=str(p), strerror=exc.strerror)) from None
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
-            raise ValueError(Msg("{what}: {p} is not a regular file", what=what, p=p))
+            raise ValueError(Msg("{what}: {path} is not a regular file", what=what, path=str(p)))
         if st.st_size > max_bytes:
-            raise ValueError(Msg("{what}: {p} is larger than {limit} ({st_size} bytes)",
-                                 what=what, p=p, limit=limit, st_size=st.st_size))
+            raise ValueError(Msg("{what}: {path} is larger than {limit} ({st_size} bytes)",
+                                 what=what, path=str(p), limit=limit, st_size=st.st_size))
         with os.fdopen(os.dup(fd), "rb") as f:
             data = f.read(max_bytes + 1)
     except OSError as exc:
-        raise ValueError(Msg("{what}: cannot read {p}: {strerror}",
-                             what=what, p=p, strerror=exc.strerror)) from None
+        raise ValueError(Msg("{what}: cannot read {path}: {strerror}",
+                             what=what, path=str(p), strerror=exc.strerror)) from None
     finally:
         os.close(fd)
     if len(data) > max_bytes:  # grew while we looked
-        raise ValueError(Msg("{what}: {p} is larger than {limit}", what=what, p=p, limit=limit))
+        raise ValueError(Msg("{what}: {path} is larger than {limit}", what=what, path=str(p), limit=limit))
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise ValueError(Msg("{what}: {p} is not UTF-8 text (byte 0x{arg2:02x} at offset "
+        raise ValueError(Msg("{what}: {path} is not UTF-8 text (byte 0x{byte:02x} at offset "
                              "{start})",
-                             what=what, p=p, arg2=data[exc.start], start=exc.start)) from None
+                             what=what, path=str(p), byte=data[exc.start], start=exc.start)) from None
 
 
 def load(path: str | Path | None) -> Config:

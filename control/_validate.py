@@ -48,9 +48,11 @@ def in_range(name: str, value: Any, lo: float, hi: float, unit: str = "") -> flo
     """A finite number inside the closed interval [lo, hi]."""
     x = finite(name, value)
     if not lo <= x <= hi:
-        u = f" {unit}" if unit else ""
-        raise ValueError(Msg("{name} must be within [{lo:g}, {hi:g}]{u}, got {x:g}{u}",
-                             name=name, lo=lo, hi=hi, u=u, x=x))
+        if unit:
+            raise ValueError(Msg("{name} must be within [{lo:g}, {hi:g}] {unit}, got {x:g} {unit}",
+                                 name=name, lo=lo, hi=hi, unit=unit, x=x))
+        raise ValueError(Msg("{name} must be within [{lo:g}, {hi:g}], got {x:g}",
+                             name=name, lo=lo, hi=hi, x=x))
     return x
 
 

@@ -79,8 +79,8 @@ def precision_theta_pct(actual_g: ArrayLike, theoretical_g: ArrayLike) -> float 
         diff = np.abs(g1 - g2)
     except ValueError:
         raise ValueError(
-            Msg("actual_g shape {shape} and theoretical_g shape {shape2} do not match",
-                shape=g1.shape, shape2=g2.shape)
+            Msg("actual_g shape {actual} and theoretical_g shape {theoretical} do not match",
+                actual=g1.shape, theoretical=g2.shape)
         ) from None
     return _out((1.0 - diff / g2) * 100.0)
 
@@ -96,8 +96,8 @@ def error_pct(measured_g: ArrayLike, weighed_g: ArrayLike) -> float | np.ndarray
         diff = np.abs(m - w)
     except ValueError:
         raise ValueError(
-            Msg("measured_g shape {shape} and weighed_g shape {shape2} do not match",
-                shape=m.shape, shape2=w.shape)
+            Msg("measured_g shape {measured} and weighed_g shape {weighed} do not match",
+                measured=m.shape, weighed=w.shape)
         ) from None
     return _out(diff / w * 100.0)
 
@@ -172,28 +172,34 @@ def evaluate(
     the thetas themselves; with fewer than ``limits.min_repetitions`` values it fails.
     """
     if not isinstance(limits, AccuracyLimits):
-        raise ValueError(Msg("limits must be an AccuracyLimits, got {arg0}",
-                             arg0=type(limits).__name__))
+        raise ValueError(Msg("limits must be an AccuracyLimits, got {type}",
+                             type=type(limits).__name__))
     th = v.array("thetas_pct", thetas_pct)
-    reasons: list[str] = []
+    reasons: list[str] = []  # Msg: the client renders them in its language
     low = np.flatnonzero(th < limits.theta_min_pct)
     if low.size:
         worst = int(np.argmin(th))
-        reasons.append(
-            f"theta below {limits.theta_min_pct:g} % in {low.size} of {th.size} run(s) "
-            f"(worst {th[worst]:.2f} % at run {worst})"
-        )
+        reasons.append(Msg(
+            "theta below {theta_min_pct:g} % in {low} of {runs} run(s) (worst "
+            "{worst_pct:.2f} % at run {worst})", theta_min_pct=limits.theta_min_pct,
+            low=int(low.size), runs=int(th.size), worst_pct=float(th[worst]), worst=worst))
     if masses_g is not None:
-        cv_values, cv_what = v.array("masses_g", masses_g), "masses"
+        cv_values = v.array("masses_g", masses_g)
         if np.any(cv_values < 0.0):
             raise ValueError(Msg("masses_g must be >= 0 g"))
     else:
-        cv_values, cv_what = th, "thetas"
+        cv_values = th
     stats = repetition_stats(cv_values)
     if stats.n < limits.min_repetitions:
         reasons.append(
-            f"CV of {cv_what} needs at least {limits.min_repetitions} repetitions, got {stats.n}"
-        )
+            Msg("CV of masses needs at least {minimum} repetitions, got {n}",
+                minimum=limits.min_repetitions, n=stats.n) if masses_g is not None else
+            Msg("CV of thetas needs at least {minimum} repetitions, got {n}",
+                minimum=limits.min_repetitions, n=stats.n))
     elif stats.cv_pct > limits.cv_max_pct:
-        reasons.append(f"CV of {cv_what} {stats.cv_pct:.2f} % > {limits.cv_max_pct:g} % allowed")
+        reasons.append(
+            Msg("CV of masses {cv_pct:.2f} % > {cv_max_pct:g} % allowed",
+                cv_pct=stats.cv_pct, cv_max_pct=limits.cv_max_pct) if masses_g is not None else
+            Msg("CV of thetas {cv_pct:.2f} % > {cv_max_pct:g} % allowed",
+                cv_pct=stats.cv_pct, cv_max_pct=limits.cv_max_pct))
     return (not reasons, reasons)

@@ -104,8 +104,8 @@ class BPSettings:
         v.non_negative("learning_rate", self.learning_rate)
         v.in_range("momentum", self.momentum, 0.0, 0.999)
         if len(self.gain_scale) != 3:
-            raise ValueError(Msg("gain_scale must have 3 values, got {arg0}",
-                                 arg0=len(self.gain_scale)))
+            raise ValueError(Msg("gain_scale must have 3 values, got {count}",
+                                 count=len(self.gain_scale)))
         for name, s in zip(("kp", "ki", "kd"), self.gain_scale, strict=True):
             v.positive(f"gain_scale[{name}]", s)
 
@@ -127,8 +127,8 @@ def random_weights(rng: np.random.Generator, count: int | None = None) -> np.nda
 def _check_weights(weights: npt.ArrayLike, ndim: int) -> np.ndarray:
     w = v.array("weights", weights, ndim=ndim)
     if w.shape[-1] != N_WEIGHTS:
-        raise ValueError(Msg("weights must have {N_WEIGHTS} values per network, got {arg1}",
-                             N_WEIGHTS=N_WEIGHTS, arg1=w.shape[-1]))
+        raise ValueError(Msg("weights must have {expected} values per network, got {count}",
+                             expected=N_WEIGHTS, count=w.shape[-1]))
     return w
 
 
@@ -390,8 +390,8 @@ def bp_pid_population(weights: np.ndarray, targets_m3_h: npt.ArrayLike, *,
         raise ValueError(Msg("target_weights must be {size} positive values", size=r.size))
     thr = np.full(w.shape[0], np.inf) if thresholds is None else np.asarray(thresholds, float)
     if thr.shape != (w.shape[0],):
-        raise ValueError(Msg("thresholds must have shape ({arg0},), got {shape}",
-                             arg0=w.shape[0], shape=thr.shape))
+        raise ValueError(Msg("thresholds must have shape ({rows},), got {shape}",
+                             rows=w.shape[0], shape=thr.shape))
     sp, si, sd = settings.per_sample_scale(line.sample_time_s)
     out = np.empty(w.shape[0])
     _bp_population(w, r, c, n, line.sample_time_s, sp, si, sd, settings.learning_rate,

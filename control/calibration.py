@@ -99,22 +99,22 @@ def fit_linear(
     thr = v.positive("outlier_threshold", outlier_threshold)
     n, p = x.shape
     if len(names) != p:
-        raise ValueError(Msg("names needs {p} name(s), got {names_len}",
-                             p=p, names_len=len(names)))
+        raise ValueError(Msg("names needs {expected} name(s), got {count}",
+                             expected=p, count=len(names)))
     if yy.shape[0] != n:
-        raise ValueError(Msg("y has {arg0} value(s) but regressors has {n} row(s)",
-                             arg0=yy.shape[0], n=n))
+        raise ValueError(Msg("y has {count} value(s) but regressors has {rows} row(s)",
+                             count=yy.shape[0], rows=n))
     k = p + 1
     if n <= k:
-        raise ValueError(Msg("too few points: {k} coefficients need at least {arg1}, got {n}",
-                             k=k, arg1=k + 1, n=n))
+        raise ValueError(Msg("too few points: {k} coefficients need at least {needed}, got {n}",
+                             k=k, needed=k + 1, n=n))
     design = np.column_stack([np.ones(n), x])
     coef, _, rank, _ = np.linalg.lstsq(design, yy, rcond=None)
     if rank < k:
         raise ValueError(
-            Msg("degenerate design: rank {rank} < {k} coefficients ({arg2} constant or "
+            Msg("degenerate design: rank {rank} < {k} coefficients ({names} constant or "
                 "collinear)",
-                rank=rank, k=k, arg2=', '.join(names))
+                rank=rank, k=k, names=', '.join(names))
         )
     resid = yy - design @ coef
     dof = n - k
@@ -177,15 +177,15 @@ def fit_speed_voltage(
     vc = v.array("voltage_v", voltage_v)
     n = v.array("speed_rpm", speed_rpm)
     if vc.shape != n.shape:
-        raise ValueError(Msg("voltage_v has {size} value(s) but speed_rpm has {size2}",
-                             size=vc.size, size2=n.size))
+        raise ValueError(Msg("voltage_v has {voltages} value(s) but speed_rpm has {speeds}",
+                             voltages=vc.size, speeds=n.size))
     if vc.size < 3:
         raise ValueError(Msg("voltage_v: too few points for the speed fit, need >= 3, got "
                              "{size}",
                              size=vc.size))
     if np.ptp(vc) == 0.0:
-        raise ValueError(Msg("voltage_v: all voltages are equal ({arg0:g} V), no slope to fit",
-                             arg0=vc[0]))
+        raise ValueError(Msg("voltage_v: all voltages are equal ({voltage_v:g} V), no slope to fit",
+                             voltage_v=vc[0]))
     if np.any(vc < 0.0):
         raise ValueError(Msg("voltage_v must be >= 0 V"))
     lf = fit_linear(vc[:, None], n, ("voltage_v",), outlier_threshold=outlier_threshold)
@@ -229,9 +229,9 @@ def fit_discharge(
     q = v.array("flow_g_min", flow_g_min)
     if not n.shape == gate.shape == q.shape:
         raise ValueError(
-            Msg("speed_rpm, gate_mm, flow_g_min must have equal lengths, got {size}, {size2}, "
-                "{size3}",
-                size=n.size, size2=gate.size, size3=q.size)
+            Msg("speed_rpm, gate_mm, flow_g_min must have equal lengths, got {speeds}, {gates}, "
+                "{flows}",
+                speeds=n.size, gates=gate.size, flows=q.size)
         )
     if n.size < 4:
         raise ValueError(

@@ -86,8 +86,8 @@ def evaluate(objective: Objective, x: np.ndarray) -> np.ndarray:
     """Call ``objective`` and check it returned one finite value >= 0 per row."""
     f = np.asarray(objective(x), dtype=float)
     if f.shape != (x.shape[0],):
-        raise ValueError(Msg("objective must return shape ({arg0},), got {shape}",
-                             arg0=x.shape[0], shape=f.shape))
+        raise ValueError(Msg("objective must return shape ({rows},), got {shape}",
+                             rows=x.shape[0], shape=f.shape))
     if not (f.min() >= 0.0 and f.max() < np.inf):  # NaN fails both comparisons
         raise ValueError(Msg("objective must return finite values >= 0"))
     return f

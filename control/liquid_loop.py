@@ -333,8 +333,8 @@ def pid_population(gains_per_s: np.ndarray, targets_m3_h: np.ndarray, *,
                              shape=g.shape))
     r = v.array("targets_m3_h", targets_m3_h)
     if r.shape[0] != g.shape[0]:
-        raise ValueError(Msg("targets_m3_h must have {arg0} rows, got {arg1}",
-                             arg0=g.shape[0], arg1=r.shape[0]))
+        raise ValueError(Msg("targets_m3_h must have {expected} rows, got {count}",
+                             expected=g.shape[0], count=r.shape[0]))
     for x in r:
         check_target(x, plant)
     n = horizon_steps(horizon_s, sample_time_s)

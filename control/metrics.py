@@ -57,15 +57,15 @@ _RISE_LO, _RISE_HI = 0.1, 0.9
 def _times(t_s: Any) -> np.ndarray:
     t = v.array("t_s", t_s, min_len=2)
     if t[0] < 0.0:
-        raise ValueError(Msg("t_s must be non-negative (elapsed seconds), got t_s[0] = {arg0:g}",
-                             arg0=t[0]))
+        raise ValueError(Msg("t_s must be non-negative (elapsed seconds), got t_s[0] = {t0:g}",
+                             t0=t[0]))
     dt = np.diff(t)
     if not np.all(dt > 0.0):
         k = int(np.argmax(dt <= 0.0))
         raise ValueError(
-            Msg("t_s must be strictly increasing, got t_s[{k}] = {arg1:g} and t_s[{arg2}] = "
-                "{arg3:g}",
-                k=k, arg1=t[k], arg2=k + 1, arg3=t[k + 1])
+            Msg("t_s must be strictly increasing, got t_s[{k}] = {t_k:g} and t_s[{k_next}] = "
+                "{t_next:g}",
+                k=k, t_k=t[k], k_next=k + 1, t_next=t[k + 1])
         )
     return t
 
@@ -74,8 +74,8 @@ def _series(t_s: Any, name: str, values: Any) -> tuple[np.ndarray, np.ndarray]:
     t = _times(t_s)
     x = v.array(name, values, min_len=2)
     if x.shape != t.shape:
-        raise ValueError(Msg("{name} must have the same length as t_s ({size}), got {size2}",
-                             name=name, size=t.size, size2=x.size))
+        raise ValueError(Msg("{name} must have the same length as t_s ({expected}), got {count}",
+                             name=name, expected=t.size, count=x.size))
     return t, x
 
 

@@ -99,18 +99,18 @@ def to_fx3u(gains: PIDGains, sample_time_s: float, *, pv_counts_per_unit: float,
     k = mv / pv  # raw MV counts per raw PV count, per unit of kp
     kp_pct = round(100.0 * gains.kp * k)
     if not 1 <= kp_pct <= 32767:
-        raise ValueError(Msg("kp must be within [{arg0:.5g}, {arg1:.5g}] to fit FX3U KP "
+        raise ValueError(Msg("kp must be within [{lo:.5g}, {hi:.5g}] to fit FX3U KP "
                              "1..32767 %, got {kp!r}",
-                             arg0=0.005 / k, arg1=32767.5 / 100 / k, kp=gains.kp))
+                             lo=0.005 / k, hi=32767.5 / 100 / k, kp=gains.kp))
     ti = 0 if gains.ki_per_s == 0 else round(10.0 * gains.kp / gains.ki_per_s)
     if gains.ki_per_s and not 1 <= ti <= 32767:
         # TI = 0 would silently switch the integral off: refuse instead.
-        raise ValueError(Msg("ki_per_s gives Ti = {arg0:.4g} s; FX3U TI fits 0.1..3276.7 s",
-                             arg0=gains.kp / gains.ki_per_s))
+        raise ValueError(Msg("ki_per_s gives Ti = {ti_s:.4g} s; FX3U TI fits 0.1..3276.7 s",
+                             ti_s=gains.kp / gains.ki_per_s))
     td = round(100.0 * gains.kd_s / gains.kp)
     if not 0 <= td <= 32767:
-        raise ValueError(Msg("kd_s gives Td = {arg0:.4g} s; FX3U TD fits 0..327.67 s",
-                             arg0=gains.kd_s / gains.kp))
+        raise ValueError(Msg("kd_s gives Td = {td_s:.4g} s; FX3U TD fits 0..327.67 s",
+                             td_s=gains.kd_s / gains.kp))
     sample_ms = round(ts * 1000.0)
     if not 1 <= sample_ms <= 32767:
         raise ValueError(Msg("sample time must be within [1, 32767] ms, got {sample_ms}",

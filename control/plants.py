@@ -113,7 +113,7 @@ class GranularMotor:
         if not np.all(np.isfinite(n)):
             raise ValueError(Msg("speed_rpm contains NaN or infinite values"))
         if n.size and n.min() < 0.0:
-            raise ValueError(Msg("speed_rpm must be >= 0 r/min, got {arg0:g}", arg0=n.min()))
+            raise ValueError(Msg("speed_rpm must be >= 0 r/min, got {speed_rpm:g}", speed_rpm=n.min()))
         n_ss = np.asarray(self.static_speed_rpm(voltage_v))
         out = n_ss + (n - n_ss) * np.exp(-dt / self.lag_s)
         return float(out) if out.ndim == 0 else out

@@ -107,8 +107,8 @@ class FitnessSpec:
 
     def __post_init__(self) -> None:
         if self.name not in _MODE:
-            raise ValueError(Msg("fitness must be one of {FITNESS_NAMES}, got {name!r}",
-                                 FITNESS_NAMES=list(FITNESS_NAMES), name=self.name))
+            raise ValueError(Msg("fitness must be one of {choices}, got {name!r}",
+                                 choices=list(FITNESS_NAMES), name=self.name))
         for i, w in enumerate(self.weights):
             v.non_negative(f"weights[{i}]", w)
         if self.unsettled_penalty_s is not None:
@@ -318,8 +318,8 @@ def _gain_arrays(kp: npt.ArrayLike, ki: npt.ArrayLike,
     n = {a.size for a in arrays}
     if len(n) != 1 or 0 in n:
         raise ValueError(Msg("kp, ki_per_s, kd_s must be non-empty and of equal length, got "
-                             "{arg0}",
-                             arg0=[a.size for a in arrays]))
+                             "{lengths}",
+                             lengths=[a.size for a in arrays]))
     return arrays[0], arrays[1], arrays[2]
 
 

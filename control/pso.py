@@ -68,8 +68,8 @@ def pso(objective: Objective, bounds: Bounds, rng: np.random.Generator, *, parti
     else:
         x = v.array("init_x", init_x, ndim=2).copy()
         if x.shape[1] != d:
-            raise ValueError(Msg("init_x must have {d} columns (one per bound), got {arg1}",
-                                 d=d, arg1=x.shape[1]))
+            raise ValueError(Msg("init_x must have {d} columns (one per bound), got {count}",
+                                 d=d, count=x.shape[1]))
         if np.any(x < lo) or np.any(x > hi):
             raise ValueError(Msg("init_x must lie inside the bounds"))
         n = x.shape[0]

@@ -55,8 +55,8 @@ class GainSchedule:
 
     def __init__(self, segments: Iterable[GainSegment], key: str = "voltage_v") -> None:
         if key not in KEYS:
-            raise ValueError(Msg("key must be one of {KEYS}, got {key!r}",
-                                 KEYS=sorted(KEYS), key=key))
+            raise ValueError(Msg("key must be one of {choices}, got {key!r}",
+                                 choices=sorted(KEYS), key=key))
         segs = sorted(segments, key=lambda s: s.low)
         if not segs:
             raise ValueError(Msg("segments must contain at least one segment"))
@@ -67,8 +67,8 @@ class GainSchedule:
                         low=a.low, high=a.high, low2=b.low, high2=b.high))
             if b.low > a.high:
                 raise ValueError(
-                    Msg("segments leave a gap between {high:g} and {low:g} {arg2}",
-                        high=a.high, low=b.low, arg2=KEYS[key]))
+                    Msg("segments leave a gap between {high:g} and {low:g} {unit}",
+                        high=a.high, low=b.low, unit=KEYS[key]))
         self.key = key
         self.segments: tuple[GainSegment, ...] = tuple(segs)
 

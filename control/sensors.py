@@ -35,8 +35,8 @@ def count_delta(new: int, old: int, bits: int = 32) -> int:
     mod = 1 << bits
     for name, value in (("new", new), ("old", old)):
         if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < mod:
-            raise ValueError(Msg("{name} must be an integer in [0, {arg1}], got {value!r}",
-                                 name=name, arg1=mod - 1, value=value))
+            raise ValueError(Msg("{name} must be an integer in [0, {hi}], got {value!r}",
+                                 name=name, hi=mod - 1, value=value))
     return (new - old) % mod
 
 

@@ -116,8 +116,8 @@ class SearchSettings:
             history = np.concatenate([hybrid.ga.history, pso_stage.history[1:]])
             return SearchResult(pso_stage.best_x, pso_stage.best_value, history,
                                 pso_stage.top_x, pso_stage.top_values, hybrid.evaluations)
-        raise ValueError(Msg("method must be one of {METHODS}, got {method!r}",
-                             METHODS=list(METHODS), method=method))
+        raise ValueError(Msg("method must be one of {choices}, got {method!r}",
+                             choices=list(METHODS), method=method))
 
 
 def _seed(seed: int) -> int:
@@ -151,8 +151,8 @@ def tune_pid(target_rpm: float, *, seed: int, method: str = "pso-ga",
     PID loop), the paper's box and search sizes, at the PLC's 100 ms.
     """
     if method not in METHODS:
-        raise ValueError(Msg("method must be one of {METHODS}, got {method!r}",
-                             METHODS=list(METHODS), method=method))
+        raise ValueError(Msg("method must be one of {choices}, got {method!r}",
+                             choices=list(METHODS), method=method))
     s = _seed(seed)
     loop = ClosedLoop(target_rpm, sample_time_s=sample_time_s, horizon_s=horizon_s,
                       feedforward=feedforward, motor=motor or GranularMotor(),

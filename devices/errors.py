@@ -8,12 +8,16 @@ which library sits underneath.
 
 from __future__ import annotations
 
+from control.text import Msg
+
 
 class DeviceError(Exception):
-    """Base class of every device failure. ``device`` names the configured device."""
+    """Base class of every device failure. ``device`` names the configured device;
+    ``message`` (its :attr:`detail`) is a :class:`~control.text.Msg` or plain text (a
+    library's own), carried on as the nested message of ``<device>: <message>``."""
 
     def __init__(self, device: str, message: str) -> None:
-        super().__init__(f"{device}: {message}")
+        super().__init__(Msg("{device}: {message}", device=device, message=message))
         self.device = device
         self.detail = message
 

@@ -59,8 +59,9 @@ class PlcSettings:
         w = self.watchdog_ms
         if isinstance(w, bool) or not isinstance(w, int) or not (
                 WATCHDOG_MIN_MS <= w <= WATCHDOG_MAX_MS):
-            raise DeviceConfigError(Msg("devices.plc"), f"watchdog_ms must be an integer in "
-                                    f"[{WATCHDOG_MIN_MS}, {WATCHDOG_MAX_MS}] ms, got {w!r}")
+            raise DeviceConfigError("devices.plc", Msg(
+                "{name} must be an integer in [{lo}, {hi}] ms, got {value!r}",
+                name="watchdog_ms", lo=WATCHDOG_MIN_MS, hi=WATCHDOG_MAX_MS, value=w))
 
 
 @dataclass(frozen=True)

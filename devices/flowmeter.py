@@ -40,15 +40,15 @@ class FlowmeterSettings:
 
         if isinstance(self.device_id, bool) or not isinstance(self.device_id, int) or not (
                 1 <= self.device_id <= 247):
-            raise bad(Msg("device_id must be in [1, 247], got {device_id!r}",
-                          device_id=self.device_id))
+            raise bad(Msg("{field} must be in [1, 247], got {value!r}",
+                          field="device_id", value=self.device_id))
         regs = {"flow_register": self.flow_register,
                 "total_int_register": self.total_int_register,
                 "total_frac_register": self.total_frac_register}
         for name, reg in regs.items():
             if isinstance(reg, bool) or not isinstance(reg, int) or not 0 <= reg <= 65534:
-                raise bad(Msg("{name} must be in [0, 65534] (2 registers), got {reg!r}",
-                              name=name, reg=reg))
+                raise bad(Msg("{name} must be in [0, 65534] (2 registers), got {value!r}",
+                              name=name, value=reg))
         ordered = sorted((reg, name) for name, reg in regs.items())
         for (a, name_a), (b, name_b) in zip(ordered, ordered[1:], strict=False):
             if b - a < 2:
@@ -56,11 +56,11 @@ class FlowmeterSettings:
                               name_b=name_b, b=b, name_a=name_a, a=a))
         for name in ("flow_word_order", "total_int_word_order", "total_frac_word_order"):
             if getattr(self, name) not in ("big", "little"):
-                raise bad(Msg("{name} must be 'big' or 'little', got {arg1!r}",
-                              name=name, arg1=getattr(self, name)))
+                raise bad(Msg("{name} must be 'big' or 'little', got {value!r}",
+                              name=name, value=getattr(self, name)))
         if self.register_kind not in ("holding", "input"):
-            raise bad(Msg("register_kind must be 'holding' or 'input', got {register_kind!r}",
-                          register_kind=self.register_kind))
+            raise bad(Msg("{field} must be 'holding' or 'input', got {value!r}",
+                          field="register_kind", value=self.register_kind))
         for name in ("flow_scale_m3_h", "total_scale_m3"):
             value = getattr(self, name)
             if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
@@ -85,7 +85,8 @@ class Flowmeter:
 
     def _finite(self, what: str, value: float) -> float:
         if not math.isfinite(value):
-            raise DeviceProtocolError(self.name, f"{what} is not a finite number ({value!r})")
+            raise DeviceProtocolError(self.name, Msg("{what} is not a finite number ({value!r})",
+                                                     what=what, value=value))
         return value
 
     def read_flow_m3_h(self) -> float:

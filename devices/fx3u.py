@@ -109,8 +109,9 @@ class Fx3uRegisterMap:
 
     def __post_init__(self) -> None:
         if self.word_order not in ("big", "little"):
-            raise DeviceConfigError(Msg("fx3u register map"),
-                                    f"word_order must be 'big' or 'little', got {self.word_order!r}")
+            raise DeviceConfigError("fx3u register map", Msg(
+                "{name} must be 'big' or 'little', got {value!r}", name="word_order",
+                value=self.word_order))
         spans = []
         for f in fields(self):
             if f.name == "word_order":
@@ -118,14 +119,16 @@ class Fx3uRegisterMap:
             start, width = getattr(self, f.name), _WIDTHS.get(f.name, 1)
             if isinstance(start, bool) or not isinstance(start, int) or not (
                     0 <= start <= 8000 - width):
-                raise DeviceConfigError(Msg("fx3u register map"), f"{f.name} must be a D address in "
-                                        f"[0, {8000 - width}] ({width} words), got {start!r}")
+                raise DeviceConfigError("fx3u register map", Msg(
+                    "{name} must be a D address in [0, {hi}] ({width} words), got {value!r}",
+                    name=f.name, hi=8000 - width, width=width, value=start))
             spans.append((start, start + width - 1, f.name))
         spans.sort()
         for (_, end, name), (start, _, other) in zip(spans, spans[1:], strict=False):
             if start <= end:
-                raise DeviceConfigError(Msg("fx3u register map"),
-                                        f"{other} (D{start}) overlaps {name} (ends D{end})")
+                raise DeviceConfigError("fx3u register map", Msg(
+                    "{name} (D{start}) overlaps {other} (ends D{end})",
+                    name=other, start=start, other=name, end=end))
 
     def width(self, item: str) -> int:
         """Words used by ``item`` (1, 2, or PID_BLOCK_WORDS)."""
@@ -193,16 +196,19 @@ class Fx3uPlc:
         self.name = name
         if isinstance(device_id, bool) or not isinstance(device_id, int) or not (
                 1 <= device_id <= 247):
-            raise DeviceConfigError(name, f"device_id must be in [1, 247], got {device_id!r}")
+            raise DeviceConfigError(name, Msg("{field} must be in [1, 247], got {value!r}",
+                                              field="device_id", value=device_id))
         self.device_id = device_id
         if not isinstance(pv_counts_per_rpm, int | float) or not (
                 math.isfinite(pv_counts_per_rpm) and pv_counts_per_rpm > 0):
-            raise DeviceConfigError(name, f"pv_counts_per_rpm must be > 0, got {pv_counts_per_rpm!r}")
+            raise DeviceConfigError(name, Msg("{field} must be > 0, got {value!r}",
+                                              field="pv_counts_per_rpm",
+                                              value=pv_counts_per_rpm))
         self.pv_counts_per_rpm = float(pv_counts_per_rpm)
         if isinstance(heartbeat_start, bool) or not isinstance(heartbeat_start, int) or not (
                 0 <= heartbeat_start <= 0xFFFF):
-            raise DeviceConfigError(name, f"heartbeat_start must be in [0, 65535], "
-                                          f"got {heartbeat_start!r}")
+            raise DeviceConfigError(name, Msg("{field} must be in [0, 65535], got {value!r}",
+                                              field="heartbeat_start", value=heartbeat_start))
         self._heartbeat = heartbeat_start
         self._chunks = self._plan_reads()
 
@@ -281,10 +287,9 @@ class Fx3uPlc:
         """Set the ladder's heartbeat watchdog time [ms] (D104; 50-2000)."""
         if isinstance(watchdog_ms, bool) or not isinstance(watchdog_ms, int) or not (
                 WATCHDOG_MIN_MS <= watchdog_ms <= WATCHDOG_MAX_MS):
-            raise ValueError(Msg("watchdog_ms must be an integer in [{WATCHDOG_MIN_MS}, "
-                                 "{WATCHDOG_MAX_MS}] ms, got {watchdog_ms!r}",
-                                 WATCHDOG_MIN_MS=WATCHDOG_MIN_MS, WATCHDOG_MAX_MS=WATCHDOG_MAX_MS,
-                                 watchdog_ms=watchdog_ms))
+            raise ValueError(Msg("{name} must be an integer in [{lo}, {hi}] ms, got {value!r}",
+                                 name="watchdog_ms", lo=WATCHDOG_MIN_MS, hi=WATCHDOG_MAX_MS,
+                                 value=watchdog_ms))
         self.link.write_register(self.map.watchdog_ms, watchdog_ms, self.device_id)
 
     def read_watchdog_ms(self) -> int:
@@ -317,8 +322,8 @@ class Fx3uPlc:
         try:
             mode = ControlMode(mode)
         except ValueError:
-            raise ValueError(Msg("mode must be one of {arg0}, got {mode!r}",
-                                 arg0=[int(m) for m in ControlMode], mode=mode)) from None
+            raise ValueError(Msg("{field} must be one of {choices}, got {value!r}", field="mode",
+                                 choices=[int(m) for m in ControlMode], value=mode)) from None
         self.link.write_register(self.map.control_mode, int(mode), self.device_id)
 
     def read_mode(self) -> ControlMode:
@@ -327,8 +332,9 @@ class Fx3uPlc:
         try:
             return ControlMode(value)
         except ValueError:
-            raise DeviceProtocolError(self.name, f"control mode D{self.map.control_mode} "
-                                                 f"holds {value}, not a known mode") from None
+            raise DeviceProtocolError(self.name, Msg(
+                "control mode D{register} holds {value}, not a known mode",
+                register=self.map.control_mode, value=value)) from None
 
     def write_pid_setpoint(self, setpoint_rpm: float) -> int:
         """PID SV in r/min (stored as PV counts, 0..32767); returns the raw value."""

@@ -28,14 +28,15 @@ class DaScaling:
     def __post_init__(self) -> None:
         if not (isinstance(self.raw_min, int) and isinstance(self.raw_max, int)
                 and 0 <= self.raw_min < self.raw_max <= 32767):
-            raise DeviceConfigError(Msg("da scaling"), "raw_min/raw_max must be integers with "
-                                    f"0 <= raw_min < raw_max <= 32767, got {self.raw_min!r}, "
-                                    f"{self.raw_max!r}")
+            raise DeviceConfigError("da scaling", Msg(
+                "raw_min/raw_max must be integers with 0 <= raw_min < raw_max <= 32767, got "
+                "{raw_min!r}, {raw_max!r}", raw_min=self.raw_min, raw_max=self.raw_max))
         if not (math.isfinite(self.voltage_min_v) and math.isfinite(self.voltage_max_v)
                 and 0.0 <= self.voltage_min_v < self.voltage_max_v <= 10.0):
-            raise DeviceConfigError(Msg("da scaling"), "voltage_min_v/voltage_max_v must satisfy "
-                                    "0 <= min < max <= 10 V, got "
-                                    f"{self.voltage_min_v!r}, {self.voltage_max_v!r}")
+            raise DeviceConfigError("da scaling", Msg(
+                "voltage_min_v/voltage_max_v must satisfy 0 <= min < max <= 10 V, got "
+                "{voltage_min_v!r}, {voltage_max_v!r}", voltage_min_v=self.voltage_min_v,
+                voltage_max_v=self.voltage_max_v))
 
     @property
     def counts_per_volt(self) -> float:

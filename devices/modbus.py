@@ -29,7 +29,7 @@ from pymodbus.client import ModbusSerialClient, ModbusTcpClient
 from pymodbus.exceptions import ConnectionException, ModbusIOException
 from pymodbus.framer import FramerType
 
-from control.text import Msg
+from control.text import Msg, text_of
 from devices.errors import DeviceConfigError, DeviceDisconnected, DeviceProtocolError, DeviceTimeout
 
 WordOrder = Literal["big", "little"]
@@ -81,7 +81,8 @@ def decode_float32(registers: Sequence[int], word_order: WordOrder = "big") -> f
 def encode_float32(value: float, word_order: WordOrder = "big") -> list[int]:
     """Two registers holding FLOAT32 ``value`` (must be finite)."""
     if not math.isfinite(value):
-        raise ValueError(Msg("value must be a finite float, got {value!r}", value=value))
+        raise ValueError(Msg("{field} must be a finite float, got {value!r}", field="value",
+                             value=value))
     return ModbusTcpClient.convert_to_registers(
         float(value), _DT.FLOAT32, word_order=_word_order("word_order", word_order))
 
@@ -124,31 +125,34 @@ class ModbusSettings:
         name = self.name or "modbus"
         try:
             if not isinstance(self.name, str) or not self.name:
-                raise ValueError(Msg("name must be a non-empty string, got {name!r}",
-                                     name=self.name))
+                raise ValueError(Msg("{field} must be a non-empty string, got {value!r}",
+                                     field="name", value=self.name))
             if self.transport not in ("tcp", "rtu"):
-                raise ValueError(Msg("transport must be 'tcp' or 'rtu', got {transport!r}",
-                                     transport=self.transport))
+                raise ValueError(Msg("{field} must be 'tcp' or 'rtu', got {value!r}",
+                                     field="transport", value=self.transport))
             if self.transport == "tcp":
                 if not self.host:
-                    raise ValueError(Msg("host must be a non-empty host name or address"))
+                    raise ValueError(Msg("{field} must be a non-empty host name or address",
+                                         field="host"))
                 _int_in("port", self.port, 1, 65535)
             elif not isinstance(self.serial_port, str) or not self.serial_port:
-                raise ValueError(Msg("serial_port must name the serial port (pyserial URL)"))
+                raise ValueError(Msg("{field} must name the serial port (pyserial URL)",
+                                     field="serial_port"))
             if self.baudrate not in _BAUDRATES:
-                raise ValueError(Msg("baudrate must be one of {_BAUDRATES}, got {baudrate!r}",
-                                     _BAUDRATES=_BAUDRATES, baudrate=self.baudrate))
+                raise ValueError(Msg("{field} must be one of {choices}, got {value!r}",
+                                     field="baudrate", choices=list(_BAUDRATES),
+                                     value=self.baudrate))
             if self.parity not in ("N", "E", "O"):
-                raise ValueError(Msg("parity must be 'N', 'E' or 'O', got {parity!r}",
-                                     parity=self.parity))
+                raise ValueError(Msg("{field} must be 'N', 'E' or 'O', got {value!r}",
+                                     field="parity", value=self.parity))
             _int_in("bytesize", self.bytesize, 7, 8)
             _int_in("stopbits", self.stopbits, 1, 2)
             if not isinstance(self.timeout_s, int | float) or not 0.01 <= self.timeout_s <= 10:
-                raise ValueError(Msg("timeout_s must be in [0.01, 10] s, got {timeout_s!r}",
-                                     timeout_s=self.timeout_s))
+                raise ValueError(Msg("{field} must be in [0.01, 10] s, got {value!r}",
+                                     field="timeout_s", value=self.timeout_s))
             _int_in("retries", self.retries, 0, 5)
         except ValueError as exc:
-            raise DeviceConfigError(name, str(exc)) from None
+            raise DeviceConfigError(name, text_of(exc)) from None
 
     @property
     def endpoint(self) -> str:
@@ -195,7 +199,8 @@ class ModbusLink:
             except (ModbusException, OSError):
                 ok = False
             if not ok:
-                raise DeviceDisconnected(self.name, f"cannot connect to {self.settings.endpoint}")
+                raise DeviceDisconnected(self.name, Msg("cannot connect to {endpoint}",
+                                                         endpoint=self.settings.endpoint))
 
     def close(self) -> None:
         """Close the link (idempotent); the next request reconnects."""
@@ -215,7 +220,8 @@ class ModbusLink:
 
     def _request(self, what: str, address: int, device_id: int,
                  call: Callable[[], _T]) -> _T:
-        where = f"{what} at register {address} (0x{address:04X}), device id {device_id}"
+        where = Msg("{request} at register {address} (0x{address:04X}), device id {device_id}",
+                    request=what, address=address, device_id=device_id)
         with self._lock:
             if not self._client.connected:
                 self.connect()
@@ -223,20 +229,26 @@ class ModbusLink:
                 reply = call()
             except ConnectionException as exc:
                 self._close_client()
-                raise DeviceDisconnected(self.name, f"{where}: link lost ({exc})") from exc
+                raise DeviceDisconnected(self.name, Msg("{where}: link lost ({error})",
+                                                         where=where, error=str(exc))) from exc
             except ModbusIOException as exc:
                 s = self.settings
-                raise DeviceTimeout(self.name, f"{where}: no valid reply within {s.timeout_s} s "
-                                               f"({1 + s.retries} attempt(s))") from exc
+                raise DeviceTimeout(self.name, Msg("{where}: no valid reply within {timeout_s} s "
+                                                   "({attempts} attempt(s))", where=where,
+                                                   timeout_s=s.timeout_s,
+                                                   attempts=1 + s.retries)) from exc
             except ModbusException as exc:
-                raise DeviceProtocolError(self.name, f"{where}: {exc}") from exc
+                raise DeviceProtocolError(self.name, Msg("{where}: {error}", where=where,
+                                                         error=str(exc))) from exc
             except OSError as exc:
                 self._close_client()
-                raise DeviceDisconnected(self.name, f"{where}: {exc}") from exc
+                raise DeviceDisconnected(self.name, Msg("{where}: {error}", where=where,
+                                                        error=str(exc))) from exc
         if reply.isError():
             code = getattr(reply, "exception_code", None)
             text = _EXCEPTION_NAMES.get(code, "unknown") if code is not None else "error reply"
-            raise DeviceProtocolError(self.name, f"{where}: exception reply {code} ({text})",
+            raise DeviceProtocolError(self.name, Msg("{where}: exception reply {code} ({name})",
+                                                     where=where, code=code, name=text),
                                       code=code)
         return reply
 
@@ -256,8 +268,9 @@ class ModbusLink:
                               lambda: fn(address, count=count, device_id=device_id))
         regs = list(reply.registers)
         if len(regs) != count:  # a garbled TCP reply can carry another length
-            raise DeviceProtocolError(self.name, f"{what} at register {address}: asked for "
-                                                 f"{count} registers, got {len(regs)}")
+            raise DeviceProtocolError(self.name, Msg(
+                "{request} at register {address}: asked for {count} registers, got {got}",
+                request=what, address=address, count=count, got=len(regs)))
         return regs
 
     def read_holding(self, address: int, count: int = 1, device_id: int = 1) -> list[int]:

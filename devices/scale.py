@@ -67,9 +67,11 @@ def _positive(name: str, value: object, hi: float = math.inf) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(Msg("{name} must be a number, got {value!r}", name=name, value=value))
     if not (math.isfinite(value) and 0.0 < value <= hi):
-        allowed = f"within (0, {hi:g}]" if math.isfinite(hi) else "finite and > 0"
-        raise ValueError(Msg("{name} must be {allowed}, got {value!r}",
-                             name=name, allowed=allowed, value=value))
+        if math.isfinite(hi):
+            raise ValueError(Msg("{name} must be within (0, {hi:g}], got {value!r}",
+                                 name=name, hi=hi, value=value))
+        raise ValueError(Msg("{name} must be finite and > 0, got {value!r}",
+                             name=name, value=value))
     return float(value)
 
 
@@ -93,22 +95,24 @@ class ScaleSettings:
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name.strip():
-            raise DeviceConfigError(Msg("scale"), f"name must be a non-empty string, got {self.name!r}")
+            raise DeviceConfigError("scale", Msg("{field} must be a non-empty string, got {value!r}",
+                                                 field="name", value=self.name))
 
         def bad(message: str) -> DeviceConfigError:
             return DeviceConfigError(self.name, message)
 
         if not isinstance(self.port, str) or not self.port.strip():
-            raise bad(Msg("port must be a non-empty string, got {port!r}", port=self.port))
+            raise bad(Msg("{field} must be a non-empty string, got {value!r}", field="port",
+                          value=self.port))
         if self.protocol not in PROTOCOLS:
-            raise bad(Msg("protocol must be one of {PROTOCOLS}, got {protocol!r}",
-                          PROTOCOLS=PROTOCOLS, protocol=self.protocol))
+            raise bad(Msg("{field} must be one of {choices}, got {value!r}", field="protocol",
+                          choices=PROTOCOLS, value=self.protocol))
         for field, allowed in _LINE_OPTIONS.items():
             value = getattr(self, field)
             # exact type: True == 1 and 1.0 == 1 must not pass as a stop bit count
             if type(value) is not type(allowed[0]) or value not in allowed:
-                raise bad(Msg("{field} must be one of {allowed}, got {value!r}",
-                              field=field, allowed=allowed, value=value))
+                raise bad(Msg("{field} must be one of {choices}, got {value!r}",
+                              field=field, choices=allowed, value=value))
         try:
             object.__setattr__(self, "capacity_g", _positive("capacity_g", self.capacity_g))
             object.__setattr__(self, "timeout_s", _positive("timeout_s", self.timeout_s, 60.0))
@@ -134,7 +138,7 @@ class ScaleReading:
 def _decode(line: bytes, command: str, device: str) -> str:
     """The reply text without its CR LF / LF; control or non-ASCII bytes are malformed."""
     if not isinstance(line, (bytes, bytearray)):
-        raise TypeError(Msg("line must be bytes, got {arg0}", arg0=type(line).__name__))
+        raise TypeError(Msg("line must be bytes, got {type}", type=type(line).__name__))
     body = bytes(line)
     body = body[:-2] if body.endswith(b"\r\n") else body[:-1] if body.endswith(b"\n") else body
     try:
@@ -142,7 +146,8 @@ def _decode(line: bytes, command: str, device: str) -> str:
     except UnicodeDecodeError:
         text = None
     if text is None or not text.isprintable():
-        raise DeviceProtocolError(device, f"{command}: malformed reply {bytes(line)!r}")
+        raise DeviceProtocolError(device, Msg("{command}: malformed reply {line!r}",
+                                              command=command, line=bytes(line)))
     return text
 
 
@@ -150,11 +155,14 @@ def _reading(value_text: str, unit: str, stable: bool, line: bytes, command: str
              device: str) -> ScaleReading:
     """Build a :class:`ScaleReading`, converting ``value_text`` ``unit`` to grams."""
     if not _NUMBER.match(value_text):
-        raise DeviceProtocolError(device, f"{command}: bad weight {value_text!r} in {line!r}")
+        raise DeviceProtocolError(device, Msg("{command}: bad weight {value!r} in {line!r}",
+                                              command=command, value=value_text,
+                                              line=bytes(line)))
     factor = GRAMS_PER_UNIT.get(unit)
     if factor is None:
         # a counting/percent mode or an exotic unit: refusing beats guessing grams
-        raise DeviceProtocolError(device, f"{command}: unit {unit!r} is not a known mass unit")
+        raise DeviceProtocolError(device, Msg("{command}: unit {unit!r} is not a known mass "
+                                              "unit", command=command, unit=unit))
     value = float(value_text)
     return ScaleReading(value * factor, unit, value, stable, bytes(line))
 
@@ -167,15 +175,19 @@ def parse_ohaus_line(line: bytes, *, command: str = "IP", device: str = "scale")
     """
     text = _decode(line, command, device)
     if text.strip() == "ES":
-        raise DeviceProtocolError(device, f"{command}: scale answered ES (command refused)")
+        raise DeviceProtocolError(device, Msg("{command}: scale answered ES (command refused)",
+                                              command=command))
     match = _OHAUS_LINE.match(text)
     if match is None:
-        raise DeviceProtocolError(device, f"{command}: malformed reply {bytes(line)!r}")
+        raise DeviceProtocolError(device, Msg("{command}: malformed reply {line!r}",
+                                              command=command, line=bytes(line)))
     rest = match["rest"].split()
     stable = not (rest and rest[0] == "?")
     for token in rest[0 if stable else 1 :]:
         if token.upper() not in _OHAUS_LEGENDS and not _CLOCK_TIME.match(token):
-            raise DeviceProtocolError(device, f"{command}: unexpected {token!r} in {line!r}")
+            raise DeviceProtocolError(device, Msg("{command}: unexpected {token!r} in {line!r}",
+                                                  command=command, token=token,
+                                                  line=bytes(line)))
     value_text = match["sign"] + match["num"]
     return _reading(value_text, match["unit"], stable, line, command, device)
 
@@ -192,32 +204,46 @@ def parse_mtsics_line(line: bytes, *, command: str = "SI",
     """
     reply_id = _MTSICS_REPLY_ID.get(command)
     if reply_id is None:
-        raise ValueError(Msg("command must be one of {arg0}, got {command!r}",
-                             arg0=tuple(_MTSICS_REPLY_ID), command=command))
+        raise ValueError(Msg("{field} must be one of {choices}, got {value!r}", field="command",
+                             choices=tuple(_MTSICS_REPLY_ID), value=command))
     text = _decode(line, command, device)
     tokens = text.split()
     if len(tokens) == 1 and tokens[0] in _MTSICS_ERRORS:
         code = tokens[0]
-        raise DeviceProtocolError(device, f"{command}: {code} ({_MTSICS_ERRORS[code]})")
+        raise DeviceProtocolError(device, Msg("{command}: {code} ({meaning})", command=command,
+                                              code=code, meaning=_MTSICS_ERRORS[code]))
     if len(tokens) < 2 or tokens[0] != reply_id:
-        raise DeviceProtocolError(device, f"{command}: unexpected reply {bytes(line)!r}")
+        raise DeviceProtocolError(device, Msg("{command}: unexpected reply {line!r}",
+                                              command=command, line=bytes(line)))
     status = tokens[1]
     if len(tokens) == 2 and status in ("I", "L", "+", "-"):
         error: type[DeviceError] = DeviceProtocolError
+        reply = " ".join(tokens)
         if status == "I":
-            error, what = ScaleUnstable, "not executable: busy or no stability reached"
+            error, what = ScaleUnstable, Msg(
+                "{command}: not executable: busy or no stability reached ({reply})",
+                command=command, reply=reply)
         elif status == "L":
-            what = "logical error: parameter not allowed"
+            what = Msg("{command}: logical error: parameter not allowed ({reply})",
+                       command=command, reply=reply)
         elif reply_id == "S":
-            error, what = ScaleOverload, "overload" if status == "+" else "underload"
-        else:  # T/Z: the tare or zero-setting range, not the weighing range
-            what = f"{'upper' if status == '+' else 'lower'} limit of range exceeded"
-        raise error(device, f"{command}: {what} ({' '.join(tokens)})")
+            error = ScaleOverload
+            what = (Msg("{command}: overload ({reply})", command=command, reply=reply)
+                    if status == "+" else
+                    Msg("{command}: underload ({reply})", command=command, reply=reply))
+        elif status == "+":  # T/Z: the tare or zero-setting range, not the weighing range
+            what = Msg("{command}: upper limit of range exceeded ({reply})",
+                       command=command, reply=reply)
+        else:
+            what = Msg("{command}: lower limit of range exceeded ({reply})",
+                       command=command, reply=reply)
+        raise error(device, what)
     if len(tokens) == 2 and reply_id == "Z" and status == "A":
         return None
     if len(tokens) == 4 and status in ("S", "D" if reply_id == "S" else "S") and reply_id != "Z":
         return _reading(tokens[2], tokens[3], status == "S", line, command, device)
-    raise DeviceProtocolError(device, f"{command}: unexpected reply {bytes(line)!r}")
+    raise DeviceProtocolError(device, Msg("{command}: unexpected reply {line!r}",
+                                          command=command, line=bytes(line)))
 
 
 class Scale:
@@ -229,8 +255,8 @@ class Scale:
 
     def __init__(self, settings: ScaleSettings) -> None:
         if not isinstance(settings, ScaleSettings):
-            raise TypeError(Msg("settings must be ScaleSettings, got {arg0}",
-                                arg0=type(settings).__name__))
+            raise TypeError(Msg("settings must be ScaleSettings, got {type}",
+                                type=type(settings).__name__))
         self._settings = settings
         self._ser: serial.SerialBase | None = None
         self._wanted = False  # connect() called and close() not: reopen on demand
@@ -300,10 +326,15 @@ class Scale:
                     return reading
                 left_s = deadline - time.monotonic()
                 if left_s <= 0.0:
-                    last = f" (last {reading.mass_g:.6g} g)" if reading is not None else ""
                     command = "IP" if self._settings.protocol == "ohaus" else "S"
-                    raise ScaleUnstable(self.name, f"{command}: no stable reading within "
-                                        f"{timeout_s:g} s{last}")
+                    if reading is not None:
+                        raise ScaleUnstable(self.name, Msg(
+                            "{command}: no stable reading within {timeout_s:g} s (last "
+                            "{mass_g:.6g} g)", command=command, timeout_s=timeout_s,
+                            mass_g=reading.mass_g))
+                    raise ScaleUnstable(self.name, Msg(
+                        "{command}: no stable reading within {timeout_s:g} s",
+                        command=command, timeout_s=timeout_s))
                 time.sleep(min(_POLL_INTERVAL_S, left_s))
 
     def zero(self, timeout_s: float = 5.0) -> None:
@@ -337,7 +368,8 @@ class Scale:
                 # drain the IP answer, else it would answer the next command
                 with contextlib.suppress(DeviceTimeout, DeviceProtocolError):
                     self._read_line("IP", self._settings.timeout_s)
-                raise DeviceProtocolError(self.name, f"{command}: scale answered ES (refused)")
+                raise DeviceProtocolError(self.name, Msg("{command}: scale answered ES (refused)",
+                                                         command=command))
             parse_ohaus_line(line, command=f"{command}+IP", device=self.name)
             return None
 
@@ -351,8 +383,9 @@ class Scale:
             reading = parse_mtsics_line(line, command=command, device=self.name)
         capacity_g = self._settings.capacity_g
         if reading is not None and reading.mass_g > capacity_g:
-            raise ScaleOverload(self.name, f"{command}: {reading.mass_g:.6g} g exceeds "
-                                f"capacity {capacity_g:g} g")
+            raise ScaleOverload(self.name, Msg("{command}: {mass_g:.6g} g exceeds capacity "
+                                               "{capacity_g:g} g", command=command,
+                                               mass_g=reading.mass_g, capacity_g=capacity_g))
         return reading
 
     def _open(self) -> None:
@@ -363,9 +396,11 @@ class Scale:
             self._ser = serial.serial_for_url(s.port, timeout=_READ_SLICE_S,
                                               write_timeout=s.timeout_s, exclusive=True, **line)
         except ValueError as exc:  # unknown URL scheme or option pyserial refuses
-            raise DeviceConfigError(self.name, f"cannot use port {s.port!r}: {exc}") from exc
+            raise DeviceConfigError(self.name, Msg("cannot use port {port!r}: {error}",
+                                                   port=s.port, error=str(exc))) from exc
         except _LINK_ERRORS as exc:
-            raise DeviceDisconnected(self.name, f"cannot open {s.port!r}: {exc}") from exc
+            raise DeviceDisconnected(self.name, Msg("cannot open {port!r}: {error}",
+                                                    port=s.port, error=str(exc))) from exc
         self._rx.clear()
 
     def _drop(self) -> None:
@@ -377,14 +412,16 @@ class Scale:
 
     def _link_lost(self, command: str, exc: BaseException) -> DeviceDisconnected:
         self._drop()
-        return DeviceDisconnected(self.name, f"{command}: link to {self._settings.port!r} "
-                                  f"lost: {exc}")
+        return DeviceDisconnected(self.name, Msg("{command}: link to {port!r} lost: {error}",
+                                                command=command, port=self._settings.port,
+                                                error=str(exc)))
 
     def _query(self, commands: tuple[str, ...], timeout_s: float, label: str = "") -> bytes:
         """Send ``commands`` in one write and return the first reply line."""
         label = label or commands[0]
         if not self._wanted:
-            raise DeviceDisconnected(self.name, f"{label}: not connected (call connect())")
+            raise DeviceDisconnected(self.name, Msg("{command}: not connected (call connect())",
+                                                    command=label))
         payload = b"".join(c.encode("ascii") + b"\r\n" for c in commands)
         for attempt in (1, 2):
             if self._ser is None:
@@ -400,8 +437,9 @@ class Scale:
                 ser.write(payload)
                 break
             except serial.SerialTimeoutException as exc:
-                raise DeviceTimeout(self.name, f"{label}: write blocked > "
-                                    f"{self._settings.timeout_s:g} s") from exc
+                raise DeviceTimeout(self.name, Msg("{command}: write blocked > {timeout_s:g} s",
+                                                   command=label,
+                                                   timeout_s=self._settings.timeout_s)) from exc
             except _LINK_ERRORS as exc:
                 lost = self._link_lost(label, exc)
                 if attempt == 2:
@@ -422,12 +460,16 @@ class Scale:
             if len(self._rx) > _MAX_LINE:
                 junk = bytes(self._rx[:32])
                 self._rx.clear()
-                raise DeviceProtocolError(self.name, f"{command}: no line end in {_MAX_LINE} "
-                                          f"bytes ({junk!r}...)")
+                raise DeviceProtocolError(self.name, Msg(
+                    "{command}: no line end in {max_bytes} bytes ({junk!r}...)",
+                    command=command, max_bytes=_MAX_LINE, junk=junk))
             if time.monotonic() >= deadline:
-                partial = f" (partial {bytes(self._rx)!r})" if self._rx else ""
-                raise DeviceTimeout(self.name, f"{command}: no reply within {timeout_s:.3g} s"
-                                    f"{partial}")
+                if self._rx:
+                    raise DeviceTimeout(self.name, Msg(
+                        "{command}: no reply within {timeout_s:.3g} s (partial {partial!r})",
+                        command=command, timeout_s=timeout_s, partial=bytes(self._rx)))
+                raise DeviceTimeout(self.name, Msg("{command}: no reply within {timeout_s:.3g} s",
+                                                   command=command, timeout_s=timeout_s))
             ser = self._ser
             assert ser is not None  # only _drop() clears it, always followed by a raise
             try:

@@ -70,29 +70,31 @@ class VfdSettings:
             if getattr(self, name) is not None:
                 check_int(name, getattr(self, name), 0, 0xFFFF)
         if (self.comms_fault_register is None) != (self.comms_timeout_register is None):
-            raise bad(Msg("comms_fault_register and comms_timeout_register are set together "
-                          "(both, or neither for a drive without a comms-loss stop)"))
+            raise bad(Msg("{field} and comms_timeout_register are set together "
+                          "(both, or neither for a drive without a comms-loss stop)",
+                          field="comms_fault_register"))
         check_int("comms_fault_value", self.comms_fault_value, 0, 0xFFFF)
         if self.comms_fault_value not in self.comms_fault_stop_values:
-            raise bad(Msg("comms_fault_value must be one of the stop treatments {arg0}, got "
-                          "{comms_fault_value!r}",
-                          arg0=list(self.comms_fault_stop_values),
-                          comms_fault_value=self.comms_fault_value))
+            raise bad(Msg("{field} must be one of the stop treatments {choices}, got "
+                          "{value!r}", field="comms_fault_value",
+                          choices=list(self.comms_fault_stop_values),
+                          value=self.comms_fault_value))
         t, sc = self.comms_timeout_s, self.comms_timeout_scale_s
         if not isinstance(sc, int | float) or not math.isfinite(sc) or not 0 < sc <= 10:
-            raise bad(Msg("comms_timeout_scale_s must be within (0, 10] s per count, got {sc!r}",
-                          sc=sc))
+            raise bad(Msg("{field} must be within (0, 10] s per count, got {value!r}",
+                          field="comms_timeout_scale_s", value=sc))
         if isinstance(t, bool) or not isinstance(t, int | float) or not (
                 math.isfinite(t) and sc <= t <= 60.0):
-            raise bad(Msg("comms_timeout_s must be within [{sc:g}, 60] s, got {t!r}", sc=sc, t=t))
+            raise bad(Msg("{field} must be within [{lo:g}, 60] s, got {value!r}",
+                          field="comms_timeout_s", lo=sc, value=t))
         if self.frequency_register == self.command_register:
-            raise bad(Msg("frequency_register and command_register must differ"))
+            raise bad(Msg("{field} and command_register must differ",
+                          field="frequency_register"))
         if self.run_forward_value == self.stop_value:
-            raise bad(Msg("run_forward_value and stop_value must differ"))
+            raise bad(Msg("{field} and stop_value must differ", field="run_forward_value"))
         if self.output_frequency_kind not in ("holding", "input"):
-            raise bad(Msg("output_frequency_kind must be 'holding' or 'input', got "
-                          "{output_frequency_kind!r}",
-                          output_frequency_kind=self.output_frequency_kind))
+            raise bad(Msg("{field} must be 'holding' or 'input', got {value!r}",
+                          field="output_frequency_kind", value=self.output_frequency_kind))
         for name in ("frequency_scale_hz", "output_frequency_scale_hz"):
             value = getattr(self, name)
             if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
@@ -100,13 +102,12 @@ class VfdSettings:
                               name=name, value=value))
         m = self.max_frequency_hz
         if not isinstance(m, int | float) or not 0 < m <= MAX_DRIVE_FREQUENCY_HZ:
-            raise bad(Msg("max_frequency_hz must be within (0, {MAX_DRIVE_FREQUENCY_HZ:g}] Hz, "
-                          "got {m!r}",
-                          MAX_DRIVE_FREQUENCY_HZ=MAX_DRIVE_FREQUENCY_HZ, m=m))
+            raise bad(Msg("{field} must be within (0, {hi:g}] Hz, got {value!r}",
+                          field="max_frequency_hz", hi=MAX_DRIVE_FREQUENCY_HZ, value=m))
         if round(m / self.frequency_scale_hz) > 0xFFFF:
-            raise bad(Msg("max_frequency_hz {m:g} Hz does not fit one register at "
-                          "{frequency_scale_hz:g} Hz per count",
-                          m=m, frequency_scale_hz=self.frequency_scale_hz))
+            raise bad(Msg("{field} {value:g} Hz does not fit one register at "
+                          "{frequency_scale_hz:g} Hz per count", field="max_frequency_hz",
+                          value=m, frequency_scale_hz=self.frequency_scale_hz))
 
 
 @dataclass(frozen=True)
@@ -182,17 +183,19 @@ class Vfd:
         got = self.read_comms_loss_stop()
         if got.treatment != s.comms_fault_value or round(
                 (got.timeout_s or 0.0) / s.comms_timeout_scale_s) != raw:
-            raise DeviceConfigError(self.name, f"comms-loss stop not taken: wrote treatment "
-                                    f"{s.comms_fault_value} and time-out {s.comms_timeout_s:g}"
-                                    f" s, the drive holds {got.treatment} and "
-                                    f"{got.timeout_s:g} s (parameters locked?)")
+            raise DeviceConfigError(self.name, Msg(
+                "comms-loss stop not taken: wrote treatment {treatment} and time-out "
+                "{timeout_s:g} s, the drive holds {held_treatment} and {held_timeout_s:g} s "
+                "(parameters locked?)", treatment=s.comms_fault_value,
+                timeout_s=s.comms_timeout_s, held_treatment=got.treatment,
+                held_timeout_s=got.timeout_s or 0.0))
         return got
 
     def read_output_frequency_hz(self) -> float:
         """Output frequency in Hz; DeviceConfigError when no read-back register is set."""
         s = self.settings
         if s.output_frequency_register is None:
-            raise DeviceConfigError(self.name, "no output_frequency_register configured")
+            raise DeviceConfigError(self.name, Msg("no output_frequency_register configured"))
         read = (self.link.read_input if s.output_frequency_kind == "input"
                 else self.link.read_holding)
         raw = read(s.output_frequency_register, 1, s.device_id)[0]

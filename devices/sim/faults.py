@@ -40,8 +40,11 @@ def fault_number(name: str, value: Any) -> float:
     lo, hi, unit = FAULT_RANGES[name]
     if isinstance(value, bool) or not isinstance(value, int | float) \
             or not (math.isfinite(value) and lo <= value <= hi):
-        raise ValueError(Msg("{name} must be in [{lo:g}, {hi:g}]{unit}, got {value!r}",
-                             name=name, lo=lo, hi=hi, unit=unit, value=value))
+        if unit.strip():
+            raise ValueError(Msg("{name} must be in [{lo:g}, {hi:g}] {unit}, got {value!r}",
+                                 name=name, lo=lo, hi=hi, unit=unit.strip(), value=value))
+        raise ValueError(Msg("{name} must be in [{lo:g}, {hi:g}], got {value!r}",
+                             name=name, lo=lo, hi=hi, value=value))
     return float(value)
 
 
@@ -66,8 +69,8 @@ def check_faults(faults: Mapping[str, Any]) -> dict[str, Any]:
                                      name=name, value=value))
             out[name] = value
         else:
-            raise ValueError(Msg("unknown fault {name!r}; known: {arg1}",
-                                 name=name, arg1=', '.join(known)))
+            raise ValueError(Msg("unknown fault {name!r}; known: {known}",
+                                 name=name, known=', '.join(known)))
     return out
 
 

@@ -18,7 +18,7 @@ from typing import Any, Protocol, TypeVar
 from pymodbus.framer import FramerType
 from pymodbus.simulator import DataType, SimData, SimDevice
 
-from control.text import Msg
+from control.text import Msg, text_of
 from devices.errors import DeviceConfigError, DeviceDisconnected
 from devices.modbus import _int_in
 from devices.sim.faults import ModbusFaults
@@ -52,7 +52,7 @@ class SimDeviceSpec:
                     _int_in(f"{kind} count", count, 1, 65535 - start)
                     end = start + count - 1
         except ValueError as exc:
-            raise DeviceConfigError(Msg("sim device {device_id}", device_id=self.device_id), str(exc)) from None
+            raise DeviceConfigError(f"sim device {self.device_id}", text_of(exc)) from None
 
     def build(self) -> SimDevice:
         def block(ranges: tuple[tuple[int, int], ...]) -> list[SimData]:
@@ -79,9 +79,9 @@ class ModbusSimServer:
                  name: str = "modbus-sim") -> None:
         self.name = name
         if not devices or len({d.device_id for d in devices}) != len(devices):
-            raise DeviceConfigError(name, "devices must be non-empty with unique device_id")
+            raise DeviceConfigError(name, Msg("devices must be non-empty with unique device_id"))
         if transport not in ("tcp", "rtu") or (transport == "rtu" and not serial_port):
-            raise DeviceConfigError(name, "transport must be 'tcp' or 'rtu' (with serial_port)")
+            raise DeviceConfigError(name, Msg("transport must be 'tcp' or 'rtu' (with serial_port)"))
         if transport == "tcp":
             _int_in("port", port, 0, 65535)
         self.devices = tuple(devices)
@@ -135,7 +135,8 @@ class ModbusSimServer:
         self._thread.start()
         if not self._ready.wait(timeout_s) or self._error is not None:
             self.stop()
-            raise DeviceDisconnected(self.name, f"server did not start: {self._error!r}")
+            raise DeviceDisconnected(self.name, Msg("server did not start: {error!r}",
+                                                    error=self._error))
 
     def stop(self, timeout_s: float = 5.0) -> None:
         """Stop serving, close every connection and join the thread (idempotent)."""
@@ -244,9 +245,9 @@ class ModbusSimServer:
         try:
             return list(self._run(lambda s: s.async_getValues(device_id, fc, address, count)))
         except (TypeError, KeyError):
-            raise ValueError(Msg("registers {address}..{arg1} are not served by device "
+            raise ValueError(Msg("registers {address}..{last} are not served by device "
                                  "{device_id}",
-                                 address=address, arg1=address + count - 1, device_id=device_id)) from None
+                                 address=address, last=address + count - 1, device_id=device_id)) from None
 
     def set_registers(self, address: int, values: Sequence[int], device_id: int = 1, *,
                       input_registers: bool = False) -> None:
@@ -259,7 +260,7 @@ class ModbusSimServer:
         try:
             self._run(lambda s: s.async_setValues(device_id, fc, address, vals))
         except (TypeError, KeyError):
-            raise ValueError(Msg("registers {address}..{arg1} are not served by device "
+            raise ValueError(Msg("registers {address}..{last} are not served by device "
                                  "{device_id}",
-                                 address=address, arg1=address + len(vals) - 1,
+                                 address=address, last=address + len(vals) - 1,
                                  device_id=device_id)) from None

@@ -97,8 +97,8 @@ class GranularBenchSettings:
         v.positive("roller_diameter_m", self.roller_diameter_m)
         v.non_negative("hopper_kg", self.hopper_kg)
         if self.magnet_offsets and len(self.magnet_offsets) != SHAFT_MAGNETS:
-            raise ValueError(Msg("magnet_offsets must hold {SHAFT_MAGNETS} values, got {arg1}",
-                                 SHAFT_MAGNETS=SHAFT_MAGNETS, arg1=len(self.magnet_offsets)))
+            raise ValueError(Msg("magnet_offsets must hold {magnets} values, got {count}",
+                                 magnets=SHAFT_MAGNETS, count=len(self.magnet_offsets)))
         for i, x in enumerate(self.magnet_offsets):
             v.in_range(f"magnet_offsets[{i}]", x, -0.3, 0.3)
         for name, (_, lo, hi, unit) in NOISE_SETTINGS.items():
@@ -213,8 +213,8 @@ class GranularBench:
         ``revolutions`` spread evenly over ``duration_s`` [s] of the following ticks, as
         a technician turning a roller against a mark (commissioning)."""
         if sensor not in _HAND_SENSORS:
-            raise ValueError(Msg("sensor must be one of {arg0}, got {sensor!r}",
-                                 arg0=', '.join(_HAND_SENSORS), sensor=sensor))
+            raise ValueError(Msg("sensor must be one of {choices}, got {sensor!r}",
+                                 choices=', '.join(_HAND_SENSORS), sensor=sensor))
         v.in_range("revolutions", revolutions, 0.0, 100.0)
         v.in_range("duration_s", duration_s, 0.1, 600.0, "s")
         # A hair past the mark: a counter that rests exactly on a magnet (a roller never

@@ -60,8 +60,11 @@ def _number(name: str, value: object, *, positive: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(Msg("{name} must be a number, got {value!r}", name=name, value=value))
     if not math.isfinite(value) or value < 0 or (positive and value == 0):
-        raise ValueError(Msg("{name} must be finite and {arg1} 0, got {value!r}",
-                             name=name, arg1='>' if positive else '>=', value=value))
+        if positive:
+            raise ValueError(Msg("{name} must be finite and > 0, got {value!r}",
+                                 name=name, value=value))
+        raise ValueError(Msg("{name} must be finite and >= 0, got {value!r}",
+                             name=name, value=value))
     return float(value)
 
 
@@ -78,16 +81,16 @@ class ScaleSim:
                  transport: str = "pty", link_path: str | os.PathLike[str] | None = None,
                  tcp_port: int = 0) -> None:
         if protocol not in PROTOCOLS:
-            raise ValueError(Msg("protocol must be one of {PROTOCOLS}, got {protocol!r}",
-                                 PROTOCOLS=PROTOCOLS, protocol=protocol))
+            raise ValueError(Msg("{field} must be one of {choices}, got {value!r}", field="protocol",
+                                 choices=PROTOCOLS, value=protocol))
         if not callable(mass_source) or not callable(clock):
             raise TypeError(Msg("mass_source and clock must be callables"))
         if rng is not None and not isinstance(rng, np.random.Generator):
-            raise TypeError(Msg("rng must be a numpy Generator, got {arg0}",
-                                arg0=type(rng).__name__))
+            raise TypeError(Msg("rng must be a numpy Generator, got {type}",
+                                type=type(rng).__name__))
         if unit not in GRAMS_PER_UNIT:
-            raise ValueError(Msg("unit must be one of {arg0}, got {unit!r}",
-                                 arg0=tuple(GRAMS_PER_UNIT), unit=unit))
+            raise ValueError(Msg("{field} must be one of {choices}, got {value!r}", field="unit",
+                                 choices=tuple(GRAMS_PER_UNIT), value=unit))
         if transport not in ("pty", "tcp"):
             raise ValueError(Msg("transport must be 'pty' or 'tcp', got {transport!r}",
                                  transport=transport))
@@ -156,8 +159,8 @@ class ScaleSim:
                 raise TypeError(Msg("{name} must be a bool, got {flag!r}", name=name, flag=flag))
         if error_reply is not None and error_reply not in _ERROR_CODES[self.protocol]:
             raise ValueError(
-                Msg("error_reply must be one of {arg0}, got {error_reply!r}",
-                    arg0=_ERROR_CODES[self.protocol], error_reply=error_reply)
+                Msg("{field} must be one of {choices}, got {value!r}", field="error_reply",
+                    choices=_ERROR_CODES[self.protocol], value=error_reply)
             )
         # one immutable object swapped in: the protocol thread never sees a half-update
         self._faults = _Faults(unstable, no_reply, error_reply, garbage)
