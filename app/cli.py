@@ -19,30 +19,78 @@ from __future__ import annotations
 import argparse
 import importlib
 import pkgutil
+import re
 import sys
 from collections.abc import Sequence
 from typing import NoReturn
 
 from app import __version__, commands
 from app.engine.ipc_protocol import IpcError
-from app.i18n import LanguageError, _, render, resolve_language, set_language
+from app.i18n import N_, LanguageError, normalize, render, resolve_language, set_language
+from control.text import Msg
 
 
 class ArgumentError(Exception):
     """Bad command-line input found after parsing (exit code 2)."""
 
 
+#: argparse's own errors (its English, Python 3.11), as messages in our catalog: the
+#: pattern and the template that renders the same English from the pattern's groups.
+_ARGPARSE_ERRORS: tuple[tuple[re.Pattern[str], str], ...] = tuple(
+    (re.compile(pattern), template) for pattern, template in (
+        (r"the following arguments are required: (?P<names>.+)",
+         N_("the following arguments are required: {names}")),
+        (r"unrecognized arguments: (?P<args>.*)", N_("unrecognized arguments: {args}")),
+        (r"argument (?P<flag>\S+): invalid choice: (?P<value>.+?) \(choose from "
+         r"(?P<choices>.*)\)", N_("argument {flag}: invalid choice: {value} (choose from {choices})")),
+        (r"argument (?P<flag>\S+): expected one argument",
+         N_("argument {flag}: expected one argument")),
+        (r"argument (?P<flag>\S+): expected at least one argument",
+         N_("argument {flag}: expected at least one argument")),
+        (r"argument (?P<flag>\S+): invalid (?P<type>\S+) value: (?P<value>.+)",
+         N_("argument {flag}: invalid {type} value: {value}")),
+        (r"argument (?P<flag>\S+): not allowed with argument (?P<other>\S+)",
+         N_("argument {flag}: not allowed with argument {other}")),
+        (r"argument (?P<flag>\S+): ignored explicit argument (?P<value>.+)",
+         N_("argument {flag}: ignored explicit argument {value}")),
+        (r"ambiguous option: (?P<option>\S+) could match (?P<matches>.+)",
+         N_("ambiguous option: {option} could match {matches}")),
+    ))
+
+
+def _argparse_message(message: str) -> str:
+    """argparse's error ``message`` in the process's language: one of its common errors
+    through :data:`_ARGPARSE_ERRORS`; ``argument --x: must be ...`` (a field's message
+    with the name left out, :data:`app.commands._args.FIELD_LESS`) as ``--x must be
+    ...``, the commands' own wording; anything else as it is."""
+    from app.commands._args import FIELD_LESS
+
+    flag, sep, rest = message.removeprefix("argument ").partition(": ")
+    if message.startswith("argument ") and sep and (rest in FIELD_LESS
+                                                    or rest.startswith("must ")):
+        return f"{flag} {rest}"
+    for pattern, template in _ARGPARSE_ERRORS:
+        found = pattern.fullmatch(message)
+        if found:
+            return render(Msg(template, **found.groupdict()))
+    return message
+
+
+def error_line(prog: str, message: str, *, see_help: bool = True) -> str:
+    """The one line of a bad input on stderr, in the process's language (no newline)."""
+    if see_help:
+        return render(Msg("{prog}: error: {message} (see {prog} --help)", prog=prog,
+                          message=message))
+    return render(Msg("{prog}: error: {message}", prog=prog, message=message))
+
+
 class _Parser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line (no usage block), exit code 2; the
-    subcommands' parsers are of this class too (``add_subparsers`` uses it)."""
+    """An ArgumentParser whose errors are one line (no usage block), exit code 2, in the
+    process's language; the subcommands' parsers are of this class too
+    (``add_subparsers`` uses it)."""
 
     def error(self, message: str) -> NoReturn:
-        # "argument --x: must be ..." (app.commands._args) -> "--x must be ...", the
-        # commands' own wording
-        flag, sep, rest = message.removeprefix("argument ").partition(": ")
-        if message.startswith("argument ") and sep and rest.startswith("must "):
-            message = f"{flag} {rest}"
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        self.exit(2, error_line(self.prog, _argparse_message(message)) + "\n")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -91,7 +139,8 @@ def _take_lang(argv: list[str]) -> tuple[str | None, list[str]]:
         arg = argv[i]
         if arg == "--lang":
             if i + 1 == len(argv):
-                raise LanguageError("--lang needs a value: en or zh")
+                raise LanguageError(Msg("{field} needs a value: {choices}", field="--lang",
+                                        choices="en, zh"))
             lang, i = argv[i + 1], i + 2
             continue
         if arg.startswith("--lang="):
@@ -139,11 +188,28 @@ def choose_language(argv: list[str], environ: dict[str, str] | None = None
         raise
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def _fallback_language(argv: list[str]) -> str:
+    """The language to say that ``--lang`` is bad in: a good ``--lang`` elsewhere on the
+    line, else the config's, else the environment's."""
+    values = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--lang"]
+    values += [a.split("=", 1)[1] for a in argv if a.startswith("--lang=")]
+    for value in values:
+        if normalize(value):
+            return normalize(value) or "en"
+    __, rest = _take_lang([a for a in argv if a != "--lang"])
     try:
-        lang, line = choose_language(list(sys.argv[1:] if argv is None else argv))
+        return resolve_language(None, _config_language(rest))
+    except LanguageError:
+        return resolve_language(None, None)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    line_in = list(sys.argv[1:] if argv is None else argv)
+    try:
+        lang, line = choose_language(line_in)
     except LanguageError as exc:
-        print(f"fertibench: error: {exc}", file=sys.stderr)
+        set_language(_fallback_language(line_in))
+        print(error_line("fertibench", render(exc), see_help=False), file=sys.stderr)
         return 2
     set_language(lang)
     parser = _parser()
@@ -158,8 +224,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(func(args) or 0)
     except (ArgumentError, ValueError, IpcError, RuntimeError, OSError) as exc:
         # Bad input, an engine that refused or is unreachable: one line, exit code 2.
-        print(f"fertibench {args.command or ''}: {_('error')}: {render(exc)}"
-              .replace("  ", " "), file=sys.stderr)
+        prog = f"fertibench {args.command}" if args.command else "fertibench"
+        print(error_line(prog, render(exc), see_help=False), file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

@@ -13,9 +13,24 @@ from typing import Any
 
 from rich.console import Console
 
+from app.i18n import field
+from control.text import Msg
+
 #: A file weight above this multiple of the expected catch mass is refused
 #: (unless --allow-implausible): 3000 g for a 240 g catch is a slip, not a measurement.
 PLAUSIBLE_FACTOR = 5.0
+
+
+def engine_text(data: dict[str, Any], key: str) -> str:
+    """The engine's text field ``key`` as a message: its code (``key + "_msg"``) kept as a
+    :class:`Msg`, so a message built around it renders in the reader's language."""
+    payload = data.get(f"{key}_msg")
+    if isinstance(payload, dict):
+        try:
+            return Msg.from_payload(payload)
+        except ValueError:
+            pass
+    return field(data, key)
 
 
 class Responder:
@@ -50,10 +65,12 @@ class Responder:
         top = PLAUSIBLE_FACTOR * expected
         if w["weighed_g"] <= top:
             return None
-        return (f"--weights line {w['line']}: point {req['point_key']} repetition "
-                f"{req['repetition']}: weighed_g {w['weighed_g']:g} g is outside [0, {top:.6g}] "
-                f"g ({PLAUSIBLE_FACTOR:g} x the expected {expected:.6g} g); correct the file "
-                "or give --allow-implausible")
+        return Msg("--weights line {line}: point {point} repetition {repetition}: weighed_g "
+                   "{weighed_g:g} g is outside [0, {top:.6g}] g ({factor:g} x the expected "
+                   "{expected:.6g} g); correct the file or give --allow-implausible",
+                   line=w["line"], point=req["point_key"], repetition=req["repetition"],
+                   weighed_g=w["weighed_g"], top=top, factor=PLAUSIBLE_FACTOR,
+                   expected=expected)
 
     def answer(self, req: dict) -> tuple[str, dict] | None:
         """The input to send for request ``req``, or None (nothing to do / wait)."""
@@ -66,7 +83,8 @@ class Responder:
         if "weight" in accepts and self.weights is not None:
             w = self._weight_for(req)
             if w is None:
-                self.problem = f"--weights has no weight for {req['point_key']}"
+                self.problem = Msg("--weights has no weight for {point}",
+                                   point=req["point_key"])
                 return None
             self.problem = self._implausible(w, req)
             if self.problem is not None:
@@ -75,7 +93,8 @@ class Responder:
             reply = ("weight", {"value": w["weighed_g"], "unit": "g", **guard})
         elif "override" in accepts and req["required"]:
             if not a.override_reason:
-                self.problem = f"{req['prompt']} (re-run with --override-reason TEXT)"
+                self.problem = Msg("{prompt} (re-run with --override-reason TEXT)",
+                                   prompt=engine_text(req, "prompt"))
                 return None
             reply = ("override", {"reason": a.override_reason, **guard})
         elif "activate" in accepts:
@@ -84,18 +103,23 @@ class Responder:
             # An instrument reading (a voltmeter): only the simulated bench proposes one.
             value = (req.get("proposed") or {}).get("value")
             if value is None or not a.yes:
-                self.problem = (f"{req['prompt']} (a reading to type: run it on a terminal "
-                                "without --json, or on the F5 page)" if value is None else
-                                f"operator step: {req['prompt']} (re-run with --yes)")
+                prompt = engine_text(req, "prompt")
+                self.problem = (Msg("{prompt} (a reading to type: run it on a terminal "
+                                    "without --json, or on the F5 page)", prompt=prompt)
+                                if value is None else
+                                Msg("operator step: {prompt} (re-run with --yes)",
+                                    prompt=prompt))
                 return None
             reply = ("reading", {"value": value, **guard})
         elif "confirm" in accepts and req["required"]:
             if not a.yes:
-                self.problem = f"operator step: {req['prompt']} (re-run with --yes)"
+                self.problem = Msg("operator step: {prompt} (re-run with --yes)",
+                                   prompt=engine_text(req, "prompt"))
                 return None
             reply = ("confirm", guard)
         elif "weight" in accepts and req["required"]:
-            self.problem = f"{req['prompt']} (no scale reading: give --weights FILE)"
+            self.problem = Msg("{prompt} (no scale reading: give --weights FILE)",
+                               prompt=engine_text(req, "prompt"))
             return None
         if reply is not None:
             self.answered.add(tag)
@@ -133,7 +157,7 @@ def run_headless(cfg: Any, config_path: str | None, time_scale: Any,
 def event_line(d: dict[str, Any]) -> str | None:
     """A progress line of a ``procedure`` event (None: nothing to print)."""
     if d["kind"] in ("state", "point", "warning"):
-        return f"[{d['progress'] * 100:5.1f} %] {d['step']}: {d['message']}"
+        return f"[{d['progress'] * 100:5.1f} %] {field(d, 'step')}: {field(d, 'message')}"
     return None
 
 
@@ -163,7 +187,8 @@ def follow(client: Any, run_id: str, responder: Responder, *, quiet: bool,
             result = client.call("procedure_input", run_id=run_id, kind=kind, data=data)
             if result.get("confirm_required"):
                 if not responder.args.yes:
-                    responder.problem = f"{result['confirm_required']} (re-run with --yes)"
+                    responder.problem = Msg("{prompt} (re-run with --yes)",
+                                            prompt=engine_text(result, "confirm_required"))
                     client.call("procedure_abort", run_id=run_id)
                 else:
                     client.call("procedure_input", run_id=run_id, kind=kind,

@@ -66,8 +66,8 @@ PLANT = LiquidLine()
 # --------------------------------------------------------------------------- checks
 def _choice(name: str, value: str, allowed: tuple[str, ...]) -> str:
     if value not in allowed:
-        raise ValueError(Msg("{name} must be one of {arg1}; got {value!r}",
-                             name=name, arg1=', '.join(allowed), value=value))
+        raise ValueError(Msg("{name} must be one of {choices}; got {value!r}",
+                             name=name, choices=', '.join(allowed), value=value))
     return value
 
 

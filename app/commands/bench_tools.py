@@ -96,8 +96,8 @@ def _hands(sim) -> None:
         try:
             if words[0] != "turn" or not 2 <= len(words) <= 4:
                 raise ValueError(Msg("expected 'turn SENSOR [REVOLUTIONS] [SECONDS]', got "
-                                     "{arg0!r}",
-                                     arg0=line.strip()))
+                                     "{line!r}",
+                                     line=line.strip()))
             revolutions = float(words[2]) if len(words) > 2 else 1.0
             seconds = float(words[3]) if len(words) > 3 else 2.0
             sim.hand_turn(words[1], revolutions, seconds)

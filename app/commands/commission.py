@@ -26,6 +26,8 @@ from app import config as config_mod
 from app.commands._args import plain_help, time_scale
 from app.commands._headless import Responder, follow
 from app.commands.procedure import _person, parse_options
+from app.i18n import field, render
+from control.text import Msg
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -61,14 +63,15 @@ class AskingResponder(Responder):
             return None
         self.answered.add(tag)
         guard = {k: req[k] for k in ("point_key", "repetition") if req.get(k) is not None}
-        print(f"\n{req['prompt']}", flush=True)
+        print(f"\n{field(req, 'prompt')}", flush=True)
         while True:
             if "reading" in req["accepts"]:
                 text = input("  reading [V]: ").strip()
                 try:
                     return "reading", {"value": float(text), **guard}
                 except ValueError:
-                    print(f"  not a number: {text!r} (use a decimal point)")
+                    print("  " + render(Msg("not a number: {text!r} (use a decimal point)",
+                                            text=text)))
                     continue
             if "repeat" in req["accepts"]:
                 text = input("  [r] repeat the step, [Enter] record it as failed: ")
@@ -197,4 +200,4 @@ def _print_steps(out: dict[str, Any]) -> None:
         console.print(f"watchdog trip {out['watchdog_trip_ms']} ms on the PLC clock "
                       f"(configured {out['configured_watchdog_ms']} ms)", markup=False)
     if out.get("problem"):
-        console.print(f"stopped: {out['problem']}", markup=False)
+        console.print(render(Msg("stopped: {problem}", problem=out["problem"])), markup=False)

@@ -86,9 +86,9 @@ def build_options(rig: str, controllers: str | None, targets: str | None,
         allowed = CONTROLLERS[rig]
         for name in names:
             if name not in allowed:
-                raise ValueError(Msg("--controllers must name {arg0} on the {rig} rig, got "
+                raise ValueError(Msg("--controllers must name {choices} on the {rig} rig, got "
                                      "{name!r}",
-                                     arg0=', '.join(allowed), rig=rig, name=name))
+                                     choices=', '.join(allowed), rig=rig, name=name))
         if len(set(names)) != len(names):
             raise ValueError(Msg("--controllers must not repeat a name, got {controllers!r}",
                                  controllers=controllers))
@@ -104,10 +104,13 @@ def build_options(rig: str, controllers: str | None, targets: str | None,
             except ValueError:
                 v = math.nan
             if not b.contains(v) or (rig == "liquid" and not v < 1.0):
-                hi = "1) m³/h (below the pump limit)" if rig == "liquid" else f"{b.hi:g}] {b.unit}"
-                raise ValueError(Msg("--targets values must be within [{lo:g}, {hi} on the "
-                                     "{rig} rig, got {x!r}",
-                                     lo=b.lo, hi=hi, rig=rig, x=x))
+                if rig == "liquid":
+                    raise ValueError(Msg("--targets values must be within [{lo:g}, 1) m³/h "
+                                         "(below the pump limit) on the liquid rig, got {value!r}",
+                                         lo=b.lo, value=x))
+                raise ValueError(Msg("--targets values must be within [{lo:g}, {hi:g}] {unit} "
+                                     "on the granular rig, got {value!r}",
+                                     lo=b.lo, hi=b.hi, unit=b.unit, value=x))
             values.append(v)
         if len(values) > 12 or len(set(values)) != len(values):
             raise ValueError(Msg("--targets must list 1 to 12 distinct values, got {targets!r}",
@@ -121,9 +124,9 @@ def build_options(rig: str, controllers: str | None, targets: str | None,
         except ValueError:
             v = math.nan
         if not b.contains(v):
-            raise ValueError(Msg("--hold-s must be within {text} on the {rig} rig, got "
-                                 "{hold_s!r}",
-                                 text=b.text, rig=rig, hold_s=hold_s))
+            raise ValueError(Msg("--hold-s must be within {range} on the {rig} rig, got "
+                                 "{value!r}",
+                                 range=b.text, rig=rig, value=hold_s))
         options[hold_field] = v
     CompareBenchOptions.from_dict(options)  # the procedure's own checks, before any engine
     return options
@@ -160,8 +163,8 @@ def run(args: argparse.Namespace) -> int:
         def start(status: dict[str, Any]) -> dict[str, Any]:
             if status.get("rig") != rig:
                 raise ValueError(Msg("--rig {rig}: the running engine of bench {name!r} runs "
-                                     "the {arg2} rig; stop it first (fertibench stop)",
-                                     rig=rig, name=cfg.bench.name, arg2=status.get('rig')))
+                                     "the {running} rig; stop it first (fertibench stop)",
+                                     rig=rig, name=cfg.bench.name, running=status.get('rig')))
             return {"procedure": "compare-bench", "options": options,
                     "operator": status.get("operator_default", ""),
                     "material": status.get("material_default", "")}

@@ -28,8 +28,9 @@ from rich.console import Console
 from rich.table import Table
 
 from app import config as config_mod
-from app.commands._args import plain_help, time_scale, whole
+from app.commands._args import field_less, plain_help, time_scale, whole
 from app.commands._headless import PLAUSIBLE_FACTOR, Responder, run_headless
+from app.i18n import render
 from control.text import Msg
 
 NAMES = ("calibrate-speed", "calibrate-discharge", "flowmeter-accuracy", "constant-speed",
@@ -79,24 +80,25 @@ def _person(option: str):
         try:
             return person_text(option, text)
         except ValueError as exc:
-            raise argparse.ArgumentTypeError(str(exc).removeprefix(f"{option} ")) from None
+            raise argparse.ArgumentTypeError(field_less(exc, option)) from None
     return parse
 
 
 def _weight(text: str, where: str) -> float:
     """``weighed_g`` of one line: a finite number in (0, MAX_WEIGHT_G] g."""
     if "," in text:  # quoted "60,5": a decimal comma, or 1,234 -- refused, not guessed
-        raise ValueError(Msg("{where}: {arg1!r} is not a number (use a decimal point)",
-                             where=where, arg1=text.strip()))
-    allowed = f"weighed_g must be a number within (0, {MAX_WEIGHT_G:g}] g"
+        raise ValueError(Msg("{where}: {text!r} is not a number (use a decimal point)",
+                             where=where, text=text.strip()))
+    def refused(value: str) -> ValueError:
+        return ValueError(Msg("{where}: weighed_g must be a number within (0, {max_g:g}] g, "
+                              "got {value!r}", where=where, max_g=MAX_WEIGHT_G, value=value))
+
     try:
         mass = float(text)
     except ValueError:
-        raise ValueError(Msg("{where}: {allowed}, got {text!r}",
-                             where=where, allowed=allowed, text=text)) from None
+        raise refused(text) from None
     if not (math.isfinite(mass) and 0.0 < mass <= MAX_WEIGHT_G):
-        raise ValueError(Msg("{where}: {allowed}, got {arg2!r}",
-                             where=where, allowed=allowed, arg2=text.strip()))
+        raise refused(text.strip())
     return mass
 
 
@@ -110,30 +112,30 @@ def parse_weights(text: str, source: str = "--weights") -> list[dict[str, Any]]:
                              source=source))
     header = [h.strip() for h in next(csv.reader([lines[0][1]]))]
     if "weighed_g" not in header:
-        raise ValueError(Msg("{source}: line {arg1}: needs a header with a weighed_g column, "
-                             "got {arg2!r}",
-                             source=source, arg1=lines[0][0], arg2=lines[0][1].strip()))
+        raise ValueError(Msg("{source}: line {line}: needs a header with a weighed_g column, "
+                             "got {header!r}",
+                             source=source, line=lines[0][0], header=lines[0][1].strip()))
     for name in header:
         if name not in WEIGHT_COLUMNS or header.count(name) > 1:
-            raise ValueError(Msg("{source}: line {arg1}: column {name!r} is unknown or "
-                                 "repeated; allowed once each: {arg3}",
-                                 source=source, arg1=lines[0][0], name=name,
-                                 arg3=', '.join(WEIGHT_COLUMNS)))
+            raise ValueError(Msg("{source}: line {line}: column {name!r} is unknown or "
+                                 "repeated; allowed once each: {allowed}",
+                                 source=source, line=lines[0][0], name=name,
+                                 allowed=', '.join(WEIGHT_COLUMNS)))
     col = header.index("weighed_g")
     out = []
     for n, line in lines[1:]:
-        where = f"{source}: line {n}"
+        where = Msg("{source}: line {line}", source=source, line=n)
         fields = next(csv.reader([line]))
         if len(fields) != len(header):
             # 60,5 under a weighed_g header: a decimal comma split the number in two
             joined = ",".join(fields[col:col + 1 + len(fields) - len(header)])
             if len(fields) > len(header) and _DECIMAL_COMMA.match(joined):
-                raise ValueError(Msg("{where}: {arg1!r} is not a number (use a decimal point)",
-                                     where=where, arg1=joined.strip()))
-            raise ValueError(Msg("{where}: {fields_len} field(s), the header has {header_len} "
-                                 "({arg3})",
-                                 where=where, fields_len=len(fields), header_len=len(header),
-                                 arg3=','.join(header)))
+                raise ValueError(Msg("{where}: {text!r} is not a number (use a decimal point)",
+                                     where=where, text=joined.strip()))
+            raise ValueError(Msg("{where}: {fields} field(s), the header has {columns} "
+                                 "({header})",
+                                 where=where, fields=len(fields), columns=len(header),
+                                 header=','.join(header)))
         row = dict(zip(header, (f.strip() for f in fields), strict=True))
         rep_text = row.get("repetition") or None
         rep: int | None = None
@@ -221,8 +223,8 @@ def parse_options(text: str | None) -> dict[str, Any]:
         raise ValueError(Msg("--options must be a JSON object"))
     found = non_finite_arg(options)
     if found is not None:
-        raise ValueError(Msg("--options: {arg0} must be a finite number, got {arg1!r}",
-                             arg0=found[0], arg1=found[1]))
+        raise ValueError(Msg("--options: {name} must be a finite number, got {value!r}",
+                             name=found[0], value=found[1]))
     return options
 
 
@@ -249,7 +251,7 @@ def _print(out: dict) -> None:
     for key, value in out.items():
         if key in ("run_id", "status") or isinstance(value, list | dict):
             continue
-        table.add_row(key, f"{value:.4g}" if isinstance(value, float) else str(value))
+        table.add_row(key, f"{value:.4g}" if isinstance(value, float) else render(value))
     Console().print(table)
     points = out.get("points")
     if points:

@@ -76,8 +76,8 @@ def engine_rows() -> list[dict]:
         done = subprocess.run([sys.executable, "-m", "app.cli", "compare-bench", "--json"],
                               env=env, capture_output=True, text=True, check=False)
     if done.returncode not in (0, 1):  # 1: a controller failed a case, still rows
-        raise ValueError(Msg("--engine: compare-bench failed: {arg0}",
-                             arg0=done.stderr.strip()[-300:]))
+        raise ValueError(Msg("--engine: compare-bench failed: {error}",
+                             error=done.stderr.strip()[-300:]))
     return list(json.loads(done.stdout)["rows"])
 
 
@@ -108,8 +108,8 @@ def check_out(path: str) -> tuple[Path, bool]:
         with out.open("a", encoding="utf-8"):
             pass
     except OSError as exc:
-        raise ValueError(Msg("--out {path}: cannot write ({arg1})",
-                             path=path, arg1=exc.strerror or exc)) from None
+        raise ValueError(Msg("--out {path}: cannot write ({error})",
+                             path=path, error=exc.strerror or str(exc))) from None
     return out, existed
 
 
@@ -129,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         out.write_text(text, encoding="utf-8")
     except OSError as exc:
-        raise ValueError(Msg("--out {out}: {arg1}", out=args.out, arg1=exc.strerror or exc)) from None
+        raise ValueError(Msg("--out {path}: {error}", path=args.out, error=exc.strerror or str(exc))) from None
     tables = sum(len(s.tables) for s in rep.sections)
     figures = sum(len(s.figures) for s in rep.sections)
     print(f"wrote {out} ({fmt}, {tables} tables, {figures} figures, seed {args.seed}) in "

@@ -27,6 +27,7 @@ from rich.table import Table
 
 from app import config as config_mod
 from app.commands._args import plain_help, time_scale
+from app.i18n import render
 from control.text import Msg
 
 
@@ -189,4 +190,5 @@ def _print(out: dict[str, Any]) -> None:
                       *_metrics_text(s))
     Console(width=160).print(table)
     if out.get("problem"):
-        Console(stderr=True).print(f"problem: {out['problem']}", markup=False)
+        Console(stderr=True).print(render(Msg("problem: {problem}", problem=out["problem"])),
+                                   markup=False)

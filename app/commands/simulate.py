@@ -112,8 +112,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 # ----------------------------------------------------------------------------- helpers
 def check_choice(flag: str, value: str, choices: tuple[str, ...]) -> str:
     if value not in choices:
-        raise ValueError(Msg("{flag} must be one of {arg1}, got {value!r}",
-                             flag=flag, arg1=', '.join(choices), value=value))
+        raise ValueError(Msg("{flag} must be one of {choices}, got {value!r}",
+                             flag=flag, choices=', '.join(choices), value=value))
     return value
 
 
@@ -161,7 +161,7 @@ def write_csv(path: str, header: list[str], rows) -> None:
             w.writerow(header)
             w.writerows(rows)
     except OSError as exc:
-        raise ValueError(Msg("--csv {path}: {arg1}", path=path, arg1=exc.strerror or exc)) from None
+        raise ValueError(Msg("--csv {path}: {error}", path=path, error=exc.strerror or str(exc))) from None
 
 
 def fmt(x: float | None, spec: str = ".3f") -> str:
@@ -197,8 +197,8 @@ def _predictive(args: argparse.Namespace, ts: float,
                              "feed-forward is the model it predicts with)"))
     if ts != SAMPLE_TIME_S:
         raise ValueError(Msg("--sample-time-s: the predictive controller runs at the PLC's "
-                             "{SAMPLE_TIME_S:g} s",
-                             SAMPLE_TIME_S=SAMPLE_TIME_S))
+                             "{sample_time_s:g} s",
+                             sample_time_s=SAMPLE_TIME_S))
     schedule = load_schedule(args.schedule) if args.schedule else HALL_DEFAULT
     if not schedule.predictive:
         raise ValueError(Msg("--schedule: every segment needs a correction gain for the "
@@ -238,17 +238,18 @@ def simulate_granular_args(args: argparse.Namespace) -> tuple[dict, list[list[fl
     check_choice("--controller", args.controller, CONTROLLERS)
     if args.controller not in GRANULAR_CONTROLLERS:
         raise ValueError(Msg("--controller {controller} is a liquid-rig controller; the "
-                             "granular rig takes {arg1}",
-                             controller=args.controller, arg1=' or '.join(GRANULAR_CONTROLLERS)))
+                             "granular rig takes {choices}",
+                             controller=args.controller,
+                             choices=' or '.join(GRANULAR_CONTROLLERS)))
     ts = positive_option("--sample-time-s", args.sample_time_s, SAMPLE_TIME_S)
     horizon = positive_option("--horizon-s", args.horizon_s, GRANULAR_HORIZON_S)
     if horizon > MAX_HORIZON_S:
-        raise ValueError(Msg("--horizon-s must be within (0, {MAX_HORIZON_S:g}] s, got "
+        raise ValueError(Msg("--horizon-s must be within (0, {hi:g}] s, got "
                              "{horizon:g}",
-                             MAX_HORIZON_S=MAX_HORIZON_S, horizon=horizon))
+                             hi=MAX_HORIZON_S, horizon=horizon))
     if not SAMPLE_TIME_RANGE_S[0] <= ts <= SAMPLE_TIME_RANGE_S[1]:
-        raise ValueError("--sample-time-s must be within [{:g}, {:g}] s, got {:g}".format(
-            *SAMPLE_TIME_RANGE_S, ts))
+        raise ValueError(Msg("--sample-time-s must be within [{lo:g}, {hi:g}] s, got {value:g}",
+                             lo=SAMPLE_TIME_RANGE_S[0], hi=SAMPLE_TIME_RANGE_S[1], value=ts))
     if args.controller == "predictive":
         return _predictive(args, ts, horizon)
     for flag, given in (("--plant-gain", args.plant_gain),

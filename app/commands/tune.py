@@ -334,7 +334,7 @@ def _write_out(path: str, result: dict) -> None:
     try:
         Path(path).write_text(toml_with_header(data, header), encoding="utf-8")
     except OSError as exc:
-        raise ValueError(Msg("--out {path}: {arg1}", path=path, arg1=exc.strerror or exc)) from None
+        raise ValueError(Msg("--out {path}: {error}", path=path, error=exc.strerror or str(exc))) from None
 
 
 def run(args: argparse.Namespace) -> int:
