@@ -371,8 +371,9 @@ def build(cls: type, data: Mapping[str, Any], path: str = "") -> Any:
     unknown = sorted(set(data) - set(names))
     prefix = f"{path}." if path else ""
     if unknown:
+        key = prefix + unknown[0]
         raise ConfigError(Msg("{key}: unknown key; allowed keys here: {allowed}",
-                              key=f"{prefix}{unknown[0]}", allowed=', '.join(names)))
+                              key=key, allowed=', '.join(names)))
     kwargs = {k: _coerce(hints[k], v, f"{prefix}{k}") for k, v in data.items()}
     try:
         return cls(**kwargs)

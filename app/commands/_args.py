@@ -77,10 +77,12 @@ def number(lo: float, hi: float, unit: str = "", *,
 
 def whole(lo: int, hi: int) -> Callable[[str], int]:
     """An argparse type: a whole number within ``[lo, hi]`` (``"1e3"`` is not one)."""
+    allowed = f"[{lo}, {hi}]"
+
     def refused(text: str) -> argparse.ArgumentTypeError:
         return argparse.ArgumentTypeError(_without_name(Msg(
             "{name} must be a whole number within {range}, got {value!r}", name="",
-            range=f"[{lo}, {hi}]", value=text), "name"))
+            range=allowed, value=text), "name"))
 
     def parse(text: str) -> int:
         try:

@@ -13,6 +13,7 @@ from rich.table import Table
 from app import config as config_mod
 from app.commands._args import DURATION_MAX_S, number, time_scale
 from app.engine.ipc_schema import arg_bound
+from app.i18n import field
 from control.text import Msg
 
 #: Ranges of ``run``'s targets (the engine checks what the calibration can reach).
@@ -126,9 +127,9 @@ def run_status(args: argparse.Namespace) -> int:
         print(f"  commissioning: {comm['state']} for devices hash {comm['devices_hash']}"
               f"{sim}{gate}")
     if out.get("program_refusal"):
-        print(f"  PLC refused: {out['program_refusal']}")
+        print(f"  PLC refused: {field(out, 'program_refusal')}")
     for a in open_alarms:
-        print(f"  [{a['code']}] {a['message']}")
+        print(f"  [{a['code']}] {field(a, 'message')}")  # the engine's text, in our language
     return 0
 
 
