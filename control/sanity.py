@@ -38,6 +38,7 @@ from dataclasses import dataclass
 
 from control import _validate as v
 from control.rates import ROLLER_MAGNETS, SHAFT_MAGNETS
+from control.text import Msg
 
 _WRAP = 1 << 32
 _STAMP_AHEAD_TICKS = 200  # 20 ms: one PLC scan
@@ -128,14 +129,16 @@ class ReadingSanity:
             self._pending = []
         if len(self._pending) >= self.limits.rebase_after:
             self._accept(r, host_s)
-            return Verdict(True, f"{reason}; {self.limits.rebase_after} consistent reads "
-                           "since: counters re-based", rebased=True)
+            return Verdict(True, Msg("{reason}; {reads} consistent reads since: counters "
+                                     "re-based", reason=reason,
+                                     reads=self.limits.rebase_after), rebased=True)
         return Verdict(False, reason)
 
     def _static(self, r: RawRead) -> str | None:
         lim = self.limits
         if not (math.isfinite(r.da_v) and -0.05 <= r.da_v <= lim.max_da_v):
-            return f"DA applied {r.da_v!r} V outside [0, {lim.max_da_v:g}] V"
+            return Msg("DA applied {da_v!r} V outside [0, {max_da_v:g}] V", da_v=r.da_v,
+                       max_da_v=lim.max_da_v)
         return None
 
     def _against(self, b: RawRead, b_host_s: float, r: RawRead, host_s: float) -> str | None:
@@ -144,37 +147,40 @@ class ReadingSanity:
         host = max(0.0, host_s - b_host_s)
         max_clock_ms = (host * 1.05 + lim.clock_slack_s) * 1000.0
         if d_clock > max_clock_ms:
-            return (f"PLC clock advanced {d_clock} ms in {host * 1000:.0f} ms (a clock that "
-                    "jumps, or went backwards)")
+            return Msg("PLC clock advanced {clock_ms} ms in {host_ms:.0f} ms (a clock that "
+                       "jumps, or went backwards)", clock_ms=d_clock, host_ms=host * 1000)
         elapsed = d_clock / 1000.0
         d_shaft = (r.shaft_count - b.shaft_count) % _WRAP
         max_shaft = lim.max_shaft_rpm / 60.0 * SHAFT_MAGNETS * elapsed + 1
         if d_shaft > max_shaft:
-            return (f"shaft counter +{d_shaft} pulses in {elapsed:.2f} s (at most "
-                    f"{max_shaft:.0f} at {lim.max_shaft_rpm:g} r/min)")
+            return Msg("shaft counter +{pulses} pulses in {elapsed_s:.2f} s (at most "
+                       "{max_pulses:.0f} at {max_rpm:g} r/min)", pulses=d_shaft,
+                       elapsed_s=elapsed, max_pulses=max_shaft, max_rpm=lim.max_shaft_rpm)
         per_pulse_m = math.pi * lim.roller_diameter_m / ROLLER_MAGNETS
         max_wheel = lim.max_ground_kmh / 3.6 * elapsed / per_pulse_m + 1
-        for name, new, old in (("wheel 1", r.wheel_1, b.wheel_1),
-                               ("wheel 2", r.wheel_2, b.wheel_2)):
+        for wheel, new, old in ((1, r.wheel_1, b.wheel_1), (2, r.wheel_2, b.wheel_2)):
             d = (new - old) % _WRAP
             if d > max_wheel:
-                return (f"{name} counter +{d} pulses in {elapsed:.2f} s (at most "
-                        f"{max_wheel:.0f} at {lim.max_ground_kmh:g} km/h)")
+                return Msg("wheel {wheel} counter +{pulses} pulses in {elapsed_s:.2f} s (at "
+                           "most {max_pulses:.0f} at {max_kmh:g} km/h)", wheel=wheel,
+                           pulses=d, elapsed_s=elapsed, max_pulses=max_wheel,
+                           max_kmh=lim.max_ground_kmh)
         if d_shaft == 0:
             if (r.shaft_period_raw, r.shaft_edge_raw) != (b.shaft_period_raw,
                                                          b.shaft_edge_raw):
-                return "shaft edge registers changed without a pulse"
+                return Msg("shaft edge registers changed without a pulse")
             return None
         min_period = 60.0 / (SHAFT_MAGNETS * lim.max_shaft_rpm) * lim.min_period_share
         if r.shaft_period_raw != 0 and r.shaft_period_raw / 1e4 < min_period:
-            return (f"shaft edge period {r.shaft_period_raw / 10:.1f} ms below "
-                    f"{min_period * 1000:.0f} ms ({lim.max_shaft_rpm:g} r/min)")
+            return Msg("shaft edge period {period_ms:.1f} ms below {min_ms:.0f} ms "
+                       "({max_rpm:g} r/min)", period_ms=r.shaft_period_raw / 10,
+                       min_ms=min_period * 1000, max_rpm=lim.max_shaft_rpm)
         age = (r.clock_ms * 10 - r.shaft_edge_raw) % _WRAP
         if age >= _WRAP // 2:
             # A stamp up to a scan *after* the clock register: the clock is rounded to
             # the ms of its scan, the stamp taken in the edge's interrupt.
             age -= _WRAP
         if not -_STAMP_AHEAD_TICKS <= age <= d_clock * 10 + 10:
-            return (f"shaft edge time-stamp {age / 10:.1f} ms old, outside [-20, "
-                    f"{d_clock}] ms (the time since the last read)")
+            return Msg("shaft edge time-stamp {age_ms:.1f} ms old, outside [-20, {clock_ms}] "
+                       "ms (the time since the last read)", age_ms=age / 10, clock_ms=d_clock)
         return None

@@ -121,11 +121,13 @@ class CommsLossStop:
 
     def describe(self) -> str:
         if not self.supported:
-            return "no comms-loss stop on this drive: only the PC can stop the pump"
+            return Msg("no comms-loss stop on this drive: only the PC can stop the pump")
         if not self.stops:
-            return (f"comms-loss stop OFF (treatment {self.treatment}, time-out "
-                    f"{self.timeout_s:g} s): a pulled cable leaves the pump running")
-        return f"comms-loss stop on: stops {self.timeout_s:g} s after the link goes quiet"
+            return Msg("comms-loss stop OFF (treatment {treatment}, time-out {timeout_s:g} s): "
+                       "a pulled cable leaves the pump running", treatment=self.treatment,
+                       timeout_s=self.timeout_s or 0.0)
+        return Msg("comms-loss stop on: stops {timeout_s:g} s after the link goes quiet",
+                   timeout_s=self.timeout_s or 0.0)
 
 
 class Vfd:
