@@ -37,6 +37,9 @@ from devices.scale import Scale, ScaleSettings
 from devices.sim.bench import SimulatedBench
 from devices.vfd import Vfd, VfdSettings
 
+#: The device name of the PLC's settings errors (the config section they come from).
+_PLC_SECTION = "devices.plc"
+
 
 @dataclass(frozen=True)
 class PlcSettings:
@@ -59,7 +62,7 @@ class PlcSettings:
         w = self.watchdog_ms
         if isinstance(w, bool) or not isinstance(w, int) or not (
                 WATCHDOG_MIN_MS <= w <= WATCHDOG_MAX_MS):
-            raise DeviceConfigError("devices.plc", Msg(
+            raise DeviceConfigError(_PLC_SECTION, Msg(
                 "{name} must be an integer in [{lo}, {hi}] ms, got {value!r}",
                 name="watchdog_ms", lo=WATCHDOG_MIN_MS, hi=WATCHDOG_MAX_MS, value=w))
 

@@ -72,6 +72,8 @@ STATUS_CLAMP_ACTIVE = 1 << 1
 #: The version of ``plc/fertibench-fx3u.il`` this driver speaks (D215; K200 = "2.00").
 PROGRAM_VERSION = 200
 PROGRAM_FILE = "plc/fertibench-fx3u.il"
+#: The device name of the register map's errors.
+_MAP_NAME = "fx3u register map"
 _MAX_READ = 125  # Modbus limit of one FC 03
 
 
@@ -109,7 +111,7 @@ class Fx3uRegisterMap:
 
     def __post_init__(self) -> None:
         if self.word_order not in ("big", "little"):
-            raise DeviceConfigError("fx3u register map", Msg(
+            raise DeviceConfigError(_MAP_NAME, Msg(
                 "{name} must be 'big' or 'little', got {value!r}", name="word_order",
                 value=self.word_order))
         spans = []
@@ -119,14 +121,14 @@ class Fx3uRegisterMap:
             start, width = getattr(self, f.name), _WIDTHS.get(f.name, 1)
             if isinstance(start, bool) or not isinstance(start, int) or not (
                     0 <= start <= 8000 - width):
-                raise DeviceConfigError("fx3u register map", Msg(
+                raise DeviceConfigError(_MAP_NAME, Msg(
                     "{name} must be a D address in [0, {hi}] ({width} words), got {value!r}",
                     name=f.name, hi=8000 - width, width=width, value=start))
             spans.append((start, start + width - 1, f.name))
         spans.sort()
         for (_, end, name), (start, _, other) in zip(spans, spans[1:], strict=False):
             if start <= end:
-                raise DeviceConfigError("fx3u register map", Msg(
+                raise DeviceConfigError(_MAP_NAME, Msg(
                     "{name} (D{start}) overlaps {other} (ends D{end})",
                     name=other, start=start, other=name, end=end))
 

@@ -12,6 +12,9 @@ from control.pid import Fx3uPid, PIDGains, from_fx3u, to_fx3u
 from control.text import Msg
 from devices.errors import DeviceConfigError
 
+#: The device name of the DA scaling's errors.
+_DA_NAME = "da scaling"
+
 
 @dataclass(frozen=True)
 class DaScaling:
@@ -28,12 +31,12 @@ class DaScaling:
     def __post_init__(self) -> None:
         if not (isinstance(self.raw_min, int) and isinstance(self.raw_max, int)
                 and 0 <= self.raw_min < self.raw_max <= 32767):
-            raise DeviceConfigError("da scaling", Msg(
+            raise DeviceConfigError(_DA_NAME, Msg(
                 "raw_min/raw_max must be integers with 0 <= raw_min < raw_max <= 32767, got "
                 "{raw_min!r}, {raw_max!r}", raw_min=self.raw_min, raw_max=self.raw_max))
         if not (math.isfinite(self.voltage_min_v) and math.isfinite(self.voltage_max_v)
                 and 0.0 <= self.voltage_min_v < self.voltage_max_v <= 10.0):
-            raise DeviceConfigError("da scaling", Msg(
+            raise DeviceConfigError(_DA_NAME, Msg(
                 "voltage_min_v/voltage_max_v must satisfy 0 <= min < max <= 10 V, got "
                 "{voltage_min_v!r}, {voltage_max_v!r}", voltage_min_v=self.voltage_min_v,
                 voltage_max_v=self.voltage_max_v))

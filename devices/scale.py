@@ -75,6 +75,10 @@ def _positive(name: str, value: object, hi: float = math.inf) -> float:
     return float(value)
 
 
+#: The device name of a scale whose own name is unusable.
+_DEFAULT_NAME = "scale"
+
+
 @dataclass(frozen=True)
 class ScaleSettings:
     """How to reach one scale. ``port`` is a pyserial URL or device path.
@@ -95,7 +99,7 @@ class ScaleSettings:
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name.strip():
-            raise DeviceConfigError("scale", Msg("{field} must be a non-empty string, got {value!r}",
+            raise DeviceConfigError(_DEFAULT_NAME, Msg("{field} must be a non-empty string, got {value!r}",
                                                  field="name", value=self.name))
 
         def bad(message: str) -> DeviceConfigError:

@@ -52,7 +52,8 @@ class SimDeviceSpec:
                     _int_in(f"{kind} count", count, 1, 65535 - start)
                     end = start + count - 1
         except ValueError as exc:
-            raise DeviceConfigError(f"sim device {self.device_id}", text_of(exc)) from None
+            where = f"sim device {self.device_id}"  # a name, not a message
+            raise DeviceConfigError(where, text_of(exc)) from None
 
     def build(self) -> SimDevice:
         def block(ranges: tuple[tuple[int, int], ...]) -> list[SimData]:
