@@ -24,6 +24,8 @@ from textual.content import Content
 from textual.screen import ModalScreen
 from textual.widgets import Button, ContentSwitcher, Static
 
+from app.i18n import N_, _, field
+from app.tui.i18n import TranslatedBindings
 from app.tui.plot import PlotView
 from app.tui.procedures.scatter import FitData, render_fit, render_residuals
 from app.tui.state import fmt, subtable
@@ -39,10 +41,10 @@ def diff_table(diff: Mapping[str, Any]) -> Table:
     named in one last row)."""
     table = Table(box=None, pad_edge=False, show_edge=False, expand=False)
     columns: tuple[tuple[str, JustifyMethod], ...] = (
-        ("coefficient", "left"), ("old", "right"), ("new", "right"), ("change", "right"),
-        ("unit", "left"))
+        (N_("coefficient"), "left"), (N_("old"), "right"), (N_("new"), "right"),
+        (N_("change"), "right"), (N_("unit"), "left"))
     for name, justify in columns:
-        table.add_column(name, justify=justify)
+        table.add_column(_(name), justify=justify)
     same = []
     for row in diff.get("coefficients") or ():
         if not isinstance(row, dict):
@@ -57,7 +59,7 @@ def diff_table(diff: Mapping[str, Any]) -> Table:
         table.add_row(Text(str(row.get("name")), style="bold"), _num(row.get("old")),
                       _num(row.get("new")), change, str(row.get("unit")))
     if same:
-        table.caption = f"unchanged: {', '.join(same)}"
+        table.caption = _("unchanged: {names}").format(names=", ".join(same))
         table.caption_justify = "left"
     return table
 
@@ -68,8 +70,9 @@ def plant_lines(diff: Mapping[str, Any]) -> list[str]:
     ci = [f"{row.get('name')} ±{_num(row.get('ci'), '.2g')} {row.get('unit')}"
           for row in diff.get("coefficients") or () if isinstance(row, dict)
           and isinstance(row.get("ci"), int | float)]
-    return [f"Fit R² {fmt(diff.get('r2'), '.5f')}; 95 % intervals: {', '.join(ci) or '—'}",
-            "Live: the controller's model takes this plant (old: what it assumes now)."]
+    return [_("Fit R² {r2}; 95 % intervals: {intervals}").format(
+                r2=fmt(diff.get("r2"), ".5f"), intervals=", ".join(ci) or "—"),
+            _("Live: the controller's model takes this plant (old: what it assumes now).")]
 
 
 def meaning_lines(diff: Mapping[str, Any]) -> list[str]:
@@ -79,20 +82,22 @@ def meaning_lines(diff: Mapping[str, Any]) -> list[str]:
     if diff.get("kind") == "plant":
         return plant_lines(diff)
     at = subtable(diff, "at")
-    lines = [f"At the target {fmt(at.get('flow_g_min'), '.1f', 'g/min')} per motor, gate "
-             f"{fmt(at.get('gate_mm'), 'g', 'mm')}:"]
-    for label in ("old", "new"):
+    lines = [_("At the target {flow} per motor, gate {gate}:").format(
+        flow=fmt(at.get("flow_g_min"), ".1f", "g/min"), gate=fmt(at.get("gate_mm"), "g", "mm"))]
+    for label, which in (("old", N_("old")), ("new", N_("new"))):
         point = subtable(diff, label)
-        text = (f"  {label}: shaft {fmt(point.get('speed_rpm'), '.2f', 'r/min')}, "
-                f"voltage {fmt(point.get('voltage_v'), '.3f', 'V')}")
+        text = _("  {which}: shaft {speed}, voltage {voltage}").format(
+            which=_(which), speed=fmt(point.get("speed_rpm"), ".2f", "r/min"),
+            voltage=fmt(point.get("voltage_v"), ".3f", "V"))
         if point.get("reachable") is False:
-            text += f" — NOT reachable: {point.get('reason')}"
+            text += _(" — NOT reachable: {reason}").format(reason=field(point, "reason"))
         lines.append(text)
     delivered = diff.get("delivered_with_old_g_min")
     if isinstance(delivered, int | float):
-        lines.append(f"  with the old calibration the rig delivers "
-                     f"{delivered:.1f} g/min ({fmt(diff.get('delivered_error_pct'), '+.1f', '%')}"
-                     " off the target), if the new one is right")
+        lines.append(_("  with the old calibration the rig delivers {delivered:.1f} g/min "
+                       "({error} off the target), if the new one is right").format(
+                           delivered=delivered,
+                           error=fmt(diff.get("delivered_error_pct"), "+.1f", "%")))
     return lines
 
 
@@ -102,26 +107,35 @@ def fit_summary(diff: Mapping[str, Any], fit: FitData) -> list[str]:
     outliers = [f"{p.x:.4g} {fit.x.unit}".strip()
                 + (f" ({p.group:g} {fit.group.unit})" if fit.group and p.group is not None
                    else "") for p in fit.points if p.outlier]
-    first = (f"{len(fit.points)} points, R² {fmt(fit.r2, '.5f')}, "
-             + (f"outlier(s) at {', '.join(outliers[:3])}" if outliers else "no outliers")
-             + (f" and {len(outliers) - 3} more" if len(outliers) > 3 else ""))
+    r2 = fmt(fit.r2, ".5f")
+    if not outliers:
+        first = _("{count} points, R² {r2}, no outliers").format(count=len(fit.points), r2=r2)
+    elif len(outliers) > 3:
+        first = _("{count} points, R² {r2}, outlier(s) at {where} and {more} more").format(
+            count=len(fit.points), r2=r2, where=", ".join(outliers[:3]),
+            more=len(outliers) - 3)
+    else:
+        first = _("{count} points, R² {r2}, outlier(s) at {where}").format(
+            count=len(fit.points), r2=r2, where=", ".join(outliers))
     old, new = subtable(diff, "old"), subtable(diff, "new")
-    second = (f"At the target: voltage {_num(old.get('voltage_v'), '.3f')} → "
-              f"{_num(new.get('voltage_v'), '.3f')} V, shaft {_num(old.get('speed_rpm'), '.2f')}"
-              f" → {_num(new.get('speed_rpm'), '.2f')} r/min")
+    second = _("At the target: voltage {old_v} → {new_v} V, shaft {old_n} → {new_n} r/min"
+               ).format(old_v=_num(old.get("voltage_v"), ".3f"),
+                        new_v=_num(new.get("voltage_v"), ".3f"),
+                        old_n=_num(old.get("speed_rpm"), ".2f"),
+                        new_n=_num(new.get("speed_rpm"), ".2f"))
     if new.get("reachable") is False:
-        second += " (NOT reachable)"
+        second += _(" (NOT reachable)")
     return [first, second]
 
 
-class ActivateScreen(ModalScreen[dict[str, Any] | None]):
+class ActivateScreen(TranslatedBindings, ModalScreen[dict[str, Any] | None]):
     """Activate a saved calibration or keep the current one (see module doc)."""
 
     BINDINGS = [
-        Binding("a", "answer(True)", "Activate", show=False),
-        Binding("k", "answer(False)", "Keep current", show=False),
-        Binding("v", "switch_view", "Picture/numbers", show=False),
-        Binding("escape", "cancel", "Later", show=False),
+        Binding("a", "answer(True)", N_("Activate"), show=False),
+        Binding("k", "answer(False)", N_("Keep current"), show=False),
+        Binding("v", "switch_view", N_("Picture/numbers"), show=False),
+        Binding("escape", "cancel", N_("Later"), show=False),
     ]
 
     def __init__(self, awaiting: Mapping[str, Any]) -> None:
@@ -135,8 +149,10 @@ class ActivateScreen(ModalScreen[dict[str, Any] | None]):
         version = self.diff.get("version")
         fit = self.fit
         with Vertical(classes="dialog-box fit-box" if fit else "dialog-box"):
-            what = "plant model" if self.diff.get("kind") == "plant" else "calibration"
-            yield PlainLabel(f"Activate {what} version {version}?", classes="dialog-title")
+            title = (_("Activate plant model version {version}?")
+                     if self.diff.get("kind") == "plant" else
+                     _("Activate calibration version {version}?"))
+            yield PlainLabel(title.format(version=version), classes="dialog-title")
             with ContentSwitcher(initial="activate-fit" if fit else "activate-numbers",
                                  id="activate-views"):
                 if fit is not None:
@@ -148,14 +164,15 @@ class ActivateScreen(ModalScreen[dict[str, Any] | None]):
                         yield PlotView(partial(render_residuals, fit.points, x=fit.x, y=fit.y),
                                        id="activate-residual-plot")
                 with VerticalScroll(id="activate-numbers", classes="dialog-lines"):
-                    yield Static(Text(str(self.awaiting.get("prompt") or ""), style="dim"))
+                    yield Static(Text(field(self.awaiting, "prompt"), style="dim"))
                     yield Static("\n".join(meaning_lines(self.diff)), id="activate-meaning")
                     yield Static(diff_table(self.diff), id="activate-diff")
             with Horizontal(classes="dialog-buttons"):
                 if fit is not None:
-                    yield Button(Content("Numbers [v]"), id="activate-view", compact=True)
-                yield Button(Content("Activate [a]"), id="activate", variant="warning", compact=True)
-                yield Button(Content("Keep current [k]"), id="keep", compact=True)
+                    yield Button(Content(_("Numbers [v]")), id="activate-view", compact=True)
+                yield Button(Content(_("Activate [a]")), id="activate", variant="warning",
+                             compact=True)
+                yield Button(Content(_("Keep current [k]")), id="keep", compact=True)
 
     def on_mount(self) -> None:
         self.query_one("#keep", Button).focus()
@@ -175,7 +192,7 @@ class ActivateScreen(ModalScreen[dict[str, Any] | None]):
         picture = views.current != "activate-fit"
         views.current = "activate-fit" if picture else "activate-numbers"
         self.query_one("#activate-view", Button).label = Content(
-            "Numbers [v]" if picture else "Picture [v]")
+            _("Numbers [v]") if picture else _("Picture [v]"))
 
     def action_answer(self, activate: bool) -> None:
         self.dismiss({"kind": "activate", "data": {"activate": activate}})

@@ -30,7 +30,10 @@ from textual.widgets import Button, Input, OptionList, Static
 from textual.widgets.option_list import Option
 
 from app.engine.procedures.calibration_save import check_reason
+from app.i18n import N_, _, field, render
+from app.tui.i18n import TranslatedBindings
 from app.tui.procedures.model import RunRow
+from app.tui.procedures.options import word
 from app.tui.widgets import PlainLabel
 
 TACHOMETER_MAX_RPM = 1000.0
@@ -41,10 +44,11 @@ Checker = Callable[[str], tuple[dict[str, Any] | None, str]]
 """A field's text -> ``(data to send, "")`` or ``(None, message)``."""
 
 
-class _InputDialog(ModalScreen[dict[str, Any] | None]):
-    """A prompt, one field, its message line, Send/Cancel; sends input ``kind``."""
+class _InputDialog(TranslatedBindings, ModalScreen[dict[str, Any] | None]):
+    """A prompt, one field, its message line, Send/Cancel; sends input ``kind``.
+    ``TITLE_TEXT`` and ``LABEL`` are English (marked ``N_``), shown translated."""
 
-    BINDINGS = [Binding("escape", "cancel", "Cancel", show=False)]
+    BINDINGS = [Binding("escape", "cancel", N_("Cancel"), show=False)]
     TITLE_TEXT = ""
     LABEL = ""
     KIND = ""
@@ -56,16 +60,23 @@ class _InputDialog(ModalScreen[dict[str, Any] | None]):
 
     def compose(self) -> ComposeResult:
         with Vertical(classes="dialog-box"):
-            yield PlainLabel(self.TITLE_TEXT, classes="dialog-title")
-            yield Static(Text(str(self.awaiting.get("prompt") or "")), classes="dialog-lines")
+            yield PlainLabel(_(self.TITLE_TEXT), classes="dialog-title")
+            yield Static(Text(self.prompt_text()), classes="dialog-lines")
             with Horizontal(classes="form-row"):
-                yield PlainLabel(self.LABEL, classes="form-label")
+                yield PlainLabel(self.label_text(), classes="form-label")
                 yield Input(id="dialog-value", compact=True, classes="wide")
             yield Static("", id="dialog-feedback", classes="error")
             with Horizontal(classes="dialog-buttons"):
-                yield Button(Content("Send ⏎"), id="send", variant="primary", compact=True)
+                yield Button(Content(_("Send ⏎")), id="send", variant="primary", compact=True)
                 yield from self.extra_buttons()
-                yield Button(Content("Cancel"), id="cancel", compact=True)
+                yield Button(Content(_("Cancel")), id="cancel", compact=True)
+
+    def prompt_text(self) -> str:
+        """The request's prompt in the client's language (as sent without its code)."""
+        return field(self.awaiting, "prompt")
+
+    def label_text(self) -> str:
+        return _(self.LABEL)
 
     def extra_buttons(self) -> ComposeResult:
         """Buttons between Send and Cancel (none here)."""
@@ -76,7 +87,7 @@ class _InputDialog(ModalScreen[dict[str, Any] | None]):
 
     def on_input_changed(self, event: Input.Changed) -> None:
         event.stop()
-        _, message = self.check(event.value)
+        __, message = self.check(event.value)
         self.query_one("#dialog-feedback", Static).update(message)
 
     def _send(self) -> None:
@@ -109,16 +120,16 @@ def check_override(text: str) -> tuple[dict[str, Any] | None, str]:
     try:
         return {"reason": check_reason({"reason": text})}, ""
     except ValueError as exc:
-        return None, str(exc)
+        return None, render(exc)
 
 
 class OverrideScreen(_InputDialog):
     """The override reason (see module doc)."""
 
-    TITLE_TEXT = "Override needed to save the calibration"
-    LABEL = "Reason"
+    TITLE_TEXT = N_("Override needed to save the calibration")
+    LABEL = N_("Reason")
     KIND = "override"
-    BINDINGS = [Binding("ctrl+r", "repeat", "Repeat the outliers", show=False)]
+    BINDINGS = [Binding("ctrl+r", "repeat", N_("Repeat the outliers"), show=False)]
 
     def __init__(self, awaiting: Mapping[str, Any]) -> None:
         super().__init__(awaiting, check_override)
@@ -130,7 +141,7 @@ class OverrideScreen(_InputDialog):
 
     def extra_buttons(self) -> ComposeResult:
         if self.can_repeat:
-            yield Button(Content("Repeat the point(s) ^r"), id="repeat", variant="warning",
+            yield Button(Content(_("Repeat the point(s) ^r")), id="repeat", variant="warning",
                          compact=True)
 
     def action_repeat(self) -> None:
@@ -151,17 +162,19 @@ def check_tachometer(text: str) -> tuple[float | None, str]:
     try:
         value = float(text.strip())
     except ValueError:
-        return None, f"speed_rpm must be a number within {allowed}, got {text.strip()!r}"
+        return None, _("speed_rpm must be a number within {allowed}, got {text!r}").format(
+            allowed=allowed, text=text.strip())
     if not math.isfinite(value) or not 0.0 < value <= TACHOMETER_MAX_RPM:
-        return None, f"speed_rpm must be within {allowed}, got {value:g} r/min"
+        return None, _("speed_rpm must be within {allowed}, got {value:g} r/min").format(
+            allowed=allowed, value=value)
     return value, ""
 
 
 class TachometerScreen(_InputDialog):
     """The tachometer reading (see module doc)."""
 
-    TITLE_TEXT = "Tachometer reading"
-    LABEL = "Shaft speed [r/min]"
+    TITLE_TEXT = N_("Tachometer reading")
+    LABEL = N_("Shaft speed [r/min]")
     KIND = "tachometer"
 
     def __init__(self, awaiting: Mapping[str, Any]) -> None:
@@ -180,15 +193,18 @@ def check_reading(text: str, lo: float = -1.0, hi: float = 12.0, unit: str = "V"
     allowed = f"[{lo:g}, {hi:g}] {unit}"
     text = text.strip()
     if not text:
-        return None, f"type the reading in {unit}, e.g. 2.5"
+        return None, _("type the reading in {unit}, e.g. 2.5").format(unit=unit)
     if "," in text:
-        return None, f"use a decimal point: {text.replace(',', '.')}, not {text}"
+        return None, _("use a decimal point: {fixed}, not {text}").format(
+            fixed=text.replace(",", "."), text=text)
     try:
         value = float(text)
     except ValueError:
-        return None, f"value must be a number within {allowed}, got {text!r}"
+        return None, _("value must be a number within {allowed}, got {text!r}").format(
+            allowed=allowed, text=text)
     if not math.isfinite(value) or not lo <= value <= hi:
-        return None, f"value must be within {allowed}, got {value:g} {unit}"
+        return None, _("value must be within {allowed}, got {value:g} {unit}").format(
+            allowed=allowed, value=value, unit=unit)
     return value, ""
 
 
@@ -196,23 +212,31 @@ class ReadingScreen(_InputDialog):
     """An instrument reading the technician types (commissioning's voltmeter); the
     simulated bench proposes what its voltmeter reads."""
 
-    TITLE_TEXT = "Instrument reading"
+    TITLE_TEXT = N_("Instrument reading")
     KIND = "reading"
 
     def __init__(self, awaiting: Mapping[str, Any]) -> None:
         proposed = awaiting.get("proposed") or {}
         lo, hi = (proposed.get("range") or (-1.0, 12.0))[:2]
-        unit = str(proposed.get("unit") or "V")
-        self.LABEL = f"Reading [{unit}]"
+        self.unit = unit = str(proposed.get("unit") or "V")
 
         def data(text: str) -> tuple[dict[str, Any] | None, str]:
             value, message = check_reading(text, lo, hi, unit)
             return ({"value": value}, "") if value is not None else (None, message)
-        if proposed.get("value") is not None and proposed.get("source"):
-            awaiting = {**awaiting, "prompt": f"{awaiting.get('prompt') or ''}\n(proposed: "
-                        f"the {proposed['source']} reads {proposed['value']:g} {unit})"}
         super().__init__(awaiting, data)
+        self.proposed = proposed
         self.initial = "" if proposed.get("value") is None else f"{proposed['value']:g}"
+
+    def label_text(self) -> str:
+        return _("Reading [{unit}]").format(unit=self.unit)
+
+    def prompt_text(self) -> str:
+        """The prompt, and what the simulated bench's instrument reads (proposed)."""
+        prompt, proposed = super().prompt_text(), self.proposed
+        if proposed.get("value") is None or not proposed.get("source"):
+            return prompt
+        return prompt + "\n" + _("(proposed: the {source} reads {value:g} {unit})").format(
+            source=word(proposed["source"]), value=proposed["value"], unit=self.unit)
 
     def on_mount(self) -> None:
         field = self.query_one("#dialog-value", Input)
@@ -220,12 +244,12 @@ class ReadingScreen(_InputDialog):
         field.focus()
 
 
-class RepeatScreen(ModalScreen[dict[str, Any] | None]):
+class RepeatScreen(TranslatedBindings, ModalScreen[dict[str, Any] | None]):
     """A failed step: repeat it, or record it as failed (Escape: decide later)."""
 
-    BINDINGS = [Binding("r", "answer('repeat')", "Repeat", show=False),
-                Binding("f", "answer('confirm')", "Record as failed", show=False),
-                Binding("escape", "answer('')", "Later", show=False)]
+    BINDINGS = [Binding("r", "answer('repeat')", N_("Repeat"), show=False),
+                Binding("f", "answer('confirm')", N_("Record as failed"), show=False),
+                Binding("escape", "answer('')", N_("Later"), show=False)]
 
     def __init__(self, awaiting: Mapping[str, Any]) -> None:
         super().__init__(classes="dialog")
@@ -233,12 +257,12 @@ class RepeatScreen(ModalScreen[dict[str, Any] | None]):
 
     def compose(self) -> ComposeResult:
         with Vertical(classes="dialog-box"):
-            yield PlainLabel("The step did not pass", classes="dialog-title")
-            yield Static(Text(str(self.awaiting.get("prompt") or "")), classes="dialog-lines")
+            yield PlainLabel(_("The step did not pass"), classes="dialog-title")
+            yield Static(Text(field(self.awaiting, "prompt")), classes="dialog-lines")
             with Horizontal(classes="dialog-buttons"):
-                yield Button(Content("Repeat [r]"), id="repeat", variant="warning",
+                yield Button(Content(_("Repeat [r]")), id="repeat", variant="warning",
                              compact=True)
-                yield Button(Content("Record as failed [f]"), id="confirm", compact=True)
+                yield Button(Content(_("Record as failed [f]")), id="confirm", compact=True)
 
     def on_mount(self) -> None:
         self.query_one("#repeat", Button).focus()
@@ -251,10 +275,10 @@ class RepeatScreen(ModalScreen[dict[str, Any] | None]):
         self.dismiss({"kind": kind, "data": {}} if kind else None)
 
 
-class ResumeScreen(ModalScreen[str | None]):
+class ResumeScreen(TranslatedBindings, ModalScreen[str | None]):
     """Choose an aborted/failed procedure run to resume, or type its id."""
 
-    BINDINGS = [Binding("escape", "cancel", "Cancel", show=False)]
+    BINDINGS = [Binding("escape", "cancel", N_("Cancel"), show=False)]
 
     def __init__(self, runs: Sequence[RunRow], note: str = "") -> None:
         super().__init__(classes="dialog")
@@ -263,19 +287,20 @@ class ResumeScreen(ModalScreen[str | None]):
 
     def compose(self) -> ComposeResult:
         with Vertical(classes="dialog-box"):
-            yield PlainLabel("Resume a procedure run", classes="dialog-title")
+            yield PlainLabel(_("Resume a procedure run"), classes="dialog-title")
             if self.runs:
-                yield OptionList(*[Option(f"{r.id}  {r.status}, {r.points} point(s)", id=r.id)
+                yield OptionList(*[Option(_("{run_id}  {status}, {points} point(s)").format(
+                    run_id=r.id, status=word(r.status), points=r.points), id=r.id)
                                    for r in self.runs], id="resume-list")
             else:
-                yield PlainLabel(self.note or "no aborted or failed procedure runs stored",
+                yield PlainLabel(self.note or _("no aborted or failed procedure runs stored"),
                                  classes="hint")
             with Horizontal(classes="form-row"):
-                yield PlainLabel("or run id", classes="form-label")
+                yield PlainLabel(_("or run id"), classes="form-label")
                 yield Input(id="resume-id", compact=True, classes="wide",
                             placeholder="constant-speed-20250101-…")
             yield Static("", id="resume-feedback", classes="error")
-            yield PlainLabel("Enter resumes the highlighted/typed run, Escape cancels",
+            yield PlainLabel(_("Enter resumes the highlighted/typed run, Escape cancels"),
                              classes="hint")
 
     def on_mount(self) -> None:
@@ -295,7 +320,7 @@ class ResumeScreen(ModalScreen[str | None]):
         run_id = event.value.strip()
         if not run_id:
             self.query_one("#resume-feedback", Static).update(
-                "run id must not be empty (see fertibench history)")
+                _("run id must not be empty (see fertibench history)"))
             return
         self.dismiss(run_id)
 

@@ -24,6 +24,7 @@ from textual.screen import ModalScreen
 from app.config import load
 from app.engine.ipc import EngineError, EngineTimeout, EngineUnavailable
 from app.engine.procedures import options_for
+from app.i18n import _, field, render
 from app.tui.dialogs import ConfirmScreen, PeopleScreen
 from app.tui.procedures import model
 from app.tui.procedures.activate import ActivateScreen
@@ -34,6 +35,7 @@ from app.tui.procedures.dialogs import (
     ResumeScreen,
     TachometerScreen,
 )
+from app.tui.procedures.options import procedure_title, word
 from app.tui.procedures.weigh_form import WeighFormScreen
 from app.tui.state import fmt
 
@@ -90,10 +92,10 @@ def dialog_for(app: FertibenchApp, awaiting: Mapping[str, Any], *, value: str = 
     if "repeat" in accepts and "confirm" in accepts:
         return RepeatScreen(awaiting)
     if "confirm" in accepts:
-        return ConfirmScreen(str(awaiting.get("prompt") or "Confirm the step?"),
-                             ["The procedure waits for this step to be done.",
-                              "No: it keeps waiting (Abort stops it)."],
-                             yes="Done", no="Not yet")
+        return ConfirmScreen(field(awaiting, "prompt") or _("Confirm the step?"),
+                             [_("The procedure waits for this step to be done."),
+                              _("No: it keeps waiting (Abort stops it).")],
+                             yes=_("Done"), no=_("Not yet"))
     return None
 
 
@@ -105,11 +107,12 @@ async def answer_input(app: FertibenchApp, awaiting: Mapping[str, Any]) -> bool:
         dialog = dialog_for(app, awaiting, value=value, unit=unit,
                             engine_message=engine_message)
         if dialog is None:
-            say(app, f"no dialog for input {', '.join(awaiting.get('accepts') or ())}")
+            say(app, _("no dialog for input {kinds}").format(
+                kinds=", ".join(awaiting.get("accepts") or ())))
             return False
         answer = await app.push_screen_wait(dialog)
         if answer is None or answer is False:
-            say(app, "input not sent; the procedure is still waiting (^n to answer)")
+            say(app, _("input not sent; the procedure is still waiting (^n to answer)"))
             return False
         if answer is True:
             answer = {"kind": "confirm", "data": {}}
@@ -119,13 +122,14 @@ async def answer_input(app: FertibenchApp, awaiting: Mapping[str, Any]) -> bool:
         try:
             reply = await app.link.call("procedure_input", run_id=run_id, kind=kind, data=data)
         except EngineError as exc:
-            app.report_error("procedure_input", str(exc))
+            app.report_error("procedure_input", render(exc))
             return False
         except (EngineUnavailable, EngineTimeout) as exc:
-            app.report_error("procedure_input", str(exc), code="LINK")
+            app.report_error("procedure_input", render(exc), code="LINK")
             return False
         if reply.get("accepted") is False and kind == "weight":
-            engine_message = str(reply.get("confirm_required") or "the engine asks to confirm")
+            engine_message = (field(reply, "confirm_required")
+                              or _("the engine asks to confirm"))
             value, unit = f"{data.get('value'):g}", str(data.get("unit", "g"))
             continue
         point = reply.get("point")
@@ -133,12 +137,16 @@ async def answer_input(app: FertibenchApp, awaiting: Mapping[str, Any]) -> bool:
             key, rep = str(awaiting.get("point_key")), int(awaiting.get("repetition") or 1)
             app.procedures.add_point(key, rep, point)
             theta = point.get("theta_pct")
-            text = (f"point {key} #{rep} accepted: {fmt(point.get('weighed_g'), '.6g', 'g')}"
-                    + (f", θ {theta:.2f} %" if isinstance(theta, int | float) else ""))
+            mass = fmt(point.get("weighed_g"), ".6g", "g")
+            text = (_("point {key} #{rep} accepted: {mass}, θ {theta:.2f} %").format(
+                        key=key, rep=rep, mass=mass, theta=theta)
+                    if isinstance(theta, int | float) else
+                    _("point {key} #{rep} accepted: {mass}").format(key=key, rep=rep,
+                                                                    mass=mass))
             say(app, text)
-            app.notify(text, title="Procedure")
+            app.notify(text, title=_("Procedure"))
         else:
-            say(app, f"{kind} sent")
+            say(app, _("{kind} sent").format(kind=word(kind)))
         return True
 
 
@@ -162,32 +170,34 @@ def start_warnings(name: str, options: Mapping[str, Any],
         speeds = options.get("speeds_rpm") or options_for(name).to_dict()["speeds_rpm"]
         near = [n for n in speeds if isinstance(n, int | float) and n >= top * (1 - NEAR_TOP)]
         if near:
-            return [f"{', '.join(f'{n:g}' for n in near)} r/min: within 1 % of the top "
-                    f"speed the calibration gives at {calibration['max_voltage_v']:g} V "
-                    f"({top:.1f} r/min); where the motor cannot reach it the point runs at "
-                    f"{calibration['max_voltage_v']:g} V and says so."]
+            return [_("{speeds} r/min: within 1 % of the top speed the calibration gives at "
+                      "{max_v:g} V ({top:.1f} r/min); where the motor cannot reach it the "
+                      "point runs at {max_v:g} V and says so.").format(
+                          speeds=", ".join(f"{n:g}" for n in near),
+                          max_v=calibration["max_voltage_v"], top=top)]
         return []
     if name != "constant-speed":
         return []
     reps = options.get("repetitions", 3)
     need = options.get("min_repetitions", 2)
     if isinstance(reps, int) and isinstance(need, int) and reps < need:
-        return [f"Only {reps} repetition(s): the CV of the total discharge needs "
-                f"{need} per setting, so this test cannot pass (a quick check only)."]
+        return [_("Only {reps} repetition(s): the CV of the total discharge needs {need} per "
+                  "setting, so this test cannot pass (a quick check only).").format(
+                      reps=reps, need=need)]
     return []
 
 
 async def confirm_start(app: FertibenchApp, description: str,
                         warnings: list[str] | None = None, *,
-                        motor: str = "The bench leaves STOP: the metering motors will turn."
-                        ) -> bool:
+                        motor: str | None = None) -> bool:
     """Ask before a procedure starts. Always: a procedure starts only from STOP (the
     engine refuses otherwise), so the mirror's idea of the mode is not consulted."""
+    motor = motor or _("The bench leaves STOP: the metering motors will turn.")
     start = await app.push_screen_wait(ConfirmScreen(
-        f"Start {description}?",
+        _("Start {what}?").format(what=description),
         [*(warnings or []), motor,
-         "The engine starts the procedure's run; F10 stops it at any time."],
-        yes="Start", no="Cancel"))
+         _("The engine starts the procedure's run; F10 stops it at any time.")],
+        yes=_("Start"), no=_("Cancel")))
     return bool(start)
 
 
@@ -195,43 +205,49 @@ async def start_procedure(app: FertibenchApp, name: str, options: dict[str, Any]
     """Start procedure ``name`` with ``options``: asks who runs it and on which material
     (prefilled with the last ones), then confirms (the bench leaves STOP). Refused at
     once on a bench that is not commissioned (but commissioning itself)."""
+    title = procedure_title(name)
     refusal = app.commissioning_refusal(name)
     if refusal is not None:
-        app.refuse(f"procedure {name}", refusal)
-        say(app, f"{name} not started: {refusal}")
+        app.refuse(_("procedure {name}").format(name=title), refusal)
+        say(app, _("{name} not started: {reason}").format(name=title, reason=refusal))
         return None
     status = app.state.status
     ask_material = name != "commission"  # a commissioning tests the bench, no fertilizer
     people = await app.push_screen_wait(PeopleScreen(
-        f"Procedure {name}: operator and material" if ask_material else
-        f"Procedure {name}: operator", str(status.get("operator_default") or ""),
+        _("Procedure {name}: operator and material").format(name=title) if ask_material
+        else _("Procedure {name}: operator").format(name=title),
+        str(status.get("operator_default") or ""),
         str(status.get("material_default") or ""), ask_material=ask_material))
     if people is None:
-        say(app, f"{name} not started")
+        say(app, _("{name} not started").format(name=title))
         return None
     operator, material = people
-    lines = [f"Operator: {operator or 'not recorded'} · material: "
-             f"{material or 'not recorded'}" if name != "commission" else
-             f"Operator: {operator or 'not recorded'}",
+    unknown = _("not recorded")
+    lines = [_("Operator: {operator} · material: {material}").format(
+                 operator=operator or unknown, material=material or unknown)
+             if name != "commission" else
+             _("Operator: {operator}").format(operator=operator or unknown),
              *start_warnings(name, options, app.state.params.get("calibration"))]
-    motor = ("The motor turns in the DA and motor steps (stopped for the hand turns and "
-             "the watchdog test)." if name == "commission" else
-             "The bench leaves STOP: the metering motors will turn.")
-    if not await confirm_start(app, f"procedure {name}", lines, motor=motor):
-        say(app, f"{name} not started")
+    motor = (_("The motor turns in the DA and motor steps (stopped for the hand turns and "
+               "the watchdog test).") if name == "commission" else
+             _("The bench leaves STOP: the metering motors will turn."))
+    if not await confirm_start(app, _("procedure {name}").format(name=title), lines,
+                               motor=motor):
+        say(app, _("{name} not started").format(name=title))
         return None
     result = await app.command("procedure_start", control=True, procedure=name,
                                options=options, operator=operator, material=material)
     if result is None:
-        say(app, f"{name} not started: {app.last_error}")
+        say(app, _("{name} not started: {reason}").format(name=title, reason=app.last_error))
         return None
     run_id = str(result.get("run_id"))
     status["operator_default"] = operator
     if name != "commission":
         status["material_default"] = material
     app.procedures.started(run_id, name)
-    say(app, f"{name} started, run {run_id}")
-    app.notify(f"{name}, run {run_id}", title="Procedure")
+    say(app, _("{name} started, run {run_id}").format(name=title, run_id=run_id))
+    app.notify(_("{name}, run {run_id}").format(name=title, run_id=run_id),
+               title=_("Procedure"))
     return run_id
 
 
@@ -243,22 +259,24 @@ async def resume_procedure(app: FertibenchApp) -> str | None:
         runs = [model.RunRow(r["id"], r["kind"], r["status"], r["started_at"], r["points"])
                 for r in reply["runs"]]
     except Exception as exc:  # noqa: BLE001 - the list is optional here: typed id
-        runs, note = [], f"the run list is unavailable ({exc}); type the run id"
+        runs, note = [], _("the run list is unavailable ({reason}); type the run id").format(
+            reason=render(exc))
     run_id = await app.push_screen_wait(ResumeScreen(runs, note))
     if not run_id:
         return None
-    if not await confirm_start(app, f"resuming run {run_id}"):
+    if not await confirm_start(app, _("resuming run {run_id}").format(run_id=run_id)):
         return None
     result = await app.command("procedure_start", control=True, resume_run_id=run_id)
     if result is None:
-        say(app, f"run {run_id} not resumed: {app.last_error}")
+        say(app, _("run {run_id} not resumed: {reason}").format(run_id=run_id,
+                                                                  reason=app.last_error))
         return None
     resumed = str(result.get("run_id"))
     kind = next((r.kind for r in runs if r.id == run_id), None)
     app.procedures.started(resumed, kind or app.procedures.name or "procedure")
     await load_points(app, resumed)
-    say(app, f"run {resumed} resumed")
-    app.notify(f"run {resumed} resumed", title="Procedure")
+    say(app, _("run {run_id} resumed").format(run_id=resumed))
+    app.notify(_("run {run_id} resumed").format(run_id=resumed), title=_("Procedure"))
     return resumed
 
 
@@ -266,26 +284,29 @@ async def abort_procedure(app: FertibenchApp) -> bool:
     """Abort the running procedure: the motor stops, completed points stay stored."""
     tracker = app.procedures
     if not tracker.active or tracker.run_id is None:
-        say(app, "no procedure is running")
+        say(app, _("no procedure is running"))
         return False
     info = tracker.info or {}
     done, total = info.get("points_done"), info.get("points_total")
-    lines = [f"{tracker.name or 'procedure'} run {tracker.run_id}"]
+    lines = [_("{name} run {run_id}").format(
+        name=procedure_title(tracker.name) or _("procedure"), run_id=tracker.run_id)]
     if done is not None and total:
-        what = "steps" if tracker.name == "commission" else "points"
-        lines.append(f"{done} of {total} {what} done; they stay stored and Resume "
-                     "continues at the first missing one.")
-    lines.append("The motor stops now.")
-    if not await app.push_screen_wait(ConfirmScreen("Abort the running procedure?", lines,
-                                                    yes="Abort", no="Keep running")):
-        say(app, "not aborted: the procedure goes on")
+        lines.append((_("{done} of {total} steps done; they stay stored and Resume continues "
+                        "at the first missing one.") if tracker.name == "commission" else
+                      _("{done} of {total} points done; they stay stored and Resume continues "
+                        "at the first missing one.")).format(done=done, total=total))
+    lines.append(_("The motor stops now."))
+    if not await app.push_screen_wait(ConfirmScreen(_("Abort the running procedure?"), lines,
+                                                    yes=_("Abort"), no=_("Keep running"))):
+        say(app, _("not aborted: the procedure goes on"))
         return False
     if tracker.run_id is None or not tracker.active:
-        say(app, "the procedure ended meanwhile")
+        say(app, _("the procedure ended meanwhile"))
         return False
     if await app.command("procedure_abort", control=True, run_id=tracker.run_id) is None:
         return False
-    say(app, f"run {tracker.run_id} aborted; completed points are kept (Resume continues it)")
+    say(app, _("run {run_id} aborted; completed points are kept (Resume continues it)")
+        .format(run_id=tracker.run_id))
     return True
 
 
@@ -313,12 +334,12 @@ async def make_report(app: FertibenchApp) -> Path | None:
                                     **({} if run_id is None else {"run_id": run_id}))
         run_id, path = str(reply["run_id"]), Path(reply["path"])
     except Exception as exc:  # noqa: BLE001 - never a traceback: the reason is shown
-        message = " ".join(str(exc).split()) or type(exc).__name__
-        app.report_error("report", message, code="REPORT")
-        say(app, f"report failed: {message}")
+        message = " ".join(render(exc).split()) or type(exc).__name__
+        app.report_error(_("report"), message, code="REPORT")
+        say(app, _("report failed: {reason}").format(reason=message))
         return None
     if app.procedures.run_id == run_id:
         app.procedures.report_path = path
-    say(app, f"report written: {path}")
-    app.notify(str(path), title=f"Report of {run_id}", timeout=10)
+    say(app, _("report written: {path}").format(path=path))
+    app.notify(str(path), title=_("Report of {run_id}").format(run_id=run_id), timeout=10)
     return path

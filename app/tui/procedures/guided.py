@@ -38,6 +38,8 @@ from textual.content import Content
 from textual.screen import ModalScreen
 from textual.widgets import Button, Static
 
+from app.i18n import N_, _
+from app.tui.i18n import TranslatedBindings
 from app.tui.state import fmt
 from app.tui.widgets import PlainLabel
 
@@ -48,6 +50,8 @@ if TYPE_CHECKING:
 TUNE_SEED = 8
 #: Longest tuning the flow waits for [s] (the robust tuner takes 6-20 s on 2 CPUs).
 TUNE_TIMEOUT_S = 600.0
+#: What the flow records when the verification's result has no verdict (shown translated).
+NO_VERDICT = N_("no verdict")
 
 
 @dataclass
@@ -83,7 +87,7 @@ class GuidedState:
             return
         verdict = result.get("verdict")
         overall = verdict.get("overall") if isinstance(verdict, dict) else None
-        self.verified = str(overall or "no verdict")
+        self.verified = str(overall or NO_VERDICT)
 
     def next_action(self) -> str:
         """The step the flow offers now (``done`` once verified)."""
@@ -102,23 +106,32 @@ class GuidedState:
         nxt = self.next_action()
         order = ("identify", "model", "tune", "schedule", "verify")
         m = self.model or {}
+        identify = _("Identify the rig (procedure identify)")
+        if self.model_version is not None:
+            identify += _(": model v{version}, gain {gain}{unit}, lag {lag}").format(
+                version=self.model_version, gain=fmt(m.get("gain"), ".4g"),
+                unit=" r/min/V" if m.get("rig") == "granular" else "",
+                lag=fmt(m.get("lag_s"), ".3f", "s"))
+            if m.get("dead_zone_v") is not None:
+                identify += _(", dead zone {dead_zone}").format(
+                    dead_zone=fmt(m.get("dead_zone_v"), ".3f", "V"))
+        tune = _("Tune the schedule on it (robust PSO-GA, seed {seed})").format(seed=TUNE_SEED)
+        if self.schedule_version is not None:
+            tune += _(": schedule v{version} saved").format(version=self.schedule_version)
+        elif self.tuning:
+            tune += _(" -- tuning…")
+        verify = _("Verify on the bench (compare-bench: pid, paper-table2, predictive)")
+        if self.verify_run:
+            verify += _(": run {run_id}").format(run_id=self.verify_run)
+        if self.verified:
+            verify += _(", best overall {controller}").format(
+                controller=_(NO_VERDICT) if self.verified == NO_VERDICT else self.verified)
         texts = {
-            "identify": "Identify the rig (procedure identify)" + (
-                f": model v{self.model_version}, gain {fmt(m.get('gain'), '.4g')}"
-                f"{' r/min/V' if m.get('rig') == 'granular' else ''}, lag "
-                f"{fmt(m.get('lag_s'), '.3f', 's')}" + (
-                    f", dead zone {fmt(m.get('dead_zone_v'), '.3f', 'V')}"
-                    if m.get("dead_zone_v") is not None else "")
-                if self.model_version is not None else ""),
-            "model": "Make the model live (the controller's model)",
-            "tune": "Tune the schedule on it (robust PSO-GA, seed "
-                    f"{TUNE_SEED})" + (f": schedule v{self.schedule_version} saved"
-                                       if self.schedule_version is not None else
-                                       " -- tuning…" if self.tuning else ""),
-            "schedule": "Make the schedule live",
-            "verify": "Verify on the bench (compare-bench: pid, paper-table2, predictive)"
-                      + (f": run {self.verify_run}" if self.verify_run else "")
-                      + (f", best overall {self.verified}" if self.verified else ""),
+            "identify": identify,
+            "model": _("Make the model live (the controller's model)"),
+            "tune": tune,
+            "schedule": _("Make the schedule live"),
+            "verify": verify,
         }
         out = []
         at = len(order) if nxt == "done" else order.index(nxt)
@@ -126,19 +139,19 @@ class GuidedState:
             mark = "→" if key == nxt else ("✓" if order.index(key) < at else " ")
             out.append(f"{mark} {texts[key]}")
         if self.tune_error:
-            out.append(f"tuning failed: {self.tune_error}")
+            out.append(_("tuning failed: {reason}").format(reason=self.tune_error))
         return out
 
 
-_LABELS = {"identify": "Identify", "model": "Make model live", "tune": "Tune",
-           "schedule": "Make schedule live", "verify": "Verify", "done": "Done"}
+_LABELS = {"identify": N_("Identify"), "model": N_("Make model live"), "tune": N_("Tune"),
+           "schedule": N_("Make schedule live"), "verify": N_("Verify"), "done": N_("Done")}
 
 
-class GuidedScreen(ModalScreen[str | None]):
+class GuidedScreen(TranslatedBindings, ModalScreen[str | None]):
     """The flow's steps and the next one (see the module doc)."""
 
-    BINDINGS = [Binding("enter", "next", "Next step", show=False),
-                Binding("escape", "cancel", "Close", show=False)]
+    BINDINGS = [Binding("enter", "next", N_("Next step"), show=False),
+                Binding("escape", "cancel", N_("Close"), show=False)]
 
     def __init__(self, state: GuidedState) -> None:
         super().__init__(classes="dialog")
@@ -147,12 +160,13 @@ class GuidedScreen(ModalScreen[str | None]):
     def compose(self) -> ComposeResult:
         nxt = self.state.next_action()
         with Vertical(classes="dialog-box"):
-            yield PlainLabel("Identify → tune → verify", classes="dialog-title")
+            yield PlainLabel(_("Identify → tune → verify"), classes="dialog-title")
             yield Static("\n".join(self.state.lines()), id="guided-lines")
             with Horizontal(classes="dialog-buttons"):
-                yield Button(Content(f"{_LABELS[nxt]} [Enter]"), id="guided-next",
-                             variant="warning", disabled=self.state.tuning, compact=True)
-                yield Button(Content("Close [Esc]"), id="guided-close", compact=True)
+                yield Button(Content(_("{action} [Enter]").format(action=_(_LABELS[nxt]))),
+                             id="guided-next", variant="warning", disabled=self.state.tuning,
+                             compact=True)
+                yield Button(Content(_("Close [Esc]")), id="guided-close", compact=True)
 
     def on_mount(self) -> None:
         self.query_one("#guided-next", Button).focus()
@@ -182,7 +196,7 @@ async def run_tune(argv: Sequence[str]) -> tuple[int, str, str]:
     except TimeoutError:
         proc.kill()
         await proc.wait()
-        return 1, "", f"no result within {TUNE_TIMEOUT_S:g} s"
+        return 1, "", _("no result within {timeout_s:g} s").format(timeout_s=TUNE_TIMEOUT_S)
     return proc.returncode or 0, out.decode(), err.decode()
 
 
@@ -203,28 +217,31 @@ async def guided_step(app: FertibenchApp, state: GuidedState, action: str, *,
                                   version=state.model_version)
         if reply is not None:
             state.model_live = True
-            app.notify(f"plant model v{state.model_version} is live", title="Guided")
+            app.notify(_("plant model v{version} is live").format(version=state.model_version),
+                       title=_("Guided"))
     elif action == "tune" and state.model_version is not None:
         state.tuning, state.tune_error = True, ""
-        app.notify("tuning on the identified model (seconds)…", title="Guided")
+        app.notify(_("tuning on the identified model (seconds)…"), title=_("Guided"))
         try:
             code, out, err = await (runner or run_tune)(tune_argv(state.model_version))
         finally:
             state.tuning = False
         if code != 0:
-            state.tune_error = " ".join(err.split())[-300:] or f"exit code {code}"
-            app.report_error("tune", state.tune_error, code="TUNE")
+            state.tune_error = (" ".join(err.split())[-300:]
+                                or _("exit code {code}").format(code=code))
+            app.report_error(_("tune"), state.tune_error, code="TUNE")
             return
         result = json.loads(out)
         state.schedule_version = int(result["saved_version"])
-        app.notify(f"schedule v{state.schedule_version} saved (not live yet)",
-                   title="Guided")
+        app.notify(_("schedule v{version} saved (not live yet)").format(
+            version=state.schedule_version), title=_("Guided"))
     elif action == "schedule" and state.schedule_version is not None:
         reply = await app.command("schedule_activate", control=True,
                                   version=state.schedule_version)
         if reply is not None:
             state.schedule_live = True
-            app.notify(f"schedule v{state.schedule_version} is live", title="Guided")
+            app.notify(_("schedule v{version} is live").format(
+                version=state.schedule_version), title=_("Guided"))
     elif action == "verify":
         run_id = await start("compare-bench", {})
         if run_id:

@@ -24,17 +24,16 @@ from typing import Any
 from app.bounds import bound_of
 from app.engine.procedures import PROCEDURES, options_for
 from app.engine.procedures.catch import CATCH_SUFFIX
+from app.i18n import N_, _, render
+from app.i18n import field as text_field
 from app.tui.procedures import sequence_fields as seq
-from app.tui.procedures.options import OPTION_FIELDS, OptionSpec
+from app.tui.procedures.options import OPTION_FIELDS, OptionSpec, procedure_title, word
 from app.tui.state import fmt, subtable
-from control.text import Msg
+from control.text import Msg, text_of
 
 PROCEDURE_NAMES = tuple(PROCEDURES)
 """calibrate-speed, calibrate-discharge, flowmeter-accuracy, constant-speed, commission,
 identify, sequence (app.engine.procedures.PROCEDURES)."""
-
-#: Run statuses a procedure run can be resumed from.
-
 
 def default_options(name: str) -> dict[str, Any]:
     """The procedure's default options (as the engine would use them)."""
@@ -52,16 +51,18 @@ def format_option(value: Any) -> str:
     return str(value)
 
 
-def _number(spec: OptionSpec, text: str, what: str) -> float:
+def _number(spec: OptionSpec, text: str, in_list: bool = False) -> float:
     try:
         value = float(text)
     except ValueError:
-        raise ValueError(Msg("options.{key} must be {what}{arg2}, got {text!r}",
-                             key=spec.key, what=what, arg2=_unit(spec), text=text)) \
-            from None
+        raise ValueError(
+            Msg("options.{key} must be a comma list of numbers{unit}, got {text!r}",
+                key=spec.key, unit=_unit(spec), text=text) if in_list else
+            Msg("options.{key} must be a number{unit}, got {text!r}",
+                key=spec.key, unit=_unit(spec), text=text)) from None
     if not math.isfinite(value):
-        raise ValueError(Msg("options.{key} must be a finite number{arg1}, got {text!r}",
-                             key=spec.key, arg1=_unit(spec), text=text))
+        raise ValueError(Msg("options.{key} must be a finite number{unit}, got {text!r}",
+                             key=spec.key, unit=_unit(spec), text=text))
     return value
 
 
@@ -84,8 +85,8 @@ def parse_option(spec: OptionSpec, value: Any) -> Any:
         return [p.strip() for p in text.split(",") if p.strip()]
     if spec.kind == "choice":
         if text not in spec.choices:
-            raise ValueError(Msg("options.{key} must be one of {arg1}, got {text!r}",
-                                 key=spec.key, arg1=', '.join(spec.choices), text=text))
+            raise ValueError(Msg("options.{key} must be one of {choices}, got {text!r}",
+                                 key=spec.key, choices=', '.join(spec.choices), text=text))
         return text
     if spec.kind == "int":
         try:
@@ -97,19 +98,20 @@ def parse_option(spec: OptionSpec, value: Any) -> Any:
     if spec.kind == "list":
         parts = [p.strip() for p in text.split(",")]
         if not text or any(not p for p in parts):
-            raise ValueError(Msg("options.{key} must be a comma list of numbers{arg1} such as "
+            raise ValueError(Msg("options.{key} must be a comma list of numbers{unit} such as "
                                  "3, 5, got {text!r}",
-                                 key=spec.key, arg1=_unit(spec), text=text))
+                                 key=spec.key, unit=_unit(spec), text=text))
         values = []
         for i, part in enumerate(parts):
             try:
-                values.append(_number(spec, part, "a comma list of numbers"))
+                values.append(_number(spec, part, in_list=True))
             except ValueError:
-                raise ValueError(Msg("options.{key} must be a comma list of numbers{arg1}, got "
-                                     "{part!r} at position {arg3}",
-                                     key=spec.key, arg1=_unit(spec), part=part, arg3=i + 1)) from None
+                raise ValueError(Msg("options.{key} must be a comma list of numbers{unit}, got "
+                                     "{part!r} at position {position}",
+                                     key=spec.key, unit=_unit(spec), part=part,
+                                     position=i + 1)) from None
         return values
-    return _number(spec, text, "a number")
+    return _number(spec, text)
 
 
 def allowed_range(name: str, spec: OptionSpec) -> str | None:
@@ -126,7 +128,8 @@ def _parse(name: str, spec: OptionSpec, value: Any) -> Any:
         return parse_option(spec, value)
     except ValueError as exc:
         allowed = allowed_range(name, spec)
-        raise ValueError(f"{exc} (allowed: {allowed})" if allowed else str(exc)) from None
+        raise ValueError(Msg("{message} (allowed: {allowed})", message=text_of(exc),
+                             allowed=allowed) if allowed else text_of(exc)) from None
 
 
 def check_option(name: str, spec: OptionSpec, value: Any) -> str | None:
@@ -137,7 +140,7 @@ def check_option(name: str, spec: OptionSpec, value: Any) -> str | None:
     try:
         options_for(name, {spec.key: _parse(name, spec, value)})
     except ValueError as exc:
-        return str(exc)
+        return render(exc)
     return None
 
 
@@ -228,10 +231,17 @@ class ProcedureTracker:
         if last.get("passed") is not None:
             self.result = {"passed": bool(last["passed"]), **(last.get("summary") or {})}
         done, total = last.get("points_done"), last.get("points_total")
-        verdict = "" if self.result is None else (
-            ", passed" if self.result["passed"] else ", not passed")
-        self.away_note = (f"Last procedure: {self.name} {self.ended}{verdict} ({done}/"
-                          f"{total} points); ^o writes its report")
+        name, ended = procedure_title(self.name), word(self.ended)
+        if self.result is None:
+            note = _("Last procedure: {name} {ended} ({done}/{total} points); ^o writes its "
+                     "report")
+        elif self.result["passed"]:
+            note = _("Last procedure: {name} {ended}, passed ({done}/{total} points); ^o "
+                     "writes its report")
+        else:
+            note = _("Last procedure: {name} {ended}, not passed ({done}/{total} points); "
+                     "^o writes its report")
+        self.away_note = note.format(name=name, ended=ended, done=done, total=total)
         self.ended_options = last.get("options") if isinstance(last.get("options"), dict) \
             else None
 
@@ -261,7 +271,7 @@ class ProcedureTracker:
             return None
         run_id = data.get("run_id")
         self._switch_run(run_id, data.get("procedure") or self.name)
-        kind, message = data.get("kind"), str(data.get("message") or "")
+        kind, message = data.get("kind"), text_field(data, "message")
         body = subtable(data, "data")
         if self.info is not None and run_id == self.info.get("run_id"):
             for key in ("state", "step"):
@@ -278,12 +288,14 @@ class ProcedureTracker:
             summary = body.get("summary")
             self.result = {"passed": bool(body.get("passed")),
                            **(summary if isinstance(summary, dict) else {})}
-            return (f"{self.name}: {message}", "information" if body.get("passed")
-                    else "warning")
+            return (f"{procedure_title(self.name)}: {message}",
+                    "information" if body.get("passed") else "warning")
         elif kind == "warning":
             return message, "warning"
         elif data.get("state") in ("aborted", "failed") and kind in ("state", None):
-            return (f"{self.name or 'procedure'} {data.get('state')}: {message}",
+            return (_("{name} {state}: {message}").format(
+                        name=procedure_title(self.name) or _("procedure"),
+                        state=word(data.get("state")), message=message),
                     "warning" if data.get("state") == "aborted" else "error")
         return None
 
@@ -291,22 +303,25 @@ class ProcedureTracker:
 #: The points table's columns ``(label, key, width)`` of the catch procedures (weighed
 #: mass G1 against the expected G2) and of the speed calibration (voltage and speed);
 #: the notes column is as wide as its text (the table scrolls sideways, nothing cut).
-CATCH_COLUMNS = (("point", "point", 12), ("rep", "rep", 3), ("G1 [g]", "weighed", 6),
-                 ("G2 [g]", "expected", 6), ("θ %", "theta", 7), ("err %", "error", 5),
-                 ("notes", "notes", None))
-SPEED_COLUMNS = (("point", "point", 12), ("rep", "rep", 3), ("Vc [V]", "voltage", 7),
-                 ("n [r/min]", "speed", 9), ("from", "source", 10), ("notes", "notes", None))
+#: The labels are English (marked): the page translates them (``_``) where it draws them.
+CATCH_COLUMNS = ((N_("point"), "point", 12), (N_("rep"), "rep", 3), ("G1 [g]", "weighed", 6),
+                 ("G2 [g]", "expected", 6), ("θ %", "theta", 7), (N_("err %"), "error", 5),
+                 (N_("notes"), "notes", None))
+SPEED_COLUMNS = ((N_("point"), "point", 12), (N_("rep"), "rep", 3), ("Vc [V]", "voltage", 7),
+                 ("n [r/min]", "speed", 9), (N_("from"), "source", 10),
+                 (N_("notes"), "notes", None))
 
 
 #: compare-bench: one row per controller and case (the truth's metrics on the simulator).
-COMPARE_COLUMNS = (("row", "point", 20), ("rep", "rep", 3), ("case", "case", 10),
-                   ("rise s", "rise", 6), ("settle s", "settle", 8), ("OS %", "overshoot", 6),
-                   ("ITAE", "itae", 6), ("notes", "notes", None))
-COMMISSION_COLUMNS = (("step", "point", 12), ("rep", "rep", 3), ("passed", "passed", 6),
-                      ("result", "notes", None))
+COMPARE_COLUMNS = ((N_("row"), "point", 20), (N_("rep"), "rep", 3), (N_("case"), "case", 10),
+                   (N_("rise s"), "rise", 6), (N_("settle s"), "settle", 8),
+                   (N_("OS %"), "overshoot", 6), ("ITAE", "itae", 6), (N_("notes"), "notes", None))
+COMMISSION_COLUMNS = ((N_("step"), "point", 12), (N_("rep"), "rep", 3),
+                      (N_("passed"), "passed", 6), (N_("result"), "notes", None))
 #: identify: one row per record (the fit comes with the result and its dialog).
-IDENTIFY_COLUMNS = (("record", "point", 10), ("rep", "rep", 3), ("edges", "edges", 6),
-                    ("span s", "span", 7), ("command", "command", 16), ("notes", "notes", None))
+IDENTIFY_COLUMNS = ((N_("record"), "point", 10), (N_("rep"), "rep", 3),
+                    (N_("edges"), "edges", 6), (N_("span s"), "span", 7),
+                    (N_("command"), "command", 16), (N_("notes"), "notes", None))
 
 
 def identify_row(data: Mapping[str, Any]) -> list[str]:
@@ -315,11 +330,11 @@ def identify_row(data: Mapping[str, Any]) -> list[str]:
     if data.get("type") == "flow-steps":
         t, u = data.get("t_s") or [0.0], data.get("command_m3_h") or [0.0]
         return [str(len(t)), fmt(t[-1], ".1f"), f"{min(u):.2f}-{max(u):.2f} m³/h",
-                "flow samples"]
+                _("flow samples")]
     edges, volts = data.get("edge_t_s") or [], data.get("command_v") or [0.0]
     times = (data.get("command_t_s") or [0.0]) + edges
     return [str(len(edges)), fmt(max(times), ".1f"), f"{min(volts):.2f}-{max(volts):.2f} V",
-            "shaft edges"]
+            _("shaft edges")]
 
 
 def table_columns(name: str | None) -> tuple[tuple[str, str, int | None], ...]:
@@ -343,23 +358,24 @@ def table_row(name: str | None, data: Mapping[str, Any]) -> list[str]:
         return identify_row(data)
     if name == "commission":
         message = str(data.get("message") or "")
-        summary = str(data.get("summary") or "")
-        return ["yes" if data.get("passed") else "NO", summary if message == "ok" else message]
+        shown = text_field(data, "summary") if message == "ok" else text_field(data, "message")
+        return [_("yes") if data.get("passed") else _("NO"), shown]
     if name == "compare-bench":
         m = data.get("truth_metrics") or data.get("metrics") or {}
-        note = (f"unreachable: {data['unreachable']}" if data.get("unreachable") else
-                "on the truth" if data.get("truth_metrics") else "measured")
+        note = (_("unreachable: {reason}").format(reason=text_field(data, "unreachable"))
+                if data.get("unreachable") else
+                _("on the truth") if data.get("truth_metrics") else _("measured"))
         return [str(data.get("case") or ""), fmt(m.get("rise_time_s"), ".2f"),
                 fmt(m.get("settling_time_s"), ".1f"), fmt(m.get("overshoot_pct"), ".1f"),
                 fmt(m.get("itae"), ".0f"), note]
     if name == "calibrate-speed":
         notes = []
         if data.get("type") == "stop":
-            notes.append("turned" if data.get("turned") else "stood still")
+            notes.append(_("turned") if data.get("turned") else _("stood still"))
         if isinstance(data.get("pulses"), int):
-            notes.append(f"{data['pulses']} pulses")
+            notes.append(_("{pulses} pulses").format(pulses=data["pulses"]))
         return [fmt(data.get("voltage_v"), ".2f"), fmt(data.get("speed_rpm"), ".2f"),
-                str(data.get("source") or data.get("type") or ""), ", ".join(notes)]
+                word(data.get("source") or data.get("type") or ""), ", ".join(notes)]
     cells = point_cells(data)
     return [fmt(cells["weighed_g"], ".1f"), fmt(cells["expected_g"], ".1f"),
             fmt(cells["theta_pct"], ".2f"), fmt(cells["error_pct"], ".2f"), cells["notes"]]
@@ -375,8 +391,9 @@ def point_cells(data: Mapping[str, Any]) -> dict[str, Any]:
         if isinstance(value, int | float) and not isinstance(value, bool):
             notes.append(f"{value:g} {unit}")
     source = data.get("weight_source") or data.get("source")
+    source = word(source) if source else source
     if data.get("type") == "catch":
-        source = "caught, weighing…"
+        source = _("caught, weighing…")
     if source:
         notes.append(str(source))
     expected, weighed = data.get("expected_g"), data.get("weighed_g")

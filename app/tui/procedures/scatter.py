@@ -30,8 +30,10 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from rich.cells import cell_len, set_cell_size
 from rich.text import Text
 
+from app.i18n import N_, _, field
 from app.tui.plot import DOTS, nice_range
 
 PALETTE = ("cyan", "magenta", "yellow", "green", "blue")
@@ -42,16 +44,24 @@ _GUIDE, _LINE, _POINT, _OUTLIER = 1, 2, 3, 4  # who colours a shared cell (highe
 _PASS_STYLE, _OK_STYLE, _FAIL_STYLE = "yellow", "green", "bold red"
 
 
+#: The axes the calibrations send (``calibration_save.fit_plot``; English, shown
+#: translated), and the defaults of an axis without a label.
+AXIS_LABELS = (N_("control voltage Vc"), N_("shaft speed n"), N_("discharge q"),
+               N_("gate L"), N_("group"))
+
+
 @dataclass(frozen=True)
 class Axis:
-    """An axis' ``label`` and ``unit``; ``title`` is ``label [unit]``."""
+    """An axis' ``label`` and ``unit``; ``title`` is ``label [unit]`` (the label in the
+    current language)."""
 
     label: str
     unit: str = ""
 
     @property
     def title(self) -> str:
-        return f"{self.label} [{self.unit}]" if self.unit else self.label
+        label = _(self.label)
+        return f"{label} [{self.unit}]" if self.unit else label
 
 
 @dataclass(frozen=True)
@@ -96,7 +106,7 @@ class FitData:
         def axis(value: Any, default: str) -> Axis:
             if not isinstance(value, Mapping):
                 return Axis(default)
-            return Axis(str(value.get("label") or default), str(value.get("unit") or ""))
+            return Axis(field(value, "label") or default, str(value.get("unit") or ""))
 
         points = tuple(
             FitPoint(float(p["x"]), float(p["y"]), _maybe(p.get("fitted")),
@@ -171,7 +181,7 @@ class _Canvas:
 
     def row(self, r: int) -> Text:
         out = Text()
-        for bits, (_, style) in zip(self._bits[r], self._style[r], strict=True):
+        for bits, (__, style) in zip(self._bits[r], self._style[r], strict=True):
             out.append(chr(0x2800 + bits) if bits else " ", style=style if bits else "")
         return out
 
@@ -181,11 +191,11 @@ Legend = list[tuple[str, str]]
 
 def _header(title: str, legends: Sequence[Legend], width: int) -> Text:
     """The title left, the first legend that fits right-aligned beside it."""
-    out = Text(title[:width], style="bold")
+    out = Text(_crop(title, width), style="bold")
     for legend in legends:
-        length = sum(len(t) for t, _ in legend)
-        if len(title) + 2 + length <= width:
-            out.append(" " * (width - len(title) - length))
+        length = sum(cell_len(t) for t, __ in legend)
+        if cell_len(title) + 2 + length <= width:
+            out.append(" " * (width - cell_len(title) - length))
             for text, style in legend:
                 out.append(text, style=style)
             break
@@ -208,7 +218,7 @@ def _body(canvas: _Canvas, ticks: Mapping[int, str], margin: int = 0,
 def _x_axis(cols: int, ticks: Sequence[tuple[int, str]], titles: Sequence[str]) -> Text:
     """Tick texts centred on their columns (while they do not overlap) and the first of
     ``titles`` that fits in the widest gap left; the last one alone if none fits."""
-    chars = [" "] * cols
+    chars = [" "] * cols  # one entry per cell ("" after a wide character)
     spans: list[tuple[int, int]] = []
     for col, text in ticks:
         start = min(max(0, col - len(text) // 2), max(0, cols - len(text)))
@@ -218,13 +228,31 @@ def _x_axis(cols: int, ticks: Sequence[tuple[int, str]], titles: Sequence[str]) 
     edges = [0, *sorted(x for s in spans for x in s), cols]
     gaps = [(edges[i], edges[i + 1]) for i in range(0, len(edges) - 1, 2)]
     a, b = max(gaps, key=lambda g: g[1] - g[0])
-    title = next((t for t in titles if len(t) + 2 <= b - a), None)
+    title = next((t for t in titles if cell_len(t) + 2 <= b - a), None)
     if title is not None:
-        start = a + (b - a - len(title)) // 2
-        chars[start:start + len(title)] = title
+        start = a + (b - a - cell_len(title)) // 2
+        chars[start:start + cell_len(title)] = _cells(title)
     else:
-        chars = list(titles[-1][:cols].center(cols))
+        last = _crop(titles[-1], cols)
+        chars = _cells(last.center(cols - cell_len(last) + len(last)))
     return Text(" " * _AXIS_W + "".join(chars), style="dim")
+
+
+def _cells(text: str) -> list[str]:
+    """``text`` as one entry per terminal cell: a wide (CJK) character then ``""``."""
+    out: list[str] = []
+    for ch in text:
+        out.append(ch)
+        if cell_len(ch) == 2:
+            out.append("")
+    return out
+
+
+def _crop(text: str, width: int) -> str:
+    """``text`` cut to ``width`` cells (a wide character that does not fit is left out)."""
+    if cell_len(text) <= width:
+        return text
+    return set_cell_size(text, max(0, width)).rstrip()
 
 
 @dataclass(frozen=True)
@@ -265,12 +293,12 @@ def _stack_labels(ends: Sequence[tuple[int, float, float]], rows: int, frame: _F
     highest line first, pushed down (then back up) to one name a row."""
     order = sorted(ends, key=lambda e: (e[0], -e[1]))[:rows]
     placed: list[int] = []
-    for dot, _, _ in order:
+    for dot, __, ___ in order:
         placed.append(max(dot // 4, placed[-1] + 1 if placed else 0))
     for i in range(len(placed) - 1, -1, -1):  # the bottom ones back inside, upwards
         placed[i] = min(placed[i], rows - len(placed) + i)
     return {row: (f"{g:g}", "bold " + frame.style(g, palette))
-            for row, (_, _, g) in zip(placed, order, strict=True)}
+            for row, (__, ___, g) in zip(placed, order, strict=True)}
 
 
 def render_fit(points: Iterable[FitPoint], width: int, height: int, *, x: Axis, y: Axis,
@@ -278,7 +306,7 @@ def render_fit(points: Iterable[FitPoint], width: int, height: int, *, x: Axis, 
     """The measured points and fitted line(s) (see module doc)."""
     pts = clean_points(points)
     if not pts:
-        return Text("no points to plot", style="dim")
+        return Text(_("no points to plot"), style="dim")
     frame = _Frame.of(pts, width, height)
     canvas = _Canvas(frame.cols, frame.rows)
     values = [p.y for p in pts] + [p.fitted for p in pts if p.fitted is not None]
@@ -300,14 +328,15 @@ def render_fit(points: Iterable[FitPoint], width: int, height: int, *, x: Axis, 
         canvas.mark(frame.x(p.x), ys(p.y), style, _OUTLIER if p.outlier else _POINT,
                     cross=p.outlier)
     first = "bold " + palette[0]
-    marks: Legend = [("■ measured", first)]
+    marks: Legend = [("■ " + _("measured"), first)]
     if any(p.outlier for p in pts):
-        marks += [("  × outlier", _FAIL_STYLE)]
+        marks += [("  × " + _("outlier"), _FAIL_STYLE)]
     if group is None or frame.groups == (None,):
-        legends = [marks + [("  ┄ fit", palette[0])], [("■ data ┄ fit", first)]]
+        legends = [marks + [("  ┄ " + _("fit"), palette[0])],
+                   [(_("■ data ┄ fit"), first)]]
     else:
         names = [(f" ■{g:g}", frame.style(g, palette)) for g in frame.groups]
-        legends = [marks + [(f"  ┄ fit · {group.title}:", "")] + names,
+        legends = [marks + [(f"  ┄ {_('fit')} · {group.title}:", "")] + names,
                    marks + [(f"  {group.title}:", "")] + names,
                    [(f"{group.title}:", "")] + names]
     out = _header(y.title, legends, width)
@@ -324,7 +353,7 @@ def render_residuals(points: Iterable[FitPoint], width: int, height: int, *, x: 
     pts = clean_points(points)
     res = [p for p in pts if p.residual is not None]
     if not res:
-        return Text("no residuals to plot (no fit)", style="dim")
+        return Text(_("no residuals to plot (no fit)"), style="dim")
     frame = _Frame.of(pts, width, height)
     canvas = _Canvas(frame.cols, frame.rows)
     largest = max(abs(p.residual or 0.0) for p in res)
@@ -339,9 +368,10 @@ def render_residuals(points: Iterable[FitPoint], width: int, height: int, *, x: 
         canvas.line(frame.x(p.x), zero, frame.x(p.x), ys(r), style, rank)
         canvas.mark(frame.x(p.x), ys(r), style, rank, cross=p.outlier)
     unit = f" {y.unit}" if y.unit else ""
-    title = f"residual = measured − fit [{y.unit}]" if y.unit else "residual = measured − fit"
-    legends = [[(f"largest |residual| {_tick(largest)}{unit}", "")],
-               [(f"max {_tick(largest)}{unit}", "")]]
+    title = _("residual = measured − fit")
+    title = f"{title} [{y.unit}]" if y.unit else title
+    legends = [[(_("largest |residual| {value}").format(value=_tick(largest)) + unit, "")],
+               [(_("max {value}").format(value=_tick(largest)) + unit, "")]]
     ticks = {0: _tick(limit, signed=True), canvas.rows - 1: _tick(-limit)}
     ticks[zero // 4] = "0"
     out = _header(title, legends, width)
@@ -364,7 +394,7 @@ def render_theta(thetas: Iterable[float], pass_pct: float, width: int, height: i
     planned (the x axis), at least the number of ``thetas``."""
     values = [float(t) for t in thetas if _finite(t)]
     if not values:
-        return Text("θ per catch: no catch weighed yet", style="dim")
+        return Text(_("θ per catch: no catch weighed yet"), style="dim")
     canvas = _Canvas(width - _AXIS_W, max(1, height - 1))
     total = max(len(values), slots or 0)
     first = max(0, len(values) - canvas.w)  # index of the first slot shown
@@ -387,8 +417,9 @@ def render_theta(thetas: Iterable[float], pass_pct: float, width: int, height: i
     ticks = {line // 4: f"{_tick(pass_pct)} %", 0: f"{_tick(hi)} %",
              canvas.rows - 1: f"{_tick(lo)} %"}
     out = _body(canvas, ticks)
-    titles = [f"catch · ┄ pass θ ≥ {pass_pct:g} % · {len(values)} of {total} weighed",
-              f"catch · ┄ pass ≥ {pass_pct:g} %", "catch"]
+    titles = [_("catch · ┄ pass θ ≥ {pass_pct:g} % · {weighed} of {total} weighed").format(
+                  pass_pct=pass_pct, weighed=len(values), total=total),
+              _("catch · ┄ pass ≥ {pass_pct:g} %").format(pass_pct=pass_pct), _("catch")]
     ends = [(left(0) // 2, str(first + 1))] + ([(left(n - 1) // 2, str(first + n))]
                                                if n > 1 else [])
     out.append_text(_x_axis(canvas.cols, ends, titles))

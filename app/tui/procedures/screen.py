@@ -30,6 +30,7 @@ from textual.content import Content
 from textual.validation import ValidationResult, Validator
 from textual.widgets import Button, Checkbox, DataTable, Input, ProgressBar, Select
 
+from app.i18n import N_, _, field, render
 from app.tui.plot import PlotView
 from app.tui.procedures import flows
 from app.tui.procedures.guided import GuidedState, guided_flow
@@ -46,6 +47,7 @@ from app.tui.procedures.model import (
     table_columns,
     table_row,
 )
+from app.tui.procedures.options import INPUT_WORDS, procedure_title, word
 from app.tui.procedures.overlay import overlay_rows, render_overlay
 from app.tui.procedures.scatter import render_theta
 from app.tui.screens.base import BenchScreen
@@ -73,7 +75,7 @@ class OptionValidator(Validator):
 def on_off(value: bool) -> str:
     """A check box's label: its state in words (the box alone reads the same either way
     on some terminals)."""
-    return "on" if value else "off"
+    return _("on") if value else _("off")
 
 
 def field_id(name: str, spec: OptionSpec) -> str:
@@ -85,19 +87,20 @@ def run_rows(tracker: ProcedureTracker) -> list[tuple[str, str]]:
     the panel's title)."""
     info = tracker.info or {}
     # how it ended in one word ("completed", "aborted"): the panel is 26 columns wide
-    state = str(info.get("state") or (tracker.ended if tracker.ended else
-                                      "idle" if tracker.run_id is None else "ended"))
+    state = word(info.get("state") or (tracker.ended if tracker.ended else
+                                       "idle" if tracker.run_id is None else "ended"))
     done, total = info.get("points_done"), info.get("points_total")
     if done is None:
         done = sum(1 for p in tracker.points.values() if p.get("type") != "catch")
     points = f"{done}/{total}" if total is not None else f"{done}"
     result = tracker.result
-    verdict = "—" if result is None else ("PASSED" if result.get("passed") else "not passed")
-    return [("State", state.upper() if tracker.active else state),
-            ("Run", short_run_id(tracker.run_id)),
-            ("Steps" if tracker.name == "commission" else "Points", points),
-            ("Countdown", fmt(info.get("countdown_s"), ".1f", "s")),
-            ("Result", verdict)]
+    verdict = "—" if result is None else (_("PASSED") if result.get("passed")
+                                          else _("not passed"))
+    return [(_("State"), state.upper() if tracker.active else state),
+            (_("Run"), short_run_id(tracker.run_id)),
+            (_("Steps") if tracker.name == "commission" else _("Points"), points),
+            (_("Countdown"), fmt(info.get("countdown_s"), ".1f", "s")),
+            (_("Result"), verdict)]
 
 
 def _theta_limit(tracker: ProcedureTracker) -> float:
@@ -128,12 +131,12 @@ class ProceduresScreen(BenchScreen):
     PAGE = "procedures"
     HOME_FOCUS = "#proc-name"  # the procedure selector first, not ten Tabs away
     BINDINGS = [
-        Binding("ctrl+s", "start", "Start", key_display="^s", show=False),
-        Binding("ctrl+b", "abort", "Abort", key_display="^b", show=False),
-        Binding("ctrl+n", "answer", "Input", key_display="^n"),
-        Binding("ctrl+r", "resume", "Resume", key_display="^r", show=False),
-        Binding("ctrl+o", "report", "Report", key_display="^o", show=False),
-        Binding("ctrl+g", "guided", "Guided", key_display="^g", show=False),
+        Binding("ctrl+s", "start", N_("Start"), key_display="^s", show=False),
+        Binding("ctrl+b", "abort", N_("Abort"), key_display="^b", show=False),
+        Binding("ctrl+n", "answer", N_("Input"), key_display="^n"),
+        Binding("ctrl+r", "resume", N_("Resume"), key_display="^r", show=False),
+        Binding("ctrl+o", "report", N_("Report"), key_display="^o", show=False),
+        Binding("ctrl+g", "guided", N_("Guided"), key_display="^g", show=False),
     ]
 
     def __init__(self) -> None:
@@ -148,22 +151,27 @@ class ProceduresScreen(BenchScreen):
         self.guided = GuidedState()  # identify -> tune -> verify (app.tui.procedures.guided)
 
     def compose_body(self) -> ComposeResult:
+        # composed again on a language switch: what was drawn from the last state is gone
+        self._columns, self._points_signature, self._theta_signature = (), (), None
+        self._options_run = None
         with Vertical(classes="page"):
-            yield PlainLabel("F5 PROCEDURES · run by the engine (F10 stops) · ^g identify→"
-                             "tune→verify", classes="page-title")
+            yield PlainLabel(_("F5 PROCEDURES · run by the engine (F10 stops) · ^g identify→"
+                               "tune→verify"), classes="page-title")
             with Horizontal(classes="form-row", id="proc-buttons"):
-                yield Select([(n, n) for n in PROCEDURE_NAMES], value=self.procedure,
-                             allow_blank=False, id="proc-name", compact=True)
-                yield Button(Content("Start ^s"), id="proc-start", variant="success",
+                yield Select([(procedure_title(n), n) for n in PROCEDURE_NAMES],
+                             value=self.procedure, allow_blank=False, id="proc-name",
                              compact=True)
-                yield Button(Content("Abort ^b"), id="proc-abort", variant="error",
+                yield Button(Content(_("Start ^s")), id="proc-start", variant="success",
                              compact=True)
-                yield Button(Content("Resume ^r"), id="proc-resume", compact=True)
-                yield Button(Content("Report ^o"), id="proc-report", compact=True)
+                yield Button(Content(_("Abort ^b")), id="proc-abort", variant="error",
+                             compact=True)
+                yield Button(Content(_("Resume ^r")), id="proc-resume", compact=True)
+                yield Button(Content(_("Report ^o")), id="proc-report", compact=True)
             with Horizontal(id="proc-top"):
                 with Vertical(id="proc-options", classes="panel"):
                     for name in PROCEDURE_NAMES:
-                        with Vertical(id=f"opts-{name}", classes="proc-opts"):
+                        with Vertical(id=f"opts-{name}", classes="proc-opts") as box:
+                            box.display = name == self.procedure
                             yield from self._option_rows(name)
                 with Vertical(id="proc-run", classes="panel"):
                     yield Readings(10, id="proc-readings")
@@ -184,7 +192,7 @@ class ProceduresScreen(BenchScreen):
                     yield Checkbox(on_off(bool(value)), bool(value), id=field_id(name, spec),
                                    compact=True)
                 elif spec.kind == "choice":
-                    yield Select([(c, c) for c in spec.choices], value=str(value),
+                    yield Select([(word(c), c) for c in spec.choices], value=str(value),
                                  allow_blank=False, id=field_id(name, spec), compact=True)
                 else:
                     yield Input(format_option(value), id=field_id(name, spec), compact=True,
@@ -204,7 +212,7 @@ class ProceduresScreen(BenchScreen):
         table = self.query_one("#proc-points", DataTable)
         table.clear(columns=True)
         for label, key, width in columns:  # Text: "[g]" is a unit, not markup
-            table.add_column(Text(label), key=key, width=width)
+            table.add_column(Text(_(label)), key=key, width=width)
         return True
 
     def _show_options(self) -> None:
@@ -217,17 +225,17 @@ class ProceduresScreen(BenchScreen):
         tracker = self.bench.procedures
         info = tracker.info or {}
         self.query_one("#proc-readings", Readings).show(run_rows(tracker))
-        self.query_one("#proc-run").border_title = str(info.get("name") or tracker.name
-                                                       or "no procedure")
+        self.query_one("#proc-run").border_title = (
+            procedure_title(info.get("name") or tracker.name) or _("no procedure"))
         fraction = info.get("fraction")
         if not isinstance(fraction, int | float):
             fraction = 1.0 if tracker.result is not None else 0.0
         self.query_one("#proc-progress", ProgressBar).update(progress=100.0 * fraction)
-        step = info.get("step") if tracker.active else None
+        step = field(info, "step") if tracker.active else None
         self.query_one("#proc-step", PlainLabel).update(
-            f"Step: {step}" if step else tracker.away_note or
-            (f"Last: {tracker.last_message}" if tracker.last_message
-             else "Step: — (no procedure running)"))
+            _("Step: {step}").format(step=step) if step else tracker.away_note or
+            (_("Last: {message}").format(message=tracker.last_message)
+             if tracker.last_message else _("Step: — (no procedure running)")))
         awaiting = tracker.awaiting
         self.query_one("#proc-awaiting", PlainLabel).update(self._awaiting_text(awaiting))
         self._show_points(tracker)
@@ -271,16 +279,15 @@ class ProceduresScreen(BenchScreen):
         if awaiting is None:
             return Text("")
         accepts = tuple(awaiting.get("accepts") or ())
-        words = {"weight": "a weight", "confirm": "a confirmation", "reading": "a reading",
-                 "tachometer": "a tachometer reading", "override": "a reason",
-                 "activate": "a decision", "repeat": "repeat or record"}
-        kinds = ("repeat or record" if "repeat" in accepts and "confirm" in accepts
-                 else " or ".join(words.get(k, k) for k in accepts))
+        kinds = (_(INPUT_WORDS["repeat"]) if "repeat" in accepts and "confirm" in accepts
+                 else _(" or ").join(_(INPUT_WORDS[k]) if k in INPUT_WORDS else k
+                                     for k in accepts))
         if not awaiting.get("required", True):
-            return Text.assemble(("INPUT ", "bold"), f"{kinds} (optional, reading the "
-                                 "scale…): ^n types it")
-        return Text.assemble(("INPUT NEEDED ", "bold reverse yellow"),
-                             f"{kinds}: ^n answers · {awaiting.get('prompt') or ''}")
+            return Text.assemble((_("INPUT "), "bold"), _(
+                "{kinds} (optional, reading the scale…): ^n types it").format(kinds=kinds))
+        return Text.assemble((_("INPUT NEEDED "), "bold reverse yellow"),
+                             _("{kinds}: ^n answers · {prompt}").format(
+                                 kinds=kinds, prompt=field(awaiting, "prompt")))
 
     def _show_points(self, tracker: ProcedureTracker) -> None:
         if self._set_columns(tracker.name):
@@ -315,7 +322,7 @@ class ProceduresScreen(BenchScreen):
         if signature != self._theta_signature:
             self._theta_signature = signature
             if signature is not None:
-                _, thetas, limit, total = signature
+                __, thetas, limit, total = signature
                 plot.set_draw(partial(render_theta, thetas, limit, slots=total))
 
     def _maybe_answer(self, awaiting: dict[str, Any] | None) -> None:
@@ -371,8 +378,8 @@ class ProceduresScreen(BenchScreen):
         try:
             options = build_options(self.procedure, self._values())
         except ValueError as exc:
-            self._say(str(exc))
-            self.bench.refuse(self.procedure, str(exc))
+            self._say(render(exc))
+            self.bench.refuse(procedure_title(self.procedure), render(exc))
             return
         self.bench.run_flow(flows.start_procedure(self.bench, self.procedure, options),
                             "procedure_start")
@@ -401,7 +408,7 @@ class ProceduresScreen(BenchScreen):
     def action_answer(self) -> None:
         awaiting = self.bench.procedures.awaiting
         if awaiting is None:
-            self._say("the procedure awaits no input now")
+            self._say(_("the procedure awaits no input now"))
             return
         if self._answering:
             return

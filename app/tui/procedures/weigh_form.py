@@ -37,14 +37,23 @@ from textual.screen import ModalScreen
 from textual.widgets import Button, Input, Select, Static
 
 from app.engine.procedures.weighing import WeightCheck, validate_weight
+from app.i18n import N_, _, field, render
+from app.tui.i18n import TranslatedBindings
 from app.tui.procedures.model import awaiting_signature
 from app.tui.state import fmt, subtable
 from app.tui.widgets import PlainLabel
+from control.text import Msg
 
 FIELD = "catch mass"
 """The field name the messages use (the form's label)."""
 
-POLLING_TEXT = "reading the scale… (unstable readings are not final)"
+POLLING_TEXT = N_("reading the scale… (unstable readings are not final)")
+"""The polling notice (English; shown translated)."""
+
+
+def field_name() -> Msg:
+    """:data:`FIELD` as a message argument: rendered in the client's language."""
+    return Msg("catch mass")
 
 
 def check_weight(text: str, unit: str, expected_g: float | None,
@@ -52,23 +61,25 @@ def check_weight(text: str, unit: str, expected_g: float | None,
     """``(check, message)``: the WeightCheck of a typed mass (``None`` when refused) and
     the line the form shows: the refusal, the ±50 % warning or the θ/error preview."""
     if not text.strip():
-        return None, f"type the {FIELD} in {unit}"
+        return None, _("type the catch mass in {unit}").format(unit=unit)
     try:
-        check = validate_weight(text, unit, expected_g, capacity_g, field=FIELD)
+        check = validate_weight(text, unit, expected_g, capacity_g, field=field_name())
     except ValueError as exc:
-        return None, str(exc)
+        return None, render(exc)
     if check.warning:
-        return check, check.warning
+        return check, render(check.warning)
     return check, preview_text(check)
 
 
 def preview_text(check: WeightCheck) -> str:
     """``θ 98.73 %  off G2 1.27 %  (G1 118.3 g, expected G2 119.8 g)``."""
     if check.theta_pct is None or check.expected_g is None:
-        return f"{FIELD} {check.mass_g:.6g} g (no expected mass to compare with)"
+        return _("catch mass {mass_g:.6g} g (no expected mass to compare with)").format(
+            mass_g=check.mass_g)
     off = abs(check.mass_g - check.expected_g) / check.expected_g * 100.0
-    return (f"θ {check.theta_pct:.2f} %  off G2 {off:.2f} %  "
-            f"(G1 {check.mass_g:.6g} g, expected G2 {check.expected_g:.1f} g)")
+    return _("θ {theta_pct:.2f} %  off G2 {off_pct:.2f} %  (G1 {mass_g:.6g} g, expected G2 "
+             "{expected_g:.1f} g)").format(theta_pct=check.theta_pct, off_pct=off,
+                                           mass_g=check.mass_g, expected_g=check.expected_g)
 
 
 def scale_text(awaiting: Mapping[str, Any]) -> str | None:
@@ -78,17 +89,17 @@ def scale_text(awaiting: Mapping[str, Any]) -> str | None:
     mass = proposed.get("mass_g")
     polling = not awaiting.get("required", True)
     if not isinstance(mass, int | float) or isinstance(mass, bool):
-        return POLLING_TEXT if polling else None
+        return _(POLLING_TEXT) if polling else None
     stable = proposed.get("stable", not polling)
-    state = "stable" if stable else "UNSTABLE, not final"
-    line = f"scale reads {mass:.6g} g ({state})"
-    return f"{POLLING_TEXT}\n{line}" if polling else line
+    line = (_("scale reads {mass_g:.6g} g (stable)") if stable else
+            _("scale reads {mass_g:.6g} g (UNSTABLE, not final)")).format(mass_g=mass)
+    return f"{_(POLLING_TEXT)}\n{line}" if polling else line
 
 
-class WeighFormScreen(ModalScreen[dict[str, Any] | None]):
+class WeighFormScreen(TranslatedBindings, ModalScreen[dict[str, Any] | None]):
     """The catch-mass form (see module doc)."""
 
-    BINDINGS = [Binding("escape", "cancel", "Cancel", show=False)]
+    BINDINGS = [Binding("escape", "cancel", N_("Cancel"), show=False)]
 
     def __init__(self, awaiting: Mapping[str, Any], capacity_g: float | None = None,
                  source: Callable[[], Mapping[str, Any] | None] | None = None, *,
@@ -118,14 +129,15 @@ class WeighFormScreen(ModalScreen[dict[str, Any] | None]):
     def compose(self) -> ComposeResult:
         a = self.awaiting
         with Vertical(classes="dialog-box", id="weigh-box"):
-            yield PlainLabel("Weigh the catch", classes="dialog-title")
-            yield Static(Text(str(a.get("prompt") or "")), id="weigh-prompt")
+            yield PlainLabel(_("Weigh the catch"), classes="dialog-title")
+            yield Static(Text(field(a, "prompt")), id="weigh-prompt")
             point = a.get("point_key")
             rep = a.get("repetition")
-            where = f"point {point} #{rep} · " if point else ""
+            where = _("point {point} #{rep} · ").format(point=point, rep=rep) if point else ""
             capacity = fmt(self.capacity_g, "g", "g") if self.capacity_g else "—"
-            yield PlainLabel(f"{where}expected G2 {fmt(self.expected_g, '.1f', 'g')} · "
-                             f"scale capacity {capacity}", id="weigh-expected", classes="hint")
+            yield PlainLabel(where + _("expected G2 {expected} · scale capacity {capacity}")
+                             .format(expected=fmt(self.expected_g, ".1f", "g"),
+                                     capacity=capacity), id="weigh-expected", classes="hint")
             yield Static("", id="weigh-scale")
             with Horizontal(classes="form-row"):
                 yield PlainLabel(self._label(), id="weigh-label", classes="form-label")
@@ -136,13 +148,14 @@ class WeighFormScreen(ModalScreen[dict[str, Any] | None]):
             yield Static("", id="weigh-feedback")
             with Horizontal(classes="dialog-buttons"):
                 if "confirm" in (a.get("accepts") or ()):
-                    yield Button(Content("Accept reading" if self.reading is not None
-                                         else "Repeat the catch"), id="weigh-confirm")
-                yield Button(Content("Send ⏎"), id="weigh-send", variant="primary", compact=True)
-                yield Button(Content("Cancel"), id="weigh-cancel", compact=True)
+                    yield Button(Content(_("Accept reading") if self.reading is not None
+                                         else _("Repeat the catch")), id="weigh-confirm")
+                yield Button(Content(_("Send ⏎")), id="weigh-send", variant="primary",
+                             compact=True)
+                yield Button(Content(_("Cancel")), id="weigh-cancel", compact=True)
 
     def _label(self) -> str:
-        return f"Catch mass [{self.unit}]"
+        return _("Catch mass [{unit}]").format(unit=self.unit)
 
     def on_mount(self) -> None:
         self._show_scale()
@@ -157,7 +170,7 @@ class WeighFormScreen(ModalScreen[dict[str, Any] | None]):
         current = self.source() if self.source is not None else self.awaiting
         if awaiting_signature(current) != awaiting_signature(self.awaiting) \
                 or current is None or "weight" not in (current.get("accepts") or ()):
-            self.app.notify("the weight is no longer awaited (the procedure moved on)",
+            self.app.notify(_("the weight is no longer awaited (the procedure moved on)"),
                             severity="warning")
             self.dismiss(None)
             return
@@ -180,20 +193,20 @@ class WeighFormScreen(ModalScreen[dict[str, Any] | None]):
         send = self.query_one("#weigh-send", Button)
         if self.check is None:
             feedback.update(Text(message, style="bold red" if value.strip() else "dim"))
-            send.label = Content("Send ⏎")
+            send.label = Content(_("Send ⏎"))
             return
         if self.check.warning or self.engine_message:
-            warning = self.engine_message or self.check.warning or ""
+            warning = self.engine_message or render(self.check.warning or "")
             lines = [warning]
             if self.check.theta_pct is not None:
                 lines.append(preview_text(self.check))
-            lines.append("Send again to confirm this mass (sent with confirm)"
-                         if self.confirming else "Send to review it, then confirm")
+            lines.append(_("Send again to confirm this mass (sent with confirm)")
+                         if self.confirming else _("Send to review it, then confirm"))
             feedback.update(Text("\n".join(lines), style="bold yellow"))
-            send.label = Content("Confirm & send" if self.confirming else "Send ⏎")
+            send.label = Content(_("Confirm & send") if self.confirming else _("Send ⏎"))
             return
         feedback.update(Text(message, style="bold green"))
-        send.label = Content("Send ⏎")
+        send.label = Content(_("Send ⏎"))
 
     def on_input_changed(self, event: Input.Changed) -> None:
         event.stop()
