@@ -103,6 +103,7 @@ WORDS = {
     "stop": N_("stop"), "point": N_("point"), "procedure": N_("procedure"),
     "weight": N_("weight"), "confirm": N_("confirm"), "reading": N_("reading"),
     "override": N_("override"), "activate": N_("activate"), "repeat": N_("repeat"),
+    "simulated voltmeter": N_("simulated voltmeter"),
 }
 
 
