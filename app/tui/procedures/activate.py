@@ -31,6 +31,24 @@ from app.tui.procedures.scatter import FitData, render_fit, render_residuals
 from app.tui.state import fmt, subtable
 from app.tui.widgets import PlainLabel
 
+#: The coefficients a calibration or plant-model diff names (the engine's keys; the
+#: page shows them in the current language, English: the key itself).
+COEFFICIENT_NAMES = {
+    "slope_rpm_per_v": N_("slope_rpm_per_v"), "intercept_rpm": N_("intercept_rpm"),
+    "speed_r2": N_("speed_r2"), "stop_voltage_v": N_("stop_voltage_v"),
+    "max_voltage_v": N_("max_voltage_v"), "c0_g_min": N_("c0_g_min"),
+    "cn_g_min_per_rpm": N_("cn_g_min_per_rpm"), "cl_g_min_per_mm": N_("cl_g_min_per_mm"),
+    "discharge_r2": N_("discharge_r2"), "gain_rpm_per_v": N_("gain_rpm_per_v"),
+    "offset_rpm": N_("offset_rpm"), "lag_s": N_("lag_s"), "dead_zone_v": N_("dead_zone_v"),
+    "start_voltage_v": N_("start_voltage_v"), "delay_s": N_("delay_s"), "gain": N_("gain"),
+}
+
+
+def coefficient_name(name: Any) -> str:
+    """A coefficient's name in the current language (an unknown one as it is)."""
+    text = str(name)
+    return _(COEFFICIENT_NAMES[text]) if text in COEFFICIENT_NAMES else text
+
 
 def _num(value: Any, spec: str = ".4g") -> str:
     return fmt(value, spec) if isinstance(value, int | float) else "—"
@@ -50,13 +68,13 @@ def diff_table(diff: Mapping[str, Any]) -> Table:
         if not isinstance(row, dict):
             continue
         if row.get("old") == row.get("new"):
-            same.append(str(row.get("name")))
+            same.append(coefficient_name(row.get("name")))
             continue
         pct = row.get("change_pct")
         change = _num(row.get("change"), "+.4g")
         if isinstance(pct, int | float):
             change += f" ({pct:+.1f} %)"
-        table.add_row(Text(str(row.get("name")), style="bold"), _num(row.get("old")),
+        table.add_row(Text(coefficient_name(row.get("name")), style="bold"), _num(row.get("old")),
                       _num(row.get("new")), change, str(row.get("unit")))
     if same:
         table.caption = _("unchanged: {names}").format(names=", ".join(same))
@@ -67,7 +85,7 @@ def diff_table(diff: Mapping[str, Any]) -> Table:
 def plant_lines(diff: Mapping[str, Any]) -> list[str]:
     """An identified plant model's diff: its fit and 95 % intervals, and what "live"
     changes (app.engine.plant_models)."""
-    ci = [f"{row.get('name')} ±{_num(row.get('ci'), '.2g')} {row.get('unit')}"
+    ci = [f"{coefficient_name(row.get('name'))} ±{_num(row.get('ci'), '.2g')} {row.get('unit')}"
           for row in diff.get("coefficients") or () if isinstance(row, dict)
           and isinstance(row.get("ci"), int | float)]
     return [_("Fit R² {r2}; 95 % intervals: {intervals}").format(
