@@ -60,7 +60,8 @@ class _InputDialog(TranslatedBindings, ModalScreen[dict[str, Any] | None]):
 
     def compose(self) -> ComposeResult:
         with Vertical(classes="dialog-box"):
-            yield PlainLabel(_(self.TITLE_TEXT), classes="dialog-title")
+            yield PlainLabel(_(self.TITLE_TEXT) if self.TITLE_TEXT else "",
+                             classes="dialog-title")
             yield Static(Text(self.prompt_text()), classes="dialog-lines")
             with Horizontal(classes="form-row"):
                 yield PlainLabel(self.label_text(), classes="form-label")
@@ -76,7 +77,7 @@ class _InputDialog(TranslatedBindings, ModalScreen[dict[str, Any] | None]):
         return field(self.awaiting, "prompt")
 
     def label_text(self) -> str:
-        return _(self.LABEL)
+        return _(self.LABEL) if self.LABEL else ""  # _(""): the catalog's header
 
     def extra_buttons(self) -> ComposeResult:
         """Buttons between Send and Cancel (none here)."""

@@ -60,7 +60,7 @@ class Axis:
 
     @property
     def title(self) -> str:
-        label = _(self.label)
+        label = _(self.label) if self.label else ""  # _(""): the catalog's header
         return f"{label} [{self.unit}]" if self.unit else label
 
 
