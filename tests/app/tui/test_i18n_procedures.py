@@ -123,14 +123,14 @@ async def test_weigh_form_in_chinese_previews_the_precision():
                             "119.8 g）")
         text = flat_text(app)
         for zh in ("称量接样", "试验点 cs:v3:q719 #1 · 期望质量 G2 119.8 g · 秤量程 6200 g",
-                   "实测质量 [g]", "发送 ⏎", "取消"):
+                   "接样质量 [g]", "发送 ⏎", "取消"):
             assert zh in text, zh
         assert "typed weights" not in text  # the prompt as rendered from its code
         assert untranslated(page_lines(app), ALLOWED) == []
         assert cut_texts(app.screen) == []
         form.query_one("#weigh-value", Input).value = ""
         await pilot.pause()
-        assert str(form.query_one("#weigh-feedback", Static).render()) == "输入实测质量（g）"
+        assert str(form.query_one("#weigh-feedback", Static).render()) == "输入接样质量（g）"
 
 
 async def test_weigh_form_in_chinese_while_the_scale_is_read():
