@@ -91,7 +91,7 @@ async def test_f5_running_with_its_points_in_chinese():
         app.procedures.add_point(POINT_KEY, 1, _point(118.0))
         await _f5(pilot, app)
         text = flat_text(app)
-        for zh in ("运行中", "计时 6.5 s", "点数 1/2", "步骤：已接样，称量中…",
+        for zh in ("运行中", "│ 计时 6.5 s", "点数 1/2", "步骤：已接样，称量中…",
                    "cs:v3:q719 1 118.0 119.8 98.47 1.53 3 km/h, 719 g/min, 键入",
                    "接样 · ┄ 合格 ≥ 95 %"):
             assert zh in text, zh
