@@ -17,6 +17,7 @@ from app.tui.app import FertibenchApp
 from app.tui.procedures.activate import ActivateScreen
 from app.tui.procedures.dialogs import OverrideScreen
 from app.tui.procedures.guided import GuidedScreen
+from app.tui.procedures.overlay import render_overlay
 from app.tui.procedures.scatter import Axis, FitPoint, render_fit, render_theta
 from app.tui.procedures.screen import ProceduresScreen
 from app.tui.procedures.weigh_form import WeighFormScreen
@@ -33,6 +34,7 @@ from tests.app.tui.procedure_fakes import (
     ProcedureFakeLink,
     procedure_info,
 )
+from tests.app.tui.test_compare_overlay import _row
 
 SIZE = (80, 24)
 #: The fakes' identifiers on the page: the point key ``cs:v3:q719`` and the run id's tail
@@ -236,9 +238,15 @@ def test_the_plots_measure_chinese_in_cells():
         fit = render_fit(points, 70, 8, x=Axis("shaft speed n", "r/min"),
                          y=Axis("discharge q", "g/min"),
                          group=Axis("gate L", "mm")).plain.split("\n")
+        overlay = render_overlay([_row("pid", 6.5, [0.0, 3.0, 6.5, 6.5]),
+                                  _row("predictive", 6.5, [0.0, 6.0, 6.5, 6.5])],
+                                 30, 8).plain.split("\n")
     assert "接样 · ┄ 合格 θ ≥ 95 % · 已称 3/4" in theta[-1]
     assert all(cell_len(line) <= 60 for line in theta), [cell_len(x) for x in theta]
     assert cell_len(theta[-1]) == 60
     assert fit[0].startswith("排肥量 q [g/min]") and "开度 L [mm]:" in fit[0]
     assert cell_len(fit[0]) == 70 and "转速 n [r/min]" in fit[-1]
     assert all(cell_len(line) <= 70 for line in fit)
+    # "0 s   阶跃至 6.5 r/min（真值）   1.5 s" is 38 cells: cut to the plot's 30
+    assert overlay[-2] == "0 s   阶跃至 6.5 r/min（真值）"
+    assert overlay[-1] == "━ pid  ━ predictive  ┄ 目标"
