@@ -6,7 +6,8 @@ fertibench.po`` in the repository, compiled to ``.mo`` at install (the Makefile 
 needs no lookup and a missing translation shows English, never a code.
 
 - :func:`_` translates now (in the current language); :func:`N_` only marks a text for
-  the extractor (module-level constants, translated where they are shown).
+  the extractor (module-level constants, translated where they are shown);
+  :func:`pgettext` for an English word with two meanings (a context tells them apart).
 - :func:`render` renders a :class:`control.text.Msg` (or its JSON payload, as the engine
   sends it) in the current language: the engine sends codes and arguments, each client
   renders them in its own.
@@ -158,6 +159,13 @@ def N_(text: str) -> str:
     return text
 
 
+def pgettext(context: str, text: str) -> str:
+    """``text`` in the current language where the same English word means two things
+    (``pgettext("signal basis", "on")`` 依据 beside the switch's "on" 开)."""
+    lang = current_language()
+    return text if lang == DEFAULT else translations(lang).pgettext(context, text)
+
+
 def ngettext(singular: str, plural: str, n: int) -> str:
     lang = current_language()
     if lang == DEFAULT:
@@ -184,10 +192,13 @@ def render(value: Any) -> str:
     template = _(value.template)
     try:
         return template.format(**args)
-    except (KeyError, IndexError, ValueError) as exc:  # a broken translation: English
+    except (KeyError, IndexError, ValueError, TypeError) as exc:  # broken: English
         log.error("translation of %r does not format (%s): showing English",
                   value.template, exc)
+    try:
         return value.template.format(**args)
+    except (KeyError, IndexError, ValueError, TypeError):  # arguments that do not fit
+        return str(value)
 
 
 def _render_arg(value: Any) -> Any:

@@ -36,7 +36,8 @@ from app.i18n import DOMAIN, LANGUAGES, LOCALE_DIR
 
 ROOT = Path(__file__).resolve().parents[2]
 SOURCES = ("app", "devices", "control")
-KEYWORDS = {"_": None, "N_": None, "ngettext": (1, 2), "Msg": None}
+KEYWORDS = {"_": None, "N_": None, "ngettext": (1, 2), "pgettext": ((1, "c"), 2),
+            "Msg": None}
 POT = LOCALE_DIR / f"{DOMAIN}.pot"
 HEADER = "fertibench: the HMI, the messages and the reports"
 #: Fixed header dates: an update that changes no text changes no byte of the files.
@@ -91,8 +92,7 @@ def update() -> list[str]:
         for message in pot:
             if not message.id:
                 continue
-            key = message.id if not message.context else (message.id, message.context)
-            translated: Any = _translation(key, [old, *parts])
+            translated: Any = _translation(message.id, message.context, [old, *parts])
             if lang == "en":  # the msgids are English: the catalog says so
                 translated = message.id
             new.add(message.id, translated or ("", "") if message.pluralizable
@@ -107,9 +107,9 @@ def update() -> list[str]:
     return notes
 
 
-def _translation(key: object, catalogs: Iterable[Catalog]) -> Any:
+def _translation(msgid: Any, context: str | None, catalogs: Iterable[Catalog]) -> Any:
     for catalog in catalogs:
-        found = catalog.get(key)  # type: ignore[arg-type]
+        found = catalog.get(msgid, context)
         if found is not None and not found.fuzzy and _filled(found.string):
             return found.string
     return None
@@ -170,8 +170,7 @@ def problems(lang: str = "zh") -> list[str]:
     for message in extract():
         if not message.id:
             continue
-        key = message.id if not message.context else (message.id, message.context)
-        found = catalog.get(key)  # type: ignore[arg-type]
+        found = catalog.get(message.id, message.context)
         where = ", ".join(f"{f}:{n}" for f, n in message.locations[:2])
         ids: tuple[Any, ...] = message.id if isinstance(message.id, tuple) else (message.id,)
         if found is None:

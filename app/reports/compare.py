@@ -13,7 +13,7 @@ from __future__ import annotations
 from typing import Any
 
 from app.engine.procedures.compare_summary import DESCRIPTIONS
-from app.i18n import N_, _
+from app.i18n import N_, _, pgettext
 from app.reports.model import Report
 from app.reports.svg import PALETTE, Series, chart
 from app.reports.tables import Column, Table
@@ -66,7 +66,7 @@ def compare_tables(report: Report) -> list[Table]:
     out = [Table(_("Step metrics of every row (measured signal and simulator truth)"), cols,
                  flat),
            Table(_("Verdict per case"), [Column("case", _("case")), Column("best", _("best")),
-                                         Column("basis", _("on")),
+                                         Column("basis", pgettext("signal basis", "on")),
                                          Column("ranking", _("ranking"))], verdict),
            Table(_("Controllers run"), [Column("controller", _("controller")),
                                         Column("kind", _("kind")), Column("what", _("what")),
@@ -87,7 +87,7 @@ def compare_tables(report: Report) -> list[Table]:
             title = _("Step 0 → {target:g} {unit} ({table} layout)").format(
                 target=target, unit=unit, table=_(_PAPER_TABLE[target]))
         out.append(Table(title, [Column("controller", _("controller")), *metric_cols,
-                                 Column("signal", _("on"), words=True)], rows))
+                                 Column("signal", pgettext("signal basis", "on"), words=True)], rows))
     return out
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from app.i18n import N_, _
+from app.i18n import N_, _, pgettext
 from app.reports import identify as _identify
 from app.reports.model import Report
 from app.reports.words import text_field, word
@@ -92,7 +92,7 @@ def _discharge(report: Report) -> list[Table]:
             Column("fitted_g_min", _("fitted [g/min]"), ".2f"),
             Column("residual_g_min", _("residual [g/min]"), "+.2f"),
             Column("outlier", _("outlier")),
-            Column("weight_source", _("weight"), words=True)]
+            Column("weight_source", pgettext("report column: how the catch was weighed", "weight"), words=True)]
     return [Table(_("Catches"), cols, rows)]
 
 
@@ -103,7 +103,7 @@ def _flowmeter(report: Report) -> list[Table]:
             Column("pulses", _("pulses"), "d"), Column("measured_g", _("measured [g]"), ".2f"),
             Column("weighed_g", _("weighed [g]"), ".2f"),
             Column("error_pct", _("error [%]"), ".2f"),
-            Column("weight_source", _("weight"), words=True), Column("note", _("note"))]
+            Column("weight_source", pgettext("report column: how the catch was weighed", "weight"), words=True), Column("note", _("note"))]
     stats = [Column("speed", _("speed [r/min]"), "g"), Column("n", "n", "d"),
              Column("flow_mean_g_min", _("mean q [g/min]"), ".2f"),
              Column("flow_sd_g_min", _("SD [g/min]"), ".3f"),
@@ -122,7 +122,7 @@ def _constant(report: Report) -> list[Table]:
             Column("catch_s", _("catch [s]"), ".1f"),
             Column("target_g", _("theoretical [g]"), ".2f"),
             Column("weighed_g", _("weighed [g]"), ".2f"), Column("theta_pct", _("θ [%]"), ".2f"),
-            Column("weight_source", _("weight"), words=True)]
+            Column("weight_source", pgettext("report column: how the catch was weighed", "weight"), words=True)]
     stats = [Column("speed_kmh", _("speed [km/h]"), "g"),
              Column("target_g_min", _("target [g/min]"), "g"),
              Column("n", "n", "d"), Column("mean_g_min", _("mean [g/min]"), ".2f"),

@@ -30,7 +30,7 @@ from textual.content import Content
 from textual.validation import ValidationResult, Validator
 from textual.widgets import Button, Checkbox, DataTable, Input, ProgressBar, Select
 
-from app.i18n import N_, _, field, render
+from app.i18n import N_, _, field, pgettext, render
 from app.tui.plot import PlotView
 from app.tui.procedures import flows
 from app.tui.procedures.guided import GuidedState, guided_flow
@@ -98,7 +98,7 @@ def run_rows(tracker: ProcedureTracker) -> list[tuple[str, str]]:
                                           else _("not passed"))
     return [(_("State"), state.upper() if tracker.active else state),
             (_("Run"), short_run_id(tracker.run_id)),
-            (_("Steps") if tracker.name == "commission" else _("Points"), points),
+            (pgettext("count", "Steps") if tracker.name == "commission" else _("Points"), points),
             (_("Countdown"), fmt(info.get("countdown_s"), ".1f", "s")),
             (_("Result"), verdict)]
 
