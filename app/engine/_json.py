@@ -21,7 +21,7 @@ def _default(obj: Any) -> Any:
         return tolist()
     if isinstance(obj, (set, frozenset, tuple)):
         return list(obj)
-    raise TypeError(Msg("{arg0} is not JSON serialisable", arg0=type(obj).__name__))
+    raise TypeError(Msg("{type_name} is not JSON serialisable", type_name=type(obj).__name__))
 
 
 def with_codes(value: Any) -> Any:

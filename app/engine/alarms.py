@@ -14,12 +14,16 @@ in a run close by themselves when the run ends (:meth:`AlarmManager.close_run`).
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
 from app.engine.store import Store
-from control.text import Msg
+from control.text import Msg, message_of
+from devices.errors import DeviceError
+
+log = logging.getLogger(__name__)
 
 CODES = {
     "COMMS_LOST": "stop",
@@ -33,6 +37,16 @@ CODES = {
 }
 
 
+def message_for(value: object) -> Msg:
+    """A text with its code (for an alarm, a device's state) from an exception or a
+    text: a device error is its device and its detail (a :class:`Msg` when the driver
+    gave one, else the driver's own text, shown as it is); anything else its
+    :class:`Msg` or, without one, its text as it is. The English is ``str(value)``."""
+    if isinstance(value, DeviceError):
+        return Msg("{device}: {detail}", device=value.device, detail=value.detail)
+    return message_of(value) or Msg("{text}", text=str(value))
+
+
 #: A condition that asks for its alarm again within this many seconds [engine time] of
 #: its last ask is the same episode: acknowledging it quiets it until the condition has
 #: been gone that long (the checks ask every cycle while their condition holds).
@@ -41,16 +55,23 @@ EPISODE_GAP_S = 5.0
 
 @dataclass
 class AlarmRecord:
+    """``message`` is a :class:`Msg`: events, telemetry and the store carry its code, so
+    every client renders it in its own language (``app.i18n.field(data, "message")``)."""
+
     id: int
     code: str
-    message: str
+    message: Msg
     time_s: float
     severity: str
     acknowledged: bool = False
     run_id: str | None = None  # the run it was raised in (the session's id outside runs)
 
     def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """The fields; ``message`` stays the :class:`Msg` (``with_codes`` adds
+        ``message_msg`` when it is sent or stored)."""
+        out = asdict(self)
+        out["message"] = self.message  # not a copy that may have lost its code
+        return out
 
 
 class AlarmManager:
@@ -64,7 +85,7 @@ class AlarmManager:
         self.alarms: list[AlarmRecord] = []
         self._seen: dict[str, float] = {}  # code -> last time its condition asked [s]
 
-    def raise_alarm(self, code: str, message: str, time_s: float, *,
+    def raise_alarm(self, code: str, message: Msg, time_s: float, *,
                     severity: str | None = None, repeat: bool = False) -> AlarmRecord | None:
         """Raise ``code`` unless an unacknowledged one is open; returns the new alarm.
 
@@ -72,9 +93,12 @@ class AlarmManager:
         ``repeat``: a *trip* (the engine stopped because of it) is recorded every time,
         even while one of the same code waits for acknowledgement -- the once-per-episode
         rule is for conditions that persist cycle after cycle."""
+        if not isinstance(message, Msg):  # a bug (mypy says so), not a reason to stop
+            log.error("alarm %s raised with a plain text (no code, shown untranslated): %r",
+                      code, message)
         if code not in CODES:
-            raise ValueError(Msg("code must be one of {CODES}, got {code!r}",
-                                 CODES=sorted(CODES), code=code))
+            raise ValueError(Msg("code must be one of {codes}, got {code!r}",
+                                 codes=sorted(CODES), code=code))
         severity = severity or CODES[code]
         if severity not in ("stop", "warning"):
             raise ValueError(Msg("severity must be 'stop' or 'warning', got {severity!r}",
@@ -120,7 +144,7 @@ class AlarmManager:
                 a.acknowledged = True
                 self.store.ack_alarm(a.id)
                 done.append(a.id)
-                self._publish("alarm_acknowledged", {"id": a.id, "by": "run ended"})
+                self._publish("alarm_acknowledged", {"id": a.id, "by": Msg("run ended")})
         return done
 
     @property

@@ -227,7 +227,11 @@ def parse_time_scale(time_scale: float | str | None, name: str = "time_scale") -
     :data:`TIME_SCALE_RANGE` or ``"max"``; numeric strings (``"2"``, ``" MAX "``) are
     accepted. ``ValueError`` naming ``name`` and the allowed values otherwise."""
     lo, hi = TIME_SCALE_RANGE
-    allowed = f"{name} must be 'max' or a number within [{lo:g}, {hi:g}] (times real time)"
+
+    def refused() -> ValueError:
+        return ValueError(Msg("{name} must be 'max' or a number within [{lo:g}, {hi:g}] "
+                              "(times real time), got {time_scale!r}",
+                              name=name, lo=lo, hi=hi, time_scale=time_scale))
     if time_scale is None:
         return 1.0
     if isinstance(time_scale, str):
@@ -237,14 +241,11 @@ def parse_time_scale(time_scale: float | str | None, name: str = "time_scale") -
         try:
             scale = float(word)
         except ValueError:
-            raise ValueError(Msg("{allowed}, got {time_scale!r}",
-                                 allowed=allowed, time_scale=time_scale)) from None
+            raise refused() from None
     elif isinstance(time_scale, bool) or not isinstance(time_scale, int | float):
-        raise ValueError(Msg("{allowed}, got {time_scale!r}",
-                             allowed=allowed, time_scale=time_scale))
+        raise refused()
     else:
         scale = float(time_scale)
     if not (math.isfinite(scale) and lo <= scale <= hi):
-        raise ValueError(Msg("{allowed}, got {time_scale!r}",
-                             allowed=allowed, time_scale=time_scale))
+        raise refused()
     return scale

@@ -18,6 +18,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from control.text import Msg
+
 if TYPE_CHECKING:
     from app.config import Config
     from app.engine.store import Store
@@ -43,13 +45,16 @@ class CommissioningState:
     def allows_runs(self) -> bool:
         return self.simulated or self.state in ("passed", "overridden")
 
-    def refusal(self) -> str:
-        """Why a run is refused (the CLI and the TUI show it as it is)."""
-        what = {"none": "has not been commissioned",
-                "failed": f"failed its last commissioning (run {self.run_id})"}[self.state]
-        return (f"commissioning: this bench {what} with its device configuration; "
-                "commission it (F5, procedure commission, or 'fertibench commission'), or "
-                "override with 'fertibench commission --override REASON'")
+    def refusal(self) -> Msg:
+        """Why a run is refused (the CLI and the TUI show it, each in its language)."""
+        if self.state == "failed":
+            return Msg("commissioning: this bench failed its last commissioning (run "
+                       "{run_id}) with its device configuration; commission it (F5, procedure "
+                       "commission, or 'fertibench commission'), or override with "
+                       "'fertibench commission --override REASON'", run_id=self.run_id)
+        return Msg("commissioning: this bench has not been commissioned with its device "
+                   "configuration; commission it (F5, procedure commission, or 'fertibench "
+                   "commission'), or override with 'fertibench commission --override REASON'")
 
     def to_dict(self, in_progress: str | None = None) -> dict[str, Any]:
         """``in_progress``: the run id of a commissioning running now."""

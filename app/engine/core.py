@@ -42,7 +42,7 @@ from typing import Any
 
 from app.config import Config
 from app.engine import commissioning, pacing, procedures, snapshots
-from app.engine.alarms import AlarmManager
+from app.engine.alarms import AlarmManager, message_for
 from app.engine.clock import Clock, SteppedClock
 from app.engine.ipc_schema import DeviceState, LatenessMs, Mode
 from app.engine.procedure_ctx import EngineProcedureContext
@@ -84,7 +84,7 @@ class Engine:
         self._stop_requested = False
         self.fail_cycles = 0
         self.comms_ok = True
-        self.last_error: str | None = None
+        self.last_error: Msg | None = None
         self._telemetry_due = 0.0
         self._lateness: LatenessMs = {"p50": None, "p99": None, "max": None}
         self._lateness_due = 0.0
@@ -102,12 +102,12 @@ class Engine:
         self.now_s = clock.now_s()
         self._in_cycle = False
         self._ending: str | None = None
-        self._ended_by: str | None = None  # why the run ended, for its summary
+        self._ended_by: Msg | None = None  # why the run ended, for its summary
         self.deadline_s: float | None = None  # engine time the run ends by itself
         self.lease_client: int | None = None  # the run stops when this client is gone
         self.scheduling = "normal (embedded engine)"  # what run() was granted
         #: Why the PLC is not driven: it runs another program version (None: it is ours).
-        self.program_refusal: str | None = None
+        self.program_refusal: Msg | None = None
         self.commissioning = commissioning.current(runbook.store, cfg)
         self.procedure_context = EngineProcedureContext(self)
 
@@ -198,16 +198,17 @@ class Engine:
         if self.lease_client is not None and self.lease_client == client_id \
                 and self.mode != "stop":
             log.warning("client %d holding the run's lease is gone: stopping", client_id)
-            self._ended_by = f"client {client_id} disconnected (--stop-on-disconnect)"
+            self._ended_by = Msg("client {client_id} disconnected (--stop-on-disconnect)",
+                                 client_id=client_id)
             self._to_stop("aborted")
 
     def _check_deadline(self) -> None:
         if self.deadline_s is not None and self.mode != "stop" \
                 and self.now_s >= self.deadline_s - 1e-9:
-            self._ended_by = "duration reached"
+            self._ended_by = Msg("duration reached")
             self._to_stop("completed")
 
-    def trip(self, code: str, message: str) -> None:
+    def trip(self, code: str, message: Msg) -> None:
         """Stop because of ``code``: the run ends ``failed``, a stop-class alarm (its own
         row, acknowledged before the next start) is told, and only then is the safe
         state commanded -- over a dead link that write waits for its timeouts, and
@@ -217,7 +218,7 @@ class Engine:
         try:
             self.rig.safe()
         except DeviceError as exc:
-            self.last_error = str(exc)
+            self.last_error = message_for(exc)
 
     def _to_stop(self, status: str, *, device_io: bool = True) -> None:
         """Leave the driving modes; ``device_io=False``: the caller commands the safe
@@ -229,8 +230,8 @@ class Engine:
             proc, self.procedure = self.procedure, None
             # The reason an active procedure ends with: a STOP ends the run "completed",
             # which is no reason to show ("identify aborted: completed").
-            reason = ("stopped by STOP" if status == "completed"
-                      else f"stopped ({status})")
+            reason = (Msg("stopped by STOP") if status == "completed"
+                      else Msg("stopped ({status})", status=status))
             try:
                 proc.shutdown(self.procedure_context, reason)
                 status = proc.run_status
@@ -243,7 +244,7 @@ class Engine:
             try:
                 self.rig.safe()
             except DeviceError as exc:
-                self.last_error = str(exc)
+                self.last_error = message_for(exc)
         if was != "stop":
             self._ending = status
             self.publish("event", "mode_changed", {"mode": "stop", "run_id": None})
@@ -280,10 +281,10 @@ class Engine:
             self.rig.verify_program()
         except ProgramMismatch as exc:
             if self.program_refusal is None:
-                self.program_refusal = str(exc)
+                self.program_refusal = message_for(exc)
                 log.error("%s", exc)
                 self._to_stop("failed", device_io=False)
-                self.alarms.raise_alarm("DEVICE_ERROR", str(exc), self.now_s,
+                self.alarms.raise_alarm("DEVICE_ERROR", message_for(exc), self.now_s,
                                         severity="stop", repeat=True)
             return False
         self.program_refusal = None
@@ -362,7 +363,7 @@ class Engine:
     def _cycle(self, timing: Any) -> None:
         supervise_simulator(self)
         ok = True
-        rejected: str | None = None
+        rejected: Msg | None = None
         try:
             if not self.rig.program_ok and not self._verify_program():
                 # A PLC with another program: read its version again next cycle, write
@@ -377,9 +378,9 @@ class Engine:
             self.rig.keepalive()
             self.rig.read(self.now_s)
         except DeviceError as exc:
-            ok, self.last_error = False, str(exc)
+            ok, self.last_error = False, message_for(exc)
         except ReadingRejected as exc:
-            rejected = str(exc)
+            rejected = message_for(exc)
         output = 0.0
         if rejected is not None:
             # Nothing of this read is used: hold the output (and the heartbeat) as it is.
@@ -390,15 +391,15 @@ class Engine:
             try:
                 output = self.rig.compute(timing.dt_s)
             except CommandRefused as exc:
-                self.alarms.raise_alarm("DEVICE_ERROR", str(exc), self.now_s)
+                self.alarms.raise_alarm("DEVICE_ERROR", message_for(exc), self.now_s)
                 self._to_stop("failed")
         if ok:  # after a failed read the cycle is lost: a write would only add a timeout
             try:
                 self.rig.write(output, self.driving)
             except DeviceError as exc:
-                ok, self.last_error = False, str(exc)
+                ok, self.last_error = False, message_for(exc)
             except CommandRefused as exc:  # the rig will not drive these devices
-                self.trip("DEVICE_ERROR", str(exc))
+                self.trip("DEVICE_ERROR", message_for(exc))
         self._watchdog(ok)
         sensor_sanity(self, rejected)
         if ok and rejected is None:
@@ -416,7 +417,7 @@ class Engine:
             self.publish("event", "procedure", {
                 "run_id": self.runbook.run_id, "procedure": getattr(proc, "name", None),
                 "kind": "state", "state": "failed", "step": "", "progress": 0.0,
-                "message": str(exc), "data": None})
+                "message": text_of(exc), "data": None})
             self._to_stop("failed")
             return
         if proc.state in ("done", "aborted", "failed"):
@@ -433,8 +434,8 @@ class Engine:
         if self.fail_cycles >= self.cfg.alarms.comms_fail_cycles:
             if self.comms_ok:
                 self.comms_ok = False
-                self.trip("COMMS_LOST", f"no device answer for {self.fail_cycles} cycles: "
-                          f"{self.last_error}")
+                self.trip("COMMS_LOST", Msg("no device answer for {cycles} cycles: {error}",
+                                            cycles=self.fail_cycles, error=self.last_error))
             else:
                 try:  # as soon as the link allows: safe state again
                     self.rig.safe()
@@ -496,7 +497,7 @@ class Engine:
                 except Exception as exc:  # noqa: BLE001 - a bug must not leave the motor on
                     errors += 1
                     log.exception("engine cycle failed")
-                    self.last_error = f"internal error: {exc}"
+                    self.last_error = Msg("internal error: {exc}", exc=exc)
                     self._to_stop("failed")
                     if errors >= 10:  # the same bug every cycle: give up, outputs safe
                         raise
@@ -516,4 +517,4 @@ class Engine:
                     _, fut = self._commands.get_nowait()
                 except queue.Empty:
                     break
-                fut.set_exception(CommandRefused("engine stopped"))
+                fut.set_exception(CommandRefused(Msg("engine stopped")))

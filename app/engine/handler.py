@@ -33,15 +33,16 @@ PARAM_SECTIONS = ("machine", "controller", "alarms")
 
 def _num(args: dict, name: str, lo: float = -math.inf, hi: float = math.inf) -> float:
     value = args.get(name)
-    allowed = f"a finite number within [{lo:g}, {hi:g}]" if math.isfinite(hi) \
-        else f"a finite number >= {lo:g}"
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise CommandError(Msg("{name} must be {allowed}, got {value!r}",
-                               name=name, allowed=allowed, value=value))
-    if not lo <= value <= hi:
-        raise CommandError(Msg("{name} must be {allowed}, got {value:g}",
-                               name=name, allowed=allowed, value=value))
-    return float(value)
+    number = not isinstance(value, bool) and isinstance(value, int | float) \
+        and math.isfinite(value)
+    if number and isinstance(value, int | float) and lo <= value <= hi:
+        return float(value)
+    shown = f"{value:g}" if number else repr(value)
+    if math.isfinite(hi):
+        raise CommandError(Msg("{name} must be a finite number within [{lo:g}, {hi:g}], got "
+                               "{value}", name=name, lo=lo, hi=hi, value=shown))
+    raise CommandError(Msg("{name} must be a finite number >= {lo:g}, got {value}",
+                           name=name, lo=lo, value=shown))
 
 
 def _declared_only(cmd: str, args: dict[str, Any]) -> None:
@@ -114,8 +115,8 @@ class EngineHandler(RecordCommands):
         method = getattr(self, f"cmd_{cmd}", None)
         if method is None:
             known = sorted(n[4:] for n in dir(self) if n.startswith("cmd_"))
-            raise CommandError(Msg("unknown command {cmd!r}; known: {arg1}",
-                                   cmd=cmd, arg1=', '.join(known)))
+            raise CommandError(Msg("unknown command {cmd!r}; known: {known}",
+                                   cmd=cmd, known=', '.join(known)))
         _declared_only(cmd, args)
         try:
             return method(args) or {}
@@ -190,7 +191,7 @@ class EngineHandler(RecordCommands):
                                        kind=kind))
             speed, volts = rig.check_flow(flow)
         except CommandRefused as exc:
-            return {"reachable": False, "reason": str(exc), "target_speed_rpm": None,
+            return {"reachable": False, "reason": text_of(exc), "target_speed_rpm": None,
                     "target_voltage_v": None, "target_flow_g_min": flow}
         return {"reachable": True, "reason": None, "target_speed_rpm": speed,
                 "target_voltage_v": volts, "target_flow_g_min": flow}
@@ -380,8 +381,8 @@ class EngineHandler(RecordCommands):
         if resume is None and not isinstance(name, str):
             from app.engine.procedures import PROCEDURES
 
-            raise CommandError(Msg("procedure must name a procedure ({arg0})",
-                                   arg0=', '.join(PROCEDURES)))
+            raise CommandError(Msg("procedure must name a procedure ({procedures})",
+                                   procedures=', '.join(PROCEDURES)))
         if options is not None and not isinstance(options, dict):
             raise CommandError(Msg("options must be a table of procedure options"))
         try:
@@ -413,7 +414,7 @@ class EngineHandler(RecordCommands):
             try:
                 point = proc.submit_input(kind, data)
             except ConfirmRequired as exc:
-                return {"accepted": False, "confirm_required": str(exc)}
+                return {"accepted": False, "confirm_required": text_of(exc)}
             return {"accepted": True, "point": point}
         return self._on_loop(apply)
 

@@ -120,9 +120,9 @@ class RecordCommands:
         except (NotFound, ValueError) as exc:
             raise CommandError(Msg("version: {exc}", exc=exc)) from None
         if model.get("rig") != e.cfg.bench.rig:
-            raise CommandError(Msg("version: {version} is a model of the {arg1} rig; this "
+            raise CommandError(Msg("version: {version} is a model of the {model_rig} rig; this "
                                    "bench is {rig}",
-                                   version=version, arg1=model.get('rig'), rig=e.cfg.bench.rig))
+                                   version=version, model_rig=model.get('rig'), rig=e.cfg.bench.rig))
         if e.mode != "stop":
             raise CommandError(Msg("plant_model_activate: stop the {mode} run first (the "
                                    "controller's model changes)",

@@ -30,7 +30,7 @@ from app.engine.ipc_protocol import (
     Message,
     request_message,
 )
-from control.text import Msg
+from control.text import Msg, text_of
 
 __all__ = ["IpcClient"]
 
@@ -58,7 +58,7 @@ class IpcClient:
         self._cond = threading.Condition()
         self._send_lock = threading.Lock()
         self._ids = itertools.count(1)
-        self._closed_reason: str | None = None
+        self._closed_reason: Msg | None = None
         self._closing = False
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         sock.settimeout(self.timeout_s)
@@ -94,7 +94,8 @@ class IpcClient:
             raise ValueError(Msg("cmd must be a non-empty string, got {cmd!r}", cmd=cmd))
         args = {} if args is None else args
         if not isinstance(args, dict):
-            raise ValueError(Msg("args must be a dict, got {arg0}", arg0=type(args).__name__))
+            raise ValueError(Msg("args must be a dict, got {type_name}",
+                                 type_name=type(args).__name__))
         wait_s = self.timeout_s if timeout_s is None else positive("timeout_s", timeout_s)
         request_id = next(self._ids)
         line = request_message(request_id, cmd, args)
@@ -108,9 +109,10 @@ class IpcClient:
                     self._sock.sendall(line)
                 except OSError as exc:
                     # A partial send would corrupt the stream: the connection is finished.
-                    self._mark_closed(f"sending {cmd!r} to the engine failed: {exc}")
+                    self._mark_closed(Msg("sending {cmd!r} to the engine failed: {exc}",
+                                          cmd=cmd, exc=exc))
                     self._shutdown()
-                    raise EngineUnavailable(self._closed_reason or str(exc)) from None
+                    raise EngineUnavailable(self._closed_reason or text_of(exc)) from None
             deadline = time.monotonic() + wait_s
             with self._cond:
                 while request_id not in self._replies:
@@ -182,22 +184,23 @@ class IpcClient:
 
     def _read_loop(self) -> None:
         buf = bytearray()
-        reason = "the engine closed the connection"
+        reason = Msg("the engine closed the connection")
         try:
             while True:
                 try:
                     chunk = self._sock.recv(65536)
                 except TimeoutError:
                     if self._closing:
-                        reason = "client closed"
+                        reason = Msg("client closed")
                         break
                     continue  # the socket timeout bounds sends; reads just keep waiting
                 except OSError as exc:
-                    reason = "client closed" if self._closing else f"connection lost: {exc}"
+                    reason = (Msg("client closed") if self._closing
+                              else Msg("connection lost: {exc}", exc=exc))
                     break
                 if not chunk:
                     if self._closing:
-                        reason = "client closed"
+                        reason = Msg("client closed")
                     break
                 buf += chunk
                 while (nl := buf.find(b"\n")) >= 0:
@@ -205,7 +208,7 @@ class IpcClient:
                     del buf[: nl + 1]
                     self._dispatch(line)
                 if len(buf) > _MAX_INCOMING_LINE_BYTES:
-                    reason = "engine sent an oversize message; connection dropped"
+                    reason = Msg("engine sent an oversize message; connection dropped")
                     break
         finally:
             self._mark_closed(reason)
@@ -236,7 +239,7 @@ class IpcClient:
                 return
             self._cond.notify_all()
 
-    def _mark_closed(self, reason: str) -> None:
+    def _mark_closed(self, reason: Msg) -> None:
         with self._cond:
             if self._closed_reason is None:
                 self._closed_reason = reason
@@ -257,7 +260,7 @@ class IpcClient:
         if self._reader is not threading.current_thread():
             self._reader.join()
         self._sock.close()
-        self._mark_closed("client closed")
+        self._mark_closed(Msg("client closed"))
 
     def __enter__(self) -> IpcClient:
         return self

@@ -71,8 +71,8 @@ class CommandDispatcher:
                                      name=name))
         reserved = self.control_commands & SERVER_COMMANDS
         if reserved:
-            raise ValueError(Msg("control_commands must not contain server commands: {arg0}",
-                                 arg0=', '.join(sorted(reserved))))
+            raise ValueError(Msg("control_commands must not contain server commands: {commands}",
+                                 commands=', '.join(sorted(reserved))))
         self._lock = lock
         self._publish_event = publish_event
         self._controller: int | None = None
@@ -93,27 +93,28 @@ class CommandDispatcher:
                     if self._controller is None:
                         raise CommandError(Msg("{cmd} needs control: send take_control first",
                                                cmd=cmd))
-                    raise CommandError(Msg("control is held by client {arg0}",
-                                           arg0=self._controller))
+                    raise CommandError(Msg("control is held by client {client_id}",
+                                           client_id=self._controller))
                 handled = self.handler(conn.id, cmd, args)
                 result = {} if handled is None else handled
                 if not isinstance(result, dict):
-                    raise TypeError(Msg("handler returned {arg0} for {cmd!r}, expected a dict",
-                                        arg0=type(result).__name__, cmd=cmd))
+                    raise TypeError(Msg("handler returned {type_name} for {cmd!r}, expected a "
+                                        "dict", type_name=type(result).__name__, cmd=cmd))
             return ok_reply(req_id, result)
         except CommandError as exc:
             return error_reply(req_id, exc)
         except Exception as exc:
             log.exception("IPC handler failed on %r from client %d", cmd, conn.id)
-            return error_reply(req_id, f"internal error: {type(exc).__name__}: {exc}")
+            return error_reply(req_id, Msg("internal error: {exc_type}: {exc}",
+                                           exc_type=type(exc).__name__, exc=exc))
 
     def _server_command(self, conn: ClientState, cmd: str,
                         args: dict[str, Any]) -> dict[str, Any]:
         allowed = COMMANDS[cmd].allowed(args)  # app.engine.ipc_schema declares them
         unknown = sorted(set(args) - allowed)
         if unknown:
-            raise CommandError(Msg("unknown argument(s) for {cmd}: {arg1}",
-                                   cmd=cmd, arg1=', '.join(unknown)))
+            raise CommandError(Msg("unknown argument(s) for {cmd}: {arguments}",
+                                   cmd=cmd, arguments=', '.join(unknown)))
         for name, value in args.items():
             if not isinstance(value, bool):
                 raise CommandError(Msg("{cmd} argument {name!r} must be true or false, got "

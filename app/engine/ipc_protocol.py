@@ -145,12 +145,12 @@ def non_finite_arg(value: Any, path: str = "") -> tuple[str, float] | None:
     return None
 
 
-def _finite_args_message(cmd: str, args: dict[str, Any]) -> str | None:
+def _finite_args_message(cmd: str, args: dict[str, Any]) -> Msg | None:
     found = non_finite_arg(args)
     if found is None:
         return None
-    return (f"{cmd}: argument {found[0]} must be a finite number, got {found[1]!r} (NaN and "
-            "infinities are not JSON)")
+    return Msg("{cmd}: argument {argument} must be a finite number, got {value!r} (NaN and "
+               "infinities are not JSON)", cmd=cmd, argument=found[0], value=found[1])
 
 
 def request_message(request_id: int, cmd: str, args: dict[str, Any]) -> bytes:
@@ -206,19 +206,20 @@ def parse_request(line: bytes) -> Request:
     except RecursionError:
         raise ProtocolError(Msg("malformed JSON: nested too deeply")) from None
     if not isinstance(msg, dict):
-        raise ProtocolError(Msg("request must be a JSON object, got {arg0}",
-                                arg0=type(msg).__name__))
+        raise ProtocolError(Msg("request must be a JSON object, got {type_name}",
+                                type_name=type(msg).__name__))
     raw_id = msg.get("id")
     request_id = raw_id if isinstance(raw_id, int) and not isinstance(raw_id, bool) else None
     if "v" not in msg:
         raise ProtocolError(Msg("missing field 'v' (protocol version)"), request_id)
     if type(msg["v"]) is not int or msg["v"] != PROTOCOL_VERSION:
-        raise ProtocolError(Msg("unsupported protocol version {arg0!r} (this engine speaks "
+        raise ProtocolError(Msg("unsupported protocol version {version!r} (this engine speaks "
                                 "v{PROTOCOL_VERSION})",
-                                arg0=msg['v'], PROTOCOL_VERSION=PROTOCOL_VERSION), request_id)
+                                version=msg['v'], PROTOCOL_VERSION=PROTOCOL_VERSION), request_id)
     unknown = sorted(set(msg) - _REQUEST_FIELDS)
     if unknown:
-        raise ProtocolError(Msg("unknown field(s) {arg0}", arg0=', '.join(map(repr, unknown))), request_id)
+        raise ProtocolError(Msg("unknown field(s) {fields}",
+                                fields=', '.join(map(repr, unknown))), request_id)
     if "id" not in msg:
         raise ProtocolError(Msg("missing field 'id'"))
     if request_id is None:
@@ -230,8 +231,8 @@ def parse_request(line: bytes) -> Request:
         raise ProtocolError(Msg("field 'cmd' must be a non-empty string, got {cmd!r}", cmd=cmd), request_id)
     args = msg.get("args", {})
     if not isinstance(args, dict):
-        raise ProtocolError(Msg("field 'args' must be an object, got {arg0}",
-                                arg0=type(args).__name__),
+        raise ProtocolError(Msg("field 'args' must be an object, got {type_name}",
+                                type_name=type(args).__name__),
                             request_id)
     problem = _finite_args_message(cmd, args)
     if problem is not None:

@@ -72,9 +72,9 @@ class IpcServer:
                  max_pending: int = 32, send_buffer_bytes: int = 64 * 1024) -> None:
         self.socket_path = Path(socket_path)
         if len(os.fsencode(self.socket_path)) > MAX_SOCKET_PATH_BYTES:
-            raise ValueError(Msg("socket_path is {arg0} bytes, longer than the "
+            raise ValueError(Msg("socket_path is {path_bytes} bytes, longer than the "
                                  "{MAX_SOCKET_PATH_BYTES} a Unix socket allows: {socket_path}",
-                                 arg0=len(os.fsencode(self.socket_path)),
+                                 path_bytes=len(os.fsencode(self.socket_path)),
                                  MAX_SOCKET_PATH_BYTES=MAX_SOCKET_PATH_BYTES,
                                  socket_path=self.socket_path))
         self.event_queue_len = whole("event_queue_len", event_queue_len, minimum=1)
@@ -188,8 +188,8 @@ class IpcServer:
     def publish_telemetry(self, data: dict[str, Any]) -> None:
         """Offer a snapshot to every telemetry subscriber (replacing any unsent one)."""
         if not isinstance(data, dict):
-            raise ValueError(Msg("telemetry data must be a dict, got {arg0}",
-                                 arg0=type(data).__name__))
+            raise ValueError(Msg("telemetry data must be a dict, got {type_name}",
+                                 type_name=type(data).__name__))
         with self._lock:
             targets = [c for c in self._conns.values() if c.sub_telemetry]
         if not targets:
@@ -207,8 +207,8 @@ class IpcServer:
         if data is None:
             data = {}
         if not isinstance(data, dict):
-            raise ValueError(Msg("event {name!r} data must be a dict, got {arg1}",
-                                 name=name, arg1=type(data).__name__))
+            raise ValueError(Msg("event {name!r} data must be a dict, got {type_name}",
+                                 name=name, type_name=type(data).__name__))
         payload = event_message(name, data)
         with self._lock:
             for c in self._conns.values():
@@ -318,8 +318,9 @@ class IpcServer:
                 continue
             if nl < 0:
                 if len(buf) > MAX_LINE_BYTES:
-                    self._reply(conn, error_reply(None, f"request line is longer than "
-                                                        f"{MAX_LINE_BYTES} bytes; discarded"))
+                    self._reply(conn, error_reply(None, Msg(
+                        "request line is longer than {max_bytes} bytes; discarded",
+                        max_bytes=MAX_LINE_BYTES)))
                     buf.clear()
                     conn.skipping = True
                 return

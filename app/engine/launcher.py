@@ -34,16 +34,16 @@ def wait_for_socket(path: Path, timeout_s: float, proc: subprocess.Popen | None 
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if proc is not None and proc.poll() is not None:
-            raise RuntimeError(Msg("engine exited with code {returncode}: {arg1}",
-                                   returncode=proc.returncode, arg1=_log_tail()))
+            raise RuntimeError(Msg("engine exited with code {returncode}: {log_tail}",
+                                   returncode=proc.returncode, log_tail=_log_tail()))
         try:
             with IpcClient(path, timeout_s=1.0) as client:
                 client.call("status")
                 return
         except (EngineUnavailable, OSError):
             time.sleep(0.05)
-    raise RuntimeError(Msg("engine did not answer on {path} within {timeout_s:g} s: {arg2}",
-                           path=path, timeout_s=timeout_s, arg2=_log_tail()))
+    raise RuntimeError(Msg("engine did not answer on {path} within {timeout_s:g} s: {log_tail}",
+                           path=path, timeout_s=timeout_s, log_tail=_log_tail()))
 
 
 def _log_tail() -> str:

@@ -63,10 +63,10 @@ def _private_dir(path: Path, *, must_be_private: bool = False) -> Path:
     if not stat.S_ISDIR(st.st_mode):
         raise RuntimeError(Msg("{path} exists and is not a directory", path=path))
     if must_be_private and (st.st_uid != os.getuid() or st.st_mode & 0o077):
-        raise RuntimeError(Msg("{path} is not a private directory of user {arg1} (owner "
-                               "{st_uid}, mode {arg3:o}); remove it or set {RUNTIME_DIR_ENV}",
-                               path=path, arg1=os.getuid(), st_uid=st.st_uid,
-                               arg3=stat.S_IMODE(st.st_mode), RUNTIME_DIR_ENV=RUNTIME_DIR_ENV))
+        raise RuntimeError(Msg("{path} is not a private directory of user {uid} (owner "
+                               "{st_uid}, mode {mode:o}); remove it or set {RUNTIME_DIR_ENV}",
+                               path=path, uid=os.getuid(), st_uid=st.st_uid,
+                               mode=stat.S_IMODE(st.st_mode), RUNTIME_DIR_ENV=RUNTIME_DIR_ENV))
     return path
 
 
@@ -96,15 +96,15 @@ def _runtime_private(path: Path) -> Path:
     st = os.stat(path)
     if st.st_uid != os.getuid():
         raise RuntimeError(Msg("runtime dir {path} is owned by user {st_uid}, not by you "
-                               "({arg2}): its owner could replace the engine's socket; set "
+                               "({uid}): its owner could replace the engine's socket; set "
                                "{RUNTIME_DIR_ENV} to a directory of your own",
-                               path=path, st_uid=st.st_uid, arg2=os.getuid(),
+                               path=path, st_uid=st.st_uid, uid=os.getuid(),
                                RUNTIME_DIR_ENV=RUNTIME_DIR_ENV))
     if st.st_mode & 0o022:
         raise RuntimeError(Msg("runtime dir {path} is writable by group or others (mode "
-                               "{arg1:o}): they could replace the engine's socket; run 'chmod "
+                               "{mode:o}): they could replace the engine's socket; run 'chmod "
                                "go-w {path}' or set {RUNTIME_DIR_ENV} to a private directory",
-                               path=path, arg1=stat.S_IMODE(st.st_mode),
+                               path=path, mode=stat.S_IMODE(st.st_mode),
                                RUNTIME_DIR_ENV=RUNTIME_DIR_ENV))
     return path
 
@@ -152,10 +152,11 @@ class LockInfo:
     started_at: str
     bench: str
 
-    def describe(self) -> str:
+    def describe(self) -> Msg:
         """One line naming the running engine."""
-        return (f"engine for bench {self.bench!r} is running: pid {self.pid}, socket "
-                f"{self.socket}, started {self.started_at}")
+        return Msg("engine for bench {bench!r} is running: pid {pid}, socket {socket}, "
+                   "started {started_at}", bench=self.bench, pid=self.pid, socket=self.socket,
+                   started_at=self.started_at)
 
 
 class EngineAlreadyRunning(RuntimeError):
@@ -164,7 +165,8 @@ class EngineAlreadyRunning(RuntimeError):
     def __init__(self, bench: str, info: LockInfo | None) -> None:
         self.info = info
         super().__init__(info.describe() if info else
-                         f"engine for bench {bench!r} is running (lock held; details unreadable)")
+                         Msg("engine for bench {bench!r} is running (lock held; details "
+                             "unreadable)", bench=bench))
 
 
 def _read_info(fd: int) -> LockInfo | None:

@@ -51,8 +51,8 @@ def save_plant_model(store: Store, coefficients: dict[str, Any], data: dict[str,
                              rig=rig))
     missing = [k for k in keys if k not in coefficients]
     if missing:
-        raise ValueError(Msg("plant model: {rig} coefficients lack {arg1}",
-                             rig=rig, arg1=', '.join(missing)))
+        raise ValueError(Msg("plant model: {rig} coefficients lack {missing}",
+                             rig=rig, missing=', '.join(missing)))
     return store.save_calibration(PLANT_KIND, coefficients, data, r2=r2, note=note,
                                   override_reason=override_reason, activate=activate)
 
@@ -102,9 +102,9 @@ def granular_model_for(store: Store, choice: str | int) -> tuple[int, dict[str, 
     except (NotFound, ValueError) as exc:
         raise ValueError(Msg("--plant {choice}: {exc}", choice=choice, exc=exc)) from None
     if model.get("rig") != "granular":
-        raise ValueError(Msg("--plant {choice}: version {version} is a {arg2} model, not the "
+        raise ValueError(Msg("--plant {choice}: version {version} is a {model_rig} model, not the "
                              "granular rig's",
-                             choice=choice, version=version, arg2=model.get('rig')))
+                             choice=choice, version=version, model_rig=model.get('rig')))
     return version, model
 
 

@@ -303,8 +303,10 @@ class EngineProcedureContext(CompareControls):
             self._unstable_since = now
         elif now - self._unstable_since > self.engine.cfg.alarms.scale_unstable_s:
             self.engine.alarms.raise_alarm(
-                "SCALE_UNSTABLE", f"scale unstable for {now - self._unstable_since:.0f} s "
-                f"(last {reading.mass_g:.2f} g): check for draught or contact", now)
+                "SCALE_UNSTABLE", Msg("scale unstable for {unstable_s:.0f} s (last {mass_g:.2f} "
+                                      "g): check for draught or contact",
+                                      unstable_s=now - self._unstable_since,
+                                      mass_g=reading.mass_g), now)
 
     def activate_calibration(self, version: int) -> None:
         e = self.engine

@@ -175,8 +175,8 @@ class CycleRecorder:
         names = [c.name for c in self.columns]
         duplicates = sorted({n for n in names if names.count(n) > 1})
         if duplicates:
-            raise ValueError(Msg("columns has duplicate names: {arg0}",
-                                 arg0=', '.join(duplicates)))
+            raise ValueError(Msg("columns has duplicate names: {names}",
+                                 names=', '.join(duplicates)))
         self.run_id = text("run_id", run_id)
         self.meta = self._check_meta(meta)
         if not callable(now_s):
@@ -212,7 +212,7 @@ class CycleRecorder:
             raise ValueError(Msg("meta must be a dict, got {meta!r}", meta=meta))
         missing = [k for k in REQUIRED_META if k not in meta]
         if missing:
-            raise ValueError(Msg("meta is missing {arg0}", arg0=', '.join(missing)))
+            raise ValueError(Msg("meta is missing {keys}", keys=', '.join(missing)))
         _check_started_at(meta["started_at"])
         out: dict[str, Any] = {}
         for key, value in meta.items():
@@ -257,12 +257,12 @@ class CycleRecorder:
                 fields[i] = _format(self.columns[i], value)
         elif isinstance(row, Sequence) and not isinstance(row, (str, bytes)):
             if len(row) != len(self.columns):
-                raise ValueError(Msg("row has {row_len} values, expected {arg1}",
-                                     row_len=len(row), arg1=len(self.columns)))
+                raise ValueError(Msg("row has {row_len} values, expected {columns_len}",
+                                     row_len=len(row), columns_len=len(self.columns)))
             fields = [_format(c, v) for c, v in zip(self.columns, row, strict=True)]
         else:
-            raise ValueError(Msg("row must be a dict or a sequence, got {arg0}",
-                                 arg0=type(row).__name__))
+            raise ValueError(Msg("row must be a dict or a sequence, got {type_name}",
+                                 type_name=type(row).__name__))
         self._writer.writerow(fields)
         self._pending.append(self._take_line())
         self.rows_written += 1
@@ -363,24 +363,24 @@ def read_cycle_log(
     content = _read_text(path)
     lines = content.split("\n")
     if not lines[0].startswith(MAGIC):
-        raise ValueError(Msg("{path} is not a fertibench cycle log (first line {arg1!r})",
-                             path=path, arg1=lines[0]))
+        raise ValueError(Msg("{path} is not a fertibench cycle log (first line {first_line!r})",
+                             path=path, first_line=lines[0]))
     meta: dict[str, Any] = {}
     columns: list[Column] = []
     n = 1
     while n < len(lines) and lines[n].startswith("# "):
         key, sep, value = lines[n][2:].partition(": ")
         if not sep:
-            raise ValueError(Msg("{path} line {arg1}: expected '# key: value'",
-                                 path=path, arg1=n + 1))
+            raise ValueError(Msg("{path} line {line_no}: expected '# key: value'",
+                                 path=path, line_no=n + 1))
         if key == "column":
             columns.append(_parse_column(value, n + 1))
         else:
             try:
                 meta[key] = json.loads(value)
             except json.JSONDecodeError:
-                raise ValueError(Msg("{path} line {arg1}: {key} is not JSON: {value!r}",
-                                     path=path, arg1=n + 1, key=key, value=value)) from None
+                raise ValueError(Msg("{path} line {line_no}: {key} is not JSON: {value!r}",
+                                     path=path, line_no=n + 1, key=key, value=value)) from None
         n += 1
     if not columns:
         raise ValueError(Msg("{path}: header documents no columns", path=path))
@@ -392,16 +392,16 @@ def read_cycle_log(
         raise ValueError(Msg("{path}: CSV header row is missing", path=path))
     names = [c.name for c in columns]
     if records[0] != names:
-        raise ValueError(Msg("{path}: CSV header {arg1} does not match the documented columns "
+        raise ValueError(Msg("{path}: CSV header {header} does not match the documented columns "
                              "{names}",
-                             path=path, arg1=records[0], names=names))
+                             path=path, header=records[0], names=names))
     rows: list[dict[str, Any]] = []
     for i, record in enumerate(records[1:]):
         line_no = n + 2 + i  # approximate when text fields span lines
         if len(record) != len(columns):
-            raise ValueError(Msg("{path} row {arg1} (line ~{line_no}): {record_len} fields, "
+            raise ValueError(Msg("{path} row {row_no} (line ~{line_no}): {record_len} fields, "
                                  "expected {columns_len}",
-                                 path=path, arg1=i + 1, line_no=line_no, record_len=len(record),
+                                 path=path, row_no=i + 1, line_no=line_no, record_len=len(record),
                                  columns_len=len(columns)))
         rows.append({c.name: _parse(c, fld, line_no) for c, fld in
                      zip(columns, record, strict=True)})

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from app.config import Config, controller_kind
+from app.engine.alarms import message_for
 from app.engine.ipc_schema import LiquidTargetKind, LiquidTelemetry
 from app.engine.rigs import CommandRefused
 from control.bppid import BPPIDController, random_weights
@@ -30,6 +31,7 @@ from control.schedule import GainSchedule
 from control.text import Msg
 from devices.errors import DeviceConfigError
 from devices.factory import DeviceSet
+from devices.vfd import CommsLossStop
 
 
 @dataclass
@@ -39,8 +41,21 @@ class LiquidState:
     frequency_hz: float = 0.0
     command_m3_h: float = 0.0
     vfd_output_hz: float | None = None
-    comms_loss_stop: str = "not checked yet"
+    comms_loss_stop: Msg = Msg("not checked yet")
     true_flow_m3_h: float | None = None  # the simulated line's truth (None: real devices)
+
+
+def comms_loss_text(got: CommsLossStop) -> Msg:
+    """What the drive's comms-loss stop does (telemetry's ``comms_loss_stop``), the
+    English of ``CommsLossStop.describe`` with its code."""
+    if not got.supported:
+        return Msg("no comms-loss stop on this drive: only the PC can stop the pump")
+    if not got.stops:
+        return Msg("comms-loss stop OFF (treatment {treatment}, time-out {timeout_s:g} s): a "
+                   "pulled cable leaves the pump running",
+                   treatment=got.treatment, timeout_s=got.timeout_s)
+    return Msg("comms-loss stop on: stops {timeout_s:g} s after the link goes quiet",
+               timeout_s=got.timeout_s)
 
 
 class ControllerPreparing(CommandRefused):
@@ -241,11 +256,11 @@ class LiquidRig:
         try:
             got = self.vfd.configure_comms_loss_stop()
         except DeviceConfigError as exc:
-            self.state.comms_loss_stop = str(exc)
+            self.state.comms_loss_stop = message_for(exc)
             raise CommandRefused(Msg("{exc}; the run is refused (a pulled cable would leave "
                                      "the pump running)",
-                                     exc=exc)) from None
-        self.state.comms_loss_stop = got.describe()
+                                     exc=message_for(exc))) from None
+        self.state.comms_loss_stop = comms_loss_text(got)
 
     def verify_program(self) -> None:
         """Nothing to check: no PLC program on this rig (the engine asks after every

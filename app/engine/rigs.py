@@ -41,7 +41,7 @@ from control.pid import PIDGains
 from control.sanity import RawRead, ReadingSanity, SanityLimits
 from control.schedule import GainSchedule
 from control.sensors import GroundSpeedEstimator, ShaftSpeedEstimator
-from control.text import Msg, text_of
+from control.text import Msg, message_of, text_of
 from devices.factory import DeviceSet
 from devices.fx3u import ControlMode, PlcInputs
 from devices.fx3u_params import to_fx3u_pid
@@ -90,7 +90,7 @@ class GranularState:
     target_rate_kg_h: float = 0.0
     flow_g_min: float = 0.0
     voltage_v: float = 0.0
-    target_limited: str | None = None
+    target_limited: Msg | None = None  # why the target is held at a limit
     plc_watchdog: bool = False
     pid: dict[str, float] = field(default_factory=dict)
     predicted_speed_rpm: float | None = None
@@ -410,7 +410,7 @@ class GranularRig:
             try:
                 self.check_flow(flow)
             except CommandRefused as exc:
-                s.target_limited = str(exc)
+                s.target_limited = message_of(exc) or Msg("{text}", text=str(exc))
             speed = min(max(speed, lo), hi)
         changed = self.controller.target_rpm != speed
         if changed:

@@ -21,7 +21,9 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from app.engine.alarms import message_for
 from app.engine.rigs import GranularRig
+from control.text import Msg
 
 if TYPE_CHECKING:
     from app.engine.core import Engine
@@ -50,9 +52,9 @@ def _hall_while_off(engine: Engine, rig: GranularRig) -> None:
     extra = s.shaft_pulses - engine._off_pulses0
     if extra >= OFF_PULSES:
         engine.alarms.raise_alarm(
-            "SENSOR_FAULT", f"{extra} shaft pulses with the motor off for "
-            f"{now - engine._off_since:.0f} s (Hall sensor or magnet fault, or the shaft "
-            "turned by hand)", now)
+            "SENSOR_FAULT", Msg("{pulses} shaft pulses with the motor off for {off_s:.0f} s "
+                                "(Hall sensor or magnet fault, or the shaft turned by hand)",
+                                pulses=extra, off_s=now - engine._off_since), now)
         engine._off_pulses0 = s.shaft_pulses
 
 
@@ -64,7 +66,7 @@ def check_granular_safety(engine: Engine) -> None:
     if s.plc_watchdog and engine.driving and "watchdog_trip" not in getattr(
             engine.rig, "expect", ()):
         # A trip is stop-class whatever DEVICE_ERROR usually is (Engine.trip).
-        engine.trip("DEVICE_ERROR", "PLC heartbeat watchdog tripped: the PLC forced 0 V")
+        engine.trip("DEVICE_ERROR", Msg("PLC heartbeat watchdog tripped: the PLC forced 0 V"))
         return
     _hall_while_off(engine, engine.rig)
     stop_v = engine.rig.calibration.stop_voltage_v
@@ -81,8 +83,9 @@ def check_granular_safety(engine: Engine) -> None:
         since = s.seconds_since_edge if s.seconds_since_edge is not None else 1e9
         no_edge = min(since, now - engine._motor_on_since)
         if no_edge > limit:
-            engine.trip("STALL", f"motor commanded {s.voltage_v:.2f} V but no shaft pulse for "
-                        f"{no_edge:.1f} s (stall or empty hopper)")
+            engine.trip("STALL", Msg("motor commanded {voltage_v:.2f} V but no shaft pulse for "
+                                     "{no_edge_s:.1f} s (stall or empty hopper)",
+                                     voltage_v=s.voltage_v, no_edge_s=no_edge))
             return
     g = s
     if max(g.speed_1_kmh, g.speed_2_kmh) > 0.5 and "hand_turn" not in getattr(
@@ -94,15 +97,15 @@ def check_granular_safety(engine: Engine) -> None:
             if now - engine._disagree_since > 2.0:
                 engine.alarms.raise_alarm(
                     "WHEEL_DISAGREE",
-                    f"wheel sensors disagree by "
-                    f"{pct:.0f} % ({g.speed_1_kmh:.2f} vs "
-                    f"{g.speed_2_kmh:.2f} km/h)",
+                    Msg("wheel sensors disagree by {pct:.0f} % ({speed_1_kmh:.2f} vs "
+                        "{speed_2_kmh:.2f} km/h)",
+                        pct=pct, speed_1_kmh=g.speed_1_kmh, speed_2_kmh=g.speed_2_kmh),
                     now,
                 )
         else:
             engine._disagree_since = None
     if s.target_limited and engine.driving:
-        engine.alarms.raise_alarm("TARGET_LIMITED", s.target_limited, now)
+        engine.alarms.raise_alarm("TARGET_LIMITED", message_for(s.target_limited), now)
     if abs(s.target_flow_g_min - engine._last_target_flow) > 0.01 * max(
         engine._last_target_flow, 1.0
     ):
@@ -121,30 +124,33 @@ def check_granular_safety(engine: Engine) -> None:
             if now - engine._off_rate_since > a.off_rate_time_s:
                 engine.alarms.raise_alarm(
                     "OFF_RATE",
-                    f"flow {s.flow_g_min:.0f} g/min is "
-                    f"{err:.0f} % off the target "
-                    f"{s.target_flow_g_min:.0f} g/min",
+                    Msg("flow {flow_g_min:.0f} g/min is {error_pct:.0f} % off the target "
+                        "{target_g_min:.0f} g/min",
+                        flow_g_min=s.flow_g_min, error_pct=err,
+                        target_g_min=s.target_flow_g_min),
                     now,
                 )
         else:
             engine._off_rate_since = None
 
 
-def sensor_sanity(engine: Engine, rejected: str | None) -> None:
+def sensor_sanity(engine: Engine, rejected: Msg | None) -> None:
     """A rejected read (``rejected``: why) is a SENSOR_FAULT (one alarm per episode, every
     cycle flagged in its row); so is a counter re-base. ``alarms.comms_fail_cycles`` in a
     row trip the run: the loop is blind."""
     if rejected is None:
         engine._rejected_cycles = 0
         if engine.rig.rebased:
-            engine.alarms.raise_alarm("SENSOR_FAULT", "PLC counters re-based after "
-                                      "implausible reads (a reset counter)", engine.now_s)
+            engine.alarms.raise_alarm("SENSOR_FAULT", Msg("PLC counters re-based after "
+                                                          "implausible reads (a reset counter)"),
+                                      engine.now_s)
         return
     engine.alarms.raise_alarm("SENSOR_FAULT", rejected, engine.now_s)
     engine._rejected_cycles += 1
     if engine._rejected_cycles >= engine.cfg.alarms.comms_fail_cycles and engine.driving:
-        engine.trip("SENSOR_FAULT", f"{engine._rejected_cycles} implausible reads in a row, "
-                    f"run stopped; the last: {rejected}")
+        engine.trip("SENSOR_FAULT", Msg("{reads} implausible reads in a row, run stopped; the "
+                                        "last: {rejected}",
+                                        reads=engine._rejected_cycles, rejected=rejected))
 
 
 def supervise_simulator(engine: Engine) -> None:
@@ -154,4 +160,4 @@ def supervise_simulator(engine: Engine) -> None:
     if sim is None or sim.failure is None or engine._sim_failure_seen:
         return
     engine._sim_failure_seen = True
-    engine.trip("DEVICE_ERROR", sim.failure)
+    engine.trip("DEVICE_ERROR", message_for(sim.failure))

@@ -149,10 +149,10 @@ def resolve_schedule(cfg: Config, store: Store) -> tuple[GainSchedule | None, di
         raise ValueError(Msg("controller.schedule_file: kind 'segmented' needs a schedule "
                              "(schedule_file or schedule_preset = 'paper-table2')"))
     if kind == "predictive" and not schedule.predictive:
-        raise ValueError(Msg("controller.schedule_file: {arg0} has segments without a "
+        raise ValueError(Msg("controller.schedule_file: {source} has segments without a "
                              "correction gain; kind 'predictive' needs a schedule from "
                              "'fertibench tune --method robust'",
-                             arg0=meta['schedule_source']))
+                             source=meta['schedule_source']))
     meta["schedule"] = schedule.to_dict()
     return schedule, meta
 

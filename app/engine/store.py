@@ -30,6 +30,7 @@ import sqlite3
 import threading
 from collections.abc import Callable, Generator, Iterable
 from contextlib import contextmanager
+from dataclasses import replace
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
@@ -84,6 +85,18 @@ def _inserted_id(cur: sqlite3.Cursor) -> int:
     row_id = cur.lastrowid
     assert row_id is not None, "an INSERT sets lastrowid"
     return row_id
+
+
+def _with_code(alarm: Alarm, code_json: str | None) -> Alarm:
+    """``alarm`` with its message as the :class:`Msg` stored with it (kept as the stored
+    text when there is none, or when it no longer formats: a template since changed)."""
+    if code_json is None:
+        return alarm
+    try:
+        message = Msg.from_payload(_json.loads(code_json))
+    except (ValueError, KeyError, IndexError, TypeError, AttributeError):
+        return alarm
+    return replace(alarm, message=message)
 
 
 _LAST_PEOPLE = {column: f"SELECT {column} FROM runs WHERE {column} IS NOT NULL AND "  # noqa: S608
@@ -222,8 +235,8 @@ class Store:
     def end_run(self, run_id: str, status: str, ended_at: str | datetime | None = None) -> Run:
         """Close a running run with a final ``status`` (not ``running``)."""
         if status not in RUN_STATUSES[1:]:
-            raise ValueError(Msg("status must be one of {arg0}, got {status!r}",
-                                 arg0=RUN_STATUSES[1:], status=status))
+            raise ValueError(Msg("status must be one of {statuses}, got {status!r}",
+                                 statuses=RUN_STATUSES[1:], status=status))
         with self._tx() as db:
             run = self.run(run_id)
             if run.status != "running":
@@ -416,14 +429,18 @@ class Store:
     def add_alarm(self, run_id: str | None, time_s: float, code: str, message: str, *,
                   wall_time: str | datetime | None = None, config_hash: Any = FROM_RUN,
                   calibration_version: Any = FROM_RUN, seed: Any = FROM_RUN) -> Alarm:
-        """Store an alarm (``run_id`` ``None`` for one raised outside a run)."""
+        """Store an alarm (``run_id`` ``None`` for one raised outside a run); a
+        :class:`Msg` ``message`` is stored with its code (:class:`Alarm`)."""
         prov = self._provenance(run_id, config_hash, calibration_version, seed)
+        code_json = _json.dumps(message.payload(), "message") if isinstance(message, Msg) \
+            else None
         with self._tx() as db:
             cur = db.execute(
-                "INSERT INTO alarms (run_id, time_s, wall_time, code, message, config_hash, "
-                "calibration_version, seed) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                "INSERT INTO alarms (run_id, time_s, wall_time, code, message, "
+                "message_code_json, config_hash, calibration_version, seed) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (run_id, finite("time_s", time_s), self._stamp("wall_time", wall_time),
-                 identifier("code", code), text("message", message), *prov))
+                 identifier("code", code), text("message", message), code_json, *prov))
             cur_id = _inserted_id(cur)
         return self._alarms("WHERE id = ?", (cur_id,))[0]
 
@@ -449,7 +466,7 @@ class Store:
 
     def _alarms(self, where: str, params: Iterable[Any]) -> list[Alarm]:
         rows = self._q(f"SELECT * FROM alarms {where} ORDER BY id", params)
-        return [record(Alarm, r) for r in rows]
+        return [_with_code(record(Alarm, r), r["message_code_json"]) for r in rows]
 
     # -- commissioning -------------------------------------------------------------------
 

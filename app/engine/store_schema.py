@@ -61,6 +61,12 @@ MIGRATIONS: dict[int, list[str]] = {
             summary_json TEXT NOT NULL)""",
         "CREATE INDEX commissioning_by_devices ON commissioning(bench, devices_hash)",
     ],
+    3: [
+        # An alarm's message with its code (control.text.Msg payload, JSON; NULL for the
+        # rows of older versions and texts without a code): a report re-rendered in
+        # another language renders it there. ``message`` keeps the English text.
+        "ALTER TABLE alarms ADD COLUMN message_code_json TEXT",
+    ],
 }
 """Schema version -> statements bringing the previous version to it."""
 
@@ -149,7 +155,9 @@ class Result:
 
 @dataclass(frozen=True, slots=True)
 class Alarm:
-    """An alarm raised at engine time ``time_s`` (seconds) / ``wall_time`` (ISO UTC)."""
+    """An alarm raised at engine time ``time_s`` (seconds) / ``wall_time`` (ISO UTC);
+    ``message`` is a :class:`control.text.Msg` when it was stored with its code (render
+    it with ``app.i18n.render``), else the text as stored."""
 
     id: int
     run_id: str | None
