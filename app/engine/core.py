@@ -105,7 +105,7 @@ class Engine:
         self._ended_by: Msg | None = None  # why the run ended, for its summary
         self.deadline_s: float | None = None  # engine time the run ends by itself
         self.lease_client: int | None = None  # the run stops when this client is gone
-        self.scheduling = "normal (embedded engine)"  # what run() was granted
+        self.scheduling = Msg("normal (embedded engine)")  # what run() was granted
         #: Why the PLC is not driven: it runs another program version (None: it is ours).
         self.program_refusal: Msg | None = None
         self.commissioning = commissioning.current(runbook.store, cfg)
@@ -482,7 +482,7 @@ class Engine:
             if not isinstance(self.clock, SteppedClock):
                 self.scheduling = acquire_realtime(self.cfg.controller.realtime_priority)
             else:
-                self.scheduling = "normal (stepped clock: never real-time)"
+                self.scheduling = Msg("normal (stepped clock: never real-time)")
             log.info("engine loop scheduling: %s", self.scheduling)
             gc_pacer.start()
         try:

@@ -22,29 +22,32 @@ import gc
 import os
 import threading
 
+from control.text import Msg
+
 NICE = -10
 
 
-def acquire_realtime(priority: int) -> str:
+def acquire_realtime(priority: int) -> Msg:
     """Ask for SCHED_FIFO ``priority`` (1-99) for the calling thread; returns what was
     granted ("SCHED_FIFO 10", "nice -10", "normal (...why...)")."""
     if priority <= 0:
-        return "normal (controller.realtime_priority = 0)"
-    why = "SCHED_FIFO not available on this system"
+        return Msg("normal (controller.realtime_priority = 0)")
+    why = Msg("SCHED_FIFO not available on this system")
     setsched = getattr(os, "sched_setscheduler", None)
     if setsched is not None:
         try:
             policy = os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0)
             setsched(0, policy, os.sched_param(priority))
-            return f"SCHED_FIFO {priority}"
+            return Msg("SCHED_FIFO {priority}", priority=priority)
         except OSError as exc:
-            why = f"SCHED_FIFO not permitted ({exc.strerror or exc})"
+            why = Msg("SCHED_FIFO not permitted ({error})", error=exc.strerror or str(exc))
     try:
         # Linux nice values are per thread: the native id names only the loop thread.
         os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), NICE)
-        return f"nice {NICE} ({why})"
+        return Msg("nice {nice} ({why})", nice=NICE, why=why)
     except (OSError, AttributeError) as exc:
-        return f"normal ({why}; nice {NICE} not permitted: {exc})"
+        return Msg("normal ({why}; nice {nice} not permitted: {exc})", why=why, nice=NICE,
+                   exc=str(exc))
 
 
 class GcPacer:
