@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from app.engine.alarms import AlarmManager
 from app.engine.store import Store
+from control.text import Msg
 
 
 def manager(tmp_path):
@@ -21,10 +22,10 @@ def manager(tmp_path):
 def test_the_warnings_of_an_ended_run_close_and_its_stops_stay_open(tmp_path):
     store, run, alarms, events = manager(tmp_path)
     try:
-        off = alarms.raise_alarm("OFF_RATE", "actual 12 % below target for 5 s", 3.0)
-        stall = alarms.raise_alarm("STALL", "no shaft edge for 2 s", 4.0)
+        off = alarms.raise_alarm("OFF_RATE", Msg("actual 12 % below target for 5 s"), 3.0)
+        stall = alarms.raise_alarm("STALL", Msg("no shaft edge for 2 s"), 4.0)
         run["id"] = "session-1"
-        idle = alarms.raise_alarm("SENSOR_FAULT", "wheel 1 counter jumped", 5.0)
+        idle = alarms.raise_alarm("SENSOR_FAULT", Msg("wheel 1 counter jumped"), 5.0)
         assert alarms.close_run("manual-1") == [off.id]
         assert [a.code for a in alarms.unacknowledged] == ["STALL", "SENSOR_FAULT"]
         assert [a.code for a in alarms.latched] == ["STALL"] and stall is not None
@@ -38,10 +39,10 @@ def test_the_warnings_of_an_ended_run_close_and_its_stops_stay_open(tmp_path):
 def test_a_closed_warning_can_be_raised_again_in_the_next_run(tmp_path):
     store, run, alarms, _ = manager(tmp_path)
     try:
-        alarms.raise_alarm("OFF_RATE", "low", 1.0)
+        alarms.raise_alarm("OFF_RATE", Msg("low"), 1.0)
         alarms.close_run("manual-1")
         run["id"] = "manual-2"
-        again = alarms.raise_alarm("OFF_RATE", "low again", 9.0)
+        again = alarms.raise_alarm("OFF_RATE", Msg("low again"), 9.0)
         assert again is not None and again.run_id == "manual-2"
     finally:
         store.close()
@@ -51,12 +52,12 @@ def test_an_acknowledged_warning_stays_quiet_while_its_condition_lasts(tmp_path)
     """Found walking the TUI: acknowledging TARGET_LIMITED brought a new one at once."""
     store, _, alarms, _ = manager(tmp_path)
     try:
-        first = alarms.raise_alarm("TARGET_LIMITED", "held at the limit", 10.0)
+        first = alarms.raise_alarm("TARGET_LIMITED", Msg("held at the limit"), 10.0)
         alarms.acknowledge(first.id)
         for t in (10.1, 10.2, 13.0, 17.9):  # the check asks every cycle it holds
-            assert alarms.raise_alarm("TARGET_LIMITED", "held at the limit", t) is None
+            assert alarms.raise_alarm("TARGET_LIMITED", Msg("held at the limit"), t) is None
         # gone for more than EPISODE_GAP_S, then back: a new episode, a new alarm
-        again = alarms.raise_alarm("TARGET_LIMITED", "held at the limit", 30.0)
+        again = alarms.raise_alarm("TARGET_LIMITED", Msg("held at the limit"), 30.0)
         assert again is not None and again.id != first.id
     finally:
         store.close()

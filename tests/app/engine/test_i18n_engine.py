@@ -84,6 +84,7 @@ def test_an_alarm_reaches_two_clients_each_reading_its_language_and_the_store_ke
             seen_en = event(en_client, "alarm")
             driver._next_heartbeat = beat
             wait_t(zh_client, zh_client.call("status")["t_s"] + 0.5)
+            listed = en_client.call("status")["alarms"]
             with pytest.raises(EngineError) as refused:
                 zh_client.call("set_mode", mode="manual", rate_kg_h=100.0)
             with pytest.raises(EngineError) as no_control:
@@ -103,6 +104,9 @@ def test_an_alarm_reaches_two_clients_each_reading_its_language_and_the_store_ke
         assert field(seen_zh, "message") == WATCHDOG_ZH
     with language("en"):
         assert field(seen_en, "message") == WATCHDOG_EN
+    (in_status,) = [a for a in listed if a["id"] == seen_en["id"]]
+    with language("zh"):  # the status reply's alarm list carries the code too
+        assert field(in_status, "message") == WATCHDOG_ZH
     assert closed["id"] == seen_en["id"] and "by" not in closed  # the operator acknowledged
     # refusals: rendered in the client's language, English text unchanged
     assert str(refused.value) == "mode: refused until the alarm(s) DEVICE_ERROR are acknowledged"
