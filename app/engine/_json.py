@@ -24,19 +24,40 @@ def _default(obj: Any) -> Any:
     raise TypeError(Msg("{type_name} is not JSON serialisable", type_name=type(obj).__name__))
 
 
+def _all_finite(value: Any) -> bool:
+    if isinstance(value, float):
+        return math.isfinite(value)
+    if isinstance(value, dict):
+        return all(_all_finite(v) for v in value.values())
+    if isinstance(value, list | tuple):
+        return all(_all_finite(v) for v in value)
+    return True
+
+
+def payload(message: Msg) -> dict[str, Any] | None:
+    """``message``'s code and arguments, or ``None`` when an argument is NaN or infinite
+    (a refused reading of ``nan``): JSON cannot carry it, nor could a client format it
+    (``{value:g}`` of ``null``), so such a message goes as its English text only."""
+    found = message.payload()
+    return found if _all_finite(found) else None
+
+
 def with_codes(value: Any) -> Any:
     """``value`` with each message that has a code (a :class:`Msg` under key ``k`` of a
     dict) sent twice: as its English text under ``k`` (what every reader understands) and
     as its code and arguments under ``k_msg`` (what a client renders in its language; a
-    list of messages gets a list, ``None`` where an item has no code)."""
+    list of messages gets a list, ``None`` where an item has no code). A message with a
+    NaN or infinite argument has no ``k_msg`` (:func:`payload`)."""
     if isinstance(value, dict):
         out: dict[Any, Any] = {}
         for k, v in value.items():
             out[k] = with_codes(v)
             if isinstance(v, Msg):
-                out[f"{k}_msg"] = v.payload()
+                code = payload(v)
+                if code is not None:
+                    out[f"{k}_msg"] = code
             elif isinstance(v, list | tuple) and any(isinstance(i, Msg) for i in v):
-                out[f"{k}_msg"] = [i.payload() if isinstance(i, Msg) else None for i in v]
+                out[f"{k}_msg"] = [payload(i) if isinstance(i, Msg) else None for i in v]
         return out
     if isinstance(value, list | tuple):
         return [with_codes(v) for v in value]

@@ -169,12 +169,18 @@ def ok_reply(request_id: int, result: dict[str, Any]) -> bytes:
 
 def error_reply(request_id: int | None, error: Any) -> bytes:
     """Encoded failure reply with a one-line error text and, when the error carries a
-    code (:class:`control.text.Msg`), ``error_msg``: its code and arguments."""
+    code (:class:`control.text.Msg`), ``error_msg``: its code and arguments (text
+    arguments on one line, as the text; none when it would render longer than the
+    text, or with a NaN argument: then the text alone, see ``_json.payload``)."""
     reply: dict[str, Any] = {"v": PROTOCOL_VERSION, "id": request_id, "ok": False,
                              "error": one_line(error)}
     code = message_of(error)
     if code is not None:
-        reply["error_msg"] = code.payload()
+        flat = Msg(code.template, **{k: " ".join(v.split()) if type(v) is str else v
+                                     for k, v in code.args.items()})
+        found = _json.payload(flat) if str(flat) == reply["error"] else None
+        if found is not None:
+            reply["error_msg"] = found
     return encode(reply)
 
 

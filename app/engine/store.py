@@ -432,8 +432,8 @@ class Store:
         """Store an alarm (``run_id`` ``None`` for one raised outside a run); a
         :class:`Msg` ``message`` is stored with its code (:class:`Alarm`)."""
         prov = self._provenance(run_id, config_hash, calibration_version, seed)
-        code_json = _json.dumps(message.payload(), "message") if isinstance(message, Msg) \
-            else None
+        coded = _json.payload(message) if isinstance(message, Msg) else None
+        code_json = None if coded is None else _json.dumps(coded, "message")
         with self._tx() as db:
             cur = db.execute(
                 "INSERT INTO alarms (run_id, time_s, wall_time, code, message, "

@@ -42,7 +42,10 @@ def test_constant_voltage_above_the_calibration_is_unreachable_not_a_crash(engin
     assert check == {"reachable": False, "target_speed_rpm": None, "target_voltage_v": None,
                      "target_flow_g_min": None,
                      "reason": "voltage_v must be within [0, 5] V (calibration.max_voltage_v), "
-                               "got 7 V"}
+                               "got 7 V",
+                     "reason_msg": {"t": "voltage_v must be within [0, {vmax:g}] V "
+                                         "(calibration.max_voltage_v), got {value:g} V",
+                                    "a": {"vmax": 5.0, "value": 7.0}}}  # its code: each client's language
     assert engine.call("check_target", kind="voltage_v", value=3.0)["reachable"] is True
 
 

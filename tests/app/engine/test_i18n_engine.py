@@ -241,3 +241,30 @@ def test_every_engine_text_has_a_chinese_translation_with_the_same_placeholders(
         elif placeholders(msgid) != placeholders(found):
             broken.append((msgid, found))
     assert missing == [] and broken == []
+
+
+def test_a_message_json_cannot_carry_goes_as_its_text_and_a_multiline_one_on_one_line(tmp_path):
+    """A refused reading of ``nan``: its code cannot go (JSON has no NaN, and no client
+    could format ``{value:g}`` of null), so the reply has the English text alone instead
+    of no reply at all; the store keeps such an alarm without its code. An error whose
+    argument spans lines is sent on one line, its code too."""
+    import json
+
+    from app.engine.ipc_protocol import error_reply
+
+    nan = Msg("value must be within [{lo:g}, {hi:g}] V, got {value:g}",
+              lo=-1.0, hi=12.0, value=float("nan"))
+    reply = json.loads(error_reply(7, ValueError(nan)))
+    assert reply["error"] == "value must be within [-1, 12] V, got nan"
+    assert "error_msg" not in reply
+    multi = Msg("internal error: {exc}", exc="kaboom\nsecond line")
+    reply = json.loads(error_reply(8, RuntimeError(multi)))
+    assert reply["error"] == "internal error: kaboom second line"
+    assert reply["error_msg"] == {"t": "internal error: {exc}",
+                                  "a": {"exc": "kaboom second line"}}
+    with language("zh"):
+        assert render(reply["error_msg"]) == "内部错误：kaboom second line"
+    with Store(tmp_path / "n.db") as store:
+        store.add_alarm(None, 1.0, "OFF_RATE", nan)
+        (row,) = store.alarms()
+    assert row.message == str(nan) and not isinstance(row.message, Msg)
