@@ -17,6 +17,13 @@ an error, so a client written against a newer protocol fails loudly, not silentl
 Requests longer than ``MAX_LINE_BYTES`` are answered with an error and discarded up to the
 next line end; the connection stays open.
 
+Texts for people (alarm messages, refusals, reasons, device states) are sent with their
+code (issue 16): a text field ``k`` that is a :class:`control.text.Msg` also goes as
+``k_msg`` = ``{"t": template, "a": {name: value}}`` and an error reply has ``error_msg``;
+the client renders them in its own language (``app.i18n.field`` / ``render``), so two
+clients in two languages each read theirs. A message that JSON cannot carry (a NaN
+argument) goes as its English text only.
+
 Commands handled by the server itself (``SERVER_COMMANDS``):
 ``take_control {"force": bool}``, ``release_control``, ``subscribe`` /
 ``unsubscribe {"telemetry": bool, "events": bool}`` (both default true; clients start
