@@ -30,6 +30,31 @@ WATCHDOG_EN = "PLC heartbeat watchdog tripped: the PLC forced 0 V"
 WATCHDOG_ZH = "PLC 心跳看门狗动作：PLC 已强制输出 0 V"
 
 
+@pytest.fixture(autouse=True)
+def folded_catalog(monkeypatch):
+    """The Chinese catalog as ``catalog update`` makes it: the main ``.po`` with the
+    parts filling what it lacks (a branch commits only its part; the merged ``.po`` is
+    regenerated from the parts), so these tests read the translations either way."""
+    import gettext
+    import io
+
+    from babel.messages.catalog import Catalog
+    from babel.messages.mofile import write_mo
+
+    import app.i18n
+
+    merged = Catalog(locale="zh_CN", domain="fertibench")
+    for msgid, msgstr in _translations().items():
+        merged.add(msgid, msgstr)
+    buffer = io.BytesIO()
+    write_mo(buffer, merged)
+    buffer.seek(0)
+    zh = gettext.GNUTranslations(buffer)
+    real = app.i18n.translations
+    monkeypatch.setattr(app.i18n, "translations",
+                        lambda lang: zh if lang == "zh" else real(lang))
+
+
 @pytest.fixture
 def env(short_dir, monkeypatch):
     monkeypatch.setenv("FERTIBENCH_RUNTIME_DIR", str(short_dir / "run"))
