@@ -17,6 +17,13 @@ an error, so a client written against a newer protocol fails loudly, not silentl
 Requests longer than ``MAX_LINE_BYTES`` are answered with an error and discarded up to the
 next line end; the connection stays open.
 
+Texts for people (alarm messages, refusals, reasons, device states) are sent with their
+code (issue 16): a text field ``k`` that is a :class:`control.text.Msg` also goes as
+``k_msg`` = ``{"t": template, "a": {name: value}}`` and an error reply has ``error_msg``;
+the client renders them in its own language (``app.i18n.field`` / ``render``), so two
+clients in two languages each read theirs. A message that JSON cannot carry (a NaN
+argument) goes as its English text only.
+
 Commands handled by the server itself (``SERVER_COMMANDS``):
 ``take_control {"force": bool}``, ``release_control``, ``subscribe`` /
 ``unsubscribe {"telemetry": bool, "events": bool}`` (both default true; clients start
@@ -145,12 +152,12 @@ def non_finite_arg(value: Any, path: str = "") -> tuple[str, float] | None:
     return None
 
 
-def _finite_args_message(cmd: str, args: dict[str, Any]) -> str | None:
+def _finite_args_message(cmd: str, args: dict[str, Any]) -> Msg | None:
     found = non_finite_arg(args)
     if found is None:
         return None
-    return (f"{cmd}: argument {found[0]} must be a finite number, got {found[1]!r} (NaN and "
-            "infinities are not JSON)")
+    return Msg("{cmd}: argument {argument} must be a finite number, got {value!r} (NaN and "
+               "infinities are not JSON)", cmd=cmd, argument=found[0], value=found[1])
 
 
 def request_message(request_id: int, cmd: str, args: dict[str, Any]) -> bytes:
@@ -169,12 +176,18 @@ def ok_reply(request_id: int, result: dict[str, Any]) -> bytes:
 
 def error_reply(request_id: int | None, error: Any) -> bytes:
     """Encoded failure reply with a one-line error text and, when the error carries a
-    code (:class:`control.text.Msg`), ``error_msg``: its code and arguments."""
+    code (:class:`control.text.Msg`), ``error_msg``: its code and arguments (text
+    arguments on one line, as the text; none when it would render longer than the
+    text, or with a NaN argument: then the text alone, see ``_json.payload``)."""
     reply: dict[str, Any] = {"v": PROTOCOL_VERSION, "id": request_id, "ok": False,
                              "error": one_line(error)}
     code = message_of(error)
     if code is not None:
-        reply["error_msg"] = code.payload()
+        flat = Msg(code.template, **{k: " ".join(v.split()) if type(v) is str else v
+                                     for k, v in code.args.items()})
+        found = _json.payload(flat) if str(flat) == reply["error"] else None
+        if found is not None:
+            reply["error_msg"] = found
     return encode(reply)
 
 
@@ -206,19 +219,20 @@ def parse_request(line: bytes) -> Request:
     except RecursionError:
         raise ProtocolError(Msg("malformed JSON: nested too deeply")) from None
     if not isinstance(msg, dict):
-        raise ProtocolError(Msg("request must be a JSON object, got {arg0}",
-                                arg0=type(msg).__name__))
+        raise ProtocolError(Msg("request must be a JSON object, got {type_name}",
+                                type_name=type(msg).__name__))
     raw_id = msg.get("id")
     request_id = raw_id if isinstance(raw_id, int) and not isinstance(raw_id, bool) else None
     if "v" not in msg:
         raise ProtocolError(Msg("missing field 'v' (protocol version)"), request_id)
     if type(msg["v"]) is not int or msg["v"] != PROTOCOL_VERSION:
-        raise ProtocolError(Msg("unsupported protocol version {arg0!r} (this engine speaks "
+        raise ProtocolError(Msg("unsupported protocol version {version!r} (this engine speaks "
                                 "v{PROTOCOL_VERSION})",
-                                arg0=msg['v'], PROTOCOL_VERSION=PROTOCOL_VERSION), request_id)
+                                version=msg['v'], PROTOCOL_VERSION=PROTOCOL_VERSION), request_id)
     unknown = sorted(set(msg) - _REQUEST_FIELDS)
     if unknown:
-        raise ProtocolError(Msg("unknown field(s) {arg0}", arg0=', '.join(map(repr, unknown))), request_id)
+        raise ProtocolError(Msg("unknown field(s) {fields}",
+                                fields=', '.join(map(repr, unknown))), request_id)
     if "id" not in msg:
         raise ProtocolError(Msg("missing field 'id'"))
     if request_id is None:
@@ -230,8 +244,8 @@ def parse_request(line: bytes) -> Request:
         raise ProtocolError(Msg("field 'cmd' must be a non-empty string, got {cmd!r}", cmd=cmd), request_id)
     args = msg.get("args", {})
     if not isinstance(args, dict):
-        raise ProtocolError(Msg("field 'args' must be an object, got {arg0}",
-                                arg0=type(args).__name__),
+        raise ProtocolError(Msg("field 'args' must be an object, got {type_name}",
+                                type_name=type(args).__name__),
                             request_id)
     problem = _finite_args_message(cmd, args)
     if problem is not None:
