@@ -20,8 +20,10 @@ import math
 
 import numpy as np
 
+from app.i18n import N_
 from app.reports.reproduce import Figure, PaperTable, Section
 from app.reports.svg import Series
+from app.reports.words import text_field
 from control import hall_sim as hs
 from control.accuracy import error_pct, precision_theta_pct
 from control.calibration import PAPER_CALIBRATION, OutOfRange
@@ -32,6 +34,7 @@ from control.pid import PAPER_START_GAINS, PIDGains
 from control.plants import GranularMotor
 from control.rates import per_motor_flow_from_kg_h
 from control.schedule import PAPER_TABLE2, SEGMENT_REFERENCE_RPM, GainSchedule
+from control.text import Msg, text_of
 from control.tuning import rastrigin_check, tune_pid, tune_segmented
 
 TS = 0.1
@@ -53,14 +56,15 @@ CATCH_S, WARM_S = 60.0, 20.0
 
 
 def _s(x: float | None, spec: str = ".2f", none: str = "never") -> str:
-    return none if x is None else format(x, spec)
+    """``x`` formatted with ``spec``; ``none`` (a message: "never") for no value."""
+    return (Msg("never") if none == "never" else none) if x is None else format(x, spec)
 
 
 def _settle(x: float | None) -> str:
     """A settling time of a 10 s window: the last sample outside the band + Ts, so a
     value at the window's end means the response never stayed in the band."""
     if x is None or x >= HORIZON_S - 1e-9:
-        return f"not within {HORIZON_S:g} s"
+        return Msg("not within {horizon_s:g} s", horizon_s=HORIZON_S)
     return f"{x:.1f} s"
 
 
@@ -99,6 +103,31 @@ def _pct(t, y, target) -> list[tuple[float, float]]:
     return [(float(a), float(b) / target * 100.0) for a, b in zip(t, y, strict=True)]
 
 
+def _bound_text(bound_s: float, *, below: bool, droop_rpm: float | None) -> str:
+    """The response-time row's explanation: the minimum-time bound, whether the paper's
+    value is below it, and the start gains' droop (``droop_rpm``: the speed at the
+    window's end, for the start gains only). One whole sentence per variant."""
+    if below and droop_rpm is not None:
+        return Msg("no controller within 0-5 V reaches the 2 % band of 50 r/min before "
+                   "{bound_s:.1f} s (full voltage from rest, T = 1 s); the paper's 0.36 s is "
+                   "below it: it was simulated without the clamp; the start gains without "
+                   "feed-forward leave a proportional droop that Ki = 0.1 /s removes over "
+                   "tens of seconds ({speed_rpm:.1f} r/min at {horizon_s:g} s)",
+                   bound_s=bound_s, speed_rpm=droop_rpm, horizon_s=HORIZON_S)
+    if below:
+        return Msg("no controller within 0-5 V reaches the 2 % band of 50 r/min before "
+                   "{bound_s:.1f} s (full voltage from rest, T = 1 s); the paper's 0.36 s is "
+                   "below it: it was simulated without the clamp", bound_s=bound_s)
+    if droop_rpm is not None:
+        return Msg("no controller within 0-5 V reaches the 2 % band of 50 r/min before "
+                   "{bound_s:.1f} s (full voltage from rest, T = 1 s); the start gains "
+                   "without feed-forward leave a proportional droop that Ki = 0.1 /s removes "
+                   "over tens of seconds ({speed_rpm:.1f} r/min at {horizon_s:g} s)",
+                   bound_s=bound_s, speed_rpm=droop_rpm, horizon_s=HORIZON_S)
+    return Msg("no controller within 0-5 V reaches the 2 % band of 50 r/min before "
+               "{bound_s:.1f} s (full voltage from rest, T = 1 s)", bound_s=bound_s)
+
+
 def section(seed: int) -> tuple[Section, dict[str, float], list[tuple[str, str, str]]]:
     """The granular section, its facts (for tests) and the search budgets used."""
     cal = PAPER_CALIBRATION
@@ -113,28 +142,34 @@ def section(seed: int) -> tuple[Section, dict[str, float], list[tuple[str, str, 
         n_model = 15.71 * vc - 20.32
         n_true = float(motor.static_speed_rpm(vc))
         hall = math.floor(n_true * 4.0 * 60.0 / 60.0) * 15.0 / 60.0  # G5, t2 = 60 s
-        expl = f"residual {n_paper - n_model:+.2f} r/min of the regression (R² 0.9998)"
+        expl = Msg("residual {residual_rpm:+.2f} r/min of the regression (R² 0.9998)",
+                   residual_rpm=n_paper - n_model)
         if vc == 1.5:
             v3 = cal.voltage_for_speed_v(3.0)
             facts["voltage_for_3rpm_v"] = v3
-            expl = (f"the regression puts 1.5 V at {n_model:.2f} r/min, not 3: a steady "
-                    f"3 r/min needs {v3:.2f} V, below the 1.5 V stop, so the 3 r/min "
-                    "segment reference (Table 2) is out of range; ours tunes the lowest "
-                    "segment at 6.5 r/min")
-        rows.append([f"n at {vc:g} V [r/min]", f"{n_paper:g}", f"{n_model:.2f}",
-                     f"{hall:.2f} (Hall count over 60 s)", expl])
+            expl = Msg("the regression puts 1.5 V at {speed_rpm:.2f} r/min, not 3: a "
+                       "steady 3 r/min needs {voltage_v:.2f} V, below the 1.5 V stop, so "
+                       "the 3 r/min segment reference (Table 2) is out of range; ours "
+                       "tunes the lowest segment at 6.5 r/min",
+                       speed_rpm=n_model, voltage_v=v3)
+        rows.append([Msg("n at {voltage_v:g} V [r/min]", voltage_v=vc), f"{n_paper:g}",
+                     f"{n_model:.2f}",
+                     Msg("{speed_rpm:.2f} (Hall count over 60 s)", speed_rpm=hall), expl])
     facts["speed_at_stop_rpm"] = 15.71 * 1.5 - 20.32
-    tables.append(PaperTable("granular-table-1", "G Table 1: control voltage and shaft speed",
-                             rows, note="Model: G3 n = 15.71 Vc - 20.32 with the stop below "
-                             "1.5 V; bench: the simulator's motor counted by the shaft Hall "
-                             "sensor (4 magnets, G5) over 60 s, one pulse = 0.25 r/min."))
+    tables.append(PaperTable("granular-table-1",
+                             Msg("G Table 1: control voltage and shaft speed"), rows,
+                             note=Msg("Model: G3 n = 15.71 Vc - 20.32 with the stop below "
+                                      "1.5 V; bench: the simulator's motor counted by the "
+                                      "shaft Hall sensor (4 magnets, G5) over 60 s, one "
+                                      "pulse = 0.25 r/min.")))
     figures.append(Figure(
-        "granular-fig-table1", "Shaft speed against control voltage (G Table 1, G3)",
-        "control voltage Vc [V]", "shaft speed [r/min]",
-        [Series("paper, measured", list(zip(TABLE1_V, TABLE1_RPM, strict=True)), "scatter"),
+        "granular-fig-table1", Msg("Shaft speed against control voltage (G Table 1, G3)"),
+        Msg("control voltage Vc [V]"), Msg("shaft speed [r/min]"),
+        [Series(Msg("paper, measured"), list(zip(TABLE1_V, TABLE1_RPM, strict=True)),
+                "scatter"),
          Series("G3 n = 15.71 Vc - 20.32", [(1.5, 15.71 * 1.5 - 20.32), (5.0, 15.71 * 5 - 20.32)],
                 dashed=True)],
-        "The regression and the measured points; below 1.5 V the motor stops."))
+        Msg("The regression and the measured points; below 1.5 V the motor stops.")))
 
     # ---------------------------------------------------------------- targets out of range
     need = cal.speed_for_flow_rpm(per_motor_flow_from_kg_h(200.0, MOTORS), GATE_MM)
@@ -142,25 +177,26 @@ def section(seed: int) -> tuple[Section, dict[str, float], list[tuple[str, str, 
     facts["max_speed_rpm"] = cal.max_speed_rpm
     try:
         cal.check_reachable_speed(need, what="200 kg/h preset")
-        msg200 = "accepted"
+        msg200: str = Msg("accepted")
     except OutOfRange as exc:
-        msg200 = f"refused: {exc}"
+        msg200 = Msg("refused: {reason}", reason=text_of(exc))
     try:
         cal.check_reachable_speed(3.0, what="3 r/min")
-        msg3 = "accepted"
+        msg3: str = Msg("accepted")
     except OutOfRange as exc:
-        msg3 = f"refused: {exc}"
-    tables.append(PaperTable("granular-presets", "G §4 manual presets and the lowest segment",
-                             [["200 kg/h manual preset (N = 2, L = 10 mm)", "offered",
-                               f"needs {need:.1f} r/min > {cal.max_speed_rpm:.1f} r/min at 5 V",
-                               msg200, "G4 inverted: 200 kg/h = 1667 g/min per motor needs "
-                               f"{need:.1f} r/min; two motors at a 10 mm gate top out at "
-                               f"{cal.max_speed_rpm:.1f} r/min (5 V): the preset needs a "
-                               "wider gate or a third motor"],
-                              ["3 r/min (lowest segment's reference)", "3 r/min at 1.5 V",
-                               f"{facts['voltage_for_3rpm_v']:.3f} V needed", msg3,
-                               "below the stop voltage; the engine refuses it instead of "
-                               "clipping"]]))
+        msg3 = Msg("refused: {reason}", reason=text_of(exc))
+    tables.append(PaperTable(
+        "granular-presets", Msg("G §4 manual presets and the lowest segment"),
+        [[Msg("200 kg/h manual preset (N = 2, L = 10 mm)"), Msg("offered"),
+          Msg("needs {need_rpm:.1f} r/min > {max_rpm:.1f} r/min at 5 V", need_rpm=need,
+              max_rpm=cal.max_speed_rpm),
+          msg200, Msg("G4 inverted: 200 kg/h = 1667 g/min per motor needs {need_rpm:.1f} "
+                      "r/min; two motors at a 10 mm gate top out at {max_rpm:.1f} r/min "
+                      "(5 V): the preset needs a wider gate or a third motor",
+                      need_rpm=need, max_rpm=cal.max_speed_rpm)],
+         [Msg("3 r/min (lowest segment's reference)"), Msg("3 r/min at 1.5 V"),
+          Msg("{voltage_v:.3f} V needed", voltage_v=facts["voltage_for_3rpm_v"]), msg3,
+          Msg("below the stop voltage; the engine refuses it instead of clipping")]]))
 
     # ---------------------------------------------------------------- Table 2 (segments)
     limit = p_only_limit()
@@ -175,30 +211,42 @@ def section(seed: int) -> tuple[Section, dict[str, float], list[tuple[str, str, 
         bench_settle.append(mb.settling_time_s)
         bound = minimum_time_bound_s(n, sample_time_s=TS)
         g = seg.gains
-        t2_traces.append(Series(f"Table 2 at {n:g} r/min", _pct(t, y, n)))
-        bench_traces.append(Series(f"bench at {n:g} r/min", _pct(tb, yb, n)))
-        rows.append([f"[{seg.low:g}, {seg.high:g}) V at {n:g} r/min",
-                     f"Kp {g.kp:.2f} Ki {g.ki_per_s:.2f} Kd {g.kd_s:.2f}; no overshoot",
-                     f"settling {_settle(m.settling_time_s)}, overshoot "
-                     f"{m.overshoot_pct:.1f} %, last 3 s peak to peak {pp:.1f} %",
-                     f"predictive: settling {_settle(mb.settling_time_s)} (bound "
-                     f"{bound:.1f} s), overshoot {mb.overshoot_pct:.2f} %",
-                     f"Kp = {g.kp:g} > {limit:.2f}, the P-only stability limit of the "
-                     "100 ms sampled loop: it limit-cycles against the 0-5 V clamp. "
-                     "Tuned in continuous time without the clamp."])
-    tables.append(PaperTable("granular-table-2", "G Table 2: the segmented gains", rows,
-                             note="Paper's model: Table 2 as printed (per-second gains, no "
-                             "feed-forward), ideal sensor, 10 s from rest; 2 % band. Bench: "
-                             "the engine's predictive controller (HALL_DEFAULT) on the "
-                             "sensor-faithful kernel."))
-    figures.append(Figure("granular-fig-table2", "Table 2 gains at 100 ms, paper's model",
-                          "time [s]", "speed [% of target]", t2_traces,
-                          "The printed gains at their segments' speeds: they never settle "
-                          "at the PLC's sample time.", hlines=[(100.0, "target")]))
-    figures.append(Figure("granular-fig-bench", "Ours on the simulated bench (Hall kernel)",
-                          "time [s]", "true speed [% of target]", bench_traces,
-                          "The engine's controller on simulated Hall edges, from rest.",
-                          hlines=[(100.0, "target")]))
+        t2_traces.append(Series(Msg("Table 2 at {speed_rpm:g} r/min", speed_rpm=n),
+                                _pct(t, y, n)))
+        bench_traces.append(Series(Msg("bench at {speed_rpm:g} r/min", speed_rpm=n),
+                                   _pct(tb, yb, n)))
+        rows.append([Msg("[{low_v:g}, {high_v:g}) V at {speed_rpm:g} r/min", low_v=seg.low,
+                         high_v=seg.high, speed_rpm=n),
+                     Msg("Kp {kp:.2f} Ki {ki:.2f} Kd {kd:.2f}; no overshoot", kp=g.kp,
+                         ki=g.ki_per_s, kd=g.kd_s),
+                     Msg("settling {settling}, overshoot {overshoot_pct:.1f} %, last 3 s "
+                         "peak to peak {peak_to_peak_pct:.1f} %",
+                         settling=_settle(m.settling_time_s), overshoot_pct=m.overshoot_pct,
+                         peak_to_peak_pct=pp),
+                     Msg("predictive: settling {settling} (bound {bound_s:.1f} s), "
+                         "overshoot {overshoot_pct:.2f} %",
+                         settling=_settle(mb.settling_time_s), bound_s=bound,
+                         overshoot_pct=mb.overshoot_pct),
+                     Msg("Kp = {kp:g} > {limit:.2f}, the P-only stability limit of the "
+                         "100 ms sampled loop: it limit-cycles against the 0-5 V clamp. "
+                         "Tuned in continuous time without the clamp.", kp=g.kp,
+                         limit=limit)])
+    tables.append(PaperTable("granular-table-2", Msg("G Table 2: the segmented gains"), rows,
+                             note=Msg("Paper's model: Table 2 as printed (per-second gains, "
+                                      "no feed-forward), ideal sensor, 10 s from rest; 2 % "
+                                      "band. Bench: the engine's predictive controller "
+                                      "(HALL_DEFAULT) on the sensor-faithful kernel.")))
+    figures.append(Figure("granular-fig-table2",
+                          Msg("Table 2 gains at 100 ms, paper's model"),
+                          Msg("time [s]"), Msg("speed [% of target]"), t2_traces,
+                          Msg("The printed gains at their segments' speeds: they never "
+                              "settle at the PLC's sample time."),
+                          hlines=[(100.0, Msg("target"))]))
+    figures.append(Figure("granular-fig-bench",
+                          Msg("Ours on the simulated bench (Hall kernel)"),
+                          Msg("time [s]"), Msg("true speed [% of target]"), bench_traces,
+                          Msg("The engine's controller on simulated Hall edges, from rest."),
+                          hlines=[(100.0, Msg("target"))]))
 
     # ---------------------------------------------------------------- response times
     tuned = {"pid": PAPER_START_GAINS}
@@ -216,18 +264,16 @@ def section(seed: int) -> tuple[Section, dict[str, float], list[tuple[str, str, 
         steps.append(Series(name, list(zip(t.tolist(), y.tolist(), strict=True))))
         g = tuned[name]
         facts[f"settle_{name}_s"] = -1.0 if m.settling_time_s is None else m.settling_time_s
-        rows.append([f"{name} response time at 50 r/min", f"{paper_s:.2f} s",
-                     f"settling {_settle(m.settling_time_s)}, rise "
-                     f"{_s(m.rise_time_s, '.2f')} s, overshoot {m.overshoot_pct:.1f} % "
-                     f"(kp {g.kp:.3f}, ki {g.ki_per_s:.3f}/s, kd {g.kd_s:.3f} s)",
-                     f"predictive: settling {_settle(mb50.settling_time_s)}",
-                     f"no controller within 0-5 V reaches the 2 % band of 50 r/min before "
-                     f"{bound50:.1f} s (full voltage from rest, T = 1 s)"
-                     + ("; the paper's 0.36 s is below it: it was simulated without the "
-                        "clamp" if paper_s < bound50 else "")
-                     + (f"; the start gains without feed-forward leave a proportional droop "
-                        f"that Ki = 0.1 /s removes over tens of seconds ({y[-1]:.1f} r/min "
-                        f"at {HORIZON_S:g} s)" if name == "pid" else "")])
+        rows.append([Msg("{controller} response time at 50 r/min", controller=name),
+                     f"{paper_s:.2f} s",
+                     Msg("settling {settling}, rise {rise} s, overshoot {overshoot_pct:.1f} "
+                         "% (kp {kp:.3f}, ki {ki:.3f}/s, kd {kd:.3f} s)",
+                         settling=_settle(m.settling_time_s), rise=_s(m.rise_time_s, ".2f"),
+                         overshoot_pct=m.overshoot_pct, kp=g.kp, ki=g.ki_per_s, kd=g.kd_s),
+                     Msg("predictive: settling {settling}",
+                         settling=_settle(mb50.settling_time_s)),
+                     _bound_text(bound50, below=paper_s < bound50,
+                                 droop_rpm=float(y[-1]) if name == "pid" else None)])
     ideal_seg = [_ideal(seg_tuned.schedule, n, True)[2].settling_time_s
                  for n in SEGMENT_REFERENCE_RPM]
     bounds = [minimum_time_bound_s(n, sample_time_s=TS) for n in SEGMENT_REFERENCE_RPM]
@@ -236,43 +282,52 @@ def section(seed: int) -> tuple[Section, dict[str, float], list[tuple[str, str, 
         return None if any(x is None for x in xs) else float(np.mean([float(x) for x in xs if x is not None]))
 
     facts["bound_mean_s"] = float(np.mean(bounds))
-    rows.append(["segmented PSO-GA-PID, mean response time over the segments",
-                 f"{PAPER_SEGMENTED_MEAN_S:.2f} s", f"settling {_s(mean(ideal_seg), '.2f')} s "
-                 "(ours tuned per segment, feed-forward)",
-                 f"predictive: settling {_s(mean(bench_settle), '.2f')} s",
-                 f"mean minimum-time bound over 50/35/19/6.5 r/min: {np.mean(bounds):.2f} s "
-                 "(control.granular.minimum_time_bound_s); 0.51 s is below it"])
+    rows.append([Msg("segmented PSO-GA-PID, mean response time over the segments"),
+                 f"{PAPER_SEGMENTED_MEAN_S:.2f} s",
+                 Msg("settling {settling} s (ours tuned per segment, feed-forward)",
+                     settling=_s(mean(ideal_seg), ".2f")),
+                 Msg("predictive: settling {settling} s", settling=_s(mean(bench_settle), ".2f")),
+                 Msg("mean minimum-time bound over 50/35/19/6.5 r/min: {bound_s:.2f} s "
+                     "(control.granular.minimum_time_bound_s); 0.51 s is below it",
+                     bound_s=float(np.mean(bounds)))])
     tables.append(PaperTable(
-        "granular-response", "G §3 simulation: response times (Fig. 9-10)", rows,
-        note="Paper's model: one gain set each tuned at 50 r/min with the paper's settings "
-             "and fitness J at Ts = 100 ms, no feed-forward (as `fertibench compare`); "
-             "'response time' read as the 2 % settling time (the paper does not define it)."))
+        "granular-response", Msg("G §3 simulation: response times (Fig. 9-10)"), rows,
+        note=Msg("Paper's model: one gain set each tuned at 50 r/min with the paper's "
+                 "settings and fitness J at Ts = 100 ms, no feed-forward (as `fertibench "
+                 "compare`); 'response time' read as the 2 % settling time (the paper does "
+                 "not define it).")))
     full = motor.step_response_rpm(5.0, np.arange(0, 101) * TS)
-    steps.append(Series("full 5 V from rest (bound)", list(zip((np.arange(0, 101) * TS).tolist(),
-                                                               np.asarray(full).tolist(),
-                                                               strict=True)), dashed=True))
-    figures.append(Figure("granular-fig-steps", "Step to 50 r/min, paper's model (Ts 100 ms)",
-                          "time [s]", "shaft speed [r/min]", steps,
-                          "The paper's four controllers re-tuned at the real sample time; "
-                          "the dashed curve is the fastest any 0-5 V controller can rise.",
+    steps.append(Series(Msg("full 5 V from rest (bound)"),
+                        list(zip((np.arange(0, 101) * TS).tolist(), np.asarray(full).tolist(),
+                                 strict=True)), dashed=True))
+    figures.append(Figure("granular-fig-steps",
+                          Msg("Step to 50 r/min, paper's model (Ts 100 ms)"),
+                          Msg("time [s]"), Msg("shaft speed [r/min]"), steps,
+                          Msg("The paper's four controllers re-tuned at the real sample "
+                              "time; the dashed curve is the fastest any 0-5 V controller "
+                              "can rise."),
                           hlines=[(50.0, "50 r/min")]))
 
     # ---------------------------------------------------------------- Rastrigin (G16)
     curves = rastrigin_check(seed)
-    paper_r = {"ga": ("1.8", ""), "pso": ("0", ""), "pso-ga": ("0", "in 13 iterations")}
+    paper_r: dict[str, str] = {"ga": "1.8", "pso": "0",
+                               "pso-ga": Msg("0 in 13 iterations")}
     rows = []
     for name, c in curves.items():
         it = c.iterations_to_threshold
-        rows.append([f"{name} on G16 (100 iterations, 50 individuals)",
-                     " ".join(x for x in paper_r[name] if x),
-                     f"{c.final_error:.3g}" + (f", below 1e-6 after {it} iterations"
-                                               if it is not None else ", never below 1e-6"),
-                     "n/a (no plant)",
-                     "a single seeded run; the GA's end value depends on the seed (the "
-                     "paper reports one run); PSO-GA counts iterations after the GA stage"])
-    tables.append(PaperTable("granular-rastrigin", "G §3.2 Rastrigin check", rows))
-    figures.append(Figure("granular-fig-rastrigin", "Rastrigin: best value per iteration",
-                          "iteration", "log10(best f + 1e-16)",
+        rows.append([Msg("{method} on G16 (100 iterations, 50 individuals)", method=name),
+                     paper_r[name],
+                     Msg("{error:.3g}, below 1e-6 after {iterations} iterations",
+                         error=c.final_error, iterations=it) if it is not None
+                     else Msg("{error:.3g}, never below 1e-6", error=c.final_error),
+                     Msg("n/a (no plant)"),
+                     Msg("a single seeded run; the GA's end value depends on the seed (the "
+                         "paper reports one run); PSO-GA counts iterations after the GA "
+                         "stage")])
+    tables.append(PaperTable("granular-rastrigin", Msg("G §3.2 Rastrigin check"), rows))
+    figures.append(Figure("granular-fig-rastrigin",
+                          Msg("Rastrigin: best value per iteration"),
+                          Msg("iteration"), Msg("log10(best f + 1e-16)"),
                           [Series(k, [(float(i), math.log10(float(f) + 1e-16))
                                       for i, f in enumerate(c.history)])
                            for k, c in curves.items()]))
@@ -283,41 +338,49 @@ def section(seed: int) -> tuple[Section, dict[str, float], list[tuple[str, str, 
         err = float(error_pct(measured, weighed))
         facts[f"table3_error_{n}"] = err
         model_g = cal.flow_for_speed_g_min(float(n), GATE_MM)
-        expl = (f"printed error off by {printed - err:+.3f} points: more than rounding "
-                "(0.005), it disagrees with the row's own data" if abs(err - printed) > 0.01
-                else "printed error agrees (within rounding)")
-        rows.append([f"{n} r/min, 1 min", f"measured {measured:.2f} g, weighed {weighed:.2f} "
-                     f"g, error {printed:.2f} %", f"error {err:.2f} % from the paper's "
-                     f"columns; G4 gives {model_g:.2f} g", f"G4 at the Hall count "
-                     f"{math.floor(n * 4) * 15 / 60:.2f} r/min (60 s): "
-                     f"{cal.flow_for_speed_g_min(math.floor(n * 4) * 15 / 60, GATE_MM):.2f} g",
+        expl = (Msg("printed error off by {off:+.3f} points: more than rounding (0.005), "
+                    "it disagrees with the row's own data", off=printed - err)
+                if abs(err - printed) > 0.01
+                else Msg("printed error agrees (within rounding)"))
+        hall_rpm = math.floor(n * 4) * 15 / 60
+        rows.append([Msg("{speed_rpm} r/min, 1 min", speed_rpm=n),
+                     Msg("measured {measured_g:.2f} g, weighed {weighed_g:.2f} g, error "
+                         "{error_pct:.2f} %", measured_g=measured, weighed_g=weighed,
+                         error_pct=printed),
+                     Msg("error {error_pct:.2f} % from the paper's columns; G4 gives "
+                         "{model_g:.2f} g", error_pct=err, model_g=model_g),
+                     Msg("G4 at the Hall count {hall_rpm:.2f} r/min (60 s): {mass_g:.2f} g",
+                         hall_rpm=hall_rpm,
+                         mass_g=cal.flow_for_speed_g_min(hall_rpm, GATE_MM)),
                      expl])
-    tables.append(PaperTable("granular-table-3", "G Table 3: flow measurement accuracy", rows,
-                             note="Error % = |measured - weighed| / weighed x 100 "
-                             "(control.accuracy.error_pct)."))
+    tables.append(PaperTable("granular-table-3", Msg("G Table 3: flow measurement accuracy"),
+                             rows, note=Msg("Error % = |measured - weighed| / weighed x 100 "
+                                            "(control.accuracy.error_pct).")))
 
     tables.append(_constant_speed(facts))
 
     section_ = Section(
-        "granular", "Granular rig: segmented PSO-GA-PID (G)",
-        ["Paper's model: G3 + G6 (K1 = 15.71, T = 1 s, stop below 1.5 V), ZOH at the "
-         "PLC's 100 ms, 0-5 V clamp, ideal speed sensor (control.granular).",
-         "Simulated bench: the sensor-faithful loop of control.hall_sim / the compiled "
-         "kernel (4-magnet Hall edges, PLC edge stamps, DA counts, 20 ms scans) with the "
-         "engine's Hall-predictive segmented PID (HALL_DEFAULT), nominal plant, perfect "
-         "magnet ring at phase 0.5; the kernel replays the engine on the simulated bench "
-         "to 7e-11 % (docs/control.md, bench/kernel_grid.py).",
-         "The paper's own gain sets are not in the bench column: the engine runs them "
-         "only as controller.kind pid/segmented on the Hall edge period, outside the "
-         "kernel; through the engine, paper-table2 passes 0 of 13 nominal cases "
-         "(docs/control.md).",
-         f"Seed {seed} for every search; 2 % settling band, 10-90 % rise time."],
+        "granular", Msg("Granular rig: segmented PSO-GA-PID (G)"),
+        [Msg("Paper's model: G3 + G6 (K1 = 15.71, T = 1 s, stop below 1.5 V), ZOH at the "
+             "PLC's 100 ms, 0-5 V clamp, ideal speed sensor (control.granular)."),
+         Msg("Simulated bench: the sensor-faithful loop of control.hall_sim / the compiled "
+             "kernel (4-magnet Hall edges, PLC edge stamps, DA counts, 20 ms scans) with the "
+             "engine's Hall-predictive segmented PID (HALL_DEFAULT), nominal plant, perfect "
+             "magnet ring at phase 0.5; the kernel replays the engine on the simulated "
+             "bench to 7e-11 % (docs/control.md, bench/kernel_grid.py)."),
+         Msg("The paper's own gain sets are not in the bench column: the engine runs them "
+             "only as controller.kind pid/segmented on the Hall edge period, outside the "
+             "kernel; through the engine, paper-table2 passes 0 of 13 nominal cases "
+             "(docs/control.md)."),
+         Msg("Seed {seed} for every search; 2 % settling band, 10-90 % rise time.",
+             seed=seed)],
         tables, figures)
-    budgets = [("GA (G §2.3)", "50 x 200 generations", "50 x 200 generations "
-                "(control.tuning defaults)"),
-               ("PSO refinement (G13-15)", "10 particles x 50 iterations",
-                "10 particles x 50 iterations"),
-               ("Rastrigin check (G16)", "50 x 100 iterations", "50 x 100 iterations")]
+    budgets = [("GA (G §2.3)", Msg("50 x 200 generations"),
+                Msg("50 x 200 generations (control.tuning defaults)")),
+               (Msg("PSO refinement (G13-15)"), Msg("10 particles x 50 iterations"),
+                Msg("10 particles x 50 iterations")),
+               (Msg("Rastrigin check (G16)"), Msg("50 x 100 iterations"),
+                Msg("50 x 100 iterations"))]
     return section_, facts, budgets
 
 
@@ -338,39 +401,46 @@ def _constant_speed(facts: dict[str, float]) -> PaperTable:
         theta = float(precision_theta_pct(mass, q * CATCH_S / 60.0))
         thetas.append(theta)
         facts[f"constant_speed_rpm_{q:g}"] = n
-        rows.append([f"target {q:g} g/min", f"{q:g} g in 1 min at {n_paper:g} r/min",
-                     f"G4 inverted: {n:.2f} r/min (G4 at {n_paper:g} r/min gives "
-                     f"{cal.flow_for_speed_g_min(n_paper, GATE_MM):.1f} g/min)",
-                     f"theta {theta:.3f} % (1-min catch after {WARM_S:g} s at speed)",
-                     "the paper's targets do not follow its own G4 at the speeds it names"])
+        rows.append([Msg("target {flow_g_min:g} g/min", flow_g_min=q),
+                     Msg("{mass_g:g} g in 1 min at {speed_rpm:g} r/min", mass_g=q,
+                         speed_rpm=n_paper),
+                     Msg("G4 inverted: {speed_rpm:.2f} r/min (G4 at {paper_rpm:g} r/min "
+                         "gives {flow_g_min:.1f} g/min)", speed_rpm=n, paper_rpm=n_paper,
+                         flow_g_min=cal.flow_for_speed_g_min(n_paper, GATE_MM)),
+                     Msg("theta {theta_pct:.3f} % (1-min catch after {warm_s:g} s at speed)",
+                         theta_pct=theta, warm_s=WARM_S),
+                     Msg("the paper's targets do not follow its own G4 at the speeds it "
+                         "names")])
     facts["constant_speed_theta_mean"] = float(np.mean(thetas))
-    rows.append(["precision theta (G17)", "best 98.89 %, worst 96.86 %, mean 98.01 % "
-                 "(abstract 98.07 %); soil bin mean 97.69 %",
-                 "n/a (a catch needs the discharge)",
-                 f"mean {np.mean(thetas):.3f} % (control alone)",
-                 "the speed control holds the mean speed within a few 0.01 %; what limits "
-                 "theta on a rig is the discharge's own scatter around G4 (G Table 3: "
-                 "0.09-1.66 % between Hall-derived and weighed mass). The kernel's "
-                 "discharge is G4 exactly; the simulated bench adds 1 % discharge noise "
-                 "(devices.sim.physics), run by `fertibench procedure constant-speed`"])
-    return PaperTable("granular-constant-speed", "G §5.2 constant-speed bench test "
-                      "(Table 4)", rows,
-                      note="Bench: the engine's predictive controller on the Hall kernel, "
-                           "nominal plant, mass from the true speed through G4 "
-                           "(gate 10 mm).")
+    rows.append([Msg("precision theta (G17)"),
+                 Msg("best 98.89 %, worst 96.86 %, mean 98.01 % (abstract 98.07 %); soil "
+                     "bin mean 97.69 %"),
+                 Msg("n/a (a catch needs the discharge)"),
+                 Msg("mean {theta_pct:.3f} % (control alone)", theta_pct=float(np.mean(thetas))),
+                 Msg("the speed control holds the mean speed within a few 0.01 %; what "
+                     "limits theta on a rig is the discharge's own scatter around G4 (G "
+                     "Table 3: 0.09-1.66 % between Hall-derived and weighed mass). The "
+                     "kernel's discharge is G4 exactly; the simulated bench adds 1 % "
+                     "discharge noise (devices.sim.physics), run by `fertibench procedure "
+                     "constant-speed`")])
+    return PaperTable("granular-constant-speed",
+                      Msg("G §5.2 constant-speed bench test (Table 4)"), rows,
+                      note=Msg("Bench: the engine's predictive controller on the Hall "
+                               "kernel, nominal plant, mass from the true speed through G4 "
+                               "(gate 10 mm)."))
 
 
-ENGINE_COLUMNS = ("controller", "target [r/min]", "settling [s]", "overshoot [%]",
-                  "steady error [r/min]", "ITAE", "explanation")
+ENGINE_COLUMNS = (N_("controller"), N_("target [r/min]"), N_("settling [s]"),
+                  N_("overshoot [%]"), N_("steady error [r/min]"), "ITAE", N_("explanation"))
 _ENGINE_WHY = {
-    "pid": "the engine's single PID with the configured runtime gains ([controller] kp, "
+    "pid": N_("the engine's single PID with the configured runtime gains ([controller] kp, "
            "ki_per_s, kd_s; not the paper's start gains) on the edge-period speed, which "
-           "is up to 2.3 s old at 6.5 r/min: the overshoot grows as the speed falls",
-    "paper-table2": "G Table 2 as printed: above the P-only limit at the 100 ms sample "
+           "is up to 2.3 s old at 6.5 r/min: the overshoot grows as the speed falls"),
+    "paper-table2": N_("G Table 2 as printed: above the P-only limit at the 100 ms sample "
                     "on this rig's gain (see the Table 2 row above); it never settles in "
-                    "the 2 % band within the hold at most speeds",
-    "predictive": "the engine's controller (the kernel's column above, here through the "
-                  "engine itself)",
+                    "the 2 % band within the hold at most speeds"),
+    "predictive": N_("the engine's controller (the kernel's column above, here through the "
+                     "engine itself)"),
 }
 
 
@@ -381,17 +451,24 @@ def engine_table(rows: list[dict]) -> PaperTable:
     for r in rows:
         m = r.get("truth_metrics") or r.get("metrics") or {}
         if r.get("unreachable"):
-            body.append([r["controller"], f"{r['target']:g}", "unreachable", "–", "–", "–",
-                         str(r["unreachable"])])
+            body.append([r["controller"], f"{r['target']:g}", Msg("unreachable"), "–", "–",
+                         "–", text_field(r, "unreachable")])
             continue
         settle = m.get("settling_time_s")
         body.append([r["controller"], f"{r['target']:g}",
-                     "not within the hold" if settle is None else f"{settle:.1f} s",
+                     Msg("not within the hold") if settle is None else f"{settle:.1f} s",
                      _s(m.get("overshoot_pct")), _s(m.get("steady_state_error"), ".3f"),
-                     _s(m.get("itae"), ".1f"), _ENGINE_WHY.get(r["controller"], "")])
-    return PaperTable("granular-engine", "The paper's controllers through the engine on "
-                      "the simulated bench (compare-bench, truth, 2 % band)", body,
+                     _s(m.get("itae"), ".1f"), _why(r["controller"])])
+    return PaperTable("granular-engine",
+                      Msg("The paper's controllers through the engine on the simulated "
+                          "bench (compare-bench, truth, 2 % band)"), body,
                       columns=ENGINE_COLUMNS,
-                      note="fertibench compare-bench on the default simulated bench "
-                           "(noise on): each controller in turn, the motor at rest between "
-                           "them; metrics on the simulator's true shaft speed.")
+                      note=Msg("fertibench compare-bench on the default simulated bench "
+                               "(noise on): each controller in turn, the motor at rest "
+                               "between them; metrics on the simulator's true shaft speed."))
+
+
+def _why(controller: str) -> str:
+    """The engine table's explanation of ``controller`` (a message; "" when none)."""
+    why = _ENGINE_WHY.get(controller)
+    return Msg(why) if why else ""

@@ -17,10 +17,10 @@ their own columns.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from html import escape
 
-from app.i18n import N_, _, current_language, tag
+from app.i18n import N_, _, current_language, render, tag
 from app.reports.svg import Series, chart
 from app.reports.words import LANGUAGE_META, language_line
 from control.text import Msg
@@ -110,24 +110,31 @@ figcaption { font-size: 0.9em; color: #333; max-width: 720px; }
 
 
 def _html_table(t: PaperTable) -> str:
+    r = render
     head = "".join(f"<th>{escape(_(c))}</th>" for c in t.columns)
     body = []
     for row in t.rows:
         cells = []
         for c, value in zip(t.columns, row, strict=True):
             cls = ' class="explanation"' if c == "explanation" else ""
-            cells.append(f"<td{cls}>{escape(value)}</td>")
+            cells.append(f"<td{cls}>{escape(r(value))}</td>")
         body.append("<tr>" + "".join(cells) + "</tr>")
-    note = f"<p>{escape(t.note)}</p>\n" if t.note else ""
-    return (f'<h3 id="{escape(t.id)}">{escape(t.title)}</h3>\n{note}'
+    note = f"<p>{escape(r(t.note))}</p>\n" if t.note else ""
+    return (f'<h3 id="{escape(t.id)}">{escape(r(t.title))}</h3>\n{note}'
             f'<table class="paper-table" data-table="{escape(t.id)}">\n'
             f"<thead><tr>{head}</tr></thead>\n<tbody>\n" + "\n".join(body)
             + "\n</tbody>\n</table>")
 
 
+def _series(f: Figure) -> list[Series]:
+    """The figure's series with their names in the current language."""
+    return [replace(s, name=render(s.name)) for s in f.series]
+
+
 def _html_figure(f: Figure) -> str:
-    svg = chart(f.title, f.x_label, f.y_label, f.series, hlines=f.hlines)
-    cap = f"<figcaption>{escape(f.caption)}</figcaption>\n" if f.caption else ""
+    svg = chart(render(f.title), render(f.x_label), render(f.y_label), _series(f),
+                hlines=[(y, render(label)) for y, label in f.hlines])
+    cap = f"<figcaption>{escape(render(f.caption))}</figcaption>\n" if f.caption else ""
     return f'<figure id="{escape(f.id)}" data-figure="{escape(f.id)}">\n{svg}\n{cap}</figure>'
 
 
@@ -155,8 +162,9 @@ def render_html(rep: Reproduction) -> str:
         _html_table(_budgets(rep)),
     ]
     for s in rep.sections:
-        parts.append(f'<h2 id="{escape(s.id)}">{escape(s.title)}</h2>')
-        parts.append("<ul>" + "".join(f"<li>{escape(x)}</li>" for x in s.setting) + "</ul>")
+        parts.append(f'<h2 id="{escape(s.id)}">{escape(render(s.title))}</h2>')
+        parts.append("<ul>" + "".join(f"<li>{escape(render(x))}</li>" for x in s.setting)
+                     + "</ul>")
         parts += [_html_table(t) for t in s.tables]
         parts += [_html_figure(f) for f in s.figures]
     footer = _("fertibench reproduce; deterministic for a given seed.")
@@ -165,13 +173,13 @@ def render_html(rep: Reproduction) -> str:
 
 
 def _md_cell(text: str) -> str:
-    return text.replace("|", "\\|").replace("\n", " ")
+    return render(text).replace("|", "\\|").replace("\n", " ")
 
 
 def _md_table(t: PaperTable) -> str:
-    lines = [f"### {t.title}", ""]
+    lines = [f"### {render(t.title)}", ""]
     if t.note:
-        lines += [t.note, ""]
+        lines += [render(t.note), ""]
     lines.append("| " + " | ".join(_md_cell(_(c)) for c in t.columns) + " |")
     lines.append("|" + "---|" * len(t.columns))
     lines += ["| " + " | ".join(_md_cell(c) for c in row) + " |" for row in t.rows]
@@ -181,9 +189,10 @@ def _md_table(t: PaperTable) -> str:
 def _md_figure(f: Figure) -> str:
     """A figure in Markdown: its caption and the series' end points (no image)."""
     head = _("**Figure: {title}** ({x_label} vs {y_label}). {caption}").format(
-        title=f.title, x_label=f.x_label, y_label=f.y_label, caption=f.caption)
+        title=render(f.title), x_label=render(f.x_label), y_label=render(f.y_label),
+        caption=render(f.caption))
     lines = [head.rstrip(), ""]
-    for s in f.series:
+    for s in _series(f):
         pts = [(x, y) for x, y in s.points if x is not None and y is not None]
         if pts:
             lines.append(_("- {name}: {count} points, last ({x:.4g}, {y:.4g})").format(
@@ -199,7 +208,7 @@ def render_md(rep: Reproduction) -> str:
            f"<!-- fertibench-language: {current_language()} -->", "", intro, "",
            _md_table(_budgets(rep))]
     for s in rep.sections:
-        out += ["", f"## {s.title}", ""] + [f"- {x}" for x in s.setting]
+        out += ["", f"## {render(s.title)}", ""] + [f"- {render(x)}" for x in s.setting]
         for t in s.tables:
             out += ["", _md_table(t)]
         for f in s.figures:
