@@ -103,6 +103,27 @@ def _pct(t, y, target) -> list[tuple[float, float]]:
     return [(float(a), float(b) / target * 100.0) for a, b in zip(t, y, strict=True)]
 
 
+def _refused(exc: OutOfRange, what: str) -> Msg:
+    """``refused: <the calibration's refusal>`` as a whole sentence in the report's
+    language, from the refusal's own numbers. Its English is the calibration's text
+    (checked here: should that text change, the English is shown as the engine words it)."""
+    if exc.limit_name == "max":
+        msg = Msg("refused: {what} needs {speed_rpm:.1f} r/min ({voltage_v:.2f} V) > "
+                  "{limit_rpm:.1f} r/min reachable at {limit_v:g} V (short by "
+                  "{short_rpm:.1f} r/min)", what=what, speed_rpm=exc.needed_rpm,
+                  voltage_v=exc.needed_voltage_v, limit_rpm=exc.limit_rpm,
+                  limit_v=exc.limit_voltage_v, short_rpm=exc.needed_rpm - exc.limit_rpm)
+    else:
+        msg = Msg("refused: {what} needs {speed_rpm:.2f} r/min ({voltage_v:.2f} V) < "
+                  "{limit_rpm:.2f} r/min at the {limit_v:g} V stop voltage (below by "
+                  "{below_rpm:.2f} r/min)", what=what, speed_rpm=exc.needed_rpm,
+                  voltage_v=exc.needed_voltage_v, limit_rpm=exc.limit_rpm,
+                  limit_v=exc.limit_voltage_v, below_rpm=exc.limit_rpm - exc.needed_rpm)
+    if msg != f"refused: {exc}":
+        return Msg("refused: {reason}", reason=text_of(exc))
+    return msg
+
+
 def _bound_text(bound_s: float, *, below: bool, droop_rpm: float | None) -> str:
     """The response-time row's explanation: the minimum-time bound, whether the paper's
     value is below it, and the start gains' droop (``droop_rpm``: the speed at the
@@ -175,16 +196,17 @@ def section(seed: int) -> tuple[Section, dict[str, float], list[tuple[str, str, 
     need = cal.speed_for_flow_rpm(per_motor_flow_from_kg_h(200.0, MOTORS), GATE_MM)
     facts["preset_200_needs_rpm"] = need
     facts["max_speed_rpm"] = cal.max_speed_rpm
+    what200 = Msg("200 kg/h preset")
     try:
-        cal.check_reachable_speed(need, what="200 kg/h preset")
+        cal.check_reachable_speed(need, what=what200)
         msg200: str = Msg("accepted")
     except OutOfRange as exc:
-        msg200 = Msg("refused: {reason}", reason=text_of(exc))
+        msg200 = _refused(exc, what200)
     try:
         cal.check_reachable_speed(3.0, what="3 r/min")
         msg3: str = Msg("accepted")
     except OutOfRange as exc:
-        msg3 = Msg("refused: {reason}", reason=text_of(exc))
+        msg3 = _refused(exc, "3 r/min")
     tables.append(PaperTable(
         "granular-presets", Msg("G §4 manual presets and the lowest segment"),
         [[Msg("200 kg/h manual preset (N = 2, L = 10 mm)"), Msg("offered"),
@@ -375,7 +397,7 @@ def section(seed: int) -> tuple[Section, dict[str, float], list[tuple[str, str, 
          Msg("Seed {seed} for every search; 2 % settling band, 10-90 % rise time.",
              seed=seed)],
         tables, figures)
-    budgets = [("GA (G §2.3)", Msg("50 x 200 generations"),
+    budgets: list[tuple[str, str, str]] = [("GA (G §2.3)", Msg("50 x 200 generations"),
                 Msg("50 x 200 generations (control.tuning defaults)")),
                (Msg("PSO refinement (G13-15)"), Msg("10 particles x 50 iterations"),
                 Msg("10 particles x 50 iterations")),

@@ -81,7 +81,8 @@ def _fmt(m: tuple[float | None, float, float | None, float], horizon_s: float) -
 def _paper(p: tuple[float, float, float, float]) -> str:
     """The paper's rise, peak, settling time and overshoot (a message)."""
     return Msg("rise {rise}, peak {peak_s:.2f} s, settle {settling}, OS {overshoot_pct:.2f} %",
-               rise=f"{p[0]:.2f} s", peak_s=p[1], settling=f"{p[2]:.2f} s",
+               rise=format(p[0], ".2f") + " s", peak_s=p[1],
+               settling=format(p[2], ".2f") + " s",
                overshoot_pct=p[3])
 
 
@@ -186,7 +187,7 @@ def section(seed: int, *, ba_iterations: int = BA_ITERATIONS,
     facts["printed_tail_pp_m3_h"] = float(tail.max() - tail.min())
     fm = _m(formula_run)
     p = PAPER_COHEN_COON
-    rows = [
+    rows: list[list[str]] = [
         ["Kp", f"{p.kp:.2f}", f"{cc.kp:.3f}", Msg("{kp:.3f} (the engine's pid)", kp=cc.kp),
          Msg("T/(K tau) (4/3 + tau/(4T)) = 3.63/6 x (1.3333 + 0.2521) = {kp:.3f}; the "
              "printed 1.71 is above the P-only ultimate gain {ku:.3f} of the exact-delay "
@@ -200,7 +201,7 @@ def section(seed: int, *, ba_iterations: int = BA_ITERATIONS,
          f"{formula.kd_s:.3f}", Msg("Ki = Kp/Ti, Kd = Kp Td with the formula's Kp")],
         [Msg("ultimate gain Ku (P only)"), Msg("not given"),
          Msg("{ku:.3f} at {wu:.3f} rad/s", ku=ku, wu=wu),
-         f"{ku:.3f}", "w tau + atan(w T) = pi, Ku = sqrt(1 + (w T)^2)/K"],
+         f"{ku:.3f}", Msg("w tau + atan(w T) = pi, Ku = sqrt(1 + (w T)^2)/K")],
         [Msg("closed loop at 0.6 m³/h, 150 s"), Msg("stable (Table 1: OS 58.71 %)"),
          Msg("printed gains: swings over {swing_m3_h:.2f} m³/h peak to peak in the last "
              "30 s", swing_m3_h=facts["printed_tail_pp_m3_h"]),
@@ -313,12 +314,13 @@ def section(seed: int, *, ba_iterations: int = BA_ITERATIONS,
         facts[f"lead_itae_positional_{r:g}"] = lead_pos
 
         def ratio(a: float | None, b: float | None) -> str:
-            return Msg("n/a") if a is None or b is None else f"{a / b:.2f}x"
+            return Msg("n/a") if a is None or b is None else Msg("{ratio:.2f}x", ratio=a / b)
         lead_rows.append([f"{r:g} m³/h", f"{j['BA-BP-PID']:.2f}", f"{j['PID']:.2f}",
                           Msg("{itae:.2f} ({itae_bc:.2f} back-calc.)",
                               itae=j["PID positional"], itae_bc=bc.itae),
-                          f"{lead_inc:.2f}x / {lead_pos:.2f}x ({lead_bc:.2f}x)",
-                          f"{lead_inc / lead_pos:.2f}x",
+                          Msg("{incremental:.2f}x / {positional:.2f}x ({back_calc:.2f}x)",
+                              incremental=lead_inc, positional=lead_pos, back_calc=lead_bc),
+                          Msg("{ratio:.2f}x", ratio=lead_inc / lead_pos),
                           Msg("{incremental} / {positional}",
                               incremental=ratio(st["PID"], st["BA-BP-PID"]),
                               positional=ratio(st["PID positional"], st["BA-BP-PID"]))])
@@ -361,22 +363,22 @@ def section(seed: int, *, ba_iterations: int = BA_ITERATIONS,
     section_ = Section(
         "liquid", Msg("Liquid rig: BA-optimised BP-PID (L)"),
         [Msg("Dead time: tau = 6 s (L1, the identified plant) for the bench and Tables 2-4; "
-         "tau = 11 s (L §3) only in Table 1's paper's-model column, to reproduce the "
-         "paper's simulation."),
+             "tau = 11 s (L §3) only in Table 1's paper's-model column, to reproduce the "
+             "paper's simulation."),
          Msg("Simulated bench: control.liquid_loop (exact ZOH of K e^(-tau s)/(T s + 1) at "
-         "the 0.1 s controller period, ideal flowmeter). The engine's liquid rig "
-         "(app/engine/rig_liquid.py) runs the same controller classes on the same plant "
-         "class: the same loop (the table 'Is control.liquid_loop the engine's loop?' "
-         "replays the engine's cycle on the simulator's physics), plus the meter's "
-         "0.002 m³/h noise, the RS-485 exchange and real cycle timing; its BA-BP-PID "
-         "is tuned at 0.6 m³/h only."),
+             "the 0.1 s controller period, ideal flowmeter). The engine's liquid rig "
+             "(app/engine/rig_liquid.py) runs the same controller classes on the same plant "
+             "class: the same loop (the table 'Is control.liquid_loop the engine's loop?' "
+             "replays the engine's cycle on the simulator's physics), plus the meter's "
+             "0.002 m³/h noise, the RS-485 exchange and real cycle timing; its BA-BP-PID "
+             "is tuned at 0.6 m³/h only."),
          Msg("The engine does not offer the positional PID yet: it would need a controller "
-         "kind (e.g. 'pid-positional') in app.config, control.pid.PID built with "
-         "output_limits (0, pump_max) in LiquidRig._make_controller, and dt_s passed to "
-         "update (LiquidRig.compute receives it)."),
+             "kind (e.g. 'pid-positional') in app.config, control.pid.PID built with "
+             "output_limits (0, pump_max) in LiquidRig._make_controller, and dt_s passed to "
+             "update (LiquidRig.compute receives it)."),
          Msg("Seed {seed}: BP-PID initial weights uniform [-1, 1]; BA seeded.", seed=seed)],
         tables, figures)
-    budgets = [(Msg("bat algorithm (L24-29)"), Msg("50 bats x 1000 iterations"),
+    budgets: list[tuple[str, str, str]] = [(Msg("bat algorithm (L24-29)"), Msg("50 bats x 1000 iterations"),
                 Msg("{population} bats x {iterations} iterations, twice (tau 6 s and 11 s), "
                     "fitness over 3 setpoints x {horizon_s:g} s at 0.1 s",
                     population=BA_POPULATION, iterations=ba_iterations,
