@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 from app.commands._args import plain_help, whole
+from app.i18n import _
 from app.reports.reproduce import Reproduction, render_html, render_md
 from control.text import Msg
 
@@ -76,8 +77,8 @@ def engine_rows() -> list[dict]:
         done = subprocess.run([sys.executable, "-m", "app.cli", "compare-bench", "--json"],
                               env=env, capture_output=True, text=True, check=False)
     if done.returncode not in (0, 1):  # 1: a controller failed a case, still rows
-        raise ValueError(Msg("--engine: compare-bench failed: {arg0}",
-                             arg0=done.stderr.strip()[-300:]))
+        raise ValueError(Msg("--engine: compare-bench failed: {stderr}",
+                             stderr=done.stderr.strip()[-300:]))
     return list(json.loads(done.stdout)["rows"])
 
 
@@ -108,8 +109,8 @@ def check_out(path: str) -> tuple[Path, bool]:
         with out.open("a", encoding="utf-8"):
             pass
     except OSError as exc:
-        raise ValueError(Msg("--out {path}: cannot write ({arg1})",
-                             path=path, arg1=exc.strerror or exc)) from None
+        raise ValueError(Msg("--out {path}: cannot write ({reason})",
+                             path=path, reason=exc.strerror or exc)) from None
     return out, existed
 
 
@@ -129,9 +130,12 @@ def run(args: argparse.Namespace) -> int:
     try:
         out.write_text(text, encoding="utf-8")
     except OSError as exc:
-        raise ValueError(Msg("--out {out}: {arg1}", out=args.out, arg1=exc.strerror or exc)) from None
+        raise ValueError(Msg("--out {out}: {reason}", out=args.out,
+                             reason=exc.strerror or exc)) from None
     tables = sum(len(s.tables) for s in rep.sections)
     figures = sum(len(s.figures) for s in rep.sections)
-    print(f"wrote {out} ({fmt}, {tables} tables, {figures} figures, seed {args.seed}) in "
-          f"{time.perf_counter() - start:.1f} s")
+    print(_("wrote {out} ({fmt}, {tables} tables, {figures} figures, seed {seed}) in "
+            "{elapsed_s:.1f} s").format(out=out, fmt=fmt, tables=tables, figures=figures,
+                                        seed=args.seed,
+                                        elapsed_s=time.perf_counter() - start))
     return 0
