@@ -20,7 +20,7 @@ from textual.binding import Binding
 from textual.screen import ModalScreen
 
 from app.engine.ipc import EngineError, EngineTimeout, EngineUnavailable
-from app.i18n import _, language_name, set_language
+from app.i18n import N_, _, field, language_name, render, set_language
 from app.tui.i18n import recompose_all, translate_bindings
 from app.tui.link import (
     EngineConnectionLost,
@@ -39,11 +39,12 @@ from app.tui.screens.manual import ManualScreen
 from app.tui.screens.monitoring import MonitoringScreen
 from app.tui.screens.parameters import ParametersScreen
 from app.tui.state import BenchState
+from control.text import Msg
 
 log = logging.getLogger(__name__)
 
-PAGES = {"auto": "Auto", "manual": "Manual", "parameters": "Parameters",
-         "monitoring": "Monitoring", "procedures": "Procedures"}
+PAGES = {"auto": N_("Auto"), "manual": N_("Manual"), "parameters": N_("Parameters"),
+         "monitoring": N_("Monitoring"), "procedures": N_("Procedures")}
 
 
 class FertibenchApp(Operations, App[None]):
@@ -61,13 +62,13 @@ class FertibenchApp(Operations, App[None]):
     DEFAULT_MODE = "auto"
     COMMANDS = App.COMMANDS | {BenchCommands}
     BINDINGS = [
-        Binding("f10", "stop_bench", "STOP", priority=True, show=False),
-        Binding("f5", "show_procedures", "Proc", key_display="F5", priority=True),
+        Binding("f10", "stop_bench", N_("STOP"), priority=True, show=False),
+        Binding("f5", "show_procedures", N_("Proc"), key_display="F5", priority=True),
         # the palette key, described shortly so the footer fits F1-F5 in 80 columns
-        Binding("ctrl+p", "command_palette", "cmds", show=False, priority=True,
-                tooltip="Open the command palette"),
-        Binding("ctrl+q", "quit", "Quit", priority=True),
-        Binding("ctrl+t", "take_control", "Take control", show=False),
+        Binding("ctrl+p", "command_palette", N_("cmds"), show=False, priority=True,
+                tooltip=N_("Open the command palette")),
+        Binding("ctrl+q", "quit", N_("Quit"), priority=True),
+        Binding("ctrl+t", "take_control", N_("Take control"), show=False),
     ]
 
     def __init__(self, link: Link, lang: str | None = None) -> None:
@@ -118,7 +119,9 @@ class FertibenchApp(Operations, App[None]):
                 message = f"{type(exc).__name__}: {exc}"
                 if message != self._last_draw_error:
                     self._last_draw_error = message
-                    self.report_error(f"drawing the {screen.PAGE} page", message, code="UI")
+                    page = PAGES.get(screen.PAGE, screen.PAGE)
+                    self.report_error(_("drawing the {page} page").format(page=_(page)),
+                                      message, code="UI")
 
     def _params_changed(self) -> None:
         for mode in PAGES:
@@ -172,9 +175,10 @@ class FertibenchApp(Operations, App[None]):
         self.state.apply_event(name, data)
         notice = self.procedures.apply_event(name, data)
         if notice is not None:
-            self.notify(notice[0], title="Procedure", severity=notice[1], markup=False)
+            self.notify(notice[0], title=_("Procedure"), severity=notice[1], markup=False)
         if name == "alarm":
-            self.notify(f"{data.get('code', '?')}: {data.get('message', '')}", title="ALARM",
+            self.notify(f"{data.get('code', '?')}: {field(data, 'message')}",
+                        title=_("ALARM"),
                         severity="error" if data.get("severity") == "stop" else "warning",
                         markup=False, timeout=8)
         elif name == "params_changed":
@@ -182,15 +186,16 @@ class FertibenchApp(Operations, App[None]):
         elif name == "control_changed":
             me = self.state.client_id
             if me is not None and data.get("previous") == me and data.get("controller") != me:
-                self.notify(f"control taken over by {self.state.control_text}",
-                            severity="warning")
+                self.notify(_("control taken over by {holder}").format(
+                    holder=self.state.control_text), severity="warning")
         elif name == "comms_restored":
-            self.notify("device communication restored", title="ENGINE")
+            self.notify(_("device communication restored"), title=_("ENGINE"))
         elif name == "run_ended":
-            self.notify(f"run {data.get('run_id')} ended: {data.get('status')}", title="Run")
+            self.notify(_("run {run_id} ended: {status}").format(
+                run_id=data.get("run_id"), status=field(data, "status")), title=_("Run"))
         elif name == "events_dropped":
-            self.notify(f"{data.get('count')} engine events were dropped (slow UI)",
-                        severity="warning")
+            self.notify(_("{count} engine events were dropped (slow UI)").format(
+                count=data.get("count")), severity="warning")
         self.refresh_screen()
 
     def on_engine_connection_lost(self, message: EngineConnectionLost) -> None:
@@ -198,20 +203,24 @@ class FertibenchApp(Operations, App[None]):
         self.state.connected = False
         self.state.client_id = None
         self.state.controller = None
-        self.state.connection_note = ("LOST" if message.attempt == 0 else
-                                      f"LOST, retry {message.attempt} in "
-                                      f"{message.retry_in_s:g} s")
+        # Msg: rendered where drawn, in the language the HMI has then
+        self.state.connection_note = (
+            Msg("LOST") if message.attempt == 0 else
+            Msg("LOST, retry {attempt} in {retry_in_s:g} s", attempt=message.attempt,
+                retry_in_s=message.retry_in_s))
         if was_connected or (message.attempt == 1 and not self._ever_connected):
-            text = f"connection to the engine lost: {message.reason}; retrying"
+            text = Msg("connection to the engine lost: {reason}; retrying",
+                       reason=message.reason)
             self.state.add_ui_alarm("ENGINE_LINK", text, severity="stop")
-            self.notify(text, title="ENGINE", severity="error", markup=False, timeout=8)
+            self.notify(render(text), title=_("ENGINE"), severity="error", markup=False,
+                        timeout=8)
         self.refresh_screen()
 
     def on_engine_connection_restored(self, message: EngineConnectionRestored) -> None:
         self.state.connected = True
-        self.state.connection_note = "ok"
+        self.state.connection_note = Msg("ok")
         if self._ever_connected:
-            self.notify("connection to the engine restored", title="ENGINE")
+            self.notify(_("connection to the engine restored"), title=_("ENGINE"))
         self._ever_connected = True
         self.run_flow(self.refresh_engine_info(), "status")
         self.refresh_screen()

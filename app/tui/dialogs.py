@@ -1,6 +1,8 @@
 """Modal dialogs: confirm (with a list of lines, e.g. a parameter diff), quit, prompt,
 and the segment editor of the gain schedule. All are keyboard-first (Enter/Escape and a
-letter per button) and dismiss with their result."""
+letter per button) and dismiss with their result. Their texts are shown in the current
+language: a question and button words given in English (marked with ``N_``) are
+translated when the dialog is composed; lines (a diff) are shown as given."""
 
 from __future__ import annotations
 
@@ -16,21 +18,23 @@ from textual.validation import ValidationResult, Validator
 from textual.widgets import Button, Input, Label, Static
 
 from app.engine._checks import person_text
-from app.tui.widgets import PlainLabel
+from app.i18n import N_, _, render
+from app.tui.i18n import TranslatedBindings
+from app.tui.widgets import PlainLabel, mode_name
 from control.pid import PIDGains
 from control.schedule import GainSegment
 
 
-class ConfirmScreen(ModalScreen[bool]):
+class ConfirmScreen(TranslatedBindings, ModalScreen[bool]):
     """Yes/no question; ``lines`` are shown under the question (one per line)."""
 
     BINDINGS = [
-        Binding("y", "answer(True)", "Yes", show=False),
-        Binding("n,escape", "answer(False)", "No", show=False),
+        Binding("y", "answer(True)", N_("Yes"), show=False),
+        Binding("n,escape", "answer(False)", N_("No"), show=False),
     ]
 
-    def __init__(self, question: str, lines: Sequence[str] = (), *, yes: str = "Yes",
-                 no: str = "No") -> None:
+    def __init__(self, question: str, lines: Sequence[str] = (), *, yes: str = N_("Yes"),
+                 no: str = N_("No")) -> None:
         super().__init__(classes="dialog")
         self.question = question
         self.lines = list(lines)
@@ -39,13 +43,13 @@ class ConfirmScreen(ModalScreen[bool]):
 
     def compose(self) -> ComposeResult:
         with Vertical(classes="dialog-box"):
-            yield PlainLabel(self.question, classes="dialog-title")
+            yield PlainLabel(_(self.question), classes="dialog-title")
             if self.lines:
                 with VerticalScroll(classes="dialog-lines"):
                     yield Static("\n".join(self.lines), id="confirm-lines")
             with Horizontal(classes="dialog-buttons"):
-                yield Button(Content(f"{self.yes} [y]"), id="yes", variant="warning")
-                yield Button(Content(f"{self.no} [n]"), id="no")
+                yield Button(Content(f"{_(self.yes)} [y]"), id="yes", variant="warning")
+                yield Button(Content(f"{_(self.no)} [n]"), id="no")
 
     def on_mount(self) -> None:
         self.query_one("#no", Button).focus()
@@ -58,14 +62,14 @@ class ConfirmScreen(ModalScreen[bool]):
         self.dismiss(value)
 
 
-class QuitScreen(ModalScreen[str | None]):
+class QuitScreen(TranslatedBindings, ModalScreen[str | None]):
     """Closing while a run is active: ``"stop"`` the bench, ``"leave"`` it running, or
     ``None`` to stay."""
 
     BINDINGS = [
-        Binding("s", "choose('stop')", "Stop bench", show=False),
-        Binding("l", "choose('leave')", "Leave running", show=False),
-        Binding("escape,c", "choose(None)", "Cancel", show=False),
+        Binding("s", "choose('stop')", N_("Stop bench"), show=False),
+        Binding("l", "choose('leave')", N_("Leave running"), show=False),
+        Binding("escape,c", "choose(None)", N_("Cancel"), show=False),
     ]
 
     def __init__(self, mode: str, run_id: Any) -> None:
@@ -75,14 +79,14 @@ class QuitScreen(ModalScreen[str | None]):
 
     def compose(self) -> ComposeResult:
         with Vertical(classes="dialog-box"):
-            yield PlainLabel(f"Run {self.run_id} is active (mode {self.mode.upper()}).",
-                        classes="dialog-title")
-            yield Static("Stop the bench (safe state) before closing, or leave the engine "
-                         "running and reattach later with `fertibench attach`?")
+            yield PlainLabel(_("Run {run_id} is active (mode {mode}).").format(
+                run_id=self.run_id, mode=mode_name(self.mode)), classes="dialog-title")
+            yield Static(_("Stop the bench (safe state) before closing, or leave the engine "
+                           "running and reattach later with `fertibench attach`?"))
             with Horizontal(classes="dialog-buttons"):
-                yield Button(Content("Stop bench [s]"), id="stop", variant="error")
-                yield Button(Content("Leave running [l]"), id="leave", variant="warning")
-                yield Button(Content("Cancel [c]"), id="cancel")
+                yield Button(Content(_("Stop bench [s]")), id="stop", variant="error")
+                yield Button(Content(_("Leave running [l]")), id="leave", variant="warning")
+                yield Button(Content(_("Cancel [c]")), id="cancel")
 
     def on_mount(self) -> None:
         self.query_one("#cancel", Button).focus()
@@ -95,13 +99,13 @@ class QuitScreen(ModalScreen[str | None]):
         self.dismiss(choice)
 
 
-class PeopleScreen(ModalScreen[tuple[str, str] | None]):
+class PeopleScreen(TranslatedBindings, ModalScreen[tuple[str, str] | None]):
     """Who runs the test and on which fertilizer, asked at a procedure's start (the run
     and its report record them); prefilled with the last values. Enter accepts, Tab
     moves between the two fields, Escape cancels (``None``). Each field is checked with
     the engine's rule as typed (at most 80 printable characters; empty = not recorded)."""
 
-    BINDINGS = [Binding("escape", "cancel", "Cancel", show=False)]
+    BINDINGS = [Binding("escape", "cancel", N_("Cancel"), show=False)]
 
     def __init__(self, title: str, operator: str = "", material: str = "", *,
                  ask_material: bool = True) -> None:
@@ -115,29 +119,30 @@ class PeopleScreen(ModalScreen[tuple[str, str] | None]):
 
     def compose(self) -> ComposeResult:
         with Vertical(classes="dialog-box"):
-            yield PlainLabel(self.title_text, classes="dialog-title")
+            yield PlainLabel(_(self.title_text), classes="dialog-title")
             with Horizontal(classes="form-row"):
-                yield PlainLabel("Operator", classes="opt-label")
-                yield Input(self.operator, placeholder="name (recorded in the report)",
+                yield PlainLabel(_("Operator"), classes="opt-label")
+                yield Input(self.operator, placeholder=_("name (recorded in the report)"),
                             id="people-operator", compact=True)
             if self.ask_material:
                 with Horizontal(classes="form-row"):
-                    yield PlainLabel("Material", classes="opt-label")
-                    yield Input(self.material, placeholder="fertilizer, e.g. urea 46 %",
+                    yield PlainLabel(_("Material"), classes="opt-label")
+                    yield Input(self.material, placeholder=_("fertilizer, e.g. urea 46 %"),
                                 id="people-material", compact=True)
             yield PlainLabel("", id="people-error", classes="hint")
-            yield PlainLabel("Enter to go on, Tab to the other field, Escape to cancel"
-                             if self.ask_material else "Enter to go on, Escape to cancel",
+            yield PlainLabel(_("Enter to go on, Tab to the other field, Escape to cancel")
+                             if self.ask_material else _("Enter to go on, Escape to cancel"),
                              classes="hint")
 
     def _values(self) -> tuple[str, str] | None:
         try:
             material = (self.query_one("#people-material", Input).value
                         if self.ask_material else "")
-            return (person_text("operator", self.query_one("#people-operator", Input).value),
-                    person_text("material", material))
+            return (person_text(_("operator"),
+                                self.query_one("#people-operator", Input).value),
+                    person_text(_("material"), material))
         except ValueError as exc:
-            self.query_one("#people-error", PlainLabel).update(str(exc))
+            self.query_one("#people-error", PlainLabel).update(render(exc))
             return None
 
     def on_input_changed(self, event: Input.Changed) -> None:
@@ -155,10 +160,10 @@ class PeopleScreen(ModalScreen[tuple[str, str] | None]):
         self.dismiss(None)
 
 
-class PromptScreen(ModalScreen[str | None]):
+class PromptScreen(TranslatedBindings, ModalScreen[str | None]):
     """One line of text (e.g. a file path); ``None`` on Escape."""
 
-    BINDINGS = [Binding("escape", "cancel", "Cancel", show=False)]
+    BINDINGS = [Binding("escape", "cancel", N_("Cancel"), show=False)]
 
     def __init__(self, question: str, value: str = "", placeholder: str = "") -> None:
         super().__init__(classes="dialog")
@@ -168,9 +173,9 @@ class PromptScreen(ModalScreen[str | None]):
 
     def compose(self) -> ComposeResult:
         with Vertical(classes="dialog-box"):
-            yield PlainLabel(self.question, classes="dialog-title")
+            yield PlainLabel(_(self.question), classes="dialog-title")
             yield Input(self.value, placeholder=self.placeholder, id="prompt")
-            yield PlainLabel("Enter to accept, Escape to cancel", classes="hint")
+            yield PlainLabel(_("Enter to accept, Escape to cancel"), classes="hint")
 
     def on_input_submitted(self, event: Input.Submitted) -> None:
         event.stop()
@@ -181,13 +186,13 @@ class PromptScreen(ModalScreen[str | None]):
 
 
 _SEGMENT_FIELDS = (
-    ("low", "Low", "{unit}"),
-    ("high", "High", "{unit}"),
+    ("low", N_("Low"), "{unit}"),
+    ("high", N_("High"), "{unit}"),
     ("kp", "Kp", "{kp}"),
     ("ki_per_s", "Ki", "{ki}"),
     ("kd_s", "Kd", "{kd}"),
-    ("reference_rpm", "Reference", "r/min (blank: none)"),
-    ("correction", "Correction", "0.01-1, predictive (blank: none)"),
+    ("reference_rpm", N_("Reference"), N_("r/min (blank: none)")),
+    ("correction", N_("Correction"), N_("0.01-1, predictive (blank: none)")),
 )
 _OPTIONAL = {"reference_rpm", "correction"}
 
@@ -204,13 +209,15 @@ class _NonNegative(Validator):
         try:
             number = float(value)
         except ValueError:
-            return self.failure(f"{self.name} must be a number, got {value!r}")
+            return self.failure(_("{name} must be a number, got {value!r}").format(
+                name=self.name, value=value))
         if not number >= 0.0 or number == float("inf"):
-            return self.failure(f"{self.name} must be a finite number >= 0, got {value!r}")
+            return self.failure(_("{name} must be a finite number >= 0, got {value!r}").format(
+                name=self.name, value=value))
         return self.success()
 
 
-class SegmentEditScreen(ModalScreen[dict[str, Any] | None]):
+class SegmentEditScreen(TranslatedBindings, ModalScreen[dict[str, Any] | None]):
     """Edit one schedule row (``low, high, kp, ki_per_s, kd_s, reference_rpm`` and the
     predictive controller's ``correction``).
 
@@ -219,7 +226,7 @@ class SegmentEditScreen(ModalScreen[dict[str, Any] | None]):
     neighbours is checked with the whole table before Apply.
     """
 
-    BINDINGS = [Binding("escape", "cancel", "Cancel", show=False)]
+    BINDINGS = [Binding("escape", "cancel", N_("Cancel"), show=False)]
 
     def __init__(self, index: int, row: dict[str, Any], units: dict[str, str]) -> None:
         super().__init__(classes="dialog")
@@ -229,18 +236,20 @@ class SegmentEditScreen(ModalScreen[dict[str, Any] | None]):
 
     def compose(self) -> ComposeResult:
         with Vertical(classes="dialog-box"):
-            yield PlainLabel(f"Segment {self.index + 1}", classes="dialog-title")
+            yield PlainLabel(_("Segment {number}").format(number=self.index + 1),
+                             classes="dialog-title")
             for key, label, unit in _SEGMENT_FIELDS:
                 value = self.row.get(key)
                 with Horizontal(classes="seg-row"):
-                    yield PlainLabel(f"{label} [{unit.format(**self.units)}]", classes="seg-label")
+                    yield PlainLabel(f"{_(label)} [{_(unit).format(**self.units)}]",
+                                     classes="seg-label")
                     yield Input("" if value is None else f"{value:g}", id=f"seg-{key}",
                                 validators=[_NonNegative(key, key in _OPTIONAL)],
                                 classes="seg-input")
             yield PlainLabel("", id="seg-error", classes="error")
             with Horizontal(classes="dialog-buttons"):
-                yield Button(Content("OK"), id="ok", variant="primary")
-                yield Button(Content("Cancel"), id="cancel")
+                yield Button(Content(_("OK")), id="ok", variant="primary")
+                yield Button(Content(_("Cancel")), id="cancel")
 
     def _collect(self) -> dict[str, Any] | str:
         row: dict[str, Any] = {}
@@ -256,9 +265,9 @@ class SegmentEditScreen(ModalScreen[dict[str, Any] | None]):
                         PIDGains(row["kp"], row.get("ki_per_s", 0.0), row.get("kd_s", 0.0)),
                         row.get("reference_rpm"), row.get("correction"))
         except KeyError as exc:
-            return f"{exc.args[0]} is required"
+            return _("{name} is required").format(name=exc.args[0])
         except ValueError as exc:
-            return str(exc)
+            return render(exc)
         return row
 
     def _finish(self) -> None:

@@ -24,8 +24,9 @@ from textual.validation import ValidationResult, Validator
 
 from app.bounds import Bound, bound_of
 from app.config import AlarmsSection, ControllerSection, MachineSection, read_input_file
+from app.i18n import N_, _, render
 from control.schedule import GainSchedule
-from control.text import Msg
+from control.text import Msg, text_of
 
 SECTION_CLASSES: dict[str, type] = {
     "machine": MachineSection,
@@ -39,6 +40,20 @@ CONTROLLER_KINDS = {
     "liquid": ("default", "pid", "pid-positional", "bp-pid", "ba-bp-pid"),
 }
 
+#: The controllers as the pages name them (the engine's ``controller.kind`` is sent).
+CONTROLLER_KIND_NAMES = {
+    "default": N_("default"), "predictive": N_("predictive"), "pid": N_("pid"),
+    "segmented": N_("segmented"), "pid-positional": N_("pid-positional"),
+    "bp-pid": N_("bp-pid"), "ba-bp-pid": N_("ba-bp-pid"),
+}
+
+
+def controller_kind_name(kind: str) -> str:
+    """``controller.kind`` in the current language (an unknown kind as it is)."""
+    name = CONTROLLER_KIND_NAMES.get(kind)
+    return _(name) if name else kind
+
+
 #: Gain units per rig: error unit -> output unit (PIDGains are per second).
 GAIN_UNITS = {
     "granular": ("V/(r/min)", "V/(r/min·s)", "V·s/(r/min)"),
@@ -48,9 +63,9 @@ GAIN_UNITS = {
 
 @dataclass(frozen=True)
 class FieldSpec:
-    """A numeric parameter: ``section.key`` and what the technician reads (``label``);
-    its range, unit ('' for ratios) and whole-number-ness are the config field's
-    (:attr:`bound`)."""
+    """A numeric parameter: ``section.key`` and what the technician reads (``label``,
+    English, marked with ``N_``: :attr:`text` is it in the current language); its range,
+    unit ('' for ratios) and whole-number-ness are the config field's (:attr:`bound`)."""
 
     section: str
     key: str
@@ -62,6 +77,11 @@ class FieldSpec:
         if b is None:  # every parameter field is a bounded config field (a test checks)
             raise KeyError(Msg("{path} has no range in app.config", path=self.path))
         return b
+
+    @property
+    def text(self) -> str:
+        """The label in the current language."""
+        return _(self.label)
 
     @property
     def unit(self) -> str:
@@ -87,28 +107,28 @@ class FieldSpec:
 
 
 MACHINE_FIELDS = (
-    FieldSpec("machine", "target_rate_kg_ha", "Target rate Q"),
-    FieldSpec("machine", "width_per_motor_m", "Working width B / motor"),
-    FieldSpec("machine", "gate_mm", "Gate width L"),
-    FieldSpec("machine", "motors", "Motor count N"),
-    FieldSpec("machine", "slip", "Slip factor k_v"),
-    FieldSpec("machine", "roller_diameter_m", "Roller diameter D"),
-    FieldSpec("machine", "min_speed_kmh", "Auto stops below"),
-    FieldSpec("machine", "rate_step_pct", "Rate bump step"),
+    FieldSpec("machine", "target_rate_kg_ha", N_("Target rate Q")),
+    FieldSpec("machine", "width_per_motor_m", N_("Working width B / motor")),
+    FieldSpec("machine", "gate_mm", N_("Gate width L")),
+    FieldSpec("machine", "motors", N_("Motor count N")),
+    FieldSpec("machine", "slip", N_("Slip factor k_v")),
+    FieldSpec("machine", "roller_diameter_m", N_("Roller diameter D")),
+    FieldSpec("machine", "min_speed_kmh", N_("Auto stops below")),
+    FieldSpec("machine", "rate_step_pct", N_("Rate bump step")),
 )
 CONTROLLER_FIELDS = (
-    FieldSpec("controller", "sample_time_s", "Sample time Ts"),
-    FieldSpec("controller", "kp", "PID Kp"),
-    FieldSpec("controller", "ki_per_s", "PID Ki"),
-    FieldSpec("controller", "kd_s", "PID Kd"),
+    FieldSpec("controller", "sample_time_s", N_("Sample time Ts")),
+    FieldSpec("controller", "kp", N_("PID Kp")),
+    FieldSpec("controller", "ki_per_s", N_("PID Ki")),
+    FieldSpec("controller", "kd_s", N_("PID Kd")),
 )
 ALARM_FIELDS = (
-    FieldSpec("alarms", "comms_fail_cycles", "Comms lost after"),
-    FieldSpec("alarms", "stall_timeout_s", "Stall after"),
-    FieldSpec("alarms", "wheel_disagree_pct", "Wheels disagree by"),
-    FieldSpec("alarms", "off_rate_pct", "Off-rate band"),
-    FieldSpec("alarms", "off_rate_time_s", "Off-rate for"),
-    FieldSpec("alarms", "scale_unstable_s", "Scale unstable for"),
+    FieldSpec("alarms", "comms_fail_cycles", N_("Comms lost after")),
+    FieldSpec("alarms", "stall_timeout_s", N_("Stall after")),
+    FieldSpec("alarms", "wheel_disagree_pct", N_("Wheels disagree by")),
+    FieldSpec("alarms", "off_rate_pct", N_("Off-rate band")),
+    FieldSpec("alarms", "off_rate_time_s", N_("Off-rate for")),
+    FieldSpec("alarms", "scale_unstable_s", N_("Scale unstable for")),
 )
 ALL_FIELDS = MACHINE_FIELDS + CONTROLLER_FIELDS + ALARM_FIELDS
 
@@ -122,24 +142,30 @@ def gain_unit(spec: FieldSpec, rig: str) -> str:
 
 
 def check_value(spec: FieldSpec, value: float | int) -> str | None:
-    """``None`` if ``value`` is allowed for ``spec``, else the config's message."""
+    """``None`` if ``value`` is allowed for ``spec``, else the config's message (a
+    :class:`Msg`: ``app.i18n.render`` shows it in the current language)."""
     try:
         SECTION_CLASSES[spec.section](**{spec.key: value})
     except (ValueError, TypeError) as exc:
-        return f"{spec.section}.{exc}"
+        return Msg("{section}.{message}", section=spec.section, message=text_of(exc))
     return None
 
 
 def parse_value(spec: FieldSpec, text: str) -> tuple[float | int | None, str | None]:
-    """``(value, None)`` for valid ``text``, else ``(None, message)`` naming the range."""
+    """``(value, None)`` for valid ``text``, else ``(None, message)`` naming the range
+    (the message is a :class:`Msg`; its ``str`` is the English text)."""
     raw = text.strip()
     try:
         value: float | int = int(raw) if spec.integer else float(raw)
     except ValueError:
-        kind = "a whole number" if spec.integer else "a number"
-        return None, f"{spec.path} must be {kind} within {spec.allowed}, got {raw!r}"
+        if spec.integer:
+            return None, Msg("{path} must be a whole number within {allowed}, got {raw!r}",
+                             path=spec.path, allowed=spec.allowed, raw=raw)
+        return None, Msg("{path} must be a number within {allowed}, got {raw!r}",
+                         path=spec.path, allowed=spec.allowed, raw=raw)
     if not spec.integer and not math.isfinite(value):
-        return None, f"{spec.path} must be a finite number within {spec.allowed}, got {raw!r}"
+        return None, Msg("{path} must be a finite number within {allowed}, got {raw!r}",
+                         path=spec.path, allowed=spec.allowed, raw=raw)
     message = check_value(spec, value)
     return (None, message) if message else (value, None)
 
@@ -152,8 +178,8 @@ class ParamValidator(Validator):
         self.spec = spec
 
     def validate(self, value: str) -> ValidationResult:
-        _, message = parse_value(self.spec, value)
-        return self.failure(message, value) if message else self.success()
+        _value, message = parse_value(self.spec, value)
+        return self.failure(render(message), value) if message else self.success()
 
 
 def format_value(value: Any) -> str:
@@ -190,7 +216,7 @@ def check_schedule(schedule: dict[str, Any]) -> str | None:
     try:
         GainSchedule.from_dict(schedule)
     except (ValueError, TypeError) as exc:
-        return f"schedule: {exc}"
+        return Msg("schedule: {problem}", problem=text_of(exc))
     return None
 
 
@@ -203,11 +229,12 @@ def load_schedule_file(path: str | Path) -> dict[str, Any]:
     try:
         data = tomllib.loads(read_input_file(p, "schedule file"))
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(Msg("{p} is not valid TOML: {exc}", p=p, exc=exc)) from None
+        raise ValueError(Msg("{path} is not valid TOML: {problem}", path=str(p),
+                             problem=str(exc))) from None
     try:
         schedule = GainSchedule.from_dict(data)
     except (ValueError, TypeError) as exc:
-        raise ValueError(Msg("{p}: {exc}", p=p, exc=exc)) from None
+        raise ValueError(Msg("{path}: {problem}", path=str(p), problem=text_of(exc))) from None
     return schedule.to_dict()
 
 
@@ -220,19 +247,21 @@ def same_schedule(a: dict[str, Any], b: dict[str, Any]) -> bool:
 
 
 def describe_schedule_change(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
-    """Lines for the Apply confirmation: one per changed or new segment row."""
+    """Lines for the Apply confirmation: one per changed or new segment row (in the
+    current language)."""
     unit = {"voltage_v": "V", "speed_rpm": "r/min"}.get(str(new.get("key")), "")
     old_rows, new_rows = schedule_rows(old), schedule_rows(new)
     lines = []
     if old.get("key") != new.get("key"):
-        lines.append(f"schedule.key: {old.get('key')} → {new.get('key')}")
+        lines.append(f"schedule.key: {old.get('key')} → {new.get('key')}")  # names
     for i, row in enumerate(new_rows):
         before = old_rows[i] if i < len(old_rows) else None
         if before == row:
             continue
         text = (f"[{row.get('low'):g}, {row.get('high'):g}] {unit}: kp {row.get('kp', 0):g}, "
                 f"ki {row.get('ki_per_s', 0):g}/s, kd {row.get('kd_s', 0):g} s")
-        lines.append(f"schedule segment {i + 1}: {text}")
+        lines.append(_("schedule segment {number}: {row}").format(number=i + 1, row=text))
     if len(old_rows) > len(new_rows):
-        lines.append(f"schedule: {len(old_rows) - len(new_rows)} segment(s) removed")
+        lines.append(_("schedule: {count} segment(s) removed").format(
+            count=len(old_rows) - len(new_rows)))
     return lines

@@ -31,7 +31,7 @@ from textual.app import App
 from textual.message import Message
 
 from app.engine.ipc import EngineUnavailable, IpcClient
-from control.text import Msg
+from control.text import Msg, text_of
 
 __all__ = [
     "EngineConnectionLost",
@@ -166,7 +166,7 @@ class EngineLink:
             except EngineUnavailable as exc:
                 attempt += 1
                 delay = min(BACKOFF_MAX_S, BACKOFF_START_S * 2 ** (attempt - 1))
-                self._post(EngineConnectionLost(str(exc), attempt, delay))
+                self._post(EngineConnectionLost(text_of(exc), attempt, delay))
                 self._stop.wait(delay)
                 continue
             with self._lock:
@@ -208,7 +208,7 @@ class EngineLink:
             try:
                 msg = client.poll(wait_s)
             except EngineUnavailable as exc:
-                return str(exc)
+                return text_of(exc)
             if msg is not None:
                 if msg.type == "event":
                     self._post(EngineEvent(msg.event or "", dict(msg.data)))
@@ -219,4 +219,4 @@ class EngineLink:
                 self.latest_seq += 1
                 self._post(TelemetryUpdated(pending, self.latest_seq))
                 pending, last_post = None, now
-        return "link stopped"
+        return Msg("link stopped")

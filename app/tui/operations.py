@@ -12,6 +12,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any, TypeVar, overload
 
 from app.engine.ipc import EngineError, EngineTimeout, EngineUnavailable
+from app.i18n import _, field, render
 from app.tui.dialogs import ConfirmScreen, QuitScreen
 
 if TYPE_CHECKING:
@@ -69,8 +70,9 @@ class Operations:
             self.state.add_refusal(f"{what}: {message}")
         else:
             self.state.add_ui_alarm(code, f"{what}: {message}")
-        self.notify(message, title=f"{what} refused" if code == "REFUSED" else f"{what} failed",
-                    severity="error", markup=False, timeout=8)
+        title = (_("{what} refused") if code == "REFUSED" else _("{what} failed")).format(
+            what=what)
+        self.notify(message, title=title, severity="error", markup=False, timeout=8)
         self.refresh_screen()
 
     async def command(self, cmd: str, /, *, control: bool = False, force: bool = False,
@@ -84,9 +86,9 @@ class Operations:
         except EngineError as exc:
             if "control" in str(exc) and control:
                 self.state.controller = None  # our idea of who holds control was stale
-            self.report_error(cmd, str(exc))
+            self.report_error(cmd, render(exc))
         except (EngineUnavailable, EngineTimeout) as exc:
-            self.report_error(cmd, str(exc), code="LINK")
+            self.report_error(cmd, render(exc), code="LINK")
         return None
 
     async def ensure_control(self, force: bool = False) -> bool:
@@ -102,21 +104,21 @@ class Operations:
                     raise
                 holder = self.state.control_text
                 take = await self.push_screen_wait(ConfirmScreen(
-                    f"Control is held by {holder}.",
-                    [str(exc),
-                     "Another client (a second TUI or a headless command) is operating",
-                     "the bench. Take over? It loses control at once."],
-                    yes="Take over", no="Leave it"))
+                    _("Control is held by {holder}.").format(holder=holder),
+                    [render(exc),
+                     *_("Another client (a second TUI or a headless command) is operating\n"
+                        "the bench. Take over? It loses control at once.").splitlines()],
+                    yes=_("Take over"), no=_("Leave it")))
                 if not take:
-                    self.notify(f"command not sent: control stays with {holder}",
-                                severity="warning")
+                    self.notify(_("command not sent: control stays with {holder}").format(
+                        holder=holder), severity="warning")
                     return False
                 reply = await self.link.call("take_control", force=True)
         except EngineError as exc:
-            self.report_error("take_control", str(exc))
+            self.report_error("take_control", render(exc))
             return False
         except (EngineUnavailable, EngineTimeout) as exc:
-            self.report_error("take_control", str(exc), code="LINK")
+            self.report_error("take_control", render(exc), code="LINK")
             return False
         self.state.client_id = reply.get("client_id", self.state.client_id)
         self.state.controller = self.state.client_id
@@ -128,9 +130,9 @@ class Operations:
         if self.state.running:
             return True
         start = await self.push_screen_wait(ConfirmScreen(
-            f"Start {description}?",
-            ["The bench leaves STOP: the metering motors will turn.",
-             "The engine starts a new run."], yes="Start", no="Cancel"))
+            _("Start {what}?").format(what=description),
+            [_("The bench leaves STOP: the metering motors will turn."),
+             _("The engine starts a new run.")], yes=_("Start"), no=_("Cancel")))
         return bool(start)
 
     def commissioning_refusal(self, kind: str) -> str | None:
@@ -139,10 +141,12 @@ class Operations:
         info = self.state.get("commissioning")
         if kind == "commission" or not isinstance(info, dict) or info.get("allows_runs", True):
             return None
-        what = "failed its commissioning" if info.get("state") == "failed" \
-            else "is not commissioned"
-        return (f"this bench {what}: commission it first (F5, procedure commission), "
-                "or override it (fertibench commission --override REASON)")
+        if info.get("state") == "failed":
+            return _("this bench failed its commissioning: commission it first (F5, "
+                     "procedure commission), or override it (fertibench commission "
+                     "--override REASON)")
+        return _("this bench is not commissioned: commission it first (F5, procedure "
+                 "commission), or override it (fertibench commission --override REASON)")
 
     def refuse(self, description: str, reason: str) -> None:
         """A target the bench cannot reach: nothing is sent, the reason is shown."""
@@ -153,14 +157,14 @@ class Operations:
     async def stop_bench(self) -> bool:
         """Put the engine in the safe state (``set_mode stop``) from anywhere."""
         if not self.link.connected:
-            self.report_error("STOP", "not connected to the engine; STOP was not sent",
+            self.report_error(_("STOP"), _("not connected to the engine; STOP was not sent"),
                               code="LINK")
             return False
         result = await self.command("set_mode", control=True, force=True, mode="stop")
         if result is None:
             return False
         self.state.telemetry["mode"] = result.get("mode", "stop")
-        self.notify("outputs in the safe state", title="STOP", severity="warning")
+        self.notify(_("outputs in the safe state"), title=_("STOP"), severity="warning")
         self.refresh_screen()
         return True
 
@@ -180,13 +184,13 @@ class Operations:
         if check is None:
             return False
         if check.get("reachable") is False:
-            self.refuse(description, str(check.get("reason") or "target not reachable"))
+            self.refuse(description, field(check, "reason") or _("target not reachable"))
             return False
         refusal = None if self.state.running else self.commissioning_refusal("manual")
         if refusal is not None:
-            self.refuse(f"manual {description}", refusal)
+            self.refuse(_("manual {what}").format(what=description), refusal)
             return False
-        if not await self.confirm_leave_stop(f"manual {description}"):
+        if not await self.confirm_leave_stop(_("manual {what}").format(what=description)):
             return False
         sent = int(value) if kind == "preset" else value
         target_arg: dict[str, Any] = {MANUAL_ARGS[kind]: sent}  # never control/force
@@ -195,7 +199,8 @@ class Operations:
             return False
         # the mirror knows at once (the mode_changed event may come after this reply)
         self.state.telemetry["mode"] = result.get("mode", "manual")
-        self.notify(f"manual {description}, run {result.get('run_id')}", title="Running")
+        self.notify(_("manual {what}, run {run_id}").format(
+            what=description, run_id=result.get("run_id")), title=_("Running"))
         return True
 
     async def start_auto(self, speed_source: str = "sensors",
@@ -203,9 +208,9 @@ class Operations:
         """Auto mode: the rate follows the measured (or a fixed) ground speed."""
         refusal = None if self.state.running else self.commissioning_refusal("auto")
         if refusal is not None:
-            self.refuse("auto", refusal)
+            self.refuse(_("auto"), refusal)
             return False
-        if not await self.confirm_leave_stop("auto (rate follows ground speed)"):
+        if not await self.confirm_leave_stop(_("auto (rate follows ground speed)")):
             return False
         args: dict[str, Any] = {"mode": "auto", "speed_source": speed_source}
         if speed_source == "fixed" and speed_kmh is not None:
@@ -213,20 +218,22 @@ class Operations:
         result = await self.command("set_mode", control=True, **args)
         if result is None:
             return False
-        self.notify(f"auto, run {result.get('run_id')}", title="Running")
+        self.notify(_("auto, run {run_id}").format(run_id=result.get("run_id")),
+                    title=_("Running"))
         return True
 
     async def bump_rate(self, steps: int) -> None:
         """Target rate ± one ``machine.rate_step_pct`` step."""
         result = await self.command("bump_rate", control=True, steps=steps)
         if result is not None:
-            self.notify(f"target {result.get('target')}", title="Rate +" if steps > 0
-                        else "Rate -")
+            self.notify(_("target {target}").format(target=result.get("target")),
+                        title=_("Rate +") if steps > 0 else _("Rate -"))
 
     async def set_sim_speed(self, speed_kmh: float) -> None:
         """Simulated bench: drive the ground-speed wheels at ``speed_kmh``."""
         if await self.command("sim_set", control=True, ground_speed_kmh=speed_kmh) is not None:
-            self.notify(f"simulated ground speed {speed_kmh:g} km/h")
+            self.notify(_("simulated ground speed {speed_kmh:g} km/h").format(
+                speed_kmh=speed_kmh))
 
     async def acknowledge(self, key: str | None) -> None:
         """Acknowledge the alarm with row key ``key`` (UI entries locally)."""
@@ -251,9 +258,9 @@ class Operations:
     async def take_control(self) -> None:
         """Take control now (palette / ctrl+t); offers to take over if held."""
         if self.state.have_control:
-            self.notify("this TUI already holds control")
+            self.notify(_("this TUI already holds control"))
         elif await self.ensure_control():
-            self.notify("this TUI now holds control")
+            self.notify(_("this TUI now holds control"))
 
     async def quit_flow(self) -> None:
         """Close the TUI; while a run is active ask: stop the bench or leave it running."""

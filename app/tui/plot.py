@@ -15,8 +15,11 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+from rich.cells import cell_len
 from rich.text import Text
 from textual.widget import Widget
+
+from app.i18n import N_, _
 
 #: Bit of each dot in a braille cell, indexed [row][column] (U+2800 + bits).
 DOTS = ((0x01, 0x08), (0x02, 0x10), (0x04, 0x20), (0x40, 0x80))
@@ -100,16 +103,25 @@ def render_plot(times: Sequence[float], series: Sequence[Series], width: int, he
                 out.append(chr(0x2800 + bits), style=style)
         out.append("\n")
     left = f"-{window_s:.0f} s"
-    right = "now"
-    middle = max(1, cols - len(left) - len(right))
+    right = _("now")
+    middle = max(1, cols - len(left) - cell_len(right))
     u = f" [{unit}]" if unit else ""
     candidates = ("  ".join(f"{'┄' if s.dashed else '━'} {s.label}" for s in series) + u,
                   " ".join(f"{'┄' if s.dashed else '━'}{s.label}" for s in series) + u,
                   " ".join(f"{'┄' if s.dashed else '━'}{s.label}" for s in series), "")
-    legend = next(c for c in candidates if len(c) + 2 <= middle)
-    bottom = left + legend.center(middle) + right
+    legend = next(c for c in candidates if cell_len(c) + 2 <= middle)
+    bottom = left + _center(legend, middle) + right
     out.append(" " * _AXIS_W + bottom[:cols], style="dim")
     return out
+
+
+def _center(text: str, width: int) -> str:
+    """``text`` centred in ``width`` terminal cells (``str.center`` for one-cell text)."""
+    cells = cell_len(text)
+    if cells == len(text):
+        return text.center(width)
+    room = max(0, width - cells)
+    return " " * (room // 2) + text + " " * (room - room // 2)
 
 
 class TrendPlot(Widget):
@@ -137,7 +149,7 @@ class TrendPlot(Widget):
 
     def render(self) -> Text:
         if not self._series:
-            return Text("no data yet", style="dim")
+            return Text(_("no data yet"), style="dim")
         return render_plot(self._times, self._series, self.size.width, self.size.height,
                            self.window_s, self.y_range, self.unit)
 
@@ -150,7 +162,7 @@ class PlotView(Widget):
     """
 
     def __init__(self, draw: Callable[[int, int], Text] | None = None, *,
-                 empty: str = "no data yet", id: str | None = None,
+                 empty: str = N_("no data yet"), id: str | None = None,
                  classes: str | None = None) -> None:
         super().__init__(id=id, classes=classes)
         self._draw = draw
@@ -162,6 +174,6 @@ class PlotView(Widget):
         self.refresh()
 
     def render(self) -> Text:
-        if self._draw is None:
-            return Text(self.empty, style="dim")
+        if self._draw is None:  # ``empty``: English (marked) or already translated
+            return Text(_(self.empty), style="dim")
         return self._draw(self.size.width, self.size.height)

@@ -3,7 +3,9 @@
 All state lives in the engine; ``BenchState`` only keeps the latest telemetry, the last
 ``status`` / ``get_params`` replies, the alarm list (engine alarms plus the UI's own
 command errors), who holds control and a 60 s trend history for the plots. The app
-feeds it messages from the link and the screens render from it.
+feeds it messages from the link and the screens render from it. Texts the engine sent
+with their code (an alarm's ``message_msg``) are kept as :class:`control.text.Msg` and
+rendered where they are drawn, in the language the HMI has then.
 """
 
 from __future__ import annotations
@@ -13,6 +15,9 @@ from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
+
+from app.i18n import _
+from control.text import Msg
 
 TREND_WINDOW_S = 60.0
 """Length of the trend plots, in engine-clock seconds."""
@@ -28,7 +33,8 @@ TREND_KEYS = {
 class Alarm:
     """One alarm-list row. ``source`` is ``engine`` (acknowledged through the engine) or
     ``ui`` (a refused command or lost connection, acknowledged locally); ``time_s`` is
-    the engine clock [s] (``None`` for UI entries that happened while disconnected)."""
+    the engine clock [s] (``None`` for UI entries that happened while disconnected);
+    ``message`` is a :class:`Msg` when it came with its code (``app.i18n.render`` it)."""
 
     id: Any
     code: str
@@ -68,7 +74,7 @@ class BenchState:
     status: dict[str, Any] = field(default_factory=dict)
     params: dict[str, Any] = field(default_factory=dict)
     connected: bool = False
-    connection_note: str = "connecting"
+    connection_note: str = field(default_factory=lambda: Msg("connecting"))
     client_id: int | None = None
     controller: int | None = None
     alarms: dict[str, Alarm] = field(default_factory=dict)
@@ -108,12 +114,13 @@ class BenchState:
 
     @property
     def control_text(self) -> str:
-        """Who holds control, for the status bar: ``you``, ``free`` or ``client N``."""
+        """Who holds control, for the status bar: ``you``, ``free`` or ``client N`` (in
+        the current language)."""
         if self.have_control:
-            return "you"
+            return _("you")
         if self.controller is None:
-            return "free"
-        return f"client {self.controller}"
+            return _("free")
+        return _("client {client_id}").format(client_id=self.controller)
 
     @property
     def alarms_active(self) -> int:
@@ -201,7 +208,7 @@ class BenchState:
 
     def _put_engine_alarm(self, raw: dict[str, Any]) -> Alarm:
         alarm = Alarm(id=raw.get("id"), code=str(raw.get("code", "?")),
-                      message=str(raw.get("message", "")),
+                      message=_message_of(raw),
                       severity=str(raw.get("severity", "warning")),
                       time_s=raw.get("time_s"), acknowledged=bool(raw.get("acknowledged")))
         self.alarms.pop(alarm.key, None)
@@ -227,3 +234,15 @@ class BenchState:
             return [], [], [], []
         t, target, actual, drive = zip(*self.history, strict=True)
         return list(t), list(target), list(actual), list(drive)
+
+
+def _message_of(raw: Mapping[str, Any]) -> str:
+    """An alarm's message: its code (``message_msg``) as a :class:`Msg` when it came with
+    one (rendered in the client's language where shown), else the text as sent."""
+    payload = raw.get("message_msg")
+    if isinstance(payload, Mapping):
+        try:
+            return Msg.from_payload(payload)
+        except ValueError:
+            pass
+    return str(raw.get("message", ""))

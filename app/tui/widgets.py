@@ -8,10 +8,42 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from rich.cells import cell_len
 from rich.text import Text
 from textual.widgets import DataTable, Label, Static
 
+from app.i18n import N_, _, render
 from app.tui.state import Alarm, BenchState, fmt
+
+#: The rigs and the engine's modes as the status bar names them (full, compact).
+RIG_NAMES = {"granular": (N_("granular"), N_("gran")), "liquid": (N_("liquid"), N_("liqu"))}
+MODE_NAMES = {"stop": N_("STOP"), "manual": N_("MANUAL"), "auto": N_("AUTO"),
+              "procedure": N_("PROCEDURE")}
+#: The devices as the device line names them (others: as the engine names them).
+DEVICE_NAMES = {"plc": N_("plc"), "scale": N_("scale"), "flowmeter": N_("flowmeter"),
+                "vfd": N_("vfd")}
+
+
+def pad(text: str, width: int) -> str:
+    """``text`` padded with spaces to ``width`` terminal cells (CJK: 2 cells each)."""
+    return text + " " * max(0, width - cell_len(text))
+
+
+def rig_name(rig: str, compact: bool = False) -> str:
+    """The rig's name in the current language (unknown rigs: as the engine names them,
+    compact: its first 4 letters)."""
+    names = RIG_NAMES.get(rig)
+    if names is None:
+        return rig[:4] if compact else rig
+    return _(names[1] if compact else names[0])
+
+
+def mode_name(mode: str | None) -> str:
+    """The engine's mode as the status bar shows it (``MANUAL``; ``?`` before contact)."""
+    if not mode:
+        return "?"
+    name = MODE_NAMES.get(mode)
+    return _(name) if name else mode.upper()
 
 
 def short_run_id(run_id: object) -> str:
@@ -33,7 +65,7 @@ def time_scale_text(scale: object, held: bool = False) -> str:
         text = f"×{scale:g}"
     else:
         return ""
-    return f"{text} paused" if held else text
+    return _("{scale} paused").format(scale=text) if held else text
 
 
 def commissioning_part(info: object, compact: bool = False, connected: bool = True
@@ -48,16 +80,18 @@ def commissioning_part(info: object, compact: bool = False, connected: bool = Tr
     if simulated and compact:
         return None
     if info.get("in_progress"):
-        return ("commissioning…", "bold")
+        return (_("commissioning…"), "bold")
     if state == "passed":
-        return ("commissioned", "")
+        return (_("commissioned"), "")
     if state == "overridden":
-        return ("overridden" if compact else "commission overridden", "bold reverse yellow")
+        return (_("overridden") if compact else _("commission overridden"),
+                "bold reverse yellow")
     if simulated:
-        return ("commission failed", "") if state == "failed" else None
+        return (_("commission failed"), "") if state == "failed" else None
     if state == "failed":
-        return ("UNCOMMISSIONED" if compact else "COMMISSIONING FAILED", "bold reverse red")
-    return ("UNCOMMISSIONED" if compact else "NOT COMMISSIONED", "bold reverse red")
+        return (_("UNCOMMISSIONED") if compact else _("COMMISSIONING FAILED"),
+                "bold reverse red")
+    return (_("UNCOMMISSIONED") if compact else _("NOT COMMISSIONED"), "bold reverse red")
 
 
 def status_parts(state: BenchState, compact: bool = False) -> list[tuple[str, str]]:
@@ -67,9 +101,9 @@ def status_parts(state: BenchState, compact: bool = False) -> list[tuple[str, st
     and who holds control (``compact``: shorter
     words, engine and devices in one item when both are fine)."""
     alert = "bold reverse red"
-    sim = " sim" if state.get("simulated") else ""
-    rig = f"{state.rig[:4] if compact else state.rig}{sim}"
-    mode = (state.mode or "?").upper()
+    sim = " " + _("sim") if state.get("simulated") else ""
+    rig = f"{rig_name(state.rig, compact)}{sim}"
+    mode = mode_name(state.mode)
     parts = [(rig, "bold"), (mode, "bold reverse green" if state.running else "bold")]
     held = bool(state.get("clock_held"))
     pace = time_scale_text(state.get("time_scale"), held and not compact)
@@ -78,43 +112,46 @@ def status_parts(state: BenchState, compact: bool = False) -> list[tuple[str, st
     devices = state.devices()
     bad = [n for n, d in devices.items() if not (isinstance(d, dict) and d.get("ok"))]
     if compact and state.connected and devices and not bad:
-        parts.append(("eng/dev ok", ""))
+        parts.append((_("eng/dev ok"), ""))
     else:
         if state.connected:
-            parts.append(("eng ok", ""))
+            parts.append((_("eng ok"), ""))
         else:
-            parts.append((f"eng {state.connection_note}", alert))
+            parts.append((_("eng {note}").format(note=render(state.connection_note)), alert))
         if not devices:
-            parts.append(("dev ?", ""))
+            parts.append((_("dev ?"), ""))
         elif bad:
-            parts.append((f"dev FAULT {len(bad)}/{len(devices)}", alert))
+            parts.append((_("dev FAULT {bad}/{total}").format(bad=len(bad), total=len(devices)),
+                          alert))
         else:
-            parts.append(("dev ok", ""))
+            parts.append((_("dev ok"), ""))
     commissioning = commissioning_part(state.get("commissioning"), compact,
                                        state.connected)
     if commissioning is not None:
         parts.append(commissioning)
     count = state.alarms_active
-    parts.append((f"ALARMS {count}", alert) if count else ("no alarms", ""))
-    parts.append((f"run {short_run_id(state.get('run_id'))}", ""))
+    parts.append((_("ALARMS {count}").format(count=count), alert) if count
+                 else (_("no alarms"), ""))
+    parts.append((_("run {run_id}").format(run_id=short_run_id(state.get("run_id"))), ""))
     control = state.control_text
     if compact and state.controller is not None and not state.have_control:
         control = f"#{state.controller}"
-    parts.append((f"ctl {control}", ""))
+    parts.append((_("ctl {control}").format(control=control), ""))
     return parts
 
 
 def status_text(state: BenchState, width: int = 80) -> Text:
     """One line of :func:`status_parts` separated by ``│``, compacted to fit ``width``."""
     def fits(parts: list[tuple[str, str]]) -> bool:
-        return sum(len(p) + 3 for p, _ in parts) - 1 <= width
+        return sum(cell_len(p) + 3 for p, _style in parts) - 1 <= width
 
     for compact in (False, True):
         parts = status_parts(state, compact)
         if fits(parts):
             break
     else:  # still too wide: the longest mode word shortened last
-        parts = [("PROC" if p == "PROCEDURE" else p, style) for p, style in parts]
+        long_mode = _("PROCEDURE")
+        parts = [(_("PROC") if p == long_mode else p, style) for p, style in parts]
     text = Text(no_wrap=True, overflow="ellipsis")
     for i, (part, style) in enumerate(parts):
         if i:
@@ -149,7 +186,7 @@ class Readings(Static):
         for i, (label, value) in enumerate(rows):
             if i:
                 text.append("\n")
-            text.append(f"{label:<{self.label_width}} ", style="dim" if label else "")
+            text.append(pad(label, self.label_width) + " ", style="dim" if label else "")
             text.append(value, style="bold")
         self.update(text)
 
@@ -167,15 +204,18 @@ class AlarmTable(DataTable):
         self._signature: tuple = ()
 
     def on_mount(self) -> None:
-        self.add_column("state", key="state", width=5)
-        self.add_column("t s", key="t", width=7)
-        self.add_column("sev", key="sev", width=4)
-        self.add_column("code", key="code", width=14)
-        self.add_column("message", key="message")
+        # at least the English widths; wider where a translation needs it
+        state_w = max(5, *(cell_len(t) for t in (_("state"), _("NEW"), _("ack"))))
+        sev_w = max(4, *(cell_len(t) for t in (_("sev"), _("STOP"), _("warn"))))
+        self.add_column(_("state"), key="state", width=state_w)
+        self.add_column(_("t s"), key="t", width=max(7, cell_len(_("t s"))))
+        self.add_column(_("sev"), key="sev", width=sev_w)
+        self.add_column(_("code"), key="code", width=14)
+        self.add_column(_("message"), key="message")
 
     def show(self, state: BenchState) -> None:
         alarms = state.sorted_alarms()
-        signature = tuple((a.key, a.acknowledged, a.message) for a in alarms)
+        signature = tuple((a.key, a.acknowledged, render(a.message)) for a in alarms)
         if signature == self._signature:
             return
         self._signature = signature
@@ -184,13 +224,14 @@ class AlarmTable(DataTable):
         for alarm in alarms:
             new = not alarm.acknowledged
             style = "bold" if new else "dim"
-            self.add_row(Text("NEW" if new else "ack", style=("bold reverse red" if new and
-                                                                 alarm.severity == "stop"
-                                                                 else style)),
+            self.add_row(Text(_("NEW") if new else _("ack"),
+                              style=("bold reverse red" if new and alarm.severity == "stop"
+                                     else style)),
                          Text(_alarm_time(alarm), style=style),
-                         Text("STOP" if alarm.severity == "stop" else "warn", style=style),
+                         Text(_("STOP") if alarm.severity == "stop" else _("warn"),
+                              style=style),
                          Text(alarm.code, style=style),
-                         Text(alarm.message, style=style), key=alarm.key)
+                         Text(render(alarm.message), style=style), key=alarm.key)
         if selected is not None and selected in {a.key for a in alarms}:
             self.move_cursor(row=self.get_row_index(selected))
 
@@ -210,18 +251,21 @@ def device_text(state: BenchState) -> Text:
     text = Text()
     devices = state.devices()
     if not devices:
-        text.append("devices: no report yet", style="dim")
+        text.append(_("devices: no report yet"), style="dim")
         return text
-    text.append("devices: ", style="dim")
+    text.append(_("devices: "), style="dim")
     for i, (name, info) in enumerate(sorted(devices.items())):
         if i:
             text.append("  ")
         ok = isinstance(info, dict) and bool(info.get("ok"))
+        shown = _(DEVICE_NAMES[name]) if name in DEVICE_NAMES else name
         if ok:
-            text.append(f"{name} ok")
+            text.append(_("{device} ok").format(device=shown))
         else:
             error = info.get("error") if isinstance(info, dict) else None
-            text.append(f"{name} FAULT", style="bold reverse red")
+            if isinstance(info, dict) and isinstance(info.get("error_msg"), dict):
+                error = render(info["error_msg"])
+            text.append(_("{device} FAULT").format(device=shown), style="bold reverse red")
             if error:
                 text.append(f": {error}")
     return text

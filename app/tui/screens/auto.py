@@ -16,6 +16,8 @@ from textual.content import Content
 from textual.validation import Number
 from textual.widgets import Button, Input, Label, Select
 
+from app.i18n import N_, _
+from app.tui.fields import controller_kind_name
 from app.tui.screens.base import BenchScreen
 from app.tui.state import BenchState, fmt
 from app.tui.widgets import PlainLabel, Readings
@@ -25,9 +27,13 @@ SPEED_LIMIT_KMH = 30.0
 
 
 def _speed_validator() -> Number:
-    return Number(minimum=0.0, maximum=SPEED_LIMIT_KMH,
-                  failure_description=f"ground speed must be a number within "
-                                      f"[0, {SPEED_LIMIT_KMH:g}] km/h")
+    return Number(minimum=0.0, maximum=SPEED_LIMIT_KMH, failure_description=_(
+        "ground speed must be a number within [0, {limit_kmh:g}] km/h").format(
+            limit_kmh=SPEED_LIMIT_KMH))
+
+
+#: The engine's speed sources (``speed_source``) as the page names them.
+SOURCE_NAMES = {"sensors": N_("wheel sensors"), "fixed": N_("fixed speed")}
 
 
 def settings_rows(state: BenchState) -> list[tuple[str, str]]:
@@ -39,17 +45,17 @@ def settings_rows(state: BenchState) -> list[tuple[str, str]]:
     motors = state.param("machine", "motors")
     swath = width * motors if isinstance(width, int | float) and isinstance(motors, int) else None
     step = state.param("machine", "rate_step_pct")
+    kind = state.param("controller_running", "kind") or state.param("controller", "kind")
     return [
-        ("Target rate Q", fmt(rate, ".1f", "kg/ha")),
-        ("  = total", fmt(state.telemetry.get("target_rate_kg_h"), ".1f", "kg/h")),
-        ("Width B / motor", fmt(width, ".2f", "m")),
-        ("Motors N", fmt(motors, "d")),
-        ("Swath N·B", fmt(swath, ".2f", "m")),
-        ("Gate width L", fmt(state.param("machine", "gate_mm"), ".1f", "mm")),
-        ("Slip k_v", fmt(state.param("machine", "slip"), ".2f")),
-        ("Rate bump step", "±" + fmt(step, "g", "%")),
-        ("Controller", str(state.param("controller_running", "kind")
-                           or state.param("controller", "kind") or "—")),
+        (_("Target rate Q"), fmt(rate, ".1f", "kg/ha")),
+        (_("  = total"), fmt(state.telemetry.get("target_rate_kg_h"), ".1f", "kg/h")),
+        (_("Width B / motor"), fmt(width, ".2f", "m")),
+        (_("Motors N"), fmt(motors, "d")),
+        (_("Swath N·B"), fmt(swath, ".2f", "m")),
+        (_("Gate width L"), fmt(state.param("machine", "gate_mm"), ".1f", "mm")),
+        (_("Slip k_v"), fmt(state.param("machine", "slip"), ".2f")),
+        (_("Rate bump step"), "±" + fmt(step, "g", "%")),
+        (_("Controller"), controller_kind_name(str(kind)) if kind else "—"),
     ]
 
 
@@ -59,24 +65,25 @@ def live_rows(state: BenchState) -> list[tuple[str, str]]:
     v1, v2 = t.get("speed_1_kmh"), t.get("speed_2_kmh")
     source = t.get("speed_source")
     if source == "fixed":
-        used = "fixed"
+        used = _("fixed")
     elif isinstance(v1, int | float) and isinstance(v2, int | float):
-        used = "wheel 1" if v1 >= v2 else "wheel 2"
+        used = _("wheel 1") if v1 >= v2 else _("wheel 2")
     else:
-        used = str(source or "—")
+        used = _(SOURCE_NAMES[source]) if source in SOURCE_NAMES else str(source or "—")
+    per_motor = _("g/min/mot")
     return [
-        ("Wheel 1 speed V1", fmt(v1, ".2f", "km/h")),
-        ("Wheel 2 speed V2", fmt(v2, ".2f", "km/h")),
+        (_("Wheel 1 speed V1"), fmt(v1, ".2f", "km/h")),
+        (_("Wheel 2 speed V2"), fmt(v2, ".2f", "km/h")),
         # the engine's speed used is auto's: outside auto it is a stale one (the last
         # procedure's fixed speed), so it is not shown
-        ("Speed used V", f"{fmt(t.get('speed_kmh'), '.2f', 'km/h')} ({used})"
-         if state.mode == "auto" else "— (auto off)"),
-        ("Target flow", fmt(t.get("target_flow_g_min"), ".1f", "g/min/mot")),
-        ("Target speed", fmt(t.get("target_speed_rpm"), ".1f", "r/min")),
-        ("Actual flow", fmt(t.get("flow_g_min"), ".1f", "g/min/mot")),
-        ("Shaft speed", fmt(t.get("shaft_speed_rpm"), ".1f", "r/min")),
-        ("Control voltage", fmt(t.get("voltage_v"), ".2f", "V")),
-        ("Target limited", "YES (see alarms)" if t.get("target_limited") else "no"),
+        (_("Speed used V"), f"{fmt(t.get('speed_kmh'), '.2f', 'km/h')} ({used})"
+         if state.mode == "auto" else _("— (auto off)")),
+        (_("Target flow"), fmt(t.get("target_flow_g_min"), ".1f", per_motor)),
+        (_("Target speed"), fmt(t.get("target_speed_rpm"), ".1f", "r/min")),
+        (_("Actual flow"), fmt(t.get("flow_g_min"), ".1f", per_motor)),
+        (_("Shaft speed"), fmt(t.get("shaft_speed_rpm"), ".1f", "r/min")),
+        (_("Control voltage"), fmt(t.get("voltage_v"), ".2f", "V")),
+        (_("Target limited"), _("YES (see alarms)") if t.get("target_limited") else _("no")),
     ]
 
 
@@ -85,36 +92,38 @@ class AutoScreen(BenchScreen):
 
     PAGE = "auto"
     BINDINGS = [
-        Binding("s", "start", "Start"),
+        Binding("s", "start", N_("Start")),
         # priority: no field of this page takes a sign, so + and - always bump the rate
-        Binding("plus", "bump(1)", "Rate+", show=False, priority=True),
-        Binding("minus", "bump(-1)", "Rate-", show=False, priority=True),
+        Binding("plus", "bump(1)", N_("Rate+"), show=False, priority=True),
+        Binding("minus", "bump(-1)", N_("Rate-"), show=False, priority=True),
     ]
 
     def compose_body(self) -> ComposeResult:
         with Vertical(classes="page"):
-            yield PlainLabel("F1 AUTO · rate follows the measured ground speed",
+            yield PlainLabel(_("F1 AUTO · rate follows the measured ground speed"),
                              classes="page-title")
             with Horizontal(classes="columns"):
                 yield Readings(16, id="auto-settings", classes="panel")
                 yield Readings(16, id="auto-live", classes="panel")
             with Horizontal(classes="form-row"):
-                yield PlainLabel("Speed source", classes="form-label")
-                yield Select([("wheel sensors", "sensors"), ("fixed speed", "fixed")],
+                yield PlainLabel(_("Speed source"), classes="form-label")
+                yield Select([(_(name), source) for source, name in SOURCE_NAMES.items()],
                              value="sensors", allow_blank=False, id="speed-source",
                              compact=True)
-                yield PlainLabel("fixed [km/h]", classes="form-label-short")
+                yield PlainLabel(_("fixed [km/h]"), classes="form-label-short")
                 yield Input("5", id="fixed-speed", validators=[_speed_validator()],
                             compact=True, classes="short")
             with Horizontal(classes="form-row", id="sim-row"):
-                yield PlainLabel("Sim. ground speed", classes="form-label")
+                yield PlainLabel(_("Sim. ground speed"), classes="form-label")
                 yield Input(placeholder="km/h ⏎", id="sim-speed",
                             validators=[_speed_validator()], compact=True, classes="short")
             with Horizontal(classes="buttons"):
-                yield Button(Content("Start auto [s]"), id="start", variant="success", compact=True)
-                yield Button(Content("Rate + [+]"), id="bump-up", compact=True)
-                yield Button(Content("Rate - [-]"), id="bump-down", compact=True)
-                yield Button(Content("STOP [F10]"), id="stop", variant="error", compact=True)
+                yield Button(Content(_("Start auto [s]")), id="start", variant="success",
+                             compact=True)
+                yield Button(Content(_("Rate + [+]")), id="bump-up", compact=True)
+                yield Button(Content(_("Rate - [-]")), id="bump-down", compact=True)
+                yield Button(Content(_("STOP [F10]")), id="stop", variant="error",
+                             compact=True)
             yield PlainLabel("", id="auto-message", classes="message")
 
     def show_body(self, state: BenchState) -> None:
@@ -123,7 +132,7 @@ class AutoScreen(BenchScreen):
         self.query_one("#sim-row").display = bool(state.get("simulated"))
         if state.rig == "liquid":
             self.query_one("#auto-message", Label).update(
-                "Auto mode is for the granular rig; use Manual (F2) on the liquid rig.")
+                _("Auto mode is for the granular rig; use Manual (F2) on the liquid rig."))
 
     def _message(self, text: str) -> None:
         self.query_one("#auto-message", Label).update(text)
@@ -142,7 +151,7 @@ class AutoScreen(BenchScreen):
         speed = self._fixed_speed()
         if isinstance(speed, str):
             self._message(speed)
-            self.bench.refuse("auto", speed)
+            self.bench.refuse(_("auto"), speed)
             return
         source = "sensors" if speed is None else "fixed"
         self.bench.run_flow(self.bench.start_auto(source, speed), "set_mode")

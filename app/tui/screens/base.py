@@ -15,6 +15,7 @@ from textual.css.query import NoMatches
 from textual.screen import Screen
 from textual.widgets import Footer
 
+from app.i18n import N_
 from app.tui.i18n import TranslatedBindings
 from app.tui.state import BenchState
 from app.tui.widgets import StatusBar
@@ -23,12 +24,13 @@ if TYPE_CHECKING:
     from app.tui.app import FertibenchApp
 
 PAGE_BINDINGS: list[BindingType] = [
-    Binding("f1", "app.switch_mode('auto')", "Auto", key_display="F1", priority=True),
-    Binding("f2", "app.switch_mode('manual')", "Manual", key_display="F2", priority=True),
-    Binding("f3", "app.switch_mode('parameters')", "Param", key_display="F3", priority=True),
-    Binding("f4", "app.switch_mode('monitoring')", "Monitor", key_display="F4",
+    Binding("f1", "app.switch_mode('auto')", N_("Auto"), key_display="F1", priority=True),
+    Binding("f2", "app.switch_mode('manual')", N_("Manual"), key_display="F2", priority=True),
+    Binding("f3", "app.switch_mode('parameters')", N_("Param"), key_display="F3",
             priority=True),
-    Binding("f10", "app.stop_bench", "STOP", key_display="F10", priority=True),
+    Binding("f4", "app.switch_mode('monitoring')", N_("Monitor"), key_display="F4",
+            priority=True),
+    Binding("f10", "app.stop_bench", N_("STOP"), key_display="F10", priority=True),
 ]
 
 

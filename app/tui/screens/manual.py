@@ -9,7 +9,7 @@ the reason it cannot); an unreachable target is refused with that reason and not
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 from rich.text import Text
 from textual import on
@@ -21,6 +21,7 @@ from textual.timer import Timer
 from textual.validation import Number
 from textual.widgets import Button, Input, Label
 
+from app.i18n import N_, _, field
 from app.tui.screens.base import BenchScreen
 from app.tui.state import BenchState, fmt
 from app.tui.widgets import PlainLabel, Readings
@@ -28,14 +29,43 @@ from control.rates import MANUAL_PRESETS_KG_H
 
 PRESETS_KG_H = tuple(int(p) for p in MANUAL_PRESETS_KG_H)  # the engine's, as keys
 
-#: Free and constant-output fields per rig: (check_target kind, label, unit, max value).
-#: The constant voltage's maximum is the engine's ``calibration.max_voltage_v`` once
-#: its parameters are known (:meth:`ManualScreen._limit`); 10 V is the D/A's range.
+class FreeKind(NamedTuple):
+    """A free or constant-output field: the ``check_target`` kind, its label, unit and
+    maximum, and its texts (English, marked; shown with ``_()``): the range message,
+    the empty-field message and what a start of it is called (``{value}``, ``{unit}``)."""
+
+    kind: str
+    label: str
+    unit: str
+    limit: float
+    range_text: str
+    empty_text: str
+    run_text: str
+    name: str
+
+
+#: Free and constant-output fields per rig. The constant voltage's maximum is the
+#: engine's ``calibration.max_voltage_v`` once its parameters are known
+#: (:meth:`ManualScreen._limit`); 10 V is the D/A's range.
 FREE_KINDS = {
-    "granular": (("rate_kg_h", "Free rate", "kg/h", 1000.0),
-                 ("voltage_v", "Constant voltage", "V", 10.0)),
-    "liquid": (("flow_m3_h", "Free flow", "m³/h", 10.0),
-               ("frequency_hz", "VFD frequency", "Hz", 400.0)),
+    "granular": (
+        FreeKind("rate_kg_h", N_("Free rate"), "kg/h", 1000.0,
+                 N_("free rate must be a number within [0, {limit:g}] {unit}"),
+                 N_("type a free rate in {unit} first"), N_("free rate {value:g} {unit}"),
+                 N_("free rate")),
+        FreeKind("voltage_v", N_("Constant voltage"), "V", 10.0,
+                 N_("constant voltage must be a number within [0, {limit:g}] {unit}"),
+                 N_("type a constant voltage in {unit} first"),
+                 N_("constant voltage {value:g} {unit}"), N_("constant voltage"))),
+    "liquid": (
+        FreeKind("flow_m3_h", N_("Free flow"), "m³/h", 10.0,
+                 N_("free flow must be a number within [0, {limit:g}] {unit}"),
+                 N_("type a free flow in {unit} first"), N_("free flow {value:g} {unit}"),
+                 N_("free flow")),
+        FreeKind("frequency_hz", N_("VFD frequency"), "Hz", 400.0,
+                 N_("vfd frequency must be a number within [0, {limit:g}] {unit}"),
+                 N_("type a vfd frequency in {unit} first"),
+                 N_("vfd frequency {value:g} {unit}"), N_("vfd frequency"))),
 }
 
 
@@ -48,12 +78,17 @@ def check_text(check: dict[str, Any] | None) -> Text:
     if check is None:
         return Text("…", style="dim")
     if check.get("reachable") is None:
-        return Text("checked by the engine when started", style="dim")
+        return Text(_("checked by the engine when started"), style="dim")
     if check.get("reachable"):
-        return Text.assemble(("ok ", "bold green"),
+        return Text.assemble((_("ok") + " ", "bold green"),
                              f"{fmt(check.get('target_speed_rpm'), '.1f', 'r/min')}  "
                              f"{fmt(check.get('target_voltage_v'), '.2f', 'V')}")
-    return Text.assemble(("NO: ", "bold reverse red"), str(check.get("reason") or "unreachable"))
+    return Text.assemble((_("NO: "), "bold reverse red"), reason_text(check))
+
+
+def reason_text(check: dict[str, Any]) -> str:
+    """Why the engine cannot reach a target, in the current language (its code)."""
+    return field(check, "reason") or _("target not reachable")
 
 
 class ManualScreen(BenchScreen):
@@ -73,8 +108,8 @@ class ManualScreen(BenchScreen):
 
     def compose_body(self) -> ComposeResult:
         with Vertical(classes="page"):
-            yield PlainLabel("F2 MANUAL · fixed rates (keys 1-4), free rate, constant voltage",
-                        classes="page-title")
+            yield PlainLabel(_("F2 MANUAL · fixed rates (keys 1-4), free rate, constant "
+                               "voltage"), classes="page-title")
             for i, kg in enumerate(PRESETS_KG_H):
                 with Horizontal(classes="form-row preset-row"):
                     yield Button(Content(f"[{i + 1}] {kg:>3} kg/h"), id=f"preset-{kg}",
@@ -84,7 +119,8 @@ class ManualScreen(BenchScreen):
                 with Horizontal(classes="form-row preset-row"):
                     yield PlainLabel("", id=f"free-label-{index}", classes="form-label")
                     yield Input(id=f"free-{index}", compact=True, classes="short")
-                    yield Button(Content("Start"), id=f"free-start-{index}", compact=True)
+                    yield Button(Content(_("Start")), id=f"free-start-{index}",
+                                 compact=True)
                     yield PlainLabel("…", id=f"check-free-{index}", classes="check")
             yield PlainLabel("", id="manual-message", classes="message")
             yield Readings(17, id="manual-live", classes="panel")
@@ -96,14 +132,15 @@ class ManualScreen(BenchScreen):
 
     def _configure_free_fields(self, rig: str) -> None:
         self._rig = rig if rig in FREE_KINDS else "granular"
-        for index, (kind, label, unit, limit) in enumerate(FREE_KINDS[self._rig]):
-            limit = self._limit(kind, limit)
-            self.query_one(f"#free-label-{index}", Label).update(f"{label} [{unit}]")
-            field = self.query_one(f"#free-{index}", Input)
-            field.validators = [Number(minimum=0.0, maximum=limit, failure_description=(
-                f"{label.lower()} must be a number within [0, {limit:g}] {unit}"))]
-            field.placeholder = f"0-{limit:g} {unit}"
-            self._kinds[index] = kind
+        for index, free in enumerate(FREE_KINDS[self._rig]):
+            limit = self._limit(free.kind, free.limit)
+            self.query_one(f"#free-label-{index}", Label).update(
+                f"{_(free.label)} [{free.unit}]")
+            entry = self.query_one(f"#free-{index}", Input)
+            entry.validators = [Number(minimum=0.0, maximum=limit, failure_description=(
+                _(free.range_text).format(limit=limit, unit=free.unit)))]
+            entry.placeholder = f"0-{limit:g} {free.unit}"
+            self._kinds[index] = free.kind
         for kg in PRESETS_KG_H:
             self.query_one(f"#preset-{kg}", Button).disabled = self._rig != "granular"
 
@@ -123,19 +160,21 @@ class ManualScreen(BenchScreen):
             self.params_changed(state)
         t = state.telemetry
         if self._rig == "liquid":
-            rows = [("Target flow", fmt(t.get("target_flow_m3_h"), ".3f", "m³/h")),
-                    ("Actual flow", fmt(t.get("flow_m3_h"), ".3f", "m³/h")),
-                    ("VFD frequency", fmt(t.get("frequency_hz"), ".1f", "Hz"))]
+            rows = [(_("Target flow"), fmt(t.get("target_flow_m3_h"), ".3f", "m³/h")),
+                    (_("Actual flow"), fmt(t.get("flow_m3_h"), ".3f", "m³/h")),
+                    (_("VFD frequency"), fmt(t.get("frequency_hz"), ".1f", "Hz"))]
         else:
-            rows = [("Target", f"{fmt(t.get('target_flow_g_min'), '.1f', 'g/min/motor')}  "
-                               f"{fmt(t.get('target_rate_kg_h'), '.1f', 'kg/h')}"),
-                    ("Actual flow", fmt(t.get("flow_g_min"), ".1f", "g/min/motor")),
-                    ("Shaft speed", f"{fmt(t.get('shaft_speed_rpm'), '.1f', 'r/min')} "
-                                    f"(target {fmt(t.get('target_speed_rpm'), '.1f')})"),
-                    ("Control voltage", fmt(t.get("voltage_v"), ".2f", "V"))]
+            per_motor = _("g/min/motor")
+            rows = [(_("Target"), f"{fmt(t.get('target_flow_g_min'), '.1f', per_motor)}  "
+                                  f"{fmt(t.get('target_rate_kg_h'), '.1f', 'kg/h')}"),
+                    (_("Actual flow"), fmt(t.get("flow_g_min"), ".1f", per_motor)),
+                    (_("Shaft speed"), _("{speed} (target {target})").format(
+                        speed=fmt(t.get("shaft_speed_rpm"), ".1f", "r/min"),
+                        target=fmt(t.get("target_speed_rpm"), ".1f"))),
+                    (_("Control voltage"), fmt(t.get("voltage_v"), ".2f", "V"))]
         self.query_one("#manual-live", Readings).show(rows)
         if self._run_text is not None and not state.running:  # F10, an alarm, another client
-            self._message(f"stopped (was {self._run_text})")
+            self._message(_("stopped (was {what})").format(what=self._run_text))
             self._run_text = None
 
     def _show_check(self, label_id: str, check: dict[str, Any] | None) -> None:
@@ -169,14 +208,14 @@ class ManualScreen(BenchScreen):
         return check
 
     def _free_value(self, index: int) -> tuple[str, float | None, str | None]:
-        field = self.query_one(f"#free-{index}", Input)
+        entry = self.query_one(f"#free-{index}", Input)
         kind = self._kinds.get(index, "")
-        if not field.value.strip():
+        if not entry.value.strip():
             return kind, None, None
-        result = field.validate(field.value)
+        result = entry.validate(entry.value)
         if result is not None and not result.is_valid:
             return kind, None, result.failure_descriptions[0]
-        return kind, float(field.value), None
+        return kind, float(entry.value), None
 
     def _recheck_free(self, index: int) -> None:
         kind, value, error = self._free_value(index)
@@ -200,20 +239,23 @@ class ManualScreen(BenchScreen):
 
     def action_preset(self, kg_h: int) -> None:
         if self._rig != "granular":
-            self.bench.refuse(f"preset {kg_h} kg/h", "presets are for the granular rig")
+            self.bench.refuse(_("preset {kg_h} kg/h").format(kg_h=kg_h),
+                              _("presets are for the granular rig"))
             return
-        self.bench.run_flow(self._start("preset", kg_h, f"preset {kg_h} kg/h",
+        self.bench.run_flow(self._start("preset", kg_h,
+                                        _("preset {kg_h} kg/h").format(kg_h=kg_h),
                                         f"check-preset-{kg_h}"), "set_mode")
 
     def _start_free(self, index: int) -> None:
         kind, value, error = self._free_value(index)
-        label, unit = FREE_KINDS[self._rig][index][1:3]
+        free = FREE_KINDS[self._rig][index]
         if error is not None or value is None:
-            reason = error or f"type a {label.lower()} in {unit} first"
+            reason = error or _(free.empty_text).format(unit=free.unit)
             self._message(reason)
-            self.bench.refuse(label.lower(), reason)
+            self.bench.refuse(_(free.name), reason)
             return
-        self.bench.run_flow(self._start(kind, value, f"{label.lower()} {value:g} {unit}",
+        self.bench.run_flow(self._start(kind, value,
+                                        _(free.run_text).format(value=value, unit=free.unit),
                                         f"check-free-{index}"), "set_mode")
 
     async def _start(self, kind: str, value: float, description: str, label_id: str) -> None:
@@ -221,14 +263,15 @@ class ManualScreen(BenchScreen):
         if check is None:
             return
         if check.get("reachable") is False:
-            reason = str(check.get("reason") or "target not reachable")
-            self._message(f"refused {description}: {reason}")
+            reason = reason_text(check)
+            self._message(_("refused {what}: {reason}").format(what=description, reason=reason))
             self.bench.refuse(description, reason)
             return
-        self._message(f"starting {description}")
+        self._message(_("starting {what}").format(what=description))
         started = await self.bench.start_manual(kind, value, description, check)
         if self.is_mounted:
-            self._message(f"running {description}" if started else f"not started: {description}")
+            self._message(_("running {what}").format(what=description) if started
+                          else _("not started: {what}").format(what=description))
             self._run_text = description if started else None
 
     def on_button_pressed(self, event: Button.Pressed) -> None:

@@ -14,6 +14,7 @@ from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
 from textual.widgets import DataTable, Static
 
+from app.i18n import N_, _, render
 from app.tui.plot import Series, TrendPlot
 from app.tui.screens.base import BenchScreen
 from app.tui.state import TREND_WINDOW_S, BenchState, fmt, subtable
@@ -27,20 +28,20 @@ def value_rows(state: BenchState) -> list[tuple[str, str]]:
     lateness = (f"{fmt(late.get('p50'), '.1f')}/{fmt(late.get('p99'), '.1f')}/"
                 f"{fmt(late.get('max'), '.0f')} ms")
     if state.rig == "liquid":
-        rows = [("Target flow", fmt(t.get("target_flow_m3_h"), ".3f", "m³/h")),
-                ("Actual flow", fmt(t.get("flow_m3_h"), ".3f", "m³/h")),
-                ("Flow error", fmt(t.get("error_m3_h"), "+.3f", "m³/h")),
-                ("VFD frequency", fmt(t.get("frequency_hz"), ".1f", "Hz"))]
+        rows = [(_("Target flow"), fmt(t.get("target_flow_m3_h"), ".3f", "m³/h")),
+                (_("Actual flow"), fmt(t.get("flow_m3_h"), ".3f", "m³/h")),
+                (_("Flow error"), fmt(t.get("error_m3_h"), "+.3f", "m³/h")),
+                (_("VFD frequency"), fmt(t.get("frequency_hz"), ".1f", "Hz"))]
     else:
-        rows = [("Ground speed", fmt(t.get("speed_kmh"), ".2f", "km/h")),
-                ("Target flow", fmt(t.get("target_flow_g_min"), ".1f", "g/min")),
-                ("Actual flow", fmt(t.get("flow_g_min"), ".1f", "g/min")),
-                ("Shaft speed", fmt(t.get("shaft_speed_rpm"), ".1f", "r/min")),
-                ("Speed error", fmt(t.get("error_rpm"), "+.2f", "r/min")),
-                ("Control voltage", fmt(t.get("voltage_v"), ".2f", "V"))]
-    rows += [("Lateness p50/99/max", lateness),
-             ("Overruns", fmt(t.get("overruns"), "d")),
-             ("Engine clock", fmt(t.get("t_s"), ".1f", "s"))]
+        rows = [(_("Ground speed"), fmt(t.get("speed_kmh"), ".2f", "km/h")),
+                (_("Target flow"), fmt(t.get("target_flow_g_min"), ".1f", "g/min")),
+                (_("Actual flow"), fmt(t.get("flow_g_min"), ".1f", "g/min")),
+                (_("Shaft speed"), fmt(t.get("shaft_speed_rpm"), ".1f", "r/min")),
+                (_("Speed error"), fmt(t.get("error_rpm"), "+.2f", "r/min")),
+                (_("Control voltage"), fmt(t.get("voltage_v"), ".2f", "V"))]
+    rows += [(_("Lateness p50/99/max"), lateness),
+             (_("Overruns"), fmt(t.get("overruns"), "d")),
+             (_("Engine clock"), fmt(t.get("t_s"), ".1f", "s"))]
     return rows
 
 
@@ -50,8 +51,8 @@ class MonitoringScreen(BenchScreen):
     PAGE = "monitoring"
     HOME_FOCUS = "#alarm-table"  # a / A acknowledge the highlighted row / all
     BINDINGS = [
-        Binding("a", "ack", "Ack"),
-        Binding("A", "ack_all", "Ack all", show=False),
+        Binding("a", "ack", N_("Ack")),
+        Binding("A", "ack_all", N_("Ack all"), show=False),
     ]
 
     def compose_body(self) -> ComposeResult:
@@ -75,20 +76,21 @@ class MonitoringScreen(BenchScreen):
         if state.rig == "liquid":
             flow_plot.unit, drive_plot.unit = "m³/h", "Hz"
             drive_plot.y_range = (0.0, 400.0)
-            drive_label = "VFD"
+            drive_label = _("VFD")
         else:
             flow_plot.unit, drive_plot.unit = "g/min", "V"
             max_v = state.param("calibration", "max_voltage_v", 5.0)
             drive_plot.y_range = (0.0, float(max_v or 5.0))
-            drive_label = "voltage"
-        flow_plot.set_data(times, [Series(target, "target", "yellow", dashed=True),
-                                   Series(actual, "actual", "bold cyan")])
+            drive_label = _("voltage")
+        flow_plot.set_data(times, [Series(target, _("target"), "yellow", dashed=True),
+                                   Series(actual, _("actual"), "bold cyan")])
         drive_plot.set_data(times, [Series(drive, drive_label, "magenta")])
         run_id = state.get("run_id")
         open_rows, acked = state.alarm_counts()
         self.query_one("#monitor-run", PlainLabel).update(
-            f"run {run_id if run_id is not None else '— (stopped)'} · alarms {open_rows} "
-            f"open, {acked} acknowledged · a: acknowledge the row, A: all")
+            _("run {run_id} · alarms {open} open, {acked} acknowledged · a: acknowledge the "
+              "row, A: all").format(run_id=run_id if run_id is not None else _("— (stopped)"),
+                                    open=open_rows, acked=acked))
         self.query_one(AlarmTable).show(state)
         self._show_detail()
         self.query_one("#devices", Static).update(device_text(state))
@@ -99,7 +101,7 @@ class MonitoringScreen(BenchScreen):
         key = self.query_one(AlarmTable).selected_key
         alarm = self.bench.state.alarms.get(key) if key is not None else None
         self.query_one("#alarm-detail", PlainLabel).update(
-            "" if alarm is None else f"{alarm.code}: {alarm.message}")
+            "" if alarm is None else f"{alarm.code}: {render(alarm.message)}")
 
     def on_data_table_row_highlighted(self, event: DataTable.RowHighlighted) -> None:
         event.stop()
@@ -108,7 +110,7 @@ class MonitoringScreen(BenchScreen):
     def action_ack(self) -> None:
         key = self.query_one(AlarmTable).selected_key
         if key is None:
-            self.bench.notify("no alarm to acknowledge")
+            self.bench.notify(_("no alarm to acknowledge"))
             return
         self.bench.run_flow(self.bench.acknowledge(key), "ack_alarm")
 

@@ -17,6 +17,7 @@ from textual.containers import Horizontal, Vertical, VerticalScroll
 from textual.content import Content
 from textual.widgets import Button, Input, Label, Select
 
+from app.i18n import N_, _, render
 from app.tui.dialogs import ConfirmScreen
 from app.tui.fields import (
     ALARM_FIELDS,
@@ -27,6 +28,7 @@ from app.tui.fields import (
     MACHINE_FIELDS,
     FieldSpec,
     ParamValidator,
+    controller_kind_name,
     describe_schedule_change,
     diff_section,
     format_value,
@@ -40,12 +42,17 @@ from app.tui.state import BenchState
 from app.tui.widgets import PlainLabel
 
 #: Choice fields: (section, key, label) -> Select; options depend on the rig.
-FEEDFORWARD_OPTIONS = [("on", True), ("off", False)]
+FEEDFORWARD_OPTIONS = [(N_("on"), True), (N_("off"), False)]
 
 
 def _label(spec: FieldSpec, rig: str) -> str:
     unit = gain_unit(spec, rig)
-    return f"{spec.label} [{unit}]" if unit else spec.label
+    return f"{spec.text} [{unit}]" if unit else spec.text
+
+
+def _kind_options(kinds: tuple[str, ...] | list[str]) -> list[tuple[str, str]]:
+    """The controller choices: shown in the current language, sent as the engine's."""
+    return [(controller_kind_name(k), k) for k in kinds]
 
 
 class ParametersScreen(BenchScreen):
@@ -53,10 +60,10 @@ class ParametersScreen(BenchScreen):
 
     PAGE = "parameters"
     BINDINGS = [
-        Binding("ctrl+s", "apply", "Apply", priority=True),
-        Binding("ctrl+r", "revert", "Revert", priority=True, show=False),
-        Binding("ctrl+o", "load_schedule", "Load sched", show=False),
-        Binding("ctrl+v", "schedule_versions", "Sched versions", show=False),
+        Binding("ctrl+s", "apply", N_("Apply"), priority=True),
+        Binding("ctrl+r", "revert", N_("Revert"), priority=True, show=False),
+        Binding("ctrl+o", "load_schedule", N_("Load sched"), show=False),
+        Binding("ctrl+v", "schedule_versions", N_("Sched versions"), show=False),
     ]
 
     def __init__(self) -> None:
@@ -66,32 +73,39 @@ class ParametersScreen(BenchScreen):
         self._shown: dict[str, Any] = {}
 
     def compose_body(self) -> ComposeResult:
+        # (re)composed: new, empty fields (a language switch too), filled again from the
+        # engine's values by params_changed
+        self._loaded = False
+        self._shown = {}
         with Vertical(classes="page"):
-            yield PlainLabel("F3 PARAMETERS · typed values apply only with Apply (ctrl+s)",
-                        classes="page-title")
+            yield PlainLabel(_("F3 PARAMETERS · typed values apply only with Apply (ctrl+s)"),
+                             classes="page-title")
             with VerticalScroll(id="param-scroll"):
-                yield PlainLabel("Machine", classes="section")
+                yield PlainLabel(_("Machine"), classes="section")
                 for spec in MACHINE_FIELDS:
                     yield from self._field(spec)
-                yield PlainLabel("Controller", classes="section")
+                yield PlainLabel(_("Controller"), classes="section")
                 with Horizontal(classes="form-row"):
-                    yield PlainLabel("Controller", classes="form-label-wide")
-                    yield Select([(k, k) for k in CONTROLLER_KINDS["granular"]],
+                    yield PlainLabel(_("Controller"), classes="form-label-wide")
+                    yield Select(_kind_options(CONTROLLER_KINDS[self._rig]),
                                  allow_blank=True, id="f-controller-kind", compact=True)
                 with Horizontal(classes="form-row"):
-                    yield PlainLabel("Feed-forward", classes="form-label-wide")
-                    yield Select(FEEDFORWARD_OPTIONS, allow_blank=True,
-                                 id="f-controller-feedforward", compact=True)
+                    yield PlainLabel(_("Feed-forward"), classes="form-label-wide")
+                    yield Select([(_(name), value) for name, value in FEEDFORWARD_OPTIONS],
+                                 allow_blank=True, id="f-controller-feedforward",
+                                 compact=True)
                 for spec in CONTROLLER_FIELDS:
                     yield from self._field(spec)
-                yield PlainLabel("Gain schedule (segmented controller)", classes="section")
+                yield PlainLabel(_("Gain schedule (segmented controller)"),
+                                 classes="section")
                 yield ScheduleEditor(id="schedule")
-                yield PlainLabel("Alarm thresholds", classes="section")
+                yield PlainLabel(_("Alarm thresholds"), classes="section")
                 for spec in ALARM_FIELDS:
                     yield from self._field(spec)
             with Horizontal(id="apply-bar"):
-                yield Button(Content("Apply [ctrl+s]"), id="apply", variant="warning", compact=True)
-                yield Button(Content("Revert [ctrl+r]"), id="revert", compact=True)
+                yield Button(Content(_("Apply [ctrl+s]")), id="apply", variant="warning",
+                             compact=True)
+                yield Button(Content(_("Revert [ctrl+r]")), id="revert", compact=True)
                 yield PlainLabel("", id="pending-summary")
             yield PlainLabel("", id="param-result", classes="message")
 
@@ -129,7 +143,7 @@ class ParametersScreen(BenchScreen):
                 continue
             select = self.query_one(f"#f-controller-{key}", Select)
             if key == "kind" and value not in CONTROLLER_KINDS.get(self._rig, ()):
-                select.set_options([(k, k) for k in (*CONTROLLER_KINDS[self._rig], value)])
+                select.set_options(_kind_options([*CONTROLLER_KINDS[self._rig], value]))
             select.value = value
             self._shown[path] = value
         self.query_one(ScheduleEditor).set_engine(state.params.get("schedule") or {},
@@ -153,7 +167,7 @@ class ParametersScreen(BenchScreen):
         for spec in CONTROLLER_FIELDS:
             self.query_one(f"#{spec.dom_id}-label", Label).update(_label(spec, rig))
         self.query_one("#f-controller-kind", Select).set_options(
-            [(k, k) for k in CONTROLLER_KINDS[rig]])
+            _kind_options(CONTROLLER_KINDS[rig]))
         kp, ki, kd = GAIN_UNITS[rig]
         self.query_one(ScheduleEditor).gain_units = {"kp": kp, "ki": ki, "kd": kd}
 
@@ -184,12 +198,13 @@ class ParametersScreen(BenchScreen):
         errors = []
         for spec in ALL_FIELDS:
             if self._edited(spec.path):
-                _, error = parse_value(spec, self.query_one(f"#{spec.dom_id}", Input).value)
+                _value, error = parse_value(spec,
+                                            self.query_one(f"#{spec.dom_id}", Input).value)
                 if error is not None:
-                    errors.append(error)
+                    errors.append(render(error))
         schedule_error = self.query_one(ScheduleEditor).error
         if schedule_error:
-            errors.append(schedule_error)
+            errors.append(render(schedule_error))
         return errors
 
     def _show_error(self, spec: FieldSpec, message: str | None) -> None:
@@ -201,9 +216,10 @@ class ParametersScreen(BenchScreen):
         pending = self._pending_values()
         errors = self._errors()
         count = len(pending) + (1 if self.query_one(ScheduleEditor).dirty else 0)
-        text = f"{count} change(s) pending" if count else "no changes"
+        text = (_("{count} change(s) pending").format(count=count) if count
+                else _("no changes"))
         if errors:
-            text += f", {len(errors)} invalid"
+            text += _(", {count} invalid").format(count=len(errors))
         self.query_one("#pending-summary", Label).update(text)
 
     def on_input_changed(self, event: Input.Changed) -> None:
@@ -230,7 +246,7 @@ class ParametersScreen(BenchScreen):
         self._loaded = False
         self.query_one(ScheduleEditor).revert()
         self.params_changed(self.bench.state)
-        self._result("edits reverted to the engine's values")
+        self._result(_("edits reverted to the engine's values"))
 
     def action_load_schedule(self) -> None:
         self.query_one(ScheduleEditor).load_file()
@@ -245,32 +261,37 @@ class ParametersScreen(BenchScreen):
         """Pick a stored version, confirm its diff, make it live (module doc)."""
         listing = await self.bench.command("schedule_versions")
         if listing is None:
-            self._result(Text(f"no versions: {self.bench.last_error}", style="bold"))
+            self._result(Text(_("no versions: {error}").format(error=self.bench.last_error),
+                              style="bold"))
             return
         version = await self.bench.push_screen_wait(VersionPickScreen(listing))
         if version is None:
             return
         row = next(v for v in listing["versions"] if v["version"] == version)
         ok = await self.bench.push_screen_wait(ConfirmScreen(
-            f"Make schedule version {version} live?", diff_lines(row["diff"]),
-            yes="Activate", no="Cancel"))
+            _("Make schedule version {version} live?").format(version=version),
+            diff_lines(row["diff"]), yes=_("Activate"), no=_("Cancel")))
         if not ok:
-            self._result(f"schedule version {version} not activated (cancelled)")
+            self._result(_("schedule version {version} not activated (cancelled)").format(
+                version=version))
             return
         result = await self.bench.command("schedule_activate", control=True,
                                           version=version)
         if result is None:
-            self._result(Text(f"engine refused: {self.bench.last_error}", style="bold"))
+            self._result(Text(_("engine refused: {error}").format(
+                error=self.bench.last_error), style="bold"))
             return
-        self._result(f"schedule version {version} is live")
+        self._result(_("schedule version {version} is live").format(version=version))
         self._loaded = False
         await self.bench.refresh_params()
 
     async def _apply(self) -> None:
         errors = self._errors()
         if errors:
-            self._result(Text(f"not applied, fix first: {errors[0]}", style="bold"))
-            self.bench.refuse("set_params", f"{len(errors)} invalid field(s): {errors[0]}")
+            self._result(Text(_("not applied, fix first: {error}").format(error=errors[0]),
+                              style="bold"))
+            self.bench.refuse("set_params", _("{count} invalid field(s): {error}").format(
+                count=len(errors), error=errors[0]))
             return
         pending = self._pending_values()
         editor = self.query_one(ScheduleEditor)
@@ -287,28 +308,31 @@ class ParametersScreen(BenchScreen):
             payload["schedule"] = editor.pending
             lines += describe_schedule_change(editor.engine, editor.pending)
         if not payload:
-            self._result("nothing to apply: every field equals the engine's value")
+            self._result(_("nothing to apply: every field equals the engine's value"))
             return
         ok = await self.bench.push_screen_wait(ConfirmScreen(
-            f"Apply {len(lines)} change(s) to the engine?", lines, yes="Apply", no="Cancel"))
+            _("Apply {count} change(s) to the engine?").format(count=len(lines)), lines,
+            yes=_("Apply"), no=_("Cancel")))
         if not ok:
-            self._result("not applied (cancelled)")
+            self._result(_("not applied (cancelled)"))
             return
         sections: dict[str, Any] = payload  # config sections: never control/force
         result = await self.bench.command("set_params", control=True, **sections)
         if result is None:
-            message = self.bench.last_error or "engine refused"
-            self._result(Text(f"engine refused: {message}", style="bold"))
+            message = self.bench.last_error or _("engine refused")
+            self._result(Text(_("engine refused: {error}").format(error=message),
+                              style="bold"))
             return
         changed = result.get("changed") or {}
         if changed:
             parts = [f"{k} {format_value(v[0])} → {format_value(v[1])}"
                      if isinstance(v, list | tuple) and len(v) == 2 else k
                      for k, v in changed.items()]
-            self._result("engine applied: " + ", ".join(parts))
+            self._result(_("engine applied: {changes}").format(changes=", ".join(parts)))
         else:
-            self._result("engine applied: nothing changed")
-        self.bench.notify(f"{len(changed)} parameter(s) changed", title="set_params")
+            self._result(_("engine applied: nothing changed"))
+        self.bench.notify(_("{count} parameter(s) changed").format(count=len(changed)),
+                          title="set_params")
         self._loaded = False
         await self.bench.refresh_params()
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import copy
 from typing import Any
 
+from rich.cells import cell_len
 from rich.text import Text
 from textual.app import ComposeResult
 from textual.containers import Horizontal, Vertical
@@ -19,6 +20,7 @@ from textual.content import Content
 from textual.message import Message
 from textual.widgets import Button, DataTable, Label
 
+from app.i18n import _, render
 from app.tui.dialogs import PromptScreen, SegmentEditScreen
 from app.tui.fields import (
     check_schedule,
@@ -47,14 +49,15 @@ class ScheduleEditor(Vertical):
         yield PlainLabel("", id="schedule-key", classes="hint")
         yield DataTable(id="schedule-table", cursor_type="row", zebra_stripes=False)
         with Horizontal(classes="buttons"):
-            yield Button(Content("Edit row [Enter]"), id="schedule-edit", compact=True)
-            yield Button(Content("Load file [ctrl+o]"), id="schedule-load", compact=True)
+            yield Button(Content(_("Edit row [Enter]")), id="schedule-edit", compact=True)
+            yield Button(Content(_("Load file [ctrl+o]")), id="schedule-load", compact=True)
         yield PlainLabel("", id="schedule-status", classes="message")
 
     def on_mount(self) -> None:
         table = self.query_one(DataTable)
-        for label, width in (("#", 2), ("low", 5), ("high", 5), ("kp", 7), ("ki 1/s", 7),
-                             ("kd s", 7), ("ref", 5), ("corr", 6), ("", 7)):
+        for label, width in (("#", 2), (_("low"), 5), (_("high"), 5), ("kp", 7),
+                             ("ki 1/s", 7), ("kd s", 7), (_("ref"), 5), (_("corr"), 6),
+                             ("", max(7, cell_len(_("edited"))))):
             table.add_column(label, width=width)
 
     @property
@@ -93,16 +96,17 @@ class ScheduleEditor(Vertical):
                           f"{row.get('kp', 0):.4g}", f"{row.get('ki_per_s', 0):.4g}",
                           f"{row.get('kd_s', 0):.4g}", "—" if ref is None else f"{ref:g}",
                           "—" if corr is None else f"{corr:.3g}",
-                          Text("edited", style="bold") if changed else "")
+                          Text(_("edited"), style="bold") if changed else "")
         if table.row_count:
             table.move_cursor(row=min(cursor, table.row_count - 1))
         key = self.pending.get("key")
         self.query_one("#schedule-key", Label).update(
-            f"key {key} (segments in {self.unit})" if key else "no schedule reported")
+            _("key {key} (segments in {unit})").format(key=key, unit=self.unit) if key
+            else _("no schedule reported"))
         error = self.error
         self.query_one("#schedule-status", Label).update(
-            Text(f"✗ {error}", style="bold") if error else
-            ("edited, not applied" if self.dirty else ""))
+            Text(f"✗ {render(error)}", style="bold") if error else
+            (_("edited, not applied") if self.dirty else ""))
 
     # -- editing -------------------------------------------------------------------------
 
@@ -110,7 +114,7 @@ class ScheduleEditor(Vertical):
         rows = schedule_rows(self.pending)
         table = self.query_one(DataTable)
         if not rows:
-            self.app.notify("no schedule rows to edit", severity="warning")
+            self.app.notify(_("no schedule rows to edit"), severity="warning")
             return
         index = min(table.cursor_row, len(rows) - 1)
         units = {"unit": self.unit or "?", "kp": self.gain_units["kp"],
@@ -128,8 +132,8 @@ class ScheduleEditor(Vertical):
         self.post_message(self.Edited())
 
     def load_file(self) -> None:
-        self.app.push_screen(PromptScreen("Load gain schedule (TOML from fertibench tune --out)",
-                                          placeholder="path/to/schedule.toml"),
+        self.app.push_screen(PromptScreen(_("Load gain schedule (TOML from fertibench tune "
+                                            "--out)"), placeholder="path/to/schedule.toml"),
                              callback=self._load)
 
     def _load(self, path: str | None) -> None:
@@ -138,13 +142,15 @@ class ScheduleEditor(Vertical):
         try:
             self.pending = load_schedule_file(path)
         except ValueError as exc:
-            self.query_one("#schedule-status", Label).update(Text(f"✗ {exc}", style="bold"))
-            self.app.notify(str(exc), title="schedule not loaded", severity="error",
+            self.query_one("#schedule-status", Label).update(Text(f"✗ {render(exc)}",
+                                                                  style="bold"))
+            self.app.notify(render(exc), title=_("schedule not loaded"), severity="error",
                             markup=False)
             return
         self._redraw()
         self.query_one("#schedule-status", Label).update(
-            f"loaded {len(self.pending['segments'])} segments from {path}; Apply to send")
+            _("loaded {count} segments from {path}; Apply to send").format(
+                count=len(self.pending["segments"]), path=path))
         self.post_message(self.Edited())
 
     def on_data_table_row_selected(self, event: DataTable.RowSelected) -> None:
