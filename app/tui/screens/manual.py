@@ -80,7 +80,7 @@ def check_text(check: dict[str, Any] | None) -> Text:
     if check.get("reachable") is None:
         return Text(_("checked by the engine when started"), style="dim")
     if check.get("reachable"):
-        return Text.assemble((_("ok") + " ", "bold green"),
+        return Text.assemble((_("ok "), "bold green"),
                              f"{fmt(check.get('target_speed_rpm'), '.1f', 'r/min')}  "
                              f"{fmt(check.get('target_voltage_v'), '.2f', 'V')}")
     return Text.assemble((_("NO: "), "bold reverse red"), reason_text(check))
