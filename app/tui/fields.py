@@ -54,6 +54,15 @@ def controller_kind_name(kind: str) -> str:
     return _(name) if name else kind
 
 
+#: Units of the config that are words, not symbols (shown in the current language).
+UNIT_WORDS = {"cycles": N_("cycles")}
+
+
+def unit_text(unit: str) -> str:
+    """A unit as the page shows it: symbols as they are, words translated."""
+    return _(UNIT_WORDS[unit]) if unit in UNIT_WORDS else unit
+
+
 #: Gain units per rig: error unit -> output unit (PIDGains are per second).
 GAIN_UNITS = {
     "granular": ("V/(r/min)", "V/(r/min·s)", "V·s/(r/min)"),
@@ -104,6 +113,12 @@ class FieldSpec:
     def allowed(self) -> str:
         """The allowed range as the config states it, e.g. ``[1, 100] mm``."""
         return self.bound.text
+
+    @property
+    def allowed_text(self) -> str:
+        """:attr:`allowed` with its unit in the current language (the field's hint)."""
+        b = self.bound
+        return f"[{b.lo:g}, {b.hi:g}]{' ' + unit_text(b.unit) if b.unit else ''}"
 
 
 MACHINE_FIELDS = (

@@ -17,7 +17,7 @@ from textual.containers import Horizontal, Vertical, VerticalScroll
 from textual.content import Content
 from textual.widgets import Button, Input, Label, Select
 
-from app.i18n import N_, _, render
+from app.i18n import DEFAULT, N_, _, current_language, render
 from app.tui.dialogs import ConfirmScreen
 from app.tui.fields import (
     ALARM_FIELDS,
@@ -34,6 +34,7 @@ from app.tui.fields import (
     format_value,
     gain_unit,
     parse_value,
+    unit_text,
 )
 from app.tui.screens.base import BenchScreen
 from app.tui.screens.schedule_editor import ScheduleEditor
@@ -46,8 +47,17 @@ FEEDFORWARD_OPTIONS = [(N_("on"), True), (N_("off"), False)]
 
 
 def _label(spec: FieldSpec, rig: str) -> str:
-    unit = gain_unit(spec, rig)
+    unit = unit_text(gain_unit(spec, rig))
     return f"{spec.text} [{unit}]" if unit else spec.text
+
+
+def change_name(spec: FieldSpec | None, path: str) -> str:
+    """How the Apply confirmation names a changed field: its config name (``machine.
+    gate_mm``) in English, as the config file spells it; in another language the page's
+    label first (排肥口开度 L (machine.gate_mm)), since the config name stays English."""
+    if spec is None or current_language() == DEFAULT:
+        return path
+    return f"{spec.text} ({path})"
 
 
 def _kind_options(kinds: tuple[str, ...] | list[str]) -> list[tuple[str, str]]:
@@ -115,7 +125,7 @@ class ParametersScreen(BenchScreen):
                         classes="form-label-wide")
             yield Input(id=spec.dom_id, validators=[ParamValidator(spec)], compact=True,
                         classes="short")
-            yield PlainLabel(spec.allowed, classes="hint")
+            yield PlainLabel(spec.allowed_text, classes="hint")
         yield PlainLabel("", id=f"{spec.dom_id}-error", classes="field-error")
 
     # -- engine values -------------------------------------------------------------------
@@ -303,7 +313,8 @@ class ParametersScreen(BenchScreen):
             spec = next((s for s in ALL_FIELDS if s.path == path), None)
             unit = gain_unit(spec, self._rig) if spec else ""
             old = self.bench.state.param(section, key)
-            lines.append(f"{path}: {format_value(old)} → {format_value(value)} {unit}".rstrip())
+            lines.append(f"{change_name(spec, path)}: {format_value(old)} → "
+                         f"{format_value(value)} {unit_text(unit)}".rstrip())
         if editor.dirty:
             payload["schedule"] = editor.pending
             lines += describe_schedule_change(editor.engine, editor.pending)

@@ -20,7 +20,7 @@ from textual.content import Content
 from textual.message import Message
 from textual.widgets import Button, DataTable, Label
 
-from app.i18n import _, render
+from app.i18n import N_, _, render
 from app.tui.dialogs import PromptScreen, SegmentEditScreen
 from app.tui.fields import (
     check_schedule,
@@ -31,6 +31,8 @@ from app.tui.fields import (
 from app.tui.widgets import PlainLabel
 
 KEY_UNITS = {"voltage_v": "V", "speed_rpm": "r/min"}
+#: The schedule's key as the page names it (English: the config's own name).
+KEY_NAMES = {"voltage_v": N_("voltage_v"), "speed_rpm": N_("speed_rpm")}
 
 
 class ScheduleEditor(Vertical):
@@ -101,7 +103,8 @@ class ScheduleEditor(Vertical):
             table.move_cursor(row=min(cursor, table.row_count - 1))
         key = self.pending.get("key")
         self.query_one("#schedule-key", Label).update(
-            _("key {key} (segments in {unit})").format(key=key, unit=self.unit) if key
+            _("key {key} (segments in {unit})").format(
+                key=_(KEY_NAMES[key]) if key in KEY_NAMES else key, unit=self.unit) if key
             else _("no schedule reported"))
         error = self.error
         self.query_one("#schedule-status", Label).update(

@@ -154,6 +154,32 @@ async def test_f3_parameters_in_chinese_labels_and_a_validation_error():
         assert "1 项待应用，1 项无效" in flat_text(app)
 
 
+async def test_f3_lower_sections_and_apply_confirmation_in_chinese():
+    app = FertibenchApp(zh_link(controller=CLIENT_ID), lang="zh")
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.press("f3")
+        await screen_is(pilot, app, ParametersScreen)
+        await _settle(pilot, app)
+        app.screen.query_one("#param-scroll").scroll_end(animate=False)
+        await pilot.pause(0.3)
+        assert latin_left(app) == [] and cut_texts(app.screen) == [], screen_text(app)
+        text = flat_text(app)
+        for words in ("调度变量 控制电压（分段单位 V）",
+                      "# 下限 上限 kp ki 1/s kd s 参考 修正", "编辑行 [Enter]",
+                      "载入文件 [ctrl+o]", "报警阈值", "通信中断判定 [周期] 3 [1, 100] 周期",
+                      "电子秤不稳定判定 [s]"):
+            assert words in text, (words, text)
+        app.screen.query_one("#f-machine-gate_mm").value = "12"
+        await pilot.pause(0.2)
+        await pilot.press("ctrl+s")
+        await _dialog_checks(app, pilot, ConfirmScreen, [
+            "将 1 项更改应用到引擎？", "排肥口开度 L (machine.gate_mm): 10 → 12 mm",
+            "应用 [y]", "取消 [n]"])
+        await pilot.press("y")
+        await wait_for(pilot, lambda: "引擎已应用：machine.gate_mm 10 → 12" in flat_text(app),
+                       what="applied")
+
+
 async def test_f4_monitoring_in_chinese_alarm_message_rendered_from_its_code():
     app = FertibenchApp(zh_link(), lang="zh")
     async with app.run_test(size=SIZE) as pilot:
