@@ -11,13 +11,14 @@ Ctrl+P opens the command palette with the same actions.
 from __future__ import annotations
 
 import logging
-from collections.abc import Coroutine
+from collections.abc import Coroutine, Iterable
 from pathlib import Path
 from typing import Any, ClassVar
 
-from textual.app import App, ScreenStackError
+from textual.app import App, ScreenStackError, SystemCommand
 from textual.binding import Binding
-from textual.screen import ModalScreen
+from textual.command import CommandPalette
+from textual.screen import ModalScreen, Screen
 
 from app.engine.ipc import EngineError, EngineTimeout, EngineUnavailable
 from app.i18n import N_, _, field, language_name, render, set_language
@@ -45,6 +46,19 @@ log = logging.getLogger(__name__)
 
 PAGES = {"auto": N_("Auto"), "manual": N_("Manual"), "parameters": N_("Parameters"),
          "monitoring": N_("Monitoring"), "procedures": N_("Procedures")}
+
+#: Textual's own palette entries (title, help), marked here for the catalog: shown in the
+#: current language by :meth:`FertibenchApp.get_system_commands`.
+SYSTEM_COMMAND_TEXTS = (
+    N_("Theme"), N_("Change the current theme"),
+    N_("Quit"), N_("Quit the application as soon as possible"),
+    N_("Keys"), N_("Hide the keys and widget help panel"),
+    N_("Show help for the focused widget and a summary of available keys"),
+    N_("Minimize"), N_("Minimize the widget and restore to normal size"),
+    N_("Maximize"), N_("Maximize the focused widget"),
+    N_("Screenshot"), N_("Save an SVG 'screenshot' of the current screen"),
+    N_("Search for commands…"),
+)
 
 
 class FertibenchApp(Operations, App[None]):
@@ -226,6 +240,17 @@ class FertibenchApp(Operations, App[None]):
         self.refresh_screen()
 
     # -- actions (keys and palette) ------------------------------------------------------
+
+    def get_system_commands(self, screen: Screen[Any]) -> Iterable[SystemCommand]:
+        """Textual's palette entries (theme, keys, screenshot ...) in the current language."""
+        for command in super().get_system_commands(screen):
+            yield command._replace(title=_(command.title), help=_(command.help))
+
+    def action_command_palette(self) -> None:
+        """The command palette (Ctrl+P), its search field's hint in the current language."""
+        if self.use_command_palette and not CommandPalette.is_open(self):
+            self.push_screen(CommandPalette(id="--command-palette",
+                                            placeholder=_("Search for commands…")))
 
     def action_stop_bench(self) -> None:
         self.run_flow(self.stop_bench(), "STOP")

@@ -367,3 +367,18 @@ async def test_people_dialog_says_a_too_long_name_in_chinese():
         # translate; the field's name is this dialog's
         assert error.startswith("操作员"), error
         assert render(Msg("{name} is required", name="操作员")) == "操作员 为必填项"
+
+
+async def test_command_palette_in_chinese_textuals_own_entries_too():
+    app = FertibenchApp(zh_link(), lang="zh")
+    async with app.run_test(size=SIZE) as pilot:
+        await screen_is(pilot, app, AutoScreen)
+        await pilot.press("ctrl+p")
+        await wait_for(pilot, lambda: "页面：自动（F1）" in flat_text(app), what="palette")
+        assert "搜索命令…" in flat_text(app)
+        assert latin_left(app) == [] and cut_texts(app.screen) == [], screen_text(app)
+        names = {c.title: c.help for c in app.get_system_commands(app.screen)}
+        assert names["主题"] == "更换当前主题" and names["截图"] == "将当前屏幕保存为 SVG 截图"
+        await pilot.press(*"语言")
+        await wait_for(pilot, lambda: "语言：English" in flat_text(app), what="language entry")
+        await pilot.press("escape")
