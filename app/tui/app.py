@@ -13,7 +13,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Coroutine, Iterable
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, cast
 
 from textual.app import App, ScreenStackError, SystemCommand
 from textual.binding import Binding
@@ -248,7 +248,7 @@ class FertibenchApp(Operations, App[None]):
 
     def action_command_palette(self) -> None:
         """The command palette (Ctrl+P), its search field's hint in the current language."""
-        if self.use_command_palette and not CommandPalette.is_open(self):
+        if self.use_command_palette and not CommandPalette.is_open(cast("App[object]", self)):
             self.push_screen(CommandPalette(id="--command-palette",
                                             placeholder=_("Search for commands…")))
 
