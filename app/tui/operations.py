@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any, TypeVar, overload
 
 from app.engine.ipc import EngineError, EngineTimeout, EngineUnavailable
-from app.i18n import _, field, render
+from app.i18n import N_, _, field, render
 from app.tui.dialogs import ConfirmScreen, QuitScreen
 
 if TYPE_CHECKING:
@@ -28,6 +28,23 @@ if TYPE_CHECKING:
 #: check_target kind -> the set_mode manual argument carrying the value.
 MANUAL_ARGS = {"preset": "preset_kg_h", "rate_kg_h": "rate_kg_h", "voltage_v": "voltage_v",
                "flow_m3_h": "flow_m3_h", "frequency_hz": "frequency_hz"}
+
+#: The engine's commands (and the UI's own flows) as a failure's title names them: the
+#: command's name in English (what the protocol and the logs call it), a word in others.
+COMMAND_NAMES = {
+    "set_mode": N_("set_mode"), "check_target": N_("check_target"),
+    "set_params": N_("set_params"), "get_params": N_("get_params"),
+    "ack_alarm": N_("ack_alarm"), "bump_rate": N_("bump_rate"), "sim_set": N_("sim_set"),
+    "take_control": N_("take_control"), "status": N_("status"),
+    "schedule_versions": N_("schedule_versions"),
+    "schedule_activate": N_("schedule_activate"), "quit": N_("quit"),
+    "language": N_("language"),
+}
+
+
+def command_name(what: str) -> str:
+    """``what`` (a command or flow name, or a description already in words) as shown."""
+    return _(COMMAND_NAMES[what]) if what in COMMAND_NAMES else what
 
 
 class Operations:
@@ -66,6 +83,7 @@ class Operations:
         target out of reach: what the operator tried) in the refusals log; any other
         code (``LINK``, ``UI``: the HMI itself failed) as an alarm-list entry."""
         self.last_error = message
+        what = command_name(what)
         if code == "REFUSED":
             self.state.add_refusal(f"{what}: {message}")
         else:

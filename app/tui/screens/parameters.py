@@ -36,6 +36,7 @@ from app.tui.fields import (
     parse_value,
     unit_text,
 )
+from app.tui.operations import command_name
 from app.tui.screens.base import BenchScreen
 from app.tui.screens.schedule_editor import ScheduleEditor
 from app.tui.screens.schedule_versions import VersionPickScreen, diff_lines
@@ -343,7 +344,7 @@ class ParametersScreen(BenchScreen):
         else:
             self._result(_("engine applied: nothing changed"))
         self.bench.notify(_("{count} parameter(s) changed").format(count=len(changed)),
-                          title="set_params")
+                          title=command_name("set_params"))
         self._loaded = False
         await self.bench.refresh_params()
 

@@ -152,6 +152,12 @@ async def test_f3_parameters_in_chinese_labels_and_a_validation_error():
         error = str(app.screen.query_one("#f-machine-gate_mm-error").render())
         assert error == "✗ machine.gate_mm 须为 [1, 100] mm 内的数值，实际为 'abc'"
         assert "1 项待应用，1 项无效" in flat_text(app)
+        await pilot.press("ctrl+s")  # refused before anything is sent: a toast, the log
+        await wait_for(pilot, lambda: bool(app.state.refusals), what="refusal")
+        assert app.state.refusals[-1] == ("参数设置: 1 项输入无效：machine.gate_mm 须为 "
+                                          "[1, 100] mm 内的数值，实际为 'abc'")
+        assert "参数设置被拒绝" in [n.title for n in app._notifications], "toast"
+        assert "未应用，请先修正：machine.gate_mm" in flat_text(app)
 
 
 async def test_f3_lower_sections_and_apply_confirmation_in_chinese():
