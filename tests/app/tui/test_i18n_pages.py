@@ -388,3 +388,26 @@ async def test_command_palette_in_chinese_textuals_own_entries_too():
         await pilot.press(*"语言")
         await wait_for(pilot, lambda: "语言：English" in flat_text(app), what="language entry")
         await pilot.press("escape")
+
+
+async def test_start_confirmation_take_over_and_quit_dialogs_fit_in_english():
+    app = FertibenchApp(FakeLink(mode="stop", controller=7), lang="en")
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.press("f2")
+        await screen_is(pilot, app, ManualScreen)
+        await _settle(pilot, app)
+        await pilot.press("3")
+        await _dialog_checks(app, pilot, ConfirmScreen, [
+            "Start manual preset 100 kg/h?", "The engine starts a new run.", "Start [y]",
+            "Cancel [n]"])
+        await pilot.press("y")
+        await wait_for(pilot, lambda: "Control is held by" in flat_text(app), what="take over")
+        await _dialog_checks(app, pilot, ConfirmScreen, [
+            "Control is held by client 7.", "Take over [y]", "Leave it [n]"])
+        await pilot.press("y")
+        await wait_for(pilot, lambda: "running preset 100 kg/h" in flat_text(app),
+                       what="running")
+        await pilot.press("ctrl+q")
+        await _dialog_checks(app, pilot, QuitScreen, [
+            "Run 12 is active (mode MANUAL).", "Stop bench [s]", "Leave running [l]"])
+        await pilot.press("c")
