@@ -215,11 +215,18 @@ async def test_page_in_english_nothing_is_cut(key, page):
 
 async def test_switching_language_on_a_running_app_keeps_the_link():
     link = CountingLink()
+    link.params["machine"]["motors"] = 3  # every preset reachable (see zh_link)
     app = FertibenchApp(link, lang="en")
     async with app.run_test(size=SIZE) as pilot:
         await screen_is(pilot, app, AutoScreen)
         await _settle(pilot, app)
         assert "F1 AUTO · rate follows the measured ground speed" in flat_text(app)
+        await pilot.press("f2")  # F2 exists before the switch: it is recomposed too
+        await screen_is(pilot, app, ManualScreen)
+        await _settle(pilot, app)
+        assert "Free rate [kg/h]" in flat_text(app)
+        await pilot.press("f1")
+        await screen_is(pilot, app, AutoScreen)
         status_calls = len(link.sent("status"))
         await app.switch_language("zh")
         await _settle(pilot, app)
@@ -231,6 +238,12 @@ async def test_switching_language_on_a_running_app_keeps_the_link():
         assert app.link is link and link.starts == 1 and link.connected
         assert len(link.sent("status")) == status_calls
         # the other pages follow: F2 and F3 (filled again from the mirrored state)
+        await pilot.press("f2")
+        await screen_is(pilot, app, ManualScreen)
+        await _settle(pilot, app)
+        text = flat_text(app)
+        assert "自由排肥量 [kg/h] 0-1000 kg/h 启动" in text and "[2] 150 kg/h 可达" in text, text
+        assert latin_left(app) == [] and cut_texts(app.screen) == [], screen_text(app)
         await pilot.press("f3")
         await screen_is(pilot, app, ParametersScreen)
         await _settle(pilot, app)
