@@ -268,7 +268,7 @@ class OutOfRange(ValueError):
 
     def __init__(
         self,
-        message: str,
+        message: Msg,
         needed_rpm: float,
         limit_rpm: float,
         limit_name: str,
@@ -307,13 +307,16 @@ class Calibration:
         vmax = v.positive("max_voltage_v", self.max_voltage_v)
         slope, cn = self.speed.slope_rpm_per_v, self.discharge.cn_g_min_per_rpm
         problems = [
-            (stop >= vmax, f"stop_voltage_v ({stop:g} V) must be below max_voltage_v ({vmax:g} V)"),
-            (slope <= 0.0, f"speed.slope_rpm_per_v must be > 0, got {slope:g}"),
-            (cn <= 0.0, f"discharge.cn_g_min_per_rpm must be > 0, got {cn:g}"),
+            (stop >= vmax, Msg("stop_voltage_v ({stop:g} V) must be below max_voltage_v "
+                               "({vmax:g} V)", stop=stop, vmax=vmax)),
+            (slope <= 0.0, Msg("speed.slope_rpm_per_v must be > 0, got {slope:g}",
+                               slope=slope)),
+            (cn <= 0.0, Msg("discharge.cn_g_min_per_rpm must be > 0, got {cn:g}", cn=cn)),
             (
                 self.min_speed_rpm <= 0.0,
-                f"speed fit gives {self.min_speed_rpm:.3g} r/min at the stop voltage "
-                f"stop_voltage_v = {stop:g} V; must be > 0",
+                Msg("speed fit gives {speed_rpm:.3g} r/min at the stop voltage "
+                    "stop_voltage_v = {stop:g} V; must be > 0",
+                    speed_rpm=self.min_speed_rpm, stop=stop),
             ),
         ]
         for bad, message in problems:
@@ -366,19 +369,19 @@ class Calibration:
         """Speed [r/min] and voltage [V] for a target speed, or raise :class:`OutOfRange`."""
         n = v.non_negative("speed_rpm", speed_rpm)
         vc = self.voltage_for_speed_v(n)
-        what = what or f"target {n:.3g} r/min"
+        what = what or Msg("target {speed_rpm:.3g} r/min", speed_rpm=n)
         lo, hi = self.min_speed_rpm, self.max_speed_rpm
         if n > hi * (1.0 + _RANGE_RTOL):
-            msg = (
-                f"{what} needs {n:.1f} r/min ({vc:.2f} V) > {hi:.1f} r/min reachable at "
-                f"{self.max_voltage_v:g} V (short by {n - hi:.1f} r/min)"
-            )
+            msg = Msg("{what} needs {speed_rpm:.1f} r/min ({voltage_v:.2f} V) > "
+                      "{limit_rpm:.1f} r/min reachable at {limit_v:g} V (short by "
+                      "{short_rpm:.1f} r/min)", what=what, speed_rpm=n, voltage_v=vc,
+                      limit_rpm=hi, limit_v=self.max_voltage_v, short_rpm=n - hi)
             raise OutOfRange(msg, n, hi, "max", vc, self.max_voltage_v)
         if n < lo * (1.0 - _RANGE_RTOL):
-            msg = (
-                f"{what} needs {n:.2f} r/min ({vc:.2f} V) < {lo:.2f} r/min at the "
-                f"{self.stop_voltage_v:g} V stop voltage (below by {lo - n:.2f} r/min)"
-            )
+            msg = Msg("{what} needs {speed_rpm:.2f} r/min ({voltage_v:.2f} V) < "
+                      "{limit_rpm:.2f} r/min at the {limit_v:g} V stop voltage (below by "
+                      "{below_rpm:.2f} r/min)", what=what, speed_rpm=n, voltage_v=vc,
+                      limit_rpm=lo, limit_v=self.stop_voltage_v, below_rpm=lo - n)
             raise OutOfRange(msg, n, lo, "min", vc, self.stop_voltage_v)
         vc = min(max(vc, self.stop_voltage_v), self.max_voltage_v)  # round-off only
         return Reachable(speed_rpm=n, voltage_v=vc)
@@ -393,11 +396,14 @@ class Calibration:
         q = v.non_negative("flow_g_min_per_motor", flow_g_min_per_motor)
         gate = v.positive("gate_mm", gate_mm)
         if motors is None:
-            extra = f"{q * 0.06:.4g} kg/h per motor"
+            what = Msg("target {flow_g_min:.1f} g/min per motor ({rate_kg_h:.4g} kg/h per "
+                       "motor) at gate {gate_mm:g} mm", flow_g_min=q, rate_kg_h=q * 0.06,
+                       gate_mm=gate)
         else:
             n_m = v.count("motors", motors, minimum=1)
-            extra = f"{q * 0.06 * n_m:.4g} kg/h total over {n_m} motor(s)"
-        what = f"target {q:.1f} g/min per motor ({extra}) at gate {gate:g} mm"
+            what = Msg("target {flow_g_min:.1f} g/min per motor ({rate_kg_h:.4g} kg/h total "
+                       "over {motors} motor(s)) at gate {gate_mm:g} mm", flow_g_min=q,
+                       rate_kg_h=q * 0.06 * n_m, motors=n_m, gate_mm=gate)
         return self.check_reachable_speed(self.speed_for_flow_rpm(q, gate), what=what)
 
     def target_voltage_v(self, flow_g_min_per_motor: float, gate_mm: float) -> float:

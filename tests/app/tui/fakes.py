@@ -18,12 +18,14 @@ from typing import Any
 from rich.console import Console
 
 from app.config import Config, controller_kind
+from app.engine import _json
 from app.engine.ipc import EngineError, EngineUnavailable
 from app.engine.ipc_schema import COMMANDS
 from app.tui.link import EngineConnectionRestored, EngineEvent, TelemetryUpdated
 from control.calibration import PAPER_CALIBRATION, OutOfRange
 from control.hall_control import HALL_DEFAULT
 from control.schedule import PAPER_TABLE2
+from control.text import Msg, text_of
 
 SEED = 7
 FRAMES = 121  # 60 s at 0.5 s
@@ -74,8 +76,18 @@ def engine_params(cfg: Config | None = None) -> dict[str, Any]:
             "controller_running": {"kind": kind, "side": cfg.controller.side}}
 
 
-ALARM = {"id": 5, "code": "OFF_RATE", "message": "actual flow 12 % below target for 5 s",
+#: An alarm as the engine raises it (app/engine/safety.py): its text with its code.
+ALARM = {"id": 5, "code": "OFF_RATE",
+         "message": Msg("flow {flow_g_min:.0f} g/min is {error_pct:.0f} % off the target "
+                        "{target_g_min:.0f} g/min", flow_g_min=633.0, error_pct=12.0,
+                        target_g_min=719.0),
          "time_s": 97.5, "acknowledged": False, "severity": "warning"}
+
+
+def wire(data: Any) -> Any:
+    """``data`` as a client receives it from the engine: through the protocol's JSON, so
+    every message with a code arrives as its text plus ``<key>_msg``."""
+    return _json.loads(_json.dumps_lenient(data))
 
 
 class FakeLink:
@@ -125,17 +137,17 @@ class FakeLink:
         handler = getattr(self, f"_{cmd}", None)
         if handler is None:
             return {}
-        return handler(**args)
+        return wire(handler(**args))  # type: ignore[no-any-return]
 
     # -- test helpers --------------------------------------------------------------------
 
     def push(self, frame: dict[str, Any]) -> None:
         """Post one telemetry frame to the app."""
         self.latest_seq += 1
-        self.app.post_message(TelemetryUpdated(dict(frame), self.latest_seq))
+        self.app.post_message(TelemetryUpdated(wire(dict(frame)), self.latest_seq))
 
     def event(self, name: str, data: dict[str, Any]) -> None:
-        self.app.post_message(EngineEvent(name, data))
+        self.app.post_message(EngineEvent(name, wire(data)))
 
     def sent(self, cmd: str) -> list[dict[str, Any]]:
         """Arguments of every call of ``cmd`` so far."""
@@ -177,7 +189,7 @@ class FakeLink:
                 flow = value * 1000.0 / 60.0 / motors
                 reach = cal.check_reachable_flow(flow, gate, motors=motors)
         except (OutOfRange, ValueError) as exc:
-            return {"reachable": False, "reason": str(exc), "target_speed_rpm": None,
+            return {"reachable": False, "reason": text_of(exc), "target_speed_rpm": None,
                     "target_voltage_v": None, "target_flow_g_min": None}
         return {"reachable": True, "reason": None, "target_speed_rpm": reach.speed_rpm,
                 "target_voltage_v": reach.voltage_v, "target_flow_g_min": flow}

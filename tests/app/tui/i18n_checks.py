@@ -20,9 +20,13 @@ ALLOWED_LATIN = {
     "STOP", "F1", "F2", "F3", "F4", "F5", "F10", "ALM", "DA", "AD", "Hall", "SIM", "sim",
     "TOML", "ID", "id", "USB", "dev", "tty", "ttyUSB", "ohaus", "sics", "mt", "SICS",
     "Ohaus", "max", "std", "Kp", "Ki", "Kd", "kp", "ki", "kd", "lag", "Cohen", "Coon",
-    "SQLite", "pts", "UTF", "en", "zh", "English", "BASELINE", "MPE", "FOPDT",
+    "SQLite", "pts", "UTF", "en", "zh", "English", "BASELINE", "MPE", "FOPDT", "Ts", "ms",
+    "Hz", "attach", "cs", "fc", "ab",  # the sample period; a command; point-key prefixes
 }
-_LATIN = re.compile(r"[A-Za-z][A-Za-z]+")
+#: A Latin word; words with a digit or an underscore are identifiers (run ids, point
+#: keys, alarm codes such as OFF_RATE, config keys such as machine.gate_mm), shown as
+#: they are in every language.
+_LATIN = re.compile(r"[A-Za-z0-9_]*[A-Za-z][A-Za-z0-9_]*")
 
 
 def screen_lines(app: Any) -> list[str]:
@@ -34,7 +38,8 @@ def screen_lines(app: Any) -> list[str]:
 def untranslated(lines: list[str], allowed: set[str] = ALLOWED_LATIN) -> list[str]:
     """Latin words on the screen that are not in ``allowed`` (a Chinese page should show
     none: each is a text without a translation or not marked for one)."""
-    words = {w for line in lines for w in _LATIN.findall(line)}
+    words = {w for line in lines for w in _LATIN.findall(line)
+             if len(w) > 1 and not any(c.isdigit() or c == "_" for c in w)}
     return sorted(w for w in words if w not in allowed and not _is_unit(w))
 
 

@@ -18,27 +18,42 @@ from app.engine.paths import data_dir
 from app.engine.procedures.weighing import parse_weight_input
 from app.engine.store import Store
 from app.reports import default_store_path
+from control.text import Msg
 from tests.app.tui.fakes import CLIENT_ID, FakeLink, frozen_telemetry
 
 RUN_ID = "constant-speed-20250101-101500-ab12"
 POINT_KEY = "cs:v3:q719"
 EXPECTED_G = 119.83333333333333  # 719 g/min for a 10 s catch
 
+
+def run_what(run: int = 1, total: int = 1, repetition: int = 1) -> Msg:
+    """The constant-speed point's name as the engine words it (constant_speed.py)."""
+    return Msg("run {run}/{total} ({speed_kmh:g} km/h, {target_g_min:g} g/min, "
+               "#{repetition})", run=run, total=total, speed_kmh=3, target_g_min=719,
+               repetition=repetition)
+
+
+#: The texts below are the engine's own (app/engine/procedures/weighing.py, catch.py),
+#: with their codes: the client renders them in its language.
 WEIGHT_AWAITED = {
-    "accepts": ["weight"], "prompt": "run 1/1 (3 km/h, 719 g/min, #1): typed weights "
-    "('Use the scale' is off). Type the catch mass", "required": True, "point_key": POINT_KEY,
+    "accepts": ["weight"],
+    "prompt": Msg("{what}: {why}. Type the catch mass", what=run_what(),
+                  why=Msg("typed weights ('Use the scale' is off)")),
+    "required": True, "point_key": POINT_KEY,
     "repetition": 1, "expected_g": EXPECTED_G, "proposed": None}
 
 SCALE_POLLING = {
-    "accepts": ["weight"], "prompt": "run 1/1 (3 km/h, 719 g/min, #1): weighing on the "
-    "scale; or type the mass", "required": False, "point_key": POINT_KEY, "repetition": 1,
+    "accepts": ["weight"],
+    "prompt": Msg("{what}: weighing on the scale; or type the mass", what=run_what()),
+    "required": False, "point_key": POINT_KEY, "repetition": 1,
     "expected_g": EXPECTED_G, "proposed": {"mass_g": 87.4, "stable": False}}
 
 
 def procedure_info(awaiting: dict[str, Any] | None, **over: Any) -> dict[str, Any]:
     info = {"name": "constant-speed", "run_id": RUN_ID,
             "state": "waiting_input" if awaiting and awaiting.get("required") else "running",
-            "step": "run 1/1 (3 km/h, 719 g/min, #1): type the catch mass",
+            "step": Msg("{what}: type the catch mass ({why})", what=run_what(),
+                        why=Msg("typed weights ('Use the scale' is off)")),
             "fraction": 0.5, "countdown_s": None, "points_done": 0, "points_total": 1,
             "awaiting": awaiting}
     info.update(over)

@@ -74,7 +74,7 @@ async def test_f5_idle_in_chinese():
         await _f5(pilot, app)
         text = flat_text(app)
         for zh in ("F5 试验程序 · 由引擎运行（F10 停止）· ^g 辨识→整定→验证", "恒速试验",
-                   "开始 ^s", "中止 ^b", "继续 ^r", "报告 ^o", "速度 [km/h]", "目标 [g/min]",
+                   "启动 ^s", "中止 ^b", "继续 ^r", "报告 ^o", "速度 [km/h]", "目标 [g/min]",
                    "开度 [mm]", "重复次数", "接样时长 [s]", "使用电子秤", "无试验程序",
                    "状态", "空闲", "步骤：—（无试验程序运行）", "试验点", "误差%", "备注"):
             assert zh in text, zh

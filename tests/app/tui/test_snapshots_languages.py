@@ -19,6 +19,7 @@ from textual.widgets import Input
 from app.i18n import resolve_language
 from app.tui.app import FertibenchApp
 from app.tui.procedures.weigh_form import WeighFormScreen
+from control.text import Msg
 from tests.app.tui.fakes import FakeLink
 from tests.app.tui.i18n_checks import cut_texts, screen_lines, untranslated
 from tests.app.tui.procedure_fakes import (
@@ -27,6 +28,7 @@ from tests.app.tui.procedure_fakes import (
     WEIGHT_AWAITED,
     ProcedureFakeLink,
     procedure_info,
+    run_what,
 )
 
 SIZE = (80, 24)
@@ -74,9 +76,9 @@ async def _weigh_form(pilot: Any) -> None:
 
 
 def _running_link() -> ProcedureFakeLink:
-    return ProcedureFakeLink(info=procedure_info(
-        None, step="run 2/2 (3 km/h, 719 g/min, #2): catching", countdown_s=6.5,
-        points_done=1, points_total=2))
+    step = Msg("{what}: catching", what=run_what(2, 2, 2))  # the engine's, with its code
+    return ProcedureFakeLink(info=procedure_info(None, step=step, countdown_s=6.5,
+                                                 points_done=1, points_total=2))
 
 
 #: page -> (the link, what to do before the picture)
