@@ -6,22 +6,23 @@ the command line leave it empty and put the dotted key or the option in front)."
 from __future__ import annotations
 
 import re
-from pathlib import Path
 
 import pytest
 from babel.messages.pofile import read_po
 
 from app.bounds import Bound
 from app.i18n import language, render
-from app.i18n.catalog import placeholders
+from app.i18n.catalog import extract, placeholders, po_path
 from control import _validate as v
 from control.accuracy import evaluate
 from control.sanity import RawRead, ReadingSanity
 from devices.errors import DeviceProtocolError, ScaleOverload
 from devices.scale import parse_mtsics_line, parse_ohaus_line
 
-PART = (Path(__file__).resolve().parents[2] / "app" / "i18n" / "locale" / "zh_CN"
-        / "LC_MESSAGES" / "parts" / "lower.po")
+#: Where the config's and the CLI's messages come from: their translations must keep
+#: the field's name first (the "--x must be ..." wrappers leave it empty).
+LOWER = ("control/", "devices/", "app/config.py", "app/bounds.py", "app/commands/",
+         "app/cli.py")
 
 
 def _zh(call) -> tuple[str, str]:
@@ -70,10 +71,11 @@ def test_sanity_reason_and_accuracy_verdict_render_in_chinese():
         assert render(reasons[0]) == "3 次试验中有 1 次排肥精度 θ 低于 95 %（最差为第 1 次，80.00 %）"
 
 
-def test_part_catalog_placeholders_and_field_name_first():
-    with PART.open("rb") as f:
-        catalog = read_po(f)
-    texts = [(m.id, m.string) for m in catalog if m.id]
+def test_lower_layers_translations_keep_the_field_name_first():
+    with po_path("zh").open("rb") as f:
+        translated = {m.id: m.string for m in read_po(f) if m.id}
+    texts = [(m.id, translated.get(m.id, "")) for m in extract()
+             if isinstance(m.id, str) and any(loc.startswith(LOWER) for loc, _n in m.locations)]
     assert len(texts) > 300
     for msgid, msgstr in texts:
         assert msgstr, msgid

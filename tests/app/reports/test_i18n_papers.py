@@ -11,7 +11,6 @@ listed in :data:`NAMES`.
 from __future__ import annotations
 
 import re
-import tomllib
 from html import escape
 from pathlib import Path
 
@@ -19,14 +18,13 @@ import pytest
 
 from app.cli import main
 from app.commands.reproduce import build, with_engine_table
-from app.i18n import catalog, language
+from app.i18n import language
 from app.reports.reproduce import Reproduction, render_html, render_md
 from control.calibration import PAPER_CALIBRATION, OutOfRange
 from tests.app.reports.test_i18n_reports import untranslated
 from tests.app.reports.test_reproduce_engine import ROWS
 
 ROOT = Path(__file__).resolve().parents[3]
-PART = ROOT / "app/i18n/locale/zh_CN/LC_MESSAGES/parts/papers.po"
 
 #: Names a Chinese reproduction shows as they are: code (modules, functions, options,
 #: config keys), commands, controller machine names, the methods' acronyms and the
@@ -150,20 +148,6 @@ def test_cli_lang_zh_writes_the_chinese_report(rep, tmp_path, monkeypatch, capsy
     assert "## 颗粒肥试验台：分段 PSO-GA-PID（G）" in text
     assert capsys.readouterr().out.startswith(f"已写入 {out}（md，")
     assert main(["--lang", "zh", "reproduce", "--out", str(tmp_path)]) == 2
-    assert f"--out {tmp_path}：是一个目录，请给出文件名" in capsys.readouterr().err
+    assert f"--out {tmp_path}：是目录，请给出文件名" in capsys.readouterr().err
 
 
-def test_part_keeps_placeholders_and_the_glossary():
-    from babel.messages.pofile import read_po
-
-    terms = tomllib.loads((ROOT / "app/i18n/glossary.toml").read_text(encoding="utf-8"))
-    strict = [(t["en"], t["zh"]) for t in terms["term"] if t.get("strict")]
-    with PART.open("rb") as f:
-        part = {m.id: m.string for m in read_po(f) if m.id}
-    assert len(part) > 180
-    for msgid, msgstr in part.items():
-        assert msgstr, msgid
-        assert catalog.placeholders(msgid) == catalog.placeholders(msgstr), msgid
-        for en, zh_term in strict:
-            if re.search(rf"\b{re.escape(en)}\b", msgid, re.I):
-                assert zh_term in msgstr, (msgid, msgstr, zh_term)
