@@ -104,3 +104,17 @@ def text_of(value: object) -> str:
     code travels on) or, without one, its text. ``str(exc)`` would drop the code
     (``str()`` of a ``str`` subclass is a plain ``str``)."""
     return message_of(value) or str(value)
+
+
+def from_field(data: Mapping[str, Any], key: str) -> Any:
+    """Text field ``key`` of a message received from the engine or read from the store
+    as a :class:`Msg` again when its code came with it (``data[key + "_msg"]``, see
+    ``app.engine._json.with_codes``), else ``data.get(key)`` as it is: so what is built
+    around it renders in the reader's language."""
+    payload = data.get(f"{key}_msg")
+    if isinstance(payload, Mapping):
+        try:
+            return Msg.from_payload(payload)
+        except ValueError:
+            pass
+    return data.get(key)

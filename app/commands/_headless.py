@@ -14,7 +14,7 @@ from typing import Any
 from rich.console import Console
 
 from app.i18n import field
-from control.text import Msg
+from control.text import Msg, from_field
 
 #: A file weight above this multiple of the expected catch mass is refused
 #: (unless --allow-implausible): 3000 g for a 240 g catch is a slip, not a measurement.
@@ -22,15 +22,10 @@ PLAUSIBLE_FACTOR = 5.0
 
 
 def engine_text(data: dict[str, Any], key: str) -> str:
-    """The engine's text field ``key`` as a message: its code (``key + "_msg"``) kept as a
-    :class:`Msg`, so a message built around it renders in the reader's language."""
-    payload = data.get(f"{key}_msg")
-    if isinstance(payload, dict):
-        try:
-            return Msg.from_payload(payload)
-        except ValueError:
-            pass
-    return field(data, key)
+    """The engine's text field ``key`` as a message: its code kept as a :class:`Msg`, so a
+    message built around it renders in the reader's language."""
+    value = from_field(data, key)
+    return value if isinstance(value, Msg) else field(data, key)
 
 
 class Responder:

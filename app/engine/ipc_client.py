@@ -30,7 +30,7 @@ from app.engine.ipc_protocol import (
     Message,
     request_message,
 )
-from control.text import Msg, text_of
+from control.text import Msg, from_field, text_of
 
 __all__ = ["IpcClient"]
 
@@ -272,11 +272,5 @@ class IpcClient:
 def _error_text(reply: dict[str, Any]) -> str:
     """The refusal as the engine sent it: its code and arguments when it has them (a
     :class:`Msg`, rendered in the client's language), else its text."""
-    text = str(reply.get("error", "engine refused the command"))
-    payload = reply.get("error_msg")
-    if isinstance(payload, dict):
-        try:
-            return Msg.from_payload(payload)
-        except ValueError:
-            pass
-    return text
+    value = from_field(reply, "error")
+    return value if isinstance(value, Msg) else str(value or "engine refused the command")

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from app.i18n import _
-from control.text import Msg
+from control.text import Msg, from_field
 
 TREND_WINDOW_S = 60.0
 """Length of the trend plots, in engine-clock seconds."""
@@ -239,10 +239,5 @@ class BenchState:
 def _message_of(raw: Mapping[str, Any]) -> str:
     """An alarm's message: its code (``message_msg``) as a :class:`Msg` when it came with
     one (rendered in the client's language where shown), else the text as sent."""
-    payload = raw.get("message_msg")
-    if isinstance(payload, Mapping):
-        try:
-            return Msg.from_payload(payload)
-        except ValueError:
-            pass
-    return str(raw.get("message", ""))
+    value = from_field(raw, "message")
+    return value if isinstance(value, Msg) else str(value or "")

@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from control.text import Msg, message_of
+from control.text import Msg, from_field, message_of
 
 __all__ = ["joined", "stored"]
 
@@ -28,13 +28,6 @@ def joined(items: Sequence[str]) -> str:
 
 
 def stored(data: Mapping[str, Any], key: str) -> Any:
-    """Text field ``key`` of a stored point as a message again: the store keeps a
-    message's code under ``key + "_msg"`` (:func:`app.engine._json.with_codes`); a summary
-    built from points passes it on with this (``data[key]`` as it is without a code)."""
-    payload = data.get(f"{key}_msg")
-    if isinstance(payload, Mapping):
-        try:
-            return Msg.from_payload(payload)
-        except ValueError:
-            pass
-    return data.get(key)
+    """Text field ``key`` of a stored point as a message again (its code under
+    ``key + "_msg"``); a summary built from points passes it on with this."""
+    return from_field(data, key)
