@@ -223,4 +223,4 @@ def field(data: Mapping[str, Any], key: str, default: str = "") -> str:
     if isinstance(payload, Mapping):
         return render(payload)
     value = data.get(key)
-    return default if value is None else str(value)
+    return default if value is None else render(value)  # a Msg not yet sent: rendered

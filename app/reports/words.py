@@ -42,9 +42,9 @@ def texts(data: Mapping[str, Any], key: str) -> list[str]:
     values = list(data.get(key) or [])
     codes = data.get(f"{key}_msg")
     if isinstance(codes, list) and len(codes) == len(values):
-        return [render(c) if isinstance(c, Mapping) else str(v)
+        return [render(c) if isinstance(c, Mapping) else render(v)
                 for v, c in zip(values, codes, strict=True)]
-    return [str(v) for v in values]
+    return [render(v) for v in values]  # a summary computed here: its messages themselves
 
 
 def text_field(data: Mapping[str, Any], key: str) -> str:

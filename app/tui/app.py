@@ -15,6 +15,7 @@ from collections.abc import Coroutine, Iterable
 from pathlib import Path
 from typing import Any, ClassVar
 
+from textual import events
 from textual.app import App, ScreenStackError, SystemCommand
 from textual.binding import Binding
 from textual.command import CommandPalette
@@ -22,7 +23,7 @@ from textual.screen import ModalScreen, Screen
 
 from app.engine.ipc import EngineError, EngineTimeout, EngineUnavailable
 from app.i18n import N_, _, field, language_name, render, set_language
-from app.tui.i18n import recompose_all, translate_bindings
+from app.tui.i18n import TranslatedBindings, recompose_all, translate_bindings
 from app.tui.link import (
     EngineConnectionLost,
     EngineConnectionRestored,
@@ -33,6 +34,7 @@ from app.tui.link import (
 from app.tui.operations import Operations
 from app.tui.palette import BenchCommands
 from app.tui.procedures.model import ProcedureTracker
+from app.tui.procedures.options import word
 from app.tui.procedures.screen import ProceduresScreen
 from app.tui.screens.auto import AutoScreen
 from app.tui.screens.base import BenchScreen
@@ -58,6 +60,8 @@ SYSTEM_COMMAND_TEXTS = (
     N_("Maximize"), N_("Maximize the focused widget"),
     N_("Screenshot"), N_("Save an SVG 'screenshot' of the current screen"),
     N_("Search for commands…"),
+    # keys of Textual's own widgets the footer shows (translated when they get the focus)
+    N_("Dismiss menu"), N_("Exit the command palette"),
 )
 
 
@@ -108,6 +112,14 @@ class FertibenchApp(Operations, App[None]):
             if command.callback in (self.action_change_theme, self.action_quit):
                 continue
             yield command._replace(title=_(command.title), help=_(command.help))
+
+    def on_descendant_focus(self, event: events.DescendantFocus) -> None:
+        """Keys of Textual's own widgets (a Select's open menu: "esc Dismiss menu") in the
+        client's language, like ours: the footer shows the focused widget's keys."""
+        for node in event.widget.ancestors_with_self:
+            if not isinstance(node, TranslatedBindings | App):
+                translate_bindings(node)
+        self.refresh_bindings()
 
     def action_command_palette(self) -> None:
         """The palette with its prompt in the client's language."""
@@ -223,7 +235,7 @@ class FertibenchApp(Operations, App[None]):
             self.notify(_("device communication restored"), title=_("ENGINE"))
         elif name == "run_ended":
             self.notify(_("run {run_id} ended: {status}").format(
-                run_id=data.get("run_id"), status=field(data, "status")), title=_("Run"))
+                run_id=data.get("run_id"), status=word(field(data, "status"))), title=_("Run"))
         elif name == "events_dropped":
             self.notify(_("{count} engine events were dropped (slow UI)").format(
                 count=data.get("count")), severity="warning")

@@ -30,7 +30,7 @@ ONE_TYPED_CATCH = {"speeds_kmh": [3.0], "targets_g_min": [719.0], "repetitions":
 WHAT_EN = "run 1/1 (3 km/h, 719 g/min, #1)"
 WHAT_ZH = "第 1/1 次（3 km/h，719 g/min，#1）"
 PROMPT_EN = f"{WHAT_EN}: typed weights ('Use the scale' is off). Type the catch mass"
-PROMPT_ZH = f"{WHAT_ZH}：手动输入重量（“使用电子秤”已关闭）。请输入接样质量"
+PROMPT_ZH = f"{WHAT_ZH}：手动输入质量（“使用电子秤”已关闭）。请输入接样质量"
 
 
 @pytest.fixture
@@ -87,7 +87,7 @@ def test_a_procedure_run_sends_codes_each_client_renders_in_its_language(engine)
         assert request["prompt_msg"]["t"] == "{what}: {why}. Type the catch mass"
         with language("zh"):
             assert field(request, "prompt") == PROMPT_ZH
-            assert field(snapshot, "step") == (f"{WHAT_ZH}：输入接样质量（手动输入重量"
+            assert field(snapshot, "step") == (f"{WHAT_ZH}：输入接样质量（手动输入质量"
                                                "（“使用电子秤”已关闭））")
         with language("en"):
             assert field(request, "prompt") == PROMPT_EN

@@ -328,3 +328,20 @@ def test_engine_texts_stored_with_their_code_render_in_the_reports_language(samp
     result = {"summary": {"steps": [step], "steps_planned": 1}, "passed": False}
     text = render(commission, [], result, None, "md", "zh").splitlines()
     assert "- 步骤：2 步未完成" in text and "| 步骤 | 否 |  | 2 步未完成 |" in text
+
+
+def test_a_partial_reports_reasons_render_in_its_language(samples):
+    """A run without a stored result (aborted) is summarised by the report itself: its
+    reasons are messages, rendered in the report's language (the walk at 80x24 found
+    them English: "theta below 95 % in 1 of 1 run(s)")."""
+    sample = samples["constant-speed"]
+    run, points, _result = sample.inputs()
+    from dataclasses import replace
+
+    point = next(p for p in points if "theta_pct" in p.data)
+    data = {**point.data, "theta_pct": 50.0}  # one catch far off: θ below 95 %
+    data["weighed_g"] = data["expected_g"] * 0.5
+    low = [replace(point, data=data)]
+    md = "\n".join(render(run, low, None, None, "md", "zh").splitlines())
+    assert "排肥精度 θ 低于 95 %" in md, md
+    assert "theta below" not in md and "run(s) missing" not in md

@@ -289,8 +289,10 @@ async def test_manual_free_rate_is_checked_as_typed(fake_link):
         await pilot.pause()
         app.screen.query_one("#free-0").focus()
         await pilot.press(*"120")
-        await wait_for(pilot, lambda: "check-free-0" in app.screen.checks, what="check")
-        assert {"kind": "rate_kg_h", "value": 120.0} in fake_link.sent("check_target")
+        # the check of the whole value (under load, the check of "1" may come back first)
+        await wait_for(pilot, lambda: {"kind": "rate_kg_h", "value": 120.0}
+                       in fake_link.sent("check_target")
+                       and "check-free-0" in app.screen.checks, what="check of 120")
         assert app.screen.checks["check-free-0"]["reachable"]
         await pilot.press("enter")
         await wait_for(pilot, lambda: fake_link.sent("set_mode"), what="set_mode")
