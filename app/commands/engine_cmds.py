@@ -13,7 +13,7 @@ from rich.table import Table
 from app import config as config_mod
 from app.commands._args import DURATION_MAX_S, number, time_scale
 from app.engine.ipc_schema import arg_bound
-from app.i18n import field
+from app.i18n import _, field
 from control.text import Msg
 
 #: Ranges of ``run``'s targets (the engine checks what the calibration can reach).
@@ -106,28 +106,35 @@ def run_status(args: argparse.Namespace) -> int:
         print(json.dumps(out, indent=2))
         return 0
     if not out["running"]:
-        print(f"no engine running for bench {cfg.bench.name!r} (socket {out['socket']})")
+        print(_("no engine running for bench {bench!r} (socket {socket})").format(
+            bench=cfg.bench.name, socket=out["socket"]))
         return 0
     open_alarms = [a for a in out["alarms"] if not a["acknowledged"]]
-    print(f"engine pid {out['pid']} on {out['socket']}: {out['rig']} rig"
-          f"{' (simulated)' if out['simulated'] else ''}, mode {out['mode']}, "
-          f"run {out['run_id'] or '-'}, {len(open_alarms)} open alarm(s)")
+    line = (_("engine pid {pid} on {socket}: {rig} rig (simulated), mode {mode}, run {run}, "
+              "{alarms} open alarm(s)") if out["simulated"] else
+            _("engine pid {pid} on {socket}: {rig} rig, mode {mode}, run {run}, {alarms} open "
+              "alarm(s)"))
+    print(line.format(pid=out["pid"], socket=out["socket"], rig=_(str(out["rig"])),
+                      mode=_(str(out["mode"])), run=out["run_id"] or "-",
+                      alarms=len(open_alarms)))
     scale = out.get("time_scale", 1.0)
     if scale != 1.0:
-        pace = "as fast as it can compute" if scale == "max" else f"{scale:g} x real time"
-        held = " (paused: a procedure waits for the operator)" if out.get("clock_held") \
-            else ""
-        print(f"  bench clock: {pace}{held}; not real time")
+        pace = (_("as fast as it can compute") if scale == "max"
+                else _("{scale:g} x real time").format(scale=scale))
+        clock = (_("  bench clock: {pace} (paused: a procedure waits for the operator); not "
+                   "real time") if out.get("clock_held") else
+                 _("  bench clock: {pace}; not real time"))
+        print(clock.format(pace=pace))
     if out.get("scheduling"):
-        print(f"  loop scheduling: {out['scheduling']}")
+        print(_("  loop scheduling: {scheduling}").format(scheduling=field(out, "scheduling")))
     comm = out.get("commissioning")
     if comm:
-        gate = "" if comm["allows_runs"] else " -- runs are refused (fertibench commission)"
-        sim = " (simulated bench: never gated)" if comm["simulated"] else ""
-        print(f"  commissioning: {comm['state']} for devices hash {comm['devices_hash']}"
-              f"{sim}{gate}")
+        gate = "" if comm["allows_runs"] else _(" -- runs are refused (fertibench commission)")
+        sim = _(" (simulated bench: never gated)") if comm["simulated"] else ""
+        print(_("  commissioning: {state} for devices hash {devices_hash}").format(
+            state=_(str(comm["state"])), devices_hash=comm["devices_hash"]) + sim + gate)
     if out.get("program_refusal"):
-        print(f"  PLC refused: {field(out, 'program_refusal')}")
+        print(_("  PLC refused: {refusal}").format(refusal=field(out, "program_refusal")))
     for a in open_alarms:
         print(f"  [{a['code']}] {field(a, 'message')}")  # the engine's text, in our language
     return 0
@@ -138,9 +145,9 @@ def run_stop_engine(args: argparse.Namespace) -> int:
 
     cfg = config_mod.load(args.config)
     if stop_engine(cfg.bench.name):
-        print("engine stopped (outputs safe)")
+        print(_("engine stopped (outputs safe)"))
     else:
-        print(f"no engine running for bench {cfg.bench.name!r}")
+        print(_("no engine running for bench {bench!r}").format(bench=cfg.bench.name))
     return 0
 
 

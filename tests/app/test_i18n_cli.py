@@ -197,3 +197,14 @@ def test_config_load_unreadable_file_in_chinese(env):
     with language("zh"):
         assert render(caught.value) == (
             f"config：无法读取 {env / 'missing.toml'}：No such file or directory")
+
+
+def test_status_and_stop_engine_report_in_the_chosen_language(env, capsys):
+    """The lines a technician reads from ``status`` and ``stop-engine`` (no engine
+    running here) follow --lang; English is unchanged."""
+    assert main(["--lang", "zh", "status"]) == 0
+    assert capsys.readouterr().out.startswith("试验台 'default' 没有运行中的引擎（套接字 ")
+    assert main(["status"]) == 0
+    assert capsys.readouterr().out.startswith("no engine running for bench 'default' (socket ")
+    assert main(["stop-engine", "--lang", "zh"]) == 0
+    assert capsys.readouterr().out == "试验台 'default' 没有运行中的引擎\n"
