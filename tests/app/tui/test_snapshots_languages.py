@@ -108,7 +108,12 @@ def _app(lang: str, page: str, monkeypatch: pytest.MonkeyPatch) -> FertibenchApp
     return FertibenchApp(PAGES[page][0](), lang=chosen)
 
 
-@pytest.mark.parametrize("page", sorted(PAGES))
+#: The palette is checked below (nothing cut, all Chinese) but not pictured: its list
+#: fills in asynchronously, so a picture of it depends on the machine's load.
+SNAPSHOTS = sorted(set(PAGES) - {"palette"})
+
+
+@pytest.mark.parametrize("page", SNAPSHOTS)
 @pytest.mark.parametrize("lang", LANGS)
 def test_snapshot_page_in_each_language(snap_compare, monkeypatch, lang, page):
     assert snap_compare(_app(lang, page, monkeypatch), terminal_size=SIZE,
