@@ -194,7 +194,7 @@ async def test_f4_monitoring_in_chinese_alarm_message_rendered_from_its_code():
         await _settle(pilot, app)
         text = flat_text(app)
         for words in ("作业速度 4.02 km/h", "周期延迟 p50/99/max 0.4/1.8/3 ms",
-                      "状态 时间 s 级别 代码 信息", "新 97.5 警告 ENGINE_LINK",
+                      "状态 时间 s 级别 代码 信息", "未确认 97.5 警告 ENGINE_LINK",
                       "ENGINE_LINK: 与引擎的连接已断开：未连接引擎（正在重连）；正在重试",
                       "报警 1 条未确认，0 条已确认", "设备：PLC正常 电子秤正常", "a 确认",
                       "┄ 目标 ━ 实际 [g/min]", "━ 电压 [V]"):
@@ -314,7 +314,7 @@ async def test_start_confirmation_and_quit_dialog_in_chinese():
         await _settle(pilot, app)
         await pilot.press("3")
         await _dialog_checks(app, pilot, ConfirmScreen, [
-            "启动手动 预设 100 kg/h？", "试验台将退出停止状态：排肥电机将转动。",
+            "启动手动（预设 100 kg/h）？", "试验台将退出停止状态：排肥电机将转动。",
             "引擎将开始一次新试验。", "启动 [y]", "取消 [n]"])
         assert latin_left(app) == [], screen_text(app)
         await pilot.press("y")
