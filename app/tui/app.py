@@ -119,7 +119,10 @@ class FertibenchApp(Operations, App[None]):
         for node in event.widget.ancestors_with_self:
             if not isinstance(node, TranslatedBindings | App):
                 translate_bindings(node)
-        self.refresh_bindings()
+        try:
+            self.refresh_bindings()
+        except ScreenStackError:  # a focus event arriving while the app closes
+            pass
 
     def action_command_palette(self) -> None:
         """The palette with its prompt in the client's language."""
