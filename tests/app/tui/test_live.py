@@ -103,12 +103,16 @@ async def test_live_parameter_is_validated_then_applied_with_the_engines_reply(s
         await wait_for(pilot, lambda: field.value == "10", what="engine values")
         field.focus()
         await pilot.press("ctrl+a", "ctrl+k", *"200")
-        await pilot.pause()
-        error = str(app.screen.query_one("#f-machine-gate_mm-error").render())
-        assert "machine.gate_mm must be within [1, 100] mm, got 200" in error
+
+        def error() -> str:
+            return str(app.screen.query_one("#f-machine-gate_mm-error").render())
+
+        # the check of the whole value (under load one pause may show the check of '')
+        await wait_for(pilot, lambda: "got 200" in error(), what="check of 200")
+        assert "machine.gate_mm must be within [1, 100] mm, got 200" in error()
         await pilot.press("ctrl+a", "ctrl+k", *"12")
-        await pilot.pause()
-        assert not app.screen.query_one("#f-machine-gate_mm-error").display
+        await wait_for(pilot, lambda: not app.screen.query_one(
+            "#f-machine-gate_mm-error").display, what="12 accepted")
         await pilot.press("ctrl+s")
         await screen_is(pilot, app, ConfirmScreen, what="diff")
         assert "machine.gate_mm: 10 → 12 mm" in screen_text(app)
