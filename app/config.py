@@ -29,6 +29,7 @@ from typing import Any, Literal
 
 from app.bounds import Bound, bounded, check_fields
 from app.engine._checks import person_text
+from app.lab.settings import LabSection
 from control.calibration import PAPER_DISCHARGE_FIT, PAPER_SPEED_FIT
 from control.text import Msg, text_of
 from devices.errors import DeviceConfigError
@@ -260,6 +261,7 @@ class Config:
     simulator: SimulatorSection = field(default_factory=SimulatorSection)
     devices: DevicesSettings = field(default_factory=DevicesSettings)
     ui: UiSection = field(default_factory=UiSection)
+    lab: LabSection = field(default_factory=LabSection)
     source: str = "<embedded default>"
 
     def as_dict(self) -> dict[str, Any]:
@@ -270,9 +272,11 @@ class Config:
     @property
     def hash(self) -> str:
         """Short SHA-256 of the canonical content: recorded with every run and point.
-        Without ``[ui]``: the language a result is read in is not a bench setting."""
+        Without ``[ui]`` and ``[lab]``: the language a result is read in and where it is
+        replicated are not bench settings."""
         content = self.as_dict()
         content.pop("ui")
+        content.pop("lab")
         blob = json.dumps(content, sort_keys=True, default=str).encode()
         return hashlib.sha256(blob).hexdigest()[:12]
 

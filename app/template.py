@@ -43,6 +43,10 @@ SECTION_HELP = {
     "devices.bus.vfd": "VFD registers and frequency scale.",
     "ui": "language of the HMI, messages and reports: \"en\" | \"zh\" (中文); empty: from\n"
           "LC_ALL / LC_MESSAGES / LANG. fertibench --lang zh overrides it.",
+    "lab": "The lab database this bench replicates to (empty: none): database_url\n"
+           "postgresql://user@host:5432/dbname WITHOUT the password (password_file, first\n"
+           "line, mode 600; or FERTIBENCH_LAB_PASSWORD); sync_interval_s, batch_size,\n"
+           "connect_timeout_s, retry_max_s (longest wait between attempts while down).",
 }
 
 

@@ -108,6 +108,9 @@ class Engine:
         self.scheduling = Msg("normal (embedded engine)")  # what run() was granted
         #: Why the PLC is not driven: it runs another program version (None: it is ours).
         self.program_refusal: Msg | None = None
+        #: The lab replication's state (app.lab.shipper.LabShipper.status: a copy, no
+        #: I/O), or None without a lab; the service sets it when [lab] is configured.
+        self.lab_status: Callable[[], dict[str, Any]] | None = None
         self.commissioning = commissioning.current(runbook.store, cfg)
         self.procedure_context = EngineProcedureContext(self)
 

@@ -145,7 +145,8 @@ class EngineHandler(RecordCommands):
                 **e.runbook.people_defaults(),
                 "last_procedure": e.procedure_context.last_procedure,
                 "commissioning": e.commissioning.to_dict(e.commissioning_run()),
-                "program_refusal": e.program_refusal}
+                "program_refusal": e.program_refusal,
+                "lab": e.lab_status() if e.lab_status is not None else {"configured": False}}
 
     def cmd_get_params(self, args: dict) -> dict:
         cfg, rig = self.engine.cfg, self.engine.rig

@@ -141,14 +141,17 @@ COMMANDS: dict[str, Command] = {c.name: c for c in (
             "alarms:[alarm...], time_scale, clock_held, config_source, config_hash, "
             "calibration_version, devices:{name: {ok, error}}, t_s, scheduling, procedure, "
             "operator_default, material_default, last_procedure, commissioning, "
-            "program_refusal}` (`scheduling`: what the loop thread was granted, e.g. "
+            "program_refusal, lab}` (`scheduling`: what the loop thread was granted, e.g. "
             "\"SCHED_FIFO 10\"; `time_scale` 1, a factor up to 10 or \"max\"; `clock_held`: "
             "at \"max\" the bench clock stands still while a procedure waits for the "
             "operator; `procedure`: the running one as in telemetry; `last_procedure`: "
             "`{run_id, name, status, state, passed, summary, points_done, points_total, "
             "ended_at_s}` of the last one that ended; `commissioning`: `{state, "
             "devices_hash, simulated, allows_runs, at, run_id, reason, operator}` "
-            "(docs/commissioning.md); `program_refusal`: why the PLC is not driven, else null)"),
+            "(docs/commissioning.md); `program_refusal`: why the PLC is not driven, else null; "
+            "`lab`: the lab replication (docs/lab.md): `{configured: false}` or `{configured, "
+            "state, lab, bench_id, backlog, rejected, oldest_queued_at, last_attempt_at, "
+            "last_sync_at, last_error, failing_since, shipped_total}`)"),
     Command("get_params", False,
             "`{machine, controller, alarms, calibration, schedule?, controller_running}` "
             "(the config sections; `controller_running`: what runs, `\"default\"` resolved, "
@@ -266,6 +269,16 @@ class CommissioningTelemetry(TypedDict):
     in_progress: str | None  # the run id of a commissioning running now
 
 
+class LabTelemetry(TypedDict):
+    """The lab replication's headline (app.lab.shipper.STATES; ``backlog`` records
+    queued, ``rejected`` set aside, ``last_sync_at`` ISO UTC of the last success)."""
+
+    state: str
+    backlog: int
+    rejected: int
+    last_sync_at: str | None
+
+
 class CoreTelemetry(TypedDict):
     """Always present (app.engine.core.Engine.telemetry)."""
 
@@ -284,6 +297,7 @@ class CoreTelemetry(TypedDict):
     clock_held: bool
     commissioning: CommissioningTelemetry
     procedure: dict[str, Any] | None
+    lab: LabTelemetry | None
 
 
 class HallRegisters(TypedDict):

@@ -201,6 +201,7 @@ class EngineService:
             self.store = Store(store_path(self.data_dir))
             self._parts.append(self.store)
             mark_interrupted(self.store, cfg.bench.name)
+            lab = self._start_lab_shipper(cfg)
             calibration, versions = active_calibration(cfg, self.store)
             # An active identified model: the live configuration carries its lag, the
             # predictive controller's model its n(Vc) (app.engine.plant_models).
@@ -235,6 +236,8 @@ class EngineService:
             engine = Engine(cfg, clock=self.clock, devices=self.devices, rig=rig,
                             runbook=runbook, publish=self._publish)
             self.engine = engine
+            if lab is not None:
+                engine.lab_status = lab.status
             self.handler = EngineHandler(engine, self.socket_path)
             self.server = IpcServer(self.socket_path, self.handler)
             self.server.start()
@@ -242,6 +245,17 @@ class EngineService:
         except BaseException:
             self._teardown()
             raise
+
+    def _start_lab_shipper(self, cfg: Config) -> Any:
+        """With ``[lab]`` configured, the thread that replicates the store (started
+        before the first cycle; closed before the store)."""
+        if not cfg.lab.configured:
+            return None
+        from app.lab.shipper import LabShipper  # psycopg only on a bench with a lab
+
+        shipper = LabShipper(cfg.lab, store_path(self.data_dir), cfg.bench.name).start()
+        self._parts.append(shipper)
+        return shipper
 
     def _publish(self, kind: str, name: str, data: dict[str, Any]) -> None:
         if self.server is None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from app.engine.ipc_schema import CoreTelemetry, DeviceState
+from app.engine.ipc_schema import CoreTelemetry, DeviceState, LabTelemetry
 from app.engine.procedures import join_log_records
 from app.engine.rigs import GranularRig
 
@@ -66,11 +66,21 @@ def telemetry(engine: Engine) -> dict[str, Any]:
                           "allows_runs": engine.commissioning.allows_runs,
                           "in_progress": engine.commissioning_run()},
         "procedure": engine.procedure_context.describe(),
+        "lab": lab_telemetry(engine),
     }
     data: dict[str, Any] = {**core, **engine.rig.telemetry()}
     if engine.devices.sim is not None and isinstance(engine.rig, GranularRig):
         data["catch_g"] = engine.devices.sim.catch_g
     return data
+
+
+def lab_telemetry(engine: Engine) -> LabTelemetry | None:
+    """The replication's headline for the status bar (None without a lab)."""
+    if engine.lab_status is None:
+        return None
+    s = engine.lab_status()
+    return {"state": s["state"], "backlog": s["backlog"], "rejected": s["rejected"],
+            "last_sync_at": s["last_sync_at"]}
 
 
 def device_states(engine: Engine) -> dict[str, DeviceState]:

@@ -13,10 +13,24 @@ from typing import Any, TypeVar
 
 from app.engine import _json
 
-__all__ = ["FROM_RUN", "MIGRATIONS", "RUN_STATUSES", "Alarm", "Calibration", "Commissioning",
-           "DuplicatePoint", "NotFound", "Point", "Result", "Run", "StoreError", "record"]
+__all__ = ["FROM_RUN", "MIGRATIONS", "OUTBOX_TABLES", "RUN_STATUSES", "Alarm", "Calibration",
+           "Commissioning", "DuplicatePoint", "NotFound", "Point", "Result", "Run", "StoreError", "record"]
 
 RUN_STATUSES = ("running", "completed", "aborted", "failed", "interrupted")
+
+OUTBOX_TABLES = {"runs": "id", "calibrations": "version", "procedure_points": "id",
+                 "procedure_results": "run_id", "alarms": "id", "commissioning": "id"}
+"""The replicated tables and their key column, parents first (a run before its points)."""
+
+_NOW = "strftime('%Y-%m-%dT%H:%M:%f+00:00', 'now')"
+"""SQLite's current UTC time as ISO 8601 with milliseconds (the outbox's queue time)."""
+
+_REQUEUE = ("DELETE FROM outbox WHERE tbl = '{table}' AND row_key = NEW.{key}; "
+            "INSERT INTO outbox (tbl, row_key, queued_at) VALUES ('{table}', NEW.{key}, "
+            + _NOW + ");")
+"""A trigger's body: the row's entry replaced by one with a new ``seq``. A delete and an
+insert, not ``INSERT OR REPLACE``: inside a trigger the outer statement's conflict policy
+wins (an upsert's ``ON CONFLICT`` would turn the replace into an error)."""
 
 MIGRATIONS: dict[int, list[str]] = {
     1: [
@@ -66,6 +80,37 @@ MIGRATIONS: dict[int, list[str]] = {
         # rows of older versions and texts without a code): a report re-rendered in
         # another language renders it there. ``message`` keeps the English text.
         "ALTER TABLE alarms ADD COLUMN message_code_json TEXT",
+    ],
+    4: [
+        # The lab outbox (app.lab): every committed change of a replicated table queues
+        # its row's key here in the same transaction (the triggers below), whoever writes
+        # it. One entry per row: a later change replaces it with a higher ``seq``, so a
+        # shipper that read an older state deletes only the ``seq`` it shipped and the
+        # newer state stays queued. ``rejected`` holds the lab server's refusal of a row
+        # it can never take (kept, shown in ``lab sync --status``; never dropped).
+        """CREATE TABLE outbox (
+            seq INTEGER PRIMARY KEY AUTOINCREMENT, tbl TEXT NOT NULL, row_key TEXT NOT NULL,
+            queued_at TEXT NOT NULL, rejected TEXT, UNIQUE (tbl, row_key))""",
+        # This database's identity in a lab: made once, never changed (a copy of the
+        # data directory is the same bench's history).
+        """CREATE TABLE bench_identity (
+            one INTEGER PRIMARY KEY CHECK (one = 1), bench_id TEXT NOT NULL,
+            created_at TEXT NOT NULL)""",
+        # 128 random bits as 32 hex digits
+        f"INSERT INTO bench_identity VALUES (1, lower(hex(randomblob(16))), {_NOW})",
+        # The shipper's last outcome, for `status` and `lab sync --status` without an engine.
+        """CREATE TABLE lab_sync_state (
+            one INTEGER PRIMARY KEY CHECK (one = 1), last_attempt_at TEXT, last_sync_at TEXT,
+            last_error TEXT, failing_since TEXT, shipped_total INTEGER NOT NULL DEFAULT 0)""",
+        "INSERT INTO lab_sync_state (one) VALUES (1)",
+        *(statement for table, key in OUTBOX_TABLES.items() for statement in (
+            *(f"CREATE TRIGGER outbox_{table}_{event.lower()} AFTER {event} ON {table} "
+              f"BEGIN {_REQUEUE.format(table=table, key=key)} END"
+              for event in ("INSERT", "UPDATE")),
+            # The history written before this version is queued too: a bench that joins
+            # a lab ships all of it.
+            f"INSERT INTO outbox (tbl, row_key, queued_at) "
+            f"SELECT '{table}', {key}, {_NOW} FROM {table} ORDER BY rowid")),
     ],
 }
 """Schema version -> statements bringing the previous version to it."""

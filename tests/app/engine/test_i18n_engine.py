@@ -217,12 +217,12 @@ def test_a_schema_2_database_opens_and_gains_the_alarm_code_column(tmp_path):
     db.commit()
     db.close()
     with Store(path) as s:
-        assert s.schema_version == 3
+        assert s.schema_version == 4
         (old,) = s.alarms()
         assert old.message == "old text" and not isinstance(old.message, Msg)
         s.add_alarm(None, 2.0, "DEVICE_ERROR", Msg(WATCHDOG_EN))
     with Store(path) as s:  # reopened: not migrated again, the code is there
-        assert s.schema_version == 3
+        assert s.schema_version == 4
         old, new = s.alarms()
         with language("zh"):
             assert render(old.message) == "old text"

@@ -32,7 +32,7 @@ def _run(store, run_id="R1", **kw):
 def test_wal_mode_and_schema(tmp_path):
     path = tmp_path / "bench.db"
     with Store(path) as s:
-        assert s.schema_version == 3
+        assert s.schema_version == 4
         _run(s)
     db = sqlite3.connect(path)
     assert db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
@@ -41,7 +41,7 @@ def test_wal_mode_and_schema(tmp_path):
             "schema_migrations", "commissioning"} <= tables
     db.close()
     with Store(path) as s:  # reopening does not migrate again
-        assert s.schema_version == 3 and s.run("R1").status == "running"
+        assert s.schema_version == 4 and s.run("R1").status == "running"
         assert s._q("PRAGMA synchronous")[0][0] == 2  # FULL
 
 
@@ -234,7 +234,7 @@ def test_a_version_1_database_gains_the_commissioning_table(tmp_path):
     db.commit()
     db.close()
     with Store(path) as s:
-        assert s.schema_version == 3
+        assert s.schema_version == 4
         rec = s.add_commissioning("bench-1", "abc123", "overridden", reason="PLC swapped",
                                   operator="Li")
         assert s.commissioning("bench-1", "abc123") == [rec]
