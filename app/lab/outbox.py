@@ -74,7 +74,7 @@ class OutboxState:
                 "shipped_total": self.shipped_total}
 
 
-def _lab_row(table: str, r: sqlite3.Row) -> tuple[Any, ...]:
+def lab_row(table: str, r: sqlite3.Row) -> tuple[Any, ...]:
     """A store row as the lab's columns (``app.lab.schema.TABLE_COLUMNS``): JSON columns
     stay JSON text (cast to jsonb by the server), SQLite's 0/1 become booleans, and a run's
     calibration and schedule versions are lifted out of its meta."""
@@ -164,14 +164,14 @@ class Outbox:
                     row = by_key.get(key)
                     if row is None:  # gone from the store (never done by fertibench)
                         continue
-                    out.append((*_lab_row(table, row), queued_at[seq]))
+                    out.append((*lab_row(table, row), queued_at[seq]))
                     batch.entry_of[(table, key)] = seq
                     if table in _CHILD_TABLES and row["run_id"] is not None:
                         need_runs.add(row["run_id"])
             shipped_runs = {k for _, k in keys.get("runs", [])}
             missing = sorted(need_runs - shipped_runs)
             for row in self._rows("runs", "id", missing):
-                batch.parent_runs.append((*_lab_row("runs", row), None))
+                batch.parent_runs.append((*lab_row("runs", row), None))
         finally:
             db.execute("COMMIT")
         return batch
