@@ -25,12 +25,14 @@ OUTBOX_TABLES = {"runs": "id", "calibrations": "version", "procedure_points": "i
 _NOW = "strftime('%Y-%m-%dT%H:%M:%f+00:00', 'now')"
 """SQLite's current UTC time as ISO 8601 with milliseconds (the outbox's queue time)."""
 
-_REQUEUE = ("DELETE FROM outbox WHERE tbl = '{table}' AND row_key = NEW.{key}; "
-            "INSERT INTO outbox (tbl, row_key, queued_at) VALUES ('{table}', NEW.{key}, "
-            + _NOW + ");")
+_REQUEUE = ("DELETE FROM outbox WHERE tbl = '{table}' AND row_key = CAST(NEW.{key} AS TEXT); "
+            "INSERT INTO outbox (tbl, row_key, queued_at) VALUES ('{table}', "
+            "CAST(NEW.{key} AS TEXT), " + _NOW + ");")
 """A trigger's body: the row's entry replaced by one with a new ``seq``. A delete and an
 insert, not ``INSERT OR REPLACE``: inside a trigger the outer statement's conflict policy
-wins (an upsert's ``ON CONFLICT`` would turn the replace into an error)."""
+wins (an upsert's ``ON CONFLICT`` would turn the replace into an error). The key cast to
+text: compared with an integer, the text column would be converted row by row and its
+index not used (a full scan per write, slow with a long outage's backlog)."""
 
 MIGRATIONS: dict[int, list[str]] = {
     1: [

@@ -131,6 +131,12 @@ class Outbox:
     def close(self) -> None:
         self._db.close()
 
+    def __enter__(self) -> Outbox:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     def bench_id(self) -> str:
         return self._db.execute("SELECT bench_id FROM bench_identity").fetchone()[0]
 

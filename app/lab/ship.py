@@ -16,6 +16,7 @@ brings their content), then the tables parents first (``OUTBOX_TABLES``' order).
 from __future__ import annotations
 
 import socket
+from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
@@ -166,14 +167,18 @@ def _run_of(table: str, row: tuple[Any, ...]) -> str | None:
 
 
 def ship_all(conn: Any, lab: LabSection | None, bench: BenchIdentity, outbox: Outbox,
-             batch_size: int, max_batches: int | None = None) -> ShipReport:
-    """Ship batches until the outbox is empty (or ``max_batches`` were sent)."""
+             batch_size: int, max_batches: int | None = None,
+             after_batch: Callable[[], None] | None = None) -> ShipReport:
+    """Ship batches until the outbox is empty (or ``max_batches`` were sent);
+    ``after_batch`` is called after each acknowledged batch (progress)."""
     shipped = rejected = batches = 0
     while max_batches is None or batches < max_batches:
         done, aside = ship_batch(conn, lab, bench, outbox, batch_size)
         if done == 0 and aside == 0:
             break
         shipped, rejected, batches = shipped + done, rejected + aside, batches + 1
+        if after_batch is not None:
+            after_batch()
     return ShipReport(shipped, rejected, batches)
 
 

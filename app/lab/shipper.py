@@ -133,7 +133,7 @@ class LabShipper:
             if state.backlog:
                 self._set(state="shipping", **state.as_dict())
             report = ship_all(self._conn, self.lab, self._bench, self._outbox,
-                              self.lab.batch_size)
+                              self.lab.batch_size, after_batch=self._progress)
         except BaseException:
             self._drop_connection()
             raise
@@ -151,6 +151,9 @@ class LabShipper:
         ``failing_since``, ``shipped_total``."""
         with self._lock:
             return dict(self._status)
+
+    def _progress(self) -> None:
+        self._set(state="shipping", **self._outbox.state().as_dict())
 
     def _set(self, **changes: Any) -> None:
         changes.pop("error", None)
