@@ -4,12 +4,12 @@ a fresh database per test, and benches (a data directory and a config naming the
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
-from pathlib import Path
 
 import pytest
 
-from tests.lab.pg_local import LocalPostgres
+from tests.lab.pg_local import Bench, LocalPostgres, make_bench
+
+__all__ = ["Bench", "make_bench"]
 
 _names = itertools.count(1)
 
@@ -28,27 +28,3 @@ def lab_url(pg_server) -> str:
     if not pg_server.running():
         pg_server.start()
     return pg_server.create_database(f"lab{next(_names)}")
-
-
-@dataclass(frozen=True)
-class Bench:
-    """A bench of a test: ``config`` names it and the lab; ``data`` holds its store."""
-
-    name: str
-    config: Path
-    data: Path
-
-    @property
-    def store(self) -> Path:
-        return self.data / "fertibench.sqlite"
-
-
-def make_bench(root: Path, name: str, url: str, extra: str = "") -> Bench:
-    """A bench ``name`` under ``root`` replicating to ``url`` (``extra``: more TOML,
-    e.g. ``[lab]`` keys after the URL)."""
-    data = root / name / "data"
-    data.mkdir(parents=True)
-    config = root / name / "bench.toml"
-    config.write_text(f'[bench]\nname = "{name}"\n\n[lab]\ndatabase_url = "{url}"\n'
-                      f"sync_interval_s = 0.2\nretry_max_s = 2.0\n{extra}", encoding="utf-8")
-    return Bench(name, config, data)

@@ -17,6 +17,7 @@ import subprocess
 import tempfile
 import time
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import psutil
@@ -136,3 +137,27 @@ def wait_for(predicate, timeout_s: float, what: str, poll_s: float = 0.05) -> No
         time.sleep(poll_s)
     if not predicate():
         raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what}")
+
+
+@dataclass(frozen=True)
+class Bench:
+    """A bench of a test: ``config`` names it and the lab; ``data`` holds its store."""
+
+    name: str
+    config: Path
+    data: Path
+
+    @property
+    def store(self) -> Path:
+        return self.data / "fertibench.sqlite"
+
+
+def make_bench(root: Path, name: str, url: str, extra: str = "") -> Bench:
+    """A bench ``name`` under ``root`` replicating to ``url`` (``extra``: more TOML,
+    e.g. ``[lab]`` keys after the URL)."""
+    data = root / name / "data"
+    data.mkdir(parents=True)
+    config = root / name / "bench.toml"
+    config.write_text(f'[bench]\nname = "{name}"\n\n[lab]\ndatabase_url = "{url}"\n'
+                      f"sync_interval_s = 0.2\nretry_max_s = 2.0\n{extra}", encoding="utf-8")
+    return Bench(name, config, data)
