@@ -86,7 +86,7 @@ def with_engine_table(rep: Reproduction, rows: list[dict]) -> Reproduction:
     """``rep`` with the engine's table appended to the granular section."""
     from dataclasses import replace
 
-    from app.reports.paper_granular import engine_table
+    from app.reports.paper_engine import engine_table
 
     sections = [replace(s, tables=[*s.tables, engine_table(rows)]) if s.id == "granular"
                 else s for s in rep.sections]

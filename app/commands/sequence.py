@@ -48,7 +48,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _load(path: str) -> dict[str, Any]:
-    from app.engine.procedures.sequence_steps import load_sequence_file
+    from app.engine.procedures.sequence_files import load_sequence_file
 
     return load_sequence_file(path)
 

@@ -42,6 +42,10 @@ def payload(message: Msg) -> dict[str, Any] | None:
     return found if _all_finite(found) else None
 
 
+#: Values with no message inside (exact types: a Msg is a str subclass, never one of these).
+_SCALARS = frozenset({int, float, bool, type(None)})
+
+
 def with_codes(value: Any) -> Any:
     """``value`` with each message that has a code (a :class:`Msg` under key ``k`` of a
     dict) sent twice: as its English text under ``k`` (what every reader understands) and
@@ -51,6 +55,9 @@ def with_codes(value: Any) -> Any:
     if isinstance(value, dict):
         out: dict[Any, Any] = {}
         for k, v in value.items():
+            if type(v) in _SCALARS:  # most of a frame: nothing to look into
+                out[k] = v
+                continue
             out[k] = with_codes(v)
             if isinstance(v, Msg):
                 code = payload(v)
@@ -60,6 +67,8 @@ def with_codes(value: Any) -> Any:
                 out[f"{k}_msg"] = [payload(i) if isinstance(i, Msg) else None for i in v]
         return out
     if isinstance(value, list | tuple):
+        if all(type(v) in _SCALARS for v in value):  # a series (a speed trace): as it is
+            return value
         return [with_codes(v) for v in value]
     if isinstance(value, Msg):
         return str(value)

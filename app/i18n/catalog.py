@@ -1,17 +1,13 @@
 """The catalogs: extract the texts from the sources, update and check the ``.po``
 files, compile them to ``.mo``.
 
-``python -m app.i18n.catalog update``  extract (``_``, ``N_``, ``ngettext``, ``Msg``)
+``python -m app.i18n.catalog update``  extract (``_``, ``N_``, ``ngettext``, ``pgettext``, ``Msg``)
                                        from app/, devices/, control/ into
                                        ``fertibench.pot``, then bring every language's
                                        ``.po`` to it (new texts untranslated, gone ones
                                        dropped, translations kept);
 ``python -m app.i18n.catalog compile`` ``.po`` -> ``.mo`` (``make`` runs it at install);
 ``python -m app.i18n.catalog check``   what :func:`problems` finds; exit 1 if anything.
-
-Translations may also come from ``parts/*.po`` next to a language's ``fertibench.po``
-(work in progress on a branch, folded in by ``update``): a part's translation fills an
-untranslated text, never overrides one.
 """
 
 from __future__ import annotations
@@ -23,7 +19,6 @@ import io
 import re
 import string
 import sys
-from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -68,11 +63,6 @@ def _read(path: Path, locale: str | None = None) -> Catalog:
         return read_po(f, locale=locale, domain=DOMAIN)
 
 
-def _parts(lang: str) -> list[Catalog]:
-    folder = po_path(lang).parent / "parts"
-    return [_read(p) for p in sorted(folder.glob("*.po"))] if folder.exists() else []
-
-
 def update() -> list[str]:
     """Write the .pot and bring each language's .po to it; returns what changed."""
     pot = extract()
@@ -84,7 +74,6 @@ def update() -> list[str]:
     for lang, (locale, _name, _tag) in LANGUAGES.items():
         path = po_path(lang)
         old = _read(path, locale) if path.exists() else Catalog(locale=locale, domain=DOMAIN)
-        parts = _parts(lang)
         new = Catalog(locale=locale, domain=DOMAIN, project="fertibench",
                       header_comment=f"# {HEADER}: {LANGUAGES[lang][1]}",
                       creation_date=_DATE, revision_date=_DATE, fuzzy=False)
@@ -92,7 +81,7 @@ def update() -> list[str]:
         for message in pot:
             if not message.id:
                 continue
-            translated: Any = _translation(message.id, message.context, [old, *parts])
+            translated: Any = _translation(message.id, message.context, old)
             if lang == "en":  # the msgids are English: the catalog says so
                 translated = message.id
             new.add(message.id, translated or ("", "") if message.pluralizable
@@ -107,11 +96,11 @@ def update() -> list[str]:
     return notes
 
 
-def _translation(msgid: Any, context: str | None, catalogs: Iterable[Catalog]) -> Any:
-    for catalog in catalogs:
-        found = catalog.get(msgid, context)
-        if found is not None and not found.fuzzy and _filled(found.string):
-            return found.string
+def _translation(msgid: Any, context: str | None, catalog: Catalog) -> Any:
+    """The translation ``catalog`` keeps for the text, if it has a usable one."""
+    found = catalog.get(msgid, context)
+    if found is not None and not found.fuzzy and _filled(found.string):
+        return found.string
     return None
 
 

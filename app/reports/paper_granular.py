@@ -20,10 +20,8 @@ import math
 
 import numpy as np
 
-from app.i18n import N_
 from app.reports.reproduce import Figure, PaperTable, Section
 from app.reports.svg import Series
-from app.reports.words import text_field
 from control import hall_sim as hs
 from control.accuracy import error_pct, precision_theta_pct
 from control.calibration import PAPER_CALIBRATION, OutOfRange
@@ -55,7 +53,7 @@ CONSTANT_SPEED_TARGETS = ((251.0, 11.0), (719.0, 27.0), (1110.0, 43.0))
 CATCH_S, WARM_S = 60.0, 20.0
 
 
-def _s(x: float | None, spec: str = ".2f", none: str = "never") -> str:
+def value_text(x: float | None, spec: str = ".2f", none: str = "never") -> str:
     """``x`` formatted with ``spec``; ``none`` (a message: "never") for no value."""
     return (Msg("never") if none == "never" else none) if x is None else format(x, spec)
 
@@ -290,7 +288,7 @@ def section(seed: int) -> tuple[Section, dict[str, float], list[tuple[str, str, 
                      f"{paper_s:.2f} s",
                      Msg("settling {settling}, rise {rise} s, overshoot {overshoot_pct:.1f} "
                          "% (kp {kp:.3f}, ki {ki:.3f}/s, kd {kd:.3f} s)",
-                         settling=_settle(m.settling_time_s), rise=_s(m.rise_time_s, ".2f"),
+                         settling=_settle(m.settling_time_s), rise=value_text(m.rise_time_s, ".2f"),
                          overshoot_pct=m.overshoot_pct, kp=g.kp, ki=g.ki_per_s, kd=g.kd_s),
                      Msg("predictive: settling {settling}",
                          settling=_settle(mb50.settling_time_s)),
@@ -307,8 +305,8 @@ def section(seed: int) -> tuple[Section, dict[str, float], list[tuple[str, str, 
     rows.append([Msg("segmented PSO-GA-PID, mean response time over the segments"),
                  f"{PAPER_SEGMENTED_MEAN_S:.2f} s",
                  Msg("settling {settling} s (ours tuned per segment, feed-forward)",
-                     settling=_s(mean(ideal_seg), ".2f")),
-                 Msg("predictive: settling {settling} s", settling=_s(mean(bench_settle), ".2f")),
+                     settling=value_text(mean(ideal_seg), ".2f")),
+                 Msg("predictive: settling {settling} s", settling=value_text(mean(bench_settle), ".2f")),
                  Msg("mean minimum-time bound over 50/35/19/6.5 r/min: {bound_s:.2f} s "
                      "(control.granular.minimum_time_bound_s); 0.51 s is below it",
                      bound_s=float(np.mean(bounds)))])
@@ -450,47 +448,3 @@ def _constant_speed(facts: dict[str, float]) -> PaperTable:
                       note=Msg("Bench: the engine's predictive controller on the Hall "
                                "kernel, nominal plant, mass from the true speed through G4 "
                                "(gate 10 mm)."))
-
-
-ENGINE_COLUMNS = (N_("controller"), N_("target [r/min]"), N_("settling [s]"),
-                  N_("overshoot [%]"), N_("steady error [r/min]"), "ITAE", N_("explanation"))
-_ENGINE_WHY = {
-    "pid": N_("the engine's single PID with the configured runtime gains ([controller] kp, "
-           "ki_per_s, kd_s; not the paper's start gains) on the edge-period speed, which "
-           "is up to 2.3 s old at 6.5 r/min: the overshoot grows as the speed falls"),
-    "paper-table2": N_("G Table 2 as printed: above the P-only limit at the 100 ms sample "
-                    "on this rig's gain (see the Table 2 row above); it never settles in "
-                    "the 2 % band within the hold at most speeds"),
-    "predictive": N_("the engine's controller (the kernel's column above, here through the "
-                     "engine itself)"),
-}
-
-
-def engine_table(rows: list[dict]) -> PaperTable:
-    """The granular controllers through the engine on the simulated bench (rows of
-    ``compare-bench --json``: metrics on the simulator's truth)."""
-    body = []
-    for r in rows:
-        m = r.get("truth_metrics") or r.get("metrics") or {}
-        if r.get("unreachable"):
-            body.append([r["controller"], f"{r['target']:g}", Msg("unreachable"), "–", "–",
-                         "–", text_field(r, "unreachable")])
-            continue
-        settle = m.get("settling_time_s")
-        body.append([r["controller"], f"{r['target']:g}",
-                     Msg("not within the hold") if settle is None else f"{settle:.1f} s",
-                     _s(m.get("overshoot_pct")), _s(m.get("steady_state_error"), ".3f"),
-                     _s(m.get("itae"), ".1f"), _why(r["controller"])])
-    return PaperTable("granular-engine",
-                      Msg("The paper's controllers through the engine on the simulated "
-                          "bench (compare-bench, truth, 2 % band)"), body,
-                      columns=ENGINE_COLUMNS,
-                      note=Msg("fertibench compare-bench on the default simulated bench "
-                               "(noise on): each controller in turn, the motor at rest "
-                               "between them; metrics on the simulator's true shaft speed."))
-
-
-def _why(controller: str) -> str:
-    """The engine table's explanation of ``controller`` (a message; "" when none)."""
-    why = _ENGINE_WHY.get(controller)
-    return Msg(why) if why else ""

@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from app.engine.procedures.sequence_steps import load_sequence_file
+from app.engine.procedures.sequence_files import load_sequence_file
 from app.i18n import N_, _
 from app.tui.state import fmt
 from control.text import Msg

@@ -2,8 +2,8 @@
 language (issue 16): alarms in events and in the store, refusals as ``EngineError``,
 telemetry text fields; and every text of the engine's modules has a Chinese translation.
 
-The Chinese expected here is the catalog's (parts/engine.po); the English is the
-engine's own text, unchanged.
+The Chinese expected here is the catalog's; the English is the engine's own text,
+unchanged.
 """
 
 from __future__ import annotations
@@ -28,31 +28,6 @@ from devices.errors import DeviceTimeout
 
 WATCHDOG_EN = "PLC heartbeat watchdog tripped: the PLC forced 0 V"
 WATCHDOG_ZH = "PLC 心跳看门狗动作：PLC 已强制输出 0 V"
-
-
-@pytest.fixture(autouse=True)
-def folded_catalog(monkeypatch):
-    """The Chinese catalog as ``catalog update`` makes it: the main ``.po`` with the
-    parts filling what it lacks (a branch commits only its part; the merged ``.po`` is
-    regenerated from the parts), so these tests read the translations either way."""
-    import gettext
-    import io
-
-    from babel.messages.catalog import Catalog
-    from babel.messages.mofile import write_mo
-
-    import app.i18n
-
-    merged = Catalog(locale="zh_CN", domain="fertibench")
-    for msgid, msgstr in _translations().items():
-        merged.add(msgid, msgstr)
-    buffer = io.BytesIO()
-    write_mo(buffer, merged)
-    buffer.seek(0)
-    zh = gettext.GNUTranslations(buffer)
-    real = app.i18n.translations
-    monkeypatch.setattr(app.i18n, "translations",
-                        lambda lang: zh if lang == "zh" else real(lang))
 
 
 @pytest.fixture
@@ -230,17 +205,10 @@ def test_a_schema_2_database_opens_and_gains_the_alarm_code_column(tmp_path):
 
 
 def _translations() -> dict[str, str]:
-    """The Chinese catalog and its parts (the parts are what this branch adds; the
-    merged catalog is regenerated from them)."""
-    main = po_path("zh")
-    out: dict[str, str] = {}
-    for path in [main, *sorted((main.parent / "parts").glob("*.po"))]:
-        if path.exists():
-            with path.open("rb") as f:
-                for m in read_po(f):
-                    if m.id and isinstance(m.id, str) and m.string and not m.fuzzy:
-                        out.setdefault(m.id, m.string)
-    return out
+    """The Chinese catalog: msgid -> translation (translated, not fuzzy)."""
+    with po_path("zh").open("rb") as f:
+        return {m.id: m.string for m in read_po(f)
+                if m.id and isinstance(m.id, str) and m.string and not m.fuzzy}
 
 
 def _ours(filename: str) -> bool:

@@ -4,8 +4,7 @@ codes (``step_msg``, ``prompt_msg``, ``message_msg``), which a client renders in
 English; a bad option or a bad typed weight is refused in the client's language, naming
 the field and its range.
 
-The Chinese comes from ``parts/procedures.po`` folded into the catalog
-(``python -m app.i18n.catalog update``)."""
+The Chinese comes from the zh_CN catalog."""
 
 from __future__ import annotations
 

@@ -10,16 +10,13 @@ import pytest
 
 from app.config import Config
 from app.engine.procedures import options_for
+from app.engine.procedures.sequence_files import load_sequence_file
 from app.engine.procedures.sequence_metrics import (
     hold_metrics,
     step_response_metrics,
     tracking_metrics,
 )
-from app.engine.procedures.sequence_steps import (
-    check_reachable,
-    load_sequence_file,
-    parse_steps,
-)
+from app.engine.procedures.sequence_steps import check_reachable, parse_steps
 from control.calibration import PAPER_CALIBRATION
 
 DOCS = Path(__file__).parents[3] / "docs" / "sequences"

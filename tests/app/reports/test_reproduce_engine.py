@@ -4,7 +4,7 @@ the paper's controllers through the engine (values as the rows give them)."""
 from __future__ import annotations
 
 from app.commands.reproduce import with_engine_table
-from app.reports.paper_granular import ENGINE_COLUMNS, engine_table
+from app.reports.paper_engine import ENGINE_COLUMNS, engine_table
 from app.reports.reproduce import PaperTable, Reproduction, Section
 
 ROWS = [
