@@ -19,7 +19,8 @@ RULES = {
     # package: (allowed third-party/top-level names, forbidden names)
     "control": ({"numpy", "numba", "control"}, None),
     "devices": (None, {"textual", "app"}),
-    "app/engine": (None, {"textual"}),
+    "app/engine": (None, {"textual", "psycopg"}),
+    "app/lab": (None, {"textual"}),
 }
 
 
@@ -101,6 +102,22 @@ def test_pymodbus_is_wrapped_in_one_module():
               if "pymodbus" in _imports(p)]
     assert set(users) <= {"devices/modbus.py", "devices/sim/modbus_server.py",
                           "devices/sim/modbus_handler.py"}, users
+
+
+def test_psycopg_is_wrapped_in_one_module():
+    """The lab's client (psycopg 3) is imported by app/lab/pg.py only; the engine reaches
+    it through app.lab.shipper, imported only on a bench with a lab (its thread)."""
+    users = [p.relative_to(ROOT).as_posix() for p in (ROOT / "app").rglob("*.py")
+             if "psycopg" in _imports(p)]
+    assert users == ["app/lab/pg.py"], users
+
+
+def test_an_engine_without_a_lab_never_loads_psycopg():
+    code = ("import app.engine.service, app.cli, sys; "
+            "print('psycopg' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                         text=True, check=True)
+    assert out.stdout.strip() == "False"
 
 
 def _all_modules(package: str) -> list[str]:
