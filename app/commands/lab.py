@@ -17,9 +17,23 @@ from typing import Any
 
 from app import config as config_mod
 from app.commands._args import plain_help
-from app.i18n import _, field
+from app.i18n import _, field, pgettext
 from app.reports import default_store_path
 from control.text import Msg
+
+
+def state_word(state: str) -> str:
+    """A replication state (app.lab.shipper.STATES, and the store's own record: queued,
+    failing) in the current language; an unknown one as it is."""
+    words = {"starting": pgettext("lab state", "starting"),
+             "synced": pgettext("lab state", "synced"),
+             "shipping": pgettext("lab state", "shipping"),
+             "unreachable": pgettext("lab state", "unreachable"),
+             "refused": pgettext("lab state", "refused"),
+             "error": pgettext("lab state", "error"),
+             "queued": pgettext("lab state", "queued"),
+             "failing": pgettext("lab state", "failing")}
+    return words.get(state, state)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -88,7 +102,7 @@ def status_of(cfg: Any) -> dict[str, Any]:
 
 def _print_status(s: dict[str, Any]) -> None:
     print(_("lab {lab}: {state}; bench id {bench_id}").format(
-        lab=s["lab"], state=_(str(s["state"])), bench_id=s["bench_id"]))
+        lab=s["lab"], state=state_word(str(s["state"])), bench_id=s["bench_id"]))
     print(_("  backlog {backlog} record(s), {rejected} refused by the lab, {shipped} shipped "
             "in all").format(backlog=s["backlog"], rejected=s["rejected"],
                              shipped=s["shipped_total"]))
