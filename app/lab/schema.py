@@ -77,6 +77,22 @@ MIGRATIONS: dict[int, list[str]] = {
             bench text NOT NULL, devices_hash text NOT NULL, state text NOT NULL,
             run_id text, reason text, operator text, summary jsonb NOT NULL, {_ROW},
             PRIMARY KEY (bench_id, id), FOREIGN KEY (bench_id, run_id) REFERENCES runs)""",
+        # Every result with what it refers to: the bench, the run, the calibration
+        # versions it was measured with and the schedule version it ran (NULL where the
+        # run used none, or the version's row has not arrived yet).
+        """CREATE VIEW results_with_versions AS
+            SELECT b.name AS bench, r.bench_id, r.id AS run_id, r.kind, r.rig,
+                   r.started_at, r.ended_at, r.status, res.passed, res.summary,
+                   r.calibration_version, r.calibration_versions, r.schedule_version,
+                   cal.kind AS calibration_kind, cal.coefficients AS calibration,
+                   sch.coefficients AS schedule, r.operator, r.material
+            FROM procedure_results res
+            JOIN runs r ON r.bench_id = res.bench_id AND r.id = res.run_id
+            JOIN benches b ON b.bench_id = r.bench_id
+            LEFT JOIN calibrations cal
+                   ON cal.bench_id = r.bench_id AND cal.version = r.calibration_version
+            LEFT JOIN calibrations sch
+                   ON sch.bench_id = r.bench_id AND sch.version = r.schedule_version""",
     ],
 }
 """Lab schema version -> the statements bringing the previous version to it."""

@@ -203,3 +203,21 @@ def test_no_server_is_unreachable_with_the_lab_named_and_no_password(tmp_path):
                      connect_timeout_s=1.0)
     with pytest.raises(pg.LabUnavailable, match="/nonexistent/lab is unreachable"):
         pg.connect(lab, "b1", environ={"FERTIBENCH_LAB_PASSWORD": "s3cret"})
+
+
+def test_each_result_with_the_calibration_and_schedule_it_refers_to(tmp_path, lab_url):
+    with Store(tmp_path / "s.sqlite") as store:
+        speed = store.save_calibration("speed", {"slope_rpm_per_v": 11.4}, {}, activate=True)
+        schedule = store.save_calibration("schedule", {"segments": [1, 2]}, {}, activate=True)
+        store.create_run("R1", "constant-speed", rig="granular", config_hash="c1",
+                         calibration_version=speed,
+                         meta={"calibration_versions": {"speed": speed},
+                               "controller": {"schedule_version": schedule}})
+        store.set_result("R1", {"theta_mean_pct": 98.2}, True)
+    _ship(tmp_path / "s.sqlite", lab_url)
+    with psycopg.connect(lab_url) as conn:
+        row = conn.execute("SELECT bench, run_id, passed, calibration_version, "
+                           "calibration_kind, calibration, schedule_version, schedule "
+                           "FROM results_with_versions").fetchall()
+    assert row == [("b1", "R1", True, speed, "speed", {"slope_rpm_per_v": 11.4}, schedule,
+                    {"segments": [1, 2]})]
