@@ -37,6 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                       help="queue the rows the lab refused again, then ship")
     s.add_argument("--json", action="store_true", help="print JSON")
     s.set_defaults(func=run_sync)
+    _register_export(lab_sub)
 
 
 def _lab(args: argparse.Namespace) -> tuple[Any, Any]:
@@ -164,3 +165,49 @@ def _print_verify(result: dict[str, Any], as_json: bool) -> None:
     for line in result["examples"]:
         print(f"  {line}")
 
+
+
+def _register_export(lab_sub: argparse._SubParsersAction) -> None:
+    e = lab_sub.add_parser(
+        "export", help="write the lab's tables as CSV files (one per table)",
+        description=plain_help(
+            "Writes benches.csv, runs.csv, calibrations.csv, procedure_points.csv, "
+            "procedure_results.csv, alarms.csv and commissioning.csv into --out DIR, of "
+            "one snapshot of the lab: the lab's columns (bench_name after bench_id), JSON "
+            "as compact JSON text, times ISO 8601 UTC. --bench NAME: one bench's rows; "
+            "--since ISO: the runs started at or after it with their points, results and "
+            "alarms, and the calibrations and commissioning records made since. A "
+            "non-empty DIR is refused unless --force."))
+    e.add_argument("--out", metavar="DIR", required=True, help="the directory to write into")
+    e.add_argument("--since", metavar="ISO", help="only records since this UTC date/time")
+    e.add_argument("--force", action="store_true",
+                   help="overwrite the CSV files of a non-empty DIR")
+    e.add_argument("--json", action="store_true", help="print JSON")
+    from app.commands._lab import add_lab_options
+
+    add_lab_options(e, flag=False)
+    e.set_defaults(func=run_export)
+
+
+def run_export(args: argparse.Namespace) -> int:
+    """``lab export``: the lab's tables as CSV files; prints the rows written."""
+    from pathlib import Path
+
+    from app.commands._lab import lab_connection
+    from app.lab.queries import check_bench_text, check_out_dir, export_csv, parse_since
+
+    since = None if args.since is None else parse_since(args.since)
+    bench = None if args.bench is None else check_bench_text(args.bench)
+    out = Path(args.out)
+    check_out_dir(out, args.force)  # before connecting: refused without the lab
+    with lab_connection(args.config) as (conn, lab):
+        counts = export_csv(conn, out, bench, since, force=args.force, lab=lab)
+    if args.json:
+        print(json.dumps({"out": str(out), "tables": counts}, indent=2))
+        return 0
+    print(_("wrote {files} CSV file(s) into {out}:").format(files=len(counts), out=out))
+    width = max(len(t) for t in counts)
+    for table, n in counts.items():
+        print(_("  {table}  {rows} row(s)").format(table=f"{table}.csv".ljust(width + 4),
+                                                   rows=n))
+    return 0

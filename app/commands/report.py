@@ -10,6 +10,10 @@ HTML and Markdown are rendered in the language of ``--lang en|zh`` (anywhere on 
 line: ``fertibench report RUN --lang zh``), else the config's ``[ui] language``, else
 the environment's, and say which; render the same run again with the other ``--lang``
 for the other language. CSV and JSON keep their English machine headers.
+
+``--lab`` renders the lab database's copy of the run instead (``[lab]`` of ``--config
+FILE``; ``--bench NAME`` when the run id is on several benches): the same report as on
+its bench, without the traces (the cycle log stays on the bench).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import sys
 from pathlib import Path
 
 from app.commands._args import plain_help
+from app.commands._lab import add_lab_options, lab_connection, lab_only_options
 from app.engine.recorder import read_cycle_log
 from app.engine.store import NotFound, Store
 from app.reports import FORMATS, default_store_path, render, render_from_log
@@ -34,6 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--format", default="html", help=f"one of {', '.join(FORMATS)} (html)")
     p.add_argument("--out", metavar="FILE", help="write to FILE instead of stdout")
     p.add_argument("--from-log", metavar="FILE", help="render from this cycle log alone")
+    add_lab_options(p)
     p.set_defaults(func=run)
 
 
@@ -57,12 +63,30 @@ def _from_store(run_id: str, fmt: str) -> str:
     return render(run_rec, points, result, log, fmt)
 
 
+def _from_lab(args: argparse.Namespace, fmt: str) -> str:
+    """The lab's copy of the run (no cycle log: the report without the traces)."""
+    from app.lab.queries import check_bench_text, lab_run
+
+    bench = None if args.bench is None else check_bench_text(args.bench)
+    with lab_connection(args.config) as (conn, lab):
+        found = lab_run(conn, args.run_id, bench, lab=lab)
+    return render(found.run, found.points, found.result, None, fmt)
+
+
 def run(args: argparse.Namespace) -> int:
     fmt = args.format
     if fmt not in FORMATS:
         raise ValueError(Msg("--format must be one of {formats}, got {fmt!r}",
                              formats=', '.join(FORMATS), fmt=fmt))
-    if args.from_log:
+    if args.lab:
+        if args.from_log:
+            raise ValueError(Msg("--from-log and --lab exclude each other: a report comes "
+                                 "from a cycle log or from the lab database"))
+        if args.run_id is None:
+            raise ValueError(Msg("RUN_ID is required with --lab"))
+        text = _from_lab(args, fmt)
+    elif args.from_log:
+        lab_only_options(args)
         log = Path(args.from_log)
         if not log.is_file():
             raise ValueError(Msg("--from-log: no such file {log}", log=log))
@@ -76,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
     elif args.run_id is None:
         raise ValueError(Msg("RUN_ID is required (or give --from-log FILE)"))
     else:
+        lab_only_options(args)
         text = _from_store(args.run_id, fmt)
     if args.out:
         try:
