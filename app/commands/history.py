@@ -28,7 +28,7 @@ from app.commands._args import plain_help
 from app.commands._lab import add_lab_options, lab_connection, lab_only_options
 from app.engine.store import Store
 from app.engine.store_schema import Result, Run
-from app.i18n import _
+from app.i18n import _, pgettext
 from app.reports import default_store_path
 from control.text import Msg
 
@@ -139,13 +139,18 @@ def _run_lab(args: argparse.Namespace, limit: int) -> int:
         print(_("no runs yet in the lab {lab}").format(lab=where))
         return 0
     table = Table(title=_("Runs in the lab {lab}").format(lab=where))
-    table.add_column(_("bench"), overflow="fold")
-    table.add_column("run", no_wrap=True, min_width=max(len(r["id"]) for r in rows))
-    for col in ("procedure", "started (UTC)", "status", "operator", "material", "result",
-                "headline"):
+    table.add_column(pgettext("history column", "bench"), overflow="fold")
+    table.add_column(pgettext("history column", "run"), no_wrap=True,
+                     min_width=max(len(r["id"]) for r in rows))
+    for col in (pgettext("history column", "procedure"),
+                pgettext("history column", "started (UTC)"),
+                pgettext("history column", "status"), pgettext("history column", "operator"),
+                pgettext("history column", "material"), pgettext("history column", "result"),
+                pgettext("history column", "headline")):
         table.add_column(col, overflow="fold")
     for r in rows:
-        verdict = "–" if r["passed"] is None else ("passed" if r["passed"] else "not passed")
+        verdict = "–" if r["passed"] is None else (_("passed") if r["passed"] else
+                                                   _("not passed"))
         table.add_row(*(Text(str(x)) for x in (
             r["bench"], r["id"], r["kind"], r["started_at"], r["status"], r["operator"] or "",
             r["material"] or "", verdict, _headline(r))))
