@@ -85,7 +85,18 @@ def bench_ids(conn: Any, bench: str | None, lab: LabSection | None = None) -> li
         return None
     text = check_bench_text(bench).strip()
     with pg.translated(lab), conn.transaction():
+        _check_lab(conn, lab)
         return _bench_ids(conn, text, lab)
+
+
+def _check_lab(conn: Any, lab: LabSection | None) -> None:
+    """``ValueError`` when the lab database has no fertibench tables yet (no bench ever
+    shipped to it) rather than the server's "relation does not exist"."""
+    if conn.execute("SELECT to_regclass('benches') IS NULL OR to_regclass('runs') IS NULL"
+                    ).fetchone()[0]:
+        raise ValueError(Msg("the lab database {lab} holds no fertibench records yet: no "
+                             "bench has shipped to it (fertibench lab sync on a bench)",
+                             lab=_where(lab)))
 
 
 def _bench_ids(conn: Any, text: str, lab: LabSection | None) -> list[str]:
@@ -185,6 +196,7 @@ def lab_history(conn: Any, limit: int, bench: str | None = None, *,
         raise ValueError(Msg("limit must be a whole number >= 1, got {limit!r}", limit=limit))
     text = None if bench is None else check_bench_text(bench).strip()
     with pg.translated(lab), conn.transaction():
+        _check_lab(conn, lab)
         ids = None if text is None else _bench_ids(conn, text, lab)
         where, params = ("WHERE r.bench_id = ANY(%s)", (ids,)) if ids is not None else ("", ())
         runs = _runs(conn, where, params, limit)
@@ -208,6 +220,7 @@ def lab_run(conn: Any, run_id: str, bench: str | None = None, *,
                              max=MAX_RUN_ID_CHARS, run_id=str(run_id)[:MAX_RUN_ID_CHARS + 10]))
     text = None if bench is None else check_bench_text(bench).strip()
     with pg.translated(lab), conn.transaction():
+        _check_lab(conn, lab)
         ids = None if text is None else _bench_ids(conn, text, lab)
         where = "WHERE r.id = %s"
         params: tuple[Any, ...] = (run_id,)
@@ -223,7 +236,7 @@ def lab_run(conn: Any, run_id: str, bench: str | None = None, *,
                              "fertibench history --lab)", run_id=run_id, lab=_where(lab)))
     if len(found) > 1:
         raise ValueError(Msg("RUN_ID {run_id!r} is a run of several benches ({benches}); "
-                             "say which with --bench NAME", run_id=run_id,
+                             "say which with --bench (its name or bench id)", run_id=run_id,
                              benches=", ".join(f"{f.bench} ({f.bench_id[:8]})"
                                                for f in found)))
     return found[0]
@@ -339,6 +352,7 @@ def export_csv(conn: Any, out_dir: str | os.PathLike[str], bench: str | None = N
         # One snapshot of every table (``conn`` must have no transaction open): rows
         # shipped meanwhile are in none of the files.
         conn.execute("SET TRANSACTION ISOLATION LEVEL REPEATABLE READ, READ ONLY")
+        _check_lab(conn, lab)
         ids = None if text is None else _bench_ids(conn, text, lab)
         try:
             path.mkdir(parents=True, exist_ok=True)
@@ -358,7 +372,9 @@ def _write_table(conn: Any, out: Path, table: str, ids: list[str] | None,
     partial = out / f".{table}.csv.partial"
     n = 0
     try:
-        with open(partial, "w", encoding="utf-8", newline="") as f, conn.cursor() as cur:
+        # a server-side cursor: the rows stream, a big table is never all in memory
+        with open(partial, "w", encoding="utf-8", newline="") as f, \
+                conn.cursor(name=f"fertibench_export_{table}") as cur:
             writer = csv.writer(f)
             writer.writerow(header)
             cur.execute(sql, params)

@@ -88,7 +88,7 @@ def test_report_lab_refuses_a_run_of_two_benches_without_bench(two, capsys):
     assert (code, out) == (2, "")
     assert err.count("\n") == 1
     assert err.startswith("fertibench report: error: RUN_ID 'S-1' is a run of several benches")
-    assert "say which with --bench NAME" in err
+    assert "say which with --bench (its name or bench id)" in err
     code, out, err = _cli(capsys, "report", "nope", "--lab", "--config", cfg)
     assert code == 2 and "no such run in the lab" in err and "history --lab" in err
     code, out, err = _cli(capsys, "report", "S-1", "--lab", "--config", cfg, "--bench", "c")

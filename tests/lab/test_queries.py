@@ -14,8 +14,10 @@ import pytest
 from app.commands.history import history_rows
 from app.engine.store import Store
 from app.lab import pg, queries, schema
+from app.lab.outbox import Outbox
 from app.lab.settings import LabSection
-from tests.lab.two_benches import Lab, fill
+from tests.lab.conftest import make_bench
+from tests.lab.two_benches import Lab, fill, ship
 
 _db = itertools.count(1)
 
@@ -99,7 +101,7 @@ def test_lab_run_is_the_store_s_records_and_refuses_an_ambiguous_id(two, conn):
         queries.lab_run(conn, "S-1")
     text = str(exc.value)
     assert text.startswith("RUN_ID 'S-1' is a run of several benches (bench-b (")
-    assert "bench-a (" in text and text.endswith("say which with --bench NAME")
+    assert "bench-a (" in text and text.endswith("say which with --bench (its name or bench id)")
     with pytest.raises(ValueError, match=r"RUN_ID 'nope': no such run in the lab .*"
                                          r"\(see fertibench history --lab\)"):
         queries.lab_run(conn, "nope")
@@ -183,3 +185,39 @@ def test_since_must_be_iso(text):
 def test_since_reads_a_time_without_offset_as_utc():
     assert queries.parse_since("2026-12-01T08:00") == datetime(2026, 12, 1, 8, tzinfo=UTC)
     assert queries.parse_since("2026-12-01T10:00+02:00") == datetime(2026, 12, 1, 8, tzinfo=UTC)
+
+
+def test_two_benches_of_one_name_are_told_apart_by_their_ids(lab_url, tmp_path):
+    ids = []
+    for i in range(2):
+        bench = make_bench(tmp_path / str(i), "twin", lab_url)
+        with Store(bench.store) as store:
+            store.create_run("R-1", "free", rig="granular", config_hash=f"h{i}")
+            store.add_point("R-1", "free", "k", 0, {"i": i})
+        ship(bench)
+        outbox = Outbox(bench.store)
+        ids.append(outbox.bench_id())
+        outbox.close()
+    with pg.connect(LabSection(database_url=lab_url)) as conn:
+        assert sorted(queries.bench_ids(conn, "twin")) == sorted(ids)
+        assert len(queries.lab_history(conn, 10, "twin")) == 2
+        with pytest.raises(ValueError, match=r"is a run of several benches \(twin \(.{8}\), "
+                                             r"twin \(.{8}\)\); say which with --bench \(its "
+                                             r"name or bench id\)"):
+            queries.lab_run(conn, "R-1", "twin")
+        for i, bench_id in enumerate(ids):
+            found = queries.lab_run(conn, "R-1", bench_id[:8])
+            assert (found.bench_id, found.points[0].data) == (bench_id, {"i": i})
+
+
+def test_an_empty_lab_says_no_bench_has_shipped(lab_url, tmp_path):
+    lab = LabSection(database_url=lab_url)
+    with pg.connect(lab) as conn:
+        for call in (lambda: queries.lab_history(conn, 5, lab=lab),
+                     lambda: queries.lab_run(conn, "R", lab=lab),
+                     lambda: queries.export_csv(conn, tmp_path / "x", lab=lab)):
+            with pytest.raises(ValueError, match=r"^the lab database .*/lab\d+ holds no "
+                                                 r"fertibench records yet: no bench has "
+                                                 r"shipped to it"):
+                call()
+    assert not (tmp_path / "x").exists()
