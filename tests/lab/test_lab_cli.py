@@ -110,7 +110,7 @@ def test_lab_export_writes_the_csvs_and_refuses_a_non_empty_dir(two, capsys, tmp
     assert code == 0
     assert json.loads(out) == {"out": str(out_dir), "tables": {
         "benches": 1, "runs": 2, "calibrations": 0, "procedure_points": 9,
-        "procedure_results": 1, "alarms": 0, "commissioning": 0}}
+        "procedure_results": 1, "alarms": 2, "commissioning": 0}}
     header = (out_dir / "runs.csv").read_text(encoding="utf-8").splitlines()[0]
     assert header.startswith("bench_id,bench_name,id,kind,rig,started_at,")
 

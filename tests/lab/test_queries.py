@@ -118,7 +118,7 @@ def test_export_writes_every_table_with_the_lab_s_columns(two, conn, tmp_path):
     out = tmp_path / "all"
     counts = queries.export_csv(conn, out)
     assert counts == {"benches": 2, "runs": 5, "calibrations": 1, "procedure_points": 28,
-                      "procedure_results": 3, "alarms": 0, "commissioning": 0}
+                      "procedure_results": 3, "alarms": 3, "commissioning": 1}
     assert sorted(p.name for p in out.iterdir()) == sorted(f"{t}.csv" for t in counts)
     for table, n in counts.items():
         rows = _read(out / f"{table}.csv")
@@ -146,6 +146,22 @@ def test_export_writes_every_table_with_the_lab_s_columns(two, conn, tmp_path):
     results = [dict(zip(_read(out / "procedure_results.csv")[0], r, strict=True))
                for r in _read(out / "procedure_results.csv")[1:]]
     assert {r["passed"] for r in results} == {"true"}
+    alarms = [dict(zip(_read(out / "alarms.csv")[0], r, strict=True))
+              for r in _read(out / "alarms.csv")[1:]]
+    assert sorted((a["bench_name"], int(a["id"]), a["run_id"], a["code"]) for a in alarms) == [
+        ("bench-a", 1, "A-free", "flow_low"), ("bench-b", 1, "B-free", "flow_low"),
+        ("bench-b", 2, "", "idle")]
+    flow = next(a for a in alarms if a["bench_name"] == "bench-a")
+    assert flow["message"] == "flow 650.0 g/min below the band"
+    assert json.loads(flow["message_code"]) == {
+        "t": "flow {flow_g_min:.1f} g/min below the band", "a": {"flow_g_min": 650.0}}
+    assert flow["acknowledged"] == "false" and flow["ack_time"] == ""
+    assert flow["wall_time"].startswith("2026-12-01T08:00:") and flow["wall_time"].endswith(
+        "+00:00") and len(flow["wall_time"]) == 29
+    (override,) = [dict(zip(_read(out / "commissioning.csv")[0], r, strict=True))
+                   for r in _read(out / "commissioning.csv")[1:]]
+    assert (override["bench_name"], override["bench"], override["state"],
+            override["summary"]) == ("bench-a", "bench-a", "overridden", '{"checks":7}')
 
 
 def test_export_of_one_bench_since_a_time(two, conn, tmp_path):
@@ -153,11 +169,15 @@ def test_export_of_one_bench_since_a_time(two, conn, tmp_path):
     since = datetime(2026, 12, 1, 8, 0, 20, tzinfo=UTC)
     counts = queries.export_csv(conn, tmp_path / "b", "bench-b", since)
     assert counts == {"benches": 1, "runs": 1, "calibrations": 0, "procedure_points": 3,
-                      "procedure_results": 0, "alarms": 0, "commissioning": 0}
+                      "procedure_results": 0, "alarms": 2, "commissioning": 0}
     assert [r[2] for r in _read(tmp_path / "b" / "runs.csv")[1:]] == ["B-free"]
     assert queries.export_csv(conn, tmp_path / "b2", "bench-b", "2026-12-01T08:00:13.250")[
         "runs"] == 2  # at or after, the text read as UTC
-    assert queries.export_csv(conn, tmp_path / "a", "bench-a", "2026-12-01")["calibrations"] == 1
+    counts = queries.export_csv(conn, tmp_path / "a", "bench-a", "2026-12-01")
+    assert (counts["calibrations"], counts["commissioning"], counts["alarms"]) == (1, 1, 1)
+    late = queries.export_csv(conn, tmp_path / "late", None, "2026-12-02")
+    assert late == {"benches": 2, "runs": 0, "calibrations": 0, "procedure_points": 0,
+                    "procedure_results": 0, "alarms": 0, "commissioning": 0}
 
 
 def test_export_refuses_a_non_empty_directory_unless_forced(two, conn, tmp_path):

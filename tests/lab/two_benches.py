@@ -1,7 +1,8 @@
 """Two benches shipped into one lab for the read-side tests (``app.lab.queries``):
 ``bench-a`` and ``bench-b``, each with procedure runs of the report samples (their cycle
 logs removed: the local report and the lab's then both render without traces) and a
-free run with points; run ``S-1`` is on both benches (another procedure on each)."""
+free run with points and an alarm; run ``S-1`` is on both benches (another procedure on
+each); bench-a has a commissioning override, bench-b an alarm outside any run."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from app.lab import pg
 from app.lab.outbox import Outbox
 from app.lab.settings import LabSection
 from app.lab.ship import identity, prepare, ship_all
+from control.text import Msg
 from tests.app.reports.conftest import make_sample
 from tests.lab.conftest import Bench, make_bench
 
@@ -60,6 +62,15 @@ def fill(root: Path, url: str) -> Lab:
                     store.end_run(run_id, "completed")
                 else:
                     make_sample(store, bench.data, kind, run_id).log_path.unlink()
+            # after the runs (their start times stay as the tests state them)
+            free = next(run_id for run_id, kind in runs if kind == "free")
+            store.add_alarm(free, 1.5, "flow_low",
+                            Msg("flow {flow_g_min:.1f} g/min below the band", flow_g_min=650.0))
+            if name == "bench-a":
+                store.add_commissioning(name, "dev-1", "overridden", reason="spare motor",
+                                        operator="ops", summary={"checks": 7})
+            else:
+                store.add_alarm(None, 9.0, "idle", "no run for an hour")
         ship(bench)
         benches[name] = bench
     return Lab(url, benches)
