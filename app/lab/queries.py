@@ -325,6 +325,8 @@ def _cell(column: str, value: Any) -> Any:
 
 
 def check_out_dir(out_dir: Path, force: bool) -> None:
+    """Refuse (``ValueError`` naming ``--out``) a file, or a non-empty directory unless
+    ``force`` (then only the export's own CSV files are replaced)."""
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(Msg("--out: {out} exists and is not a directory", out=out_dir))
     if out_dir.is_dir() and any(out_dir.iterdir()) and not force:
