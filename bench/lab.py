@@ -8,7 +8,8 @@ wheel's binaries, tests/lab/pg_local.py):
 2. a constant-speed test on bench A through ``fertibench procedure`` (the engine ships as
    it records);
 3. the lab server stopped (``pg_ctl stop -m fast``), the constant-speed test on bench B
-   while it is down, the server started again: B's engine ships its backlog by itself;
+   while it is down, ``--outage-s`` more (10 s), the server started again: B's engine
+   ships its backlog by itself;
 4. ``fertibench history --lab --json`` compared with each bench's SQLite, run by run and
    point by point, and every replicated table checked row for row (``lab sync --verify``'s
    check): ``lost`` (bench rows missing in the lab, or differing) and ``duplicated`` (lab
@@ -144,7 +145,7 @@ def _burst(url: str, points: int) -> float:
                     "'2026-12-18T00:00:00.000+00:00')",
                     [(f"k{i}", json.dumps({"weighed_g": 1000.0 + i, "theta_pct": 98.2}))
                      for i in range(points)])
-        shipper = LabShipper(LabSection(database_url=url, sync_interval_s=0.05), path,
+        shipper = LabShipper(LabSection(database_url=url, sync_interval_s=0.1), path,
                              "burst")
         t0 = time.perf_counter()
         shipper.start()
@@ -162,7 +163,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--quick", action="store_true", help="a smaller burst (2000)")
     parser.add_argument("--burst", type=int, default=None, help="points of the burst (20000)")
+    parser.add_argument("--outage-s", type=float, default=None,
+                        help="how long the lab stays down after bench B's test (10 s; "
+                             "--quick 2 s)")
     args = parser.parse_args(argv)
+    outage_s = args.outage_s if args.outage_s is not None else (2.0 if args.quick else 10.0)
+    if not 0 <= outage_s <= 3600:
+        parser.error(f"--outage-s must be within [0, 3600] s, got {outage_s:g}")
     burst = args.burst or (2000 if args.quick else 20_000)
     if not 1 <= burst <= 1_000_000:
         parser.error(f"--burst must be within [1, 1000000], got {burst}")
@@ -192,6 +199,7 @@ def main(argv: list[str] | None = None) -> int:
         run_b = _cli(b, "procedure", "constant-speed", "--config", str(b.config),
                      *CONSTANT_SPEED)["run_id"]
         queued_while_down = _backlog(b)
+        time.sleep(outage_s)  # B's shipper backs off meanwhile (1 s, 2 s, ... retry_max_s)
         server.start()
         up_at = time.time()
         for bench in benches:

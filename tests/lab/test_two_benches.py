@@ -25,10 +25,10 @@ def test_two_benches_an_outage_and_one_history():
     figures = json.loads(out.stdout)
     assert (figures["lost"], figures["duplicated"]) == (0, 0)
     runs = figures["runs"]
-    assert sorted(figures["history_runs"]) == sorted(
-        [f"bench-a/{runs['bench-a']}", f"bench-b/{runs['bench-b']}"])
-    # one point per speed x target x repetition: 1 x 1 x 1 on each bench
-    assert figures["history_points"] == 2
+    listed = figures["history_runs"]  # the two tests and each engine's session run
+    assert {f"bench-a/{runs['bench-a']}", f"bench-b/{runs['bench-b']}"} <= set(listed)
+    assert len(listed) == len(set(listed)) == 4
+    assert figures["history_points"] >= 2
     assert figures["queued_while_down"] > 0  # bench B's test really ran with the lab down
     assert figures["sync_lag_p99_s"] >= figures["sync_lag_p50_s"] > 0
     assert figures["records_per_s"] > 0
