@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-under-load bench bench-control bench-faults bench-identify bench-i18n lint clean
+.PHONY: run test test-under-load bench bench-control bench-faults bench-identify bench-i18n bench-lab lint clean
 
 # One line of progress instead of pip's and setuptools' screens; the whole output is in
 # .venv/install.log, and its end is shown if the install fails.
@@ -47,6 +47,9 @@ bench-identify: $(STAMP)
 
 bench-i18n: $(STAMP) $(MO)
 	$(BIN)/python bench/i18n.py
+
+bench-lab: $(STAMP)
+	$(BIN)/python bench/lab.py
 
 bench-faults: $(STAMP)
 	$(BIN)/python bench/faults.py
