@@ -11,7 +11,7 @@ from typing import Any
 
 from control.text import Msg
 
-__all__ = ["add_lab_options", "lab_connection", "lab_only_options"]
+__all__ = ["add_lab_options", "lab_config", "lab_connection", "lab_only_options"]
 
 
 def add_lab_options(p: argparse.ArgumentParser, *, flag: bool = True) -> None:
@@ -32,16 +32,23 @@ def lab_only_options(args: argparse.Namespace) -> None:
             raise ValueError(Msg("{option} is only used with --lab", option=option))
 
 
-@contextmanager
-def lab_connection(config_path: str | None) -> Iterator[tuple[Any, Any]]:
-    """``(connection, LabSection)`` of the config's lab; its errors as ``ValueError``."""
+def lab_config(config_path: str | None) -> Any:
+    """The bench config at ``config_path``; refused unless it names a lab."""
     from app import config as config_mod
-    from app.lab import pg
 
     cfg = config_mod.load(config_path)
     if not cfg.lab.configured:
         raise ValueError(Msg("no lab database configured: set [lab] database_url in the "
                              "bench config and give it with --config FILE"))
+    return cfg
+
+
+@contextmanager
+def lab_connection(config_path: str | None) -> Iterator[tuple[Any, Any]]:
+    """``(connection, LabSection)`` of the config's lab; its errors as ``ValueError``."""
+    from app.lab import pg
+
+    cfg = lab_config(config_path)
     try:
         conn = pg.connect(cfg.lab, cfg.bench.name)
     except pg.LabError as exc:

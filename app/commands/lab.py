@@ -15,8 +15,8 @@ import argparse
 import json
 from typing import Any
 
-from app import config as config_mod
 from app.commands._args import plain_help
+from app.commands._lab import lab_config
 from app.i18n import _, field, pgettext
 from app.reports import default_store_path
 from control.text import Msg
@@ -55,10 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _lab(args: argparse.Namespace) -> tuple[Any, Any]:
-    cfg = config_mod.load(args.config)
-    if not cfg.lab.configured:
-        raise ValueError(Msg("no lab database configured: set [lab] database_url in the "
-                             "bench config and give it with --config FILE"))
+    cfg = lab_config(args.config)
     return cfg, cfg.lab
 
 
