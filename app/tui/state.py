@@ -144,6 +144,16 @@ class BenchState:
         devices = self.get("devices") or {}
         return devices if isinstance(devices, dict) else {}
 
+    @property
+    def lab(self) -> dict[str, Any] | None:
+        """The lab replication's headline ``{state, backlog, rejected, last_sync_at}`` of
+        telemetry (the ``status`` reply's fuller table before the first snapshot;
+        ``state``: app.lab.shipper.STATES), or ``None`` when the bench has no lab."""
+        lab = self.get("lab")
+        if not isinstance(lab, dict) or lab.get("configured") is False or "state" not in lab:
+            return None
+        return lab
+
     def param(self, section: str, key: str, default: Any = None) -> Any:
         """One value of the last ``get_params`` reply."""
         sect = self.params.get(section)

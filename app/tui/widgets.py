@@ -94,12 +94,60 @@ def commissioning_part(info: object, compact: bool = False, connected: bool = Tr
     return (_("UNCOMMISSIONED") if compact else _("NOT COMMISSIONED"), "bold reverse red")
 
 
-def status_parts(state: BenchState, compact: bool = False) -> list[tuple[str, str]]:
+def _count(value: object) -> int:
+    return value if isinstance(value, int) and not isinstance(value, bool) else 0
+
+
+def lab_part(lab: object, connected: bool = True, *, tight: bool = False,
+             numbers: bool = True) -> tuple[str, str] | None:
+    """The lab database item (``BenchState.lab``; none without a lab, or while the
+    engine is not connected): ``lab ✓`` synced, ``lab ↑37`` shipping a backlog of 37,
+    ``lab ✗37`` unreachable with 37 records waiting, ``lab: upgrade`` (the lab's schema
+    is newer than this fertibench), ``lab !`` another lab problem, ``lab …`` before the
+    first contact; ``rej N`` when the lab refused N records (``lab rej 3``, ``lab ↑37
+    rej 3``). A problem is in the warning colour (the bench runs on: its records wait in
+    its own store); a synced or starting lab is left out of a ``tight`` bar; without
+    ``numbers`` (the last resort of a full bar) the counts are left out (``lab ✗``,
+    ``lab rej``; ``lab ✗ver`` for ``lab: upgrade``)."""
+    if not isinstance(lab, dict) or not connected:
+        return None
+    state, backlog, rejected = lab.get("state"), _count(lab.get("backlog")), \
+        _count(lab.get("rejected"))
+    quiet = False
+    if state == "synced":
+        text, quiet = _("lab ✓"), True
+    elif state == "shipping":
+        text = _("lab ↑{backlog}").format(backlog=backlog) if numbers else _("lab ↑")
+    elif state == "unreachable":
+        text = _("lab ✗{backlog}").format(backlog=backlog) if backlog and numbers \
+            else _("lab ✗")
+    elif state == "refused":  # this fertibench must be upgraded
+        text = _("lab: upgrade") if numbers else _("lab ✗ver")
+    elif state == "error":
+        text = _("lab !")
+    else:  # starting (or a state this client does not know)
+        text, quiet = _("lab …"), True
+    if rejected and not numbers:
+        text = _("lab rej") if state == "synced" else _("{lab} rej").format(lab=text)
+    elif rejected:  # rows the lab refused are set aside: someone must look at them
+        text = (_("lab rej {rejected}").format(rejected=rejected) if state == "synced"
+                else _("{lab} rej {rejected}").format(lab=text, rejected=rejected))
+    elif tight and quiet:
+        return None
+    problem = rejected or state in ("unreachable", "refused", "error")
+    return (text, "bold reverse yellow" if problem else "")
+
+
+def status_parts(state: BenchState, compact: bool = False, tight: bool = False,
+                 lab_numbers: bool = True) -> list[tuple[str, str]]:
     """The status bar's items as ``(text, style)``: rig, mode, the time scale (not in
     real time; ``paused``, compact ``‖``, while the clock waits for the operator), engine
-    link, devices, commissioning (:func:`commissioning_part`), open alarm count, run id
-    and who holds control (``compact``: shorter
-    words, engine and devices in one item when both are fine)."""
+    link, devices, commissioning (:func:`commissioning_part`), open alarm count, run id,
+    who holds control and the lab database (:func:`lab_part`) (``compact``: shorter
+    words, engine and devices in one item when both are fine; ``tight`` (implies
+    ``compact``): also without the items that only say all is well (``commissioned``,
+    ``no alarms``, ``lab ✓``); ``lab_numbers``: see :func:`lab_part`)."""
+    compact = compact or tight
     alert = "bold reverse red"
     sim = " " + _("sim") if state.get("simulated") else ""
     rig = f"{rig_name(state.rig, compact)}{sim}"
@@ -127,31 +175,45 @@ def status_parts(state: BenchState, compact: bool = False) -> list[tuple[str, st
             parts.append((_("dev ok"), ""))
     commissioning = commissioning_part(state.get("commissioning"), compact,
                                        state.connected)
-    if commissioning is not None:
+    if commissioning is not None and not (tight and commissioning[1] == ""):
         parts.append(commissioning)
     count = state.alarms_active
-    parts.append((_("ALARMS {count}").format(count=count), alert) if count
-                 else (_("no alarms"), ""))
+    if count:
+        parts.append((_("ALARMS {count}").format(count=count), alert))
+    elif not tight:
+        parts.append((_("no alarms"), ""))
     parts.append((_("run {run_id}").format(run_id=short_run_id(state.get("run_id"))), ""))
     control = state.control_text
     if compact and state.controller is not None and not state.have_control:
         control = f"#{state.controller}"
     parts.append((_("ctl {control}").format(control=control), ""))
+    lab = lab_part(state.lab, state.connected, tight=tight, numbers=lab_numbers)
+    if lab is not None:
+        parts.append(lab)
     return parts
 
 
 def status_text(state: BenchState, width: int = 80) -> Text:
-    """One line of :func:`status_parts` separated by ``│``, compacted to fit ``width``."""
+    """One line of :func:`status_parts` separated by ``│``, compacted to fit ``width``:
+    full, compact, compact with the longest mode word shortened, ``tight``, and last
+    tight without the lab's counts."""
     def fits(parts: list[tuple[str, str]]) -> bool:
         return sum(cell_len(p) + 3 for p, _style in parts) - 1 <= width
+
+    def short_mode(parts: list[tuple[str, str]]) -> list[tuple[str, str]]:
+        long_mode = _("PROCEDURE")
+        return [(_("PROC") if p == long_mode else p, style) for p, style in parts]
 
     for compact in (False, True):
         parts = status_parts(state, compact)
         if fits(parts):
             break
-    else:  # still too wide: the longest mode word shortened last
-        long_mode = _("PROCEDURE")
-        parts = [(_("PROC") if p == long_mode else p, style) for p, style in parts]
+    else:  # still too wide: the longest mode word shortened, then the all-is-well items
+        parts = short_mode(parts)
+        for lab_numbers in (True, False):
+            if fits(parts):
+                break
+            parts = short_mode(status_parts(state, tight=True, lab_numbers=lab_numbers))
     text = Text(no_wrap=True, overflow="ellipsis")
     for i, (part, style) in enumerate(parts):
         if i:

@@ -1,0 +1,142 @@
+"""The lab database in the status bar (issue 17): one short item per replication state
+in English and 中文 at 80x24, nothing cut, nothing left untranslated, the warning colour
+on a problem, and no item at all on a bench without a lab."""
+
+from __future__ import annotations
+
+import itertools
+from typing import Any
+
+import pytest
+from rich.cells import cell_len
+
+from app.i18n import language
+from app.tui.app import FertibenchApp
+from app.tui.state import BenchState
+from app.tui.widgets import StatusBar, status_text
+from tests.app.tui.conftest import wait_for
+from tests.app.tui.fakes import FakeLink, frozen_telemetry
+from tests.app.tui.i18n_checks import cut_texts, screen_lines, untranslated
+from tests.app.tui.test_i18n_pages import zh_link
+
+SIZE = (80, 24)
+WARN = "bold reverse yellow"
+
+
+def lab(state: str, backlog: int = 0, rejected: int = 0) -> dict[str, Any]:
+    """The telemetry's ``lab`` (app.engine.snapshots.lab_telemetry)."""
+    return {"state": state, "backlog": backlog, "rejected": rejected,
+            "last_sync_at": "2026-12-18T06:41:49.108+00:00"}
+
+
+#: (the telemetry's lab, the item in English, in Chinese, in the warning colour)
+STATES = [
+    (lab("synced"), "lab ✓", "实验室 ✓", False),
+    (lab("shipping", 37), "lab ↑37", "实验室 ↑37", False),
+    (lab("unreachable", 37), "lab ✗37", "实验室 ✗37", True),
+    (lab("refused", 37), "lab: upgrade", "实验室 需升级", True),
+    (lab("error", 37), "lab !", "实验室 异常", True),
+    (lab("synced", 0, 3), "lab rej 3", "实验室 拒收 3", True),
+    (lab("starting", 5), "lab …", "实验室 …", False),
+]
+
+
+def bar_style(state: BenchState, item: str) -> str:
+    """The style of the status bar's ``item`` as the bar draws it at 80 columns."""
+    text = status_text(state, SIZE[0])
+    start = text.plain.index(f" {item} ")
+    return " ".join(str(s.style) for s in text.spans if s.start <= start + 1 < s.end)
+
+
+@pytest.mark.parametrize("lang", ["en", "zh"])
+async def test_each_lab_state_has_its_item_in_the_status_bar(lang):
+    link = zh_link() if lang == "zh" else FakeLink()
+    app = FertibenchApp(link, lang=lang)
+    async with app.run_test(size=SIZE) as pilot:
+        await wait_for(pilot, lambda: app.state.connected and app.state.telemetry,
+                       what="the fake engine")
+        for telemetry_lab, en, zh, warned in STATES:
+            item = zh if lang == "zh" else en
+            link.push({**link.frames[-1], "lab": telemetry_lab})
+            await wait_for(pilot, lambda item=item: screen_lines(app)[0].rstrip()
+                           .endswith(f"│ {item}"), what=lambda item=item: (
+                               f"{item!r} in {screen_lines(app)[0]!r}"))
+            line = screen_lines(app)[0]
+            assert cell_len(line.rstrip()) <= SIZE[0] and cut_texts(app.screen) == [], line
+            assert "…" not in line.replace(" … ", ""), line  # not an ellipsis: all of it
+            if lang == "zh":
+                assert untranslated([line]) == [], line
+            with language(lang):
+                assert (bar_style(app.state, item) == WARN) is warned, (item, line)
+        # telemetry without a lab: the item goes
+        link.push({**link.frames[-1], "lab": None})
+        await wait_for(pilot, lambda: "│ lab" not in screen_lines(app)[0]
+                       and "实验室" not in screen_lines(app)[0], what="no lab item")
+        assert app.screen.query_one(StatusBar).display
+
+
+async def test_a_bench_without_a_lab_has_no_lab_item():
+    """The fake engine's status says ``{configured: false}`` and its telemetry ``lab``
+    is null, as the engine's without a ``[lab]`` section."""
+    link = FakeLink()
+    for frame in link.frames:
+        frame["lab"] = None
+    app = FertibenchApp(link, lang="en")
+    async with app.run_test(size=SIZE) as pilot:
+        await wait_for(pilot, lambda: app.state.connected and app.state.telemetry,
+                       what="the fake engine")
+        await pilot.pause(0.2)
+        line = screen_lines(app)[0]
+        assert "ctl free" in line and "lab" not in line, line
+    state = BenchState(connected=True, status={"lab": {"configured": False}})
+    assert state.lab is None and "lab" not in status_text(state, 200).plain
+
+
+def test_the_status_replys_lab_counts_before_the_first_snapshot_and_not_when_disconnected():
+    status_lab = {"configured": True, "state": "unreachable", "lab": "lab-host/fertibench",
+                  "backlog": 12, "rejected": 0, "last_sync_at": None}
+    state = BenchState(connected=True, status={"lab": status_lab, "simulated": True})
+    assert state.lab == status_lab
+    assert status_text(state, 80).plain.rstrip().endswith("│ lab ✗12")
+    state.update_telemetry({**frozen_telemetry(frames=1)[0], "lab": None})
+    assert state.lab is None  # the engine's snapshot has the last word
+    state.update_telemetry({**frozen_telemetry(frames=1)[0], "lab": lab("synced")})
+    state.connected = False  # what it said may be stale: like the commissioning item
+    assert "lab" not in status_text(state, 200).plain
+
+
+@pytest.mark.parametrize("lang", ["en", "zh"])
+def test_every_lab_item_fits_80_columns_on_a_commissioned_real_bench(lang):
+    """A lab's benches are real ones: commissioned, any mode, up to 9 open alarms, any
+    holder of control, a backlog of thousands: the bar fits 80 cells with the lab item
+    whole (its counts too, but for both a backlog and refused rows; ``lab: upgrade`` may
+    become ``lab ✗ver``); compacted first, then without the all-is-well items."""
+    frame = frozen_telemetry(frames=1)[0]
+    labs = [lab("synced"), lab("shipping", 37), lab("unreachable", 1234), lab("refused", 37),
+            lab("error", 37), lab("synced", 0, 3), lab("shipping", 37, 3)]
+    words = {"en": ("lab ✓", "lab ↑37", "lab ✗1234", "lab: upgrade", "lab !", "lab rej 3",
+                    "lab ↑37 rej 3"),
+             "zh": ("实验室 ✓", "实验室 ↑37", "实验室 ✗1234", "实验室 需升级", "实验室 异常",
+                    "实验室 拒收 3", "实验室 ↑37 拒收 3")}[lang]
+    with language(lang):
+        for mode, alarms, controller in itertools.product(
+                ("manual", "auto", "procedure"), (0, 1, 9), (3, None, 12)):
+            for telemetry_lab, word in zip(labs, words, strict=True):
+                state = BenchState(connected=True, client_id=3, controller=controller)
+                state.update_telemetry({
+                    **frame, "mode": mode, "alarms_active": alarms, "lab": telemetry_lab,
+                    "run_id": "constant-speed-20261218-064149-ab12",
+                    "commissioning": {"state": "passed", "simulated": False}})
+                state.status = {"simulated": False}
+                text = status_text(state, 80).plain
+                assert cell_len(text) <= 80, text
+                if word.endswith("✓") and "│ " + word not in text:
+                    # synced: an all-is-well item, left out of the tightest bar only
+                    assert ("commissioned" if lang == "en" else "已调试") not in text, text
+                    continue
+                if word in ("lab: upgrade", "实验室 需升级") and "│ " + word not in text:
+                    word = "lab ✗ver" if lang == "en" else "实验室 版本"
+                if word in ("lab ↑37 rej 3", "实验室 ↑37 拒收 3") and "│ " + word not in text:
+                    word = "lab ↑ rej" if lang == "en" else "实验室 ↑ 拒收"  # two counts
+                assert text.rstrip().endswith(f"│ {word}"), (word, text)
+                assert (bar_style(state, word) == WARN) is (word not in words[:2]), text
