@@ -7,6 +7,7 @@ the screens read the same without colour; colour only repeats it.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from datetime import datetime
 
 from rich.cells import cell_len
 from rich.text import Text
@@ -331,6 +332,48 @@ def device_text(state: BenchState) -> Text:
             if error:
                 text.append(f": {error}")
     return text
+
+
+#: The Monitoring page's lab line per replication state (app.lab.shipper.STATES).
+LAB_LINES = {
+    "synced": N_("lab: synced, backlog {backlog}, last sync {at}"),
+    "shipping": N_("lab: shipping, backlog {backlog}, last sync {at}"),
+    "unreachable": N_("lab: unreachable, backlog {backlog}, last sync {at}"),
+    "refused": N_("lab: refused (upgrade fertibench), backlog {backlog}, last sync {at}"),
+    "error": N_("lab: failing, backlog {backlog}, last sync {at}"),
+    "starting": N_("lab: connecting, backlog {backlog}, last sync {at}"),
+}
+
+
+def local_time_text(at: object) -> str:
+    """An ISO time of the engine (``2026-12-18T06:41:49.108+00:00``) as this computer's
+    local time to the second (``2026-12-18 07:41:49``); ``never`` when missing."""
+    if not isinstance(at, str) or not at:
+        return _("never")
+    try:
+        moment = datetime.fromisoformat(at)
+    except ValueError:
+        return at
+    if moment.tzinfo is not None:
+        moment = moment.astimezone()
+    return moment.strftime("%Y-%m-%d %H:%M:%S")
+
+
+def lab_text(state: BenchState) -> Text | None:
+    """The lab database's line of the Monitoring page: state, backlog, last sync (local
+    time) and the rows the lab refused; ``None`` without a lab or while disconnected."""
+    lab = state.lab
+    if lab is None or not state.connected:
+        return None
+    name = lab.get("state")
+    template = LAB_LINES.get(str(name), LAB_LINES["starting"])
+    line = _(template).format(backlog=_count(lab.get("backlog")),
+                              at=local_time_text(lab.get("last_sync_at")))
+    rejected = _count(lab.get("rejected"))
+    if rejected:
+        line = _("{line}, rejected {rejected}").format(line=line, rejected=rejected)
+    problem = rejected or name in ("unreachable", "refused", "error")
+    return Text(line, style="bold yellow" if problem else "")
 
 
 class PlainLabel(Label):

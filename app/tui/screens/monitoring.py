@@ -4,7 +4,8 @@ Values: ground speed [km/h], target and actual flow [g/min per motor], shaft spe
 error [r/min], control voltage [V], loop lateness p50/p99/max [ms] and overruns (liquid
 rig: flows [m³/h] and VFD frequency [Hz]). Trends over the last 60 s of the engine clock:
 target (dashed) vs actual flow, and the drive output. The alarm list acknowledges the
-highlighted alarm (a) or all (A); the last line is the state of every device.
+highlighted alarm (a) or all (A); the last lines are the state of every device and, on a
+bench with a lab database, the lab's (state, backlog, last sync).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from app.i18n import N_, _, render
 from app.tui.plot import Series, TrendPlot
 from app.tui.screens.base import BenchScreen
 from app.tui.state import TREND_WINDOW_S, BenchState, fmt, subtable
-from app.tui.widgets import AlarmTable, PlainLabel, Readings, device_text
+from app.tui.widgets import AlarmTable, PlainLabel, Readings, device_text, lab_text
 
 
 def value_rows(state: BenchState) -> list[tuple[str, str]]:
@@ -93,7 +94,11 @@ class MonitoringScreen(BenchScreen):
                                     open=open_rows, acked=acked))
         self.query_one(AlarmTable).show(state)
         self._show_detail()
-        self.query_one("#devices", Static).update(device_text(state))
+        devices, lab = device_text(state), lab_text(state)
+        if lab is not None:  # the lab's link beside the devices'
+            devices.append("\n")
+            devices.append_text(lab)
+        self.query_one("#devices", Static).update(devices)
 
     def _show_detail(self) -> None:
         """The highlighted alarm's whole message, wrapped (the table's column is cut

@@ -1,10 +1,12 @@
 """The lab database in the status bar (issue 17): one short item per replication state
 in English and 中文 at 80x24, nothing cut, nothing left untranslated, the warning colour
-on a problem, and no item at all on a bench without a lab."""
+on a problem, and no item at all on a bench without a lab; and its line on the
+Monitoring page (F4) with the last sync."""
 
 from __future__ import annotations
 
 import itertools
+import time
 from typing import Any
 
 import pytest
@@ -12,9 +14,10 @@ from rich.cells import cell_len
 
 from app.i18n import language
 from app.tui.app import FertibenchApp
+from app.tui.screens.monitoring import MonitoringScreen
 from app.tui.state import BenchState
 from app.tui.widgets import StatusBar, status_text
-from tests.app.tui.conftest import wait_for
+from tests.app.tui.conftest import screen_is, wait_for
 from tests.app.tui.fakes import FakeLink, frozen_telemetry
 from tests.app.tui.i18n_checks import cut_texts, screen_lines, untranslated
 from tests.app.tui.test_i18n_pages import zh_link
@@ -140,3 +143,42 @@ def test_every_lab_item_fits_80_columns_on_a_commissioned_real_bench(lang):
                     word = "lab ↑ rej" if lang == "en" else "实验室 ↑ 拒收"  # two counts
                 assert text.rstrip().endswith(f"│ {word}"), (word, text)
                 assert (bar_style(state, word) == WARN) is (word not in words[:2]), text
+
+
+@pytest.fixture
+def shanghai_time(monkeypatch):
+    """This computer's local time is China's (UTC+8) for the test."""
+    monkeypatch.setenv("TZ", "Asia/Shanghai")
+    time.tzset()
+    yield
+    monkeypatch.undo()
+    time.tzset()
+
+
+@pytest.mark.parametrize(("lang", "lines"), [
+    ("en", ["lab: unreachable, backlog 37, last sync 2026-12-18 14:41:49, rejected 3",
+            "lab: refused (upgrade fertibench), backlog 37, last sync never"]),
+    ("zh", ["实验室库：无法连接，积压 37 条，上次同步 2026-12-18 14:41:49，拒收 3 条",
+            "实验室库：拒绝同步（请升级 fertibench），积压 37 条，上次同步 无"]),
+])
+async def test_monitoring_page_shows_the_lab_under_the_devices(lang, lines, shanghai_time):
+    """F4: the lab's state, backlog and last sync in local time, whole at 80x24."""
+    link = zh_link() if lang == "zh" else FakeLink()
+    app = FertibenchApp(link, lang=lang)
+    devices = "设备：" if lang == "zh" else "devices: "
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.press("f4")
+        await screen_is(pilot, app, MonitoringScreen)
+        for telemetry_lab, line in zip((lab("unreachable", 37, 3), {**lab("refused", 37),
+                                                                      "last_sync_at": None}),
+                                       lines, strict=True):
+            link.push({**link.frames[-1], "lab": telemetry_lab})
+            await wait_for(pilot, lambda line=line: line in screen_lines(app)[-2],
+                           what=lambda: "\n".join(screen_lines(app)[-4:]))
+            assert screen_lines(app)[-3].lstrip().startswith(devices)
+            assert cut_texts(app.screen) == []
+            if lang == "zh":
+                assert untranslated(screen_lines(app)[-3:]) == [], screen_lines(app)[-3:]
+        link.push({**link.frames[-1], "lab": None})
+        await wait_for(pilot, lambda: screen_lines(app)[-2].lstrip().startswith(devices),
+                       what=lambda: "\n".join(screen_lines(app)[-4:]))
