@@ -47,6 +47,20 @@ def _status_lines(capsys, *args: str) -> list[str]:
     return capsys.readouterr().out.splitlines()
 
 
+def _steady_status(client: IpcClient, capsys, config: Path, keys: tuple[str, ...]
+                   ) -> tuple[dict, list[str]]:
+    """``status``'s lines and the engine's lab state, read just before and after them
+    with the same ``keys`` (the shipper syncs every 0.2 s: a pair that differs is read
+    again)."""
+    for _attempt in range(20):
+        before = _lab(client)
+        lines = _status_lines(capsys, "--config", str(config))
+        after = _lab(client)
+        if all(before[k] == after[k] for k in keys):
+            return after, lines
+    raise AssertionError(f"the lab's {keys} kept changing: {before} / {after}")
+
+
 def test_status_shows_synced_then_unreachable_with_the_backlog(server, root, monkeypatch,
                                                                capsys):
     bench = make_bench(root, "labbench", server.create_database("lab1"))
@@ -58,9 +72,9 @@ def test_status_shows_synced_then_unreachable_with_the_backlog(server, root, mon
     try:
         with IpcClient(svc.socket_path) as client:
             wait_for(lambda: _lab(client)["state"] == "synced", 30.0, "the first sync")
-            lab = _lab(client)
-            assert lab["lab"] == where and lab["backlog"] == 0 and lab["last_sync_at"]
-            lines = _status_lines(capsys, "--config", str(bench.config))
+            lab, lines = _steady_status(client, capsys, bench.config,
+                                        ("state", "backlog", "last_sync_at"))
+            assert lab["lab"] == where and lab["state"] == "synced" and lab["last_sync_at"]
             assert f"  lab {where}: synced, backlog 0, last sync {lab['last_sync_at']}" \
                 in lines, lines
 
@@ -70,11 +84,10 @@ def test_status_shows_synced_then_unreachable_with_the_backlog(server, root, mon
             client.call("set_mode", mode="stop")
             wait_for(lambda: _lab(client)["state"] == "unreachable"
                      and _lab(client)["backlog"] > 0, 30.0, "the shipper to find it down")
-            before = _lab(client)
-            lines = _status_lines(capsys, "--config", str(bench.config))
-            after = _lab(client)
-            assert (before["backlog"], before["failing_since"]) == \
-                (after["backlog"], after["failing_since"])
+            after, lines = _steady_status(client, capsys, bench.config, (
+                "state", "backlog", "failing_since", "last_sync_at", "last_error"))
+            assert after["state"] == "unreachable" and after["last_sync_at"] == \
+                lab["last_sync_at"]
             expected = (f"  lab {where}: unreachable since {after['failing_since']}, "
                         f"backlog {after['backlog']}, last sync {lab['last_sync_at']} -- "
                         f"{field(after, 'last_error')}")
@@ -112,3 +125,40 @@ def test_status_without_a_lab_says_nothing_of_one(root, monkeypatch, capsys, tmp
     assert len(lines) == 1 and lines[0].startswith("no engine running"), lines
     out = json.loads("\n".join(_status_lines(capsys, "--config", str(config), "--json")))
     assert out["lab"] == {"configured": False}
+
+
+def test_the_lab_lines_in_chinese_and_english(capsys):
+    """Each state has its own sentence in both languages; the last error is the engine's
+    text with its code, rendered in the reader's language."""
+    from app.commands.engine_cmds import _print_lab
+    from app.i18n import language, render
+    from control.text import Msg
+
+    error = Msg("{where} is unreachable: {error}", where="labhost/fertibench",
+                error="connection refused")
+    down = {"configured": True, "state": "unreachable", "lab": "labhost/fertibench",
+            "backlog": 37, "rejected": 2, "last_sync_at": "2026-12-18T06:41:49.108+00:00",
+            "failing_since": "2026-12-18T06:45:00.000+00:00", "last_error": str(error),
+            "last_error_msg": error.payload()}
+    synced = {**down, "state": "synced", "backlog": 0, "rejected": 0, "last_sync_at": None,
+              "failing_since": None, "last_error": None, "last_error_msg": None}
+    capsys.readouterr()
+    with language("zh"):
+        _print_lab(down)
+        _print_lab(synced)
+        _print_lab({"configured": False})
+        zh_error = render(error)
+    assert capsys.readouterr().out.splitlines() == [
+        "  实验室库 labhost/fertibench：自 2026-12-18T06:45:00.000+00:00 起无法连接，积压 37 条，"
+        f"上次同步 2026-12-18T06:41:49.108+00:00 -- {zh_error}",
+        "  实验室库：2 条记录被实验室库拒收（修复实验室库后运行 fertibench lab sync --retry-rejected）",
+        "  实验室库 labhost/fertibench：已同步，积压 0 条，上次同步 无"]
+    _print_lab(down)
+    _print_lab({**synced, "source": "store"})
+    assert capsys.readouterr().out.splitlines() == [
+        "  lab labhost/fertibench: unreachable since 2026-12-18T06:45:00.000+00:00, backlog 37, "
+        "last sync 2026-12-18T06:41:49.108+00:00 -- labhost/fertibench is unreachable: "
+        "connection refused",
+        "  lab: 2 record(s) refused by the lab (fix it, then fertibench lab sync "
+        "--retry-rejected)",
+        "  lab labhost/fertibench: synced, backlog 0, last sync never (recorded by the store)"]
