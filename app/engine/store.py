@@ -164,11 +164,15 @@ class Store:
                 raise StoreError(Msg("{path}: schema version {current} is newer than this "
                                      "fertibench supports ({latest}); upgrade fertibench",
                                      path=self.path, current=current, latest=latest))
+            # The wall clock, not the injected one: when the file's schema changed is
+            # not a time of the bench's records (and a test's fixed clock then does not
+            # shift with the number of migrations).
+            applied_at = _utc_now().isoformat(timespec="milliseconds")
             for version in range(current + 1, latest + 1):
                 for statement in MIGRATIONS[version]:
                     db.execute(statement)
                 db.execute("INSERT INTO schema_migrations VALUES (?, ?)",
-                           (version, self._stamp("applied_at", None)))
+                           (version, applied_at))
 
     def _stamp(self, name: str, value: str | datetime | None) -> str:
         """ISO UTC text for ``value`` (``None`` -> now)."""

@@ -99,7 +99,7 @@ def test_constant_speed_html_in_chinese_has_the_theta_table_headed_in_chinese(sa
         in text
     # the header: labels, a machine word and the date (Babel, zh_CN)
     assert '<tr><th>状态</th><td class="text">已完成</td></tr>' in text
-    assert '<tr><th>日期（UTC）</th><td class="text">2025年3月1日 08:00:37</td></tr>' in text
+    assert '<tr><th>日期（UTC）</th><td class="text">2025年3月1日 08:00:34</td></tr>' in text
     assert '<tr><th>标定版本</th><td class="text">未记录</td></tr>' in text
     # the θ plot's title and axis
     assert "每次试验的排肥精度 θ" in text and "模拟作业速度 [km/h]" in text
@@ -122,7 +122,7 @@ def test_english_is_todays_english_plus_the_language_line(samples):
     assert text == render(*inputs, "html")  # the process language: English in the tests
     assert '<html lang="en">' in text and '<p class="language">Language: English</p>' in text
     assert '<meta name="fertibench-language" content="en">' in text and EN_RUNS_HEAD in text
-    assert '<tr><th>Date (UTC)</th><td class="text">2025-03-01T08:00:37.000+00:00</td></tr>' \
+    assert '<tr><th>Date (UTC)</th><td class="text">2025-03-01T08:00:34.000+00:00</td></tr>' \
         in text
     md = render(*inputs, "md", "en").splitlines()
     assert md[2] == "Language: English"
