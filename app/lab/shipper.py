@@ -81,6 +81,11 @@ class LabShipper:
         self._wake.set()
         if self._thread is not None:
             self._thread.join(timeout_s)
+            if self._thread.is_alive():
+                # stuck in a connection attempt or a statement: leave its connections to
+                # it (a daemon thread; it ends with the process) rather than share them
+                log.warning("lab shipper: still busy after %.0f s at close", timeout_s)
+                return
             self._thread = None
         if self._conn is not None:  # connected: what the last moments queued goes too
             try:

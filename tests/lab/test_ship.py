@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import sqlite3
 import threading
+import time
 
 import psycopg
 import pytest
@@ -221,3 +222,24 @@ def test_each_result_with_the_calibration_and_schedule_it_refers_to(tmp_path, la
                            "FROM results_with_versions").fetchall()
     assert row == [("b1", "R1", True, speed, "speed", {"slope_rpm_per_v": 11.4}, schedule,
                     {"segments": [1, 2]})]
+
+
+def test_closing_while_a_connection_attempt_hangs_returns_at_once(tmp_path):
+    """A lab whose connection attempt hangs (a dead route, before its timeout) never holds
+    up the engine's stop: close() gives up waiting and leaves the attempt to its thread."""
+    Store(tmp_path / "s.sqlite").close()
+    release = threading.Event()
+
+    def hanging_connect(lab, bench):
+        release.wait(30)
+        raise pg.LabUnavailable("gave up")
+
+    lab = LabSection(database_url="postgresql://fb@/lab?host=/nonexistent")
+    shipper = LabShipper(lab, tmp_path / "s.sqlite", "b1", connect=hanging_connect).start()
+    try:
+        wait_for(lambda: shipper.cycles == 0 and shipper._thread is not None, 5, "the thread")
+        t0 = time.monotonic()
+        shipper.close(timeout_s=0.3)
+        assert time.monotonic() - t0 < 2.0
+    finally:
+        release.set()
