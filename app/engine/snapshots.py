@@ -80,7 +80,8 @@ def lab_telemetry(engine: Engine) -> LabTelemetry | None:
         return None
     s = engine.lab_status()
     return {"state": s["state"], "backlog": s["backlog"], "rejected": s["rejected"],
-            "last_sync_at": s["last_sync_at"]}
+            "last_sync_at": s["last_sync_at"],
+            "last_error": s["last_error"] if s["state"] not in ("synced", "shipping") else None}
 
 
 def device_states(engine: Engine) -> dict[str, DeviceState]:
