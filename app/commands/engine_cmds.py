@@ -12,9 +12,10 @@ from rich.table import Table
 
 from app import config as config_mod
 from app.commands._args import DURATION_MAX_S, number, time_scale
+from app.commands.lab import print_lab_line, stored_lab_status
 from app.engine.ipc_schema import arg_bound
-from app.i18n import N_, _, field
-from control.text import Msg, text_of
+from app.i18n import _, field
+from control.text import Msg
 
 #: Ranges of ``run``'s targets (the engine checks what the calibration can reach).
 #: The flags take the engine's declared ranges (app.engine.ipc_schema), so the command
@@ -103,14 +104,14 @@ def run_status(args: argparse.Namespace) -> int:
             out = {"running": False, "pid": running.pid, "socket": running.socket,
                    "mode": None, "rig": cfg.bench.rig, "alarms": [], "error": str(exc)}
     if not out["running"]:  # the lab's state as the store recorded it
-        out["lab"] = _stored_lab_status(cfg)
+        out["lab"] = stored_lab_status(cfg)
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
     if not out["running"]:
         print(_("no engine running for bench {bench!r} (socket {socket})").format(
             bench=cfg.bench.name, socket=out["socket"]))
-        _print_lab(out["lab"])
+        print_lab_line(out["lab"])
         return 0
     open_alarms = [a for a in out["alarms"] if not a["acknowledged"]]
     line = (_("engine pid {pid} on {socket}: {rig} rig (simulated), mode {mode}, run {run}, "
@@ -138,69 +139,10 @@ def run_status(args: argparse.Namespace) -> int:
             state=_(str(comm["state"])), devices_hash=comm["devices_hash"]) + sim + gate)
     if out.get("program_refusal"):
         print(_("  PLC refused: {refusal}").format(refusal=field(out, "program_refusal")))
-    _print_lab(out.get("lab"))
+    print_lab_line(out.get("lab"))
     for a in open_alarms:
         print(f"  [{a['code']}] {field(a, 'message')}")  # the engine's text, in our language
     return 0
-
-
-def _stored_lab_status(cfg: config_mod.Config) -> dict[str, Any]:
-    """With no engine: ``{configured: false}``, or the replication's state the store
-    recorded (app.commands.lab.status_of), or ``{configured, lab, error}`` when the bench
-    has no store yet."""
-    if not cfg.lab.configured:
-        return {"configured": False}
-    from app.commands.lab import status_of
-    from app.lab.settings import url_without_secrets
-
-    try:
-        return status_of(cfg)
-    except ValueError as exc:
-        return {"configured": True, "lab": url_without_secrets(cfg.lab.database_url),
-                "error": text_of(exc)}
-
-
-#: ``status``'s lab line per replication state (the engine's shipper: app.lab.shipper
-#: STATES; with no engine, the store's record: synced, queued, failing).
-_LAB_LINES = {
-    "synced": N_("  lab {lab}: synced, backlog {backlog}, last sync {last_sync}"),
-    "shipping": N_("  lab {lab}: shipping, backlog {backlog}, last sync {last_sync}"),
-    "starting": N_("  lab {lab}: connecting, backlog {backlog}, last sync {last_sync}"),
-    "unreachable": N_("  lab {lab}: unreachable since {since}, backlog {backlog}, last sync "
-                      "{last_sync} -- {error}"),
-    "refused": N_("  lab {lab}: refused since {since}, the lab's schema is newer than this "
-                  "fertibench (upgrade it), backlog {backlog} -- {error}"),
-    "error": N_("  lab {lab}: failing since {since}, backlog {backlog}, last sync {last_sync} "
-                "-- {error}"),
-    "queued": N_("  lab {lab}: backlog {backlog} queued, last sync {last_sync} (recorded by "
-                 "the store)"),
-    "failing": N_("  lab {lab}: failing since {since}, backlog {backlog}, last sync "
-                  "{last_sync} (recorded by the store) -- {error}"),
-}
-
-
-def _print_lab(lab: Any) -> None:
-    """The lab line(s) of ``status`` (nothing without a lab)."""
-    if not isinstance(lab, dict) or not lab.get("configured"):
-        return
-    if lab.get("error"):
-        print(_("  lab {lab}: {error}").format(lab=lab.get("lab"), error=field(lab, "error")))
-        return
-    state = str(lab.get("state"))
-    if state == "synced" and lab.get("source") == "store":
-        template = N_("  lab {lab}: synced, backlog {backlog}, last sync {last_sync} "
-                      "(recorded by the store)")
-    else:
-        template = _LAB_LINES.get(state, N_("  lab {lab}: {state}, backlog {backlog}, last "
-                                            "sync {last_sync}"))
-    print(_(template).format(
-        lab=lab.get("lab"), state=state, backlog=lab.get("backlog"),
-        last_sync=lab.get("last_sync_at") or _("never"),
-        since=lab.get("failing_since") or lab.get("last_attempt_at") or "?",
-        error=field(lab, "last_error") or "?"))
-    if lab.get("rejected"):
-        print(_("  lab: {rejected} record(s) refused by the lab (fix it, then fertibench lab "
-                "sync --retry-rejected)").format(rejected=lab["rejected"]))
 
 
 def run_stop_engine(args: argparse.Namespace) -> int:

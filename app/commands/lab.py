@@ -17,23 +17,9 @@ from typing import Any
 
 from app.commands._args import plain_help
 from app.commands._lab import lab_config
-from app.i18n import _, field, pgettext
+from app.i18n import N_, _, field
 from app.reports import default_store_path
-from control.text import Msg
-
-
-def state_word(state: str) -> str:
-    """A replication state (app.lab.shipper.STATES, and the store's own record: queued,
-    failing) in the current language; an unknown one as it is."""
-    words = {"starting": pgettext("lab state", "starting"),
-             "synced": pgettext("lab state", "synced"),
-             "shipping": pgettext("lab state", "shipping"),
-             "unreachable": pgettext("lab state", "unreachable"),
-             "refused": pgettext("lab state", "refused"),
-             "error": pgettext("lab state", "error"),
-             "queued": pgettext("lab state", "queued"),
-             "failing": pgettext("lab state", "failing")}
-    return words.get(state, state)
+from control.text import Msg, text_of
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -72,17 +58,19 @@ def _outbox() -> Any:
 
 
 def status_of(cfg: Any) -> dict[str, Any]:
-    """The replication's state: the running engine's, else the store's record."""
+    """The replication's state: the running engine's, else the store's record (of the
+    lab the config names: a record of another lab says nothing of this one)."""
     from app.engine.ipc import EngineUnavailable, IpcClient
     from app.engine.paths import read_running
     from app.lab.settings import url_without_secrets
 
+    name = url_without_secrets(cfg.lab.database_url)
     running = read_running(cfg.bench.name)
     if running is not None:
         try:
             with IpcClient(running.socket, timeout_s=5.0) as client:
                 live = client.call("status").get("lab") or {}
-            if live.get("configured"):
+            if live.get("configured") and live.get("lab") == name:
                 return {**live, "source": "engine"}
         except EngineUnavailable:
             pass
@@ -92,52 +80,130 @@ def status_of(cfg: Any) -> dict[str, Any]:
         bench_id = outbox.bench_id()
     finally:
         outbox.close()
-    word = "failing" if state["failing_since"] else (
-        "synced" if state["backlog"] == 0 and state["last_sync_at"] else "queued")
-    return {"configured": True, "state": word, "lab": url_without_secrets(cfg.lab.database_url),
-            "bench_id": bench_id, **state, "source": "store"}
+    if state["recorded_lab"] not in (None, name):  # the store's record is of another lab
+        state.update(last_sync_at=None, last_error=None, failing_since=None,
+                     last_attempt_at=None)
+        word = "queued"
+    else:
+        word = "failing" if state["failing_since"] else (
+            "synced" if state["backlog"] == 0 and state["last_sync_at"] else "queued")
+    return {"configured": True, "state": word, "lab": name, "bench_id": bench_id, **state,
+            "source": "store"}
 
 
-def _print_status(s: dict[str, Any]) -> None:
-    print(_("lab {lab}: {state}; bench id {bench_id}").format(
-        lab=s["lab"], state=state_word(str(s["state"])), bench_id=s["bench_id"]))
-    print(_("  backlog {backlog} record(s), {rejected} refused by the lab, {shipped} shipped "
-            "in all").format(backlog=s["backlog"], rejected=s["rejected"],
-                             shipped=s["shipped_total"]))
-    print(_("  last sync: {at}").format(at=s["last_sync_at"] or _("never")))
+def stored_lab_status(cfg: Any) -> dict[str, Any]:
+    """With no engine: ``{configured: false}``, or the replication's state the store
+    recorded (app.commands.lab.status_of), or ``{configured, lab, error}`` when the bench
+    has no store yet."""
+    if not cfg.lab.configured:
+        return {"configured": False}
+    from app.lab.settings import url_without_secrets
+
+    try:
+        return status_of(cfg)
+    except ValueError as exc:
+        return {"configured": True, "lab": url_without_secrets(cfg.lab.database_url),
+                "error": text_of(exc)}
+
+
+#: ``status``'s lab line per replication state (the engine's shipper: app.lab.shipper
+#: STATES; with no engine, the store's record: synced, queued, failing).
+LAB_LINES = {
+    "synced": N_("  lab {lab}: synced, backlog {backlog}, last sync {last_sync}"),
+    "shipping": N_("  lab {lab}: shipping, backlog {backlog}, last sync {last_sync}"),
+    "starting": N_("  lab {lab}: connecting, backlog {backlog}, last sync {last_sync}"),
+    "unreachable": N_("  lab {lab}: unreachable since {since}, backlog {backlog}, last sync "
+                      "{last_sync} -- {error}"),
+    "refused": N_("  lab {lab}: refused since {since}, the lab's schema is newer than this "
+                  "fertibench (upgrade it), backlog {backlog} -- {error}"),
+    "error": N_("  lab {lab}: failing since {since}, backlog {backlog}, last sync {last_sync} "
+                "-- {error}"),
+    "queued": N_("  lab {lab}: backlog {backlog} queued, last sync {last_sync} (recorded by "
+                 "the store)"),
+    "failing": N_("  lab {lab}: failing since {since}, backlog {backlog}, last sync "
+                  "{last_sync} (recorded by the store) -- {error}"),
+}
+
+
+def print_lab_line(lab: Any) -> None:
+    """The lab line(s) of ``status`` (nothing without a lab)."""
+    if not isinstance(lab, dict) or not lab.get("configured"):
+        return
+    if lab.get("error"):
+        print(_("  lab {lab}: {error}").format(lab=lab.get("lab"), error=field(lab, "error")))
+        return
+    state = str(lab.get("state"))
+    if state == "synced" and lab.get("source") == "store":
+        template = N_("  lab {lab}: synced, backlog {backlog}, last sync {last_sync} "
+                      "(recorded by the store)")
+    else:
+        template = LAB_LINES.get(state, N_("  lab {lab}: {state}, backlog {backlog}, last "
+                                            "sync {last_sync}"))
+    print(_(template).format(
+        lab=lab.get("lab"), state=state, backlog=lab.get("backlog"),
+        last_sync=lab.get("last_sync_at") or _("never"),
+        since=lab.get("failing_since") or lab.get("last_attempt_at") or "?",
+        error=field(lab, "last_error") or "?"))
+    if lab.get("rejected"):
+        print(_("  lab: {rejected} record(s) refused by the lab (fix it, then fertibench lab "
+                "sync --retry-rejected)").format(rejected=lab["rejected"]))
+
+
+def _print_details(s: dict[str, Any], rejected: list[dict[str, Any]]) -> None:
+    """``lab sync --status`` below the lab line ``status`` prints too."""
+    print(_("  bench id {bench_id}; {shipped} record(s) sent in all (a record changed later "
+            "is sent again)").format(bench_id=s["bench_id"], shipped=s["shipped_total"]))
     if s.get("oldest_queued_at"):
         print(_("  oldest queued: {at}").format(at=s["oldest_queued_at"]))
-    if s.get("last_error"):
-        since = s.get("failing_since")
-        print((_("  failing since {since}: {error}") if since else
-               _("  last error: {error}")).format(since=since, error=field(s, "last_error")))
-    if s.get("source") == "store":
+    if s.get("next_attempt_at"):
+        print(_("  next attempt: {at}").format(at=s["next_attempt_at"]))
+    for entry in rejected[:5]:
+        print(_("  refused: {table} {key} (queued {at}): {reason}").format(
+            table=entry["tbl"], key=entry["row_key"], at=entry["queued_at"],
+            reason=entry["rejected"]))
+    if len(rejected) > 5:
+        print(_("  ... and {more} more refused").format(more=len(rejected) - 5))
+    recorded = s.get("recorded_lab")
+    if s.get("source") == "store" and recorded not in (None, s["lab"]):
+        print(_("  (no engine running; the store's last record is of another lab, {other}: "
+                "nothing is known of this one yet)").format(other=recorded))
+    elif s.get("source") == "store":
         print(_("  (no engine running: the state the store recorded)"))
 
 
+def _rejected() -> list[dict[str, Any]]:
+    outbox = _outbox()
+    try:
+        return outbox.rejected_entries()
+    finally:
+        outbox.close()
+
+
 def run_sync(args: argparse.Namespace) -> int:
+    """``lab sync``: exit 0 when everything queued is in the lab, 1 when rows stay refused
+    (or, with ``--verify``, when the lab differs), 2 when the lab cannot be reached."""
     cfg, lab = _lab(args)
     if args.status:
         s = status_of(cfg)
+        rejected = _rejected() if s.get("rejected") else []
         if args.json:
-            print(json.dumps(s, indent=2, ensure_ascii=False))
+            print(json.dumps({**s, "rejected_entries": rejected}, indent=2,
+                             ensure_ascii=False))
         else:
-            _print_status(s)
+            print_lab_line(s)
+            _print_details(s, rejected)
         return 0
     from app.lab import pg
+    from app.lab.settings import url_without_secrets
     from app.lab.ship import identity, prepare, ship_all
 
     outbox = _outbox()
     try:
         bench = identity(outbox, cfg.bench.name)
-        if args.retry_rejected:
-            outbox.retry_rejected()
+        requeued = outbox.retry_rejected() if args.retry_rejected else 0
         try:
             conn = pg.connect(lab, cfg.bench.name)
-        except pg.LabError as exc:
-            raise ValueError(exc.args[0]) from None
-        with conn:
-            try:
+            with conn:
                 if args.verify:
                     from app.lab.verify import verify
 
@@ -146,22 +212,37 @@ def run_sync(args: argparse.Namespace) -> int:
                     return 0 if result["ok"] else 1
                 prepare(conn, lab, bench)
                 report = ship_all(conn, lab, bench, outbox, lab.batch_size)
-            except pg.LabError as exc:
-                raise ValueError(exc.args[0]) from None
+        except pg.LabError as exc:
+            if not args.verify:  # the store's record says so too (lab sync --status)
+                outbox.failed(str(exc.args[0]), _now(), url_without_secrets(lab.database_url))
+            raise ValueError(exc.args[0]) from None
         state = outbox.state().as_dict()
+        rejected = outbox.rejected_entries()
     finally:
         outbox.close()
     out = {"shipped": report.shipped, "rejected": report.rejected, "batches": report.batches,
-           "backlog": state["backlog"], "rejected_total": state["rejected"],
-           "bench_id": bench.bench_id}
+           "requeued": requeued, "backlog": state["backlog"], "rejected_total": state["rejected"],
+           "rejected_entries": rejected, "bench_id": bench.bench_id}
     if args.json:
-        print(json.dumps(out, indent=2))
+        print(json.dumps(out, indent=2, ensure_ascii=False))
     else:
+        if args.retry_rejected:
+            print(_("queued {requeued} refused record(s) again").format(requeued=requeued))
         print(_("shipped {shipped} record(s) in {batches} batch(es); backlog {backlog}, "
                 "{rejected} refused by the lab").format(
             shipped=out["shipped"], batches=out["batches"], backlog=out["backlog"],
             rejected=out["rejected_total"]))
-    return 0
+        for entry in rejected[:5]:
+            print(_("  refused: {table} {key} (queued {at}): {reason}").format(
+                table=entry["tbl"], key=entry["row_key"], at=entry["queued_at"],
+                reason=entry["rejected"]))
+    return 1 if rejected else 0
+
+
+def _now() -> str:
+    from datetime import UTC, datetime
+
+    return datetime.now(UTC).isoformat(timespec="milliseconds")
 
 
 def _print_verify(result: dict[str, Any], as_json: bool) -> None:

@@ -100,10 +100,12 @@ MIGRATIONS: dict[int, list[str]] = {
             created_at TEXT NOT NULL)""",
         # 128 random bits as 32 hex digits
         f"INSERT INTO bench_identity VALUES (1, lower(hex(randomblob(16))), {_NOW})",
-        # The shipper's last outcome, for `status` and `lab sync --status` without an engine.
+        # The shipper's last outcome, for `status` and `lab sync --status` without an
+        # engine; ``lab`` names the lab it is of (host:port/db).
         """CREATE TABLE lab_sync_state (
-            one INTEGER PRIMARY KEY CHECK (one = 1), last_attempt_at TEXT, last_sync_at TEXT,
-            last_error TEXT, failing_since TEXT, shipped_total INTEGER NOT NULL DEFAULT 0)""",
+            one INTEGER PRIMARY KEY CHECK (one = 1), lab TEXT, last_attempt_at TEXT,
+            last_sync_at TEXT, last_error TEXT, failing_since TEXT,
+            shipped_total INTEGER NOT NULL DEFAULT 0)""",
         "INSERT INTO lab_sync_state (one) VALUES (1)",
         *(statement for table, key in OUTBOX_TABLES.items() for statement in (
             *(f"CREATE TRIGGER outbox_{table}_{event.lower()} AFTER {event} ON {table} "

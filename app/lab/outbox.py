@@ -60,6 +60,7 @@ class OutboxState:
     backlog: int
     rejected: int
     oldest_queued_at: str | None
+    lab: str | None
     last_attempt_at: str | None
     last_sync_at: str | None
     last_error: str | None
@@ -68,7 +69,7 @@ class OutboxState:
 
     def as_dict(self) -> dict[str, Any]:
         return {"backlog": self.backlog, "rejected": self.rejected,
-                "oldest_queued_at": self.oldest_queued_at,
+                "oldest_queued_at": self.oldest_queued_at, "recorded_lab": self.lab,
                 "last_attempt_at": self.last_attempt_at, "last_sync_at": self.last_sync_at,
                 "last_error": self.last_error, "failing_since": self.failing_since,
                 "shipped_total": self.shipped_total}
@@ -194,8 +195,9 @@ class Outbox:
                                     f"{key_column} IN ({marks})", chunk).fetchall()
         return out
 
-    def done(self, seqs: list[int], synced_at: str) -> None:
-        """Forget the shipped entries ``seqs`` and note the success (one transaction)."""
+    def done(self, seqs: list[int], synced_at: str, lab: str | None = None) -> None:
+        """Forget the shipped entries ``seqs`` and note the success in ``lab`` (host:port/db;
+        one transaction)."""
         db = self._db
         db.execute("BEGIN IMMEDIATE")
         try:
@@ -205,7 +207,8 @@ class Outbox:
                            chunk)
             db.execute("UPDATE lab_sync_state SET last_attempt_at = ?, last_sync_at = ?, "
                        "last_error = NULL, failing_since = NULL, "
-                       "shipped_total = shipped_total + ?", (synced_at, synced_at, len(seqs)))
+                       "shipped_total = shipped_total + ?, lab = COALESCE(?, lab)",
+                       (synced_at, synced_at, len(seqs), lab))
         except BaseException:
             db.execute("ROLLBACK")
             raise
@@ -221,18 +224,27 @@ class Outbox:
         return self._db.execute("UPDATE outbox SET rejected = NULL WHERE rejected IS NOT NULL"
                                 ).rowcount
 
-    def failed(self, error: str, at: str) -> None:
-        """Note a failed attempt (the first failure of a streak starts ``failing_since``)."""
+    def failed(self, error: str, at: str, lab: str | None = None) -> None:
+        """Note a failed attempt to reach ``lab`` (the first failure of a streak starts
+        ``failing_since``; a failure with another lab than the record's starts a new one)."""
         self._db.execute("UPDATE lab_sync_state SET last_attempt_at = ?, last_error = ?, "
-                         "failing_since = COALESCE(failing_since, ?)", (at, error[:2000], at))
+                         "failing_since = CASE WHEN failing_since IS NULL OR "
+                         "COALESCE(lab, '') != COALESCE(?, lab, '') THEN ? "
+                         "ELSE failing_since END, "
+                         "last_sync_at = CASE WHEN COALESCE(lab, '') != COALESCE(?, lab, '') "
+                         "THEN NULL ELSE last_sync_at END, lab = COALESCE(?, lab)",
+                         (at, error[:2000], lab, at, lab, lab))
 
     def state(self) -> OutboxState:
         db = self._db
-        backlog, rejected, oldest = db.execute(
-            "SELECT COUNT(*), COUNT(rejected), MIN(queued_at) FROM outbox").fetchone()
+        backlog, rejected = db.execute(
+            "SELECT COUNT(*), COUNT(rejected) FROM outbox").fetchone()
+        oldest = db.execute("SELECT queued_at FROM outbox WHERE rejected IS NULL "
+                            "ORDER BY seq LIMIT 1").fetchone()
         s = db.execute("SELECT * FROM lab_sync_state").fetchone()
         return OutboxState(backlog=backlog - rejected, rejected=rejected,
-                           oldest_queued_at=oldest, last_attempt_at=s["last_attempt_at"],
+                           oldest_queued_at=oldest[0] if oldest else None, lab=s["lab"],
+                           last_attempt_at=s["last_attempt_at"],
                            last_sync_at=s["last_sync_at"], last_error=s["last_error"],
                            failing_since=s["failing_since"], shipped_total=s["shipped_total"])
 

@@ -23,9 +23,12 @@ import psycopg
 from app.lab.settings import LabSection, password, url_without_secrets
 from control.text import Msg
 
-__all__ = ["LabError", "LabRejected", "LabUnavailable", "Connection", "connect", "translated"]
+__all__ = ["IDLE", "Connection", "LabError", "LabRejected", "LabUnavailable", "connect",
+           "translated"]
 
 Connection = psycopg.Connection
+IDLE = psycopg.pq.TransactionStatus.IDLE
+"""A connection's transaction status with no transaction open."""
 
 T = TypeVar("T")
 
@@ -44,12 +47,18 @@ class LabRejected(LabError):
 
 def connect(lab: LabSection, bench: str = "", *,
             environ: dict[str, str] | None = None) -> psycopg.Connection[Any]:
-    """A connection to ``lab.database_url`` (autocommit off; transactions explicit)."""
+    """A connection to ``lab.database_url`` in autocommit mode: every transaction is an
+    explicit ``conn.transaction()`` block. Never psycopg's implicit transactions: a lone
+    statement (the idle shipper's ``SELECT 1``) would open one that every later
+    ``transaction()`` block only nests into as a savepoint, so the batches it "commits"
+    would stay uncommitted until the connection dropped them (and the outbox, told they
+    were in, would have forgotten them)."""
     try:
         secret = password(lab, environ)
     except ValueError as exc:
         raise LabError(exc.args[0]) from None
-    kwargs: dict[str, Any] = {"connect_timeout": max(1, round(lab.connect_timeout_s)),
+    kwargs: dict[str, Any] = {"autocommit": True,
+                              "connect_timeout": max(1, round(lab.connect_timeout_s)),
                               "application_name": f"fertibench {bench}".strip()[:63],
                               "options": "-c TimeZone=UTC"}
     if secret is not None:

@@ -126,7 +126,8 @@ class LabSchemaTooNew(Exception):
 
 
 def migrate(conn: Any) -> int:
-    """Bring the lab database on ``conn`` (a psycopg connection, autocommit off) to
+    """Bring the lab database on ``conn`` (a psycopg connection, in autocommit mode:
+    ``app.lab.pg.connect``) to
     :data:`LATEST`; returns the version it was at. Raises ``LabSchemaTooNew`` (nothing
     written) if the database is ahead of this code."""
     with conn.transaction():

@@ -32,8 +32,12 @@ _SCHEMES = ("postgresql", "postgres")
 def _rng(name: str, value: Any, b: Bound) -> None:
     if isinstance(value, bool) or not isinstance(value, int | float) or \
             not b.lo <= value <= b.hi:
-        raise ValueError(Msg("{name} must be within [{lo:g}, {hi:g}] {unit}, got {value!r}",
-                             name=name, lo=b.lo, hi=b.hi, unit=b.unit, value=value))
+        if b.unit:
+            raise ValueError(Msg("{name} must be within [{lo:g}, {hi:g}] {unit}, got "
+                                 "{value!r}", name=name, lo=b.lo, hi=b.hi, unit=b.unit,
+                                 value=value))
+        raise ValueError(Msg("{name} must be within [{lo:g}, {hi:g}], got {value!r}",
+                             name=name, lo=b.lo, hi=b.hi, value=value))
 
 
 @dataclass(frozen=True)
@@ -47,7 +51,7 @@ class LabSection:
     database_url: str = ""
     password_file: str = ""
     sync_interval_s: float = bounded(1.0, 0.1, 600.0, "s")
-    batch_size: int = bounded(500, 1, 10_000, "records", integer=True)
+    batch_size: int = bounded(500, 1, 10_000, integer=True)  # records per transaction
     connect_timeout_s: float = bounded(5.0, 1.0, 120.0, "s")
     retry_max_s: float = bounded(30.0, 1.0, 3600.0, "s")
 
@@ -66,26 +70,32 @@ class LabSection:
 
 def check_url(url: str) -> None:
     """Refuse (``ValueError`` naming ``database_url``) anything but a ``postgresql://``
-    URL without a password."""
+    URL without a password, with a port (in the authority or ``?port=``) in [1, 65535]."""
+    name = "database_url"
     if any(ord(c) < 32 for c in url) or len(url) > 2000:
-        raise ValueError(Msg("database_url must be a postgresql:// URL of at most 2000 "
-                             "printable characters"))
+        raise ValueError(Msg("{name} must be a postgresql:// URL of at most 2000 printable "
+                             "characters", name=name))
     try:
         parts = urlsplit(url)
         parts.port  # noqa: B018 - raises on a port that is not a number in [0, 65535]
     except ValueError as exc:
-        raise ValueError(Msg("database_url is not a valid URL ({reason}), got {url!r}",
-                             reason=str(exc), url=url)) from None
+        raise ValueError(Msg("{name} is not a valid URL ({reason}), got {url!r}",
+                             name=name, reason=str(exc), url=url)) from None
     if parts.scheme not in _SCHEMES:
-        raise ValueError(Msg("database_url must start with postgresql:// (or postgres://), "
-                             "got {url!r}", url=url))
-    if parts.password is not None or "password" in parse_qs(parts.query):
-        raise ValueError(Msg("database_url must not hold the password (it would be in the "
-                             "config and in logs): put it in [lab] password_file or the "
-                             "environment variable {env}", env=PASSWORD_ENV))
-    if not parts.path.strip("/") and "dbname" not in parse_qs(parts.query):
-        raise ValueError(Msg("database_url must name the database "
-                             "(postgresql://user@host/DBNAME), got {url!r}", url=url))
+        raise ValueError(Msg("{name} must start with postgresql:// (or postgres://), got "
+                             "{url!r}", name=name, url=url))
+    query = parse_qs(parts.query)
+    if parts.password is not None or "password" in query:
+        raise ValueError(Msg("{name} must not hold the password (it would be in the config "
+                             "and in logs): put it in [lab] password_file or the environment "
+                             "variable {env}", name=name, env=PASSWORD_ENV))
+    if not parts.path.strip("/") and "dbname" not in query:
+        raise ValueError(Msg("{name} must name the database "
+                             "(postgresql://user@host/DBNAME), got {url!r}", name=name, url=url))
+    for port in query.get("port", []):
+        if not (port.isdigit() and 1 <= int(port) <= 65535):
+            raise ValueError(Msg("{name} must give its port as a whole number within [1, "
+                                 "65535], got {port!r}", name=name, port=port))
 
 
 def url_without_secrets(url: str) -> str:
@@ -94,7 +104,8 @@ def url_without_secrets(url: str) -> str:
     parts = urlsplit(url)
     query = parse_qs(parts.query)
     host = parts.hostname or (query.get("host") or ["local socket"])[0]
-    port = f":{parts.port}" if parts.port else ""
+    port_text = str(parts.port) if parts.port else (query.get("port") or [""])[0]
+    port = f":{port_text}" if port_text else ""
     dbname = parts.path.strip("/") or (query.get("dbname") or [""])[0]
     return f"{host}{port}/{dbname}"
 

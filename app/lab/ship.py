@@ -24,7 +24,8 @@ from typing import Any
 from app.engine.store_schema import OUTBOX_TABLES
 from app.lab import pg, schema
 from app.lab.outbox import Batch, Outbox
-from app.lab.settings import LabSection
+from app.lab.settings import LabSection, url_without_secrets
+from control.text import Msg
 
 __all__ = ["ShipReport", "prepare", "ship_all", "ship_batch"]
 
@@ -103,6 +104,11 @@ def prepare(conn: Any, lab: LabSection | None, bench: BenchIdentity) -> None:
 
 
 def _send(conn: Any, bench: BenchIdentity, batch: Batch) -> None:
+    # A transaction of its own, never a savepoint of an open one: acknowledged in the
+    # outbox once this block returns, the rows must be committed by then.
+    if conn.info.transaction_status != pg.IDLE:
+        raise pg.LabError(Msg("the lab connection has a transaction open: a batch would "
+                              "not be committed on its own"))
     with conn.transaction():
         conn.execute(_BENCH_SQL, bench.row())
         with conn.cursor() as cur:
@@ -126,7 +132,7 @@ def ship_batch(conn: Any, lab: LabSection | None, bench: BenchIdentity, outbox: 
             _send(conn, bench, batch)
     except pg.LabRejected:
         return _one_by_one(conn, lab, bench, outbox, batch)
-    outbox.done(batch.seqs, _now())
+    outbox.done(batch.seqs, _now(), _name(lab))
     return len(batch), 0
 
 
@@ -152,7 +158,7 @@ def _one_by_one(conn: Any, lab: LabSection | None, bench: BenchIdentity, outbox:
             continue
         shipped.append(seq)
     gone = sorted(set(batch.seqs) - set(batch.entry_of.values()))  # rows no longer stored
-    outbox.done(shipped + gone, _now())
+    outbox.done(shipped + gone, _now(), _name(lab))
     return len(shipped) + len(gone), rejected
 
 
@@ -180,6 +186,10 @@ def ship_all(conn: Any, lab: LabSection | None, bench: BenchIdentity, outbox: Ou
         if after_batch is not None:
             after_batch()
     return ShipReport(shipped, rejected, batches)
+
+
+def _name(lab: LabSection | None) -> str | None:
+    return None if lab is None else url_without_secrets(lab.database_url)
 
 
 def _now() -> str:

@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Callable
-from datetime import UTC, datetime
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
 
@@ -60,6 +61,7 @@ class LabShipper:
                                         "bench_id": self._bench.bench_id,
                                         **self._outbox.state().as_dict()}
         self._thread: threading.Thread | None = None
+        self._name = url_without_secrets(lab.database_url)
         self.cycles = 0
 
     # -- the thread --------------------------------------------------------------------
@@ -117,8 +119,27 @@ class LabShipper:
                 self._failed("error", exc)
                 wait_s = self.lab.retry_max_s
             self.cycles += 1
-            self._wake.wait(wait_s)
-            self._wake.clear()
+            self._pause(wait_s)
+
+    def _pause(self, wait_s: float) -> None:
+        """Wait ``wait_s`` (or until woken); while the lab fails, the backlog shown is
+        refreshed every ``sync_interval_s`` meanwhile (it grows while the lab is down) and
+        the next attempt's time is shown."""
+        failing = self._status["state"] in ("unreachable", "refused", "error")
+        end = time.monotonic() + wait_s
+        if failing:
+            self._set(next_attempt_at=(datetime.now(UTC) + timedelta(seconds=wait_s)
+                                       ).isoformat(timespec="milliseconds"))
+        while not self._stop.is_set():
+            remaining = end - time.monotonic()
+            if remaining <= 0 or self._wake.wait(min(remaining, self.lab.sync_interval_s)):
+                break
+            if failing:
+                try:
+                    self._set(**self._outbox.state().as_dict())
+                except Exception:  # noqa: BLE001 - the store busy: the next refresh
+                    pass
+        self._wake.clear()
 
     def sync_once(self) -> int:
         """Connect if needed and ship until the outbox is empty; returns the entries
@@ -139,12 +160,18 @@ class LabShipper:
                 self._set(state="shipping", **state.as_dict())
             report = ship_all(self._conn, self.lab, self._bench, self._outbox,
                               self.lab.batch_size, after_batch=self._progress)
+            if report.shipped == 0:  # idle: is the lab still there? (a state that is true)
+                conn = self._conn
+                pg.call(self.lab, lambda: conn.execute("SELECT 1").fetchone())
         except BaseException:
             self._drop_connection()
             raise
         state = self._outbox.state()
+        if state.failing_since is not None:  # the lab answers again: the record says so
+            self._outbox.done([], _now(), self._name)
+            state = self._outbox.state()
         self._set(state="synced" if state.backlog == 0 else "shipping", error=None,
-                  **state.as_dict())
+                  next_attempt_at=None, **state.as_dict())
         return report.shipped
 
     # -- state ---------------------------------------------------------------------------
@@ -153,7 +180,7 @@ class LabShipper:
         """The last known replication state (JSON-ready; no I/O): ``configured``,
         ``state`` (:data:`STATES`), ``lab`` (host/db), ``bench_id``, ``backlog``,
         ``rejected``, ``oldest_queued_at``, ``last_sync_at``, ``last_error``,
-        ``failing_since``, ``shipped_total``."""
+        ``failing_since``, ``next_attempt_at`` (while failing), ``shipped_total``."""
         with self._lock:
             return dict(self._status)
 
@@ -170,7 +197,7 @@ class LabShipper:
         at = datetime.now(UTC).isoformat(timespec="milliseconds")
         log.warning("lab shipper: %s", message)
         try:
-            self._outbox.failed(str(message), at)
+            self._outbox.failed(str(message), at, self._name)
             snapshot = self._outbox.state().as_dict()
         except Exception:  # noqa: BLE001 - the store busy: keep the last counts
             snapshot = {}
@@ -186,3 +213,6 @@ class LabShipper:
             except Exception:  # noqa: BLE001 - a dead connection's close
                 pass
 
+
+def _now() -> str:
+    return datetime.now(UTC).isoformat(timespec="milliseconds")

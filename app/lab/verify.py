@@ -100,7 +100,10 @@ def verify(store_path: str | Path, conn: Any, lab: LabSection | None = None) -> 
             out.duplicated[table] = sum(len(v) - 1 for v in remote.values())
             mismatched = [k for k, v in local.items() if k in remote and remote[k][0] != v]
             out.mismatched[table] = len(mismatched)
-            out.examples += [f"{table} {k}: differs" for k in mismatched[:3]]
+            out.examples += [
+                f"{table} {k}: differs in " + ", ".join(
+                    c for c, a, b in zip(columns, local[k], remote[k][0], strict=True)
+                    if a != b) for k in mismatched[:3]]
             out.examples += [f"{table} {k}: not in the lab" for k in local
                              if k not in remote][:3]
         return out

@@ -70,7 +70,7 @@ def test_history_lists_every_run_of_both_benches_once_equal_to_their_stores(two,
     assert free["calibration_version"] == 3
     assert [p["point_key"] for p in free["points"]] == ["p0", "p1", "p2"]
     assert free["points"][1]["data"] == {"flow_g_min": 701.5, "note": "点"}
-    assert free["started_at"] == "2026-12-01T08:00:20.000+00:00"
+    assert free["started_at"] == "2026-12-01T08:00:15.000+00:00"
 
 
 def test_history_limit_and_bench_filter_by_name_or_id_prefix(two, conn):
@@ -132,7 +132,7 @@ def test_export_writes_every_table_with_the_lab_s_columns(two, conn, tmp_path):
     runs = {(r[1], r[2]): dict(zip(_read(out / "runs.csv")[0], r, strict=True))
             for r in _read(out / "runs.csv")[1:]}
     free = runs[("bench-a", "A-free")]
-    assert free["started_at"] == "2026-12-01T08:00:20.000+00:00"
+    assert free["started_at"] == "2026-12-01T08:00:15.000+00:00"
     assert free["meta"] == '{"controller":{"schedule_version":2},"calibration_versions":{"speed":3}}'
     assert free["calibration_versions"] == '{"speed":3}'
     assert free["ended_at"] and free["operator"] == "" and free["schedule_version"] == "2"
@@ -165,13 +165,13 @@ def test_export_writes_every_table_with_the_lab_s_columns(two, conn, tmp_path):
 
 
 def test_export_of_one_bench_since_a_time(two, conn, tmp_path):
-    # bench-b: S-1 started 08:00:13.250, B-free 08:00:24.500
-    since = datetime(2026, 12, 1, 8, 0, 20, tzinfo=UTC)
+    # bench-b: S-1 started 08:00:08.250, B-free 08:00:19.500
+    since = datetime(2026, 12, 1, 8, 0, 15, tzinfo=UTC)
     counts = queries.export_csv(conn, tmp_path / "b", "bench-b", since)
     assert counts == {"benches": 1, "runs": 1, "calibrations": 0, "procedure_points": 3,
                       "procedure_results": 0, "alarms": 2, "commissioning": 0}
     assert [r[2] for r in _read(tmp_path / "b" / "runs.csv")[1:]] == ["B-free"]
-    assert queries.export_csv(conn, tmp_path / "b2", "bench-b", "2026-12-01T08:00:13.250")[
+    assert queries.export_csv(conn, tmp_path / "b2", "bench-b", "2026-12-01T08:00:08.250")[
         "runs"] == 2  # at or after, the text read as UTC
     counts = queries.export_csv(conn, tmp_path / "a", "bench-a", "2026-12-01")
     assert (counts["calibrations"], counts["commissioning"], counts["alarms"]) == (1, 1, 1)

@@ -28,7 +28,9 @@ def _lab(body: str):
     ('password_file = "/x"', "lab.password_file: is set but database_url is empty"),
     ("sync_interval_s = 0", "lab.sync_interval_s: must be within [0.1, 600] s, got 0"),
     ("sync_interval_s = nan", "lab.sync_interval_s: must be a finite number"),
-    ("batch_size = 10001", "lab.batch_size: must be within [1, 10000] records"),
+    ("batch_size = 10001", "lab.batch_size: must be within [1, 10000], got 10001"),
+    ('database_url = "postgresql://u@/db?host=/run&port=abc"',
+     "lab.database_url: must give its port as a whole number within [1, 65535], got 'abc'"),
     ("batch_size = 1.5", "lab.batch_size: must be a whole number"),
     ("connect_timeout_s = 0.5", "lab.connect_timeout_s: must be within [1, 120] s"),
     ("retry_max_s = 1e9", "lab.retry_max_s: must be within [1, 3600] s"),
@@ -48,6 +50,8 @@ def test_a_lab_is_configured_by_its_url_and_not_part_of_the_config_hash():
     assert with_lab.hash == config_mod.Config().hash
     assert url_without_secrets(URL) == "lab.example:5433/lab"
     assert url_without_secrets("postgresql://u@/lab?host=/run/pg") == "/run/pg/lab"
+    assert url_without_secrets("postgresql://u@/lab?host=/run/pg&port=5999") == \
+        "/run/pg:5999/lab"
 
 
 def test_the_password_comes_from_a_private_file_else_the_environment(tmp_path):
@@ -86,5 +90,5 @@ def test_the_password_never_appears_in_what_a_failed_sync_prints(tmp_path, monke
     Store(tmp_path / "data" / "fertibench.sqlite").close()
     assert main(["lab", "sync", "--config", str(cfg)]) == 2
     out = capsys.readouterr()
-    assert "/nonexistent/lab is unreachable" in out.err
+    assert "/nonexistent:5999/lab is unreachable" in out.err
     assert "Very-Secret-9" not in out.err + out.out

@@ -202,7 +202,7 @@ def test_the_server_killed_mid_sync_and_restarted_loses_and_duplicates_nothing(t
 def test_no_server_is_unreachable_with_the_lab_named_and_no_password(tmp_path):
     lab = LabSection(database_url="postgresql://fb@/lab?host=/nonexistent&port=5999",
                      connect_timeout_s=1.0)
-    with pytest.raises(pg.LabUnavailable, match="/nonexistent/lab is unreachable"):
+    with pytest.raises(pg.LabUnavailable, match="/nonexistent:5999/lab is unreachable"):
         pg.connect(lab, "b1", environ={"FERTIBENCH_LAB_PASSWORD": "s3cret"})
 
 
@@ -243,3 +243,26 @@ def test_closing_while_a_connection_attempt_hangs_returns_at_once(tmp_path):
         assert time.monotonic() - t0 < 2.0
     finally:
         release.set()
+
+
+def test_records_written_after_idle_checks_are_committed_in_the_lab(tmp_path, lab_url):
+    """The idle shipper checks the lab (SELECT 1) every interval; what it ships after that
+    is committed on its own (seen from another connection), not a savepoint of an open
+    transaction that the connection would roll back when it drops."""
+    path = tmp_path / "s.sqlite"
+    with Store(path) as store:
+        _fill(store, "R1", 2)
+        lab = LabSection(database_url=lab_url, sync_interval_s=0.1)
+        shipper = LabShipper(lab, path, "b1").start()
+        try:
+            wait_for(lambda: shipper.status()["state"] == "synced", 10, "synced")
+            cycles = shipper.cycles
+            wait_for(lambda: shipper.cycles >= cycles + 3, 10, "idle checks")
+            _fill(store, "R2", 3)
+            with Outbox(path) as outbox:  # acknowledged: the outbox forgot them
+                wait_for(lambda: outbox.state().backlog == 0, 10, "R2 shipped")
+            with psycopg.connect(lab_url) as other:  # before the shipper's connection closes
+                assert other.execute("SELECT count(*) FROM procedure_points WHERE "
+                                     "run_id = 'R2'").fetchone()[0] == 3
+        finally:
+            shipper.close()

@@ -65,7 +65,7 @@ def test_status_shows_synced_then_unreachable_with_the_backlog(server, root, mon
                                                                capsys):
     bench = make_bench(root, "labbench", server.create_database("lab1"))
     monkeypatch.setenv("FERTIBENCH_DATA_DIR", str(bench.data))
-    where = f"{server.root}/lab1"  # host/db (the port is in the query: not shown)
+    where = f"{server.root}:5432/lab1"  # host:port/db (the socket's port from the query)
     cfg = config_mod.load(str(bench.config))
     svc = EngineService(cfg, time_scale="max", socket=root / "e.sock",
                         data=bench.data).start_background()
@@ -130,7 +130,7 @@ def test_status_without_a_lab_says_nothing_of_one(root, monkeypatch, capsys, tmp
 def test_the_lab_lines_in_chinese_and_english(capsys):
     """Each state has its own sentence in both languages; the last error is the engine's
     text with its code, rendered in the reader's language."""
-    from app.commands.engine_cmds import _print_lab
+    from app.commands.lab import print_lab_line as _print_lab
     from app.i18n import language, render
     from control.text import Msg
 
