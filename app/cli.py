@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import re
 import sys
@@ -203,7 +204,32 @@ def _fallback_language(argv: list[str]) -> str:
         return resolve_language(None, None)
 
 
+#: Exit code of a command whose stdout was closed under it (``| head``): the shell's
+#: 128 + SIGPIPE, what a tool killed by the signal ends with.
+BROKEN_PIPE_EXIT = 141
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line ``argv`` (default ``sys.argv[1:]``); the exit code.
+
+    A stdout closed by its reader (``fertibench status | head -1``) ends the command
+    quietly with :data:`BROKEN_PIPE_EXIT`: what was printed so far stands, no error line
+    (Python's recipe: stdout pointed at ``os.devnull`` so the exit's flush cannot fail
+    again)."""
+    try:
+        code = _main(argv)
+        sys.stdout.flush()  # a write the buffer held fails here, not at the exit
+        return code
+    except BrokenPipeError:
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except (OSError, ValueError):  # a stdout without a descriptor (tests' capture)
+            pass
+        return BROKEN_PIPE_EXIT
+
+
+def _main(argv: Sequence[str] | None) -> int:
     line_in = list(sys.argv[1:] if argv is None else argv)
     try:
         lang, line = choose_language(line_in)
@@ -222,6 +248,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         func = _default
     try:
         return int(func(args) or 0)
+    except BrokenPipeError:
+        raise  # stdout closed by its reader: main ends quietly
     except (ArgumentError, ValueError, IpcError, RuntimeError, OSError) as exc:
         # Bad input, an engine that refused or is unreachable: one line, exit code 2.
         prog = f"fertibench {args.command}" if args.command else "fertibench"
