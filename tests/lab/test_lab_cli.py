@@ -166,3 +166,28 @@ def test_a_stopped_lab_server_is_one_line(two, pg_server, capsys):
     assert "is unreachable: " in err and err.count("\n") == 1
     code, out, err = _cli(capsys, "history", "--lab", "--config", cfg, "--json")
     assert code == 0 and len(json.loads(out)["runs"]) == 5  # the data survived the restart
+
+
+@pytest.mark.parametrize("lang, title, heads", [
+    ("en", "Runs in the lab ", ["run", "bench", "status", "result"]),
+    ("zh", "中的试验", ["试验", "试验台", "状态", "结果"]),
+])
+def test_history_lab_table_at_80_columns(two, capsys, monkeypatch, lang, title, heads):
+    """80 columns: the compact layout, its headers those of the local table."""
+    from rich.cells import cell_len
+
+    monkeypatch.setenv("COLUMNS", "80")
+    code = main(["--lang", lang, "history", "--lab", "--config",
+                 str(two.benches["bench-b"].config)])
+    out = capsys.readouterr().out
+    assert code == 0 and title in out
+    lines = out.splitlines()
+    assert max(cell_len(line) for line in lines) <= 80
+    assert [c.strip() for c in [line for line in lines if line.startswith("┃")][0]
+            .split("┃")[1:-1]] == [heads[0], "", "", ""]
+    assert [c.strip() for c in [line for line in lines if line.startswith("┃")][1]
+            .split("┃")[1:-1]][1:] == heads[1:]
+    cells = [[c.strip() for c in line.split("│")[1:3]] for line in lines
+             if line.startswith("│ ") and " bench-" in line]
+    assert cells == [["S-2", "bench-a"], ["B-free", "bench-b"], ["A-free", "bench-a"],
+                     ["S-1", "bench-b"], ["S-1", "bench-a"]]
