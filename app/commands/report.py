@@ -13,13 +13,15 @@ for the other language. CSV and JSON keep their English machine headers.
 
 ``--lab`` renders the lab database's copy of the run instead (``[lab]`` of ``--config
 FILE``; ``--bench NAME`` when the run id is on several benches): the same report as on
-its bench, without the traces (the cycle log stays on the bench).
+its bench, without the traces (the cycle log stays on the bench). Its "Bench" row is the
+bench the run's meta names, else the lab's name of the bench it came from.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from app.commands._args import plain_help
@@ -70,7 +72,11 @@ def _from_lab(args: argparse.Namespace, fmt: str) -> str:
     bench = None if args.bench is None else check_bench_text(args.bench)
     with lab_connection(args.config) as (conn, lab):
         found = lab_run(conn, args.run_id, bench, lab=lab)
-    return render(found.run, found.points, found.result, None, fmt)
+    run_rec = found.run
+    meta = run_rec.meta if isinstance(run_rec.meta, dict) else {}
+    if not meta.get("bench"):  # a run recorded before its meta named the bench
+        run_rec = replace(run_rec, meta={**meta, "bench": found.bench})
+    return render(run_rec, found.points, found.result, None, fmt)
 
 
 def run(args: argparse.Namespace) -> int:

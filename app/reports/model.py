@@ -179,6 +179,7 @@ def build(run: Any, points: list[Any], result: Any,
         software = cycle_log[0].get("software_version")
     title = _(TITLES[kind])
     header = [(_("Procedure"), title), (_("Run"), _text(info["id"])),
+              (_("Bench"), _text(meta.get("bench"))),
               (_("Status"), _text(word(info["status"]))), (_("Rig"), _text(word(info["rig"]))),
               (_("Date (UTC)"), _text(date_text(info["started_at"]))),
               (_("Ended (UTC)"), _text(date_text(info["ended_at"]))),

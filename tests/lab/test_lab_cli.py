@@ -191,3 +191,30 @@ def test_history_lab_table_at_80_columns(two, capsys, monkeypatch, lang, title, 
              if line.startswith("│ ") and " bench-" in line]
     assert cells == [["S-2", "bench-a"], ["B-free", "bench-b"], ["A-free", "bench-a"],
                      ["S-1", "bench-b"], ["S-1", "bench-a"]]
+
+
+def test_report_lab_names_the_bench_its_run_came_from(pg_server, tmp_path, capsys, monkeypatch):
+    """A run whose meta names no bench (recorded before it did): the lab's report shows
+    the lab's name of its bench, in every format; the bench's own report cannot know."""
+    from tests.app.reports.conftest import make_sample
+    from tests.lab.two_benches import ship
+
+    if not pg_server.running():
+        pg_server.start()
+    bench = make_bench(tmp_path, "bench-old", pg_server.create_database(f"labcli{next(_db)}"))
+    with Store(bench.store) as store:
+        make_sample(store, bench.data, "flowmeter-accuracy", "F-1", bench=None)
+    ship(bench)
+    monkeypatch.setenv("FERTIBENCH_DATA_DIR", str(bench.data))
+    code, local, err = _cli(capsys, "report", "F-1", "--format", "md")
+    assert (code, err) == (0, "") and "| Bench | not recorded |" in local.splitlines()
+    expected = {"md": "| Bench | bench-old |", "csv": "# Bench: bench-old",
+                "html": "<tr><th>Bench</th><td class=\"text\">bench-old</td></tr>",
+                "json": '    "Bench": "bench-old",'}
+    for fmt, line in expected.items():
+        code, out, err = _cli(capsys, "report", "F-1", "--lab", "--config", str(bench.config),
+                              "--format", fmt)
+        assert (code, err) == (0, "") and line in out.splitlines(), fmt
+    code = main(["--lang", "zh", "report", "F-1", "--lab", "--config", str(bench.config),
+                 "--format", "md"])
+    assert code == 0 and "| 试验台 | bench-old |" in capsys.readouterr().out.splitlines()

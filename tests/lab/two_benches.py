@@ -61,7 +61,7 @@ def fill(root: Path, url: str) -> Lab:
                                         {"flow_g_min": 700.5 + k, "note": "点" if k else None})
                     store.end_run(run_id, "completed")
                 else:
-                    make_sample(store, bench.data, kind, run_id).log_path.unlink()
+                    make_sample(store, bench.data, kind, run_id, bench=name).log_path.unlink()
             # after the runs (their start times stay as the tests state them)
             free = next(run_id for run_id, kind in runs if kind == "free")
             store.add_alarm(free, 1.5, "flow_low",

@@ -50,10 +50,13 @@ class Sample:
                 self.store.result(self.run_id))
 
 
-def make_sample(store: Store, directory: Path, kind: str, run_id: str) -> Sample:
-    """Run ``kind`` with the SAMPLES options and write its cycle log."""
+def make_sample(store: Store, directory: Path, kind: str, run_id: str,
+                bench: str | None = "bench-1") -> Sample:
+    """Run ``kind`` with the SAMPLES options and write its cycle log; the run's meta
+    names ``bench`` as the engine does (``None``: no bench in the meta)."""
     opts = options_for(kind, SAMPLES[kind])
-    meta = {**run_meta(kind, opts), "gate_mm": 10.0, "software_version": "0.1.0"}
+    meta = {**run_meta(kind, opts), "gate_mm": 10.0, "software_version": "0.1.0",
+            **({} if bench is None else {"bench": bench})}
     store.create_run(run_id, kind, rig="granular", config_hash="cfg-sample",
                      calibration_version=None, seed=1, operator=OPERATOR, material=MATERIAL,
                      meta=meta, log_path=directory / f"{run_id}.csv")

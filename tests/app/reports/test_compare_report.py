@@ -85,7 +85,8 @@ def _response(t: np.ndarray, target: float, lag_s: float, overshoot: float) -> n
 def liquid_run() -> tuple[dict, list[dict]]:
     options = options_for("compare-bench", {"flow_hold_s": 60.0,
                                             "controllers": ["pid", "bp-pid", "ba-bp-pid"]})
-    meta = {**run_meta("compare-bench", options), "software_version": "0.1.0"}
+    meta = {**run_meta("compare-bench", options), "software_version": "0.1.0",
+            "bench": "bench-1"}
     run = {"id": "C-1", "kind": "compare-bench", "rig": "liquid",
            "started_at": "2025-03-01T08:00:00+00:00", "ended_at": "2025-03-01T08:20:00+00:00",
            "status": "completed", "config_hash": "cfg-sample", "calibration_version": None,

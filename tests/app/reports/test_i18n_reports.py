@@ -84,7 +84,8 @@ def _own_values(sample) -> list[str]:
     notes = [str(p.data.get("note")) for p in sample.store.points(sample.run_id)
              if isinstance(p.data, dict) and p.data.get("note")]
     # A flowmeter point's note is the engine's text as stored (it carries no code yet).
-    return [sample.run_id, OPERATOR, MATERIAL, str(run.config_hash), "0.1.0", *keys, *notes]
+    return [sample.run_id, OPERATOR, MATERIAL, str(run.config_hash), "0.1.0",
+            str(run.meta["bench"]), *keys, *notes]
 
 
 def test_constant_speed_html_in_chinese_has_the_theta_table_headed_in_chinese(samples):
@@ -98,6 +99,7 @@ def test_constant_speed_html_in_chinese_has_the_theta_table_headed_in_chinese(sa
     assert '<tr><th class="text">平均排肥精度 θ</th><td>97.95</td><td class="text">%</td></tr>' \
         in text
     # the header: labels, a machine word and the date (Babel, zh_CN)
+    assert '<tr><th>试验台</th><td class="text">bench-1</td></tr>' in text
     assert '<tr><th>状态</th><td class="text">已完成</td></tr>' in text
     assert '<tr><th>日期（UTC）</th><td class="text">2025年3月1日 08:00:34</td></tr>' in text
     assert '<tr><th>标定版本</th><td class="text">未记录</td></tr>' in text
@@ -230,7 +232,8 @@ def test_compare_bench_report_in_chinese():
     assert "## 阶跃 0 → 0.3 m³/h（L 表2 格式）" in lines
     assert "| 0.3 m³/h | ba-bp-pid | 真值 | ba-bp-pid, pid, bp-pid |" in lines
     assert "| 总体最优 | ba-bp-pid |  |" in lines
-    names = [run["id"], run["operator"], run["material"], "cfg-sample", "0.1.0", "ba-bp-pid",
+    names = [run["id"], run["operator"], run["material"], "cfg-sample", "0.1.0", "bench-1",
+                 "ba-bp-pid",
              "bp-pid", "pid", "Cohen-Coon", "control.plants.LiquidLine", "∫ t·|e| dt"]
     for fmt, text in (("md", md), ("html", render(run, points, result, None, "html", "zh"))):
         assert untranslated(text, fmt, names) == [], fmt
