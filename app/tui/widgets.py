@@ -7,13 +7,13 @@ the screens read the same without colour; colour only repeats it.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from datetime import datetime
+from datetime import UTC, date, datetime
 
 from rich.cells import cell_len
 from rich.text import Text
 from textual.widgets import DataTable, Label, Static
 
-from app.i18n import N_, _, render
+from app.i18n import N_, _, field, render
 from app.tui.state import Alarm, BenchState, fmt
 
 #: The rigs and the engine's modes as the status bar names them (full, compact).
@@ -345,35 +345,61 @@ LAB_LINES = {
 }
 
 
-def local_time_text(at: object) -> str:
-    """An ISO time of the engine (``2026-12-18T06:41:49.108+00:00``) as this computer's
-    local time to the second (``2026-12-18 07:41:49``); ``never`` when missing."""
+def utc_time_text(at: object, today: date | None = None) -> str:
+    """An ISO time of the engine (``2026-12-18T06:41:49.108+00:00``) in UTC to the
+    second, labelled: ``06:41:49 UTC`` on ``today`` (UTC; default: the wall clock's),
+    else ``2026-12-18 06:41:49 UTC``; ``never`` when missing; a text that is no time as
+    it is."""
     if not isinstance(at, str) or not at:
         return _("never")
     try:
         moment = datetime.fromisoformat(at)
     except ValueError:
         return at
-    if moment.tzinfo is not None:
-        moment = moment.astimezone()
-    return moment.strftime("%Y-%m-%d %H:%M:%S")
+    if moment.tzinfo is not None:  # a time without a zone is the engine's UTC
+        moment = moment.astimezone(UTC)
+    if moment.date() == (datetime.now(UTC).date() if today is None else today):
+        return moment.strftime("%H:%M:%S UTC")
+    return moment.strftime("%Y-%m-%d %H:%M:%S UTC")
 
 
-def lab_text(state: BenchState) -> Text | None:
-    """The lab database's line of the Monitoring page: state, backlog, last sync (local
-    time) and the rows the lab refused; ``None`` without a lab or while disconnected."""
+def cut(text: str, width: int) -> str:
+    """``text`` cut to ``width`` terminal cells (CJK: 2 each), ending with ``…`` when
+    cut."""
+    if cell_len(text) <= width:
+        return text
+    out, used = [], 0
+    for char in text:
+        if used + cell_len(char) > width - 1:
+            break
+        out.append(char)
+        used += cell_len(char)
+    return "".join(out) + "…" if width >= 1 else ""
+
+
+def lab_text(state: BenchState, width: int = 80, today: date | None = None) -> Text | None:
+    """The lab database's lines of the Monitoring page: state, backlog, last sync (UTC,
+    see :func:`utc_time_text`) and the rows the lab refused; while the lab fails, a
+    second line with its last error (the engine's text in this client's language), cut
+    to ``width`` cells; ``None`` without a lab or while disconnected."""
     lab = state.lab
     if lab is None or not state.connected:
         return None
     name = lab.get("state")
     template = LAB_LINES.get(str(name), LAB_LINES["starting"])
     line = _(template).format(backlog=_count(lab.get("backlog")),
-                              at=local_time_text(lab.get("last_sync_at")))
+                              at=utc_time_text(lab.get("last_sync_at"), today))
     rejected = _count(lab.get("rejected"))
     if rejected:
         line = _("{line}, rejected {rejected}").format(line=line, rejected=rejected)
     problem = rejected or name in ("unreachable", "refused", "error")
-    return Text(line, style="bold yellow" if problem else "")
+    text = Text(line, style="bold yellow" if problem else "")
+    error = field(lab, "last_error").strip()
+    if error and name not in ("synced", "shipping"):
+        error = " ".join(error.split())  # a server's message may span lines
+        text.append("\n" + cut(_("lab error: {error}").format(error=error), width),
+                    style="yellow")
+    return text
 
 
 class PlainLabel(Label):

@@ -5,7 +5,8 @@ error [r/min], control voltage [V], loop lateness p50/p99/max [ms] and overruns 
 rig: flows [m³/h] and VFD frequency [Hz]). Trends over the last 60 s of the engine clock:
 target (dashed) vs actual flow, and the drive output. The alarm list acknowledges the
 highlighted alarm (a) or all (A); the last lines are the state of every device and, on a
-bench with a lab database, the lab's (state, backlog, last sync).
+bench with a lab database, the lab's (state, backlog, last sync in UTC) and, while the
+lab fails, its last error (cut to the width).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ def value_rows(state: BenchState) -> list[tuple[str, str]]:
     t = state.telemetry
     late = subtable(t, "lateness_ms")
     lateness = (f"{fmt(late.get('p50'), '.1f')}/{fmt(late.get('p99'), '.1f')}/"
-                f"{fmt(late.get('max'), '.0f')} ms")
+                f"{fmt(late.get('max'), '.1f')} ms")
     if state.rig == "liquid":
         rows = [(_("Target flow"), fmt(t.get("target_flow_m3_h"), ".3f", "m³/h")),
                 (_("Actual flow"), fmt(t.get("flow_m3_h"), ".3f", "m³/h")),
@@ -94,11 +95,13 @@ class MonitoringScreen(BenchScreen):
                                     open=open_rows, acked=acked))
         self.query_one(AlarmTable).show(state)
         self._show_detail()
-        devices, lab = device_text(state), lab_text(state)
+        box = self.query_one("#devices", Static)
+        devices = device_text(state)
+        lab = lab_text(state, box.size.width or max(1, self.size.width - 2))
         if lab is not None:  # the lab's link beside the devices'
             devices.append("\n")
             devices.append_text(lab)
-        self.query_one("#devices", Static).update(devices)
+        box.update(devices)
 
     def _show_detail(self) -> None:
         """The highlighted alarm's whole message, wrapped (the table's column is cut

@@ -22,6 +22,7 @@ ALLOWED_LATIN = {
     "Ohaus", "max", "std", "Kp", "Ki", "Kd", "kp", "ki", "kd", "lag", "Cohen", "Coon",
     "SQLite", "pts", "UTF", "en", "zh", "English", "BASELINE", "MPE", "FOPDT", "Ts", "ms",
     "Hz", "attach", "cs", "fc", "ab",  # the sample period; a command; point-key prefixes
+    "UTC",
 }
 #: A Latin word; words with a digit or an underscore are identifiers (run ids, point
 #: keys, alarm codes such as OFF_RATE, config keys such as machine.gate_mm), shown as

@@ -193,7 +193,7 @@ async def test_f4_monitoring_in_chinese_alarm_message_rendered_from_its_code():
         await screen_is(pilot, app, MonitoringScreen)
         await _settle(pilot, app)
         text = flat_text(app)
-        for words in ("作业速度 4.02 km/h", "周期延迟 p50/99/max 0.4/1.8/3 ms",
+        for words in ("作业速度 4.02 km/h", "周期延迟 p50/99/max 0.4/1.8/3.1 ms",
                       "状态 时间 s 级别 代码 信息", "未确认 97.5 警告 ENGINE_LINK",
                       "ENGINE_LINK: 与引擎的连接已断开：未连接引擎（正在重连）；正在重试",
                       "报警 1 条未确认，0 条已确认", "设备：PLC正常 电子秤正常", "a 确认",

@@ -29,7 +29,7 @@ WARN = "bold reverse yellow"
 def lab(state: str, backlog: int = 0, rejected: int = 0) -> dict[str, Any]:
     """The telemetry's ``lab`` (app.engine.snapshots.lab_telemetry)."""
     return {"state": state, "backlog": backlog, "rejected": rejected,
-            "last_sync_at": "2026-12-18T06:41:49.108+00:00"}
+            "last_sync_at": "2025-11-30T22:41:49.108+00:00"}
 
 
 #: (the telemetry's lab, the item in English, in Chinese, in the warning colour)
@@ -156,13 +156,14 @@ def shanghai_time(monkeypatch):
 
 
 @pytest.mark.parametrize(("lang", "lines"), [
-    ("en", ["lab: unreachable, backlog 37, last sync 2026-12-18 14:41:49, rejected 3",
+    ("en", ["lab: unreachable, backlog 37, last sync 2025-11-30 22:41:49 UTC, rejected 3",
             "lab: refused (upgrade fertibench), backlog 37, last sync never"]),
-    ("zh", ["实验室库：无法连接，积压 37 条，上次同步 2026-12-18 14:41:49，拒收 3 条",
+    ("zh", ["实验室库：无法连接，积压 37 条，上次同步 2025-11-30 22:41:49 UTC，拒收 3 条",
             "实验室库：拒绝同步（请升级 fertibench），积压 37 条，上次同步 无"]),
 ])
 async def test_monitoring_page_shows_the_lab_under_the_devices(lang, lines, shanghai_time):
-    """F4: the lab's state, backlog and last sync in local time, whole at 80x24."""
+    """F4: the lab's state, backlog and last sync in UTC (not this computer's zone, here
+    UTC+8, where it is already the next day), whole at 80x24."""
     link = zh_link() if lang == "zh" else FakeLink()
     app = FertibenchApp(link, lang=lang)
     devices = "设备：" if lang == "zh" else "devices: "
@@ -182,3 +183,74 @@ async def test_monitoring_page_shows_the_lab_under_the_devices(lang, lines, shan
         link.push({**link.frames[-1], "lab": None})
         await wait_for(pilot, lambda: screen_lines(app)[-2].lstrip().startswith(devices),
                        what=lambda: "\n".join(screen_lines(app)[-4:]))
+
+
+def test_last_sync_is_utc_labelled_with_the_date_unless_today():
+    from datetime import date
+
+    from app.tui.widgets import utc_time_text
+
+    at = "2026-12-18T23:21:30.500+00:00"
+    assert utc_time_text(at, date(2026, 12, 18)) == "23:21:30 UTC"
+    assert utc_time_text(at, date(2026, 12, 19)) == "2026-12-18 23:21:30 UTC"
+    assert utc_time_text("2026-12-19T07:21:30+08:00", date(2026, 12, 18)) == "23:21:30 UTC"
+    assert utc_time_text(None) == "never" and utc_time_text("soon") == "soon"
+
+
+#: The telemetry's lab error (app.lab.pg's message, its code sibling as with_codes sends)
+ERROR = {"last_error": "lab-db.example:5432/fertibench_lab is unreachable: connection "
+                       "timeout expired after 5 s (is the server running and accepting "
+                       "TCP/IP connections?)",
+         "last_error_msg": {"t": "{where} is unreachable: {error}",
+                            "a": {"where": "lab-db.example:5432/fertibench_lab",
+                                  "error": "connection timeout expired after 5 s (is the "
+                                           "server running and accepting TCP/IP "
+                                           "connections?)"}}}
+
+
+@pytest.mark.parametrize(("lang", "start"), [
+    ("en", "lab error: lab-db.example:5432/fertibench_lab is unreachable: connection"),
+    ("zh", "实验室库错误：无法连接 lab-db.example:5432/fertibench_lab：connection")])
+async def test_monitoring_page_shows_the_labs_last_error_cut_to_the_width(lang, start):
+    """F4 while the lab fails: one more line, the last error in the client's language,
+    cut with an ellipsis at 80 columns; today's last sync as a time only; never on the
+    status bar."""
+    from datetime import UTC, datetime
+
+    link = zh_link() if lang == "zh" else FakeLink()
+    app = FertibenchApp(link, lang=lang)
+    now = datetime.now(UTC)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.press("f4")
+        await screen_is(pilot, app, MonitoringScreen)
+        failing = {**lab("unreachable", 37), "last_sync_at": now.isoformat(), **ERROR}
+        link.push({**link.frames[-1], "lab": failing})
+        await wait_for(pilot, lambda: start in screen_lines(app)[-2],
+                       what=lambda: "\n".join(screen_lines(app)[-5:]))
+        lines = screen_lines(app)
+        error = lines[-2].strip()
+        assert error.endswith("…") and cell_len(lines[-2].rstrip()) <= SIZE[0]
+        assert error.startswith(start)
+        assert f"{now:%H:%M:%S} UTC" in lines[-3] or f"{now:%H:%M}" in lines[-3]
+        assert f"{now:%Y-%m-%d}" not in lines[-3]
+        assert "error" not in lines[0] and "错误" not in lines[0]  # the status bar
+        assert cut_texts(app.screen) == []
+        if lang == "zh":
+            # the server's address and own words (psycopg's, English) are the only Latin ones
+            assert untranslated(lines[-4:-2] + [lines[-2].split(" lab-db")[0]]) == []
+        link.push({**link.frames[-1], "lab": {**failing, "state": "synced",
+                                              "last_error": None, "last_error_msg": None}})
+        await wait_for(pilot, lambda: "unreachable" not in " ".join(screen_lines(app)[-3:])
+                       and "无法连接" not in " ".join(screen_lines(app)[-3:]),
+                       what=lambda: "\n".join(screen_lines(app)[-5:]))
+        assert not any(start in line for line in screen_lines(app))
+
+
+def test_monitoring_lateness_formats_p50_p99_and_max_alike():
+    """``0.0/0.2/0 ms`` showed a max below the p99: the three to 0.1 ms."""
+    from app.tui.screens.monitoring import value_rows
+
+    state = BenchState(telemetry={"lateness_ms": {"p50": 0.04, "p99": 0.21, "max": 0.43}})
+    assert dict(value_rows(state))["Lateness p50/99/max"] == "0.0/0.2/0.4 ms"
+    with language("zh"):
+        assert "0.0/0.2/0.4 ms" in dict(value_rows(state)).values()
