@@ -28,3 +28,15 @@ def lab_url(pg_server) -> str:
     if not pg_server.running():
         pg_server.start()
     return pg_server.create_database(f"lab{next(_names)}")
+
+
+@pytest.fixture(scope="module")
+def two(pg_server, tmp_path_factory):
+    """Two benches with runs, points, results and alarms, shipped into one new lab
+    (tests/lab/two_benches.py), shared by a module's tests."""
+    from tests.lab.two_benches import fill
+
+    if not pg_server.running():
+        pg_server.start()
+    url = pg_server.create_database(f"two{next(_names)}")
+    return fill(tmp_path_factory.mktemp("two"), url)

@@ -4,7 +4,6 @@ input), against a real PostgreSQL."""
 
 from __future__ import annotations
 
-import itertools
 import json
 
 import pytest
@@ -12,17 +11,6 @@ import pytest
 from app.cli import main
 from app.engine.store import Store
 from tests.lab.conftest import make_bench
-from tests.lab.two_benches import Lab, fill
-
-_db = itertools.count(1)
-
-
-@pytest.fixture(scope="module")
-def two(pg_server, tmp_path_factory) -> Lab:
-    if not pg_server.running():
-        pg_server.start()
-    url = pg_server.create_database(f"labcli{next(_db)}")
-    return fill(tmp_path_factory.mktemp("two"), url)
 
 
 @pytest.fixture(autouse=True)
@@ -193,15 +181,13 @@ def test_history_lab_table_at_80_columns(two, capsys, monkeypatch, lang, title, 
                      ["S-1", "bench-b"], ["S-1", "bench-a"]]
 
 
-def test_report_lab_names_the_bench_its_run_came_from(pg_server, tmp_path, capsys, monkeypatch):
+def test_report_lab_names_the_bench_its_run_came_from(lab_url, tmp_path, capsys, monkeypatch):
     """A run whose meta names no bench (recorded before it did): the lab's report shows
     the lab's name of its bench, in every format; the bench's own report cannot know."""
     from tests.app.reports.conftest import make_sample
     from tests.lab.two_benches import ship
 
-    if not pg_server.running():
-        pg_server.start()
-    bench = make_bench(tmp_path, "bench-old", pg_server.create_database(f"labcli{next(_db)}"))
+    bench = make_bench(tmp_path, "bench-old", lab_url)
     with Store(bench.store) as store:
         make_sample(store, bench.data, "flowmeter-accuracy", "F-1", bench=None)
     ship(bench)

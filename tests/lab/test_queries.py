@@ -5,7 +5,6 @@ the CSV export."""
 from __future__ import annotations
 
 import csv
-import itertools
 import json
 from datetime import UTC, datetime
 
@@ -17,17 +16,7 @@ from app.lab import pg, queries, schema
 from app.lab.outbox import Outbox
 from app.lab.settings import LabSection
 from tests.lab.conftest import make_bench
-from tests.lab.two_benches import Lab, fill, ship
-
-_db = itertools.count(1)
-
-
-@pytest.fixture(scope="module")
-def two(pg_server, tmp_path_factory) -> Lab:
-    if not pg_server.running():
-        pg_server.start()
-    url = pg_server.create_database(f"labq{next(_db)}")
-    return fill(tmp_path_factory.mktemp("two"), url)
+from tests.lab.two_benches import ship
 
 
 @pytest.fixture
