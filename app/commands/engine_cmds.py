@@ -12,6 +12,7 @@ from rich.table import Table
 
 from app import config as config_mod
 from app.commands._args import DURATION_MAX_S, number, time_scale
+from app.commands.lab import print_lab_line, stored_lab_status
 from app.engine.ipc_schema import arg_bound
 from app.i18n import _, field
 from control.text import Msg
@@ -102,12 +103,15 @@ def run_status(args: argparse.Namespace) -> int:
         except EngineUnavailable as exc:
             out = {"running": False, "pid": running.pid, "socket": running.socket,
                    "mode": None, "rig": cfg.bench.rig, "alarms": [], "error": str(exc)}
+    if not out["running"]:  # the lab's state as the store recorded it
+        out["lab"] = stored_lab_status(cfg)
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
     if not out["running"]:
         print(_("no engine running for bench {bench!r} (socket {socket})").format(
             bench=cfg.bench.name, socket=out["socket"]))
+        print_lab_line(out["lab"])
         return 0
     open_alarms = [a for a in out["alarms"] if not a["acknowledged"]]
     line = (_("engine pid {pid} on {socket}: {rig} rig (simulated), mode {mode}, run {run}, "
@@ -135,6 +139,7 @@ def run_status(args: argparse.Namespace) -> int:
             state=_(str(comm["state"])), devices_hash=comm["devices_hash"]) + sim + gate)
     if out.get("program_refusal"):
         print(_("  PLC refused: {refusal}").format(refusal=field(out, "program_refusal")))
+    print_lab_line(out.get("lab"))
     for a in open_alarms:
         print(f"  [{a['code']}] {field(a, 'message')}")  # the engine's text, in our language
     return 0
