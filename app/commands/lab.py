@@ -195,7 +195,7 @@ def run_sync(args: argparse.Namespace) -> int:
         return 0
     from app.lab import pg
     from app.lab.settings import url_without_secrets
-    from app.lab.ship import identity, prepare, ship_all
+    from app.lab.ship import identity, now_iso, prepare, ship_all
 
     outbox = _outbox()
     try:
@@ -214,7 +214,7 @@ def run_sync(args: argparse.Namespace) -> int:
                 report = ship_all(conn, lab, bench, outbox, lab.batch_size)
         except pg.LabError as exc:
             if not args.verify:  # the store's record says so too (lab sync --status)
-                outbox.failed(str(exc.args[0]), _now(), url_without_secrets(lab.database_url))
+                outbox.failed(str(exc.args[0]), now_iso(), url_without_secrets(lab.database_url))
             raise ValueError(exc.args[0]) from None
         state = outbox.state().as_dict()
         rejected = outbox.rejected_entries()
@@ -237,12 +237,6 @@ def run_sync(args: argparse.Namespace) -> int:
                 table=entry["tbl"], key=entry["row_key"], at=entry["queued_at"],
                 reason=entry["rejected"]))
     return 1 if rejected else 0
-
-
-def _now() -> str:
-    from datetime import UTC, datetime
-
-    return datetime.now(UTC).isoformat(timespec="milliseconds")
 
 
 def _print_verify(result: dict[str, Any], as_json: bool) -> None:

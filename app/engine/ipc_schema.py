@@ -272,12 +272,14 @@ class CommissioningTelemetry(TypedDict):
 class LabTelemetry(TypedDict):
     """The lab replication's headline (app.lab.shipper.STATES; ``backlog`` records
     queued, ``rejected`` set aside, ``last_sync_at`` ISO UTC of the last success,
+    ``last_sync_age_s`` wall seconds since it while the lab fails (else None),
     ``last_error`` why it fails (a text with its code; None while it works))."""
 
     state: str
     backlog: int
     rejected: int
     last_sync_at: str | None
+    last_sync_age_s: float | None
     last_error: str | None
 
 

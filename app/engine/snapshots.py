@@ -7,6 +7,7 @@ loop); kept apart so the engine module holds the loop, the modes and the trips.
 
 from __future__ import annotations
 
+from datetime import UTC, datetime
 from typing import TYPE_CHECKING, Any
 
 from app.engine.ipc_schema import CoreTelemetry, DeviceState, LabTelemetry
@@ -79,9 +80,23 @@ def lab_telemetry(engine: Engine) -> LabTelemetry | None:
     if engine.lab_status is None:
         return None
     s = engine.lab_status()
+    failing = s["state"] not in ("synced", "shipping")
     return {"state": s["state"], "backlog": s["backlog"], "rejected": s["rejected"],
             "last_sync_at": s["last_sync_at"],
-            "last_error": s["last_error"] if s["state"] not in ("synced", "shipping") else None}
+            "last_sync_age_s": _age_s(s["last_sync_at"]) if failing else None,
+            "last_error": s["last_error"] if failing else None}
+
+
+def _age_s(iso: str | None) -> float | None:
+    """Wall seconds since ``iso`` (ISO UTC), None without one: the status bar shows how
+    long the lab has gone without a sync while it fails (the engine's clock, so every
+    client shows the same)."""
+    if not iso:
+        return None
+    try:
+        return max(0.0, (datetime.now(UTC) - datetime.fromisoformat(iso)).total_seconds())
+    except ValueError:
+        return None
 
 
 def device_states(engine: Engine) -> dict[str, DeviceState]:

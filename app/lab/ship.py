@@ -132,7 +132,7 @@ def ship_batch(conn: Any, lab: LabSection | None, bench: BenchIdentity, outbox: 
             _send(conn, bench, batch)
     except pg.LabRejected:
         return _one_by_one(conn, lab, bench, outbox, batch)
-    outbox.done(batch.seqs, _now(), _name(lab))
+    outbox.done(batch.seqs, now_iso(), _name(lab))
     return len(batch), 0
 
 
@@ -158,18 +158,14 @@ def _one_by_one(conn: Any, lab: LabSection | None, bench: BenchIdentity, outbox:
             continue
         shipped.append(seq)
     gone = sorted(set(batch.seqs) - set(batch.entry_of.values()))  # rows no longer stored
-    outbox.done(shipped + gone, _now(), _name(lab))
+    outbox.done(shipped + gone, now_iso(), _name(lab))
     return len(shipped) + len(gone), rejected
 
 
 def _run_of(table: str, row: tuple[Any, ...]) -> str | None:
-    if table in ("procedure_points", "alarms"):
-        return row[1]
-    if table == "procedure_results":
-        return row[0]
-    if table == "commissioning":
-        return row[5]
-    return None
+    """The run a lab row of ``table`` references (None for runs and calibrations)."""
+    columns = schema.TABLE_COLUMNS[table]
+    return row[columns.index("run_id")] if "run_id" in columns else None
 
 
 def ship_all(conn: Any, lab: LabSection | None, bench: BenchIdentity, outbox: Outbox,
@@ -192,5 +188,6 @@ def _name(lab: LabSection | None) -> str | None:
     return None if lab is None else url_without_secrets(lab.database_url)
 
 
-def _now() -> str:
+def now_iso() -> str:
+    """The current UTC time as the store writes it (ISO 8601, milliseconds)."""
     return datetime.now(UTC).isoformat(timespec="milliseconds")

@@ -26,7 +26,7 @@ from app.lab import pg
 from app.lab.outbox import Outbox
 from app.lab.schema import LabSchemaTooNew
 from app.lab.settings import LabSection, url_without_secrets
-from app.lab.ship import BenchIdentity, identity, prepare, ship_all
+from app.lab.ship import BenchIdentity, identity, now_iso, prepare, ship_all
 
 __all__ = ["LabShipper", "STATES"]
 
@@ -168,7 +168,7 @@ class LabShipper:
             raise
         state = self._outbox.state()
         if state.failing_since is not None:  # the lab answers again: the record says so
-            self._outbox.done([], _now(), self._name)
+            self._outbox.done([], now_iso(), self._name)
             state = self._outbox.state()
         self._set(state="synced" if state.backlog == 0 else "shipping", error=None,
                   next_attempt_at=None, **state.as_dict())
@@ -194,7 +194,7 @@ class LabShipper:
 
     def _failed(self, state: str, exc: BaseException) -> None:
         message = exc.args[0] if exc.args else type(exc).__name__
-        at = datetime.now(UTC).isoformat(timespec="milliseconds")
+        at = now_iso()
         log.warning("lab shipper: %s", message)
         try:
             self._outbox.failed(str(message), at, self._name)
@@ -213,6 +213,3 @@ class LabShipper:
             except Exception:  # noqa: BLE001 - a dead connection's close
                 pass
 
-
-def _now() -> str:
-    return datetime.now(UTC).isoformat(timespec="milliseconds")

@@ -138,7 +138,11 @@ class FertibenchApp(Operations, App[None]):
         weigh form, a confirmation) only errors (a stop-class alarm, a failed command):
         information and warnings are on the page's message line and in the alarm list
         already, and a toast covered the form's expected mass; information for 3 s."""
-        if severity != "error" and isinstance(self.screen, ModalScreen):
+        try:
+            over_dialog = isinstance(self.screen, ModalScreen)
+        except ScreenStackError:  # an engine event arriving while the app closes
+            return
+        if severity != "error" and over_dialog:
             return
         if severity == "information":
             timeout = 3.0 if timeout is None else timeout

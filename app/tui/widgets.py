@@ -99,11 +99,26 @@ def _count(value: object) -> int:
     return value if isinstance(value, int) and not isinstance(value, bool) else 0
 
 
+def _age_text(age_s: object) -> str | None:
+    """How long ago the last sync was, in the fewest cells: ``45s``, ``12min``, ``5h``,
+    ``3d`` (None without a number)."""
+    if isinstance(age_s, bool) or not isinstance(age_s, int | float) or age_s < 0:
+        return None
+    if age_s < 120:
+        return _("{n}s").format(n=int(age_s))
+    if age_s < 7200:
+        return _("{n}min").format(n=int(age_s // 60))
+    if age_s < 172_800:
+        return _("{n}h").format(n=int(age_s // 3600))
+    return _("{n}d").format(n=int(age_s // 86_400))
+
+
 def lab_part(lab: object, connected: bool = True, *, tight: bool = False,
              numbers: bool = True) -> tuple[str, str] | None:
     """The lab database item (``BenchState.lab``; none without a lab, or while the
     engine is not connected): ``lab ✓`` synced, ``lab ↑37`` shipping a backlog of 37,
-    ``lab ✗37`` unreachable with 37 records waiting, ``lab: upgrade`` (the lab's schema
+    ``lab ✗37`` unreachable with 37 records waiting (``lab ✗37 12min`` with the time since
+    the last sync, when the telemetry has it), ``lab: upgrade`` (the lab's schema
     is newer than this fertibench), ``lab !`` another lab problem, ``lab …`` before the
     first contact; ``rej N`` when the lab refused N records (``lab rej 3``, ``lab ↑37
     rej 3``). A problem is in the warning colour (the bench runs on: its records wait in
@@ -128,6 +143,9 @@ def lab_part(lab: object, connected: bool = True, *, tight: bool = False,
         text = _("lab !")
     else:  # starting (or a state this client does not know)
         text, quiet = _("lab …"), True
+    age = _age_text(lab.get("last_sync_age_s")) if numbers else None
+    if age is not None and state in ("unreachable", "refused", "error"):
+        text = _("{lab} {age}").format(lab=text, age=age)  # since the last sync
     if rejected and not numbers:
         text = _("lab rej") if state == "synced" else _("{lab} rej").format(lab=text)
     elif rejected:  # rows the lab refused are set aside: someone must look at them

@@ -254,3 +254,42 @@ def test_monitoring_lateness_formats_p50_p99_and_max_alike():
     assert dict(value_rows(state))["Lateness p50/99/max"] == "0.0/0.2/0.4 ms"
     with language("zh"):
         assert "0.0/0.2/0.4 ms" in dict(value_rows(state)).values()
+
+
+@pytest.mark.parametrize(("age_s", "en", "zh"), [
+    (45.2, "lab ✗37 45s", "实验室 ✗37 45秒"),
+    (750.0, "lab ✗37 12min", "实验室 ✗37 12分"),
+    (5 * 3600.0, "lab ✗37 5h", "实验室 ✗37 5时"),
+    (3 * 86400.0 + 5, "lab ✗37 3d", "实验室 ✗37 3天"),
+])
+def test_a_failing_lab_shows_how_long_since_its_last_sync(age_s, en, zh):
+    """Issue 17: the bar shows the backlog and the last sync: while the lab fails, the
+    time since the last sync (the engine's telemetry gives its age); left out with the
+    counts when the bar has no room, and never shown while the lab works."""
+    from app.tui.widgets import lab_part
+
+    down = {**lab("unreachable", 37), "last_sync_age_s": age_s}
+    assert lab_part(down) == (en, WARN)
+    assert lab_part(down, numbers=False) == ("lab ✗", WARN)
+    assert lab_part({**lab("synced"), "last_sync_age_s": age_s})[0] == "lab ✓"
+    with language("zh"):
+        assert lab_part(down)[0] == zh
+        assert not untranslated([zh])
+
+
+def test_the_engine_gives_the_age_of_the_last_sync_only_while_the_lab_fails():
+    from datetime import UTC, datetime, timedelta
+
+    from app.engine.snapshots import lab_telemetry
+
+    class Engine:
+        def __init__(self, status):
+            self.lab_status = lambda: status
+
+    ago = (datetime.now(UTC) - timedelta(seconds=90)).isoformat(timespec="milliseconds")
+    down = {"state": "unreachable", "backlog": 3, "rejected": 0, "last_sync_at": ago,
+            "last_error": "x"}
+    age = lab_telemetry(Engine(down))["last_sync_age_s"]
+    assert 90 <= age < 100
+    assert lab_telemetry(Engine({**down, "state": "synced"}))["last_sync_age_s"] is None
+    assert lab_telemetry(Engine({**down, "last_sync_at": None}))["last_sync_age_s"] is None

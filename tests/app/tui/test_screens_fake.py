@@ -451,3 +451,13 @@ async def test_toasts_do_not_cover_a_dialog(fake_link):
         app.notify("speed not steady", severity="warning")
         await pilot.pause()
         assert len(app._notifications) == 2
+
+
+async def test_a_toast_asked_for_while_the_hmi_closes_is_dropped():
+    """An engine event (a run's end) can arrive after the last screen is gone (CI saw the
+    run-end toast raise ScreenStackError in a live test): the toast is dropped."""
+    app = FertibenchApp(FakeLink(mode="stop"))
+    async with app.run_test(size=(80, 24)):
+        pass
+    assert not app.screen_stack
+    app.notify("run R-1 ended: completed")  # no ScreenStackError
